@@ -1,0 +1,197 @@
+//! The nearest collision-free point.
+//!
+//! A point is flyable when its voxel is observed free, no voxel in its 26-neighbourhood
+//! is occupied, it is under the maximum flyable height H, at or above the floor margin
+//! and inside the safe box. Unknown voxels are not free: the planner never sends the
+//! vehicle into space it has not seen.
+//!
+//! The flyable set is a union of boxes (each qualifying voxel clipped by the height band
+//! and the safe box), so the exact nearest flyable point is the nearest of the points
+//! each box clamps the target to. That is a brute-force pass over `G^3` voxels: a few
+//! tens of microseconds for G = 20, and it cannot be wrong the way a search can.
+
+use thiserror::Error;
+
+use crate::grid::{VoxelGrid, VoxelState, LOGODDS_OCCUPIED};
+use crate::scene::{voxels, SceneBox, Vec3, Voxel};
+
+/// Snapped points are kept this far (metres) inside their voxel so that rounding can
+/// never place them in the neighbouring, non-flyable voxel.
+pub const SNAP_INSET: f32 = 1e-3;
+
+/// Why flight limits were refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum LimitsError {
+    /// A limit is NaN or infinite.
+    #[error("flight limits must be finite")]
+    NotFinite,
+    /// The band `floor_margin ..= max_height` is empty.
+    #[error("maximum flyable height is below the floor margin")]
+    EmptyBand,
+}
+
+/// Where the vehicle may be sent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FlightLimits {
+    /// Hard box the vehicle never leaves (world frame).
+    pub safe_box: SceneBox,
+    /// Maximum flyable height H (world z, metres).
+    pub max_height: f32,
+    /// Minimum height (world z, metres).
+    pub floor_margin: f32,
+}
+
+impl FlightLimits {
+    /// Validated limits.
+    pub fn new(safe_box: SceneBox, max_height: f32, floor_margin: f32) -> Result<Self, LimitsError> {
+        if !(max_height.is_finite() && floor_margin.is_finite()) {
+            return Err(LimitsError::NotFinite);
+        }
+        if max_height < floor_margin {
+            return Err(LimitsError::EmptyBand);
+        }
+        Ok(Self { safe_box, max_height, floor_margin })
+    }
+
+    /// The same limits with another maximum height (the evaluation's H schedule).
+    pub fn with_max_height(&self, max_height: f32) -> Self {
+        Self { max_height, ..*self }
+    }
+
+    /// The box points must lie in: the safe box cut by the height band.
+    pub fn band(&self) -> Option<SceneBox> {
+        let mut b = self.safe_box;
+        b.min.z = b.min.z.max(self.floor_margin);
+        b.max.z = b.max.z.min(self.max_height);
+        (b.min.iter().zip(b.max.iter()).all(|(lo, hi)| lo <= hi)).then_some(b)
+    }
+
+    /// Whether `p` is inside the safe box and the height band.
+    pub fn admits(&self, p: &Vec3) -> bool {
+        p.iter().all(|v| v.is_finite()) && self.band().is_some_and(|b| b.contains(p))
+    }
+}
+
+/// Marks every voxel within one voxel (26-neighbourhood) of an occupied one.
+fn dilated_occupied<const G: usize>(grid: &VoxelGrid<G>) -> [[[bool; G]; G]; G] {
+    let mut out = [[[false; G]; G]; G];
+    for [x, y, z] in voxels::<G>() {
+        if grid.logodds[x][y][z] < LOGODDS_OCCUPIED {
+            continue;
+        }
+        for nx in x.saturating_sub(1)..=(x + 1).min(G - 1) {
+            for ny in y.saturating_sub(1)..=(y + 1).min(G - 1) {
+                for nz in z.saturating_sub(1)..=(z + 1).min(G - 1) {
+                    out[nx][ny][nz] = true;
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The part of voxel `v` a snapped point may take, or `None` when `v` is not flyable.
+fn flyable_region<const G: usize>(
+    grid: &VoxelGrid<G>,
+    near: &[[[bool; G]; G]; G],
+    band: &SceneBox,
+    v: Voxel,
+) -> Option<SceneBox> {
+    if grid.state(v) != VoxelState::Free || near[v[0]][v[1]][v[2]] {
+        return None;
+    }
+    let mut b = grid.scene().voxel_bounds::<G>(v);
+    // Inset only the faces shared with other voxels; never below zero width.
+    for ax in 0..3 {
+        let inset = SNAP_INSET.min((b.max[ax] - b.min[ax]) * 0.25);
+        b.min[ax] += inset;
+        b.max[ax] -= inset;
+    }
+    b.intersect(band)
+}
+
+/// Whether voxel `v` is flyable under `limits` (free, clear of obstacles, in the band).
+pub fn voxel_flyable<const G: usize>(grid: &VoxelGrid<G>, limits: &FlightLimits, v: Voxel) -> bool {
+    let Some(band) = limits.band() else { return false };
+    grid.state(v) == VoxelState::Free && !grid.near_occupied(v) && {
+        let b = grid.scene().voxel_bounds::<G>(v);
+        b.intersect(&band).is_some()
+    }
+}
+
+/// Whether the point `p` itself may be flown to.
+pub fn point_flyable<const G: usize>(grid: &VoxelGrid<G>, limits: &FlightLimits, p: &Vec3) -> bool {
+    limits.admits(p)
+        && grid
+            .scene()
+            .voxel_of::<G>(p)
+            .is_some_and(|v| grid.state(v) == VoxelState::Free && !grid.near_occupied(v))
+}
+
+/// The flyable point nearest to `target` (Euclidean, metres): `target` itself when it is
+/// flyable, `None` when nothing is. A non-finite target has no nearest point.
+pub fn nearest_collision_free<const G: usize>(
+    grid: &VoxelGrid<G>,
+    limits: &FlightLimits,
+    target: &Vec3,
+) -> Option<Vec3> {
+    if !target.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    if point_flyable(grid, limits, target) {
+        return Some(*target);
+    }
+    let band = limits.band()?;
+    let near = dilated_occupied(grid);
+    let mut best: Option<(f32, Vec3)> = None;
+    for v in voxels::<G>() {
+        let Some(region) = flyable_region(grid, &near, &band, v) else { continue };
+        let p = region.clamp(target);
+        let d2 = (p - target).norm_squared();
+        if best.is_none_or(|(bd, _)| d2 < bd) {
+            best = Some((d2, p));
+        }
+    }
+    best.map(|(_, p)| p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::{LOGODDS_FREE, LOGODDS_HIT};
+
+    fn limits(h: f32) -> FlightLimits {
+        FlightLimits::new(SceneBox::default(), h, 1.0).unwrap()
+    }
+
+    #[test]
+    fn unknown_everywhere_gives_none() {
+        let g = VoxelGrid::<20>::new(SceneBox::default());
+        assert_eq!(nearest_collision_free(&g, &limits(10.0), &Vec3::new(0.0, 0.0, 5.0)), None);
+    }
+
+    #[test]
+    fn free_target_is_kept_and_blocked_one_moves() {
+        let mut g = VoxelGrid::<20>::new(SceneBox::default());
+        for v in voxels::<20>() {
+            g.set(v, LOGODDS_FREE, 0);
+        }
+        let t = Vec3::new(0.3, 0.2, 5.5);
+        assert_eq!(nearest_collision_free(&g, &limits(10.0), &t), Some(t));
+        g.set([10, 10, 5], LOGODDS_HIT, 0);
+        let p = nearest_collision_free(&g, &limits(10.0), &t).unwrap();
+        // Two voxels clear of the obstacle's voxel on the nearest side.
+        assert!(point_flyable(&g, &limits(10.0), &p));
+        assert!((p - t).norm() > 0.9 && (p - t).norm() < 1.8, "{p:?}");
+        // Above H: pulled down to H.
+        let hi = Vec3::new(-5.5, -5.5, 15.0);
+        let p = nearest_collision_free(&g, &limits(10.0), &hi).unwrap();
+        assert!((p.z - 10.0).abs() < 2.0 * SNAP_INSET && (p.x + 5.5).abs() < 1e-6, "{p:?}");
+    }
+
+    #[test]
+    fn non_finite_target_is_refused() {
+        let g = VoxelGrid::<20>::new(SceneBox::default());
+        assert_eq!(nearest_collision_free(&g, &limits(10.0), &Vec3::new(f32::NAN, 0.0, 1.0)), None);
+    }
+}

@@ -1,0 +1,1 @@
+//! Hestia onboard program (see README).

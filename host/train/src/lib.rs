@@ -1,0 +1,1 @@
+//! Hestia trainer (see README).

@@ -1,0 +1,1 @@
+//! Hestia host simulator (see README).

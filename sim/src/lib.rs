@@ -1,1 +1,3 @@
-//! Hestia host simulator (see README).
+//! Hestia host simulator: meshes, scenes, ground truth, rendering, metrics and the NBV environment.
+
+pub mod mesh;

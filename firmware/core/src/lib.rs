@@ -19,6 +19,8 @@ pub mod dda;
 pub mod fusion;
 pub mod grid;
 pub mod observation;
+pub mod planner;
+pub mod rng;
 pub mod scene;
 pub mod snap;
 

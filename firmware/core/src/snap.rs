@@ -72,50 +72,83 @@ impl FlightLimits {
     }
 }
 
-/// Marks every voxel within one voxel (26-neighbourhood) of an occupied one.
-fn dilated_occupied<const G: usize>(grid: &VoxelGrid<G>) -> [[[bool; G]; G]; G] {
-    let mut out = [[[false; G]; G]; G];
-    for [x, y, z] in voxels::<G>() {
-        if grid.logodds[x][y][z] < LOGODDS_OCCUPIED {
-            continue;
-        }
-        for nx in x.saturating_sub(1)..=(x + 1).min(G - 1) {
-            for ny in y.saturating_sub(1)..=(y + 1).min(G - 1) {
-                for nz in z.saturating_sub(1)..=(z + 1).min(G - 1) {
-                    out[nx][ny][nz] = true;
+/// The flyable set of a grid under some limits, precomputed once so that many points
+/// and voxels can be tested cheaply (snapping, candidate sampling).
+#[derive(Clone)]
+pub struct FlyableSet<'g, const G: usize> {
+    grid: &'g VoxelGrid<G>,
+    near: [[[bool; G]; G]; G],
+    band: Option<SceneBox>,
+}
+
+impl<const G: usize> core::fmt::Debug for FlyableSet<'_, G> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("FlyableSet").field("band", &self.band).finish_non_exhaustive()
+    }
+}
+
+impl<'g, const G: usize> FlyableSet<'g, G> {
+    /// Precomputes the occupied dilation (26-neighbourhood) and the height band.
+    pub fn new(grid: &'g VoxelGrid<G>, limits: &FlightLimits) -> Self {
+        let mut near = [[[false; G]; G]; G];
+        for [x, y, z] in voxels::<G>() {
+            if grid.logodds[x][y][z] < LOGODDS_OCCUPIED {
+                continue;
+            }
+            for nx in x.saturating_sub(1)..=(x + 1).min(G - 1) {
+                for ny in y.saturating_sub(1)..=(y + 1).min(G - 1) {
+                    for nz in z.saturating_sub(1)..=(z + 1).min(G - 1) {
+                        near[nx][ny][nz] = true;
+                    }
                 }
             }
         }
+        Self { grid, near, band: limits.band() }
     }
-    out
-}
 
-/// The part of voxel `v` a snapped point may take, or `None` when `v` is not flyable.
-fn flyable_region<const G: usize>(
-    grid: &VoxelGrid<G>,
-    near: &[[[bool; G]; G]; G],
-    band: &SceneBox,
-    v: Voxel,
-) -> Option<SceneBox> {
-    if grid.state(v) != VoxelState::Free || near[v[0]][v[1]][v[2]] {
-        return None;
+    /// The part of voxel `v` a flyable point may take (inset by [`SNAP_INSET`]), or
+    /// `None` when `v` is not flyable.
+    pub fn region(&self, v: Voxel) -> Option<SceneBox> {
+        let band = self.band.as_ref()?;
+        if self.grid.state(v) != VoxelState::Free || self.near[v[0]][v[1]][v[2]] {
+            return None;
+        }
+        let mut b = self.grid.scene().voxel_bounds::<G>(v);
+        for ax in 0..3 {
+            let inset = SNAP_INSET.min((b.max[ax] - b.min[ax]) * 0.25);
+            b.min[ax] += inset;
+            b.max[ax] -= inset;
+        }
+        b.intersect(band)
     }
-    let mut b = grid.scene().voxel_bounds::<G>(v);
-    // Inset only the faces shared with other voxels; never below zero width.
-    for ax in 0..3 {
-        let inset = SNAP_INSET.min((b.max[ax] - b.min[ax]) * 0.25);
-        b.min[ax] += inset;
-        b.max[ax] -= inset;
-    }
-    b.intersect(band)
-}
 
-/// Whether voxel `v` is flyable under `limits` (free, clear of obstacles, in the band).
-pub fn voxel_flyable<const G: usize>(grid: &VoxelGrid<G>, limits: &FlightLimits, v: Voxel) -> bool {
-    let Some(band) = limits.band() else { return false };
-    grid.state(v) == VoxelState::Free && !grid.near_occupied(v) && {
-        let b = grid.scene().voxel_bounds::<G>(v);
-        b.intersect(&band).is_some()
+    /// Whether the point `p` itself may be flown to.
+    pub fn contains(&self, p: &Vec3) -> bool {
+        p.iter().all(|v| v.is_finite())
+            && self.band.is_some_and(|b| b.contains(p))
+            && self.grid.scene().voxel_of::<G>(p).is_some_and(|v| {
+                self.grid.state(v) == VoxelState::Free && !self.near[v[0]][v[1]][v[2]]
+            })
+    }
+
+    /// The flyable point nearest to `target`; see [`nearest_collision_free`].
+    pub fn nearest(&self, target: &Vec3) -> Option<Vec3> {
+        if !target.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        if self.contains(target) {
+            return Some(*target);
+        }
+        let mut best: Option<(f32, Vec3)> = None;
+        for v in voxels::<G>() {
+            let Some(region) = self.region(v) else { continue };
+            let p = region.clamp(target);
+            let d2 = (p - target).norm_squared();
+            if best.is_none_or(|(bd, _)| d2 < bd) {
+                best = Some((d2, p));
+            }
+        }
+        best.map(|(_, p)| p)
     }
 }
 
@@ -135,24 +168,10 @@ pub fn nearest_collision_free<const G: usize>(
     limits: &FlightLimits,
     target: &Vec3,
 ) -> Option<Vec3> {
-    if !target.iter().all(|v| v.is_finite()) {
-        return None;
-    }
     if point_flyable(grid, limits, target) {
         return Some(*target);
     }
-    let band = limits.band()?;
-    let near = dilated_occupied(grid);
-    let mut best: Option<(f32, Vec3)> = None;
-    for v in voxels::<G>() {
-        let Some(region) = flyable_region(grid, &near, &band, v) else { continue };
-        let p = region.clamp(target);
-        let d2 = (p - target).norm_squared();
-        if best.is_none_or(|(bd, _)| d2 < bd) {
-            best = Some((d2, p));
-        }
-    }
-    best.map(|(_, p)| p)
+    FlyableSet::new(grid, limits).nearest(target)
 }
 
 #[cfg(test)]

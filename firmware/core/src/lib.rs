@@ -23,6 +23,7 @@ pub mod planner;
 pub mod rng;
 pub mod scene;
 pub mod snap;
+pub mod wire;
 
 pub use camera::{CameraPose, Intrinsics};
 pub use grid::{Face, VoxelGrid, VoxelState};

@@ -1,0 +1,679 @@
+//! The SITL camera's wire format: capture requests and depth frames over a byte stream.
+//!
+//! The onboard program asks the camera for a frame with a [`CaptureRequest`]; the camera
+//! answers with one depth frame. Both travel over a stream socket (TCP on loopback in
+//! SITL), so decoding works on a growing buffer: [`decode_frame`] and [`decode_request`]
+//! return `Ok(None)` while a message is incomplete, and every error says how many bytes
+//! to drop ([`WireError::discard`]) so the reader resynchronises on the next magic
+//! number after garbage or a corrupt message. Nothing here allocates or panics on any
+//! input.
+//!
+//! All integers and floats are little-endian. Version [`WIRE_VERSION`] = 1.
+//!
+//! Capture request, [`REQUEST_LEN`] = 16 bytes:
+//!
+//! | offset | size | field                                   |
+//! |-------:|-----:|-----------------------------------------|
+//! | 0      | 4    | magic `b"HCRQ"` ([`REQUEST_MAGIC`])      |
+//! | 4      | 2    | version (u16) = 1                        |
+//! | 6      | 2    | reserved, 0                              |
+//! | 8      | 4    | sequence number (u32)                    |
+//! | 12     | 4    | CRC-32 of bytes 0..12                    |
+//!
+//! Depth frame, a [`FRAME_HEADER_LEN`] = 36-byte header then the payload:
+//!
+//! | offset | size | field                                                      |
+//! |-------:|-----:|------------------------------------------------------------|
+//! | 0      | 4    | magic `b"HDPF"` ([`FRAME_MAGIC`])                           |
+//! | 4      | 2    | version (u16) = 1                                           |
+//! | 6      | 2    | reserved, 0                                                 |
+//! | 8      | 4    | sequence number (u32): the request's                        |
+//! | 12     | 8    | capture timestamp (u64, microseconds of the vehicle's clock, the timebase of MAVLink `time_boot_ms` / `time_usec`) |
+//! | 20     | 2    | width (u16), 1..=[`MAX_DIM`]                                |
+//! | 22     | 2    | height (u16), 1..=[`MAX_DIM`]                               |
+//! | 24     | 4    | payload length (u32) = `width * height * 5`                 |
+//! | 28     | 4    | CRC-32 of the payload                                       |
+//! | 32     | 4    | CRC-32 of header bytes 0..32                                |
+//! | 36     | len  | payload                                                     |
+//!
+//! The payload is `width * height` z-depths (f32, metres, row-major, the
+//! [`crate::fusion::DepthImage`] convention; 0 or non-finite = no return) followed by
+//! `width * height` grayscale intensities (u8, row-major). The header has its own CRC so
+//! a corrupt length is caught before the reader waits for a payload that never comes;
+//! a frame whose header checks but whose payload does not is skipped whole
+//! ([`WireError::PayloadCrc`]), keeping the stream in step.
+//!
+//! CRC-32 is CRC-32/IEEE (reflected, polynomial 0xEDB88320, init and xor-out
+//! 0xFFFFFFFF; check value 0xCBF43926 for `b"123456789"`).
+
+use thiserror::Error;
+
+/// The wire format version this code reads and writes.
+pub const WIRE_VERSION: u16 = 1;
+/// Magic number that starts a capture request.
+pub const REQUEST_MAGIC: [u8; 4] = *b"HCRQ";
+/// Magic number that starts a depth frame.
+pub const FRAME_MAGIC: [u8; 4] = *b"HDPF";
+/// Length of an encoded capture request.
+pub const REQUEST_LEN: usize = 16;
+/// Length of a depth frame header.
+pub const FRAME_HEADER_LEN: usize = 36;
+/// Largest accepted width or height, in pixels.
+pub const MAX_DIM: u16 = 2048;
+/// Largest accepted payload, in bytes (caps what a reader ever buffers for one frame).
+pub const MAX_PAYLOAD: u32 = 8 * 1024 * 1024;
+/// Bytes per pixel in the payload: an f32 depth and a u8 intensity.
+pub const BYTES_PER_PIXEL: usize = 5;
+
+/// Why bytes were refused. Every variant carries how many bytes to drop from the front of
+/// the buffer before decoding again ([`WireError::discard`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum WireError {
+    /// Bytes before the next magic number that belong to no message.
+    #[error("{skip} bytes of garbage before the next magic number")]
+    Garbage {
+        /// Bytes to drop.
+        skip: usize,
+    },
+    /// A header whose CRC does not match: the magic is dropped and the reader resyncs.
+    #[error("header CRC mismatch")]
+    HeaderCrc {
+        /// Bytes to drop.
+        skip: usize,
+    },
+    /// A version this code does not speak.
+    #[error("unsupported wire version {version}")]
+    Version {
+        /// The version found.
+        version: u16,
+        /// Bytes to drop.
+        skip: usize,
+    },
+    /// Width, height or payload length out of range or inconsistent.
+    #[error("frame size out of range: {width}x{height}, payload {payload_len} bytes")]
+    Size {
+        /// Width found.
+        width: u16,
+        /// Height found.
+        height: u16,
+        /// Payload length found.
+        payload_len: u32,
+        /// Bytes to drop.
+        skip: usize,
+    },
+    /// A frame with a valid header whose payload fails its CRC; the frame is skipped whole.
+    #[error("payload CRC mismatch in frame {seq}")]
+    PayloadCrc {
+        /// The frame's sequence number.
+        seq: u32,
+        /// Bytes to drop (the whole frame).
+        skip: usize,
+    },
+    /// An output buffer too small or inputs of inconsistent sizes (encoding only).
+    #[error("encoding buffer or inputs have the wrong size")]
+    Encode,
+}
+
+impl WireError {
+    /// Bytes to drop from the front of the buffer before decoding again (0 for encoding
+    /// errors).
+    pub fn discard(&self) -> usize {
+        match *self {
+            WireError::Garbage { skip }
+            | WireError::HeaderCrc { skip }
+            | WireError::Version { skip, .. }
+            | WireError::Size { skip, .. }
+            | WireError::PayloadCrc { skip, .. } => skip,
+            WireError::Encode => 0,
+        }
+    }
+}
+
+const fn make_crc_table() -> [u32; 256] {
+    let mut table = [0u32; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u32;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 {
+                0xEDB8_8320 ^ (c >> 1)
+            } else {
+                c >> 1
+            };
+            k += 1;
+        }
+        table[i] = c;
+        i += 1;
+    }
+    table
+}
+
+static CRC_TABLE: [u32; 256] = make_crc_table();
+
+/// Incremental CRC-32/IEEE.
+#[derive(Debug, Clone, Copy)]
+pub struct Crc32(u32);
+
+impl Default for Crc32 {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Crc32 {
+    /// A fresh CRC.
+    pub const fn new() -> Self {
+        Crc32(0xFFFF_FFFF)
+    }
+
+    /// Feeds bytes.
+    pub fn update(&mut self, bytes: &[u8]) {
+        let mut c = self.0;
+        for &b in bytes {
+            c = CRC_TABLE[((c ^ b as u32) & 0xFF) as usize] ^ (c >> 8);
+        }
+        self.0 = c;
+    }
+
+    /// The CRC of everything fed so far.
+    pub fn finish(&self) -> u32 {
+        self.0 ^ 0xFFFF_FFFF
+    }
+}
+
+/// CRC-32/IEEE of `bytes`.
+pub fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = Crc32::new();
+    c.update(bytes);
+    c.finish()
+}
+
+fn rd_u16(b: &[u8], at: usize) -> u16 {
+    u16::from_le_bytes([b[at], b[at + 1]])
+}
+
+fn rd_u32(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
+}
+
+fn rd_u64(b: &[u8], at: usize) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[at..at + 8]);
+    u64::from_le_bytes(a)
+}
+
+/// Where the first possible start of `magic` is: a full match, or a prefix of it at the
+/// very end of `buf` (which more bytes may complete). `buf.len()` when there is none.
+fn find_magic(buf: &[u8], magic: &[u8; 4]) -> usize {
+    (0..buf.len())
+        .find(|&i| {
+            let n = (buf.len() - i).min(4);
+            buf[i..i + n] == magic[..n]
+        })
+        .unwrap_or(buf.len())
+}
+
+/// A request for one depth frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CaptureRequest {
+    /// Sequence number, echoed by the frame that answers.
+    pub seq: u32,
+}
+
+impl CaptureRequest {
+    /// The request's bytes.
+    pub fn encode(&self) -> [u8; REQUEST_LEN] {
+        let mut out = [0u8; REQUEST_LEN];
+        out[0..4].copy_from_slice(&REQUEST_MAGIC);
+        out[4..6].copy_from_slice(&WIRE_VERSION.to_le_bytes());
+        out[8..12].copy_from_slice(&self.seq.to_le_bytes());
+        let crc = crc32(&out[0..12]);
+        out[12..16].copy_from_slice(&crc.to_le_bytes());
+        out
+    }
+}
+
+/// Decodes the capture request at the front of `buf`: `Ok(Some((request, consumed)))`,
+/// `Ok(None)` when more bytes are needed, or an error telling how many bytes to drop.
+pub fn decode_request(buf: &[u8]) -> Result<Option<(CaptureRequest, usize)>, WireError> {
+    let start = find_magic(buf, &REQUEST_MAGIC);
+    if start > 0 {
+        return Err(WireError::Garbage { skip: start });
+    }
+    if buf.len() < REQUEST_LEN {
+        return Ok(None);
+    }
+    if rd_u32(buf, 12) != crc32(&buf[0..12]) {
+        return Err(WireError::HeaderCrc { skip: 1 });
+    }
+    let version = rd_u16(buf, 4);
+    if version != WIRE_VERSION {
+        return Err(WireError::Version {
+            version,
+            skip: REQUEST_LEN,
+        });
+    }
+    Ok(Some((
+        CaptureRequest {
+            seq: rd_u32(buf, 8),
+        },
+        REQUEST_LEN,
+    )))
+}
+
+/// A depth frame's header fields (the CRCs are computed, not stored here).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameHeader {
+    /// Sequence number of the request it answers.
+    pub seq: u32,
+    /// Capture time, microseconds of the vehicle's clock.
+    pub timestamp_us: u64,
+    /// Width in pixels.
+    pub width: u16,
+    /// Height in pixels.
+    pub height: u16,
+}
+
+impl FrameHeader {
+    /// Pixels in the frame.
+    pub fn pixels(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+
+    /// Payload bytes of the frame.
+    pub fn payload_len(&self) -> usize {
+        self.pixels() * BYTES_PER_PIXEL
+    }
+
+    /// Total encoded bytes of the frame.
+    pub fn encoded_len(&self) -> usize {
+        FRAME_HEADER_LEN + self.payload_len()
+    }
+
+    fn size_ok(&self) -> bool {
+        (1..=MAX_DIM).contains(&self.width)
+            && (1..=MAX_DIM).contains(&self.height)
+            && self.payload_len() <= MAX_PAYLOAD as usize
+    }
+
+    /// The header's bytes, given the payload CRC (see [`payload_crc`]). Lets a sender
+    /// stream the payload without building the whole frame in memory.
+    pub fn encode(&self, payload_crc: u32) -> Result<[u8; FRAME_HEADER_LEN], WireError> {
+        if !self.size_ok() {
+            return Err(WireError::Encode);
+        }
+        let mut h = [0u8; FRAME_HEADER_LEN];
+        h[0..4].copy_from_slice(&FRAME_MAGIC);
+        h[4..6].copy_from_slice(&WIRE_VERSION.to_le_bytes());
+        h[8..12].copy_from_slice(&self.seq.to_le_bytes());
+        h[12..20].copy_from_slice(&self.timestamp_us.to_le_bytes());
+        h[20..22].copy_from_slice(&self.width.to_le_bytes());
+        h[22..24].copy_from_slice(&self.height.to_le_bytes());
+        h[24..28].copy_from_slice(&(self.payload_len() as u32).to_le_bytes());
+        h[28..32].copy_from_slice(&payload_crc.to_le_bytes());
+        let hcrc = crc32(&h[0..32]);
+        h[32..36].copy_from_slice(&hcrc.to_le_bytes());
+        Ok(h)
+    }
+}
+
+/// CRC of the payload formed by `depth` then `gray`, as the header stores it.
+pub fn payload_crc(depth: &[f32], gray: &[u8]) -> u32 {
+    let mut c = Crc32::new();
+    for d in depth {
+        c.update(&d.to_le_bytes());
+    }
+    c.update(gray);
+    c.finish()
+}
+
+/// Encodes a whole frame into `out`; returns the bytes written.
+/// `depth` and `gray` must each hold `width * height` values.
+pub fn encode_frame(
+    header: &FrameHeader,
+    depth: &[f32],
+    gray: &[u8],
+    out: &mut [u8],
+) -> Result<usize, WireError> {
+    let n = header.pixels();
+    if depth.len() != n || gray.len() != n || out.len() < header.encoded_len() {
+        return Err(WireError::Encode);
+    }
+    let h = header.encode(payload_crc(depth, gray))?;
+    out[..FRAME_HEADER_LEN].copy_from_slice(&h);
+    let body = &mut out[FRAME_HEADER_LEN..header.encoded_len()];
+    let (dbytes, gbytes) = body.split_at_mut(n * 4);
+    for (chunk, d) in dbytes.chunks_exact_mut(4).zip(depth) {
+        chunk.copy_from_slice(&d.to_le_bytes());
+    }
+    gbytes.copy_from_slice(gray);
+    Ok(header.encoded_len())
+}
+
+/// A decoded frame borrowing the receive buffer.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameView<'a> {
+    /// Header fields.
+    pub header: FrameHeader,
+    depth: &'a [u8],
+    gray: &'a [u8],
+}
+
+impl<'a> FrameView<'a> {
+    /// Depth of pixel `i` (row-major), `None` past the end.
+    pub fn depth(&self, i: usize) -> Option<f32> {
+        let b = self.depth.get(i * 4..i * 4 + 4)?;
+        Some(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    /// All depths, row-major.
+    pub fn depths(&self) -> impl Iterator<Item = f32> + 'a {
+        self.depth
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    /// Copies the depths into `out` (which must hold exactly `width * height` values).
+    pub fn read_depth_into(&self, out: &mut [f32]) -> Result<(), WireError> {
+        if out.len() != self.header.pixels() {
+            return Err(WireError::Encode);
+        }
+        for (o, d) in out.iter_mut().zip(self.depths()) {
+            *o = d;
+        }
+        Ok(())
+    }
+
+    /// Grayscale intensities, row-major.
+    pub fn gray(&self) -> &'a [u8] {
+        self.gray
+    }
+}
+
+/// Decodes the depth frame at the front of `buf`: `Ok(Some((frame, consumed)))`,
+/// `Ok(None)` when more bytes are needed, or an error telling how many bytes to drop.
+pub fn decode_frame(buf: &[u8]) -> Result<Option<(FrameView<'_>, usize)>, WireError> {
+    let start = find_magic(buf, &FRAME_MAGIC);
+    if start > 0 {
+        return Err(WireError::Garbage { skip: start });
+    }
+    if buf.len() < FRAME_HEADER_LEN {
+        return Ok(None);
+    }
+    if rd_u32(buf, 32) != crc32(&buf[0..32]) {
+        return Err(WireError::HeaderCrc { skip: 1 });
+    }
+    let version = rd_u16(buf, 4);
+    if version != WIRE_VERSION {
+        return Err(WireError::Version { version, skip: 1 });
+    }
+    let header = FrameHeader {
+        seq: rd_u32(buf, 8),
+        timestamp_us: rd_u64(buf, 12),
+        width: rd_u16(buf, 20),
+        height: rd_u16(buf, 22),
+    };
+    let payload_len = rd_u32(buf, 24);
+    if !header.size_ok() || payload_len as usize != header.payload_len() {
+        return Err(WireError::Size {
+            width: header.width,
+            height: header.height,
+            payload_len,
+            skip: 1,
+        });
+    }
+    let total = header.encoded_len();
+    if buf.len() < total {
+        return Ok(None);
+    }
+    let payload = &buf[FRAME_HEADER_LEN..total];
+    if rd_u32(buf, 28) != crc32(payload) {
+        return Err(WireError::PayloadCrc {
+            seq: header.seq,
+            skip: total,
+        });
+    }
+    let (depth, gray) = payload.split_at(header.pixels() * 4);
+    Ok(Some((
+        FrameView {
+            header,
+            depth,
+            gray,
+        },
+        total,
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use proptest::prelude::*;
+    use std::vec;
+    use std::vec::Vec;
+
+    fn sample(seq: u32, w: u16, h: u16) -> Vec<u8> {
+        let header = FrameHeader {
+            seq,
+            timestamp_us: 1_234_567_890_123,
+            width: w,
+            height: h,
+        };
+        let n = header.pixels();
+        let depth: Vec<f32> = (0..n).map(|i| i as f32 * 0.25).collect();
+        let gray: Vec<u8> = (0..n).map(|i| (i * 7) as u8).collect();
+        let mut out = vec![0u8; header.encoded_len()];
+        assert_eq!(
+            encode_frame(&header, &depth, &gray, &mut out),
+            Ok(out.len())
+        );
+        out
+    }
+
+    /// Drains `buf` like a reader would: frames decoded and errors seen.
+    fn drain(mut buf: &[u8]) -> (Vec<u32>, Vec<WireError>) {
+        let (mut seqs, mut errs) = (Vec::new(), Vec::new());
+        loop {
+            match decode_frame(buf) {
+                Ok(Some((f, n))) => {
+                    seqs.push(f.header.seq);
+                    buf = &buf[n..];
+                }
+                Ok(None) => return (seqs, errs),
+                Err(e) => {
+                    assert!(e.discard() > 0);
+                    errs.push(e);
+                    buf = &buf[e.discard()..];
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn crc_check_value() {
+        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
+        assert_eq!(crc32(b""), 0);
+        let mut c = Crc32::new();
+        c.update(b"1234");
+        c.update(b"56789");
+        assert_eq!(c.finish(), 0xCBF4_3926);
+    }
+
+    #[test]
+    fn frame_round_trip() {
+        let bytes = sample(42, 4, 3);
+        let (f, n) = decode_frame(&bytes).unwrap().unwrap();
+        assert_eq!(n, bytes.len());
+        assert_eq!(f.header.seq, 42);
+        assert_eq!(f.header.timestamp_us, 1_234_567_890_123);
+        assert_eq!((f.header.width, f.header.height), (4, 3));
+        assert_eq!(f.depth(5), Some(1.25));
+        assert_eq!(f.depth(12), None);
+        assert_eq!(f.gray()[3], 21);
+        let mut d = [0f32; 12];
+        f.read_depth_into(&mut d).unwrap();
+        assert_eq!(d[11], 2.75);
+        assert_eq!(f.read_depth_into(&mut [0f32; 3]), Err(WireError::Encode));
+    }
+
+    #[test]
+    fn incomplete_frame_waits() {
+        let bytes = sample(1, 8, 8);
+        for cut in [0, 3, 20, FRAME_HEADER_LEN, bytes.len() - 1] {
+            assert_eq!(
+                decode_frame(&bytes[..cut]).map(|o| o.is_none()),
+                Ok(true),
+                "cut {cut}"
+            );
+        }
+    }
+
+    #[test]
+    fn resyncs_after_garbage_and_corruption() {
+        let mut stream = b"noise HD".to_vec();
+        stream.extend(sample(1, 5, 5));
+        let mut bad = sample(2, 5, 5);
+        bad[FRAME_HEADER_LEN + 10] ^= 0xFF;
+        stream.extend(&bad);
+        let mut bad_header = sample(3, 5, 5);
+        bad_header[24] ^= 0x01; // a corrupt length: the header CRC catches it
+        stream.extend(&bad_header);
+        stream.extend(sample(4, 5, 5));
+        let (seqs, errs) = drain(&stream);
+        assert_eq!(seqs, vec![1, 4]);
+        assert!(errs.contains(&WireError::PayloadCrc {
+            seq: 2,
+            skip: bad.len()
+        }));
+        assert!(errs.contains(&WireError::HeaderCrc { skip: 1 }));
+        // "HD" looked like the start of a magic until "HDHDPF" showed it was not.
+        assert!(matches!(errs[0], WireError::Garbage { skip: 8 }));
+    }
+
+    #[test]
+    fn rejects_absurd_sizes_and_versions() {
+        let header = FrameHeader {
+            seq: 0,
+            timestamp_us: 0,
+            width: 0,
+            height: 4,
+        };
+        assert_eq!(header.encode(0), Err(WireError::Encode));
+        let big = FrameHeader {
+            seq: 0,
+            timestamp_us: 0,
+            width: MAX_DIM,
+            height: MAX_DIM,
+        };
+        assert_eq!(big.encode(0), Err(WireError::Encode));
+        // Hand-build a header whose CRC checks but whose size is absurd.
+        let mut h = FrameHeader {
+            seq: 0,
+            timestamp_us: 0,
+            width: 2,
+            height: 2,
+        }
+        .encode(0)
+        .unwrap();
+        h[24..28].copy_from_slice(&u32::MAX.to_le_bytes());
+        let c = crc32(&h[0..32]);
+        h[32..36].copy_from_slice(&c.to_le_bytes());
+        assert!(matches!(
+            decode_frame(&h),
+            Err(WireError::Size { skip: 1, .. })
+        ));
+        let mut v = FrameHeader {
+            seq: 0,
+            timestamp_us: 0,
+            width: 2,
+            height: 2,
+        }
+        .encode(0)
+        .unwrap();
+        v[4] = 9;
+        let c = crc32(&v[0..32]);
+        v[32..36].copy_from_slice(&c.to_le_bytes());
+        assert!(matches!(
+            decode_frame(&v),
+            Err(WireError::Version { version: 9, .. })
+        ));
+    }
+
+    #[test]
+    fn encode_checks_sizes() {
+        let header = FrameHeader {
+            seq: 0,
+            timestamp_us: 0,
+            width: 2,
+            height: 2,
+        };
+        let mut out = [0u8; 64];
+        assert_eq!(
+            encode_frame(&header, &[0.0; 3], &[0; 4], &mut out),
+            Err(WireError::Encode)
+        );
+        assert_eq!(
+            encode_frame(&header, &[0.0; 4], &[0; 4], &mut out[..40]),
+            Err(WireError::Encode)
+        );
+    }
+
+    #[test]
+    fn request_round_trip_and_resync() {
+        let mut stream = b"xx".to_vec();
+        stream.extend(CaptureRequest { seq: 7 }.encode());
+        let mut bad = CaptureRequest { seq: 8 }.encode();
+        bad[9] ^= 1;
+        stream.extend(bad);
+        stream.extend(CaptureRequest { seq: 9 }.encode());
+        let mut buf = &stream[..];
+        let mut seqs = Vec::new();
+        let mut errors = 0;
+        loop {
+            match decode_request(buf) {
+                Ok(Some((r, n))) => {
+                    seqs.push(r.seq);
+                    buf = &buf[n..];
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    errors += 1;
+                    buf = &buf[e.discard()..];
+                }
+            }
+        }
+        assert_eq!(seqs, vec![7, 9]);
+        assert!(errors >= 2);
+        assert_eq!(
+            decode_request(&CaptureRequest { seq: 1 }.encode()[..10]),
+            Ok(None)
+        );
+    }
+
+    proptest! {
+        #[test]
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+            let (_, errs) = drain(&bytes);
+            prop_assert!(errs.iter().all(|e| e.discard() > 0));
+            let mut buf = &bytes[..];
+            while let Err(e) = decode_request(buf) {
+                buf = &buf[e.discard()..];
+            }
+        }
+
+        #[test]
+        fn corrupted_frames_never_panic(flip in 0usize..200, val in any::<u8>(), cut in 0usize..300) {
+            let mut bytes = sample(5, 6, 6);
+            bytes.extend(sample(6, 6, 6));
+            let i = flip % bytes.len();
+            bytes[i] ^= val;
+            let cut = cut.min(bytes.len());
+            let (seqs, _) = drain(&bytes[..bytes.len() - cut]);
+            prop_assert!(seqs.len() <= 2);
+            if cut == 0 && i >= bytes.len() / 2 {
+                prop_assert!(seqs.contains(&5));
+            }
+        }
+    }
+}

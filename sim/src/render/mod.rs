@@ -1,0 +1,231 @@
+//! Depth, grayscale and surface-id rendering of a placed object on the ground plane.
+//!
+//! Two renderers share one contract ([`DepthRenderer`]): a z-buffer rasteriser
+//! ([`Rasteriser`], the default, aliased [`Renderer`]) and parry3d BVH ray casting
+//! ([`RayCaster`]), kept for the benchmark and as a cross-check. Measured on a
+//! 50k-triangle mesh at 300 x 300 on one core, the rasteriser is the faster (see
+//! `benches/sim.rs`).
+//!
+//! Contract of a [`Frame`]:
+//! - `depth`: z-depth in metres (distance along the optical axis, what the core fuses);
+//!   [`NO_HIT`] (`f32::MAX`, finite and beyond any max range) where the ray hits nothing,
+//!   so the core treats it as a no-return and carves free space up to its max range.
+//! - `gray`: Lambertian shading in [0, 1] with one fixed directional light plus ambient,
+//!   the same everywhere; the sky is 0.
+//! - `surface`: which surface each pixel shows.
+//!
+//! The ground is the plane `z = scene.min.z` inside the scene box's x, y range. Both
+//! sides of every triangle are drawn (soups have no reliable winding).
+
+mod raster;
+mod raycast;
+
+pub use raster::Rasteriser;
+pub use raycast::RayCaster;
+
+use hestia_core::camera::{IntrinsicsError, PoseError};
+use hestia_core::{CameraPose, Intrinsics, SceneBox, Vec3};
+use thiserror::Error;
+
+/// The default renderer (the faster of the two on the project's meshes).
+pub type Renderer = Rasteriser;
+
+/// Depth written where a pixel's ray hits nothing.
+pub const NO_HIT: f32 = f32::MAX;
+
+/// Unit vector toward the light (from above, slightly south-east), fixed everywhere.
+pub const LIGHT_DIR: [f32; 3] = [0.267_261_24, -0.534_522_5, 0.801_783_7];
+/// Ambient term of the shading.
+pub const AMBIENT: f32 = 0.25;
+/// Albedo of the object.
+pub const OBJECT_ALBEDO: f32 = 0.9;
+/// Albedo of the ground.
+pub const GROUND_ALBEDO: f32 = 0.5;
+
+/// What a pixel shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[repr(u8)]
+pub enum Surface {
+    /// Nothing (sky or beyond the ground's extent).
+    #[default]
+    None = 0,
+    /// The object's mesh.
+    Object = 1,
+    /// The ground plane.
+    Ground = 2,
+}
+
+/// Why a frame could not be rendered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum RenderError {
+    /// The intrinsics are invalid.
+    #[error("invalid intrinsics: {0}")]
+    Intrinsics(#[from] IntrinsicsError),
+    /// The pose is not finite.
+    #[error("invalid pose: {0}")]
+    Pose(#[from] PoseError),
+}
+
+/// One rendered image; buffers are row-major, `width * height` long.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Frame {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// z-depth in metres, [`NO_HIT`] for no hit.
+    pub depth: Vec<f32>,
+    /// Grayscale in [0, 1].
+    pub gray: Vec<f32>,
+    /// Surface per pixel.
+    pub surface: Vec<Surface>,
+}
+
+impl Frame {
+    /// An empty (all no-hit) frame of the given size.
+    pub fn new(width: u32, height: u32) -> Self {
+        let mut f = Self::default();
+        f.resize(width, height);
+        f
+    }
+
+    /// Resizes the buffers and clears them to no-hit.
+    pub fn resize(&mut self, width: u32, height: u32) {
+        let n = width as usize * height as usize;
+        self.width = width;
+        self.height = height;
+        self.depth.clear();
+        self.depth.resize(n, NO_HIT);
+        self.gray.clear();
+        self.gray.resize(n, 0.0);
+        self.surface.clear();
+        self.surface.resize(n, Surface::None);
+    }
+
+    /// The core's borrowed view of the depth image, for `VoxelGrid::fuse_depth`.
+    pub fn depth_image(&self) -> hestia_core::fusion::DepthImage<'_> {
+        hestia_core::fusion::DepthImage {
+            width: self.width,
+            height: self.height,
+            data: &self.depth,
+        }
+    }
+
+    /// Number of pixels showing `s`.
+    pub fn count(&self, s: Surface) -> usize {
+        self.surface.iter().filter(|&&x| x == s).count()
+    }
+}
+
+/// A renderer of one placed mesh. Shared by parallel episodes, hence `Send + Sync`.
+pub trait DepthRenderer: Send + Sync {
+    /// Renders into `frame`, reusing its buffers, on the calling thread.
+    fn render_into(
+        &self,
+        k: &Intrinsics,
+        pose: &CameraPose,
+        frame: &mut Frame,
+    ) -> Result<(), RenderError>;
+
+    /// Like [`DepthRenderer::render_into`], parallel across rows with rayon.
+    fn render_par_into(
+        &self,
+        k: &Intrinsics,
+        pose: &CameraPose,
+        frame: &mut Frame,
+    ) -> Result<(), RenderError>;
+
+    /// Renders a new frame on the calling thread.
+    fn render(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Frame, RenderError> {
+        let mut f = Frame::default();
+        self.render_into(k, pose, &mut f)?;
+        Ok(f)
+    }
+
+    /// Renders a new frame in parallel.
+    fn render_par(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Frame, RenderError> {
+        let mut f = Frame::default();
+        self.render_par_into(k, pose, &mut f)?;
+        Ok(f)
+    }
+}
+
+/// Checks inputs shared by both renderers.
+fn check(k: &Intrinsics, pose: &CameraPose) -> Result<(), RenderError> {
+    k.validate()?;
+    if !(pose.position.iter().all(|v| v.is_finite())
+        && pose.yaw.is_finite()
+        && pose.pitch.is_finite())
+    {
+        return Err(RenderError::Pose(PoseError::NotFinite));
+    }
+    Ok(())
+}
+
+/// Shading of a surface with unit normal `n` seen along `view` (camera to point): the
+/// normal is turned toward the camera first, so both sides of a triangle are lit alike.
+fn shade(n: &Vec3, view: &Vec3, albedo: f32) -> f32 {
+    let n = if n.dot(view) > 0.0 { -n } else { *n };
+    let l = Vec3::new(LIGHT_DIR[0], LIGHT_DIR[1], LIGHT_DIR[2]);
+    (albedo * (AMBIENT + (1.0 - AMBIENT) * n.dot(&l).max(0.0))).clamp(0.0, 1.0)
+}
+
+/// The ground plane as both renderers see it.
+#[derive(Debug, Clone, Copy)]
+struct Ground {
+    scene: SceneBox,
+}
+
+impl Ground {
+    /// z-depth of the ground along world ray `cam + t * dir` (dir has optical z = 1, so
+    /// `t` is the z-depth), or `None`.
+    fn hit(&self, cam: &Vec3, dir: &Vec3) -> Option<f32> {
+        let z0 = self.scene.min.z;
+        if dir.z == 0.0 {
+            return None;
+        }
+        let t = (z0 - cam.z) / dir.z;
+        if !(t > 0.0 && t.is_finite()) {
+            return None;
+        }
+        let p = cam + dir * t;
+        let s = &self.scene;
+        (p.x >= s.min.x && p.x <= s.max.x && p.y >= s.min.y && p.y <= s.max.y).then_some(t)
+    }
+}
+
+/// A camera's frame, precomputed once per image: optical axes in the world frame.
+#[derive(Debug, Clone, Copy)]
+struct CamFrame {
+    pos: Vec3,
+    right: Vec3,
+    down: Vec3,
+    forward: Vec3,
+}
+
+impl CamFrame {
+    fn new(pose: &CameraPose) -> Self {
+        let r = pose.rotation();
+        Self {
+            pos: pose.position,
+            right: r.column(0).into_owned(),
+            down: r.column(1).into_owned(),
+            forward: r.column(2).into_owned(),
+        }
+    }
+
+    /// World direction of pixel `(u, v)` with optical z = 1 (so ray `t` is z-depth).
+    fn ray(&self, k: &Intrinsics, u: u32, v: u32) -> Vec3 {
+        let p = k.pixel_ray(u, v);
+        self.right * p.x + self.down * p.y + self.forward
+    }
+
+    /// World point in the optical frame.
+    fn world_to_cam(&self, p: &Vec3) -> Vec3 {
+        let d = p - self.pos;
+        Vec3::new(d.dot(&self.right), d.dot(&self.down), d.dot(&self.forward))
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,1 +1,85 @@
-fn main() {}
+//! Core hot paths: fusing a 300 x 300 frame, snapping, packing the observation and a
+//! frontier plan. `cargo bench -p hestia-core`.
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use std::hint::black_box;
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use hestia_core::fusion::DepthImage;
+use hestia_core::observation::{
+    POSE_LEN, grid_tensor_len, write_grid_tensor, write_image, write_pose_vector,
+};
+use hestia_core::planner::{Frontier, FrontierConfig, PlanContext, Planner};
+use hestia_core::snap::{FlightLimits, nearest_collision_free};
+use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
+
+fn scene() -> (Intrinsics, CameraPose, Vec<f32>) {
+    let k = Intrinsics::default();
+    let pose = CameraPose::look_at(Vec3::new(0.0, -9.0, 6.0), Vec3::new(0.0, 0.0, 0.0)).unwrap();
+    let boxes = [
+        SceneBox::new(Vec3::new(-3.0, -2.0, 0.0), Vec3::new(3.0, 2.0, 5.0)).unwrap(),
+        SceneBox::new(Vec3::new(-1.0, -1.0, 5.0), Vec3::new(1.0, 1.0, 7.5)).unwrap(),
+        SceneBox::new(Vec3::new(-10.0, -10.0, -1.0), Vec3::new(10.0, 10.0, 0.0)).unwrap(),
+    ];
+    let depth = common::box_depth(&k, &pose, &boxes);
+    (k, pose, depth)
+}
+
+fn benches(c: &mut Criterion) {
+    let (k, pose, depth) = scene();
+    let image = DepthImage {
+        width: k.width,
+        height: k.height,
+        data: &depth,
+    };
+    let mut grid = Box::new(Grid20::new(SceneBox::default()));
+    c.bench_function("fuse 300x300 frame", |b| {
+        b.iter(|| {
+            grid.reset();
+            black_box(grid.fuse_depth(&k, &pose, &image, 1).unwrap());
+        })
+    });
+    grid.reset();
+    grid.fuse_depth(&k, &pose, &image, 1).unwrap();
+    let limits = FlightLimits::new(SceneBox::default(), 10.0, 1.0).unwrap();
+    // A target inside the object: the worst case, a full pass over the grid.
+    c.bench_function("snap blocked target", |b| {
+        b.iter(|| {
+            black_box(nearest_collision_free(
+                &grid,
+                &limits,
+                &Vec3::new(0.0, 0.0, 2.0),
+            ))
+        })
+    });
+    let mut grid_buf = vec![0.0f32; grid_tensor_len::<20>()];
+    let gray = vec![0.5f32; k.pixels()];
+    let mut img_buf = vec![0.0f32; 64 * 64];
+    c.bench_function("pack observation (grid + pose + 64x64 image)", |b| {
+        b.iter(|| {
+            write_grid_tensor(&grid, &mut grid_buf).unwrap();
+            let mut m = [0.0f32; POSE_LEN];
+            write_pose_vector(grid.scene(), &pose, 10.0, &mut m);
+            write_image(&gray, 300, 300, &mut img_buf, 64, 64).unwrap();
+            black_box(&grid_buf);
+        })
+    });
+    let mut frontier = Box::new(Frontier::<20>::new(FrontierConfig::default(), 7));
+    let ctx = PlanContext {
+        grid: &grid,
+        pose,
+        limits,
+        intrinsics: k,
+        views_taken: 1,
+        budget: 30,
+        image: None,
+    };
+    c.bench_function("frontier plan", |b| {
+        b.iter(|| black_box(frontier.plan(&ctx).unwrap()))
+    });
+}
+
+criterion_group!(core, benches);
+criterion_main!(core);

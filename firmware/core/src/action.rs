@@ -22,7 +22,11 @@ pub enum ActionError {
 }
 
 fn finite(v: &[f32; 3]) -> Result<(), ActionError> {
-    if v.iter().all(|x| x.is_finite()) { Ok(()) } else { Err(ActionError::NotFinite) }
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(ActionError::NotFinite)
+    }
 }
 
 /// Scene position for a position action; components are clipped to `[-1, 1]`.
@@ -70,6 +74,9 @@ mod tests {
         let l = lookat_to_point(&s, &[0.5, 0.5, 0.0]).unwrap();
         assert!((l - Vec3::new(0.0, 0.0, 0.0)).norm() < 2e-3);
         assert!(s.contains(&action_to_position(&s, &[1.0, 1.0, 1.0]).unwrap()));
-        assert_eq!(action_to_position(&s, &[f32::NAN, 0.0, 0.0]), Err(ActionError::NotFinite));
+        assert_eq!(
+            action_to_position(&s, &[f32::NAN, 0.0, 0.0]),
+            Err(ActionError::NotFinite)
+        );
     }
 }

@@ -74,11 +74,16 @@ impl Intrinsics {
             return Err(IntrinsicsError::EmptyImage);
         }
         let finite_pos = |v: f32| v.is_finite() && v > 0.0;
-        if !(finite_pos(self.fx) && finite_pos(self.fy) && self.cx.is_finite() && self.cy.is_finite())
+        if !(finite_pos(self.fx)
+            && finite_pos(self.fy)
+            && self.cx.is_finite()
+            && self.cy.is_finite())
         {
             return Err(IntrinsicsError::BadProjection);
         }
-        if !(finite_pos(self.min_range) && self.max_range.is_finite() && self.max_range > self.min_range)
+        if !(finite_pos(self.min_range)
+            && self.max_range.is_finite()
+            && self.max_range > self.min_range)
         {
             return Err(IntrinsicsError::BadRange);
         }
@@ -210,7 +215,11 @@ pub fn wrap_angle(a: f32) -> f32 {
         w += two_pi;
     }
     let w = w - core::f32::consts::PI;
-    if w <= -core::f32::consts::PI { w + two_pi } else { w }
+    if w <= -core::f32::consts::PI {
+        w + two_pi
+    } else {
+        w
+    }
 }
 
 #[cfg(test)]

@@ -4,7 +4,7 @@
 //! only counts. The floor layers (`z < floor_layers`) are excluded, as in the paper.
 
 use crate::grid::{VoxelGrid, VoxelState};
-use crate::scene::{voxels, Voxel};
+use crate::scene::{Voxel, voxels};
 
 /// Ground truth for one placed object: per voxel, the mask of its faces that are
 /// visible surface (faces toward free space reachable from outside). A voxel with a
@@ -81,7 +81,9 @@ impl<const G: usize> SurfaceTruth<G> {
 
     /// Number of counted surface voxels.
     pub fn surface_voxels(&self) -> usize {
-        voxels::<G>().filter(|&v| self.counts(v) && self.faces(v) != 0).count()
+        voxels::<G>()
+            .filter(|&v| self.counts(v) && self.faces(v) != 0)
+            .count()
     }
 
     /// Number of counted visible faces.
@@ -94,7 +96,11 @@ impl<const G: usize> SurfaceTruth<G> {
 
     /// Ground-truth faces of `v` not yet seen in `grid` (0 below the floor layers).
     pub fn unseen_faces(&self, grid: &VoxelGrid<G>, v: Voxel) -> u8 {
-        if self.counts(v) { self.faces(v) & !grid.faces(v) } else { 0 }
+        if self.counts(v) {
+            self.faces(v) & !grid.faces(v)
+        } else {
+            0
+        }
     }
 
     /// Coverage of `grid` against this ground truth.
@@ -143,7 +149,15 @@ mod tests {
         t.set_faces([1, 1, 1], Face::PosX.bit() | Face::PosZ.bit());
         t.set_faces([2, 1, 0], Face::PosZ.bit()); // floor layer: excluded
         let mut g = VoxelGrid::<4>::new(SceneBox::default());
-        assert_eq!(t.coverage(&g), Coverage { faces_seen: 0, faces_total: 2, voxels_covered: 0, voxels_total: 1 });
+        assert_eq!(
+            t.coverage(&g),
+            Coverage {
+                faces_seen: 0,
+                faces_total: 2,
+                voxels_covered: 0,
+                voxels_total: 1
+            }
+        );
         g.set([1, 1, 1], LOGODDS_HIT, Face::PosX.bit() | Face::NegY.bit());
         let c = t.coverage(&g);
         assert_eq!(c.faces_seen, 1);

@@ -126,7 +126,10 @@ mod tests {
         let s = SceneBox::default();
         let v: heapless::Vec<Voxel, 64> =
             traverse::<20>(&s, &Vec3::new(-9.5, 0.5, 5.5), &Vec3::new(-5.5, 0.5, 5.5)).collect();
-        assert_eq!(v.as_slice(), &[[0, 10, 5], [1, 10, 5], [2, 10, 5], [3, 10, 5], [4, 10, 5]]);
+        assert_eq!(
+            v.as_slice(),
+            &[[0, 10, 5], [1, 10, 5], [2, 10, 5], [3, 10, 5], [4, 10, 5]]
+        );
     }
 
     #[test]
@@ -140,7 +143,13 @@ mod tests {
     #[test]
     fn outside_and_nan_yield_nothing() {
         let s = SceneBox::default();
-        assert_eq!(traverse::<20>(&s, &Vec3::new(20.0, 0.0, 5.0), &Vec3::new(30.0, 0.0, 5.0)).count(), 0);
-        assert_eq!(traverse::<20>(&s, &Vec3::new(f32::NAN, 0.0, 5.0), &Vec3::zeros()).count(), 0);
+        assert_eq!(
+            traverse::<20>(&s, &Vec3::new(20.0, 0.0, 5.0), &Vec3::new(30.0, 0.0, 5.0)).count(),
+            0
+        );
+        assert_eq!(
+            traverse::<20>(&s, &Vec3::new(f32::NAN, 0.0, 5.0), &Vec3::zeros()).count(),
+            0
+        );
     }
 }

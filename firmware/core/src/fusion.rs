@@ -11,8 +11,8 @@ use thiserror::Error;
 use crate::camera::{CameraPose, Intrinsics, IntrinsicsError};
 use crate::dda::traverse;
 use crate::grid::{
-    faces_seen_from, VoxelGrid, FLAG_FRAME_CARVED, FLAG_FRAME_HIT, FLAG_OBSERVED, LOGODDS_CLAMP,
-    LOGODDS_FREE, LOGODDS_HIT, LOGODDS_OCCUPIED,
+    FLAG_FRAME_CARVED, FLAG_FRAME_HIT, FLAG_OBSERVED, LOGODDS_CLAMP, LOGODDS_FREE, LOGODDS_HIT,
+    LOGODDS_OCCUPIED, VoxelGrid, faces_seen_from,
 };
 use crate::scene::Vec3;
 
@@ -34,7 +34,9 @@ pub enum FusionError {
     #[error("invalid intrinsics: {0}")]
     Intrinsics(#[from] IntrinsicsError),
     /// The image size does not match the intrinsics, or the buffer its size.
-    #[error("depth image is {width}x{height} with {len} values; intrinsics expect {expected_w}x{expected_h}")]
+    #[error(
+        "depth image is {width}x{height} with {len} values; intrinsics expect {expected_w}x{expected_h}"
+    )]
     SizeMismatch {
         /// Image width.
         width: u32,
@@ -99,10 +101,7 @@ impl<const G: usize> VoxelGrid<G> {
         stride: u32,
     ) -> Result<FusionStats, FusionError> {
         k.validate()?;
-        if depth.width != k.width
-            || depth.height != k.height
-            || depth.data.len() != k.pixels()
-        {
+        if depth.width != k.width || depth.height != k.height || depth.data.len() != k.pixels() {
             return Err(FusionError::SizeMismatch {
                 width: depth.width,
                 height: depth.height,
@@ -143,7 +142,11 @@ impl<const G: usize> VoxelGrid<G> {
                     (d, true)
                 };
                 let end = cam + rot * (k.pixel_ray(u, v) * range);
-                let hit_voxel = if is_hit { scene.voxel_of::<G>(&end) } else { None };
+                let hit_voxel = if is_hit {
+                    scene.voxel_of::<G>(&end)
+                } else {
+                    None
+                };
                 if is_hit && hit_voxel.is_none() {
                     stats.hits_outside_grid += 1;
                 }
@@ -197,15 +200,23 @@ impl<const G: usize> VoxelGrid<G> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scene::SceneBox;
     use crate::VoxelState;
+    use crate::scene::SceneBox;
 
     fn flat(d: f32) -> [f32; 16] {
         [d; 16]
     }
 
     fn tiny_camera() -> Intrinsics {
-        Intrinsics { width: 4, height: 4, fx: 4.0, fy: 4.0, cx: 2.0, cy: 2.0, ..Intrinsics::default() }
+        Intrinsics {
+            width: 4,
+            height: 4,
+            fx: 4.0,
+            fy: 4.0,
+            cx: 2.0,
+            cy: 2.0,
+            ..Intrinsics::default()
+        }
     }
 
     #[test]
@@ -214,13 +225,25 @@ mod tests {
         let pose = CameraPose::new(Vec3::new(-9.5, 0.0, 5.0), 0.0, 0.0).unwrap();
         let data = flat(5.0);
         let s = g
-            .fuse_depth(&tiny_camera(), &pose, &DepthImage { width: 4, height: 4, data: &data }, 1)
+            .fuse_depth(
+                &tiny_camera(),
+                &pose,
+                &DepthImage {
+                    width: 4,
+                    height: 4,
+                    data: &data,
+                },
+                1,
+            )
             .unwrap();
         assert_eq!(s.hits, 16);
         assert_eq!(g.state([5, 10, 5]), VoxelState::Occupied);
         assert_eq!(g.state([2, 10, 5]), VoxelState::Free);
         assert_eq!(g.state([8, 10, 5]), VoxelState::Unknown);
-        assert_eq!(g.faces([5, 10, 5]) & crate::Face::NegX.bit(), crate::Face::NegX.bit());
+        assert_eq!(
+            g.faces([5, 10, 5]) & crate::Face::NegX.bit(),
+            crate::Face::NegX.bit()
+        );
     }
 
     #[test]
@@ -234,7 +257,16 @@ mod tests {
         data[4] = 0.05;
         data[5] = 1e9;
         let s = g
-            .fuse_depth(&tiny_camera(), &pose, &DepthImage { width: 4, height: 4, data: &data }, 1)
+            .fuse_depth(
+                &tiny_camera(),
+                &pose,
+                &DepthImage {
+                    width: 4,
+                    height: 4,
+                    data: &data,
+                },
+                1,
+            )
             .unwrap();
         assert_eq!(s.rejected_non_finite, 12);
         assert_eq!(s.rejected_non_positive, 2);
@@ -248,7 +280,16 @@ mod tests {
         let mut g = VoxelGrid::<20>::new(SceneBox::default());
         let pose = CameraPose::new(Vec3::new(0.0, 0.0, 5.0), 0.0, 0.0).unwrap();
         let data = [1.0f32; 15];
-        let r = g.fuse_depth(&tiny_camera(), &pose, &DepthImage { width: 4, height: 4, data: &data }, 1);
+        let r = g.fuse_depth(
+            &tiny_camera(),
+            &pose,
+            &DepthImage {
+                width: 4,
+                height: 4,
+                data: &data,
+            },
+            1,
+        );
         assert!(matches!(r, Err(FusionError::SizeMismatch { .. })));
         assert_eq!(g.count(|s| s != VoxelState::Unknown), 0);
     }

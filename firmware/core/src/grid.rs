@@ -57,7 +57,7 @@ impl Face {
 
     /// +1 for the positive faces, -1 for the negative ones.
     pub const fn sign(self) -> i32 {
-        if self as u8 % 2 == 0 { 1 } else { -1 }
+        if (self as u8).is_multiple_of(2) { 1 } else { -1 }
     }
 
     /// Outward unit normal.
@@ -212,7 +212,9 @@ impl<const G: usize> VoxelGrid<G> {
 
     /// Number of voxels whose state satisfies `pred`.
     pub fn count(&self, pred: impl Fn(VoxelState) -> bool) -> usize {
-        crate::scene::voxels::<G>().filter(|&v| pred(self.state(v))).count()
+        crate::scene::voxels::<G>()
+            .filter(|&v| pred(self.state(v)))
+            .count()
     }
 
     /// Total number of face bits set.
@@ -253,7 +255,10 @@ mod tests {
     #[test]
     fn face_rule_matches_paper() {
         let c = Vec3::new(0.5, 0.5, 0.5);
-        assert_eq!(faces_seen_from(&Vec3::new(5.0, 0.5, 0.5), &c), Face::PosX.bit());
+        assert_eq!(
+            faces_seen_from(&Vec3::new(5.0, 0.5, 0.5), &c),
+            Face::PosX.bit()
+        );
         assert_eq!(
             faces_seen_from(&Vec3::new(-5.0, 3.0, -1.0), &c),
             Face::NegX.bit() | Face::PosY.bit() | Face::NegZ.bit()

@@ -30,7 +30,7 @@ use thiserror::Error;
 
 use crate::camera::CameraPose;
 use crate::grid::VoxelGrid;
-use crate::scene::{voxels, SceneBox};
+use crate::scene::{SceneBox, voxels};
 
 /// Version of the layout documented above.
 pub const CONTRACT_VERSION: u32 = 1;
@@ -61,7 +61,11 @@ pub const fn grid_tensor_len<const G: usize>() -> usize {
 }
 
 fn check_len(expected: usize, got: usize) -> Result<(), ObservationError> {
-    if expected == got { Ok(()) } else { Err(ObservationError::BufferSize { expected, got }) }
+    if expected == got {
+        Ok(())
+    } else {
+        Err(ObservationError::BufferSize { expected, got })
+    }
 }
 
 /// Writes the grid tensor of `grid` into `out` (length [`grid_tensor_len`]).
@@ -87,7 +91,8 @@ pub fn write_grid_tensor<const G: usize>(
 
 /// Writes the pose vector `M_t` for a camera `pose` and maximum flyable height `h`.
 pub fn write_pose_vector(scene: &SceneBox, pose: &CameraPose, h: f32, out: &mut [f32; POSE_LEN]) {
-    let norm = |v: f32, ax: usize| 2.0 * (v - scene.min[ax]) / (scene.max[ax] - scene.min[ax]) - 1.0;
+    let norm =
+        |v: f32, ax: usize| 2.0 * (v - scene.min[ax]) / (scene.max[ax] - scene.min[ax]) - 1.0;
     *out = [
         norm(pose.position.x, 0),
         norm(pose.position.y, 1),
@@ -116,7 +121,11 @@ pub fn write_image(
     check_len(dst_w * dst_h, dst.len())?;
     let px = |x: usize, y: usize| {
         let v = src[y * src_w + x];
-        if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 }
+        if v.is_finite() {
+            v.clamp(0.0, 1.0)
+        } else {
+            0.0
+        }
     };
     let sx = src_w as f32 / dst_w as f32;
     let sy = src_h as f32 / dst_h as f32;
@@ -141,8 +150,8 @@ pub fn write_image(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::grid::{Face, LOGODDS_HIT};
     use crate::Vec3;
+    use crate::grid::{Face, LOGODDS_HIT};
 
     #[test]
     fn grid_layout_is_channel_x_y_z() {

@@ -152,8 +152,14 @@ mod tests {
     fn default_box_has_one_metre_voxels() {
         let s = SceneBox::default();
         assert_eq!(s.voxel_size::<20>(), Vec3::new(1.0, 1.0, 1.0));
-        assert_eq!(s.voxel_of::<20>(&Vec3::new(-10.0, -10.0, 0.0)), Some([0, 0, 0]));
-        assert_eq!(s.voxel_of::<20>(&Vec3::new(0.5, -0.5, 19.99)), Some([10, 9, 19]));
+        assert_eq!(
+            s.voxel_of::<20>(&Vec3::new(-10.0, -10.0, 0.0)),
+            Some([0, 0, 0])
+        );
+        assert_eq!(
+            s.voxel_of::<20>(&Vec3::new(0.5, -0.5, 19.99)),
+            Some([10, 9, 19])
+        );
         assert_eq!(s.voxel_of::<20>(&Vec3::new(10.0, 0.0, 1.0)), None);
         assert_eq!(s.voxel_of::<20>(&Vec3::new(f32::NAN, 0.0, 1.0)), None);
         assert_eq!(s.voxel_centre::<20>([10, 9, 0]), Vec3::new(0.5, -0.5, 0.5));

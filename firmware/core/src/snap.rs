@@ -12,8 +12,8 @@
 
 use thiserror::Error;
 
-use crate::grid::{VoxelGrid, VoxelState, LOGODDS_OCCUPIED};
-use crate::scene::{voxels, SceneBox, Vec3, Voxel};
+use crate::grid::{LOGODDS_OCCUPIED, VoxelGrid, VoxelState};
+use crate::scene::{SceneBox, Vec3, Voxel, voxels};
 
 /// Snapped points are kept this far (metres) inside their voxel so that rounding can
 /// never place them in the neighbouring, non-flyable voxel.
@@ -43,19 +43,30 @@ pub struct FlightLimits {
 
 impl FlightLimits {
     /// Validated limits.
-    pub fn new(safe_box: SceneBox, max_height: f32, floor_margin: f32) -> Result<Self, LimitsError> {
+    pub fn new(
+        safe_box: SceneBox,
+        max_height: f32,
+        floor_margin: f32,
+    ) -> Result<Self, LimitsError> {
         if !(max_height.is_finite() && floor_margin.is_finite()) {
             return Err(LimitsError::NotFinite);
         }
         if max_height < floor_margin {
             return Err(LimitsError::EmptyBand);
         }
-        Ok(Self { safe_box, max_height, floor_margin })
+        Ok(Self {
+            safe_box,
+            max_height,
+            floor_margin,
+        })
     }
 
     /// The same limits with another maximum height (the evaluation's H schedule).
     pub fn with_max_height(&self, max_height: f32) -> Self {
-        Self { max_height, ..*self }
+        Self {
+            max_height,
+            ..*self
+        }
     }
 
     /// The box points must lie in: the safe box cut by the height band.
@@ -83,7 +94,9 @@ pub struct FlyableSet<'g, const G: usize> {
 
 impl<const G: usize> core::fmt::Debug for FlyableSet<'_, G> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.debug_struct("FlyableSet").field("band", &self.band).finish_non_exhaustive()
+        f.debug_struct("FlyableSet")
+            .field("band", &self.band)
+            .finish_non_exhaustive()
     }
 }
 
@@ -95,15 +108,20 @@ impl<'g, const G: usize> FlyableSet<'g, G> {
             if grid.logodds[x][y][z] < LOGODDS_OCCUPIED {
                 continue;
             }
-            for nx in x.saturating_sub(1)..=(x + 1).min(G - 1) {
-                for ny in y.saturating_sub(1)..=(y + 1).min(G - 1) {
-                    for nz in z.saturating_sub(1)..=(z + 1).min(G - 1) {
-                        near[nx][ny][nz] = true;
-                    }
+            let (x0, x1) = (x.saturating_sub(1), (x + 1).min(G - 1));
+            let (y0, y1) = (y.saturating_sub(1), (y + 1).min(G - 1));
+            let (z0, z1) = (z.saturating_sub(1), (z + 1).min(G - 1));
+            for plane in &mut near[x0..=x1] {
+                for row in &mut plane[y0..=y1] {
+                    row[z0..=z1].fill(true);
                 }
             }
         }
-        Self { grid, near, band: limits.band() }
+        Self {
+            grid,
+            near,
+            band: limits.band(),
+        }
     }
 
     /// The part of voxel `v` a flyable point may take (inset by [`SNAP_INSET`]), or
@@ -141,7 +159,9 @@ impl<'g, const G: usize> FlyableSet<'g, G> {
         }
         let mut best: Option<(f32, Vec3)> = None;
         for v in voxels::<G>() {
-            let Some(region) = self.region(v) else { continue };
+            let Some(region) = self.region(v) else {
+                continue;
+            };
             let p = region.clamp(target);
             let d2 = (p - target).norm_squared();
             if best.is_none_or(|(bd, _)| d2 < bd) {
@@ -186,7 +206,10 @@ mod tests {
     #[test]
     fn unknown_everywhere_gives_none() {
         let g = VoxelGrid::<20>::new(SceneBox::default());
-        assert_eq!(nearest_collision_free(&g, &limits(10.0), &Vec3::new(0.0, 0.0, 5.0)), None);
+        assert_eq!(
+            nearest_collision_free(&g, &limits(10.0), &Vec3::new(0.0, 0.0, 5.0)),
+            None
+        );
     }
 
     #[test]
@@ -205,12 +228,18 @@ mod tests {
         // Above H: pulled down to H.
         let hi = Vec3::new(-5.5, -5.5, 15.0);
         let p = nearest_collision_free(&g, &limits(10.0), &hi).unwrap();
-        assert!((p.z - 10.0).abs() < 2.0 * SNAP_INSET && (p.x + 5.5).abs() < 1e-6, "{p:?}");
+        assert!(
+            (p.z - 10.0).abs() < 2.0 * SNAP_INSET && (p.x + 5.5).abs() < 1e-6,
+            "{p:?}"
+        );
     }
 
     #[test]
     fn non_finite_target_is_refused() {
         let g = VoxelGrid::<20>::new(SceneBox::default());
-        assert_eq!(nearest_collision_free(&g, &limits(10.0), &Vec3::new(f32::NAN, 0.0, 1.0)), None);
+        assert_eq!(
+            nearest_collision_free(&g, &limits(10.0), &Vec3::new(f32::NAN, 0.0, 1.0)),
+            None
+        );
     }
 }

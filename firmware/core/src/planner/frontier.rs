@@ -11,12 +11,12 @@
 
 use heapless::Vec as HVec;
 
-use super::{check_viewpoint, PlanContext, PlanError, Planner, Viewpoint};
+use super::{PlanContext, PlanError, Planner, Viewpoint, check_viewpoint};
 use crate::camera::CameraPose;
 use crate::dda::traverse;
-use crate::grid::{faces_seen_from, Face, VoxelGrid, VoxelState};
+use crate::grid::{Face, VoxelGrid, VoxelState, faces_seen_from};
 use crate::rng::SplitMix64;
-use crate::scene::{voxels, SceneBox, Vec3, Voxel};
+use crate::scene::{SceneBox, Vec3, Voxel, voxels};
 use crate::snap::FlyableSet;
 
 /// Most candidates per call.
@@ -71,7 +71,9 @@ pub struct Frontier<const G: usize> {
 
 impl<const G: usize> core::fmt::Debug for Frontier<G> {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.debug_struct("Frontier").field("config", &self.config).finish_non_exhaustive()
+        f.debug_struct("Frontier")
+            .field("config", &self.config)
+            .finish_non_exhaustive()
     }
 }
 
@@ -87,7 +89,12 @@ pub struct Gain {
 impl<const G: usize> Frontier<G> {
     /// A frontier planner with `config`, seeded with `seed`.
     pub fn new(config: FrontierConfig, seed: u64) -> Self {
-        Self { config, rng: SplitMix64::new(seed), stamp: [[[0; G]; G]; G], epoch: 0 }
+        Self {
+            config,
+            rng: SplitMix64::new(seed),
+            stamp: [[[0; G]; G]; G],
+            epoch: 0,
+        }
     }
 
     fn next_epoch(&mut self) -> u16 {
@@ -130,7 +137,9 @@ impl<const G: usize> Frontier<G> {
                     if fresh && c[2] >= self.config.floor_layers {
                         if state == VoxelState::Occupied {
                             let centre = scene.voxel_centre::<G>(c);
-                            let new = faces_seen_from(&pose.position, &centre) & !grid.faces(c) & exposed(grid, c);
+                            let new = faces_seen_from(&pose.position, &centre)
+                                & !grid.faces(c)
+                                & exposed(grid, c);
                             gain.faces += new.count_ones();
                         } else if region.is_none_or(|r| r.contains(&scene.voxel_centre::<G>(c))) {
                             gain.unknown += 1;
@@ -152,7 +161,9 @@ impl<const G: usize> Frontier<G> {
 fn exposed<const G: usize>(grid: &VoxelGrid<G>, v: Voxel) -> u8 {
     let mut mask = 0;
     for f in Face::ALL {
-        let open = f.neighbour::<G>(v).is_none_or(|n| grid.state(n) != VoxelState::Occupied);
+        let open = f
+            .neighbour::<G>(v)
+            .is_none_or(|n| grid.state(n) != VoxelState::Occupied);
         if open {
             mask |= f.bit();
         }
@@ -161,7 +172,11 @@ fn exposed<const G: usize>(grid: &VoxelGrid<G>, v: Voxel) -> u8 {
 }
 
 /// Bounds of the occupied voxels above the floor, grown by `margin` voxels.
-fn object_region<const G: usize>(grid: &VoxelGrid<G>, floor: usize, margin: usize) -> Option<SceneBox> {
+fn object_region<const G: usize>(
+    grid: &VoxelGrid<G>,
+    floor: usize,
+    margin: usize,
+) -> Option<SceneBox> {
     let mut lo = [usize::MAX; 3];
     let mut hi = [0usize; 3];
     let mut any = false;
@@ -180,7 +195,10 @@ fn object_region<const G: usize>(grid: &VoxelGrid<G>, floor: usize, margin: usiz
     let s = grid.scene();
     let a = s.voxel_bounds::<G>(core::array::from_fn(|i| lo[i].saturating_sub(margin)));
     let b = s.voxel_bounds::<G>(core::array::from_fn(|i| (hi[i] + margin).min(G - 1)));
-    Some(SceneBox { min: a.min, max: b.max })
+    Some(SceneBox {
+        min: a.min,
+        max: b.max,
+    })
 }
 
 /// Reservoir sampling of up to `N` items (Algorithm R).
@@ -218,8 +236,11 @@ impl<const G: usize> Planner<G> for Frontier<G> {
         let grid = ctx.grid;
         let cfg = self.config;
         let fly = FlyableSet::new(grid, &ctx.limits);
-        let regions: HVec<SceneBox, MAX_CANDIDATES> =
-            reservoir(&mut self.rng, cfg.candidates, voxels::<G>().filter_map(|v| fly.region(v)));
+        let regions: HVec<SceneBox, MAX_CANDIDATES> = reservoir(
+            &mut self.rng,
+            cfg.candidates,
+            voxels::<G>().filter_map(|v| fly.region(v)),
+        );
         if regions.is_empty() {
             return Err(PlanError::NoFlyableViewpoint);
         }
@@ -236,8 +257,11 @@ impl<const G: usize> Planner<G> for Frontier<G> {
                 && grid.state(v) == VoxelState::Occupied
                 && exposed(grid, v) & !grid.faces(v) != 0
         });
-        let picks: HVec<Voxel, MAX_TARGETS> =
-            reservoir(&mut self.rng, cfg.extra_targets.min(MAX_TARGETS - 1), open_surface);
+        let picks: HVec<Voxel, MAX_TARGETS> = reservoir(
+            &mut self.rng,
+            cfg.extra_targets.min(MAX_TARGETS - 1),
+            open_surface,
+        );
         for v in picks {
             let _ = targets.push(grid.scene().voxel_centre::<G>(v));
         }
@@ -250,7 +274,9 @@ impl<const G: usize> Planner<G> for Frontier<G> {
                 self.rng.range(r.min.z, r.max.z),
             );
             for &look_at in &targets {
-                let Ok(pose) = CameraPose::look_at(position, look_at) else { continue };
+                let Ok(pose) = CameraPose::look_at(position, look_at) else {
+                    continue;
+                };
                 let g = self.estimate_gain(grid, &ctx.intrinsics, &pose, region.as_ref());
                 let s = self.score(g) - cfg.distance_cost * (position - ctx.pose.position).norm();
                 if best.is_none_or(|(bs, _)| s > bs) {

@@ -17,7 +17,7 @@ use thiserror::Error;
 
 use crate::camera::{CameraPose, Intrinsics, PoseError};
 use crate::grid::{VoxelGrid, VoxelState};
-use crate::scene::{voxels, Vec3};
+use crate::scene::{Vec3, voxels};
 use crate::snap::FlightLimits;
 
 pub use frontier::{Frontier, FrontierConfig};
@@ -143,7 +143,12 @@ pub fn check_viewpoint<const G: usize>(
     ctx: &PlanContext<'_, G>,
     vp: Viewpoint,
 ) -> Result<Viewpoint, PlanError> {
-    if !(vp.position.iter().chain(vp.look_at.iter()).all(|v| v.is_finite())) {
+    if !(vp
+        .position
+        .iter()
+        .chain(vp.look_at.iter())
+        .all(|v| v.is_finite()))
+    {
         return Err(PlanError::NotFinite);
     }
     if !crate::snap::point_flyable(ctx.grid, &ctx.limits, &vp.position) {

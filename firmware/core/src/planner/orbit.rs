@@ -4,9 +4,9 @@
 
 use core::f32::consts::TAU;
 
-use super::{check_viewpoint, PlanContext, PlanError, Planner, Viewpoint};
-use crate::snap::nearest_collision_free;
+use super::{PlanContext, PlanError, Planner, Viewpoint, check_viewpoint};
 use crate::Vec3;
+use crate::snap::nearest_collision_free;
 
 /// The orbit planner.
 #[derive(Debug, Clone)]
@@ -21,7 +21,11 @@ pub struct Orbit {
 
 impl Default for Orbit {
     fn default() -> Self {
-        Self { rings: 3, radius_share: 0.85, look_height: 2.0 }
+        Self {
+            rings: 3,
+            radius_share: 0.85,
+            look_height: 2.0,
+        }
     }
 }
 
@@ -41,13 +45,15 @@ impl<const G: usize> Planner<G> for Orbit {
         let ring = (k / per_ring).min(rings - 1);
         // Start where the first view was taken from and go round; stagger the rings.
         let start = libm::atan2f(ctx.pose.position.y - c.y, ctx.pose.position.x - c.x);
-        let angle = start + TAU * ((k % per_ring) as f32 + 1.0 + 0.5 * ring as f32) / per_ring as f32;
+        let angle =
+            start + TAU * ((k % per_ring) as f32 + 1.0 + 0.5 * ring as f32) / per_ring as f32;
         let floor = ctx.limits.floor_margin.max(scene.min.z);
         let top = ctx.limits.max_height.min(scene.max.z);
         let z = floor + (top - floor) * (ring as f32 + 1.0) / (rings as f32 + 1.0);
         let (s, co) = libm::sincosf(angle);
         let raw = Vec3::new(c.x + radius * co, c.y + radius * s, z);
-        let position = nearest_collision_free(ctx.grid, &ctx.limits, &raw).ok_or(PlanError::NoFlyableViewpoint)?;
+        let position = nearest_collision_free(ctx.grid, &ctx.limits, &raw)
+            .ok_or(PlanError::NoFlyableViewpoint)?;
         let look_at = Vec3::new(c.x, c.y, scene.min.z + self.look_height);
         check_viewpoint(ctx, Viewpoint { position, look_at })
     }

@@ -1,7 +1,7 @@
 //! `random`: uniformly random collision-free viewpoints looking at the centroid of what
 //! has been seen. The floor of any comparison.
 
-use super::{check_viewpoint, object_centroid, PlanContext, PlanError, Planner, Viewpoint};
+use super::{PlanContext, PlanError, Planner, Viewpoint, check_viewpoint, object_centroid};
 use crate::rng::SplitMix64;
 use crate::scene::voxels;
 use crate::snap::FlyableSet;
@@ -17,7 +17,10 @@ pub struct RandomViews {
 impl RandomViews {
     /// A random planner seeded with `seed`.
     pub fn new(seed: u64) -> Self {
-        Self { rng: SplitMix64::new(seed), floor_layers: 1 }
+        Self {
+            rng: SplitMix64::new(seed),
+            floor_layers: 1,
+        }
     }
 }
 
@@ -54,7 +57,8 @@ impl<const G: usize> Planner<G> for RandomViews {
             self.rng.range(region.min.y, region.max.y),
             self.rng.range(region.min.z, region.max.z),
         );
-        let look_at = object_centroid(ctx.grid, self.floor_layers).unwrap_or_else(|| ctx.grid.scene().centre());
+        let look_at = object_centroid(ctx.grid, self.floor_layers)
+            .unwrap_or_else(|| ctx.grid.scene().centre());
         check_viewpoint(ctx, Viewpoint { position, look_at })
     }
 }

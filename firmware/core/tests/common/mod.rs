@@ -1,0 +1,46 @@
+//! Test fixtures shared by the core's integration tests and benches: analytic depth
+//! images of boxes, so no renderer is needed.
+
+#![allow(dead_code)]
+
+use hestia_core::{CameraPose, Intrinsics, SceneBox, Vec3};
+
+/// Ray / axis-aligned box intersection: entry distance along `dir`, if any.
+pub fn ray_box(origin: &Vec3, dir: &Vec3, b: &SceneBox) -> Option<f32> {
+    let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
+    for a in 0..3 {
+        if dir[a] == 0.0 {
+            if origin[a] < b.min[a] || origin[a] > b.max[a] {
+                return None;
+            }
+        } else {
+            let inv = 1.0 / dir[a];
+            let (mut lo, mut hi) = ((b.min[a] - origin[a]) * inv, (b.max[a] - origin[a]) * inv);
+            if lo > hi {
+                std::mem::swap(&mut lo, &mut hi);
+            }
+            t0 = t0.max(lo);
+            t1 = t1.min(hi);
+        }
+    }
+    (t0 <= t1).then_some(t0)
+}
+
+/// Z-depth image of the union of `boxes` seen from `pose` (infinity where nothing is hit).
+pub fn box_depth(k: &Intrinsics, pose: &CameraPose, boxes: &[SceneBox]) -> Vec<f32> {
+    let rot = pose.rotation();
+    let mut out = vec![f32::INFINITY; k.pixels()];
+    for v in 0..k.height {
+        for u in 0..k.width {
+            let ray = k.pixel_ray(u, v);
+            let dir = rot * ray;
+            let best = boxes
+                .iter()
+                .filter_map(|b| ray_box(&pose.position, &dir, b))
+                .fold(f32::INFINITY, f32::min);
+            // `dir` has unit optical z, so the parameter is the z-depth.
+            out[(v * k.width + u) as usize] = best;
+        }
+    }
+    out
+}

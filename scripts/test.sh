@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# The one command that runs every test: Rust unit, integration and end-to-end tests,
+# then the Python interoperability checks (pymavlink, onnx, onnxruntime) in a venv
+# this script creates. Exits non-zero when anything fails.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+export CARGO_TERM_COLOR=${CARGO_TERM_COLOR:-never}
+venv=${HESTIA_VENV:-.venv}
+
+echo "== python venv ($venv)"
+if [ ! -x "$venv/bin/python" ]; then
+    python3 -m venv "$venv"
+fi
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
+
+echo "== build"
+cargo build --workspace --all-targets --locked
+
+echo "== rust tests"
+cargo test --workspace --locked
+
+echo "== python interoperability tests"
+export HESTIA_BIN_DIR="$PWD/target/debug"
+"$venv/bin/python" -m pytest -q tests/python

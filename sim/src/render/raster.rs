@@ -89,6 +89,20 @@ impl Rasteriser {
         self.triangles.len()
     }
 
+    /// Renders a new frame on the calling thread.
+    pub fn render(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Frame, RenderError> {
+        let mut f = Frame::default();
+        self.render_into(k, pose, &mut f)?;
+        Ok(f)
+    }
+
+    /// Renders a new frame in parallel (rayon).
+    pub fn render_par(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Frame, RenderError> {
+        let mut f = Frame::default();
+        self.render_par_into(k, pose, &mut f)?;
+        Ok(f)
+    }
+
     /// Renders on the calling thread, reusing `frame`'s buffers.
     pub fn render_into(
         &self,

@@ -1,0 +1,548 @@
+//! The Hestia MDP (training environment), the evaluation protocol and the vectorised
+//! form.
+//!
+//! One step: the position action (raw, in `[-1, 1]^3`) is mapped onto the scene by the
+//! core and snapped to the nearest collision-free point of the grid the policy saw
+//! (`nearest_collision_free`; when nothing is flyable the vehicle stays where it is and
+//! the step is penalised); the camera looks at the look-at output (`[0, 1]^3`) via
+//! `CameraPose::look_at`; when the snapped position is inside the ground-truth collision
+//! set nothing is fused; otherwise the frame is rendered and fused. Reward:
+//! `0.3 * face_cr_gain * [no collision] - 0.01 * [collision or no face gain or raw target
+//! not free in the grid the policy saw or raw z above H or no flyable point]`.
+//! An episode ends at 50 images (the first one included) or face CR >= 0.9.
+//!
+//! Training start (reference notes §1): integer x, y in [-9, 9] and z in [1, 6] (scene
+//! frame), rejected within 5.5 m of the object's base centre or inside the collision
+//! set, looking at the base centre. H is fixed per episode: `randint(z0, 10)`, replaced
+//! with probability 0.9 by `randint(9, 10)` (both inclusive here; the notes do not say
+//! which `randint`, and inclusive keeps H = 10 reachable).
+
+pub mod protocol;
+pub mod vec;
+
+use std::sync::Arc;
+
+use hestia_core::action::{ActionError, action_to_position, lookat_to_point};
+use hestia_core::camera::PoseError;
+use hestia_core::coverage::Coverage;
+use hestia_core::fusion::{FusionError, FusionStats};
+use hestia_core::observation::{
+    ObservationError, POSE_LEN, grid_tensor_len, write_grid_tensor, write_image, write_pose_vector,
+};
+use hestia_core::snap::{FlightLimits, LimitsError, nearest_collision_free};
+use hestia_core::{CameraPose, DEFAULT_G, Intrinsics, SceneBox, Vec3, VoxelGrid};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use thiserror::Error;
+
+use crate::mesh::TriMesh;
+use crate::render::{Frame, RenderError, Renderer};
+use crate::truth::{GroundTruth, TruthError, TruthOptions};
+
+pub use protocol::{EvalEnv, FrameStats, eval_max_height, eval_start_pose};
+pub use vec::{SceneSource, VecEnv};
+
+/// Why the environment refused a call.
+#[derive(Debug, Clone, Copy, PartialEq, Error)]
+pub enum EnvError {
+    /// A configuration value is out of range.
+    #[error("bad environment config: {0}")]
+    Config(&'static str),
+    /// The action holds NaN or infinity.
+    #[error("action: {0}")]
+    Action(#[from] ActionError),
+    /// A pose could not be built.
+    #[error("pose: {0}")]
+    Pose(#[from] PoseError),
+    /// Rendering failed.
+    #[error("render: {0}")]
+    Render(#[from] RenderError),
+    /// Fusion failed.
+    #[error("fusion: {0}")]
+    Fusion(#[from] FusionError),
+    /// The flight limits are invalid.
+    #[error("flight limits: {0}")]
+    Limits(#[from] LimitsError),
+    /// An observation buffer has the wrong size.
+    #[error("observation: {0}")]
+    Observation(#[from] ObservationError),
+    /// `step` after the episode ended (call `reset`).
+    #[error("the episode is over; reset first")]
+    EpisodeOver,
+}
+
+/// One placed object with everything built once per placement: renderer and ground
+/// truth. Share it (`Arc`) between episodes and environments.
+#[derive(Debug)]
+pub struct PlacedScene<const G: usize = DEFAULT_G> {
+    scene: SceneBox,
+    renderer: Renderer,
+    truth: GroundTruth<G>,
+}
+
+impl<const G: usize> PlacedScene<G> {
+    /// Builds the renderer and the ground truth of a placed (world-frame) mesh.
+    pub fn new(mesh: &TriMesh, scene: &SceneBox, opts: &TruthOptions) -> Result<Self, TruthError> {
+        let truth = GroundTruth::build(mesh, scene, opts)?;
+        Ok(Self {
+            scene: *scene,
+            renderer: Renderer::new(mesh, scene),
+            truth,
+        })
+    }
+
+    /// The scene box.
+    pub fn scene(&self) -> &SceneBox {
+        &self.scene
+    }
+
+    /// The renderer of this object.
+    pub fn renderer(&self) -> &Renderer {
+        &self.renderer
+    }
+
+    /// The ground truth of this object.
+    pub fn truth(&self) -> &GroundTruth<G> {
+        &self.truth
+    }
+}
+
+/// Environment settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EnvConfig {
+    /// The camera that renders (and whose depth is fused). Default: the paper's 300 x 300.
+    pub camera: Intrinsics,
+    /// Width of the observation image (resized from the camera image).
+    pub image_width: usize,
+    /// Height of the observation image.
+    pub image_height: usize,
+    /// Fusion visits every `fusion_stride`-th pixel in both directions.
+    pub fusion_stride: u32,
+    /// Images per episode, the first included.
+    pub max_images: usize,
+    /// The episode ends once face CR reaches this.
+    pub done_face_cr: f32,
+    /// Lowest flyable height (world z).
+    pub floor_margin: f32,
+    /// Highest H drawn in training (world z).
+    pub train_max_height: f32,
+    /// Reward per unit of face-CR gain.
+    pub gain_weight: f32,
+    /// Penalty of a bad step.
+    pub penalty: f32,
+}
+
+impl Default for EnvConfig {
+    fn default() -> Self {
+        Self {
+            camera: Intrinsics::default(),
+            image_width: 300,
+            image_height: 300,
+            fusion_stride: 1,
+            max_images: 50,
+            done_face_cr: 0.9,
+            floor_margin: 0.0,
+            train_max_height: 10.0,
+            gain_weight: 0.3,
+            penalty: 0.01,
+        }
+    }
+}
+
+impl EnvConfig {
+    /// A config rendering at `render` pixels square and observing `image` pixels square.
+    pub fn with_sizes(render: u32, image: usize) -> Self {
+        let d = Self::default();
+        Self {
+            camera: d.camera.scaled(render, render),
+            image_width: image,
+            image_height: image,
+            ..d
+        }
+    }
+
+    fn validate(&self) -> Result<(), EnvError> {
+        self.camera
+            .validate()
+            .map_err(|_| EnvError::Config("camera intrinsics are invalid"))?;
+        if self.image_width == 0 || self.image_height == 0 {
+            return Err(EnvError::Config("observation image must be non-empty"));
+        }
+        if self.fusion_stride == 0 {
+            return Err(EnvError::Config("fusion stride must be at least 1"));
+        }
+        if self.max_images == 0 {
+            return Err(EnvError::Config("max_images must be at least 1"));
+        }
+        let finite = [
+            self.done_face_cr,
+            self.floor_margin,
+            self.train_max_height,
+            self.gain_weight,
+            self.penalty,
+        ];
+        if !finite.iter().all(|v| v.is_finite()) {
+            return Err(EnvError::Config("config values must be finite"));
+        }
+        Ok(())
+    }
+}
+
+/// A policy action: look-at in `[0, 1]^3` and raw position in `[-1, 1]^3` (clipped).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Action {
+    /// Look-at output.
+    pub lookat: [f32; 3],
+    /// Raw position output.
+    pub position: [f32; 3],
+}
+
+/// What happened in one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepInfo {
+    /// The raw target in the world frame (before snapping).
+    pub raw_target: Vec3,
+    /// The camera position taken (snapped target, or the old position when snapping failed).
+    pub position: Vec3,
+    /// The look-at point in the world frame.
+    pub lookat: Vec3,
+    /// No flyable point existed: the vehicle stayed.
+    pub snap_failed: bool,
+    /// The position is in the ground-truth collision set: nothing was fused.
+    pub collision: bool,
+    /// The raw target's voxel was not free (p >= 0.5 or outside) in the grid the policy saw.
+    pub not_free: bool,
+    /// The raw target was above H.
+    pub above_height: bool,
+    /// Face-CR gain of this step (fraction).
+    pub face_gain: f32,
+    /// The core's counts after the step.
+    pub coverage: Coverage,
+    /// Fusion statistics, when the frame was fused.
+    pub fusion: Option<FusionStats>,
+}
+
+/// The result of one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// Reward of the step.
+    pub reward: f32,
+    /// The episode ended (50 images or face CR reached).
+    pub done: bool,
+    /// Details.
+    pub info: StepInfo,
+}
+
+/// An observation, owned (see [`HestiaEnv::observe`] for writing into batch buffers).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    /// Grid tensor `[10, G, G, G]`.
+    pub grid: Vec<f32>,
+    /// Pose vector `M_t`.
+    pub pose: [f32; POSE_LEN],
+    /// Image `[1, h, w]`.
+    pub image: Vec<f32>,
+}
+
+/// Writes the core's observation of `grid`, `pose`, `h` and `frame` into the buffers.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn write_observation<const G: usize>(
+    cfg: &EnvConfig,
+    grid: &VoxelGrid<G>,
+    pose: &CameraPose,
+    h: f32,
+    frame: &Frame,
+    grid_out: &mut [f32],
+    pose_out: &mut [f32; POSE_LEN],
+    image_out: &mut [f32],
+) -> Result<(), EnvError> {
+    write_grid_tensor(grid, grid_out)?;
+    write_pose_vector(grid.scene(), pose, h, pose_out);
+    write_image(
+        &frame.gray,
+        frame.width as usize,
+        frame.height as usize,
+        image_out,
+        cfg.image_width,
+        cfg.image_height,
+    )?;
+    Ok(())
+}
+
+/// The Hestia training environment over one placed object at a time.
+#[derive(Debug)]
+pub struct HestiaEnv<const G: usize = DEFAULT_G> {
+    cfg: EnvConfig,
+    placed: Arc<PlacedScene<G>>,
+    grid: Box<VoxelGrid<G>>,
+    pose: CameraPose,
+    max_height: f32,
+    images: usize,
+    coverage: Coverage,
+    frame: Frame,
+    rng: ChaCha8Rng,
+    done: bool,
+}
+
+impl<const G: usize> HestiaEnv<G> {
+    /// An environment seeded with `seed`, reset on `placed` (training start and H).
+    pub fn new(cfg: EnvConfig, placed: Arc<PlacedScene<G>>, seed: u64) -> Result<Self, EnvError> {
+        cfg.validate()?;
+        let scene = *placed.scene();
+        let pose = protocol::eval_start_pose(&placed.truth().base_centre())?;
+        let mut env = Self {
+            cfg,
+            placed,
+            grid: Box::new(VoxelGrid::new(scene)),
+            pose,
+            max_height: cfg.train_max_height,
+            images: 0,
+            coverage: Coverage::default(),
+            frame: Frame::default(),
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            done: false,
+        };
+        let p = env.placed.clone();
+        env.reset(p)?;
+        Ok(env)
+    }
+
+    /// Starts a training episode on `placed`: start pose and H drawn from the env's RNG,
+    /// first image captured and fused.
+    pub fn reset(&mut self, placed: Arc<PlacedScene<G>>) -> Result<(), EnvError> {
+        let start = training_start(&mut self.rng, placed.truth(), placed.scene())?;
+        let z0 = (start.position.z - placed.scene().min.z).round() as i32;
+        let top = self.cfg.train_max_height.round() as i32;
+        let mut h = self.rng.random_range(z0.min(top)..=top);
+        if self.rng.random::<f32>() < 0.9 {
+            h = self.rng.random_range((top - 1)..=top);
+        }
+        let h = h as f32 + placed.scene().min.z;
+        self.reset_with(placed, start, h)
+    }
+
+    /// Starts an episode from an explicit pose and H (tests, curricula).
+    pub fn reset_with(
+        &mut self,
+        placed: Arc<PlacedScene<G>>,
+        start: CameraPose,
+        h: f32,
+    ) -> Result<(), EnvError> {
+        if !h.is_finite() {
+            return Err(EnvError::Config("H must be finite"));
+        }
+        *self.grid = VoxelGrid::new(*placed.scene());
+        self.placed = placed;
+        self.pose = start;
+        self.max_height = h;
+        self.images = 0;
+        self.done = false;
+        self.capture()?;
+        self.images = 1;
+        self.coverage = self.placed.truth().surface().coverage(&self.grid);
+        self.done = self.finished();
+        Ok(())
+    }
+
+    fn capture(&mut self) -> Result<FusionStats, EnvError> {
+        self.placed
+            .renderer()
+            .render_into(&self.cfg.camera, &self.pose, &mut self.frame)?;
+        let depth = self.frame.depth_image();
+        Ok(self
+            .grid
+            .fuse_depth(&self.cfg.camera, &self.pose, &depth, self.cfg.fusion_stride)?)
+    }
+
+    fn finished(&self) -> bool {
+        self.images >= self.cfg.max_images || self.coverage.face_ratio() >= self.cfg.done_face_cr
+    }
+
+    /// The flight limits of the current episode (scene box, H, floor margin).
+    pub fn limits(&self) -> Result<FlightLimits, EnvError> {
+        Ok(FlightLimits::new(
+            *self.placed.scene(),
+            self.max_height,
+            self.cfg.floor_margin,
+        )?)
+    }
+
+    /// One MDP step (see the module doc).
+    pub fn step(&mut self, a: &Action) -> Result<Step, EnvError> {
+        if self.done {
+            return Err(EnvError::EpisodeOver);
+        }
+        let scene = *self.placed.scene();
+        let raw = action_to_position(&scene, &a.position)?;
+        let lookat = lookat_to_point(&scene, &a.lookat)?;
+        let limits = self.limits()?;
+        let not_free = scene
+            .voxel_of::<G>(&raw)
+            .is_none_or(|v| self.grid.probability(v) >= 0.5);
+        let above_height = raw.z > self.max_height;
+        let snapped = nearest_collision_free(&self.grid, &limits, &raw);
+        let snap_failed = snapped.is_none();
+        let position = snapped.unwrap_or(self.pose.position);
+        self.pose = CameraPose::look_at(position, lookat)?;
+        let collision = self.placed.truth().collides(&position);
+
+        let before = self.coverage;
+        let fusion = if collision {
+            // The camera still sees (the observation image), but nothing is fused.
+            self.placed
+                .renderer()
+                .render_into(&self.cfg.camera, &self.pose, &mut self.frame)?;
+            None
+        } else {
+            Some(self.capture()?)
+        };
+        self.images += 1;
+        self.coverage = self.placed.truth().surface().coverage(&self.grid);
+        let face_gain = self.coverage.face_ratio() - before.face_ratio();
+        let no_gain = self.coverage.faces_seen == before.faces_seen;
+        let bad = collision || no_gain || not_free || above_height || snap_failed;
+        let reward = self.cfg.gain_weight * face_gain * f32::from(u8::from(!collision))
+            - self.cfg.penalty * f32::from(u8::from(bad));
+        self.done = self.finished();
+        Ok(Step {
+            reward,
+            done: self.done,
+            info: StepInfo {
+                raw_target: raw,
+                position,
+                lookat,
+                snap_failed,
+                collision,
+                not_free,
+                above_height,
+                face_gain,
+                coverage: self.coverage,
+                fusion,
+            },
+        })
+    }
+
+    /// Writes the observation into caller buffers: grid `[10, G, G, G]`
+    /// (`grid_tensor_len::<G>()`), pose `[6]`, image `image_width * image_height`.
+    pub fn observe(
+        &self,
+        grid: &mut [f32],
+        pose: &mut [f32; POSE_LEN],
+        image: &mut [f32],
+    ) -> Result<(), EnvError> {
+        write_observation(
+            &self.cfg,
+            &self.grid,
+            &self.pose,
+            self.max_height,
+            &self.frame,
+            grid,
+            pose,
+            image,
+        )
+    }
+
+    /// The observation, allocated.
+    pub fn observation(&self) -> Result<Observation, EnvError> {
+        let mut o = Observation {
+            grid: vec![0.0; grid_tensor_len::<G>()],
+            pose: [0.0; POSE_LEN],
+            image: vec![0.0; self.cfg.image_width * self.cfg.image_height],
+        };
+        self.observe(&mut o.grid, &mut o.pose, &mut o.image)?;
+        Ok(o)
+    }
+
+    /// The config.
+    pub fn config(&self) -> &EnvConfig {
+        &self.cfg
+    }
+
+    /// The observed grid.
+    pub fn grid(&self) -> &VoxelGrid<G> {
+        &self.grid
+    }
+
+    /// The current placed object.
+    pub fn placed(&self) -> &Arc<PlacedScene<G>> {
+        &self.placed
+    }
+
+    /// Ground truth of the current object (privileged).
+    pub fn truth(&self) -> &GroundTruth<G> {
+        self.placed.truth()
+    }
+
+    /// The renderer of the current object.
+    pub fn renderer(&self) -> &Renderer {
+        self.placed.renderer()
+    }
+
+    /// The current camera pose.
+    pub fn pose(&self) -> &CameraPose {
+        &self.pose
+    }
+
+    /// H of this episode (world z).
+    pub fn max_height(&self) -> f32 {
+        self.max_height
+    }
+
+    /// The privileged look-at target: centroid of the voxels with unseen GT faces,
+    /// weighted by their number (`None` once everything is seen).
+    pub fn lookat_target(&self) -> Option<Vec3> {
+        self.placed.truth().surface().unseen_centroid(&self.grid)
+    }
+
+    /// The last rendered frame.
+    pub fn frame(&self) -> &Frame {
+        &self.frame
+    }
+
+    /// The core's coverage counts now.
+    pub fn coverage(&self) -> Coverage {
+        self.coverage
+    }
+
+    /// Images taken in this episode (the first included).
+    pub fn images(&self) -> usize {
+        self.images
+    }
+
+    /// Whether the episode is over.
+    pub fn done(&self) -> bool {
+        self.done
+    }
+
+    /// The env's RNG (scene sources draw from it so that runs are reproducible).
+    pub fn rng(&mut self) -> &mut ChaCha8Rng {
+        &mut self.rng
+    }
+}
+
+/// The reference's training start pose (see the module doc); falls back to the
+/// evaluation start when no sample is accepted in 1000 draws.
+fn training_start<const G: usize>(
+    rng: &mut ChaCha8Rng,
+    truth: &GroundTruth<G>,
+    scene: &SceneBox,
+) -> Result<CameraPose, EnvError> {
+    let base = truth.base_centre();
+    let target = Vec3::new(base.x, base.y, scene.min.z);
+    let c = scene.centre();
+    for _ in 0..1000 {
+        let p = Vec3::new(
+            c.x + rng.random_range(-9..=9) as f32,
+            c.y + rng.random_range(-9..=9) as f32,
+            scene.min.z + rng.random_range(1..=6) as f32,
+        );
+        if (p - target).norm() < 5.5 || truth.collides(&p) || !scene.contains(&p) {
+            continue;
+        }
+        return Ok(CameraPose::look_at(p, target)?);
+    }
+    protocol::eval_start_pose(&base)
+}
+
+#[cfg(test)]
+mod tests;

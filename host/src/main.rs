@@ -2,17 +2,53 @@
 
 use clap::{Parser, Subcommand};
 
+mod bench;
+mod planners;
+mod scan;
+mod sitl;
+
 #[derive(Debug, Parser)]
-#[command(name = "hestia", version, about = "Hestia next-best-view planner: host tools")]
+#[command(
+    name = "hestia",
+    version,
+    about = "Hestia next-best-view planner: host tools"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
 }
 
 #[derive(Debug, Subcommand)]
-enum Command {}
+enum Command {
+    /// One scan episode in-process, printing each view (built-in default scene if none given).
+    Scan(scan::ScanArgs),
+    /// Benchmark planners over a mesh set with the paper's evaluation protocol.
+    Bench(bench::BenchArgs),
+    /// Software-in-the-loop mission: hestia-vehicle and hestia-firmware on loopback.
+    Sitl(sitl::SitlArgs),
+}
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    match cli.command {}
+    match cli.command {
+        Command::Scan(a) => scan::run(&a),
+        Command::Bench(a) => {
+            let command = std::env::args().collect::<Vec<_>>().join(" ");
+            let r = bench::run(&a, command)?;
+            println!("{}", std::fs::read_to_string(a.out.join("summary.md"))?);
+            println!(
+                "wrote {} episodes to {} in {:.0} s",
+                r.episodes.len(),
+                a.out.display(),
+                r.wall_s
+            );
+            Ok(())
+        }
+        Command::Sitl(a) => {
+            if !sitl::run(&a)? {
+                std::process::exit(1);
+            }
+            Ok(())
+        }
+    }
 }

@@ -223,6 +223,58 @@ fn reservoir<T: Copy, const N: usize>(
     out
 }
 
+/// The candidate set of one planning call: positions in observed free space and the
+/// look-at points each is tried with. Shared with the simulator's `oracle`, which scores
+/// the same candidates by their true gain.
+#[derive(Debug, Clone, Default)]
+pub struct Candidates {
+    /// Candidate camera positions, all flyable.
+    pub positions: HVec<Vec3, MAX_CANDIDATES>,
+    /// Look-at points; the first is the object seen so far (or the scene centre).
+    pub targets: HVec<Vec3, MAX_TARGETS>,
+}
+
+impl<const G: usize> Frontier<G> {
+    /// Samples this call's candidates (deterministic for the planner's seed).
+    pub fn candidates(&mut self, ctx: &PlanContext<'_, G>) -> Result<Candidates, PlanError> {
+        let grid = ctx.grid;
+        let cfg = self.config;
+        let fly = FlyableSet::new(grid, &ctx.limits);
+        let regions: HVec<SceneBox, MAX_CANDIDATES> =
+            reservoir(&mut self.rng, cfg.candidates, voxels::<G>().filter_map(|v| fly.region(v)));
+        if regions.is_empty() {
+            return Err(PlanError::NoFlyableViewpoint);
+        }
+        let mut out = Candidates::default();
+        for r in &regions {
+            let p = Vec3::new(
+                self.rng.range(r.min.x, r.max.x),
+                self.rng.range(r.min.y, r.max.y),
+                self.rng.range(r.min.z, r.max.z),
+            );
+            // Same capacity as `regions`: cannot fail.
+            let _ = out.positions.push(p);
+        }
+        // Look-at points: the object seen so far, and a few surface voxels with faces left.
+        let centroid = super::object_centroid(grid, cfg.floor_layers);
+        let _ = out.targets.push(centroid.unwrap_or_else(|| {
+            let s = grid.scene();
+            Vec3::new(s.centre().x, s.centre().y, s.min.z + 2.0)
+        }));
+        let open_surface = voxels::<G>().filter(|&v| {
+            v[2] >= cfg.floor_layers
+                && grid.state(v) == VoxelState::Occupied
+                && exposed(grid, v) & !grid.faces(v) != 0
+        });
+        let picks: HVec<Voxel, MAX_TARGETS> =
+            reservoir(&mut self.rng, cfg.extra_targets.min(MAX_TARGETS - 1), open_surface);
+        for v in picks {
+            let _ = out.targets.push(grid.scene().voxel_centre::<G>(v));
+        }
+        Ok(out)
+    }
+}
+
 impl<const G: usize> Planner<G> for Frontier<G> {
     fn name(&self) -> &'static str {
         "frontier"
@@ -233,52 +285,14 @@ impl<const G: usize> Planner<G> for Frontier<G> {
     }
 
     fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
-        let grid = ctx.grid;
-        let cfg = self.config;
-        let fly = FlyableSet::new(grid, &ctx.limits);
-        let regions: HVec<SceneBox, MAX_CANDIDATES> = reservoir(
-            &mut self.rng,
-            cfg.candidates,
-            voxels::<G>().filter_map(|v| fly.region(v)),
-        );
-        if regions.is_empty() {
-            return Err(PlanError::NoFlyableViewpoint);
-        }
-        let region = object_region(grid, cfg.floor_layers, cfg.object_margin);
-        // Look-at points: the object seen so far, and a few surface voxels with faces left.
-        let mut targets: HVec<Vec3, MAX_TARGETS> = HVec::new();
-        let centroid = super::object_centroid(grid, cfg.floor_layers);
-        let _ = targets.push(centroid.unwrap_or_else(|| {
-            let s = grid.scene();
-            Vec3::new(s.centre().x, s.centre().y, s.min.z + 2.0)
-        }));
-        let open_surface = voxels::<G>().filter(|&v| {
-            v[2] >= cfg.floor_layers
-                && grid.state(v) == VoxelState::Occupied
-                && exposed(grid, v) & !grid.faces(v) != 0
-        });
-        let picks: HVec<Voxel, MAX_TARGETS> = reservoir(
-            &mut self.rng,
-            cfg.extra_targets.min(MAX_TARGETS - 1),
-            open_surface,
-        );
-        for v in picks {
-            let _ = targets.push(grid.scene().voxel_centre::<G>(v));
-        }
-
+        let cands = self.candidates(ctx)?;
+        let region = object_region(ctx.grid, self.config.floor_layers, self.config.object_margin);
         let mut best: Option<(f32, Viewpoint)> = None;
-        for r in &regions {
-            let position = Vec3::new(
-                self.rng.range(r.min.x, r.max.x),
-                self.rng.range(r.min.y, r.max.y),
-                self.rng.range(r.min.z, r.max.z),
-            );
-            for &look_at in &targets {
-                let Ok(pose) = CameraPose::look_at(position, look_at) else {
-                    continue;
-                };
-                let g = self.estimate_gain(grid, &ctx.intrinsics, &pose, region.as_ref());
-                let s = self.score(g) - cfg.distance_cost * (position - ctx.pose.position).norm();
+        for &position in &cands.positions {
+            for &look_at in &cands.targets {
+                let Ok(pose) = CameraPose::look_at(position, look_at) else { continue };
+                let g = self.estimate_gain(ctx.grid, &ctx.intrinsics, &pose, region.as_ref());
+                let s = self.score(g) - self.config.distance_cost * (position - ctx.pose.position).norm();
                 if best.is_none_or(|(bs, _)| s > bs) {
                     best = Some((s, Viewpoint { position, look_at }));
                 }

@@ -20,7 +20,7 @@ use crate::grid::{VoxelGrid, VoxelState};
 use crate::scene::{Vec3, voxels};
 use crate::snap::FlightLimits;
 
-pub use frontier::{Frontier, FrontierConfig};
+pub use frontier::{Candidates, Frontier, FrontierConfig};
 pub use orbit::Orbit;
 pub use random::RandomViews;
 

@@ -1,0 +1,139 @@
+//! `hestia scan`: one episode in-process, printing each view as it goes.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use hestia_sim::dataset::{DatasetEntry, MeshSource, default_scene};
+use hestia_sim::env::{EnvConfig, EvalEnv, PlacedScene};
+use hestia_sim::episode::run_episode;
+use hestia_sim::mesh::UpAxis;
+use hestia_sim::placement::Placement;
+use hestia_sim::truth::TruthOptions;
+
+use crate::bench::parse_positions;
+use crate::planners::{self, PlannerOptions};
+
+/// Arguments of `hestia scan`.
+#[derive(Debug, Args)]
+pub struct ScanArgs {
+    /// A mesh file (OBJ, glTF/GLB, STL, PLY, OFF).
+    #[arg(long, conflicts_with = "scene")]
+    pub mesh: Option<PathBuf>,
+    /// Up axis of `--mesh` (glTF is always y).
+    #[arg(long, value_parser = ["y", "z"])]
+    pub up: Option<String>,
+    /// A built-in scene, `procedural:house:SEED` or `procedural:object:SEED`.
+    #[arg(long)]
+    pub scene: Option<String>,
+    /// Planner name.
+    #[arg(long, default_value = "frontier")]
+    pub planner: String,
+    /// Views, the first included.
+    #[arg(long, default_value_t = 30)]
+    pub views: usize,
+    /// Object position `tx,ty`.
+    #[arg(long, default_value = "0,0")]
+    pub position: String,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// ONNX model for `--planner policy`.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+}
+
+/// The mesh source the flags name (the built-in default scene when none).
+pub fn source_from(
+    mesh: &Option<PathBuf>,
+    up: &Option<String>,
+    scene: &Option<String>,
+) -> Result<MeshSource> {
+    Ok(match (mesh, scene) {
+        (Some(path), _) => {
+            let mut entry = DatasetEntry::from_file(path);
+            if let Some(up) = up {
+                entry.up = if up == "y" { UpAxis::Y } else { UpAxis::Z };
+            }
+            MeshSource::File(entry)
+        }
+        (None, Some(spec)) => MeshSource::parse(spec).with_context(|| format!("scene {spec:?}"))?,
+        (None, None) => default_scene(),
+    })
+}
+
+/// Runs the scan, printing as it goes.
+pub fn run(args: &ScanArgs) -> Result<()> {
+    if args.views == 0 {
+        bail!("--views must be at least 1");
+    }
+    let source = source_from(&args.mesh, &args.up, &args.scene)?;
+    let placement: Placement = parse_positions(&args.position)?[0];
+    let mesh = source
+        .load_placed(&placement)
+        .with_context(|| format!("loading {}", source.name()))?;
+    let topts = TruthOptions {
+        seed: args.seed,
+        ..TruthOptions::default()
+    };
+    let placed = Arc::new(
+        PlacedScene::new(&mesh, &hestia_core::SceneBox::default(), &topts)
+            .context("building ground truth")?,
+    );
+    let mut planner = planners::build(
+        &args.planner,
+        &placed,
+        args.seed,
+        &PlannerOptions {
+            model: args.model.clone(),
+        },
+    )?;
+    let mut env = EvalEnv::new(EnvConfig::default(), args.views, args.seed)?;
+    env.reset_eval(placed.clone());
+    println!(
+        "scanning {} ({} triangles) at ({}, {}) with {}, {} views",
+        source.name(),
+        mesh.len(),
+        placement.tx,
+        placement.ty,
+        args.planner,
+        args.views
+    );
+    println!(
+        "{:>4}  {:>7} {:>7} {:>6} {:>6}  {:>7} {:>7} {:>7}  {:>8}",
+        "view", "x", "y", "z", "yaw", "pitch", "voxCR%", "faceCR%", "pointCR%"
+    );
+    let outcome = run_episode(&mut env, planner.as_mut(), args.seed, |v| {
+        let p = v.pose;
+        println!(
+            "{:>4}  {:>7.2} {:>7.2} {:>6.2} {:>6.1}  {:>7.1} {:>7.1} {:>7.1}  {:>8.1}  ({:.1} ms)",
+            v.view,
+            p[0],
+            p[1],
+            p[2],
+            p[3].to_degrees(),
+            p[4].to_degrees(),
+            v.voxel_cr,
+            v.face_cr,
+            v.point_cr,
+            v.plan_ms
+        );
+    });
+    let m = env.metrics()?;
+    println!(
+        "final: voxel CR {:.1}%  face CR {:.1}%  point CR {:.1}%  CD {}  AUC {:.1}%",
+        m.voxel_cr,
+        m.face_cr,
+        m.point_cr,
+        outcome
+            .cd_cm
+            .map(|c| format!("{c:.1} cm"))
+            .unwrap_or_else(|| "-".into()),
+        m.auc
+    );
+    if let Some(e) = outcome.error {
+        bail!("episode stopped early: {e}");
+    }
+    Ok(())
+}

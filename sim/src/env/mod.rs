@@ -17,6 +17,7 @@
 //! with probability 0.9 by `randint(9, 10)` (both inclusive here; the notes do not say
 //! which `randint`, and inclusive keeps H = 10 reachable).
 
+pub mod cache;
 pub mod protocol;
 pub mod vec;
 
@@ -39,6 +40,7 @@ use crate::mesh::TriMesh;
 use crate::render::{Frame, RenderError, Renderer};
 use crate::truth::{GroundTruth, TruthError, TruthOptions};
 
+pub use cache::{SceneCache, SceneKey};
 pub use protocol::{EvalEnv, FrameStats, eval_max_height, eval_start_pose};
 pub use vec::{SceneSource, VecEnv};
 

@@ -259,3 +259,30 @@ fn eval_env_captures_and_measures() {
     e.observe(&mut obs.0, &mut obs.1, &mut obs.2).unwrap();
     assert!(obs.2.iter().any(|&x| x > 0.0));
 }
+
+#[test]
+fn vec_env_is_independent_of_thread_count() {
+    let scenes = [placed(-2.0), placed(2.0)];
+    let source: Arc<dyn SceneSource> =
+        Arc::new(move |rng: &mut ChaCha8Rng| scenes[rng.random_range(0..2)].clone());
+    let c = EnvConfig {
+        max_images: 3,
+        ..cfg()
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut v = VecEnv::new(c, 4, 99, source.clone()).unwrap();
+            (0..4)
+                .map(|t| {
+                    v.step(&(0..4).map(|i| action(t * 4 + i)).collect::<Vec<_>>())
+                        .unwrap()
+                })
+                .collect::<Vec<_>>()
+        })
+    };
+    assert_eq!(run(1), run(3));
+}

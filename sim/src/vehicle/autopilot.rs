@@ -1,0 +1,811 @@
+//! The flight controller's behaviour as a companion computer sees it: modes, arming,
+//! commands and their results, position targets, the geofence and the safe-box audit.
+//!
+//! Pure logic on a simulated clock: no sockets, no sleeping. Two flavours:
+//! - ArduPilot copter: GUIDED (custom mode 4) accepts position targets once airborne
+//!   (after `MAV_CMD_NAV_TAKEOFF`); the last target persists.
+//! - PX4: OFFBOARD (main mode 6) is accepted only while a setpoint stream above 2 Hz is
+//!   arriving; after 1 s without a setpoint the vehicle falls back to hold (AUTO_LOITER).
+//!
+//! Both: RTL climbs to the return altitude, flies home and lands; LAND descends in place;
+//! landing disarms. A geofence breach switches to RTL.
+
+use std::collections::VecDeque;
+
+use hestia_core::{SceneBox, Vec3};
+use mavlink::dialects::ardupilotmega::{MavCmd, MavLandedState, MavResult};
+use serde::Serialize;
+
+use super::dynamics::{Body, Control, Gimbal, Limits};
+use super::frames::{LocalFrame, yaw_enu_ned};
+
+/// Which autopilot the vehicle imitates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Flavour {
+    /// ArduPilot copter.
+    ArduPilot,
+    /// PX4.
+    Px4,
+}
+
+impl std::str::FromStr for Flavour {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "ardupilot" => Ok(Self::ArduPilot),
+            "px4" => Ok(Self::Px4),
+            _ => Err(format!(
+                "unknown autopilot {s:?}: expected ardupilot or px4"
+            )),
+        }
+    }
+}
+
+/// Flight modes (the union of both flavours' modes that matter here).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Mode {
+    /// ArduPilot STABILIZE / PX4 MANUAL: the boot mode.
+    Manual,
+    /// ArduPilot GUIDED.
+    Guided,
+    /// PX4 OFFBOARD.
+    Offboard,
+    /// ArduPilot LOITER / PX4 POSCTL or AUTO_LOITER: hold position.
+    Hold,
+    /// PX4 AUTO_TAKEOFF.
+    Takeoff,
+    /// Return to launch.
+    Rtl,
+    /// Land in place.
+    Land,
+}
+
+const PX4_MAIN_MANUAL: u32 = 1;
+const PX4_MAIN_POSCTL: u32 = 3;
+const PX4_MAIN_AUTO: u32 = 4;
+const PX4_MAIN_OFFBOARD: u32 = 6;
+const PX4_AUTO_TAKEOFF: u32 = 2;
+const PX4_AUTO_LOITER: u32 = 3;
+const PX4_AUTO_RTL: u32 = 5;
+const PX4_AUTO_LAND: u32 = 6;
+
+/// ArduPilot copter mode numbers.
+pub mod copter {
+    /// STABILIZE.
+    pub const STABILIZE: u32 = 0;
+    /// GUIDED.
+    pub const GUIDED: u32 = 4;
+    /// LOITER.
+    pub const LOITER: u32 = 5;
+    /// RTL.
+    pub const RTL: u32 = 6;
+    /// LAND.
+    pub const LAND: u32 = 9;
+}
+
+impl Mode {
+    /// The HEARTBEAT `custom_mode` of this mode.
+    pub fn custom_mode(self, f: Flavour) -> u32 {
+        match f {
+            Flavour::ArduPilot => match self {
+                Mode::Manual => copter::STABILIZE,
+                Mode::Guided | Mode::Offboard | Mode::Takeoff => copter::GUIDED,
+                Mode::Hold => copter::LOITER,
+                Mode::Rtl => copter::RTL,
+                Mode::Land => copter::LAND,
+            },
+            Flavour::Px4 => {
+                let (main, sub) = match self {
+                    Mode::Manual => (PX4_MAIN_MANUAL, 0),
+                    Mode::Guided | Mode::Offboard => (PX4_MAIN_OFFBOARD, 0),
+                    Mode::Hold => (PX4_MAIN_AUTO, PX4_AUTO_LOITER),
+                    Mode::Takeoff => (PX4_MAIN_AUTO, PX4_AUTO_TAKEOFF),
+                    Mode::Rtl => (PX4_MAIN_AUTO, PX4_AUTO_RTL),
+                    Mode::Land => (PX4_MAIN_AUTO, PX4_AUTO_LAND),
+                };
+                (main << 16) | (sub << 24)
+            }
+        }
+    }
+
+    /// The mode a `DO_SET_MODE` / `SET_MODE` asks for: ArduPilot reads the mode number,
+    /// PX4 the main mode and sub mode.
+    pub fn from_request(f: Flavour, custom: u32, sub: u32) -> Option<Mode> {
+        match f {
+            Flavour::ArduPilot => match custom {
+                copter::STABILIZE => Some(Mode::Manual),
+                copter::GUIDED => Some(Mode::Guided),
+                copter::LOITER => Some(Mode::Hold),
+                copter::RTL => Some(Mode::Rtl),
+                copter::LAND => Some(Mode::Land),
+                _ => None,
+            },
+            Flavour::Px4 => match (custom, sub) {
+                (PX4_MAIN_MANUAL, _) => Some(Mode::Manual),
+                (PX4_MAIN_POSCTL, _) => Some(Mode::Hold),
+                (PX4_MAIN_OFFBOARD, _) => Some(Mode::Offboard),
+                (PX4_MAIN_AUTO, PX4_AUTO_TAKEOFF) => Some(Mode::Takeoff),
+                (PX4_MAIN_AUTO, PX4_AUTO_LOITER) => Some(Mode::Hold),
+                (PX4_MAIN_AUTO, PX4_AUTO_RTL) => Some(Mode::Rtl),
+                (PX4_MAIN_AUTO, PX4_AUTO_LAND) => Some(Mode::Land),
+                _ => None,
+            },
+        }
+    }
+}
+
+/// Static configuration.
+#[derive(Debug, Clone, Copy)]
+pub struct AutopilotConfig {
+    /// ArduPilot or PX4.
+    pub flavour: Flavour,
+    /// ENU <-> NED.
+    pub frame: LocalFrame,
+    /// Where the vehicle boots (ENU, on the ground).
+    pub home_enu: Vec3,
+    /// Motion limits.
+    pub limits: Limits,
+    /// Gimbal slew rate (rad/s).
+    pub gimbal_rate: f32,
+    /// Every position target received must lie in this box (ENU); others are violations.
+    pub safe_box: SceneBox,
+    /// Leaving this box (ENU) while flying triggers RTL.
+    pub fence: SceneBox,
+    /// RTL climbs to at least this height (m).
+    pub rtl_height: f32,
+    /// LAND descent speed (m/s).
+    pub land_speed: f32,
+}
+
+/// A position target received that fell outside the safe box.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Violation {
+    /// Simulated time (s).
+    pub t: f64,
+    /// The target in scene ENU.
+    pub enu: [f32; 3],
+}
+
+/// Counters for the final report.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Audit {
+    /// Position targets received.
+    pub setpoints: u64,
+    /// Position targets outside the safe box or not finite.
+    pub violations: u64,
+    /// The first few violations.
+    pub violation_examples: Vec<Violation>,
+    /// Position targets in a frame other than `MAV_FRAME_LOCAL_NED` (ignored).
+    pub unsupported_frames: u64,
+    /// Geofence breaches.
+    pub fence_breaches: u64,
+    /// Commands received.
+    pub commands: u64,
+    /// Commands refused (any result but accepted).
+    pub commands_refused: u64,
+    /// Times OFFBOARD fell back to hold for lack of setpoints.
+    pub offboard_losses: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum RtlPhase {
+    Climb,
+    Return,
+}
+
+/// The autopilot state.
+#[derive(Debug, Clone)]
+pub struct Autopilot {
+    cfg: AutopilotConfig,
+    /// The body (true state).
+    pub body: Body,
+    /// The gimbal (true state).
+    pub gimbal: Gimbal,
+    armed: bool,
+    mode: Mode,
+    flying: bool,
+    hold: (Vec3, f32),
+    target: Option<(Vec3, f32)>,
+    rtl: RtlPhase,
+    home_ned: Vec3,
+    setpoint_times: VecDeque<f64>,
+    now: f64,
+    in_breach: bool,
+    /// What happened, for the report.
+    pub audit: Audit,
+    /// STATUSTEXT messages to send.
+    pub outbox: Vec<String>,
+    /// The last finite position target received (local NED).
+    pub last_setpoint: Option<Vec3>,
+}
+
+const MAX_EXAMPLES: usize = 10;
+const DISARM_MAGIC: f32 = 21196.0;
+
+impl Autopilot {
+    /// A disarmed vehicle on the ground at home, in the boot mode.
+    pub fn new(cfg: AutopilotConfig) -> Self {
+        let home_ned = cfg.frame.enu_to_ned(&cfg.home_enu);
+        let body = Body::at_rest(home_ned, 0.0);
+        Self {
+            cfg,
+            body,
+            gimbal: Gimbal::new(cfg.gimbal_rate),
+            armed: false,
+            mode: Mode::Manual,
+            flying: false,
+            hold: (home_ned, 0.0),
+            target: None,
+            rtl: RtlPhase::Climb,
+            home_ned,
+            setpoint_times: VecDeque::new(),
+            now: 0.0,
+            in_breach: false,
+            audit: Audit::default(),
+            outbox: Vec::new(),
+            last_setpoint: None,
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &AutopilotConfig {
+        &self.cfg
+    }
+
+    /// Whether the motors are armed.
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// The current mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    /// Home in local NED.
+    pub fn home_ned(&self) -> Vec3 {
+        self.home_ned
+    }
+
+    /// Landed state for EXTENDED_SYS_STATE.
+    pub fn landed_state(&self) -> MavLandedState {
+        if self.body.on_ground() {
+            MavLandedState::MAV_LANDED_STATE_ON_GROUND
+        } else if self.mode == Mode::Land {
+            MavLandedState::MAV_LANDED_STATE_LANDING
+        } else {
+            MavLandedState::MAV_LANDED_STATE_IN_AIR
+        }
+    }
+
+    /// Whether the vehicle is on the ground, disarmed.
+    pub fn landed(&self) -> bool {
+        !self.armed && self.body.on_ground()
+    }
+
+    /// The true camera pose in scene ENU: body position, heading and gimbal pitch.
+    pub fn camera_pose_enu(&self) -> (Vec3, f32, f32) {
+        let p = self.cfg.frame.ned_to_enu(&self.body.pos);
+        (p, yaw_enu_ned(self.body.yaw), self.gimbal.pitch)
+    }
+
+    fn set_mode(&mut self, mode: Mode) {
+        if mode != self.mode {
+            self.hold = (self.body.pos, self.body.yaw);
+            if mode == Mode::Rtl {
+                self.rtl = RtlPhase::Climb;
+            }
+            self.mode = mode;
+        }
+    }
+
+    fn say(&mut self, s: impl Into<String>) {
+        self.outbox.push(s.into());
+    }
+
+    fn stream_ok(&self) -> bool {
+        let recent = self
+            .setpoint_times
+            .iter()
+            .filter(|&&t| t > self.now - 1.0)
+            .count();
+        recent > 2
+            && self
+                .setpoint_times
+                .back()
+                .is_some_and(|&t| self.now - t < 0.5)
+    }
+
+    /// A `SET_POSITION_TARGET_LOCAL_NED` with the position and yaw it carries (`None`
+    /// where the type mask ignores them) and whether its frame is `MAV_FRAME_LOCAL_NED`.
+    pub fn on_setpoint(&mut self, local_ned: bool, pos: Option<Vec3>, yaw: Option<f32>) {
+        if !local_ned {
+            self.audit.unsupported_frames += 1;
+            return;
+        }
+        self.audit.setpoints += 1;
+        self.setpoint_times.push_back(self.now);
+        while self
+            .setpoint_times
+            .front()
+            .is_some_and(|&t| t < self.now - 2.0)
+        {
+            self.setpoint_times.pop_front();
+        }
+        let Some(pos) = pos else { return };
+        let enu = self.cfg.frame.ned_to_enu(&pos);
+        let finite = enu.iter().all(|v| v.is_finite()) && yaw.is_none_or(f32::is_finite);
+        let sb = &self.cfg.safe_box;
+        let tol = 1e-3;
+        let inside =
+            finite && (0..3).all(|i| enu[i] >= sb.min[i] - tol && enu[i] <= sb.max[i] + tol);
+        if !inside {
+            self.audit.violations += 1;
+            if self.audit.violation_examples.len() < MAX_EXAMPLES {
+                self.audit.violation_examples.push(Violation {
+                    t: self.now,
+                    enu: [enu.x, enu.y, enu.z],
+                });
+            }
+            if !finite {
+                return;
+            }
+        }
+        self.last_setpoint = Some(pos);
+        let yaw = yaw.unwrap_or(self.target.map_or(self.body.yaw, |t| t.1));
+        match (self.cfg.flavour, self.mode) {
+            // ArduPilot refuses position targets until it has taken off.
+            (Flavour::ArduPilot, Mode::Guided) if self.flying => self.target = Some((pos, yaw)),
+            (Flavour::Px4, _) => self.target = Some((pos, yaw)),
+            _ => {}
+        }
+    }
+
+    /// A gimbal pitch request in MAVLink's convention (radians, positive up).
+    pub fn on_gimbal_pitch(&mut self, mav_pitch: f32) {
+        self.gimbal.command(-mav_pitch);
+    }
+
+    /// A mode change request (`SET_MODE` or `DO_SET_MODE`).
+    pub fn on_set_mode(&mut self, custom: u32, sub: u32) -> MavResult {
+        let Some(mode) = Mode::from_request(self.cfg.flavour, custom, sub) else {
+            self.say(format!("Unknown mode {custom}/{sub}"));
+            return MavResult::MAV_RESULT_DENIED;
+        };
+        if mode == Mode::Offboard && !self.stream_ok() {
+            self.say("Offboard: no setpoint stream");
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        self.set_mode(mode);
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// A `COMMAND_LONG` (or `COMMAND_INT`); the result goes into its `COMMAND_ACK`.
+    pub fn on_command(&mut self, cmd: MavCmd, p: [f32; 7]) -> MavResult {
+        self.audit.commands += 1;
+        let r = self.command(cmd, p);
+        if r != MavResult::MAV_RESULT_ACCEPTED {
+            self.audit.commands_refused += 1;
+        }
+        r
+    }
+
+    fn command(&mut self, cmd: MavCmd, p: [f32; 7]) -> MavResult {
+        use MavCmd::*;
+        match cmd {
+            MAV_CMD_COMPONENT_ARM_DISARM => {
+                if p[0] >= 0.5 {
+                    self.arm()
+                } else if !self.body.on_ground() && p[1] != DISARM_MAGIC {
+                    self.say("Disarm refused: flying");
+                    MavResult::MAV_RESULT_DENIED
+                } else {
+                    self.armed = false;
+                    MavResult::MAV_RESULT_ACCEPTED
+                }
+            }
+            MAV_CMD_NAV_TAKEOFF => self.takeoff(p[6]),
+            MAV_CMD_NAV_LAND => {
+                self.set_mode(Mode::Land);
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            MAV_CMD_NAV_RETURN_TO_LAUNCH => {
+                self.set_mode(Mode::Rtl);
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            MAV_CMD_DO_SET_MODE => self.on_set_mode(p[1] as u32, p[2] as u32),
+            MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW => {
+                if !p[0].is_finite() {
+                    return MavResult::MAV_RESULT_DENIED;
+                }
+                self.on_gimbal_pitch(p[0].to_radians());
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            MAV_CMD_SET_MESSAGE_INTERVAL | MAV_CMD_REQUEST_MESSAGE => {
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            _ => MavResult::MAV_RESULT_UNSUPPORTED,
+        }
+    }
+
+    fn arm(&mut self) -> MavResult {
+        if self.armed {
+            return MavResult::MAV_RESULT_ACCEPTED;
+        }
+        let ok = match self.cfg.flavour {
+            Flavour::ArduPilot => matches!(self.mode, Mode::Manual | Mode::Guided | Mode::Hold),
+            Flavour::Px4 => matches!(
+                self.mode,
+                Mode::Manual | Mode::Hold | Mode::Offboard | Mode::Takeoff
+            ),
+        };
+        if !ok || !self.body.on_ground() {
+            self.say(format!("Arming denied in {:?}", self.mode));
+            return match self.cfg.flavour {
+                Flavour::ArduPilot => MavResult::MAV_RESULT_DENIED,
+                Flavour::Px4 => MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+            };
+        }
+        self.armed = true;
+        self.hold = (self.body.pos, self.body.yaw);
+        self.say("Arming motors");
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    fn takeoff(&mut self, height: f32) -> MavResult {
+        if !(self.armed && self.body.on_ground() && height.is_finite() && height > 0.0) {
+            return MavResult::MAV_RESULT_FAILED;
+        }
+        let mut t = self.body.pos;
+        t.z = self.body.ground_down - height;
+        match (self.cfg.flavour, self.mode) {
+            (Flavour::ArduPilot, Mode::Guided) => {
+                self.target = Some((t, self.body.yaw));
+                self.flying = true;
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            (Flavour::ArduPilot, _) => MavResult::MAV_RESULT_DENIED,
+            (Flavour::Px4, _) => {
+                self.set_mode(Mode::Takeoff);
+                self.hold = (t, self.body.yaw);
+                self.flying = true;
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+        }
+    }
+
+    /// Advances the simulation to `now` by `dt` seconds.
+    pub fn step(&mut self, now: f64, dt: f32) {
+        self.now = now;
+        if self.mode == Mode::Offboard && self.setpoint_times.back().is_none_or(|&t| now - t > 1.0)
+        {
+            self.audit.offboard_losses += 1;
+            self.say("Offboard lost: holding");
+            self.set_mode(Mode::Hold);
+        }
+        let hold = Control::Position {
+            target: self.hold.0,
+            yaw: self.hold.1,
+        };
+        let control = if !self.armed {
+            Control::Off
+        } else {
+            match self.mode {
+                Mode::Guided => match self.target {
+                    Some((t, y)) if self.flying => Control::Position { target: t, yaw: y },
+                    _ => hold,
+                },
+                Mode::Offboard => match self.target {
+                    Some((t, y)) => Control::Position { target: t, yaw: y },
+                    None => hold,
+                },
+                Mode::Manual | Mode::Hold => hold,
+                Mode::Takeoff => {
+                    if (self.body.pos - self.hold.0).norm() < 0.3 {
+                        self.set_mode(Mode::Hold);
+                    }
+                    hold
+                }
+                Mode::Rtl => self.rtl_control(),
+                Mode::Land => Control::Descend {
+                    target: self.hold.0,
+                    speed: self.cfg.land_speed,
+                },
+            }
+        };
+        self.body.step(dt, &control, &self.cfg.limits);
+        self.gimbal.step(dt);
+        if self.armed && self.body.height() > 0.2 {
+            self.flying = true;
+        }
+        if self.armed
+            && matches!(self.mode, Mode::Land | Mode::Rtl)
+            && self.body.on_ground()
+            && self.flying
+        {
+            self.armed = false;
+            self.flying = false;
+            self.target = None;
+            self.say("Landed: disarming");
+        }
+        self.check_fence();
+    }
+
+    fn rtl_control(&mut self) -> Control {
+        let alt = self
+            .body
+            .pos
+            .z
+            .min(self.body.ground_down - self.cfg.rtl_height);
+        let yaw = self.body.yaw;
+        match self.rtl {
+            RtlPhase::Climb => {
+                if (self.body.pos.z - alt).abs() < 0.3 {
+                    self.rtl = RtlPhase::Return;
+                }
+                Control::Position {
+                    target: Vec3::new(self.hold.0.x, self.hold.0.y, alt),
+                    yaw,
+                }
+            }
+            RtlPhase::Return => {
+                let t = Vec3::new(self.home_ned.x, self.home_ned.y, alt.min(self.hold.0.z));
+                let d = self.body.pos - t;
+                if (d.x * d.x + d.y * d.y).sqrt() < 0.5 && self.body.vel.norm() < 0.5 {
+                    self.set_mode(Mode::Land);
+                }
+                Control::Position { target: t, yaw }
+            }
+        }
+    }
+
+    fn check_fence(&mut self) {
+        let enu = self.cfg.frame.ned_to_enu(&self.body.pos);
+        let outside = !self.cfg.fence.contains(&enu);
+        if outside && self.armed && self.flying && !self.in_breach {
+            self.in_breach = true;
+            self.audit.fence_breaches += 1;
+            self.say("Fence breach: RTL");
+            if !matches!(self.mode, Mode::Rtl | Mode::Land) {
+                self.set_mode(Mode::Rtl);
+            }
+        } else if !outside {
+            self.in_breach = false;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cfg(flavour: Flavour) -> AutopilotConfig {
+        let scene = SceneBox::default();
+        AutopilotConfig {
+            flavour,
+            frame: LocalFrame {
+                origin_ned: Vec3::zeros(),
+            },
+            home_enu: Vec3::new(0.0, -9.0, 0.0),
+            limits: Limits::default(),
+            gimbal_rate: 1.0,
+            safe_box: SceneBox::new(Vec3::new(-9.5, -9.5, 1.0), Vec3::new(9.5, 9.5, 12.0)).unwrap(),
+            fence: SceneBox::new(
+                scene.min - Vec3::new(2.0, 2.0, 1.0),
+                scene.max + Vec3::new(2.0, 2.0, 0.0),
+            )
+            .unwrap(),
+            rtl_height: 5.0,
+            land_speed: 1.0,
+        }
+    }
+
+    struct Sim {
+        ap: Autopilot,
+        t: f64,
+    }
+
+    impl Sim {
+        fn new(f: Flavour) -> Self {
+            Self {
+                ap: Autopilot::new(cfg(f)),
+                t: 0.0,
+            }
+        }
+        /// Runs `secs`, streaming `sp` (ENU) at 10 Hz when given.
+        fn run(&mut self, secs: f64, sp: Option<Vec3>) {
+            let dt = 0.01;
+            let mut k = 0;
+            while k as f64 * dt < secs {
+                if let Some(p) = sp
+                    && k % 10 == 0
+                {
+                    let n = self.ap.config().frame.enu_to_ned(&p);
+                    self.ap.on_setpoint(true, Some(n), Some(0.3));
+                }
+                self.t += dt;
+                self.ap.step(self.t, dt as f32);
+                k += 1;
+            }
+        }
+        fn enu(&self) -> Vec3 {
+            self.ap.camera_pose_enu().0
+        }
+    }
+
+    #[test]
+    fn custom_modes_round_trip() {
+        for f in [Flavour::ArduPilot, Flavour::Px4] {
+            for m in [Mode::Manual, Mode::Hold, Mode::Rtl, Mode::Land] {
+                let c = m.custom_mode(f);
+                let (main, sub) = match f {
+                    Flavour::ArduPilot => (c, 0),
+                    Flavour::Px4 => ((c >> 16) & 0xFF, c >> 24),
+                };
+                assert_eq!(Mode::from_request(f, main, sub), Some(m), "{f:?} {m:?}");
+            }
+        }
+        assert_eq!(Mode::Guided.custom_mode(Flavour::ArduPilot), 4);
+        assert_eq!(Mode::Offboard.custom_mode(Flavour::Px4), 6 << 16);
+        assert_eq!(Mode::from_request(Flavour::ArduPilot, 77, 0), None);
+    }
+
+    #[test]
+    fn ardupilot_guided_takeoff_targets_persist_then_rtl_lands() {
+        let mut s = Sim::new(Flavour::ArduPilot);
+        let p = [0.0; 7];
+        // Arming in RTL is refused; in GUIDED it is accepted.
+        assert_eq!(
+            s.ap.on_set_mode(copter::RTL, 0),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            s.ap.on_command(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            ),
+            MavResult::MAV_RESULT_DENIED
+        );
+        assert_eq!(
+            s.ap.on_set_mode(copter::GUIDED, 0),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        // Takeoff before arming fails.
+        assert_eq!(
+            s.ap.on_command(
+                MavCmd::MAV_CMD_NAV_TAKEOFF,
+                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 5.0]
+            ),
+            MavResult::MAV_RESULT_FAILED
+        );
+        assert_eq!(
+            s.ap.on_command(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            ),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        // A target before takeoff is ignored.
+        s.run(1.0, Some(Vec3::new(5.0, 0.0, 5.0)));
+        assert!(s.ap.body.on_ground());
+        assert_eq!(
+            s.ap.on_command(
+                MavCmd::MAV_CMD_NAV_TAKEOFF,
+                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 5.0]
+            ),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        s.run(6.0, None);
+        assert!((s.enu().z - 5.0).abs() < 0.1, "{:?}", s.enu());
+        s.ap.on_setpoint(
+            true,
+            Some(s.ap.config().frame.enu_to_ned(&Vec3::new(3.0, -5.0, 6.0))),
+            Some(0.0),
+        );
+        // No more setpoints: the target persists.
+        s.run(8.0, None);
+        assert!(
+            (s.enu() - Vec3::new(3.0, -5.0, 6.0)).norm() < 0.05,
+            "{:?}",
+            s.enu()
+        );
+        assert_eq!(
+            s.ap.on_command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, p),
+            MavResult::MAV_RESULT_DENIED
+        );
+        assert_eq!(
+            s.ap.on_command(MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, p),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        s.run(30.0, None);
+        assert!(s.ap.landed());
+        assert!(
+            (s.enu() - Vec3::new(0.0, -9.0, 0.0)).norm() < 0.6,
+            "{:?}",
+            s.enu()
+        );
+        assert_eq!(s.ap.audit.violations, 0);
+        assert_eq!(
+            s.ap.on_command(MavCmd::MAV_CMD_DO_SET_SERVO, p),
+            MavResult::MAV_RESULT_UNSUPPORTED
+        );
+    }
+
+    #[test]
+    fn px4_offboard_needs_stream_and_falls_back_to_hold() {
+        let mut s = Sim::new(Flavour::Px4);
+        let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        assert_eq!(
+            s.ap.on_set_mode(PX4_MAIN_OFFBOARD, 0),
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+        );
+        assert_eq!(
+            s.ap.on_set_mode(PX4_MAIN_AUTO, PX4_AUTO_LAND),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            s.ap.on_command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm),
+            MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+        );
+        let sp = Vec3::new(0.0, -9.0, 4.0);
+        s.run(1.0, Some(sp));
+        assert_eq!(
+            s.ap.on_set_mode(PX4_MAIN_OFFBOARD, 0),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            s.ap.on_command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        s.run(6.0, Some(sp));
+        assert!((s.enu() - sp).norm() < 0.05, "{:?}", s.enu());
+        assert_eq!(s.ap.mode(), Mode::Offboard);
+        s.run(1.5, None);
+        assert_eq!(s.ap.mode(), Mode::Hold);
+        assert_eq!(s.ap.audit.offboard_losses, 1);
+        assert!((s.enu() - sp).norm() < 0.1);
+        assert_eq!(
+            s.ap.on_command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        s.run(8.0, None);
+        assert!(s.ap.landed());
+    }
+
+    #[test]
+    fn violations_counted_and_fence_triggers_rtl() {
+        let mut s = Sim::new(Flavour::Px4);
+        s.run(1.0, Some(Vec3::new(0.0, -9.0, 3.0)));
+        assert_eq!(s.ap.audit.violations, 0);
+        s.ap.on_set_mode(PX4_MAIN_OFFBOARD, 0);
+        s.ap.on_command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        // Far outside the safe box and the fence: each setpoint is a violation.
+        s.run(10.0, Some(Vec3::new(0.0, -20.0, 3.0)));
+        assert_eq!(s.ap.audit.violations, s.ap.audit.setpoints - 10);
+        assert_eq!(s.ap.audit.violation_examples.len(), MAX_EXAMPLES);
+        assert_eq!(s.ap.audit.fence_breaches, 1);
+        assert!(matches!(s.ap.mode(), Mode::Rtl | Mode::Land));
+        s.ap.on_setpoint(true, Some(Vec3::new(f32::NAN, 0.0, 0.0)), None);
+        assert_eq!(s.ap.audit.violations, s.ap.audit.setpoints - 10);
+        s.ap.on_setpoint(false, Some(Vec3::zeros()), None);
+        assert_eq!(s.ap.audit.unsupported_frames, 1);
+    }
+
+    #[test]
+    fn gimbal_command_uses_mavlink_sign() {
+        let mut s = Sim::new(Flavour::ArduPilot);
+        assert_eq!(
+            s.ap.on_command(
+                MavCmd::MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
+                [-30.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            ),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        s.run(2.0, None);
+        assert!((s.ap.camera_pose_enu().2 - 30f32.to_radians()).abs() < 1e-4);
+    }
+}

@@ -1,0 +1,422 @@
+//! Depth cameras: a trait and its sources. The SITL camera talks to `hestia-vehicle`
+//! over TCP with the core's wire format (`hestia_core::wire`); the replay camera serves
+//! recorded frames from a directory; a [`Recorder`] writes such a directory.
+//!
+//! Corrupt input is reported as [`CameraError::Corrupt`] (the caller counts it) and the
+//! stream resynchronises; nothing a camera sends can stop the program.
+
+use std::collections::VecDeque;
+use std::io::{ErrorKind, Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use hestia_core::wire::{self, CaptureRequest, FrameHeader, FrameView, WireError};
+use thiserror::Error;
+
+/// One depth frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Sequence number of the request it answers.
+    pub seq: u32,
+    /// Capture time, microseconds of the flight controller's clock (`time_boot_ms` base).
+    pub timestamp_us: u64,
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Row-major z-depths, metres (0 or non-finite: no return).
+    pub depth: Vec<f32>,
+    /// Row-major grayscale intensities.
+    pub gray: Vec<u8>,
+}
+
+impl Frame {
+    /// Copies a decoded wire frame.
+    pub fn from_view(v: &FrameView<'_>) -> Self {
+        Self {
+            seq: v.header.seq,
+            timestamp_us: v.header.timestamp_us,
+            width: v.header.width.into(),
+            height: v.header.height.into(),
+            depth: v.depths().collect(),
+            gray: v.gray().to_vec(),
+        }
+    }
+
+    /// The frame in the wire format.
+    pub fn encode(&self) -> Result<Vec<u8>, WireError> {
+        let header = FrameHeader {
+            seq: self.seq,
+            timestamp_us: self.timestamp_us,
+            width: u16::try_from(self.width).map_err(|_| WireError::Encode)?,
+            height: u16::try_from(self.height).map_err(|_| WireError::Encode)?,
+        };
+        let mut out = vec![0u8; header.encoded_len()];
+        wire::encode_frame(&header, &self.depth, &self.gray, &mut out)?;
+        Ok(out)
+    }
+}
+
+/// What went wrong with a camera.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum CameraError {
+    /// Bytes that are not a valid frame (dropped; the stream resynchronises).
+    #[error("corrupt camera data: {0}")]
+    Corrupt(WireError),
+    /// The camera connection is down (retried at the next request).
+    #[error("camera connection: {0}")]
+    Disconnected(String),
+    /// A recorded frame could not be read, or none is left.
+    #[error("replay: {0}")]
+    Replay(String),
+}
+
+/// A depth camera the mission asks for frames.
+pub trait DepthCamera {
+    /// Asks for one frame answering `seq`. `fc_time_us` is the flight controller's
+    /// clock now (a replay stamps its frames with it: their own times are another run's).
+    fn request(&mut self, seq: u32, fc_time_us: u64) -> Result<(), CameraError>;
+
+    /// A frame, when one has arrived.
+    fn poll(&mut self) -> Result<Option<Frame>, CameraError>;
+}
+
+impl<C: DepthCamera + ?Sized> DepthCamera for Box<C> {
+    fn request(&mut self, seq: u32, fc_time_us: u64) -> Result<(), CameraError> {
+        (**self).request(seq, fc_time_us)
+    }
+
+    fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+        (**self).poll()
+    }
+}
+
+/// A camera that never answers: links and interoperability are checked with it.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct NoCamera;
+
+impl DepthCamera for NoCamera {
+    fn request(&mut self, _seq: u32, _fc_time_us: u64) -> Result<(), CameraError> {
+        Ok(())
+    }
+
+    fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+        Ok(None)
+    }
+}
+
+/// The SITL camera: a TCP client of the vehicle's camera server.
+#[derive(Debug)]
+pub struct SitlCamera {
+    address: SocketAddr,
+    stream: Option<TcpStream>,
+    buf: Vec<u8>,
+    chunk: Vec<u8>,
+}
+
+/// Most bytes buffered: one largest frame and then some.
+const MAX_BUFFER: usize = wire::FRAME_HEADER_LEN + wire::MAX_PAYLOAD as usize + 65_536;
+
+impl SitlCamera {
+    /// A camera that connects to `address` at the first request.
+    pub fn new(address: SocketAddr) -> Self {
+        Self {
+            address,
+            stream: None,
+            buf: Vec::new(),
+            chunk: vec![0u8; 256 * 1024],
+        }
+    }
+
+    fn connect(&mut self) -> Result<&mut TcpStream, CameraError> {
+        if self.stream.is_none() {
+            let s = TcpStream::connect_timeout(&self.address, Duration::from_secs(1))
+                .map_err(|e| CameraError::Disconnected(format!("{}: {e}", self.address)))?;
+            s.set_nodelay(true).ok();
+            s.set_write_timeout(Some(Duration::from_secs(1))).ok();
+            s.set_nonblocking(true)
+                .map_err(|e| CameraError::Disconnected(e.to_string()))?;
+            self.buf.clear();
+            self.stream = Some(s);
+        }
+        // Just set above when it was None.
+        self.stream
+            .as_mut()
+            .ok_or_else(|| CameraError::Disconnected("not connected".into()))
+    }
+
+    fn drop_connection(&mut self, why: String) -> CameraError {
+        self.stream = None;
+        self.buf.clear();
+        CameraError::Disconnected(why)
+    }
+}
+
+impl DepthCamera for SitlCamera {
+    fn request(&mut self, seq: u32, _fc_time_us: u64) -> Result<(), CameraError> {
+        let bytes = CaptureRequest { seq }.encode();
+        let stream = self.connect()?;
+        // A 16-byte write on a fresh socket; retry the short wait a non-blocking socket may need.
+        let mut written = 0;
+        for _ in 0..100 {
+            match stream.write(&bytes[written..]) {
+                Ok(n) => {
+                    written += n;
+                    if written == bytes.len() {
+                        return Ok(());
+                    }
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                    std::thread::sleep(Duration::from_millis(1))
+                }
+                Err(e) => return Err(self.drop_connection(format!("write: {e}"))),
+            }
+        }
+        Err(self.drop_connection("write timed out".into()))
+    }
+
+    fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+        if let Some(stream) = self.stream.as_mut() {
+            loop {
+                match stream.read(&mut self.chunk) {
+                    Ok(0) => return Err(self.drop_connection("closed by the camera".into())),
+                    Ok(n) => {
+                        self.buf.extend_from_slice(&self.chunk[..n]);
+                        if self.buf.len() > MAX_BUFFER {
+                            break;
+                        }
+                    }
+                    Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                    Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                    Err(e) => return Err(self.drop_connection(format!("read: {e}"))),
+                }
+            }
+        }
+        match wire::decode_frame(&self.buf) {
+            Ok(Some((view, used))) => {
+                let frame = Frame::from_view(&view);
+                self.buf.drain(..used);
+                Ok(Some(frame))
+            }
+            Ok(None) => Ok(None),
+            Err(e) => {
+                let skip = e.discard().clamp(1, self.buf.len().max(1));
+                self.buf.drain(..skip.min(self.buf.len()));
+                Err(CameraError::Corrupt(e))
+            }
+        }
+    }
+}
+
+/// Recorded frames, served in file-name order, one per request.
+#[derive(Debug)]
+pub struct ReplayCamera {
+    files: VecDeque<PathBuf>,
+    ready: Option<Frame>,
+}
+
+/// File extension of recorded frames.
+pub const FRAME_EXTENSION: &str = "hdpf";
+
+impl ReplayCamera {
+    /// The frames (`*.hdpf`) of `dir`.
+    pub fn open(dir: &Path) -> Result<Self, CameraError> {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(|e| CameraError::Replay(format!("{}: {e}", dir.display())))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == FRAME_EXTENSION))
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(CameraError::Replay(format!(
+                "no .{FRAME_EXTENSION} frames in {}",
+                dir.display()
+            )));
+        }
+        Ok(Self {
+            files: files.into(),
+            ready: None,
+        })
+    }
+
+    /// Frames not served yet.
+    pub fn remaining(&self) -> usize {
+        self.files.len()
+    }
+}
+
+impl DepthCamera for ReplayCamera {
+    fn request(&mut self, seq: u32, fc_time_us: u64) -> Result<(), CameraError> {
+        let path = self
+            .files
+            .pop_front()
+            .ok_or_else(|| CameraError::Replay("no recorded frames left".into()))?;
+        let bytes = std::fs::read(&path)
+            .map_err(|e| CameraError::Replay(format!("{}: {e}", path.display())))?;
+        match wire::decode_frame(&bytes) {
+            Ok(Some((view, _))) => {
+                let mut f = Frame::from_view(&view);
+                f.seq = seq;
+                f.timestamp_us = fc_time_us;
+                self.ready = Some(f);
+                Ok(())
+            }
+            Ok(None) => Err(CameraError::Corrupt(WireError::Garbage {
+                skip: bytes.len(),
+            })),
+            Err(e) => Err(CameraError::Corrupt(e)),
+        }
+    }
+
+    fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+        Ok(self.ready.take())
+    }
+}
+
+/// Writes frames into a directory as `frame-NNNNN.hdpf`, wire format, for replays.
+#[derive(Debug)]
+pub struct Recorder {
+    dir: PathBuf,
+    next: u32,
+}
+
+impl Recorder {
+    /// A recorder into `dir` (created if missing).
+    pub fn new(dir: &Path) -> std::io::Result<Self> {
+        std::fs::create_dir_all(dir)?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            next: 0,
+        })
+    }
+
+    /// Writes one frame; returns its path.
+    pub fn record(&mut self, frame: &Frame) -> std::io::Result<PathBuf> {
+        let bytes = frame
+            .encode()
+            .map_err(|e| std::io::Error::new(ErrorKind::InvalidData, e.to_string()))?;
+        let path = self
+            .dir
+            .join(format!("frame-{:05}.{FRAME_EXTENSION}", self.next));
+        std::fs::write(&path, bytes)?;
+        self.next += 1;
+        Ok(path)
+    }
+}
+
+/// A camera whose frames are also recorded.
+#[derive(Debug)]
+pub struct RecordingCamera<C> {
+    inner: C,
+    recorder: Recorder,
+}
+
+impl<C: DepthCamera> RecordingCamera<C> {
+    /// Records what `inner` delivers.
+    pub fn new(inner: C, recorder: Recorder) -> Self {
+        Self { inner, recorder }
+    }
+}
+
+impl<C: DepthCamera> DepthCamera for RecordingCamera<C> {
+    fn request(&mut self, seq: u32, fc_time_us: u64) -> Result<(), CameraError> {
+        self.inner.request(seq, fc_time_us)
+    }
+
+    fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+        let f = self.inner.poll()?;
+        if let Some(frame) = &f
+            && let Err(e) = self.recorder.record(frame)
+        {
+            log::warn!("recording frame {} failed: {e}", frame.seq);
+        }
+        Ok(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::net::TcpListener;
+
+    fn frame(seq: u32) -> Frame {
+        Frame {
+            seq,
+            timestamp_us: 5_000_000,
+            width: 4,
+            height: 3,
+            depth: (0..12).map(|i| i as f32).collect(),
+            gray: (0..12).map(|i| i as u8 * 10).collect(),
+        }
+    }
+
+    #[test]
+    fn frame_round_trips_through_the_wire() {
+        let f = frame(3);
+        let bytes = f.encode().unwrap();
+        let (v, _) = wire::decode_frame(&bytes).unwrap().unwrap();
+        assert_eq!(Frame::from_view(&v), f);
+    }
+
+    #[test]
+    fn sitl_camera_gets_frames_and_counts_corruption() {
+        let server = TcpListener::bind("127.0.0.1:0").unwrap();
+        let addr = server.local_addr().unwrap();
+        let mut cam = SitlCamera::new(addr);
+        cam.request(7, 0).unwrap();
+        let (mut conn, _) = server.accept().unwrap();
+        let mut req = [0u8; wire::REQUEST_LEN];
+        conn.read_exact(&mut req).unwrap();
+        assert_eq!(wire::decode_request(&req).unwrap().unwrap().0.seq, 7);
+        let mut corrupt = frame(6).encode().unwrap();
+        let n = corrupt.len();
+        corrupt[n - 1] ^= 0xFF;
+        conn.write_all(b"junk").unwrap();
+        conn.write_all(&corrupt).unwrap();
+        conn.write_all(&frame(7).encode().unwrap()).unwrap();
+        let (mut got, mut errors) = (None, 0);
+        for _ in 0..2000 {
+            match cam.poll() {
+                Ok(Some(f)) => {
+                    got = Some(f);
+                    break;
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(1)),
+                Err(CameraError::Corrupt(_)) => errors += 1,
+                Err(e) => panic!("{e}"),
+            }
+        }
+        assert_eq!(got.unwrap(), frame(7));
+        assert!(errors >= 2, "garbage and payload CRC: {errors}");
+        drop(conn);
+        let mut closed = false;
+        for _ in 0..2000 {
+            if let Err(CameraError::Disconnected(_)) = cam.poll() {
+                closed = true;
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        assert!(closed);
+    }
+
+    #[test]
+    fn recorder_and_replay_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rec = Recorder::new(dir.path()).unwrap();
+        rec.record(&frame(1)).unwrap();
+        rec.record(&frame(2)).unwrap();
+        std::fs::write(dir.path().join("frame-00002.hdpf"), b"not a frame").unwrap();
+        let mut cam = ReplayCamera::open(dir.path()).unwrap();
+        assert_eq!(cam.remaining(), 3);
+        cam.request(40, 123).unwrap();
+        let f = cam.poll().unwrap().unwrap();
+        assert_eq!((f.seq, f.timestamp_us, f.depth[5]), (40, 123, 5.0));
+        assert_eq!(cam.poll().unwrap(), None);
+        cam.request(41, 124).unwrap();
+        assert!(matches!(cam.request(42, 125), Err(CameraError::Corrupt(_))));
+        assert!(matches!(cam.request(43, 126), Err(CameraError::Replay(_))));
+        assert!(ReplayCamera::open(&dir.path().join("missing")).is_err());
+    }
+}

@@ -1,0 +1,234 @@
+//! Splitting a received UDP datagram into MAVLink frames, counting what is malformed.
+//!
+//! rust-mavlink's own readers skip frames with a bad CRC silently; the onboard program
+//! must count every malformed input, so it frames datagrams here and hands each frame to
+//! rust-mavlink for the CRC (with the dialect's CRC_EXTRA) and the payload parse, whose
+//! errors are caught and counted. Nothing here panics on any input.
+
+use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::{MavHeader, MavlinkVersion, Message};
+use serde::Serialize;
+
+const STX_V1: u8 = 0xFE;
+const STX_V2: u8 = 0xFD;
+/// Incompatibility flag: the frame carries a 13-byte signature.
+const IFLAG_SIGNED: u8 = 0x01;
+const SIGNATURE_LEN: usize = 13;
+
+/// Malformed input seen on the MAVLink socket.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct MalformedCounts {
+    /// Bytes that start no frame (noise between or instead of frames).
+    pub junk_bytes: u64,
+    /// Frames whose checksum does not match.
+    pub bad_crc: u64,
+    /// Frames cut off by the end of the datagram.
+    pub truncated: u64,
+    /// Frames with incompatibility flags this program does not support.
+    pub bad_header: u64,
+    /// Frames of a message id the dialect does not know (their CRC cannot be checked).
+    pub unknown_message: u64,
+    /// Frames whose checksum is good but whose payload rust-mavlink refused.
+    pub parse_errors: u64,
+}
+
+impl MalformedCounts {
+    /// Malformed events of all kinds (junk counted once per run of bytes would hide
+    /// volume, so bytes count individually).
+    pub fn total(&self) -> u64 {
+        self.junk_bytes
+            + self.bad_crc
+            + self.truncated
+            + self.bad_header
+            + self.unknown_message
+            + self.parse_errors
+    }
+}
+
+/// A well-formed frame.
+#[derive(Debug, Clone)]
+pub struct Received {
+    /// Sender and sequence.
+    pub header: MavHeader,
+    /// The message.
+    pub message: MavMessage,
+    /// Protocol version of the frame.
+    pub version: MavlinkVersion,
+}
+
+/// Decodes every frame in `datagram`; malformed parts are counted in `counts`.
+pub fn parse_datagram(datagram: &[u8], counts: &mut MalformedCounts) -> Vec<Received> {
+    let mut out = Vec::new();
+    let mut i = 0usize;
+    while i < datagram.len() {
+        let rest = &datagram[i..];
+        let version = match rest[0] {
+            STX_V2 => MavlinkVersion::V2,
+            STX_V1 => MavlinkVersion::V1,
+            _ => {
+                counts.junk_bytes += 1;
+                i += 1;
+                continue;
+            }
+        };
+        // Header length including the start byte.
+        let header_len = if version == MavlinkVersion::V2 { 10 } else { 6 };
+        if rest.len() < header_len {
+            counts.truncated += 1;
+            break;
+        }
+        let payload_len = rest[1] as usize;
+        let mut signature = 0;
+        if version == MavlinkVersion::V2 {
+            let incompat = rest[2];
+            if incompat & !IFLAG_SIGNED != 0 {
+                counts.bad_header += 1;
+                i += 1;
+                continue;
+            }
+            if incompat & IFLAG_SIGNED != 0 {
+                signature = SIGNATURE_LEN;
+            }
+        }
+        let crc_at = header_len + payload_len;
+        let frame_len = crc_at + 2 + signature;
+        if rest.len() < frame_len {
+            counts.truncated += 1;
+            break;
+        }
+        let (seq, sys, comp, msg_id) = if version == MavlinkVersion::V2 {
+            (
+                rest[4],
+                rest[5],
+                rest[6],
+                u32::from_le_bytes([rest[7], rest[8], rest[9], 0]),
+            )
+        } else {
+            (rest[2], rest[3], rest[4], u32::from(rest[5]))
+        };
+        if MavMessage::default_message_from_id(msg_id).is_none() {
+            // Routers forward unknown messages whole; we drop them whole.
+            counts.unknown_message += 1;
+            i += frame_len;
+            continue;
+        }
+        let crc = mavlink::calculate_crc(&rest[1..crc_at], MavMessage::extra_crc(msg_id));
+        if crc != u16::from_le_bytes([rest[crc_at], rest[crc_at + 1]]) {
+            // Resynchronise from the next byte: a real frame may start inside this one.
+            counts.bad_crc += 1;
+            i += 1;
+            continue;
+        }
+        match MavMessage::parse(version, msg_id, &rest[header_len..crc_at]) {
+            Ok(message) => out.push(Received {
+                header: MavHeader {
+                    system_id: sys.into(),
+                    component_id: comp,
+                    sequence: seq,
+                },
+                message,
+                version,
+            }),
+            Err(e) => {
+                log::debug!("MAVLink payload of message {msg_id} refused: {e}");
+                counts.parse_errors += 1;
+            }
+        }
+        i += frame_len;
+    }
+    out
+}
+
+/// Encodes one MAVLink 2 frame.
+pub fn encode_v2(header: MavHeader, message: &MavMessage) -> Vec<u8> {
+    let mut buf = Vec::with_capacity(280);
+    // Writing into a Vec cannot fail.
+    let _ = mavlink::write_v2_msg(&mut buf, header, message);
+    buf
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::dialects::ardupilotmega::{
+        HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType,
+    };
+
+    fn heartbeat() -> Vec<u8> {
+        let msg = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 4,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        });
+        encode_v2(
+            MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 9,
+            },
+            &msg,
+        )
+    }
+
+    #[test]
+    fn good_frames_decode() {
+        let mut d = heartbeat();
+        d.extend(heartbeat());
+        let mut c = MalformedCounts::default();
+        let got = parse_datagram(&d, &mut c);
+        assert_eq!(got.len(), 2);
+        assert_eq!(c.total(), 0);
+        assert_eq!(got[0].header.sequence, 9);
+        assert!(matches!(got[0].message, MavMessage::HEARTBEAT(ref h) if h.custom_mode == 4));
+    }
+
+    #[test]
+    fn malformed_parts_are_counted_and_good_ones_kept() {
+        let good = heartbeat();
+        let mut bad_crc = heartbeat();
+        let n = bad_crc.len();
+        bad_crc[n - 1] ^= 0x55;
+        let mut d = b"noise".to_vec();
+        d.extend(&bad_crc);
+        d.extend(&good);
+        d.extend(&good[..good.len() - 3]);
+        let mut c = MalformedCounts::default();
+        let got = parse_datagram(&d, &mut c);
+        assert_eq!(got.len(), 1);
+        assert_eq!(c.junk_bytes as usize, 5 + bad_crc.len() - 1);
+        assert_eq!(c.bad_crc, 1);
+        assert_eq!(c.truncated, 1);
+    }
+
+    #[test]
+    fn unknown_ids_and_bad_flags_are_counted() {
+        let mut unknown = heartbeat();
+        unknown[7] = 0xFF;
+        unknown[8] = 0xFF;
+        let mut flags = heartbeat();
+        flags[2] = 0x80;
+        let mut c = MalformedCounts::default();
+        assert!(parse_datagram(&unknown, &mut c).is_empty());
+        assert_eq!(c.unknown_message, 1);
+        parse_datagram(&flags, &mut c);
+        assert_eq!(c.bad_header, 1);
+    }
+
+    #[test]
+    fn random_bytes_never_panic() {
+        let mut rng = hestia_core::rng::SplitMix64::new(3);
+        let mut c = MalformedCounts::default();
+        for _ in 0..2000 {
+            let len = rng.below(300) as usize;
+            let mut d: Vec<u8> = (0..len).map(|_| rng.next_u64() as u8).collect();
+            if len > 2 && rng.below(2) == 0 {
+                d[0] = STX_V2;
+            }
+            parse_datagram(&d, &mut c);
+        }
+        assert!(c.total() > 0);
+    }
+}

@@ -1,0 +1,62 @@
+//! Planners by name. `frontier`, `orbit` and `random` come from the core; `policy` (the
+//! learned planner, an ONNX model run by tract) plugs in through [`load_policy`].
+
+use std::path::Path;
+
+use hestia_core::planner::{Frontier, FrontierConfig, Orbit, Planner, RandomViews};
+use thiserror::Error;
+
+use crate::config::{Config, PlannerName};
+use crate::mission::G;
+
+/// A boxed planner the mission can own.
+pub type BoxedPlanner = Box<dyn Planner<G> + Send>;
+
+/// Why a planner could not be built (the caller falls back to `frontier`).
+#[derive(Debug, Error)]
+pub enum PlannerBuildError {
+    /// `policy` without a model.
+    #[error("planner `policy` needs a model (planner.model or --model)")]
+    NoModel,
+    /// The model could not be loaded or does not fit the observation contract.
+    #[error("policy model {path}: {reason}")]
+    Policy {
+        /// The model file.
+        path: String,
+        /// What was wrong.
+        reason: String,
+    },
+}
+
+/// The fallback planner, seeded.
+pub fn frontier(seed: u64) -> Frontier<G> {
+    Frontier::new(FrontierConfig::default(), seed)
+}
+
+/// Builds the planner `name` for the configuration.
+pub fn build(name: PlannerName, config: &Config) -> Result<BoxedPlanner, PlannerBuildError> {
+    let seed = config.mission.seed;
+    Ok(match name {
+        PlannerName::Frontier => Box::new(frontier(seed)),
+        PlannerName::Orbit => Box::new(Orbit::default()),
+        PlannerName::Random => Box::new(RandomViews::new(seed)),
+        PlannerName::Policy => {
+            let model = config
+                .planner
+                .model
+                .as_deref()
+                .ok_or(PlannerBuildError::NoModel)?;
+            load_policy(model, config)?
+        }
+    })
+}
+
+/// The hook for the learned planner: loads `model` and checks it against the core's
+/// observation contract. Until `policy.rs` provides the planner, this refuses, and the
+/// program flies `frontier` (logged, counted as a fallback).
+pub fn load_policy(model: &Path, _config: &Config) -> Result<BoxedPlanner, PlannerBuildError> {
+    Err(PlannerBuildError::Policy {
+        path: model.display().to_string(),
+        reason: "this build has no ONNX policy planner".into(),
+    })
+}

@@ -1,0 +1,244 @@
+//! The setpoint guard: the only way to make a [`SafeSetpoint`], and the link only sends
+//! position targets made from one. Whatever a planner or the mission asks for, what
+//! leaves is finite, inside the safe box and within `max_step` of the vehicle.
+
+use hestia_core::camera::wrap_angle;
+use hestia_core::{SceneBox, Vec3};
+use serde::Serialize;
+use thiserror::Error;
+
+/// A position and yaw (scene ENU frame) that passed the guard. Fields are private: no
+/// other code can construct one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SafeSetpoint {
+    position: Vec3,
+    yaw: f32,
+}
+
+impl SafeSetpoint {
+    /// Position (ENU metres), finite and inside the safe box.
+    pub fn position(&self) -> Vec3 {
+        self.position
+    }
+
+    /// Yaw (ENU radians), finite, in (-pi, pi].
+    pub fn yaw(&self) -> f32 {
+        self.yaw
+    }
+}
+
+/// Why the guard built nothing: without a known, finite vehicle pose nothing is sent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
+pub enum GuardError {
+    /// The vehicle's own position or yaw is not finite.
+    #[error("vehicle pose is not finite: no setpoint can be made")]
+    NoPose,
+    /// The guard was configured with a bad box or step.
+    #[error("guard needs a finite, non-empty safe box and a positive step")]
+    BadLimits,
+}
+
+/// What the guard had to change, counted over the mission.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct GuardStats {
+    /// Setpoints built.
+    pub built: u64,
+    /// Targets that were not finite (replaced by the vehicle's position / yaw).
+    pub non_finite: u64,
+    /// Targets farther than the step limit (shortened).
+    pub step_limited: u64,
+    /// Targets outside the safe box (clamped).
+    pub box_clamped: u64,
+}
+
+/// Confines setpoints to the safe box and the step limit.
+#[derive(Debug, Clone)]
+pub struct SetpointGuard {
+    safe: SceneBox,
+    max_step: f32,
+    stats: GuardStats,
+}
+
+impl SetpointGuard {
+    /// A guard for `safe` with steps of at most `max_step` metres.
+    pub fn new(safe: SceneBox, max_step: f32) -> Result<Self, GuardError> {
+        SceneBox::new(safe.min, safe.max).map_err(|_| GuardError::BadLimits)?;
+        if !(max_step.is_finite() && max_step > 0.0) {
+            return Err(GuardError::BadLimits);
+        }
+        Ok(Self {
+            safe,
+            max_step,
+            stats: GuardStats::default(),
+        })
+    }
+
+    /// The safe box.
+    pub fn safe_box(&self) -> &SceneBox {
+        &self.safe
+    }
+
+    /// Counts so far.
+    pub fn stats(&self) -> GuardStats {
+        self.stats
+    }
+
+    /// The nearest point of the safe box to `target`, or `None` when it is not finite:
+    /// a viewpoint the vehicle can actually reach.
+    pub fn confine(&self, target: &Vec3) -> Option<Vec3> {
+        target
+            .iter()
+            .all(|v| v.is_finite())
+            .then(|| self.safe.clamp(target))
+    }
+
+    /// A setpoint toward `target` / `yaw` for a vehicle at `current` / `current_yaw`.
+    pub fn setpoint(
+        &mut self,
+        target: Vec3,
+        yaw: f32,
+        current: Vec3,
+        current_yaw: f32,
+    ) -> Result<SafeSetpoint, GuardError> {
+        if !(current.iter().all(|v| v.is_finite()) && current_yaw.is_finite()) {
+            return Err(GuardError::NoPose);
+        }
+        let mut target = target;
+        let mut yaw = yaw;
+        if !target.iter().all(|v| v.is_finite()) {
+            self.stats.non_finite += 1;
+            target = current;
+        }
+        if !yaw.is_finite() {
+            self.stats.non_finite += 1;
+            yaw = current_yaw;
+        }
+        // Step from the vehicle's position seen from inside the box: the segment between
+        // two points of a box stays in it, so the result is both in the box and in reach.
+        let base = self.safe.clamp(&current);
+        let clamped = self.safe.clamp(&target);
+        if clamped != target {
+            self.stats.box_clamped += 1;
+        }
+        let d = clamped - base;
+        let len = d.norm();
+        let mut position = clamped;
+        if len > self.max_step {
+            self.stats.step_limited += 1;
+            position = base + d * (self.max_step / len);
+        }
+        // Rounding must never leave the box.
+        let position = self.safe.clamp(&position);
+        debug_assert!(position.iter().all(|v| v.is_finite()));
+        self.stats.built += 1;
+        Ok(SafeSetpoint {
+            position,
+            yaw: wrap_angle(yaw),
+        })
+    }
+
+    /// A setpoint that holds the vehicle where it is.
+    pub fn hold(&mut self, current: Vec3, current_yaw: f32) -> Result<SafeSetpoint, GuardError> {
+        self.setpoint(current, current_yaw, current, current_yaw)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn guard() -> SetpointGuard {
+        SetpointGuard::new(
+            SceneBox::new(Vec3::new(-5.0, -5.0, 1.0), Vec3::new(5.0, 5.0, 10.0)).unwrap(),
+            2.0,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn near_target_inside_box_is_kept() {
+        let mut g = guard();
+        let s = g
+            .setpoint(Vec3::new(1.0, 1.0, 3.0), 0.5, Vec3::new(0.0, 1.0, 3.0), 0.0)
+            .unwrap();
+        assert_eq!(s.position(), Vec3::new(1.0, 1.0, 3.0));
+        assert!((s.yaw() - 0.5).abs() < 1e-5);
+        assert_eq!(g.stats().step_limited + g.stats().box_clamped, 0);
+    }
+
+    #[test]
+    fn far_target_is_step_limited() {
+        let mut g = guard();
+        let cur = Vec3::new(0.0, 0.0, 3.0);
+        let s = g.setpoint(Vec3::new(4.0, 0.0, 3.0), 0.0, cur, 0.0).unwrap();
+        assert!(((s.position() - cur).norm() - 2.0).abs() < 1e-5);
+        assert_eq!(g.stats().step_limited, 1);
+    }
+
+    #[test]
+    fn outside_box_and_non_finite_targets_are_confined() {
+        let mut g = guard();
+        let cur = Vec3::new(4.5, 0.0, 9.5);
+        let s = g
+            .setpoint(Vec3::new(50.0, 0.0, 40.0), 0.0, cur, 0.0)
+            .unwrap();
+        assert!(g.safe_box().contains(&s.position()));
+        assert!((s.position() - cur).norm() <= 2.0 + 1e-5);
+        let s = g
+            .setpoint(Vec3::new(f32::NAN, 0.0, 3.0), f32::INFINITY, cur, 1.0)
+            .unwrap();
+        assert_eq!(s.position(), cur);
+        assert!((s.yaw() - 1.0).abs() < 1e-5);
+        assert_eq!(g.stats().non_finite, 2);
+        assert_eq!(
+            g.setpoint(cur, 0.0, Vec3::new(f32::NAN, 0.0, 0.0), 0.0),
+            Err(GuardError::NoPose)
+        );
+    }
+
+    #[test]
+    fn vehicle_outside_box_is_brought_in_within_reach() {
+        // On the ground below the box: the setpoint is the box point above it, in reach.
+        let mut g = guard();
+        let cur = Vec3::new(0.0, 0.0, 0.0);
+        let s = g.setpoint(Vec3::new(4.0, 4.0, 8.0), 0.0, cur, 0.0).unwrap();
+        assert!(g.safe_box().contains(&s.position()));
+        assert!((s.position() - Vec3::new(0.0, 0.0, 1.0)).norm() <= 2.0 + 1e-5);
+    }
+
+    #[test]
+    fn random_targets_always_safe() {
+        let mut g = guard();
+        let mut rng = hestia_core::rng::SplitMix64::new(7);
+        let specials = [f32::NAN, f32::INFINITY, -f32::INFINITY, 1e30, -1e30];
+        for i in 0..5000 {
+            let mut pick = |scale: f32| {
+                if i % 7 == 0 {
+                    specials[rng.below(specials.len() as u64) as usize]
+                } else {
+                    rng.range(-scale, scale)
+                }
+            };
+            let t = Vec3::new(pick(100.0), pick(100.0), pick(100.0));
+            let yaw = pick(10.0);
+            let cur = Vec3::new(
+                rng.range(-8.0, 8.0),
+                rng.range(-8.0, 8.0),
+                rng.range(0.0, 12.0),
+            );
+            let s = g.setpoint(t, yaw, cur, 0.0).unwrap();
+            let p = s.position();
+            assert!(p.iter().all(|v| v.is_finite()) && s.yaw().is_finite());
+            assert!(g.safe_box().contains(&p), "{p:?}");
+            let base = g.safe_box().clamp(&cur);
+            assert!((p - base).norm() <= 2.0 + 1e-4);
+        }
+    }
+
+    #[test]
+    fn bad_limits_are_refused() {
+        let b = SceneBox::new(Vec3::zeros(), Vec3::repeat(1.0)).unwrap();
+        assert!(SetpointGuard::new(b, 0.0).is_err());
+        assert!(SetpointGuard::new(b, f32::NAN).is_err());
+    }
+}

@@ -18,6 +18,7 @@ use std::time::Duration;
 
 use hestia_core::fusion::DepthImage;
 use hestia_core::planner::{Frontier, ImageView, PlanContext, Planner, Viewpoint};
+use hestia_core::wire::WireError;
 use hestia_core::{CameraPose, DEFAULT_G, Vec3, VoxelGrid, VoxelState};
 use mavlink::dialects::ardupilotmega::{
     GIMBAL_MANAGER_SET_PITCHYAW_DATA, GimbalManagerFlags, HEARTBEAT_DATA, MavAutopilot, MavCmd,
@@ -420,6 +421,19 @@ impl<C: Clock> Mission<C> {
             Input::CameraFault(e) => {
                 self.report.malformed_camera += 1;
                 log::warn!("camera: {e}");
+                // The frame we wait for arrived corrupt: ask again now, not at the timeout.
+                if let (
+                    CameraError::Corrupt(WireError::PayloadCrc { seq, .. }),
+                    Phase::Capture {
+                        seq: want,
+                        attempts,
+                        ..
+                    },
+                ) = (e, self.phase)
+                    && *seq == want
+                {
+                    self.retry_capture(now, attempts, &mut out);
+                }
             }
             Input::Shutdown => self.on_shutdown(now),
             Input::Tick => {}

@@ -780,3 +780,38 @@ fn leaving_guided_stops_commanding() {
     let (ok, reason) = rig.mission.outcome().cloned().unwrap();
     assert!(!ok && reason.contains("left GUIDED"), "{reason}");
 }
+
+#[test]
+fn corrupt_awaited_frame_is_requested_again_at_once() {
+    let mut rig = Rig::frontier(config("[mission]\nviews = 3"), Autopilot::Ardupilot);
+    rig.camera = false;
+    rig.run_until(60.0, |r| matches!(r.mission.phase, Phase::Capture { .. }));
+    let Phase::Capture { seq, .. } = rig.mission.phase else {
+        unreachable!()
+    };
+    let e = CameraError::Corrupt(hestia_core::wire::WireError::PayloadCrc { seq, skip: 100 });
+    let outs = rig.mission.handle(Input::CameraFault(&e));
+    assert!(
+        outs.iter()
+            .any(|o| matches!(o, Output::Capture { seq: s, .. } if *s != seq)),
+        "no immediate new request: {outs:?}"
+    );
+    // A corrupt frame for another request changes nothing.
+    let Phase::Capture {
+        seq: now_waiting, ..
+    } = rig.mission.phase
+    else {
+        panic!()
+    };
+    let other = CameraError::Corrupt(hestia_core::wire::WireError::PayloadCrc {
+        seq: now_waiting + 50,
+        skip: 100,
+    });
+    assert!(
+        !rig.mission
+            .handle(Input::CameraFault(&other))
+            .iter()
+            .any(|o| matches!(o, Output::Capture { .. }))
+    );
+    assert_eq!(rig.mission.report().malformed_camera, 2);
+}

@@ -1,0 +1,164 @@
+//! Failsafes with real processes: the vehicle killed, telemetry withheld, frames
+//! corrupted, the planner failing.
+
+use std::time::Duration;
+
+use hestia_e2e::{Run, RunOpts, commands_heard, note, serial};
+
+const VIEW_WAIT: Duration = Duration::from_secs(60);
+
+#[test]
+fn vehicle_killed_mid_mission_firmware_stops_commanding_within_3_s() {
+    let _one = serial();
+    let mut run = Run::start(&RunOpts::new("ardupilot", 30));
+    assert!(
+        run.wait_view(2, VIEW_WAIT).is_some(),
+        "no second view:\n{}",
+        run.log("firmware.log")
+    );
+    run.kill_vehicle();
+    // Take the dead vehicle's port and listen to what the firmware still sends.
+    let heard = commands_heard(&run.mavlink.clone(), Duration::from_secs(6));
+    let last = heard.last().map(|(t, _)| *t).unwrap_or_default();
+    note(&format!(
+        "commands heard after the kill: {}, last at {:.2} s",
+        heard.len(),
+        last.as_secs_f64()
+    ));
+    assert!(
+        last < Duration::from_millis(3300),
+        "still commanding {last:?} after the kill: {:?}",
+        heard.last()
+    );
+    let log = run.log("firmware.log").to_lowercase();
+    assert!(
+        log.contains("heartbeat"),
+        "the firmware says why it stopped:\n{log}"
+    );
+    run.keep_if_asked();
+}
+
+fn hold_during_dropout(autopilot: &'static str) {
+    let _one = serial();
+    let mut o = RunOpts::new(autopilot, 4);
+    // 12 simulated seconds = 3 s real at the test speedup: beyond the firmware's 1 s
+    // position timeout.
+    o.vehicle_args = vec![
+        "--telemetry-dropout-at-view=2".into(),
+        "--telemetry-dropout-s=12".into(),
+    ];
+    let mut run = Run::start(&o);
+    let status = run.wait_firmware(Duration::from_secs(120));
+    let report = run.vehicle_report();
+    let log = run.log("firmware.log");
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "firmware failed:\n{log}"
+    );
+    let d = &report["dropout"];
+    assert!(d.is_object(), "the dropout happened: {report:#}");
+    // The firmware may finish the move it had started when telemetry stopped (at most
+    // one step of `max_step_m` = 3 m); then it holds. What the vehicle saw in the dropout's
+    // second half: a vehicle that does not move and setpoints that do not change.
+    let late_spread = d["late_setpoint_spread_m"].as_f64().unwrap();
+    let late_drift = d["late_drift_m"].as_f64().unwrap();
+    note(&format!(
+        "{autopilot} dropout: max drift {:.2} m, late drift {late_drift:.3} m, late setpoint spread {late_spread:.3} m, {} setpoints",
+        d["max_drift_m"], d["setpoints"]
+    ));
+    assert!(
+        late_drift < 0.3,
+        "vehicle moved while telemetry was stale: {d:#}"
+    );
+    assert!(
+        late_spread < 0.3,
+        "setpoints moved while telemetry was stale: {d:#}"
+    );
+    assert!(d["max_drift_m"].as_f64().unwrap() < 3.5, "{d:#}");
+    assert!(
+        log.to_lowercase().contains("hold"),
+        "the firmware logs the hold:\n{log}"
+    );
+    // And the mission resumed: all views, landed, nothing outside the safe box.
+    assert!(
+        report["views_captured"].as_u64().unwrap() >= 4,
+        "{report:#}"
+    );
+    assert_eq!(report["landed"], true);
+    assert_eq!(report["setpoint_violations"], 0);
+    run.keep_if_asked();
+}
+
+#[test]
+fn telemetry_dropout_ardupilot_holds() {
+    hold_during_dropout("ardupilot");
+}
+
+#[test]
+fn telemetry_dropout_px4_holds() {
+    hold_during_dropout("px4");
+}
+
+#[test]
+fn corrupt_frames_are_counted_and_the_mission_flies_on() {
+    let _one = serial();
+    let mut o = RunOpts::new("px4", 10);
+    o.vehicle_args = vec!["--corrupt-every=3".into()];
+    let mut run = Run::start(&o);
+    let status = run.wait_firmware(Duration::from_secs(150));
+    let report = run.vehicle_report();
+    let log = run.log("firmware.log");
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "firmware failed:\n{log}"
+    );
+    let corrupted = report["camera"]["frames_corrupted"].as_u64().unwrap();
+    note(&format!(
+        "corrupted {corrupted} of {} frames; views {}",
+        report["camera"]["frames_sent"], report["views_captured"]
+    ));
+    assert!(corrupted >= 3, "{report:#}");
+    assert!(
+        report["views_captured"].as_u64().unwrap() >= 10,
+        "{report:#}"
+    );
+    assert_eq!(report["landed"], true);
+    let fw = run.firmware_result().expect("firmware result line");
+    assert!(
+        fw["malformed_camera"].as_u64().unwrap() >= corrupted,
+        "the firmware counts every corrupt frame: {fw:#}"
+    );
+    assert_eq!(fw["ok"], true, "{fw:#}");
+    run.keep_if_asked();
+}
+
+#[test]
+fn failing_planner_falls_back_and_logs_it() {
+    let _one = serial();
+    let mut o = RunOpts::new("ardupilot", 10);
+    o.planner = "fail".into();
+    let mut run = Run::start(&o);
+    let status = run.wait_firmware(Duration::from_secs(150));
+    let report = run.vehicle_report();
+    let log = run.log("firmware.log");
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "firmware failed:\n{log}"
+    );
+    let fw = run.firmware_result().expect("firmware result line");
+    assert!(
+        fw["fallbacks"].as_u64().unwrap() >= 9,
+        "every plan fell back: {fw:#}"
+    );
+    assert!(
+        log.to_lowercase().contains("fall"),
+        "the fallback is logged:\n{log}"
+    );
+    assert!(
+        report["views_captured"].as_u64().unwrap() >= 10,
+        "{report:#}"
+    );
+    assert_eq!(report["landed"], true);
+    assert_eq!(report["setpoint_violations"], 0);
+    run.keep_if_asked();
+}

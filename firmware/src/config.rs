@@ -263,6 +263,8 @@ pub enum PlannerName {
     Random,
     /// The learned policy (an ONNX model).
     Policy,
+    /// A planner that always errors: the fallback path, for tests (`fail`).
+    Fail,
 }
 
 impl PlannerName {
@@ -273,6 +275,7 @@ impl PlannerName {
             "orbit" => Some(Self::Orbit),
             "random" => Some(Self::Random),
             "policy" => Some(Self::Policy),
+            "fail" => Some(Self::Fail),
             _ => None,
         }
     }
@@ -284,6 +287,7 @@ impl PlannerName {
             Self::Orbit => "orbit",
             Self::Random => "random",
             Self::Policy => "policy",
+            Self::Fail => "fail",
         }
     }
 }

@@ -3,7 +3,9 @@
 
 use std::path::Path;
 
-use hestia_core::planner::{Frontier, FrontierConfig, Orbit, Planner, RandomViews};
+use hestia_core::planner::{
+    Frontier, FrontierConfig, Orbit, PlanContext, PlanError, Planner, RandomViews, Viewpoint,
+};
 use thiserror::Error;
 
 use crate::config::{Config, PlannerName};
@@ -40,6 +42,7 @@ pub fn build(name: PlannerName, config: &Config) -> Result<BoxedPlanner, Planner
         PlannerName::Frontier => Box::new(frontier(seed)),
         PlannerName::Orbit => Box::new(Orbit::default()),
         PlannerName::Random => Box::new(RandomViews::new(seed)),
+        PlannerName::Fail => Box::new(Failing),
         PlannerName::Policy => {
             let model = config
                 .planner
@@ -49,6 +52,20 @@ pub fn build(name: PlannerName, config: &Config) -> Result<BoxedPlanner, Planner
             load_policy(model, config)?
         }
     })
+}
+
+/// A planner that always errors (`fail`): exercises the fallback to `frontier` end to end.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Failing;
+
+impl Planner<G> for Failing {
+    fn name(&self) -> &'static str {
+        "fail"
+    }
+
+    fn plan(&mut self, _ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
+        Err(PlanError::failed("the `fail` test planner always fails"))
+    }
 }
 
 /// The hook for the learned planner: loads `model` and checks it against the core's

@@ -162,6 +162,9 @@ pub struct DropoutReport {
     pub late_drift_m: f32,
     /// Largest distance between position targets received in the dropout's second half.
     pub late_setpoint_spread_m: f32,
+    /// Distance between the vehicle and the last position target when the dropout ended:
+    /// small when the companion held a fixed point and the vehicle reached it.
+    pub end_offset_m: Option<f32>,
 }
 
 /// The final report.
@@ -395,6 +398,7 @@ pub fn run(a: VehicleArgs) -> Result<Report> {
                     max_drift_m: 0.0,
                     late_drift_m: 0.0,
                     late_setpoint_spread_m: 0.0,
+                    end_offset_m: None,
                 });
                 late_anchor = None;
                 late_sp_anchor = None;
@@ -437,6 +441,7 @@ pub fn run(a: VehicleArgs) -> Result<Report> {
                     }
                 }
                 late_sp_count = ap.audit.setpoints;
+                d.end_offset_m = ap.last_setpoint.map(|sp| (ap.body.pos - sp).norm());
                 true
             }
             _ => false,

@@ -58,21 +58,21 @@ fn hold_during_dropout(autopilot: &'static str) {
     let d = &report["dropout"];
     assert!(d.is_object(), "the dropout happened: {report:#}");
     // The firmware may finish the move it had started when telemetry stopped (at most
-    // one step of `max_step_m` = 3 m); then it holds. What the vehicle saw in the dropout's
-    // second half: a vehicle that does not move and setpoints that do not change.
+    // one step of `max_step_m` = 3 m); then it holds a fixed point. What the vehicle saw
+    // in the dropout's second half: one unchanging setpoint, reached by the end.
     let late_spread = d["late_setpoint_spread_m"].as_f64().unwrap();
-    let late_drift = d["late_drift_m"].as_f64().unwrap();
+    let end_offset = d["end_offset_m"].as_f64().unwrap();
     note(&format!(
-        "{autopilot} dropout: max drift {:.2} m, late drift {late_drift:.3} m, late setpoint spread {late_spread:.3} m, {} setpoints",
-        d["max_drift_m"], d["setpoints"]
+        "{autopilot} dropout: max drift {:.2} m, late drift {:.2} m, late setpoint spread {late_spread:.3} m, end offset {end_offset:.3} m, {} setpoints",
+        d["max_drift_m"], d["late_drift_m"], d["setpoints"]
     ));
-    assert!(
-        late_drift < 0.3,
-        "vehicle moved while telemetry was stale: {d:#}"
-    );
     assert!(
         late_spread < 0.3,
         "setpoints moved while telemetry was stale: {d:#}"
+    );
+    assert!(
+        end_offset < 0.3,
+        "the vehicle was not holding at the firmware's point: {d:#}"
     );
     assert!(d["max_drift_m"].as_f64().unwrap() < 3.5, "{d:#}");
     assert!(

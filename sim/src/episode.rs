@@ -66,7 +66,8 @@ fn pose_array(p: &CameraPose) -> [f32; 5] {
 }
 
 /// Runs one episode on the object `env` was reset to (`EvalEnv::reset_eval`), calling
-/// `on_view` after each view (progress output). Point CR is measured at every view.
+/// `on_view` after each view (progress output). Point CR is measured at every view,
+/// CD at the end.
 pub fn run_episode(
     env: &mut EvalEnv<DEFAULT_G>,
     planner: &mut dyn Planner<DEFAULT_G>,
@@ -78,12 +79,11 @@ pub fn run_episode(
     let mut record =
         |env: &mut EvalEnv<DEFAULT_G>, pose: &CameraPose, plan_ms: f64| -> Result<(), EnvError> {
             let stats = env.capture(pose)?;
-            let m = env.metrics()?;
             let v = ViewRecord {
                 view: stats.view,
                 voxel_cr: stats.voxel_cr * 100.0,
                 face_cr: stats.face_cr * 100.0,
-                point_cr: m.point_cr,
+                point_cr: env.point_cr() * 100.0,
                 plan_ms,
                 pose: pose_array(pose),
                 collided: stats.collided,

@@ -52,9 +52,12 @@ impl KdTree {
         if self.pts.is_empty() {
             return None;
         }
-        let mut best = f32::INFINITY;
-        nearest(&self.pts, q, 0, &mut best);
-        Some(best.sqrt())
+        Some(nearest(&self.pts, q, f32::INFINITY).sqrt())
+    }
+
+    /// Calls `f` with the tree-order index of every point within `r` (inclusive) of `q`.
+    pub fn for_each_within(&self, q: &Vec3, r: f32, mut f: impl FnMut(usize)) {
+        within(&self.pts, 0, q, r * r, 0, &mut f);
     }
 
     /// Whether some point lies within `r` (inclusive) of `q`.
@@ -75,7 +78,12 @@ fn build(pts: &mut [Vec3], depth: usize) {
     build(&mut hi[1..], depth + 1);
 }
 
-fn nearest(pts: &[Vec3], q: &Vec3, depth: usize, best: &mut f32) {
+/// Nearest-neighbour descent with the incremental box-distance bound of Arya & Mount:
+/// `off` holds the query's offset from the current cell along each axis and `rd` their
+/// squared sum, so a far subtree is skipped when its whole cell is farther than `best`,
+/// not merely its splitting plane. Without it, queries far from a clustered cloud (early
+/// views) visit most of the tree.
+fn nearest_in(pts: &[Vec3], q: &Vec3, depth: usize, best: &mut f32, off: &mut [f32; 3], rd: f32) {
     if pts.is_empty() {
         return;
     }
@@ -92,10 +100,104 @@ fn nearest(pts: &[Vec3], q: &Vec3, depth: usize, best: &mut f32) {
     } else {
         (&pts[mid + 1..], &pts[..mid])
     };
-    nearest(near, q, depth + 1, best);
-    if diff * diff < *best {
-        nearest(far, q, depth + 1, best);
+    nearest_in(near, q, depth + 1, best, off, rd);
+    let old = off[axis];
+    let far_rd = rd - old * old + diff * diff;
+    if far_rd < *best {
+        off[axis] = diff;
+        nearest_in(far, q, depth + 1, best, off, far_rd);
+        off[axis] = old;
     }
+}
+
+fn within(pts: &[Vec3], base: usize, q: &Vec3, r2: f32, depth: usize, f: &mut impl FnMut(usize)) {
+    if pts.is_empty() {
+        return;
+    }
+    let mid = pts.len() / 2;
+    if (pts[mid] - q).norm_squared() <= r2 {
+        f(base + mid);
+    }
+    let axis = depth % 3;
+    let diff = q[axis] - pts[mid][axis];
+    if diff <= 0.0 || diff * diff <= r2 {
+        within(&pts[..mid], base, q, r2, depth + 1, f);
+    }
+    if diff >= 0.0 || diff * diff <= r2 {
+        within(&pts[mid + 1..], base + mid + 1, q, r2, depth + 1, f);
+    }
+}
+
+/// Point CR kept up to date frame by frame: which ground-truth points (in the truth's
+/// tree order) lie within [`POINT_CR_RADIUS`] of any observed object point so far.
+/// Exact over every observed point (no subsampling) and monotone over views.
+#[derive(Debug, Clone, Default)]
+pub struct PointCoverage {
+    covered: Vec<bool>,
+    count: usize,
+}
+
+impl PointCoverage {
+    /// Nothing covered, for a truth of `n` points.
+    pub fn new(n: usize) -> Self {
+        Self {
+            covered: vec![false; n],
+            count: 0,
+        }
+    }
+
+    /// Marks the ground-truth points near observed point `p`.
+    pub fn add(&mut self, truth: &KdTree, p: &Vec3) {
+        let (covered, count) = (&mut self.covered, &mut self.count);
+        truth.for_each_within(p, POINT_CR_RADIUS, |i| {
+            if let Some(c) = covered.get_mut(i)
+                && !*c
+            {
+                *c = true;
+                *count += 1;
+            }
+        });
+    }
+
+    /// Share of ground-truth points covered, in [0, 1].
+    pub fn ratio(&self) -> f32 {
+        if self.covered.is_empty() {
+            0.0
+        } else {
+            self.count as f32 / self.covered.len() as f32
+        }
+    }
+}
+
+/// The object hits of `frame` (taken with `k` from `pose`) whose depth lies in the
+/// camera's valid range, every `stride`-th pixel, as world points.
+pub fn object_points<'a>(
+    frame: &'a Frame,
+    k: &'a Intrinsics,
+    pose: &CameraPose,
+    stride: u32,
+) -> impl Iterator<Item = Vec3> + 'a {
+    let stride = stride.max(1) as usize;
+    let rot = pose.rotation();
+    let origin = pose.position;
+    let ok = frame.width == k.width && frame.height == k.height;
+    (0..if ok { k.height } else { 0 })
+        .step_by(stride)
+        .flat_map(move |v| {
+            (0..k.width).step_by(stride).filter_map(move |u| {
+                let i = (v * k.width + u) as usize;
+                let d = frame.depth[i];
+                (frame.surface[i] == Surface::Object && d >= k.min_range && d <= k.max_range)
+                    .then(|| origin + rot * (k.pixel_ray(u, v) * d))
+            })
+        })
+}
+
+/// Squared distance from `q` to the nearest point closer than `sqrt(bound)`, or `bound`.
+fn nearest(pts: &[Vec3], q: &Vec3, bound: f32) -> f32 {
+    let mut best = bound;
+    nearest_in(pts, q, 0, &mut best, &mut [0.0; 3], 0.0);
+    best
 }
 
 /// Share (in [0, 1]) of `truth` points within `radius` of an observed point; 0 when
@@ -107,11 +209,8 @@ pub fn point_coverage(truth: &[Vec3], observed: &KdTree, radius: f32) -> f32 {
     let r2 = radius * radius;
     let hit = truth
         .iter()
-        .filter(|p| {
-            let mut b = f32::INFINITY;
-            nearest(&observed.pts, p, 0, &mut b);
-            b <= r2
-        })
+        // Bounding the search by the radius prunes everything farther at once.
+        .filter(|p| nearest(&observed.pts, p, r2 * (1.0 + 1e-6)) <= r2)
         .count();
     hit as f32 / truth.len() as f32
 }
@@ -179,20 +278,8 @@ impl ObservedCloud {
     /// Adds the object hits of `frame` (taken with `k` from `pose`) whose depth lies in
     /// the camera's valid range, every `stride`-th pixel in both directions.
     pub fn add_frame(&mut self, frame: &Frame, k: &Intrinsics, pose: &CameraPose, stride: u32) {
-        let stride = stride.max(1);
-        if frame.width != k.width || frame.height != k.height {
-            return;
-        }
-        let rot = pose.rotation();
-        for v in (0..k.height).step_by(stride as usize) {
-            for u in (0..k.width).step_by(stride as usize) {
-                let i = (v * k.width + u) as usize;
-                let d = frame.depth[i];
-                if frame.surface[i] != Surface::Object || !(d >= k.min_range && d <= k.max_range) {
-                    continue;
-                }
-                self.push(pose.position + rot * (k.pixel_ray(u, v) * d));
-            }
+        for p in object_points(frame, k, pose, stride) {
+            self.push(p);
         }
     }
 
@@ -240,22 +327,34 @@ pub struct Metrics {
 }
 
 /// All metrics of `grid` against `truth`, with the observed cloud and the per-view voxel
-/// CR history (fractions).
+/// CR history (fractions). Point CR is measured on the (subsampled) cloud.
 pub fn compute<const G: usize>(
     truth: &GroundTruth<G>,
     grid: &VoxelGrid<G>,
     cloud: &ObservedCloud,
     voxel_cr_history: &[f32],
 ) -> Metrics {
-    let coverage = truth.surface().coverage(grid);
     let obs = KdTree::new(cloud.points());
-    let gt = KdTree::new(truth.points());
+    let point_cr = point_coverage(truth.points(), &obs, POINT_CR_RADIUS);
+    compute_with(truth, grid, &obs, point_cr, voxel_cr_history)
+}
+
+/// [`compute`] with the observed tree built and the point CR (a fraction) tracked by the
+/// caller, e.g. with [`PointCoverage`].
+pub fn compute_with<const G: usize>(
+    truth: &GroundTruth<G>,
+    grid: &VoxelGrid<G>,
+    observed: &KdTree,
+    point_cr: f32,
+    voxel_cr_history: &[f32],
+) -> Metrics {
+    let coverage = truth.surface().coverage(grid);
     Metrics {
         views: voxel_cr_history.len(),
         voxel_cr: coverage.voxel_ratio() * 100.0,
         face_cr: coverage.face_ratio() * 100.0,
-        point_cr: point_coverage(truth.points(), &obs, POINT_CR_RADIUS) * 100.0,
-        cd_cm: chamfer_cm_trees(&obs, &gt),
+        point_cr: point_cr * 100.0,
+        cd_cm: chamfer_cm_trees(observed, truth.points_tree()),
         auc: auc_percent(voxel_cr_history),
         coverage,
     }
@@ -278,6 +377,31 @@ mod tests {
         (0..n)
             .map(|_| v3(rng.random(), rng.random(), rng.random()) * 5.0)
             .collect()
+    }
+
+    #[test]
+    fn radius_search_and_tracked_point_coverage_match_brute_force() {
+        let gt = cloud(3000, 3);
+        let tree = KdTree::new(&gt);
+        let obs = cloud(400, 4);
+        let mut tracked = PointCoverage::new(tree.len());
+        for (k, q) in obs.iter().enumerate() {
+            let mut found = Vec::new();
+            tree.for_each_within(q, 0.3, |i| found.push(i));
+            let brute = gt.iter().filter(|p| (*p - q).norm() <= 0.3).count();
+            assert_eq!(found.len(), brute);
+            tracked.add(&tree, q);
+            if k % 100 == 99 {
+                let direct = point_coverage(&gt, &KdTree::new(&obs[..=k]), POINT_CR_RADIUS);
+                assert!(
+                    (tracked.ratio() - direct).abs() < 1e-6,
+                    "{} vs {}",
+                    tracked.ratio(),
+                    direct
+                );
+            }
+        }
+        assert!(tracked.ratio() > 0.0);
     }
 
     #[test]

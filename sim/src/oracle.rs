@@ -17,7 +17,7 @@ use hestia_core::planner::{
 use hestia_core::{CameraPose, DEFAULT_G, Intrinsics, VoxelGrid};
 
 use crate::env::PlacedScene;
-use crate::render::{DepthRenderer, Frame};
+use crate::render::Frame;
 
 const G: usize = DEFAULT_G;
 

@@ -258,6 +258,8 @@ pub struct GroundTruth<const G: usize = DEFAULT_G> {
     /// Visible faces per voxel, floor layer included (the core excludes it when counting).
     surface: Box<SurfaceTruth<G>>,
     points: Vec<Vec3>,
+    /// The same points as a tree, built once: every metric query reuses it.
+    points_tree: crate::metrics::KdTree,
     bounds: (Vec3, Vec3),
 }
 
@@ -324,6 +326,7 @@ impl<const G: usize> GroundTruth<G> {
         }
 
         let points = visible_points(mesh, scene, opts, G)?;
+        let points_tree = crate::metrics::KdTree::new(&points);
         Ok(Self {
             scene: *scene,
             solid,
@@ -331,6 +334,7 @@ impl<const G: usize> GroundTruth<G> {
             collision,
             surface,
             points,
+            points_tree,
             bounds,
         })
     }
@@ -377,6 +381,11 @@ impl<const G: usize> GroundTruth<G> {
     }
 
     /// Visible ground-truth surface points (world frame).
+    pub fn points_tree(&self) -> &crate::metrics::KdTree {
+        &self.points_tree
+    }
+
+    /// The ground-truth points visible from outside.
     pub fn points(&self) -> &[Vec3] {
         &self.points
     }

@@ -20,7 +20,7 @@ use hestia_core::snap::FlightLimits;
 use hestia_core::{CameraPose, DEFAULT_G, Vec3, VoxelGrid};
 
 use super::{EnvConfig, EnvError, PlacedScene, write_observation};
-use crate::metrics::{self, Metrics, OBSERVED_CAP, ObservedCloud};
+use crate::metrics::{self, Metrics, OBSERVED_CAP, ObservedCloud, PointCoverage};
 use crate::render::Frame;
 use crate::truth::GroundTruth;
 
@@ -76,6 +76,7 @@ pub struct EvalEnv<const G: usize = DEFAULT_G> {
     placed: Option<Arc<PlacedScene<G>>>,
     grid: Box<VoxelGrid<G>>,
     cloud: ObservedCloud,
+    points: PointCoverage,
     voxel_history: Vec<f32>,
     face_history: Vec<f32>,
     pose: Option<CameraPose>,
@@ -97,6 +98,7 @@ impl<const G: usize> EvalEnv<G> {
             placed: None,
             grid: Box::new(VoxelGrid::new(hestia_core::SceneBox::default())),
             cloud: ObservedCloud::new(OBSERVED_CAP, seed),
+            points: PointCoverage::default(),
             voxel_history: Vec::new(),
             face_history: Vec::new(),
             pose: None,
@@ -110,6 +112,7 @@ impl<const G: usize> EvalEnv<G> {
         *self.grid = VoxelGrid::new(*placed.scene());
         self.placed = Some(placed);
         self.cloud.reset(self.seed);
+        self.points = PointCoverage::new(placed_points(&self.placed));
         self.voxel_history.clear();
         self.face_history.clear();
         self.pose = None;
@@ -138,7 +141,11 @@ impl<const G: usize> EvalEnv<G> {
             &self.frame.depth_image(),
             self.cfg.fusion_stride,
         )?;
-        self.cloud.add_frame(&self.frame, &self.cfg.camera, pose, 1);
+        let tree = placed.truth().points_tree();
+        for p in metrics::object_points(&self.frame, &self.cfg.camera, pose, 1) {
+            self.cloud.push(p);
+            self.points.add(tree, &p);
+        }
         let coverage = placed.truth().surface().coverage(&self.grid);
         self.voxel_history.push(coverage.voxel_ratio());
         self.face_history.push(coverage.face_ratio());
@@ -201,12 +208,19 @@ impl<const G: usize> EvalEnv<G> {
         &self.face_history
     }
 
-    /// All metrics now (point CR and CD cost a nearest-neighbour pass: tens of ms).
+    /// Point CR now (fraction), over every object point observed so far; cheap.
+    pub fn point_cr(&self) -> f32 {
+        self.points.ratio()
+    }
+
+    /// All metrics now (CD costs a nearest-neighbour pass: tens of ms).
     pub fn metrics(&self) -> Result<Metrics, EnvError> {
-        Ok(metrics::compute(
+        let obs = metrics::KdTree::new(self.cloud.points());
+        Ok(metrics::compute_with(
             self.placed()?.truth(),
             &self.grid,
-            &self.cloud,
+            &obs,
+            self.points.ratio(),
             &self.voxel_history,
         ))
     }
@@ -267,4 +281,8 @@ impl<const G: usize> EvalEnv<G> {
     pub fn config(&self) -> &EnvConfig {
         &self.cfg
     }
+}
+
+fn placed_points<const G: usize>(placed: &Option<Arc<PlacedScene<G>>>) -> usize {
+    placed.as_ref().map_or(0, |p| p.truth().points_tree().len())
 }

@@ -16,7 +16,6 @@ pub fn from_reader(mut reader: impl BufRead) -> Result<TriMesh, MeshError> {
         triangulate: true,
         ignore_points: true,
         ignore_lines: true,
-        ..Default::default()
     };
     let (models, _materials) = tobj::load_obj_buf(&mut reader, &options, |_| {
         Err(tobj::LoadError::OpenFileFailed)

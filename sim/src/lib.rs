@@ -1,11 +1,11 @@
 //! Hestia host simulator: meshes, scenes, ground truth, rendering, metrics and the NBV environment.
 
 pub mod dataset;
-pub mod episode;
 pub mod env;
+pub mod episode;
 pub mod mesh;
-pub mod oracle;
 pub mod metrics;
+pub mod oracle;
 pub mod placement;
 pub mod procedural;
 pub mod render;

@@ -259,3 +259,124 @@ pub fn handle(ap: &mut Autopilot, msg: &MavMessage) -> Vec<MavMessage> {
         _ => Vec::new(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vehicle::autopilot::AutopilotConfig;
+    use crate::vehicle::dynamics::Limits;
+    use crate::vehicle::frames::LocalFrame;
+    use hestia_core::{SceneBox, Vec3};
+
+    fn ap(f: Flavour) -> Autopilot {
+        Autopilot::new(AutopilotConfig {
+            flavour: f,
+            frame: LocalFrame {
+                origin_ned: Vec3::zeros(),
+            },
+            home_enu: Vec3::new(0.0, -9.0, 0.0),
+            limits: Limits::default(),
+            gimbal_rate: 1.0,
+            safe_box: SceneBox::new(Vec3::new(-9.5, -9.5, 1.0), Vec3::new(9.5, 9.5, 12.0)).unwrap(),
+            fence: SceneBox::new(Vec3::new(-12.0, -12.0, -1.0), Vec3::new(12.0, 12.0, 20.0))
+                .unwrap(),
+            rtl_height: 5.0,
+            land_speed: 1.0,
+        })
+    }
+
+    fn long(command: MavCmd, p1: f32) -> MavMessage {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command,
+            param1: p1,
+            ..Default::default()
+        })
+    }
+
+    fn ack(out: &[MavMessage]) -> (MavCmd, MavResult) {
+        match out.first() {
+            Some(MavMessage::COMMAND_ACK(a)) => (a.command, a.result),
+            other => panic!("no COMMAND_ACK: {other:?}"),
+        }
+    }
+
+    #[test]
+    fn every_command_long_is_acknowledged() {
+        let mut a = ap(Flavour::ArduPilot);
+        let out = handle(&mut a, &long(MavCmd::MAV_CMD_DO_SET_SERVO, 1.0));
+        assert_eq!(
+            ack(&out),
+            (
+                MavCmd::MAV_CMD_DO_SET_SERVO,
+                MavResult::MAV_RESULT_UNSUPPORTED
+            )
+        );
+        // Arming in the boot mode (STABILIZE) is allowed on ArduPilot; in LAND it is not.
+        let land = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_DO_SET_MODE,
+            param1: 1.0,
+            param2: 9.0,
+            ..Default::default()
+        });
+        assert_eq!(
+            ack(&handle(&mut a, &land)).1,
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        let arm = long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0);
+        assert_eq!(ack(&handle(&mut a, &arm)).1, MavResult::MAV_RESULT_DENIED);
+        let out = handle(&mut a, &long(MavCmd::MAV_CMD_REQUEST_MESSAGE, 242.0));
+        assert!(matches!(out.get(1), Some(MavMessage::HOME_POSITION(_))));
+    }
+
+    #[test]
+    fn setpoint_type_mask_and_frame_are_honoured() {
+        let mut a = ap(Flavour::Px4);
+        let sp = |frame, mask| {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+                x: -8.0,
+                y: 1.0,
+                z: -4.0,
+                yaw: 0.5,
+                type_mask: mask,
+                coordinate_frame: frame,
+                ..Default::default()
+            })
+        };
+        let pos_only = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
+            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
+        handle(&mut a, &sp(MavFrame::MAV_FRAME_LOCAL_NED, pos_only));
+        assert_eq!(a.last_setpoint, Some(Vec3::new(-8.0, 1.0, -4.0)));
+        assert_eq!((a.audit.setpoints, a.audit.violations), (1, 0));
+        handle(&mut a, &sp(MavFrame::MAV_FRAME_BODY_NED, pos_only));
+        assert_eq!(a.audit.unsupported_frames, 1);
+        let ignored = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE
+            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Y_IGNORE
+            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Z_IGNORE;
+        a.last_setpoint = None;
+        handle(&mut a, &sp(MavFrame::MAV_FRAME_LOCAL_NED, ignored));
+        assert_eq!(a.last_setpoint, None);
+    }
+
+    #[test]
+    fn telemetry_encodes_state() {
+        let a = ap(Flavour::Px4);
+        match heartbeat(&a) {
+            MavMessage::HEARTBEAT(h) => {
+                assert_eq!(h.autopilot, MavAutopilot::MAV_AUTOPILOT_PX4);
+                assert_eq!(h.custom_mode, 1 << 16);
+            }
+            m => panic!("{m:?}"),
+        }
+        match local_position(&a, 1.5) {
+            MavMessage::LOCAL_POSITION_NED(p) => {
+                assert_eq!((p.time_boot_ms, p.x, p.y), (1500, -9.0, 0.0))
+            }
+            m => panic!("{m:?}"),
+        }
+        assert!(matches!(
+            statustext(&"x".repeat(80)),
+            MavMessage::STATUSTEXT(_)
+        ));
+    }
+}

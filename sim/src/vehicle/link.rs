@@ -348,7 +348,7 @@ mod tests {
         handle(&mut a, &sp(MavFrame::MAV_FRAME_LOCAL_NED, pos_only));
         assert_eq!(a.last_setpoint, Some(Vec3::new(-8.0, 1.0, -4.0)));
         assert_eq!((a.audit.setpoints, a.audit.violations), (1, 0));
-        handle(&mut a, &sp(MavFrame::MAV_FRAME_BODY_NED, pos_only));
+        handle(&mut a, &sp(MavFrame::MAV_FRAME_BODY_FRD, pos_only));
         assert_eq!(a.audit.unsupported_frames, 1);
         let ignored = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE
             | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Y_IGNORE

@@ -43,8 +43,8 @@ impl Default for OracleConfig {
                 ..FrontierConfig::default()
             },
             rays: 20,
-            rerank: 4,
-            render_size: 100,
+            rerank: 16,
+            render_size: 120,
         }
     }
 }
@@ -155,26 +155,29 @@ impl Planner<G> for Oracle {
                 cands.targets[last] = c;
             }
         }
-        let mut scored: Vec<(u32, Viewpoint, CameraPose)> = Vec::new();
+        // Primary key: the true gain. Secondary: `frontier`'s estimate (unknown space
+        // near the object), so that once the true gains run dry the oracle explores like
+        // `frontier` instead of taking the nearest candidate. Tertiary: nearer first.
+        let region = self.sampler.object_region(ctx.grid);
+        let here = ctx.pose.position;
+        let mut scored: Vec<(u32, f32, Viewpoint, CameraPose)> = Vec::new();
         for &position in &cands.positions {
             for &look_at in &cands.targets {
                 let Ok(pose) = CameraPose::look_at(position, look_at) else {
                     continue;
                 };
                 let g = self.voxel_gain(ctx.grid, &ctx.intrinsics, &pose);
-                scored.push((g, Viewpoint { position, look_at }, pose));
+                let est =
+                    self.sampler
+                        .estimate_gain(ctx.grid, &ctx.intrinsics, &pose, region.as_ref());
+                let e = self.sampler.score(est)
+                    - self.sampler.config.distance_cost * (position - here).norm();
+                scored.push((g, e, Viewpoint { position, look_at }, pose));
             }
         }
-        // Highest gain first; nearer candidates win ties so the vehicle flies less.
-        let here = ctx.pose.position;
-        scored.sort_by(|a, b| {
-            b.0.cmp(&a.0).then_with(|| {
-                let (da, db) = ((a.1.position - here).norm(), (b.1.position - here).norm());
-                da.total_cmp(&db)
-            })
-        });
+        scored.sort_by(|a, b| b.0.cmp(&a.0).then_with(|| b.1.total_cmp(&a.1)));
         let mut best: Option<(u32, Viewpoint)> = None;
-        for &(_, vp, pose) in scored.iter().take(self.config.rerank.max(1)) {
+        for &(_, _, vp, pose) in scored.iter().take(self.config.rerank.max(1)) {
             let g = self.rendered_gain(ctx.grid, &ctx.intrinsics, &pose)?;
             if best.is_none_or(|(bg, _)| g > bg) {
                 best = Some((g, vp));

@@ -57,7 +57,11 @@ impl Face {
 
     /// +1 for the positive faces, -1 for the negative ones.
     pub const fn sign(self) -> i32 {
-        if (self as u8).is_multiple_of(2) { 1 } else { -1 }
+        if (self as u8).is_multiple_of(2) {
+            1
+        } else {
+            -1
+        }
     }
 
     /// Outward unit normal.
@@ -208,6 +212,16 @@ impl<const G: usize> VoxelGrid<G> {
             }
         }
         false
+    }
+
+    /// Whether `v` and all its 26 neighbours inside the grid are observed free.
+    pub fn clear_around(&self, v: Voxel) -> bool {
+        let lo = |c: usize| c.saturating_sub(1);
+        let hi = |c: usize| (c + 1).min(G - 1);
+        (lo(v[0])..=hi(v[0])).all(|x| {
+            (lo(v[1])..=hi(v[1]))
+                .all(|y| (lo(v[2])..=hi(v[2])).all(|z| self.state([x, y, z]) == VoxelState::Free))
+        })
     }
 
     /// Number of voxels whose state satisfies `pred`.

@@ -1,9 +1,11 @@
 //! The nearest collision-free point.
 //!
-//! A point is flyable when its voxel is observed free, no voxel in its 26-neighbourhood
-//! is occupied, it is under the maximum flyable height H, at or above the floor margin
-//! and inside the safe box. Unknown voxels are not free: the planner never sends the
-//! vehicle into space it has not seen.
+//! A point is flyable when its voxel is observed free, every voxel in its
+//! 26-neighbourhood is observed free too (none occupied, none unknown), it is under the
+//! maximum flyable height H, at or above the floor margin and inside the safe box.
+//! Unknown voxels are not free: the planner never sends the vehicle into space it has
+//! not seen, nor within one voxel of it (an unseen wall may stand there; the reference
+//! only kept clear of occupied voxels, and flew into unseen walls' dilation).
 //!
 //! The flyable set is a union of boxes (each qualifying voxel clipped by the height band
 //! and the safe box), so the exact nearest flyable point is the nearest of the points
@@ -12,7 +14,7 @@
 
 use thiserror::Error;
 
-use crate::grid::{LOGODDS_OCCUPIED, VoxelGrid, VoxelState};
+use crate::grid::{VoxelGrid, VoxelState};
 use crate::scene::{SceneBox, Vec3, Voxel, voxels};
 
 /// Snapped points are kept this far (metres) inside their voxel so that rounding can
@@ -69,17 +71,24 @@ impl FlightLimits {
         }
     }
 
-    /// The box points must lie in: the safe box cut by the height band.
-    pub fn band(&self) -> Option<SceneBox> {
+    /// The box flyable points lie in on a `G`-grid over `scene`: the safe box above the
+    /// floor margin, up to the top of the voxel layer holding H. H bounds the voxel
+    /// index, as in the reference (z index <= H): with 1 m voxels, H = 2 admits the layer
+    /// [2, 3) m, the lowest one clear of the ground's dilation, so the evaluation's
+    /// H = 2 stage stays flyable.
+    pub fn band<const G: usize>(&self, scene: &SceneBox) -> Option<SceneBox> {
+        let vz = scene.voxel_size::<G>().z;
+        let layer = libm::floorf((self.max_height - scene.min.z) / vz);
+        let top = scene.min.z + (layer + 1.0) * vz;
         let mut b = self.safe_box;
         b.min.z = b.min.z.max(self.floor_margin);
-        b.max.z = b.max.z.min(self.max_height);
+        b.max.z = b.max.z.min(top);
         (b.min.iter().zip(b.max.iter()).all(|(lo, hi)| lo <= hi)).then_some(b)
     }
 
-    /// Whether `p` is inside the safe box and the height band.
-    pub fn admits(&self, p: &Vec3) -> bool {
-        p.iter().all(|v| v.is_finite()) && self.band().is_some_and(|b| b.contains(p))
+    /// Whether `p` is finite and inside [`FlightLimits::band`].
+    pub fn admits<const G: usize>(&self, scene: &SceneBox, p: &Vec3) -> bool {
+        p.iter().all(|v| v.is_finite()) && self.band::<G>(scene).is_some_and(|b| b.contains(p))
     }
 }
 
@@ -101,13 +110,15 @@ impl<const G: usize> core::fmt::Debug for FlyableSet<'_, G> {
 }
 
 impl<'g, const G: usize> FlyableSet<'g, G> {
-    /// Precomputes the occupied dilation (26-neighbourhood) and the height band.
+    /// Precomputes the dilation (26-neighbourhood) of every voxel not observed free, and
+    /// the height band.
     pub fn new(grid: &'g VoxelGrid<G>, limits: &FlightLimits) -> Self {
         let mut near = [[[false; G]; G]; G];
-        for [x, y, z] in voxels::<G>() {
-            if grid.logodds[x][y][z] < LOGODDS_OCCUPIED {
+        for v in voxels::<G>() {
+            if grid.state(v) == VoxelState::Free {
                 continue;
             }
+            let [x, y, z] = v;
             let (x0, x1) = (x.saturating_sub(1), (x + 1).min(G - 1));
             let (y0, y1) = (y.saturating_sub(1), (y + 1).min(G - 1));
             let (z0, z1) = (z.saturating_sub(1), (z + 1).min(G - 1));
@@ -120,7 +131,7 @@ impl<'g, const G: usize> FlyableSet<'g, G> {
         Self {
             grid,
             near,
-            band: limits.band(),
+            band: limits.band::<G>(grid.scene()),
         }
     }
 
@@ -174,11 +185,11 @@ impl<'g, const G: usize> FlyableSet<'g, G> {
 
 /// Whether the point `p` itself may be flown to.
 pub fn point_flyable<const G: usize>(grid: &VoxelGrid<G>, limits: &FlightLimits, p: &Vec3) -> bool {
-    limits.admits(p)
+    limits.admits::<G>(grid.scene(), p)
         && grid
             .scene()
             .voxel_of::<G>(p)
-            .is_some_and(|v| grid.state(v) == VoxelState::Free && !grid.near_occupied(v))
+            .is_some_and(|v| grid.clear_around(v))
 }
 
 /// The flyable point nearest to `target` (Euclidean, metres): `target` itself when it is
@@ -225,9 +236,10 @@ mod tests {
         // Two voxels clear of the obstacle's voxel on the nearest side.
         assert!(point_flyable(&g, &limits(10.0), &p));
         assert!((p - t).norm() > 0.9 && (p - t).norm() < 1.8, "{p:?}");
-        // Above H: pulled down to H.
+        // Above H: pulled down to the top of H's voxel layer.
         let hi = Vec3::new(-5.5, -5.5, 15.0);
         let p = nearest_collision_free(&g, &limits(10.0), &hi).unwrap();
+        let p = p - Vec3::new(0.0, 0.0, 1.0);
         assert!(
             (p.z - 10.0).abs() < 2.0 * SNAP_INSET && (p.x + 5.5).abs() < 1e-6,
             "{p:?}"

@@ -152,7 +152,14 @@ impl<const G: usize> Frontier<G> {
         gain
     }
 
-    fn score(&self, g: Gain) -> f32 {
+    /// The region around the object seen so far in which unknown voxels score
+    /// (`None` before anything is seen: then every unknown voxel scores).
+    pub fn object_region(&self, grid: &VoxelGrid<G>) -> Option<SceneBox> {
+        object_region(grid, self.config.floor_layers, self.config.object_margin)
+    }
+
+    /// The score of an estimated gain (before the distance cost).
+    pub fn score(&self, g: Gain) -> f32 {
         g.faces as f32 + self.config.unknown_weight * g.unknown as f32
     }
 }
@@ -240,8 +247,11 @@ impl<const G: usize> Frontier<G> {
         let grid = ctx.grid;
         let cfg = self.config;
         let fly = FlyableSet::new(grid, &ctx.limits);
-        let regions: HVec<SceneBox, MAX_CANDIDATES> =
-            reservoir(&mut self.rng, cfg.candidates, voxels::<G>().filter_map(|v| fly.region(v)));
+        let regions: HVec<SceneBox, MAX_CANDIDATES> = reservoir(
+            &mut self.rng,
+            cfg.candidates,
+            voxels::<G>().filter_map(|v| fly.region(v)),
+        );
         if regions.is_empty() {
             return Err(PlanError::NoFlyableViewpoint);
         }
@@ -266,8 +276,11 @@ impl<const G: usize> Frontier<G> {
                 && grid.state(v) == VoxelState::Occupied
                 && exposed(grid, v) & !grid.faces(v) != 0
         });
-        let picks: HVec<Voxel, MAX_TARGETS> =
-            reservoir(&mut self.rng, cfg.extra_targets.min(MAX_TARGETS - 1), open_surface);
+        let picks: HVec<Voxel, MAX_TARGETS> = reservoir(
+            &mut self.rng,
+            cfg.extra_targets.min(MAX_TARGETS - 1),
+            open_surface,
+        );
         for v in picks {
             let _ = out.targets.push(grid.scene().voxel_centre::<G>(v));
         }
@@ -286,13 +299,20 @@ impl<const G: usize> Planner<G> for Frontier<G> {
 
     fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
         let cands = self.candidates(ctx)?;
-        let region = object_region(ctx.grid, self.config.floor_layers, self.config.object_margin);
+        let region = object_region(
+            ctx.grid,
+            self.config.floor_layers,
+            self.config.object_margin,
+        );
         let mut best: Option<(f32, Viewpoint)> = None;
         for &position in &cands.positions {
             for &look_at in &cands.targets {
-                let Ok(pose) = CameraPose::look_at(position, look_at) else { continue };
+                let Ok(pose) = CameraPose::look_at(position, look_at) else {
+                    continue;
+                };
                 let g = self.estimate_gain(ctx.grid, &ctx.intrinsics, &pose, region.as_ref());
-                let s = self.score(g) - self.config.distance_cost * (position - ctx.pose.position).norm();
+                let s = self.score(g)
+                    - self.config.distance_cost * (position - ctx.pose.position).norm();
                 if best.is_none_or(|(bs, _)| s > bs) {
                     best = Some((s, Viewpoint { position, look_at }));
                 }

@@ -20,4 +20,5 @@ pub mod link;
 pub mod mavparse;
 pub mod mission;
 pub mod planners;
+pub mod policy;
 pub mod safety;

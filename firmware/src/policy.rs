@@ -1,0 +1,512 @@
+//! The learned `policy` planner: an ONNX hierarchical policy run by tract on the vehicle.
+//!
+//! The model is untrusted input. [`PolicyModel::from_bytes`] decodes the protobuf itself
+//! (a truncated or corrupt file is a clear error), checks the metadata and the input
+//! shapes against the core's observation contract, and only then lets tract build an
+//! optimised plan, inside `catch_unwind` because tract can panic on a malformed
+//! initializer (tract issue #2390). Each view: grid tensor, pose vector and resized image
+//! through the core's contract, one run of the plan, outputs mapped with the core's action
+//! mapping and snapped to the nearest collision-free point. Non-finite outputs and
+//! inference errors are planner errors; [`PolicyOrFallback`] turns them into a `frontier`
+//! view and counts them.
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::Path;
+use std::sync::Arc;
+
+use hestia_core::action::{action_to_position, lookat_to_point};
+use hestia_core::observation::{
+    CONTRACT_VERSION, GRID_CHANNELS, POSE_LEN, grid_tensor_len, write_grid_tensor, write_image,
+    write_pose_vector,
+};
+use hestia_core::planner::{Frontier, PlanContext, PlanError, Planner, Viewpoint, check_viewpoint};
+use hestia_core::snap::nearest_collision_free;
+use prost::Message;
+use thiserror::Error;
+use tract_onnx::pb::{
+    ModelProto, ValueInfoProto, tensor_shape_proto::dimension::Value as Dim, type_proto,
+};
+use tract_onnx::prelude::{
+    Framework, InferenceModelExt, TValue, Tensor as TTensor, TypedRunnableModel, tvec,
+};
+use tract_onnx::tract_core::model::IntoRunnable as _;
+
+/// Metadata key: observation contract version.
+pub const KEY_CONTRACT_VERSION: &str = "hestia.contract_version";
+/// Metadata key: grid resolution.
+pub const KEY_GRID_SIZE: &str = "hestia.grid_size";
+/// Metadata key: square image side.
+pub const KEY_IMAGE_SIZE: &str = "hestia.image_size";
+/// Input names the model must have.
+pub const INPUTS: [&str; 3] = ["grid", "image", "pose"];
+/// Output names, in the order the plan returns them.
+pub const OUTPUTS: [&str; 2] = ["look_at", "action"];
+/// Largest model file accepted (the Pi budget is 10 MB; leave headroom).
+pub const MAX_MODEL_BYTES: usize = 64 << 20;
+
+/// Why a model was refused or a run failed.
+#[derive(Debug, Error)]
+pub enum PolicyError {
+    /// The file could not be read.
+    #[error("reading model {path}: {source}")]
+    Io {
+        /// The path.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is larger than [`MAX_MODEL_BYTES`].
+    #[error("model is {0} bytes, more than the {MAX_MODEL_BYTES} accepted")]
+    TooLarge(usize),
+    /// Not a decodable ONNX protobuf (truncated or corrupt).
+    #[error("not a valid ONNX model (truncated or corrupt): {0}")]
+    Decode(String),
+    /// A required metadata entry is missing.
+    #[error("model metadata lacks `{0}`; was it exported by `hestia export`/`hestia train`?")]
+    MissingMetadata(&'static str),
+    /// A metadata entry does not parse.
+    #[error("model metadata `{key}` = {value:?} is not a number")]
+    BadMetadata {
+        /// Key.
+        key: &'static str,
+        /// Value found.
+        value: String,
+    },
+    /// The model was trained on another observation contract.
+    #[error("model uses observation contract v{model}, this program speaks v{expected}")]
+    ContractVersion {
+        /// The model's.
+        model: u32,
+        /// Ours.
+        expected: u32,
+    },
+    /// The model's grid resolution differs from the planner's.
+    #[error("model expects a {model}^3 grid, the planner has {expected}^3")]
+    GridSize {
+        /// The model's.
+        model: usize,
+        /// Ours.
+        expected: usize,
+    },
+    /// An input or output is missing.
+    #[error("model has no {kind} named `{name}`")]
+    MissingTensor {
+        /// `input` or `output`.
+        kind: &'static str,
+        /// Name.
+        name: &'static str,
+    },
+    /// An input has the wrong shape or type.
+    #[error("model input `{name}` is {got}, the contract needs f32 {expected:?}")]
+    InputShape {
+        /// Input name.
+        name: &'static str,
+        /// Expected shape.
+        expected: Vec<usize>,
+        /// What the model declares.
+        got: String,
+    },
+    /// tract refused the model.
+    #[error("tract could not build the model: {0}")]
+    Tract(String),
+    /// tract panicked on the model (a malformed file).
+    #[error("tract panicked loading the model (malformed file): {0}")]
+    Panicked(String),
+    /// Inference failed.
+    #[error("inference failed: {0}")]
+    Inference(String),
+    /// The model produced NaN or infinity.
+    #[error("model output is not finite")]
+    NotFinite,
+}
+
+/// What a model says about itself.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ModelInfo {
+    /// Observation contract version.
+    pub contract_version: u32,
+    /// Grid resolution.
+    pub grid_size: usize,
+    /// Square image side.
+    pub image_size: usize,
+    /// All `metadata_props`, in file order (algorithm, data, steps, date, config...).
+    pub metadata: Vec<(String, String)>,
+}
+
+impl ModelInfo {
+    /// A metadata value.
+    pub fn get(&self, key: &str) -> Option<&str> {
+        self.metadata
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.as_str())
+    }
+}
+
+/// A loaded, checked, optimised policy.
+#[derive(Debug, Clone)]
+pub struct PolicyModel {
+    plan: Arc<TypedRunnableModel>,
+    info: ModelInfo,
+}
+
+fn meta_usize(m: &ModelProto, key: &'static str) -> Result<usize, PolicyError> {
+    let v = m
+        .metadata_props
+        .iter()
+        .find(|e| e.key == key)
+        .ok_or(PolicyError::MissingMetadata(key))?;
+    v.value
+        .trim()
+        .parse()
+        .map_err(|_| PolicyError::BadMetadata {
+            key,
+            value: v.value.clone(),
+        })
+}
+
+fn shape_of(v: &ValueInfoProto) -> Option<(i32, Vec<Option<i64>>)> {
+    match v.r#type.as_ref()?.value.as_ref()? {
+        type_proto::Value::TensorType(t) => Some((
+            t.elem_type,
+            t.shape
+                .as_ref()?
+                .dim
+                .iter()
+                .map(|d| match d.value {
+                    Some(Dim::DimValue(n)) => Some(n),
+                    _ => None,
+                })
+                .collect(),
+        )),
+    }
+}
+
+fn panic_message(p: Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| (*s).to_owned())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".into())
+}
+
+impl PolicyModel {
+    /// Reads and checks a model file for a `grid`-resolution planner.
+    pub fn load(path: &Path, grid: usize) -> Result<Self, PolicyError> {
+        let io = |source| PolicyError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        let len = std::fs::metadata(path).map_err(io)?.len() as usize;
+        if len > MAX_MODEL_BYTES {
+            return Err(PolicyError::TooLarge(len));
+        }
+        Self::from_bytes(&std::fs::read(path).map_err(io)?, grid)
+    }
+
+    /// Checks and builds a model from its bytes for a `grid`-resolution planner.
+    pub fn from_bytes(bytes: &[u8], grid: usize) -> Result<Self, PolicyError> {
+        if bytes.len() > MAX_MODEL_BYTES {
+            return Err(PolicyError::TooLarge(bytes.len()));
+        }
+        let proto = ModelProto::decode(bytes).map_err(|e| PolicyError::Decode(e.to_string()))?;
+        let graph = proto
+            .graph
+            .as_ref()
+            .ok_or_else(|| PolicyError::Decode("no graph".into()))?;
+        let contract_version = meta_usize(&proto, KEY_CONTRACT_VERSION)? as u32;
+        if contract_version != CONTRACT_VERSION {
+            return Err(PolicyError::ContractVersion {
+                model: contract_version,
+                expected: CONTRACT_VERSION,
+            });
+        }
+        let grid_size = meta_usize(&proto, KEY_GRID_SIZE)?;
+        if grid_size != grid {
+            return Err(PolicyError::GridSize {
+                model: grid_size,
+                expected: grid,
+            });
+        }
+        let image_size = meta_usize(&proto, KEY_IMAGE_SIZE)?;
+        if image_size == 0 {
+            return Err(PolicyError::BadMetadata {
+                key: KEY_IMAGE_SIZE,
+                value: "0".into(),
+            });
+        }
+        let expected: [Vec<usize>; 3] = [
+            vec![1, GRID_CHANNELS, grid, grid, grid],
+            vec![1, 1, image_size, image_size],
+            vec![1, POSE_LEN],
+        ];
+        let initializers: Vec<&str> = graph.initializer.iter().map(|t| t.name.as_str()).collect();
+        let inputs: Vec<&ValueInfoProto> = graph
+            .input
+            .iter()
+            .filter(|v| !initializers.contains(&v.name.as_str()))
+            .collect();
+        if inputs.len() != INPUTS.len() {
+            return Err(PolicyError::Decode(format!(
+                "model has {} inputs, expected {INPUTS:?}",
+                inputs.len()
+            )));
+        }
+        for (i, (name, shape)) in INPUTS.iter().zip(&expected).enumerate() {
+            let v = inputs
+                .iter()
+                .find(|v| v.name == *name)
+                .ok_or(PolicyError::MissingTensor {
+                    kind: "input",
+                    name,
+                })?;
+            let want: Vec<Option<i64>> = shape.iter().map(|&d| Some(d as i64)).collect();
+            let got = shape_of(v);
+            // Inputs are fed in contract order; the file must list them the same way.
+            let in_order = inputs[i].name == *name;
+            if got.as_ref() != Some(&(1, want)) || !in_order {
+                let got = match got {
+                    Some((t, dims)) => format!(
+                        "type {t} {dims:?}{}",
+                        if in_order { "" } else { " (out of order)" }
+                    ),
+                    None => "without a fixed shape".into(),
+                };
+                return Err(PolicyError::InputShape {
+                    name,
+                    expected: shape.clone(),
+                    got,
+                });
+            }
+        }
+        for (i, name) in OUTPUTS.iter().enumerate() {
+            if graph.output.get(i).map(|o| o.name.as_str()) != Some(*name) {
+                return Err(PolicyError::MissingTensor {
+                    kind: "output",
+                    name,
+                });
+            }
+        }
+        let metadata = proto
+            .metadata_props
+            .iter()
+            .map(|e| (e.key.clone(), e.value.clone()))
+            .collect();
+        let info = ModelInfo {
+            contract_version,
+            grid_size,
+            image_size,
+            metadata,
+        };
+
+        let built = catch_unwind(AssertUnwindSafe(
+            || -> tract_onnx::prelude::TractResult<_> {
+                let model = tract_onnx::onnx().model_for_proto_model(&proto)?;
+                model.into_optimized()?.into_runnable()
+            },
+        ));
+        let plan = match built {
+            Ok(Ok(plan)) => plan,
+            Ok(Err(e)) => return Err(PolicyError::Tract(format!("{e:#}"))),
+            Err(p) => return Err(PolicyError::Panicked(panic_message(p))),
+        };
+        let model = Self { plan, info };
+        // A dry run on a neutral observation proves the plan runs end to end.
+        let g = grid_tensor_len_dyn(grid);
+        model.run(
+            &vec![0.5; g],
+            &vec![0.0; image_size * image_size],
+            &[0.0; POSE_LEN],
+        )?;
+        Ok(model)
+    }
+
+    /// What the model says about itself.
+    pub fn info(&self) -> &ModelInfo {
+        &self.info
+    }
+
+    /// One inference: `(look_at in [0,1]^3, action in [-1,1]^3)`.
+    pub fn run(
+        &self,
+        grid: &[f32],
+        image: &[f32],
+        pose: &[f32; POSE_LEN],
+    ) -> Result<([f32; 3], [f32; 3]), PolicyError> {
+        let g = self.info.grid_size;
+        let s = self.info.image_size;
+        let inf = |e: tract_onnx::prelude::TractError| PolicyError::Inference(format!("{e:#}"));
+        let inputs = tvec![
+            TValue::from(TTensor::from_shape(&[1, GRID_CHANNELS, g, g, g], grid).map_err(inf)?),
+            TValue::from(TTensor::from_shape(&[1, 1, s, s], image).map_err(inf)?),
+            TValue::from(TTensor::from_shape(&[1, POSE_LEN], pose).map_err(inf)?),
+        ];
+        let out = catch_unwind(AssertUnwindSafe(|| self.plan.run(inputs)))
+            .map_err(|p| PolicyError::Inference(panic_message(p)))?
+            .map_err(inf)?;
+        let three = |i: usize| -> Result<[f32; 3], PolicyError> {
+            let t = out
+                .get(i)
+                .ok_or_else(|| PolicyError::Inference(format!("no output {i}")))?;
+            let v = t.to_plain_array_view::<f32>().map_err(inf)?;
+            let v: Vec<f32> = v.iter().copied().collect();
+            let arr: [f32; 3] = v.try_into().map_err(|v: Vec<f32>| {
+                PolicyError::Inference(format!("output {i} has {} values", v.len()))
+            })?;
+            if arr.iter().all(|x| x.is_finite()) {
+                Ok(arr)
+            } else {
+                Err(PolicyError::NotFinite)
+            }
+        };
+        Ok((three(0)?, three(1)?))
+    }
+}
+
+fn grid_tensor_len_dyn(g: usize) -> usize {
+    GRID_CHANNELS * g * g * g
+}
+
+/// The `policy` planner for a `G`-grid.
+#[derive(Debug, Clone)]
+pub struct PolicyPlanner<const G: usize> {
+    model: PolicyModel,
+    grid_buf: Vec<f32>,
+    image_buf: Vec<f32>,
+}
+
+impl<const G: usize> PolicyPlanner<G> {
+    /// A planner around a loaded model (its grid size must be `G`).
+    pub fn new(model: PolicyModel) -> Result<Self, PolicyError> {
+        if model.info.grid_size != G {
+            return Err(PolicyError::GridSize {
+                model: model.info.grid_size,
+                expected: G,
+            });
+        }
+        let s = model.info.image_size;
+        Ok(Self {
+            model,
+            grid_buf: vec![0.0; grid_tensor_len::<G>()],
+            image_buf: vec![0.0; s * s],
+        })
+    }
+
+    /// Loads and checks a model file.
+    pub fn load(path: &Path) -> Result<Self, PolicyError> {
+        Self::new(PolicyModel::load(path, G)?)
+    }
+
+    /// The model.
+    pub fn model(&self) -> &PolicyModel {
+        &self.model
+    }
+
+    /// The raw network outputs for a planning state: `(look_at, action)`.
+    pub fn infer(&mut self, ctx: &PlanContext<'_, G>) -> Result<([f32; 3], [f32; 3]), PolicyError> {
+        write_grid_tensor(ctx.grid, &mut self.grid_buf)
+            .map_err(|e| PolicyError::Inference(e.to_string()))?;
+        let s = self.model.info.image_size;
+        match ctx.image {
+            Some(img) => write_image(img.data, img.width, img.height, &mut self.image_buf, s, s)
+                .map_err(|e| PolicyError::Inference(e.to_string()))?,
+            // No camera image on this platform: the model sees black.
+            None => self.image_buf.fill(0.0),
+        }
+        let mut pose = [0.0; POSE_LEN];
+        write_pose_vector(
+            ctx.grid.scene(),
+            &ctx.pose,
+            ctx.limits.max_height,
+            &mut pose,
+        );
+        self.model.run(&self.grid_buf, &self.image_buf, &pose)
+    }
+}
+
+impl<const G: usize> Planner<G> for PolicyPlanner<G> {
+    fn name(&self) -> &'static str {
+        "policy"
+    }
+
+    fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
+        let (l, a) = self.infer(ctx).map_err(|e| match e {
+            PolicyError::NotFinite => PlanError::NotFinite,
+            e => PlanError::failed(e),
+        })?;
+        let scene = ctx.grid.scene();
+        let look_at = lookat_to_point(scene, &l).map_err(|_| PlanError::NotFinite)?;
+        let target = action_to_position(scene, &a).map_err(|_| PlanError::NotFinite)?;
+        let position = nearest_collision_free(ctx.grid, &ctx.limits, &target)
+            .ok_or(PlanError::NoFlyableViewpoint)?;
+        check_viewpoint(ctx, Viewpoint { position, look_at })
+    }
+}
+
+/// The policy when it works, `frontier` when it is absent or fails; counts fallbacks.
+#[derive(Debug)]
+pub struct PolicyOrFallback<const G: usize> {
+    policy: Option<PolicyPlanner<G>>,
+    fallback: Frontier<G>,
+    fallbacks: usize,
+    last_error: Option<String>,
+}
+
+impl<const G: usize> PolicyOrFallback<G> {
+    /// Wraps a policy (or none: the load failed) with a default `frontier` fallback.
+    pub fn new(policy: Option<PolicyPlanner<G>>) -> Self {
+        Self {
+            policy,
+            fallback: Frontier::new(Default::default(), 0),
+            fallbacks: 0,
+            last_error: None,
+        }
+    }
+
+    /// Loads `path`; a refused model is logged as the last error and the fallback flies.
+    pub fn load(path: &Path) -> Self {
+        match PolicyPlanner::load(path) {
+            Ok(p) => Self::new(Some(p)),
+            Err(e) => {
+                let mut s = Self::new(None);
+                s.last_error = Some(e.to_string());
+                s
+            }
+        }
+    }
+
+    /// Whether a model is loaded.
+    pub fn has_policy(&self) -> bool {
+        self.policy.is_some()
+    }
+
+    /// Views planned by the fallback so far (since construction).
+    pub fn fallbacks(&self) -> usize {
+        self.fallbacks
+    }
+
+    /// The last reason the policy was not used.
+    pub fn last_error(&self) -> Option<&str> {
+        self.last_error.as_deref()
+    }
+}
+
+impl<const G: usize> Planner<G> for PolicyOrFallback<G> {
+    fn name(&self) -> &'static str {
+        "policy"
+    }
+
+    fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
+        if let Some(p) = self.policy.as_mut() {
+            match p.plan(ctx) {
+                Ok(v) => return Ok(v),
+                Err(e) => self.last_error = Some(e.to_string()),
+            }
+        }
+        self.fallbacks += 1;
+        self.fallback.plan(ctx)
+    }
+
+    fn reset(&mut self, seed: u64) {
+        self.fallback.reset(seed);
+    }
+}

@@ -1,0 +1,630 @@
+//! ONNX export of the hierarchical policy, written with tract-onnx's protobuf types.
+//!
+//! burn cannot export ONNX, so the graph is emitted by hand, layer by layer, from the
+//! trained weights: batch-norm (running statistics) folded into each convolution,
+//! attention as Conv/MatMul/Softmax/Transpose/Reshape, look-at feature sampling as 5-D
+//! `GridSample` (trilinear, `align_corners = 1`; the look-at's (x, y, z) is reversed into
+//! GridSample's (W, H, D) order so it indexes the grid's own axes). Opset 17: tract and
+//! onnxruntime both run 5-D GridSample there, and `onnx.checker` accepts it.
+//!
+//! Inputs `grid` `[1, 10, G, G, G]`, `image` `[1, 1, h, w]`, `pose` `[1, 6]`; outputs
+//! `look_at` `[1, 3]` in [0, 1] and `action` `[1, 3]` in [-1, 1] (the means).
+
+use burn::nn::conv::Conv3d;
+use burn::nn::{BatchNorm, Linear};
+use burn::prelude::*;
+use hestia_core::observation::{CONTRACT_VERSION, GRID_CHANNELS, POSE_LEN};
+use prost::Message;
+use thiserror::Error;
+use tract_onnx::pb::{
+    AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto, StringStringEntryProto,
+    TensorProto, TensorShapeProto, TypeProto, ValueInfoProto, attribute_proto::AttributeType,
+    tensor_proto::DataType, tensor_shape_proto, type_proto,
+};
+
+use crate::config::PolicyConfig;
+use crate::model::{ConvBn2, ConvBn3, Head, PolicyNet, SelfAttention3};
+
+/// The opset the exporter writes.
+pub const OPSET: i64 = 17;
+/// IR version matching [`OPSET`].
+pub const IR_VERSION: i64 = 8;
+
+/// Metadata keys every exported model carries (values are strings).
+pub mod keys {
+    /// Observation contract version (`hestia_core::observation::CONTRACT_VERSION`).
+    pub const CONTRACT_VERSION: &str = "hestia.contract_version";
+    /// Grid resolution G.
+    pub const GRID_SIZE: &str = "hestia.grid_size";
+    /// Image side (the image input is square).
+    pub const IMAGE_SIZE: &str = "hestia.image_size";
+    /// Training algorithm (`ppo`, `distill`, `none`).
+    pub const ALGORITHM: &str = "hestia.algorithm";
+    /// Training data (scene source).
+    pub const DATA: &str = "hestia.data";
+    /// Training steps (environment samples).
+    pub const STEPS: &str = "hestia.steps";
+    /// Export date (UTC, RFC 3339).
+    pub const DATE: &str = "hestia.date";
+    /// The network's widths, as the JSON of `PolicyConfig`.
+    pub const CONFIG: &str = "hestia.config";
+}
+
+/// Input and output names.
+pub mod names {
+    /// Grid tensor input.
+    pub const GRID: &str = "grid";
+    /// Image input.
+    pub const IMAGE: &str = "image";
+    /// Pose vector input.
+    pub const POSE: &str = "pose";
+    /// Look-at output.
+    pub const LOOK_AT: &str = "look_at";
+    /// Position-action output.
+    pub const ACTION: &str = "action";
+}
+
+/// How the model was made, for its metadata.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ExportInfo {
+    /// Training algorithm.
+    pub algorithm: String,
+    /// Training data.
+    pub data: String,
+    /// Environment samples seen in training.
+    pub steps: u64,
+    /// Date (UTC).
+    pub date: String,
+}
+
+impl ExportInfo {
+    /// Info for an untrained network, dated now.
+    pub fn untrained() -> Self {
+        Self {
+            algorithm: "none".into(),
+            data: "none".into(),
+            steps: 0,
+            date: utc_now(),
+        }
+    }
+}
+
+/// Why a model could not be exported.
+#[derive(Debug, Error)]
+pub enum ExportError {
+    /// A weight tensor could not be read back.
+    #[error("reading weights: {0}")]
+    Weights(String),
+    /// The configuration is not usable.
+    #[error("invalid policy config: {0}")]
+    Config(String),
+}
+
+/// The current time as RFC 3339 UTC, to the second (no date crate needed).
+pub fn utc_now() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // Civil-from-days (H. Hinnant), proleptic Gregorian.
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+pub(crate) fn floats<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, ExportError> {
+    t.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map_err(|e| ExportError::Weights(format!("{e:?}")))
+}
+
+fn attr_i(name: &str, i: i64) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: AttributeType::Int as i32,
+        i,
+        ..Default::default()
+    }
+}
+fn attr_f(name: &str, f: f32) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: AttributeType::Float as i32,
+        f,
+        ..Default::default()
+    }
+}
+fn attr_s(name: &str, s: &str) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: AttributeType::String as i32,
+        s: s.as_bytes().to_vec(),
+        ..Default::default()
+    }
+}
+fn attr_ints(name: &str, v: &[i64]) -> AttributeProto {
+    AttributeProto {
+        name: name.into(),
+        r#type: AttributeType::Ints as i32,
+        ints: v.to_vec(),
+        ..Default::default()
+    }
+}
+
+/// A float tensor's value info with a fixed shape.
+pub fn value_info(name: &str, dims: &[usize]) -> ValueInfoProto {
+    let dim = dims
+        .iter()
+        .map(|&d| tensor_shape_proto::Dimension {
+            value: Some(tensor_shape_proto::dimension::Value::DimValue(d as i64)),
+            ..Default::default()
+        })
+        .collect();
+    ValueInfoProto {
+        name: name.into(),
+        r#type: Some(TypeProto {
+            value: Some(type_proto::Value::TensorType(type_proto::Tensor {
+                elem_type: DataType::Float as i32,
+                shape: Some(TensorShapeProto { dim }),
+            })),
+            ..Default::default()
+        }),
+        ..Default::default()
+    }
+}
+
+/// Accumulates nodes and initializers; every value gets a fresh unique name.
+#[derive(Debug, Default)]
+pub struct GraphBuilder {
+    nodes: Vec<NodeProto>,
+    inits: Vec<TensorProto>,
+    next: usize,
+}
+
+impl GraphBuilder {
+    fn fresh(&mut self, hint: &str) -> String {
+        self.next += 1;
+        format!("{hint}_{}", self.next)
+    }
+
+    /// A float initializer.
+    pub fn constant(&mut self, hint: &str, dims: &[usize], data: Vec<f32>) -> String {
+        debug_assert_eq!(dims.iter().product::<usize>(), data.len());
+        let name = self.fresh(hint);
+        self.inits.push(TensorProto {
+            name: name.clone(),
+            dims: dims.iter().map(|&d| d as i64).collect(),
+            data_type: DataType::Float as i32,
+            float_data: data,
+            ..Default::default()
+        });
+        name
+    }
+
+    /// An int64 initializer (shapes).
+    pub fn constant_i64(&mut self, hint: &str, data: &[i64]) -> String {
+        let name = self.fresh(hint);
+        self.inits.push(TensorProto {
+            name: name.clone(),
+            dims: vec![data.len() as i64],
+            data_type: DataType::Int64 as i32,
+            int64_data: data.to_vec(),
+            ..Default::default()
+        });
+        name
+    }
+
+    /// One node with one output; returns the output name (`out` when given).
+    pub fn node(
+        &mut self,
+        op: &str,
+        inputs: &[&str],
+        attribute: Vec<AttributeProto>,
+        out: Option<&str>,
+    ) -> String {
+        let output = out.map_or_else(|| self.fresh(&op.to_lowercase()), str::to_owned);
+        let name = self.fresh(op);
+        self.nodes.push(NodeProto {
+            input: inputs.iter().map(|s| (*s).to_owned()).collect(),
+            output: vec![output.clone()],
+            name,
+            op_type: op.into(),
+            attribute,
+            ..Default::default()
+        });
+        output
+    }
+
+    fn leaky(&mut self, x: &str, slope: f64) -> String {
+        self.node("LeakyRelu", &[x], vec![attr_f("alpha", slope as f32)], None)
+    }
+
+    /// Conv (any rank) with batch-norm folded in: `w' = w * s`, `b' = (b - mean) * s + beta`,
+    /// `s = gamma / sqrt(var + eps)`.
+    fn conv_bn(
+        &mut self,
+        x: &str,
+        weight: Tensor<5>,
+        bias: Option<Tensor<1>>,
+        bn: &BatchNorm,
+        geometry: ConvGeometry,
+    ) -> Result<String, ExportError> {
+        let dims = weight.dims();
+        let (cout, per_out) = (dims[0], dims[1..].iter().product::<usize>());
+        let mut w = floats(weight)?;
+        let b = match bias {
+            Some(b) => floats(b)?,
+            None => vec![0.0; cout],
+        };
+        let (scale, shift) = bn_affine(bn)?;
+        let mut bf = vec![0.0; cout];
+        for o in 0..cout {
+            w[o * per_out..(o + 1) * per_out]
+                .iter_mut()
+                .for_each(|v| *v *= scale[o]);
+            bf[o] = b[o] * scale[o] + shift[o];
+        }
+        let rank = geometry.kernel.len();
+        let wdims: Vec<usize> = dims[..2 + rank].to_vec();
+        let wn = self.constant("w", &wdims, w);
+        let bn_ = self.constant("b", &[cout], bf);
+        let pads: Vec<i64> = geometry
+            .pads
+            .iter()
+            .chain(&geometry.pads)
+            .map(|&p| p as i64)
+            .collect();
+        let attrs = vec![
+            attr_ints(
+                "kernel_shape",
+                &geometry
+                    .kernel
+                    .iter()
+                    .map(|&k| k as i64)
+                    .collect::<Vec<_>>(),
+            ),
+            attr_ints(
+                "strides",
+                &geometry
+                    .strides
+                    .iter()
+                    .map(|&k| k as i64)
+                    .collect::<Vec<_>>(),
+            ),
+            attr_ints(
+                "dilations",
+                &geometry
+                    .dilations
+                    .iter()
+                    .map(|&k| k as i64)
+                    .collect::<Vec<_>>(),
+            ),
+            attr_ints("pads", &pads),
+        ];
+        Ok(self.node("Conv", &[x, &wn, &bn_], attrs, None))
+    }
+
+    /// Conv3d + BN + leaky ReLU.
+    pub fn conv_bn3(&mut self, x: &str, l: &ConvBn3) -> Result<String, ExportError> {
+        let g = ConvGeometry {
+            kernel: l.conv.kernel_size.to_vec(),
+            strides: l.conv.stride.to_vec(),
+            dilations: l.conv.dilation.to_vec(),
+            pads: conv3d_pads(&l.conv),
+        };
+        let y = self.conv_bn(
+            x,
+            l.conv.weight.val(),
+            l.conv.bias.as_ref().map(|b| b.val()),
+            &l.bn,
+            g,
+        )?;
+        Ok(self.leaky(&y, l.slope))
+    }
+
+    /// Conv2d + BN + leaky ReLU.
+    pub fn conv_bn2(&mut self, x: &str, l: &ConvBn2) -> Result<String, ExportError> {
+        let pads = match &l.conv.padding {
+            burn::nn::PaddingConfig2d::Explicit(t, lft, b, r) if t == b && lft == r => {
+                vec![*t, *lft]
+            }
+            other => {
+                return Err(ExportError::Config(format!(
+                    "unsupported 2-D padding {other:?}"
+                )));
+            }
+        };
+        let g = ConvGeometry {
+            kernel: l.conv.kernel_size.to_vec(),
+            strides: l.conv.stride.to_vec(),
+            dilations: l.conv.dilation.to_vec(),
+            pads,
+        };
+        let w = l.conv.weight.val().unsqueeze_dim::<5>(4);
+        let y = self.conv_bn(x, w, l.conv.bias.as_ref().map(|b| b.val()), &l.bn, g)?;
+        Ok(self.leaky(&y, l.slope))
+    }
+
+    /// The 3-D self-attention layer on `[1, C, n, n, n]` (spatial size `n`).
+    pub fn attention(
+        &mut self,
+        x: &str,
+        a: &SelfAttention3,
+        n: usize,
+    ) -> Result<String, ExportError> {
+        let c = a.q.weight.val().dims()[0];
+        let flat = self.constant_i64("shape", &[0, c as i64, (n * n * n) as i64]);
+        let cube = self.constant_i64("shape", &[0, c as i64, n as i64, n as i64, n as i64]);
+        let proj = |conv: &Conv3d, b: &mut Self| -> Result<String, ExportError> {
+            let w = b.constant("w", &[c, c, 1, 1, 1], floats(conv.weight.val())?);
+            let bias = match &conv.bias {
+                Some(p) => floats(p.val())?,
+                None => vec![0.0; c],
+            };
+            let bb = b.constant("b", &[c], bias);
+            let y = b.node(
+                "Conv",
+                &[x, &w, &bb],
+                vec![attr_ints("kernel_shape", &[1, 1, 1])],
+                None,
+            );
+            Ok(b.node("Reshape", &[&y, &flat], vec![], None))
+        };
+        let q = proj(&a.q, self)?;
+        let k = proj(&a.k, self)?;
+        let v = proj(&a.v, self)?;
+        let qt = self.node(
+            "Transpose",
+            &[&q],
+            vec![attr_ints("perm", &[0, 2, 1])],
+            None,
+        );
+        let energy = self.node("MatMul", &[&qt, &k], vec![], None);
+        let attn = self.node("Softmax", &[&energy], vec![attr_i("axis", 2)], None);
+        let attn_t = self.node(
+            "Transpose",
+            &[&attn],
+            vec![attr_ints("perm", &[0, 2, 1])],
+            None,
+        );
+        let out = self.node("MatMul", &[&v, &attn_t], vec![], None);
+        let out = self.node("Reshape", &[&out, &cube], vec![], None);
+        // gamma * BN(out) folded into one per-channel affine.
+        let gamma = floats(a.gamma.val())?[0];
+        let (scale, shift) = bn_affine(&a.bn)?;
+        let s = self.constant(
+            "s",
+            &[1, c, 1, 1, 1],
+            scale.iter().map(|v| v * gamma).collect(),
+        );
+        let t = self.constant(
+            "t",
+            &[1, c, 1, 1, 1],
+            shift.iter().map(|v| v * gamma).collect(),
+        );
+        let y = self.node("Mul", &[&out, &s], vec![], None);
+        let y = self.node("Add", &[&y, &t], vec![], None);
+        let y = self.node("Add", &[&y, x], vec![], None);
+        Ok(self.leaky(&y, a.slope))
+    }
+
+    /// A linear layer as Gemm (burn stores `[in, out]`, so no transpose).
+    pub fn linear(&mut self, x: &str, l: &Linear) -> Result<String, ExportError> {
+        let [din, dout] = l.weight.val().dims();
+        let w = self.constant("w", &[din, dout], floats(l.weight.val())?);
+        let b = match &l.bias {
+            Some(b) => floats(b.val())?,
+            None => vec![0.0; dout],
+        };
+        let b = self.constant("b", &[dout], b);
+        Ok(self.node("Gemm", &[x, &w, &b], vec![], None))
+    }
+
+    /// A tanh MLP head.
+    pub fn head(&mut self, x: &str, h: &Head) -> Result<String, ExportError> {
+        let mut y = x.to_owned();
+        for l in &h.hidden {
+            let z = self.linear(&y, l)?;
+            y = self.node("Tanh", &[&z], vec![], None);
+        }
+        self.linear(&y, &h.out)
+    }
+
+    /// The GridSample grid for a look-at `[1, 3]` in [0, 1]: `(z, y, x) * 2 - 1` as `[1, 1, 1, 1, 3]`.
+    pub fn sample_grid(&mut self, look_at: &str) -> String {
+        let reverse = self.constant("rev", &[3, 3], vec![0., 0., 1., 0., 1., 0., 1., 0., 0.]);
+        let two = self.constant("two", &[], vec![2.0]);
+        let one = self.constant("one", &[], vec![1.0]);
+        let zyx = self.node("MatMul", &[look_at, &reverse], vec![], None);
+        let g = self.node("Mul", &[&zyx, &two], vec![], None);
+        let g = self.node("Sub", &[&g, &one], vec![], None);
+        let shape = self.constant_i64("shape", &[0, 1, 1, 1, 3]);
+        self.node("Reshape", &[&g, &shape], vec![], None)
+    }
+
+    /// Trilinear sampling of `feat` `[1, C, X, Y, Z]` at a sample grid: `[1, C]`.
+    pub fn sample(&mut self, feat: &str, grid: &str) -> String {
+        let attrs = vec![
+            attr_i("align_corners", 1),
+            attr_s("mode", "bilinear"),
+            attr_s("padding_mode", "border"),
+        ];
+        let y = self.node("GridSample", &[feat, grid], attrs, None);
+        self.node("Flatten", &[&y], vec![attr_i("axis", 1)], None)
+    }
+
+    /// Wraps the graph into a model.
+    pub fn finish(
+        self,
+        inputs: Vec<ValueInfoProto>,
+        outputs: Vec<ValueInfoProto>,
+        metadata: Vec<(String, String)>,
+    ) -> ModelProto {
+        ModelProto {
+            ir_version: IR_VERSION,
+            opset_import: vec![OperatorSetIdProto {
+                domain: String::new(),
+                version: OPSET,
+            }],
+            producer_name: "hestia-train".into(),
+            producer_version: env!("CARGO_PKG_VERSION").into(),
+            graph: Some(GraphProto {
+                node: self.nodes,
+                name: "hestia_policy".into(),
+                initializer: self.inits,
+                input: inputs,
+                output: outputs,
+                ..Default::default()
+            }),
+            metadata_props: metadata
+                .into_iter()
+                .map(|(key, value)| StringStringEntryProto { key, value })
+                .collect(),
+            ..Default::default()
+        }
+    }
+}
+
+/// Kernel, strides, dilations and symmetric pads of a convolution.
+#[derive(Debug, Clone)]
+struct ConvGeometry {
+    kernel: Vec<usize>,
+    strides: Vec<usize>,
+    dilations: Vec<usize>,
+    pads: Vec<usize>,
+}
+
+fn conv3d_pads(c: &Conv3d) -> Vec<usize> {
+    match &c.padding {
+        burn::nn::PaddingConfig3d::Explicit(a, b, d) => vec![*a, *b, *d],
+        burn::nn::PaddingConfig3d::Valid => vec![0, 0, 0],
+        // `Same` is never built by the model (odd kernels, stride 1): k / 2 * dilation.
+        burn::nn::PaddingConfig3d::Same => c
+            .kernel_size
+            .iter()
+            .zip(&c.dilation)
+            .map(|(k, d)| k / 2 * d)
+            .collect(),
+    }
+}
+
+/// Per-channel `(scale, shift)` of a batch-norm in inference mode.
+fn bn_affine(bn: &BatchNorm) -> Result<(Vec<f32>, Vec<f32>), ExportError> {
+    let gamma = floats(bn.gamma.val())?;
+    let beta = floats(bn.beta.val())?;
+    let mean = floats(bn.running_mean.value())?;
+    let var = floats(bn.running_var.value())?;
+    let eps = bn.epsilon;
+    let scale: Vec<f32> = gamma
+        .iter()
+        .zip(&var)
+        .map(|(g, v)| (f64::from(*g) / (f64::from(*v) + eps).sqrt()) as f32)
+        .collect();
+    let shift = beta
+        .iter()
+        .zip(&mean)
+        .zip(&scale)
+        .map(|((b, m), s)| b - m * s)
+        .collect();
+    Ok((scale, shift))
+}
+
+/// Builds the whole policy graph.
+pub fn policy_model(
+    net: &PolicyNet,
+    cfg: &PolicyConfig,
+    info: &ExportInfo,
+) -> Result<ModelProto, ExportError> {
+    cfg.validate().map_err(ExportError::Config)?;
+    let g = cfg.grid;
+    let s = cfg.image_size;
+    let [_, _, l3] = cfg.grid_levels();
+    let mut b = GraphBuilder::default();
+
+    // Proposal net -> look-at mean.
+    let mut x = names::GRID.to_owned();
+    for l in &net.proposal.levels {
+        x = b.conv_bn3(&x, l)?;
+    }
+    let x = b.attention(&x, &net.attention, l3)?;
+    let x = b.node("Flatten", &[&x], vec![attr_i("axis", 1)], None);
+    let mean = b.linear(&x, &net.proposal_head)?;
+    let look_at = b.node("Sigmoid", &[&mean], vec![], Some(names::LOOK_AT));
+
+    // Grid encoder sampled at the look-at.
+    let grid = b.sample_grid(&look_at);
+    let mut x = names::GRID.to_owned();
+    let mut view = Vec::new();
+    for l in &net.view.levels {
+        x = b.conv_bn3(&x, l)?;
+        view.push(b.sample(&x, &grid));
+    }
+
+    // Image encoder: convs, global average pool, linear.
+    let mut y = names::IMAGE.to_owned();
+    for l in &net.image {
+        y = b.conv_bn2(&y, l)?;
+    }
+    let y = b.node("GlobalAveragePool", &[&y], vec![], None);
+    let y = b.node("Flatten", &[&y], vec![attr_i("axis", 1)], None);
+    let y = b.linear(&y, &net.image_fc)?;
+    let img = b.leaky(&y, net.slope);
+
+    // Fusion and policy head.
+    let mut parts: Vec<&str> = vec![names::POSE, &img];
+    parts.extend(view.iter().map(String::as_str));
+    let f = b.node("Concat", &parts, vec![attr_i("axis", 1)], None);
+    let f = b.linear(&f, &net.fuse)?;
+    let f = b.leaky(&f, net.slope);
+    let a = b.head(&f, &net.pi)?;
+    let lo = b.constant("lo", &[], vec![-1.0]);
+    let hi = b.constant("hi", &[], vec![1.0]);
+    b.node("Clip", &[&a, &lo, &hi], vec![], Some(names::ACTION));
+
+    let config_json = serde_json::to_string(cfg).map_err(|e| ExportError::Config(e.to_string()))?;
+    let metadata = vec![
+        (keys::CONTRACT_VERSION.into(), CONTRACT_VERSION.to_string()),
+        (keys::GRID_SIZE.into(), g.to_string()),
+        (keys::IMAGE_SIZE.into(), s.to_string()),
+        (keys::ALGORITHM.into(), info.algorithm.clone()),
+        (keys::DATA.into(), info.data.clone()),
+        (keys::STEPS.into(), info.steps.to_string()),
+        (keys::DATE.into(), info.date.clone()),
+        (keys::CONFIG.into(), config_json),
+    ];
+    Ok(b.finish(
+        vec![
+            value_info(names::GRID, &[1, GRID_CHANNELS, g, g, g]),
+            value_info(names::IMAGE, &[1, 1, s, s]),
+            value_info(names::POSE, &[1, POSE_LEN]),
+        ],
+        vec![
+            value_info(names::LOOK_AT, &[1, 3]),
+            value_info(names::ACTION, &[1, 3]),
+        ],
+        metadata,
+    ))
+}
+
+/// The exported policy as ONNX bytes.
+pub fn export_policy(
+    net: &PolicyNet,
+    cfg: &PolicyConfig,
+    info: &ExportInfo,
+) -> Result<Vec<u8>, ExportError> {
+    Ok(policy_model(net, cfg, info)?.encode_to_vec())
+}

@@ -1,0 +1,203 @@
+//! The exported model on the vehicle side: a tiny exported policy loads in the firmware's
+//! `policy` planner and plans collision-free views; corrupted, truncated and wrong-shape
+//! models are refused at load with a clear error, and the fallback flies.
+
+use burn::prelude::*;
+use hestia_core::camera::{CameraPose, Intrinsics};
+use hestia_core::planner::{PlanContext, Planner};
+use hestia_core::snap::{FlightLimits, point_flyable};
+use hestia_core::{Grid20, SceneBox, Vec3};
+use hestia_firmware::policy::{PolicyError, PolicyModel, PolicyOrFallback, PolicyPlanner};
+use hestia_train::onnx::{ExportInfo, export_policy, policy_model};
+use hestia_train::testing::perturb_net;
+use hestia_train::{PolicyConfig, PolicyNet};
+use prost::Message;
+use tract_onnx::pb::tensor_shape_proto::dimension::Value as Dim;
+use tract_onnx::pb::type_proto;
+
+fn tiny_bytes() -> Vec<u8> {
+    let cfg = PolicyConfig::tiny();
+    let d = Device::flex();
+    let mut net = PolicyNet::new(&cfg, &d);
+    perturb_net(&mut net, &d);
+    export_policy(&net, &cfg, &ExportInfo::untrained()).unwrap()
+}
+
+/// A box-shaped object at the centre, an observed-free shell around it, unknown elsewhere.
+fn grid() -> Grid20 {
+    let mut g = Grid20::new(SceneBox::default());
+    for x in 0..20usize {
+        for y in 0..20usize {
+            for z in 0..12usize {
+                let r = x.abs_diff(10).max(y.abs_diff(10));
+                if r <= 2 && z < 6 {
+                    g.set([x, y, z], 3.0, 0b10_1010);
+                } else if (5..=8).contains(&r) && z >= 1 {
+                    g.set([x, y, z], -1.0, 0);
+                }
+            }
+        }
+    }
+    g
+}
+
+fn ctx<'a>(
+    g: &'a Grid20,
+    pose: CameraPose,
+    h: f32,
+    image: Option<hestia_core::planner::ImageView<'a>>,
+) -> PlanContext<'a, 20> {
+    PlanContext {
+        grid: g,
+        pose,
+        limits: FlightLimits::new(SceneBox::default(), h, 1.0).unwrap(),
+        intrinsics: Intrinsics::default(),
+        views_taken: 1,
+        budget: 30,
+        image,
+    }
+}
+
+#[test]
+fn tiny_model_plans_collision_free_views() {
+    let model = PolicyModel::from_bytes(&tiny_bytes(), 20).expect("exported model loads");
+    assert_eq!(model.info().image_size, 32);
+    assert_eq!(model.info().get("hestia.algorithm"), Some("none"));
+    let mut planner = PolicyPlanner::<20>::new(model).unwrap();
+    let g = grid();
+    let img: Vec<f32> = (0..300 * 300).map(|i| (i % 300) as f32 / 300.0).collect();
+    let view = hestia_core::planner::ImageView {
+        width: 300,
+        height: 300,
+        data: &img,
+    };
+    for (i, (p, h)) in [
+        (Vec3::new(7.0, 0.5, 5.0), 10.0),
+        (Vec3::new(-6.5, -6.5, 8.0), 6.0),
+        (Vec3::new(0.5, 7.5, 2.0), 10.0),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let pose = CameraPose::look_at(p, Vec3::new(0.0, 0.0, 3.0)).unwrap();
+        let c = ctx(&g, pose, h, if i % 2 == 0 { Some(view) } else { None });
+        let vp = planner.plan(&c).expect("policy plans");
+        assert!(
+            point_flyable(&g, &c.limits, &vp.position),
+            "{vp:?} not flyable"
+        );
+        assert!(vp.position.z <= h);
+        assert!(SceneBox::default().contains(&vp.look_at));
+    }
+}
+
+fn refused(bytes: &[u8]) -> PolicyError {
+    PolicyModel::from_bytes(bytes, 20).expect_err("model must be refused")
+}
+
+#[test]
+fn truncated_and_garbage_models_are_refused() {
+    let bytes = tiny_bytes();
+    for frac in [0.0, 0.01, 0.3, 0.5, 0.9, 0.999] {
+        let cut = &bytes[..(bytes.len() as f64 * frac) as usize];
+        let e = refused(cut);
+        assert!(!e.to_string().is_empty());
+    }
+    let garbage: Vec<u8> = (0..4096u32)
+        .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
+        .collect();
+    assert!(matches!(
+        refused(&garbage),
+        PolicyError::Decode(_) | PolicyError::MissingMetadata(_)
+    ));
+}
+
+#[test]
+fn corrupt_initializer_is_an_error_not_a_crash() {
+    let cfg = PolicyConfig::tiny();
+    let net = PolicyNet::new(&cfg, &Device::flex());
+    let mut proto = policy_model(&net, &cfg, &ExportInfo::untrained()).unwrap();
+    let graph = proto.graph.as_mut().unwrap();
+    // Claim more weights than the initializer holds (the shape of tract issue #2390).
+    graph.initializer[0].dims[0] *= 7;
+    let e = refused(&proto.encode_to_vec());
+    assert!(
+        matches!(e, PolicyError::Tract(_) | PolicyError::Panicked(_)),
+        "{e}"
+    );
+}
+
+#[test]
+fn wrong_shapes_and_metadata_are_refused() {
+    let cfg = PolicyConfig::tiny();
+    let net = PolicyNet::new(&cfg, &Device::flex());
+    let good = policy_model(&net, &cfg, &ExportInfo::untrained()).unwrap();
+
+    let mut m = good.clone();
+    let image = &mut m.graph.as_mut().unwrap().input[1];
+    if let Some(type_proto::Value::TensorType(t)) = image.r#type.as_mut().unwrap().value.as_mut() {
+        t.shape.as_mut().unwrap().dim[2].value = Some(Dim::DimValue(17));
+    }
+    assert!(matches!(
+        refused(&m.encode_to_vec()),
+        PolicyError::InputShape { name: "image", .. }
+    ));
+
+    let mut m = good.clone();
+    m.metadata_props
+        .iter_mut()
+        .find(|e| e.key == "hestia.contract_version")
+        .unwrap()
+        .value = "999".into();
+    assert!(matches!(
+        refused(&m.encode_to_vec()),
+        PolicyError::ContractVersion { model: 999, .. }
+    ));
+
+    let mut m = good.clone();
+    m.metadata_props.retain(|e| e.key != "hestia.image_size");
+    assert!(matches!(
+        refused(&m.encode_to_vec()),
+        PolicyError::MissingMetadata("hestia.image_size")
+    ));
+
+    let e = PolicyModel::from_bytes(&good.encode_to_vec(), 16).unwrap_err();
+    assert!(
+        matches!(
+            e,
+            PolicyError::GridSize {
+                model: 20,
+                expected: 16
+            }
+        ),
+        "{e}"
+    );
+}
+
+#[test]
+fn refused_model_falls_back_to_frontier() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.onnx");
+    let bytes = tiny_bytes();
+    std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+    let mut p = PolicyOrFallback::<20>::load(&path);
+    assert!(!p.has_policy());
+    assert!(
+        p.last_error().unwrap().contains("truncated or corrupt"),
+        "{:?}",
+        p.last_error()
+    );
+    let g = grid();
+    let pose = CameraPose::look_at(Vec3::new(7.0, 0.5, 5.0), Vec3::new(0.0, 0.0, 3.0)).unwrap();
+    let c = ctx(&g, pose, 10.0, None);
+    let vp = p.plan(&c).expect("frontier flies");
+    assert!(point_flyable(&g, &c.limits, &vp.position));
+    assert_eq!(p.fallbacks(), 1);
+
+    let good = dir.path().join("good.onnx");
+    std::fs::write(&good, &bytes).unwrap();
+    let mut p = PolicyOrFallback::<20>::load(&good);
+    assert!(p.has_policy(), "{:?}", p.last_error());
+    p.plan(&c).unwrap();
+    assert_eq!(p.fallbacks(), 0);
+}

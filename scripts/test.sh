@@ -18,7 +18,7 @@ echo "== build"
 cargo build --workspace --all-targets --locked
 
 echo "== rust tests"
-cargo test --workspace --locked
+cargo test --workspace --locked --no-fail-fast
 
 echo "== python interoperability tests"
 export HESTIA_BIN_DIR="$PWD/target/debug"

@@ -385,8 +385,9 @@ impl Trainer {
                 .collect::<Vec<_>>(),
             device,
         );
-        let noise = Tensor::random([idx.len(), 3], Distribution::Normal(0.0, 1.0), device);
-        let out = model.forward(x.grid, x.image, x.pose, Some(noise));
+        // Regression on the look-at mean: the exported model flies the mean, and the
+        // Gaussian's noise (std e at initialisation) would only blur the target.
+        let out = model.forward(x.grid, x.image, x.pose, None);
         mse(out.action_mean, target_a) + mse(out.look_at, target_l)
     }
 

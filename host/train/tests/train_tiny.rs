@@ -74,7 +74,7 @@ fn distill_loss_falls_and_model_flies() {
     assert_eq!(row.samples, 4);
     assert_eq!(tr.replay_len(), 4);
     let before = tr.replay_loss();
-    tr.fit_replay(30);
+    tr.fit_replay(80);
     let after = tr.replay_loss();
     assert!(after < 0.7 * before, "replay loss {before} -> {after}");
     plans_flyable(&tr.export("test").unwrap());

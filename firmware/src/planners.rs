@@ -10,6 +10,7 @@ use thiserror::Error;
 
 use crate::config::{Config, PlannerName};
 use crate::mission::G;
+use crate::policy::PolicyPlanner;
 
 /// A boxed planner the mission can own.
 pub type BoxedPlanner = Box<dyn Planner<G> + Send>;
@@ -68,12 +69,24 @@ impl Planner<G> for Failing {
     }
 }
 
-/// The hook for the learned planner: loads `model` and checks it against the core's
-/// observation contract. Until `policy.rs` provides the planner, this refuses, and the
-/// program flies `frontier` (logged, counted as a fallback).
+/// Loads the learned planner: `model` is read, checked against the core's observation
+/// contract (metadata, input shapes) and optimised by tract. A refused model is an error
+/// here; the caller logs it and flies `frontier`.
 pub fn load_policy(model: &Path, _config: &Config) -> Result<BoxedPlanner, PlannerBuildError> {
-    Err(PlannerBuildError::Policy {
+    let p = PolicyPlanner::<G>::load(model).map_err(|e| PlannerBuildError::Policy {
         path: model.display().to_string(),
-        reason: "this build has no ONNX policy planner".into(),
-    })
+        reason: e.to_string(),
+    })?;
+    log::info!(
+        "policy {}: {}",
+        model.display(),
+        p.model()
+            .info()
+            .metadata
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    Ok(Box::new(p))
 }

@@ -6,6 +6,7 @@ mod bench;
 mod planners;
 mod scan;
 mod sitl;
+mod train;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -26,6 +27,10 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Software-in-the-loop mission: hestia-vehicle and hestia-firmware on loopback.
     Sitl(sitl::SitlArgs),
+    /// Train the hierarchical policy in the simulator (PPO or oracle distillation).
+    Train(train::TrainArgs),
+    /// Export a training run (or a random network) as an ONNX policy.
+    Export(train::ExportArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -50,5 +55,7 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Train(a) => train::train(a),
+        Command::Export(a) => train::export(a),
     }
 }

@@ -85,9 +85,7 @@ pub fn run(args: &ScanArgs) -> Result<()> {
         &args.planner,
         &placed,
         args.seed,
-        &PlannerOptions {
-            model: args.model.clone(),
-        },
+        &PlannerOptions::prepare(std::slice::from_ref(&args.planner), args.model.as_deref())?,
     )?;
     let mut env = EvalEnv::new(EnvConfig::default(), args.views, args.seed)?;
     env.reset_eval(placed.clone());

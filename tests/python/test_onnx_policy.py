@@ -38,10 +38,6 @@ def inputs(doc):
 def exported(request, tmp_path_factory):
     if not BIN.exists():
         pytest.fail(f"{BIN} not built (set HESTIA_BIN_DIR)")
-    probe = subprocess.run([str(BIN), "export", "--help"], capture_output=True, timeout=60)
-    if probe.returncode != 0:
-        # Until `hestia export` is wired into the CLI (host/src/train.rs).
-        pytest.skip("this hestia build has no `export` subcommand")
     return export(tmp_path_factory.mktemp("onnx"), *request.param)
 
 

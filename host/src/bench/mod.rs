@@ -53,7 +53,7 @@ pub struct BenchArgs {
     /// Number of scenes for `procedural:*`.
     #[arg(long, default_value_t = 8)]
     pub count: usize,
-    /// ONNX model for the `policy` planner.
+    /// ONNX model for the `policy` planner (default: models/hestia-default.onnx).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Fusion pixel stride (1 = every pixel, as in the paper).
@@ -125,9 +125,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
         fusion_stride: args.stride,
         ..EnvConfig::default()
     };
-    let opts = PlannerOptions {
-        model: args.model.clone(),
-    };
+    let opts = PlannerOptions::prepare(&planner_names, args.model.as_deref())?;
 
     let jobs: Vec<Job> = sources
         .iter()

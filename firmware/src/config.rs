@@ -517,7 +517,15 @@ impl Config {
             path: path.to_path_buf(),
             source,
         })?;
-        Self::parse(&text)
+        let mut c = Self::parse(&text)?;
+        // A relative model path is relative to the config file, so a deployed config and
+        // its model can move together.
+        if let (Some(m), Some(dir)) = (&c.planner.model, path.parent())
+            && m.is_relative()
+        {
+            c.planner.model = Some(dir.join(m));
+        }
+        Ok(c)
     }
 
     /// Parses and validates TOML text.
@@ -726,6 +734,15 @@ source = "none"
         let c = Config::load(&path).unwrap();
         assert_eq!(c.mavlink.component_id, 191);
         assert_eq!(c.camera.source, CameraSource::Sitl);
+        // The example flies the shipped model, found relative to the config file.
+        assert_eq!(c.planner.name, PlannerName::Policy);
+        let model = c.planner.model.unwrap();
+        assert_eq!(
+            model,
+            path.parent()
+                .unwrap()
+                .join("../../models/hestia-default.onnx")
+        );
     }
 
     #[test]

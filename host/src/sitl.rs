@@ -32,9 +32,13 @@ pub struct SitlArgs {
     /// ardupilot or px4.
     #[arg(long, default_value = "ardupilot")]
     pub autopilot: String,
-    /// Planner the onboard program flies (frontier, orbit, random, policy, ...).
-    #[arg(long, default_value = "frontier")]
-    pub planner: String,
+    /// Planner the onboard program flies (frontier, orbit, random, policy, ...); default
+    /// `policy` when a model is given or models/hestia-default.onnx exists, else `frontier`.
+    #[arg(long)]
+    pub planner: Option<String>,
+    /// ONNX model for `--planner policy` (default: models/hestia-default.onnx).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// View budget.
     #[arg(long, default_value_t = 12)]
     pub views: usize,
@@ -83,9 +87,14 @@ pub fn firmware_config(
     mavlink: &str,
     camera: &str,
     planner: &str,
+    model: Option<&Path>,
     views: usize,
     extra: &[String],
 ) -> String {
+    // TOML basic strings escape backslashes and quotes; Debug formatting does both.
+    let model = model.map_or(String::new(), |m| {
+        format!("model = {:?}", m.display().to_string())
+    });
     format!(
         r#"# Written by `hestia sitl`.
 [mavlink]
@@ -110,6 +119,7 @@ address = "{camera}"
 
 [planner]
 name = "{planner}"
+{model}
 {}
 "#,
         extra.join("\n")
@@ -145,6 +155,25 @@ impl Drop for Kill {
 pub fn run(a: &SitlArgs) -> Result<bool> {
     let vehicle_bin = sibling("hestia-vehicle", "HESTIA_VEHICLE")?;
     let firmware_bin = sibling("hestia-firmware", "HESTIA_FIRMWARE")?;
+    // The shipped model flies by default; the firmware itself falls back to `frontier`
+    // (logged) if the model it is given is refused.
+    let model = a
+        .model
+        .clone()
+        .or_else(crate::planners::default_model)
+        .map(|m| std::path::absolute(&m).unwrap_or(m));
+    let planner = match (&a.planner, &model) {
+        (Some(p), _) => p.clone(),
+        (None, Some(_)) => "policy".to_string(),
+        (None, None) => "frontier".to_string(),
+    };
+    let model = model.filter(|_| planner == "policy");
+    if planner == "policy" && model.is_none() {
+        bail!(
+            "--planner policy needs --model FILE ({} was not found)",
+            crate::planners::DEFAULT_MODEL
+        );
+    }
     let tmp;
     let dir: &Path = match &a.keep {
         Some(d) => {
@@ -212,7 +241,14 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
     let config = dir.join("firmware.toml");
     std::fs::write(
         &config,
-        firmware_config(mav, cam, &a.planner, a.views, &a.firmware_toml),
+        firmware_config(
+            mav,
+            cam,
+            &planner,
+            model.as_deref(),
+            a.views,
+            &a.firmware_toml,
+        ),
     )?;
     let flog = std::fs::File::create(dir.join("firmware.log"))?;
     let mut firmware = Kill(
@@ -228,7 +264,7 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
         "sitl: {} ({}), planner {}, {} views, speedup {}; logs in {}",
         ready["scene"],
         a.autopilot,
-        a.planner,
+        planner,
         a.views,
         a.speedup,
         dir.display()

@@ -88,7 +88,10 @@ fn tiny_model_plans_collision_free_views() {
         );
         // H bounds the voxel layer: the band's top is the top of layer floor(H).
         let band = c.limits.band::<20>(&SceneBox::default()).unwrap();
-        assert!(vp.position.z <= band.max.z && band.max.z <= h + 1.0, "{vp:?}");
+        assert!(
+            vp.position.z <= band.max.z && band.max.z <= h + 1.0,
+            "{vp:?}"
+        );
         assert!(SceneBox::default().contains(&vp.look_at));
     }
 }

@@ -47,6 +47,8 @@ pub struct RunOpts {
     pub planner: String,
     /// Extra vehicle flags.
     pub vehicle_args: Vec<String>,
+    /// ONNX model for the `policy` planner.
+    pub model: Option<PathBuf>,
 }
 
 impl RunOpts {
@@ -57,6 +59,7 @@ impl RunOpts {
             views,
             planner: "frontier".into(),
             vehicle_args: Vec::new(),
+            model: None,
         }
     }
 }
@@ -78,11 +81,20 @@ pub struct Run {
 
 /// The firmware config: the keys of `firmware/config/sitl.toml`, with the same scene,
 /// safe box and origin as [`vehicle_flags`].
-pub fn firmware_config(mavlink: &str, camera: &str, planner: &str, views: usize) -> String {
+pub fn firmware_config(
+    mavlink: &str,
+    camera: &str,
+    planner: &str,
+    model: Option<&Path>,
+    views: usize,
+) -> String {
+    let model = model.map_or(String::new(), |m| {
+        format!("model = {:?}\n", m.display().to_string())
+    });
     format!(
         "[mavlink]\nendpoint = \"udpout:{mavlink}\"\n\n[scene]\nmin = [-10.0, -10.0, 0.0]\nmax = [10.0, 10.0, 20.0]\norigin_ned = [0.0, 0.0, 0.0]\n\n\
          [safety]\nsafe_min = [-9.5, -9.5, 1.0]\nsafe_max = [9.5, 9.5, 12.0]\n\n[mission]\nviews = {views}\nfinish = \"rtl\"\n\n\
-         [camera]\nsource = \"sitl\"\naddress = \"{camera}\"\n\n[planner]\nname = \"{planner}\"\n"
+         [camera]\nsource = \"sitl\"\naddress = \"{camera}\"\n\n[planner]\nname = \"{planner}\"\n{model}"
     )
 }
 
@@ -148,7 +160,7 @@ impl Run {
         let config = dir.path().join("firmware.toml");
         std::fs::write(
             &config,
-            firmware_config(&mavlink, &camera, &o.planner, o.views),
+            firmware_config(&mavlink, &camera, &o.planner, o.model.as_deref(), o.views),
         )
         .unwrap();
         let log = std::fs::File::create(dir.path().join("firmware.log")).unwrap();

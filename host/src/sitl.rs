@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use hestia_sim::vehicle::sitl::{firmware_toml, vehicle_flags};
 use serde_json::Value;
 
 /// Flags of `hestia sitl`.
@@ -80,64 +81,6 @@ pub fn sibling(name: &str, env: &str) -> Result<PathBuf> {
         "{name} not found next to {} (build it, or set {env})",
         exe.display()
     )
-}
-
-/// The onboard program's config for a SITL run (keys as in `firmware/config/sitl.toml`).
-pub fn firmware_config(
-    mavlink: &str,
-    camera: &str,
-    planner: &str,
-    model: Option<&Path>,
-    views: usize,
-    extra: &[String],
-) -> String {
-    // TOML basic strings escape backslashes and quotes; Debug formatting does both.
-    let model = model.map_or(String::new(), |m| {
-        format!("model = {:?}", m.display().to_string())
-    });
-    format!(
-        r#"# Written by `hestia sitl`.
-[mavlink]
-endpoint = "udpout:{mavlink}"
-
-[scene]
-min = [-10.0, -10.0, 0.0]
-max = [10.0, 10.0, 20.0]
-origin_ned = [0.0, 0.0, 0.0]
-
-[safety]
-safe_min = [-9.5, -9.5, 1.0]
-safe_max = [9.5, 9.5, 12.0]
-
-[mission]
-views = {views}
-finish = "rtl"
-
-[camera]
-source = "sitl"
-address = "{camera}"
-
-[planner]
-name = "{planner}"
-{model}
-{}
-"#,
-        extra.join("\n")
-    )
-}
-
-/// The vehicle's flags that must agree with [`firmware_config`].
-pub fn vehicle_flags() -> Vec<String> {
-    [
-        "--scene-min=-10,-10,0",
-        "--scene-max=10,10,20",
-        "--origin-ned=0,0,0",
-        "--home=0,-9",
-        "--safe-min=-9.5,-9.5,1",
-        "--safe-max=9.5,9.5,12",
-    ]
-    .map(String::from)
-    .to_vec()
 }
 
 struct Kill(Child);
@@ -241,7 +184,7 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
     let config = dir.join("firmware.toml");
     std::fs::write(
         &config,
-        firmware_config(
+        firmware_toml(
             mav,
             cam,
             &planner,

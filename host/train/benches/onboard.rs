@@ -82,36 +82,24 @@ fn bench(c: &mut Criterion) {
     let gray: Vec<f32> = (0..k.pixels()).map(|i| (i % 97) as f32 / 97.0).collect();
     let limits = FlightLimits::new(SceneBox::default(), 10.0, 1.0).unwrap();
     let mut grid = Grid20::new(SceneBox::default());
+    let fuse = |grid: &mut Grid20, p: &CameraPose, f: &[f32]| {
+        let image = DepthImage {
+            width: k.width,
+            height: k.height,
+            data: f,
+        };
+        grid.fuse_depth(&k, p, &image, 1).unwrap();
+    };
     // Warm the grid with every frame once so that there is free space to snap to.
     for (p, f) in poses.iter().zip(&frames) {
-        grid.fuse_depth(
-            &k,
-            p,
-            &DepthImage {
-                width: k.width,
-                height: k.height,
-                data: f,
-            },
-            1,
-        )
-        .unwrap();
+        fuse(&mut grid, p, f);
     }
     let mut i = 0usize;
     let mut one_view = |grid: &mut Grid20| {
         let p = &poses[i % poses.len()];
         let f = &frames[i % frames.len()];
         i += 1;
-        grid.fuse_depth(
-            &k,
-            p,
-            &DepthImage {
-                width: k.width,
-                height: k.height,
-                data: f,
-            },
-            1,
-        )
-        .unwrap();
+        fuse(grid, p, f);
         let ctx = PlanContext {
             grid,
             pose: *p,

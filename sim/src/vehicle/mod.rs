@@ -16,6 +16,7 @@ pub mod dynamics;
 pub mod frames;
 pub mod link;
 pub mod run;
+pub mod sitl;
 
 pub use autopilot::{Autopilot, AutopilotConfig, Flavour, Mode};
 pub use run::{Report, VehicleArgs, run};

@@ -11,6 +11,7 @@ use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
 use std::sync::mpsc::{self, Receiver};
 use std::time::{Duration, Instant};
 
+pub use hestia_sim::vehicle::sitl::{firmware_toml, vehicle_flags};
 use serde_json::Value;
 
 /// The path of a workspace binary, or a panic saying how to build it.
@@ -79,39 +80,6 @@ pub struct Run {
     pub mavlink: String,
 }
 
-/// The firmware config: the keys of `firmware/config/sitl.toml`, with the same scene,
-/// safe box and origin as [`vehicle_flags`].
-pub fn firmware_config(
-    mavlink: &str,
-    camera: &str,
-    planner: &str,
-    model: Option<&Path>,
-    views: usize,
-) -> String {
-    let model = model.map_or(String::new(), |m| {
-        format!("model = {:?}\n", m.display().to_string())
-    });
-    format!(
-        "[mavlink]\nendpoint = \"udpout:{mavlink}\"\n\n[scene]\nmin = [-10.0, -10.0, 0.0]\nmax = [10.0, 10.0, 20.0]\norigin_ned = [0.0, 0.0, 0.0]\n\n\
-         [safety]\nsafe_min = [-9.5, -9.5, 1.0]\nsafe_max = [9.5, 9.5, 12.0]\n\n[mission]\nviews = {views}\nfinish = \"rtl\"\n\n\
-         [camera]\nsource = \"sitl\"\naddress = \"{camera}\"\n\n[planner]\nname = \"{planner}\"\n{model}"
-    )
-}
-
-/// Vehicle flags matching [`firmware_config`].
-pub fn vehicle_flags() -> Vec<String> {
-    [
-        "--scene-min=-10,-10,0",
-        "--scene-max=10,10,20",
-        "--origin-ned=0,0,0",
-        "--home=0,-9",
-        "--safe-min=-9.5,-9.5,1",
-        "--safe-max=9.5,9.5,12",
-    ]
-    .map(String::from)
-    .to_vec()
-}
-
 impl Run {
     /// Starts the vehicle, waits for its ports, then starts the firmware.
     pub fn start(o: &RunOpts) -> Run {
@@ -160,7 +128,14 @@ impl Run {
         let config = dir.path().join("firmware.toml");
         std::fs::write(
             &config,
-            firmware_config(&mavlink, &camera, &o.planner, o.model.as_deref(), o.views),
+            firmware_toml(
+                &mavlink,
+                &camera,
+                &o.planner,
+                o.model.as_deref(),
+                o.views,
+                &[],
+            ),
         )
         .unwrap();
         let log = std::fs::File::create(dir.path().join("firmware.log")).unwrap();

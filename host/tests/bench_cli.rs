@@ -63,8 +63,12 @@ fn write_meshes(dir: &Path) {
     .unwrap();
 }
 
+fn hestia() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_hestia"))
+}
+
 fn bench(meshes: &Path, out: &Path) -> Value {
-    let status = Command::new(env!("CARGO_BIN_EXE_hestia"))
+    let status = hestia()
         .args([
             "bench",
             "--planners",
@@ -138,4 +142,63 @@ fn bench_writes_results_counts_failures_and_repeats() {
         s
     };
     assert_eq!(strip(&a), strip(&b));
+}
+
+#[test]
+fn bench_flies_an_exported_policy_and_refuses_a_truncated_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = dir.path().join("tiny.onnx");
+    let st = hestia()
+        .args(["export", "--tiny", "--out"])
+        .arg(&model)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let run = |model: &Path, out: &str| {
+        hestia()
+            .args([
+                "bench",
+                "--meshes",
+                "procedural:objects",
+                "--count",
+                "1",
+                "--planners",
+                "policy",
+                "--views",
+                "3",
+                "--positions",
+                "centre",
+                "--model",
+            ])
+            .arg(model)
+            .arg("--out")
+            .arg(dir.path().join(out))
+            .output()
+            .unwrap()
+    };
+    let ok = run(&model, "good");
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let r: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("good/results.json")).unwrap(),
+    )
+    .unwrap();
+    let s = &r["summary"]["policy"];
+    assert_eq!(s["episodes"], 1, "{s}");
+    assert_eq!(s["failures"], 0, "{s}");
+    assert!(s["cr@30"].as_f64().unwrap() > 0.0, "{s}");
+
+    let bytes = std::fs::read(&model).unwrap();
+    let cut = dir.path().join("cut.onnx");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let bad = run(&cut, "bad");
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("cut.onnx") && err.contains("truncated or corrupt"),
+        "{err}"
+    );
 }

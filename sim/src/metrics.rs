@@ -364,6 +364,7 @@ pub fn compute_with<const G: usize>(
 mod tests {
     use super::*;
     use crate::mesh::TriMesh;
+    use crate::render::DepthRenderer as _;
     use crate::truth::TruthOptions;
     use hestia_core::SceneBox;
     use hestia_core::grid::LOGODDS_HIT;

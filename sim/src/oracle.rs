@@ -17,7 +17,7 @@ use hestia_core::planner::{
 use hestia_core::{CameraPose, DEFAULT_G, Intrinsics, VoxelGrid};
 
 use crate::env::PlacedScene;
-use crate::render::Frame;
+use crate::render::{DepthRenderer as _, Frame};
 
 const G: usize = DEFAULT_G;
 

@@ -37,7 +37,7 @@ use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
 use crate::mesh::TriMesh;
-use crate::render::{Frame, RenderError, Renderer};
+use crate::render::{DepthRenderer as _, Frame, RenderError, Renderer};
 use crate::truth::{GroundTruth, TruthError, TruthOptions};
 
 pub use cache::{SceneCache, SceneKey};

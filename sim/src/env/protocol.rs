@@ -21,7 +21,7 @@ use hestia_core::{CameraPose, DEFAULT_G, Vec3, VoxelGrid};
 
 use super::{EnvConfig, EnvError, PlacedScene, write_observation};
 use crate::metrics::{self, Metrics, OBSERVED_CAP, ObservedCloud, PointCoverage};
-use crate::render::Frame;
+use crate::render::{DepthRenderer as _, Frame};
 use crate::truth::GroundTruth;
 
 /// Where the first evaluation image is taken (world frame).

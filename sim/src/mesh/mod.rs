@@ -262,6 +262,18 @@ pub struct TriMesh {
 }
 
 impl TriMesh {
+    /// The triangles a renderer can draw: valid indices and finite vertices only.
+    pub fn drawable_triangles(&self) -> Vec<[u32; 3]> {
+        let nv = self.vertices.len();
+        let ok =
+            |i: u32| (i as usize) < nv && self.vertices[i as usize].iter().all(|c| c.is_finite());
+        self.triangles
+            .iter()
+            .copied()
+            .filter(|t| t.iter().all(|&i| ok(i)))
+            .collect()
+    }
+
     /// Number of triangles.
     pub fn len(&self) -> usize {
         self.triangles.len()

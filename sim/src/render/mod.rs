@@ -150,8 +150,9 @@ pub trait DepthRenderer: Send + Sync {
     }
 }
 
-/// Checks inputs shared by both renderers.
-fn check(k: &Intrinsics, pose: &CameraPose) -> Result<(), RenderError> {
+/// What every render starts with: checks the inputs, sizes `frame`, and gives the
+/// camera frame of `pose`.
+fn begin(k: &Intrinsics, pose: &CameraPose, frame: &mut Frame) -> Result<CamFrame, RenderError> {
     k.validate()?;
     if !(pose.position.iter().all(|v| v.is_finite())
         && pose.yaw.is_finite()
@@ -159,7 +160,8 @@ fn check(k: &Intrinsics, pose: &CameraPose) -> Result<(), RenderError> {
     {
         return Err(RenderError::Pose(PoseError::NotFinite));
     }
-    Ok(())
+    frame.resize(k.width, k.height);
+    Ok(CamFrame::new(pose))
 }
 
 /// Shading of a surface with unit normal `n` seen along `view` (camera to point): the

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use super::{
     CamFrame, DepthRenderer, Frame, GROUND_ALBEDO, Ground, NO_HIT, OBJECT_ALBEDO, RenderError,
-    Surface, check, shade,
+    Surface, begin, shade,
 };
 use crate::mesh::TriMesh;
 
@@ -57,15 +57,7 @@ impl Rasteriser {
     /// Prepares `mesh` (world frame) over `scene`. Triangles with invalid indices or
     /// non-finite vertices are dropped (they cannot be drawn).
     pub fn new(mesh: &TriMesh, scene: &SceneBox) -> Self {
-        let nv = mesh.vertices.len();
-        let finite =
-            |i: u32| (i as usize) < nv && mesh.vertices[i as usize].iter().all(|c| c.is_finite());
-        let triangles: Vec<[u32; 3]> = mesh
-            .triangles
-            .iter()
-            .copied()
-            .filter(|t| t.iter().all(|&i| finite(i)))
-            .collect();
+        let triangles = mesh.drawable_triangles();
         let normals = triangles
             .iter()
             .map(|t| {
@@ -87,99 +79,6 @@ impl Rasteriser {
     /// Number of drawable triangles.
     pub fn triangles(&self) -> usize {
         self.triangles.len()
-    }
-
-    /// Renders a new frame on the calling thread.
-    pub fn render(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Frame, RenderError> {
-        let mut f = Frame::default();
-        self.render_into(k, pose, &mut f)?;
-        Ok(f)
-    }
-
-    /// Renders a new frame in parallel (rayon).
-    pub fn render_par(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Frame, RenderError> {
-        let mut f = Frame::default();
-        self.render_par_into(k, pose, &mut f)?;
-        Ok(f)
-    }
-
-    /// Renders on the calling thread, reusing `frame`'s buffers.
-    pub fn render_into(
-        &self,
-        k: &Intrinsics,
-        pose: &CameraPose,
-        frame: &mut Frame,
-    ) -> Result<(), RenderError> {
-        check(k, pose)?;
-        let cam = CamFrame::new(pose);
-        let verts: Vec<ProjVert> = self
-            .vertices
-            .iter()
-            .map(|v| project(k, cam.world_to_cam(v)))
-            .collect();
-        frame.resize(k.width, k.height);
-        let mut tri = vec![NONE; k.pixels()];
-        let mut band = Band {
-            row0: 0,
-            rows: k.height,
-            width: k.width,
-            depth: &mut frame.depth,
-            tri: &mut tri,
-        };
-        self.draw(k, &verts, &mut band);
-        self.finish(
-            k,
-            &cam,
-            0,
-            &tri,
-            &mut frame.depth,
-            &mut frame.gray,
-            &mut frame.surface,
-        );
-        Ok(())
-    }
-
-    /// Renders in parallel bands of rows with rayon.
-    pub fn render_par_into(
-        &self,
-        k: &Intrinsics,
-        pose: &CameraPose,
-        frame: &mut Frame,
-    ) -> Result<(), RenderError> {
-        check(k, pose)?;
-        let cam = CamFrame::new(pose);
-        let verts: Vec<ProjVert> = self
-            .vertices
-            .par_iter()
-            .map(|v| project(k, cam.world_to_cam(v)))
-            .collect();
-        frame.resize(k.width, k.height);
-        let mut tri = vec![NONE; k.pixels()];
-        let bands = (rayon::current_num_threads() * 2).max(1) as u32;
-        let rows = k.height.div_ceil(bands).max(1);
-        let chunk = (rows * k.width) as usize;
-        let w = k.width;
-        frame
-            .depth
-            .par_chunks_mut(chunk)
-            .zip(tri.par_chunks_mut(chunk))
-            .zip(frame.gray.par_chunks_mut(chunk))
-            .zip(frame.surface.par_chunks_mut(chunk))
-            .enumerate()
-            .for_each(|(i, (((depth, tri), gray), surface))| {
-                let row0 = i as u32 * rows;
-                let n = depth.len() as u32 / w;
-                let mut band = Band {
-                    row0,
-                    rows: n,
-                    width: w,
-                    depth: &mut *depth,
-                    tri: &mut *tri,
-                };
-                self.draw(k, &verts, &mut band);
-                self.finish(k, &cam, row0, tri, depth, gray, surface);
-            });
-        Ok(())
     }
 
     /// Z-buffers every triangle into the band's rows.
@@ -349,7 +248,31 @@ impl DepthRenderer for Rasteriser {
         pose: &CameraPose,
         frame: &mut Frame,
     ) -> Result<(), RenderError> {
-        Rasteriser::render_into(self, k, pose, frame)
+        let cam = begin(k, pose, frame)?;
+        let verts: Vec<ProjVert> = self
+            .vertices
+            .iter()
+            .map(|v| project(k, cam.world_to_cam(v)))
+            .collect();
+        let mut tri = vec![NONE; k.pixels()];
+        let mut band = Band {
+            row0: 0,
+            rows: k.height,
+            width: k.width,
+            depth: &mut frame.depth,
+            tri: &mut tri,
+        };
+        self.draw(k, &verts, &mut band);
+        self.finish(
+            k,
+            &cam,
+            0,
+            &tri,
+            &mut frame.depth,
+            &mut frame.gray,
+            &mut frame.surface,
+        );
+        Ok(())
     }
 
     fn render_par_into(
@@ -358,6 +281,37 @@ impl DepthRenderer for Rasteriser {
         pose: &CameraPose,
         frame: &mut Frame,
     ) -> Result<(), RenderError> {
-        Rasteriser::render_par_into(self, k, pose, frame)
+        let cam = begin(k, pose, frame)?;
+        let verts: Vec<ProjVert> = self
+            .vertices
+            .par_iter()
+            .map(|v| project(k, cam.world_to_cam(v)))
+            .collect();
+        let mut tri = vec![NONE; k.pixels()];
+        let bands = (rayon::current_num_threads() * 2).max(1) as u32;
+        let rows = k.height.div_ceil(bands).max(1);
+        let chunk = (rows * k.width) as usize;
+        let w = k.width;
+        frame
+            .depth
+            .par_chunks_mut(chunk)
+            .zip(tri.par_chunks_mut(chunk))
+            .zip(frame.gray.par_chunks_mut(chunk))
+            .zip(frame.surface.par_chunks_mut(chunk))
+            .enumerate()
+            .for_each(|(i, (((depth, tri), gray), surface))| {
+                let row0 = i as u32 * rows;
+                let n = depth.len() as u32 / w;
+                let mut band = Band {
+                    row0,
+                    rows: n,
+                    width: w,
+                    depth: &mut *depth,
+                    tri: &mut *tri,
+                };
+                self.draw(k, &verts, &mut band);
+                self.finish(k, &cam, row0, tri, depth, gray, surface);
+            });
+        Ok(())
     }
 }

@@ -8,7 +8,7 @@ use rayon::prelude::*;
 
 use super::{
     CamFrame, DepthRenderer, Frame, GROUND_ALBEDO, Ground, NO_HIT, OBJECT_ALBEDO, RenderError,
-    Surface, check, shade,
+    Surface, begin, shade,
 };
 use crate::mesh::TriMesh;
 
@@ -37,15 +37,7 @@ impl RayCaster {
     /// Builds the BVH of `mesh` (world frame) over `scene`. Triangles with invalid
     /// indices or non-finite vertices are dropped.
     pub fn new(mesh: &TriMesh, scene: &SceneBox) -> Self {
-        let nv = mesh.vertices.len();
-        let ok =
-            |i: u32| (i as usize) < nv && mesh.vertices[i as usize].iter().all(|c| c.is_finite());
-        let tris: Vec<[u32; 3]> = mesh
-            .triangles
-            .iter()
-            .copied()
-            .filter(|t| t.iter().all(|&i| ok(i)))
-            .collect();
+        let tris = mesh.drawable_triangles();
         let verts: Vec<Vector> = mesh
             .vertices
             .iter()
@@ -102,31 +94,16 @@ impl RayCaster {
             surface[u as usize] = s;
         }
     }
+}
 
-    /// Renders a new frame on the calling thread.
-    pub fn render(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Frame, RenderError> {
-        let mut f = Frame::default();
-        self.render_into(k, pose, &mut f)?;
-        Ok(f)
-    }
-
-    /// Renders a new frame in parallel (rayon).
-    pub fn render_par(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Frame, RenderError> {
-        let mut f = Frame::default();
-        self.render_par_into(k, pose, &mut f)?;
-        Ok(f)
-    }
-
-    /// Renders on the calling thread, reusing `frame`'s buffers.
-    pub fn render_into(
+impl DepthRenderer for RayCaster {
+    fn render_into(
         &self,
         k: &Intrinsics,
         pose: &CameraPose,
         frame: &mut Frame,
     ) -> Result<(), RenderError> {
-        check(k, pose)?;
-        let cam = CamFrame::new(pose);
-        frame.resize(k.width, k.height);
+        let cam = begin(k, pose, frame)?;
         let w = k.width as usize;
         for (v, ((d, g), s)) in frame
             .depth
@@ -140,16 +117,13 @@ impl RayCaster {
         Ok(())
     }
 
-    /// Renders rows in parallel with rayon.
-    pub fn render_par_into(
+    fn render_par_into(
         &self,
         k: &Intrinsics,
         pose: &CameraPose,
         frame: &mut Frame,
     ) -> Result<(), RenderError> {
-        check(k, pose)?;
-        let cam = CamFrame::new(pose);
-        frame.resize(k.width, k.height);
+        let cam = begin(k, pose, frame)?;
         let w = k.width as usize;
         frame
             .depth
@@ -159,25 +133,5 @@ impl RayCaster {
             .enumerate()
             .for_each(|(v, ((d, g), s))| self.row(k, &cam, v as u32, d, g, s));
         Ok(())
-    }
-}
-
-impl DepthRenderer for RayCaster {
-    fn render_into(
-        &self,
-        k: &Intrinsics,
-        pose: &CameraPose,
-        frame: &mut Frame,
-    ) -> Result<(), RenderError> {
-        RayCaster::render_into(self, k, pose, frame)
-    }
-
-    fn render_par_into(
-        &self,
-        k: &Intrinsics,
-        pose: &CameraPose,
-        frame: &mut Frame,
-    ) -> Result<(), RenderError> {
-        RayCaster::render_par_into(self, k, pose, frame)
     }
 }

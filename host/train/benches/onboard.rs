@@ -64,6 +64,29 @@ fn model_bytes() -> Vec<u8> {
     export_policy(&net, &cfg, &ExportInfo::untrained()).expect("export")
 }
 
+/// The planning state after fusing a frame taken from `p`.
+fn ctx<'a>(
+    grid: &'a Grid20,
+    p: &CameraPose,
+    limits: FlightLimits,
+    k: Intrinsics,
+    gray: &'a [f32],
+) -> PlanContext<'a, 20> {
+    PlanContext {
+        grid,
+        pose: *p,
+        limits,
+        intrinsics: k,
+        views_taken: 1,
+        budget: 30,
+        image: Some(ImageView {
+            width: 300,
+            height: 300,
+            data: gray,
+        }),
+    }
+}
+
 fn bench(c: &mut Criterion) {
     let model = PolicyModel::from_bytes(&model_bytes(), 20).expect("model loads");
     let mut planner = PolicyPlanner::<20>::new(model).expect("planner");
@@ -94,45 +117,56 @@ fn bench(c: &mut Criterion) {
     for (p, f) in poses.iter().zip(&frames) {
         fuse(&mut grid, p, f);
     }
-    let mut i = 0usize;
-    let mut one_view = |grid: &mut Grid20| {
-        let p = &poses[i % poses.len()];
-        let f = &frames[i % frames.len()];
-        i += 1;
-        fuse(grid, p, f);
-        let ctx = PlanContext {
-            grid,
-            pose: *p,
-            limits,
-            intrinsics: k,
-            views_taken: 1,
-            budget: 30,
-            image: Some(ImageView {
-                width: 300,
-                height: 300,
-                data: &gray,
-            }),
+    // Per stage, measured directly over many views: fusion (at stride 1 and 2), the
+    // network alone, and a whole plan (inference + snapping + checks).
+    let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+    let (mut fuse1, mut fuse2, mut infer, mut plan) = (vec![], vec![], vec![], vec![]);
+    for i in 0..300 {
+        let (p, f) = (&poses[i % poses.len()], &frames[i % frames.len()]);
+        let t = Instant::now();
+        fuse(&mut grid, p, f);
+        fuse1.push(ms(t));
+        let t = Instant::now();
+        let image = DepthImage {
+            width: k.width,
+            height: k.height,
+            data: f,
         };
-        planner.plan(&ctx)
+        grid.fuse_depth(&k, p, &image, 2).unwrap();
+        fuse2.push(ms(t));
+        let ctx = ctx(&grid, p, limits, k, &gray);
+        let t = Instant::now();
+        std::hint::black_box(planner.infer(&ctx).ok());
+        infer.push(ms(t));
+        let t = Instant::now();
+        std::hint::black_box(planner.plan(&ctx).ok());
+        plan.push(ms(t));
+    }
+    let stat = |name: &str, v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let (m, p99) = (v[v.len() / 2], v[(v.len() * 99) / 100]);
+        eprintln!("onboard {name}: median {m:.2} ms, p99 {p99:.2} ms");
+        (m, p99)
     };
-    // Median and p99 over many views, measured directly.
-    let mut times: Vec<f64> = (0..300)
-        .map(|_| {
-            let t = Instant::now();
-            let r = one_view(&mut grid);
-            let dt = t.elapsed().as_secs_f64() * 1e3;
-            std::hint::black_box(r).ok();
-            dt
-        })
-        .collect();
-    times.sort_by(f64::total_cmp);
-    eprintln!(
-        "onboard planning per view (fusion 300x300 + inference + snap): median {:.2} ms, p99 {:.2} ms",
-        times[times.len() / 2],
-        times[(times.len() * 99) / 100]
-    );
+    let per_view =
+        |f: &[f64], p: &[f64]| -> Vec<f64> { f.iter().zip(p).map(|(a, b)| a + b).collect() };
+    let mut view1 = per_view(&fuse1, &plan);
+    let mut view2 = per_view(&fuse2, &plan);
+    stat("fusion 300x300 stride 1", &mut fuse1);
+    stat("fusion 300x300 stride 2", &mut fuse2);
+    stat("inference (tract, optimised plan)", &mut infer);
+    stat("plan = inference + snap + checks", &mut plan);
+    stat("per view, stride 1 (fusion + plan)", &mut view1);
+    stat("per view, stride 2 (fusion + plan)", &mut view2);
+
+    let mut i = 0usize;
     c.bench_function("onboard_view_fusion_inference_snap", |b| {
-        b.iter(|| one_view(&mut grid))
+        b.iter(|| {
+            let (p, f) = (&poses[i % poses.len()], &frames[i % frames.len()]);
+            i += 1;
+            fuse(&mut grid, p, f);
+            planner.plan(&ctx(&grid, p, limits, k, &gray))
+        })
     });
 }
 

@@ -2,27 +2,12 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::Once;
 
 use anyhow::{Result, anyhow};
+use hestia_train::plot::register_font;
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 
 use super::report::EpisodeRecord;
-
-static FONT: Once = Once::new();
-
-/// Registers the embedded DejaVu font under "sans-serif" (once per process).
-fn register_font() {
-    FONT.call_once(|| {
-        // A failure here only loses the labels; the curves are still drawn.
-        let _ = plotters::style::register_font(
-            "sans-serif",
-            FontStyle::Normal,
-            dejavu::sans::regular(),
-        );
-    });
-}
 
 /// Mean voxel CR per view index (1-based, index 0 = view 1) for each planner, over the
 /// episodes that completed.

@@ -1,13 +1,31 @@
-//! The training-curve picture. Drawn without text so it needs no system fonts.
+//! The training-curve picture, and the embedded font every `hestia` picture uses (no
+//! system fonts on a Pi or a CI runner).
 
 use std::path::Path;
+use std::sync::Once;
 
 use plotters::prelude::*;
+use plotters::style::FontStyle;
 
 use crate::run::CurveRow;
 
+static FONT: Once = Once::new();
+
+/// Registers the embedded DejaVu font under "sans-serif" (once per process).
+pub fn register_font() {
+    FONT.call_once(|| {
+        // A failure here only loses the labels; the curves are still drawn.
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            dejavu::sans::regular(),
+        );
+    });
+}
+
 fn panel(
     area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    title: &str,
     xs: &[f64],
     ys: &[f64],
     colour: RGBColor,
@@ -33,14 +51,16 @@ fn panel(
         y1 += 0.5;
     }
     let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 20))
         .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(56)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(|e| e.to_string())?;
     chart
         .configure_mesh()
         .disable_x_mesh()
-        .x_labels(0)
-        .y_labels(0)
+        .x_desc("environment samples")
         .draw()
         .map_err(|e| e.to_string())?;
     chart
@@ -49,22 +69,21 @@ fn panel(
     Ok(())
 }
 
-/// Writes the PNG: loss against samples (red, top), coverage against samples (blue, bottom).
+/// Writes the PNG: loss (top) and the final face coverage of the episodes that ended in
+/// each iteration (bottom), against samples.
 pub fn plot(path: &Path, rows: &[CurveRow]) -> Result<(), String> {
-    let root = BitMapBackend::new(path, (800, 600)).into_drawing_area();
+    register_font();
+    let root = BitMapBackend::new(path, (800, 640)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let (top, bottom) = root.split_vertically(300);
+    let (top, bottom) = root.split_vertically(320);
     let xs: Vec<f64> = rows.iter().map(|r| r.samples as f64).collect();
-    panel(
-        &top,
-        &xs,
-        &rows.iter().map(|r| r.loss).collect::<Vec<_>>(),
-        RED,
-    )?;
+    let col = |f: fn(&CurveRow) -> f64| rows.iter().map(f).collect::<Vec<_>>();
+    panel(&top, "training loss", &xs, &col(|r| r.loss), RED)?;
     panel(
         &bottom,
+        "face coverage at episode end",
         &xs,
-        &rows.iter().map(|r| r.coverage).collect::<Vec<_>>(),
+        &col(|r| r.coverage),
         BLUE,
     )?;
     root.present().map_err(|e| e.to_string())

@@ -260,7 +260,7 @@ impl Trainer {
     pub fn iterate(
         &mut self,
         env: &mut dyn VecEnv,
-        obs: &mut Vec<Obs>,
+        obs: &mut [Obs],
     ) -> Result<CurveRow, TrainError> {
         let t0 = Instant::now();
         let (loss, reward, coverage, samples) = match self.cfg.algo {
@@ -305,7 +305,7 @@ impl Trainer {
     fn distill_iteration(
         &mut self,
         env: &mut dyn VecEnv,
-        obs: &mut Vec<Obs>,
+        obs: &mut [Obs],
     ) -> Result<(f64, f64, f64, u64), TrainError> {
         let n = obs.len();
         let eval = self.model.valid();
@@ -457,7 +457,7 @@ impl Trainer {
     fn ppo_iteration(
         &mut self,
         env: &mut dyn VecEnv,
-        obs: &mut Vec<Obs>,
+        obs: &mut [Obs],
     ) -> Result<(f64, f64, f64, u64), TrainError> {
         let n = obs.len();
         let t_len = self.cfg.rollout;

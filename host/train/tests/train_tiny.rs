@@ -39,7 +39,7 @@ fn plans_flyable(bytes: &[u8]) {
     for x in 0..20 {
         for y in 0..20 {
             for z in 1..10 {
-                let r = (x as usize).abs_diff(10).max((y as usize).abs_diff(10));
+                let r = x.abs_diff(10).max(y.abs_diff(10));
                 if r <= 2 && z < 5 {
                     g.set([x, y, z], 3.0, 0);
                 } else if r >= 5 {

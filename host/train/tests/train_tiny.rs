@@ -36,8 +36,8 @@ fn plans_flyable(bytes: &[u8]) {
     assert_eq!(model.info().get("hestia.algorithm"), Some("distill"));
     let mut p = PolicyPlanner::<20>::new(model).unwrap();
     let mut g = Grid20::new(SceneBox::default());
-    for x in 0..20 {
-        for y in 0..20 {
+    for x in 0..20usize {
+        for y in 0..20usize {
             for z in 1..10 {
                 let r = x.abs_diff(10).max(y.abs_diff(10));
                 if r <= 2 && z < 5 {

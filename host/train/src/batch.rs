@@ -1,8 +1,6 @@
-//! Stacking observations into batched tensors.
+//! Batched network inputs and small tensor conversions.
 
 use burn::prelude::*;
-
-use crate::env::Obs;
 
 /// Batched network inputs.
 #[derive(Debug, Clone)]
@@ -13,24 +11,6 @@ pub struct Inputs {
     pub image: Tensor<4>,
     /// `[B, 6]`.
     pub pose: Tensor<2>,
-}
-
-/// Stacks `obs` (all with grid `g` and image side `s`) on `device`.
-pub fn stack(obs: &[&Obs], g: usize, s: usize, device: &Device) -> Inputs {
-    let b = obs.len();
-    let mut grid = Vec::with_capacity(b * 10 * g * g * g);
-    let mut image = Vec::with_capacity(b * s * s);
-    let mut pose = Vec::with_capacity(b * 6);
-    for o in obs {
-        grid.extend_from_slice(&o.grid);
-        image.extend_from_slice(&o.image);
-        pose.extend_from_slice(&o.pose);
-    }
-    Inputs {
-        grid: Tensor::from_data(TensorData::new(grid, [b, 10, g, g, g]), device),
-        image: Tensor::from_data(TensorData::new(image, [b, 1, s, s]), device),
-        pose: Tensor::from_data(TensorData::new(pose, [b, 6]), device),
-    }
 }
 
 /// A `[B, 3]` tensor from rows.

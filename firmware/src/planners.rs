@@ -50,7 +50,7 @@ pub fn build(name: PlannerName, config: &Config) -> Result<BoxedPlanner, Planner
                 .model
                 .as_deref()
                 .ok_or(PlannerBuildError::NoModel)?;
-            load_policy(model, config)?
+            load_policy(model)?
         }
     })
 }
@@ -72,7 +72,7 @@ impl Planner<G> for Failing {
 /// Loads the learned planner: `model` is read, checked against the core's observation
 /// contract (metadata, input shapes) and optimised by tract. A refused model is an error
 /// here; the caller logs it and flies `frontier`.
-pub fn load_policy(model: &Path, _config: &Config) -> Result<BoxedPlanner, PlannerBuildError> {
+pub fn load_policy(model: &Path) -> Result<BoxedPlanner, PlannerBuildError> {
     let p = PolicyPlanner::<G>::load(model).map_err(|e| PlannerBuildError::Policy {
         path: model.display().to_string(),
         reason: e.to_string(),

@@ -21,5 +21,5 @@ echo "== rust tests"
 cargo test --workspace --locked --no-fail-fast
 
 echo "== python interoperability tests"
-export HESTIA_BIN_DIR="$PWD/target/debug"
+export HESTIA_BIN_DIR="${CARGO_TARGET_DIR:-$PWD/target}/debug"
 "$venv/bin/python" -m pytest -q tests/python

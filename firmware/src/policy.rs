@@ -16,8 +16,8 @@ use std::sync::Arc;
 
 use hestia_core::action::{action_to_position, lookat_to_point};
 use hestia_core::observation::{
-    CONTRACT_VERSION, GRID_CHANNELS, POSE_LEN, grid_tensor_len, write_grid_tensor, write_image,
-    write_pose_vector,
+    CONTRACT_VERSION, GRID_CHANNELS, ObservationBuffers, POSE_LEN, grid_tensor_len,
+    write_observation,
 };
 use hestia_core::planner::{Frontier, PlanContext, PlanError, Planner, Viewpoint, check_viewpoint};
 use hestia_core::snap::nearest_collision_free;
@@ -403,22 +403,17 @@ impl<const G: usize> PolicyPlanner<G> {
 
     /// The raw network outputs for a planning state: `(look_at, action)`.
     pub fn infer(&mut self, ctx: &PlanContext<'_, G>) -> Result<([f32; 3], [f32; 3]), PolicyError> {
-        write_grid_tensor(ctx.grid, &mut self.grid_buf)
-            .map_err(|e| PolicyError::Inference(e.to_string()))?;
         let s = self.model.info.image_size;
-        match ctx.image {
-            Some(img) => write_image(img.data, img.width, img.height, &mut self.image_buf, s, s)
-                .map_err(|e| PolicyError::Inference(e.to_string()))?,
-            // No camera image on this platform: the model sees black.
-            None => self.image_buf.fill(0.0),
-        }
         let mut pose = [0.0; POSE_LEN];
-        write_pose_vector(
-            ctx.grid.scene(),
-            &ctx.pose,
-            ctx.limits.max_height,
-            &mut pose,
-        );
+        let out = ObservationBuffers {
+            grid: &mut self.grid_buf,
+            pose: &mut pose,
+            image: &mut self.image_buf,
+            image_width: s,
+            image_height: s,
+        };
+        write_observation(ctx.grid, &ctx.pose, ctx.limits.max_height, ctx.image, out)
+            .map_err(|e| PolicyError::Inference(e.to_string()))?;
         self.model.run(&self.grid_buf, &self.image_buf, &pose)
     }
 }

@@ -5,10 +5,9 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use hestia_sim::dataset::{DatasetEntry, MeshSource, default_scene};
+use hestia_sim::dataset::SceneArgs;
 use hestia_sim::env::{EnvConfig, EvalEnv, PlacedScene};
 use hestia_sim::episode::run_episode;
-use hestia_sim::mesh::UpAxis;
 use hestia_sim::placement::Placement;
 use hestia_sim::truth::TruthOptions;
 
@@ -18,15 +17,9 @@ use crate::planners::{self, PlannerOptions};
 /// Arguments of `hestia scan`.
 #[derive(Debug, Args)]
 pub struct ScanArgs {
-    /// A mesh file (OBJ, glTF/GLB, STL, PLY, OFF).
-    #[arg(long, conflicts_with = "scene")]
-    pub mesh: Option<PathBuf>,
-    /// Up axis of `--mesh` (glTF is always y).
-    #[arg(long, value_parser = ["y", "z"])]
-    pub up: Option<String>,
-    /// A built-in scene, `procedural:house:SEED` or `procedural:object:SEED`.
-    #[arg(long)]
-    pub scene: Option<String>,
+    /// The scene.
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// Planner name.
     #[arg(long, default_value = "frontier")]
     pub planner: String,
@@ -44,31 +37,12 @@ pub struct ScanArgs {
     pub model: Option<PathBuf>,
 }
 
-/// The mesh source the flags name (the built-in default scene when none).
-pub fn source_from(
-    mesh: &Option<PathBuf>,
-    up: &Option<String>,
-    scene: &Option<String>,
-) -> Result<MeshSource> {
-    Ok(match (mesh, scene) {
-        (Some(path), _) => {
-            let mut entry = DatasetEntry::from_file(path);
-            if let Some(up) = up {
-                entry.up = if up == "y" { UpAxis::Y } else { UpAxis::Z };
-            }
-            MeshSource::File(entry)
-        }
-        (None, Some(spec)) => MeshSource::parse(spec).with_context(|| format!("scene {spec:?}"))?,
-        (None, None) => default_scene(),
-    })
-}
-
 /// Runs the scan, printing as it goes.
 pub fn run(args: &ScanArgs) -> Result<()> {
     if args.views == 0 {
         bail!("--views must be at least 1");
     }
-    let source = source_from(&args.mesh, &args.up, &args.scene)?;
+    let source = args.scene.source()?;
     let placement: Placement = parse_positions(&args.position)?[0];
     let mesh = source
         .load_placed(&placement)

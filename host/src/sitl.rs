@@ -15,21 +15,16 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use hestia_sim::dataset::SceneArgs;
 use hestia_sim::vehicle::sitl::{firmware_toml, vehicle_flags};
 use serde_json::Value;
 
 /// Flags of `hestia sitl`.
 #[derive(Debug, Clone, Args)]
 pub struct SitlArgs {
-    /// A mesh file as the scene.
-    #[arg(long, conflicts_with = "scene")]
-    pub mesh: Option<PathBuf>,
-    /// Up axis of `--mesh` (y or z).
-    #[arg(long, requires = "mesh")]
-    pub up: Option<String>,
-    /// A named scene, e.g. procedural:house:3 (default: procedural:house:0).
-    #[arg(long)]
-    pub scene: Option<String>,
+    /// The scene (passed on to the vehicle).
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// ardupilot or px4.
     #[arg(long, default_value = "ardupilot")]
     pub autopilot: String,
@@ -140,15 +135,7 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
     .arg("--report")
     .arg(&report_path)
     .args(vehicle_flags());
-    if let Some(m) = &a.mesh {
-        vcmd.arg("--mesh").arg(m);
-    }
-    if let Some(u) = &a.up {
-        vcmd.arg(format!("--up={u}"));
-    }
-    if let Some(s) = &a.scene {
-        vcmd.arg(format!("--scene={s}"));
-    }
+    vcmd.args(a.scene.to_flags());
     vcmd.args(&a.vehicle_arg);
     let vlog = std::fs::File::create(dir.join("vehicle.log"))?;
     let mut vehicle = Kill(

@@ -378,6 +378,59 @@ pub fn default_scene() -> MeshSource {
     }
 }
 
+/// The scene flags every command that flies one object shares (`hestia-vehicle`,
+/// `hestia scan`, `hestia sitl`): a mesh file, or a built-in scene, or the default.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct SceneArgs {
+    /// A mesh file (OBJ, glTF/GLB, STL, PLY, OFF) as the scene.
+    #[arg(long, conflicts_with = "scene")]
+    pub mesh: Option<PathBuf>,
+    /// Up axis of `--mesh`: y or z (default: the format's; glTF is always y).
+    #[arg(long, requires = "mesh", value_parser = parse_up)]
+    pub up: Option<UpAxis>,
+    /// A built-in scene, procedural:house:SEED or procedural:object:SEED (default
+    /// procedural:house:0).
+    #[arg(long)]
+    pub scene: Option<String>,
+}
+
+fn parse_up(s: &str) -> Result<UpAxis, String> {
+    UpAxis::parse(s).ok_or_else(|| format!("{s:?}: expected y or z"))
+}
+
+impl SceneArgs {
+    /// The object the flags name: the mesh, else the scene, else [`default_scene`].
+    pub fn source(&self) -> Result<MeshSource, DatasetError> {
+        match (&self.mesh, &self.scene) {
+            (Some(path), _) => {
+                let mut entry = DatasetEntry::from_file(path);
+                if let Some(up) = self.up {
+                    entry.up = up;
+                }
+                Ok(MeshSource::File(entry))
+            }
+            (None, Some(spec)) => MeshSource::parse(spec),
+            (None, None) => Ok(default_scene()),
+        }
+    }
+
+    /// The same choice as command-line flags, to pass to another program.
+    pub fn to_flags(&self) -> Vec<std::ffi::OsString> {
+        let mut out = Vec::new();
+        if let Some(m) = &self.mesh {
+            out.push("--mesh".into());
+            out.push(m.into());
+        }
+        if let Some(up) = self.up {
+            out.push(format!("--up={}", up.name()).into());
+        }
+        if let Some(s) = &self.scene {
+            out.push(format!("--scene={s}").into());
+        }
+        out
+    }
+}
+
 /// Opens a dataset spec: `procedural:houses` / `procedural:objects` (seeds
 /// `0..procedural_count`), or a folder or manifest path (`procedural_count` unused).
 pub fn open_sources(spec: &str, procedural_count: usize) -> Result<Vec<MeshSource>, DatasetError> {

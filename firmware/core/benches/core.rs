@@ -8,10 +8,8 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hestia_core::fusion::DepthImage;
-use hestia_core::observation::{
-    POSE_LEN, grid_tensor_len, write_grid_tensor, write_image, write_pose_vector,
-};
-use hestia_core::planner::{Frontier, FrontierConfig, PlanContext, Planner};
+use hestia_core::observation::{ObservationBuffers, POSE_LEN, grid_tensor_len, write_observation};
+use hestia_core::planner::{Frontier, FrontierConfig, ImageView, PlanContext, Planner};
 use hestia_core::snap::{FlightLimits, nearest_collision_free};
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
@@ -29,11 +27,7 @@ fn scene() -> (Intrinsics, CameraPose, Vec<f32>) {
 
 fn benches(c: &mut Criterion) {
     let (k, pose, depth) = scene();
-    let image = DepthImage {
-        width: k.width,
-        height: k.height,
-        data: &depth,
-    };
+    let image = DepthImage::new(&k, &depth);
     let mut grid = Box::new(Grid20::new(SceneBox::default()));
     c.bench_function("fuse 300x300 frame", |b| {
         b.iter(|| {
@@ -59,10 +53,20 @@ fn benches(c: &mut Criterion) {
     let mut img_buf = vec![0.0f32; 64 * 64];
     c.bench_function("pack observation (grid + pose + 64x64 image)", |b| {
         b.iter(|| {
-            write_grid_tensor(&grid, &mut grid_buf).unwrap();
             let mut m = [0.0f32; POSE_LEN];
-            write_pose_vector(grid.scene(), &pose, 10.0, &mut m);
-            write_image(&gray, 300, 300, &mut img_buf, 64, 64).unwrap();
+            let gray = ImageView {
+                width: 300,
+                height: 300,
+                data: &gray,
+            };
+            let out = ObservationBuffers {
+                grid: &mut grid_buf,
+                pose: &mut m,
+                image: &mut img_buf,
+                image_width: 64,
+                image_height: 64,
+            };
+            write_observation(&grid, &pose, 10.0, Some(gray), out).unwrap();
             black_box(&grid_buf);
         })
     });

@@ -27,6 +27,17 @@ pub struct DepthImage<'a> {
     pub data: &'a [f32],
 }
 
+impl<'a> DepthImage<'a> {
+    /// A full image of camera `k` (sizes are checked when it is fused).
+    pub fn new(k: &Intrinsics, data: &'a [f32]) -> Self {
+        Self {
+            width: k.width,
+            height: k.height,
+            data,
+        }
+    }
+}
+
 /// Why a frame could not be fused. Nothing is written to the grid in that case.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
 pub enum FusionError {
@@ -207,6 +218,20 @@ mod tests {
         [d; 16]
     }
 
+    /// Fuses a 4 x 4 image (`data`, row-major) taken from `pose` with the tiny camera.
+    fn fuse_tiny(
+        g: &mut VoxelGrid<20>,
+        pose: &CameraPose,
+        data: &[f32],
+    ) -> Result<FusionStats, FusionError> {
+        let image = DepthImage {
+            width: 4,
+            height: 4,
+            data,
+        };
+        g.fuse_depth(&tiny_camera(), pose, &image, 1)
+    }
+
     fn tiny_camera() -> Intrinsics {
         Intrinsics {
             width: 4,
@@ -224,18 +249,7 @@ mod tests {
         let mut g = VoxelGrid::<20>::new(SceneBox::default());
         let pose = CameraPose::new(Vec3::new(-9.5, 0.0, 5.0), 0.0, 0.0).unwrap();
         let data = flat(5.0);
-        let s = g
-            .fuse_depth(
-                &tiny_camera(),
-                &pose,
-                &DepthImage {
-                    width: 4,
-                    height: 4,
-                    data: &data,
-                },
-                1,
-            )
-            .unwrap();
+        let s = fuse_tiny(&mut g, &pose, &data).unwrap();
         assert_eq!(s.hits, 16);
         assert_eq!(g.state([5, 10, 5]), VoxelState::Occupied);
         assert_eq!(g.state([2, 10, 5]), VoxelState::Free);
@@ -256,18 +270,7 @@ mod tests {
         data[3] = -1.0;
         data[4] = 0.05;
         data[5] = 1e9;
-        let s = g
-            .fuse_depth(
-                &tiny_camera(),
-                &pose,
-                &DepthImage {
-                    width: 4,
-                    height: 4,
-                    data: &data,
-                },
-                1,
-            )
-            .unwrap();
+        let s = fuse_tiny(&mut g, &pose, &data).unwrap();
         assert_eq!(s.rejected_non_finite, 12);
         assert_eq!(s.rejected_non_positive, 2);
         assert_eq!(s.rejected_too_near, 1);
@@ -280,16 +283,7 @@ mod tests {
         let mut g = VoxelGrid::<20>::new(SceneBox::default());
         let pose = CameraPose::new(Vec3::new(0.0, 0.0, 5.0), 0.0, 0.0).unwrap();
         let data = [1.0f32; 15];
-        let r = g.fuse_depth(
-            &tiny_camera(),
-            &pose,
-            &DepthImage {
-                width: 4,
-                height: 4,
-                data: &data,
-            },
-            1,
-        );
+        let r = fuse_tiny(&mut g, &pose, &data);
         assert!(matches!(r, Err(FusionError::SizeMismatch { .. })));
         assert_eq!(g.count(|s| s != VoxelState::Unknown), 0);
     }

@@ -30,6 +30,7 @@ use thiserror::Error;
 
 use crate::camera::CameraPose;
 use crate::grid::VoxelGrid;
+use crate::planner::ImageView;
 use crate::scene::{SceneBox, voxels};
 
 /// Version of the layout documented above.
@@ -65,6 +66,51 @@ fn check_len(expected: usize, got: usize) -> Result<(), ObservationError> {
         Ok(())
     } else {
         Err(ObservationError::BufferSize { expected, got })
+    }
+}
+
+/// Where one observation goes: the policy's three inputs, in the caller's memory.
+#[derive(Debug)]
+pub struct ObservationBuffers<'a> {
+    /// Grid tensor, [`grid_tensor_len`] values.
+    pub grid: &'a mut [f32],
+    /// Pose vector `M_t`.
+    pub pose: &'a mut [f32; POSE_LEN],
+    /// Image, `image_width * image_height` values.
+    pub image: &'a mut [f32],
+    /// Image width the policy reads.
+    pub image_width: usize,
+    /// Image height the policy reads.
+    pub image_height: usize,
+}
+
+/// Writes the whole observation of a planning state: the grid, the camera `pose` and
+/// the maximum flyable height `h`, and the camera's grayscale image (`None`: a platform
+/// without one; the policy sees black). The trainer, the simulator and the onboard
+/// program all call this, so the three cannot drift apart.
+pub fn write_observation<const G: usize>(
+    grid: &VoxelGrid<G>,
+    pose: &CameraPose,
+    h: f32,
+    gray: Option<ImageView<'_>>,
+    out: ObservationBuffers<'_>,
+) -> Result<(), ObservationError> {
+    write_grid_tensor(grid, out.grid)?;
+    write_pose_vector(grid.scene(), pose, h, out.pose);
+    match gray {
+        Some(g) => write_image(
+            g.data,
+            g.width,
+            g.height,
+            out.image,
+            out.image_width,
+            out.image_height,
+        ),
+        None => {
+            check_len(out.image_width * out.image_height, out.image.len())?;
+            out.image.fill(0.0);
+            Ok(())
+        }
     }
 }
 

@@ -225,34 +225,58 @@ impl CaptureRequest {
     /// The request's bytes.
     pub fn encode(&self) -> [u8; REQUEST_LEN] {
         let mut out = [0u8; REQUEST_LEN];
-        out[0..4].copy_from_slice(&REQUEST_MAGIC);
-        out[4..6].copy_from_slice(&WIRE_VERSION.to_le_bytes());
         out[8..12].copy_from_slice(&self.seq.to_le_bytes());
-        let crc = crc32(&out[0..12]);
-        out[12..16].copy_from_slice(&crc.to_le_bytes());
+        seal_header(&mut out, &REQUEST_MAGIC);
         out
     }
 }
 
-/// Decodes the capture request at the front of `buf`: `Ok(Some((request, consumed)))`,
-/// `Ok(None)` when more bytes are needed, or an error telling how many bytes to drop.
-pub fn decode_request(buf: &[u8]) -> Result<Option<(CaptureRequest, usize)>, WireError> {
-    let start = find_magic(buf, &REQUEST_MAGIC);
+/// Writes the fields every header shares: magic and version at the front, the CRC of
+/// everything before it in the last four bytes.
+fn seal_header(h: &mut [u8], magic: &[u8; 4]) {
+    h[0..4].copy_from_slice(magic);
+    h[4..6].copy_from_slice(&WIRE_VERSION.to_le_bytes());
+    let crc_at = h.len() - 4;
+    let crc = crc32(&h[..crc_at]);
+    h[crc_at..].copy_from_slice(&crc.to_le_bytes());
+}
+
+/// The checks every message starts with, in order: `magic` at the front (else drop up
+/// to the next candidate), the whole header present (`Ok(false)`: more bytes needed),
+/// its CRC (the header's last four bytes), the wire version (else drop `version_skip`).
+fn check_header(
+    buf: &[u8],
+    magic: &[u8; 4],
+    header_len: usize,
+    version_skip: usize,
+) -> Result<bool, WireError> {
+    let start = find_magic(buf, magic);
     if start > 0 {
         return Err(WireError::Garbage { skip: start });
     }
-    if buf.len() < REQUEST_LEN {
-        return Ok(None);
+    if buf.len() < header_len {
+        return Ok(false);
     }
-    if rd_u32(buf, 12) != crc32(&buf[0..12]) {
+    let crc_at = header_len - 4;
+    if rd_u32(buf, crc_at) != crc32(&buf[..crc_at]) {
         return Err(WireError::HeaderCrc { skip: 1 });
     }
     let version = rd_u16(buf, 4);
     if version != WIRE_VERSION {
         return Err(WireError::Version {
             version,
-            skip: REQUEST_LEN,
+            skip: version_skip,
         });
+    }
+    Ok(true)
+}
+
+/// Decodes the capture request at the front of `buf`: `Ok(Some((request, consumed)))`,
+/// `Ok(None)` when more bytes are needed, or an error telling how many bytes to drop.
+pub fn decode_request(buf: &[u8]) -> Result<Option<(CaptureRequest, usize)>, WireError> {
+    // A request of another version has our length: drop it whole.
+    if !check_header(buf, &REQUEST_MAGIC, REQUEST_LEN, REQUEST_LEN)? {
+        return Ok(None);
     }
     Ok(Some((
         CaptureRequest {
@@ -304,16 +328,13 @@ impl FrameHeader {
             return Err(WireError::Encode);
         }
         let mut h = [0u8; FRAME_HEADER_LEN];
-        h[0..4].copy_from_slice(&FRAME_MAGIC);
-        h[4..6].copy_from_slice(&WIRE_VERSION.to_le_bytes());
         h[8..12].copy_from_slice(&self.seq.to_le_bytes());
         h[12..20].copy_from_slice(&self.timestamp_us.to_le_bytes());
         h[20..22].copy_from_slice(&self.width.to_le_bytes());
         h[22..24].copy_from_slice(&self.height.to_le_bytes());
         h[24..28].copy_from_slice(&(self.payload_len() as u32).to_le_bytes());
         h[28..32].copy_from_slice(&payload_crc.to_le_bytes());
-        let hcrc = crc32(&h[0..32]);
-        h[32..36].copy_from_slice(&hcrc.to_le_bytes());
+        seal_header(&mut h, &FRAME_MAGIC);
         Ok(h)
     }
 }
@@ -394,19 +415,9 @@ impl<'a> FrameView<'a> {
 /// Decodes the depth frame at the front of `buf`: `Ok(Some((frame, consumed)))`,
 /// `Ok(None)` when more bytes are needed, or an error telling how many bytes to drop.
 pub fn decode_frame(buf: &[u8]) -> Result<Option<(FrameView<'_>, usize)>, WireError> {
-    let start = find_magic(buf, &FRAME_MAGIC);
-    if start > 0 {
-        return Err(WireError::Garbage { skip: start });
-    }
-    if buf.len() < FRAME_HEADER_LEN {
+    // Another version's payload length cannot be trusted: resynchronise byte by byte.
+    if !check_header(buf, &FRAME_MAGIC, FRAME_HEADER_LEN, 1)? {
         return Ok(None);
-    }
-    if rd_u32(buf, 32) != crc32(&buf[0..32]) {
-        return Err(WireError::HeaderCrc { skip: 1 });
-    }
-    let version = rd_u16(buf, 4);
-    if version != WIRE_VERSION {
-        return Err(WireError::Version { version, skip: 1 });
     }
     let header = FrameHeader {
         seq: rd_u32(buf, 8),

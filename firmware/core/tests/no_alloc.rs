@@ -6,10 +6,10 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use hestia_core::fusion::DepthImage;
-use hestia_core::observation::{
-    POSE_LEN, grid_tensor_len, write_grid_tensor, write_image, write_pose_vector,
+use hestia_core::observation::{ObservationBuffers, POSE_LEN, grid_tensor_len, write_observation};
+use hestia_core::planner::{
+    Frontier, FrontierConfig, ImageView, Orbit, PlanContext, Planner, RandomViews,
 };
-use hestia_core::planner::{Frontier, FrontierConfig, Orbit, PlanContext, Planner, RandomViews};
 use hestia_core::snap::{FlightLimits, nearest_collision_free};
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
@@ -67,17 +67,8 @@ fn core_hot_paths_do_not_allocate() {
     let mut random = RandomViews::new(1);
 
     let n = allocations_in(|| {
-        grid.fuse_depth(
-            &k,
-            &pose,
-            &DepthImage {
-                width: k.width,
-                height: k.height,
-                data: &depth,
-            },
-            1,
-        )
-        .unwrap();
+        grid.fuse_depth(&k, &pose, &DepthImage::new(&k, &depth), 1)
+            .unwrap();
     });
     assert_eq!(n, 0, "fusion allocated");
 
@@ -88,10 +79,20 @@ fn core_hot_paths_do_not_allocate() {
     assert_eq!(n, 0, "snapping allocated");
 
     let n = allocations_in(|| {
-        write_grid_tensor(&grid, &mut grid_buf).unwrap();
         let mut m = [0.0f32; POSE_LEN];
-        write_pose_vector(grid.scene(), &pose, 10.0, &mut m);
-        write_image(&gray, 300, 300, &mut image_buf, 64, 64).unwrap();
+        let gray = ImageView {
+            width: 300,
+            height: 300,
+            data: &gray,
+        };
+        let out = ObservationBuffers {
+            grid: &mut grid_buf,
+            pose: &mut m,
+            image: &mut image_buf,
+            image_width: 64,
+            image_height: 64,
+        };
+        write_observation(&grid, &pose, 10.0, Some(gray), out).unwrap();
     });
     assert_eq!(n, 0, "observation packing allocated");
 

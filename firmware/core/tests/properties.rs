@@ -193,16 +193,7 @@ fn fusing_a_box_marks_exactly_the_visible_voxels_and_faces() {
     let depth = common::box_depth(&k, &pose, &[target]);
     let mut g = VoxelGrid::<20>::new(SceneBox::default());
     let stats = g
-        .fuse_depth(
-            &k,
-            &pose,
-            &DepthImage {
-                width: k.width,
-                height: k.height,
-                data: &depth,
-            },
-            1,
-        )
+        .fuse_depth(&k, &pose, &DepthImage::new(&k, &depth), 1)
         .unwrap();
     let expected: BTreeSet<[usize; 3]> = [9, 10, 11]
         .iter()
@@ -237,16 +228,7 @@ fn fusing_a_box_marks_exactly_the_visible_voxels_and_faces() {
     assert_eq!(g.state([14, 10, 3]), VoxelState::Unknown);
     // Fusing the same frame again changes each voxel once more, and sees nothing new.
     let again = g
-        .fuse_depth(
-            &k,
-            &pose,
-            &DepthImage {
-                width: k.width,
-                height: k.height,
-                data: &depth,
-            },
-            1,
-        )
+        .fuse_depth(&k, &pose, &DepthImage::new(&k, &depth), 1)
         .unwrap();
     assert_eq!(again.faces_newly_seen, 0);
     assert_eq!(again.voxels_newly_occupied, 0);

@@ -373,22 +373,7 @@ mod tests {
         assert_eq!((a.episodes, a.failures), (2, 1));
         assert_eq!(a.plan_ms_median, 15.0);
         assert_eq!(a.plan_ms_p99, 29.0);
-        let json = serde_json::to_value(a).unwrap();
-        for key in [
-            "cr@5",
-            "cr@15",
-            "cr@30",
-            "face_cr@30",
-            "point_cr@30",
-            "auc@30",
-            "cd_cm@30",
-            "plan_ms_median",
-            "plan_ms_p99",
-            "episodes",
-            "failures",
-        ] {
-            assert!(json.get(key).is_some(), "missing {key}");
-        }
-        assert_eq!(json.as_object().unwrap().len(), 11);
+        // The key names are the contract, checked on a real run's results.json
+        // by tests/bench_cli.rs.
     }
 }

@@ -106,11 +106,7 @@ fn bench(c: &mut Criterion) {
     let limits = FlightLimits::new(SceneBox::default(), 10.0, 1.0).unwrap();
     let mut grid = Grid20::new(SceneBox::default());
     let fuse = |grid: &mut Grid20, p: &CameraPose, f: &[f32]| {
-        let image = DepthImage {
-            width: k.width,
-            height: k.height,
-            data: f,
-        };
+        let image = DepthImage::new(&k, f);
         grid.fuse_depth(&k, p, &image, 1).unwrap();
     };
     // Warm the grid with every frame once so that there is free space to snap to.
@@ -127,11 +123,7 @@ fn bench(c: &mut Criterion) {
         fuse(&mut grid, p, f);
         fuse1.push(ms(t));
         let t = Instant::now();
-        let image = DepthImage {
-            width: k.width,
-            height: k.height,
-            data: f,
-        };
+        let image = DepthImage::new(&k, f);
         grid.fuse_depth(&k, p, &image, 2).unwrap();
         fuse2.push(ms(t));
         let ctx = ctx(&grid, p, limits, k, &gray);

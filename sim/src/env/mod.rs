@@ -27,9 +27,8 @@ use hestia_core::action::{ActionError, action_to_position, lookat_to_point};
 use hestia_core::camera::PoseError;
 use hestia_core::coverage::Coverage;
 use hestia_core::fusion::{FusionError, FusionStats};
-use hestia_core::observation::{
-    ObservationError, POSE_LEN, grid_tensor_len, write_grid_tensor, write_image, write_pose_vector,
-};
+use hestia_core::observation::{ObservationBuffers, ObservationError, POSE_LEN, grid_tensor_len};
+use hestia_core::planner::ImageView;
 use hestia_core::snap::{FlightLimits, LimitsError, nearest_collision_free};
 use hestia_core::{CameraPose, DEFAULT_G, Intrinsics, SceneBox, Vec3, VoxelGrid};
 use rand::{Rng, SeedableRng};
@@ -258,16 +257,19 @@ pub(crate) fn write_observation<const G: usize>(
     pose_out: &mut [f32; POSE_LEN],
     image_out: &mut [f32],
 ) -> Result<(), EnvError> {
-    write_grid_tensor(grid, grid_out)?;
-    write_pose_vector(grid.scene(), pose, h, pose_out);
-    write_image(
-        &frame.gray,
-        frame.width as usize,
-        frame.height as usize,
-        image_out,
-        cfg.image_width,
-        cfg.image_height,
-    )?;
+    let gray = ImageView {
+        width: frame.width as usize,
+        height: frame.height as usize,
+        data: &frame.gray,
+    };
+    let out = ObservationBuffers {
+        grid: grid_out,
+        pose: pose_out,
+        image: image_out,
+        image_width: cfg.image_width,
+        image_height: cfg.image_height,
+    };
+    hestia_core::observation::write_observation(grid, pose, h, Some(gray), out)?;
     Ok(())
 }
 

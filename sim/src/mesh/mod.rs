@@ -164,6 +164,14 @@ impl UpAxis {
         }
     }
 
+    /// `y` or `z`, as [`UpAxis::parse`] reads it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Y => "y",
+            Self::Z => "z",
+        }
+    }
+
     /// A point of a file with this up axis, in the z-up world frame. Y-up converts as the
     /// reference does (`z = y, y = -z`), a rotation about x, so winding is kept.
     pub fn to_z_up(self, v: Vec3) -> Vec3 {

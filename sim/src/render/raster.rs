@@ -135,6 +135,31 @@ impl Rasteriser {
         }
     }
 
+    /// Draws and shades the rows from `row0` that `depth` holds: the whole frame, or one
+    /// band of the parallel path.
+    #[allow(clippy::too_many_arguments)]
+    fn band(
+        &self,
+        k: &Intrinsics,
+        cam: &CamFrame,
+        verts: &[ProjVert],
+        row0: u32,
+        depth: &mut [f32],
+        tri: &mut [u32],
+        gray: &mut [f32],
+        surface: &mut [Surface],
+    ) {
+        let mut band = Band {
+            row0,
+            rows: depth.len() as u32 / k.width,
+            width: k.width,
+            depth: &mut *depth,
+            tri: &mut *tri,
+        };
+        self.draw(k, verts, &mut band);
+        self.finish(k, cam, row0, tri, depth, gray, surface);
+    }
+
     /// Ground, shading and surface ids for one band; `depth` holds the object depth.
     #[allow(clippy::too_many_arguments)]
     fn finish(
@@ -255,20 +280,13 @@ impl DepthRenderer for Rasteriser {
             .map(|v| project(k, cam.world_to_cam(v)))
             .collect();
         let mut tri = vec![NONE; k.pixels()];
-        let mut band = Band {
-            row0: 0,
-            rows: k.height,
-            width: k.width,
-            depth: &mut frame.depth,
-            tri: &mut tri,
-        };
-        self.draw(k, &verts, &mut band);
-        self.finish(
+        self.band(
             k,
             &cam,
+            &verts,
             0,
-            &tri,
             &mut frame.depth,
+            &mut tri,
             &mut frame.gray,
             &mut frame.surface,
         );
@@ -291,7 +309,6 @@ impl DepthRenderer for Rasteriser {
         let bands = (rayon::current_num_threads() * 2).max(1) as u32;
         let rows = k.height.div_ceil(bands).max(1);
         let chunk = (rows * k.width) as usize;
-        let w = k.width;
         frame
             .depth
             .par_chunks_mut(chunk)
@@ -300,17 +317,7 @@ impl DepthRenderer for Rasteriser {
             .zip(frame.surface.par_chunks_mut(chunk))
             .enumerate()
             .for_each(|(i, (((depth, tri), gray), surface))| {
-                let row0 = i as u32 * rows;
-                let n = depth.len() as u32 / w;
-                let mut band = Band {
-                    row0,
-                    rows: n,
-                    width: w,
-                    depth: &mut *depth,
-                    tri: &mut *tri,
-                };
-                self.draw(k, &verts, &mut band);
-                self.finish(k, &cam, row0, tri, depth, gray, surface);
+                self.band(k, &cam, &verts, i as u32 * rows, depth, tri, gray, surface);
             });
         Ok(())
     }

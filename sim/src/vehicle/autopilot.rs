@@ -577,10 +577,11 @@ impl Autopilot {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn cfg(flavour: Flavour) -> AutopilotConfig {
+    /// The SITL vehicle's configuration (as `sitl::vehicle_flags` sets it), for tests.
+    pub(crate) fn cfg(flavour: Flavour) -> AutopilotConfig {
         let scene = SceneBox::default();
         AutopilotConfig {
             flavour,

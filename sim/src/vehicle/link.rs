@@ -263,26 +263,10 @@ pub fn handle(ap: &mut Autopilot, msg: &MavMessage) -> Vec<MavMessage> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::vehicle::autopilot::AutopilotConfig;
-    use crate::vehicle::dynamics::Limits;
-    use crate::vehicle::frames::LocalFrame;
-    use hestia_core::{SceneBox, Vec3};
+    use hestia_core::Vec3;
 
     fn ap(f: Flavour) -> Autopilot {
-        Autopilot::new(AutopilotConfig {
-            flavour: f,
-            frame: LocalFrame {
-                origin_ned: Vec3::zeros(),
-            },
-            home_enu: Vec3::new(0.0, -9.0, 0.0),
-            limits: Limits::default(),
-            gimbal_rate: 1.0,
-            safe_box: SceneBox::new(Vec3::new(-9.5, -9.5, 1.0), Vec3::new(9.5, 9.5, 12.0)).unwrap(),
-            fence: SceneBox::new(Vec3::new(-12.0, -12.0, -1.0), Vec3::new(12.0, 12.0, 20.0))
-                .unwrap(),
-            rtl_height: 5.0,
-            land_speed: 1.0,
-        })
+        Autopilot::new(crate::vehicle::autopilot::tests::cfg(f))
     }
 
     fn long(command: MavCmd, p1: f32) -> MavMessage {

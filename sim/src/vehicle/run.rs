@@ -25,36 +25,34 @@ use super::camera::{self, CameraServer, CameraStats, Scorer};
 use super::dynamics::Limits;
 use super::frames::LocalFrame;
 use super::link::{self, GIMBAL_COMPONENT, Link};
-use crate::dataset::{DatasetEntry, MeshSource, default_scene};
-use crate::mesh::UpAxis;
+use crate::dataset::SceneArgs;
 use crate::placement::Placement;
 use crate::render::{DepthRenderer, Frame, Renderer};
 use crate::truth::{GroundTruth, TruthOptions};
 
 const AUTOPILOT_COMPONENT: u8 = 1;
 
-fn parse_vec3(s: &str) -> Result<Vec3, String> {
+/// `N` comma-separated finite numbers.
+fn parse_floats<const N: usize>(s: &str) -> Result<[f32; N], String> {
     let v: Vec<f32> = s
         .split(',')
         .map(|x| x.trim().parse::<f32>())
         .collect::<Result<_, _>>()
         .map_err(|e| format!("{s:?}: {e}"))?;
-    match v[..] {
-        [x, y, z] if v.iter().all(|a| a.is_finite()) => Ok(Vec3::new(x, y, z)),
-        _ => Err(format!("{s:?}: expected three finite numbers X,Y,Z")),
+    match <[f32; N]>::try_from(v) {
+        Ok(a) if a.iter().all(|x| x.is_finite()) => Ok(a),
+        _ => Err(format!(
+            "{s:?}: expected {N} finite numbers separated by commas"
+        )),
     }
 }
 
+fn parse_vec3(s: &str) -> Result<Vec3, String> {
+    parse_floats::<3>(s).map(Vec3::from)
+}
+
 fn parse_vec2(s: &str) -> Result<(f32, f32), String> {
-    let v: Vec<f32> = s
-        .split(',')
-        .map(|x| x.trim().parse::<f32>())
-        .collect::<Result<_, _>>()
-        .map_err(|e| format!("{s:?}: {e}"))?;
-    match v[..] {
-        [x, y] if v.iter().all(|a| a.is_finite()) => Ok((x, y)),
-        _ => Err(format!("{s:?}: expected two finite numbers X,Y")),
-    }
+    parse_floats::<2>(s).map(|[x, y]| (x, y))
 }
 
 /// `hestia-vehicle`: a mock flight controller with a SITL depth camera.
@@ -79,15 +77,9 @@ pub struct VehicleArgs {
     /// Physics steps per simulated second.
     #[arg(long, default_value_t = 200.0)]
     pub physics_hz: f64,
-    /// A mesh file as the scene.
-    #[arg(long, conflicts_with = "scene")]
-    pub mesh: Option<PathBuf>,
-    /// Up axis of `--mesh` (y or z; default: the format's).
-    #[arg(long, requires = "mesh")]
-    pub up: Option<String>,
-    /// A named scene: procedural:house:SEED or procedural:object:SEED (default procedural:house:0).
-    #[arg(long)]
-    pub scene: Option<String>,
+    /// The scene.
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// Placement of the object's base centre, TX,TY (ENU metres).
     #[arg(long, value_parser = parse_vec2, default_value = "0,0")]
     pub place: (f32, f32),
@@ -238,17 +230,7 @@ fn event(v: serde_json::Value) {
 /// Loads the scene's mesh, placed.
 fn load_scene(a: &VehicleArgs) -> Result<(String, crate::mesh::TriMesh)> {
     let p = Placement::at(a.place.0, a.place.1);
-    let source = if let Some(path) = &a.mesh {
-        let mut e = DatasetEntry::from_file(path);
-        if let Some(up) = &a.up {
-            e.up = UpAxis::parse(up).with_context(|| format!("--up {up:?}: expected y or z"))?;
-        }
-        MeshSource::File(e)
-    } else if let Some(spec) = &a.scene {
-        MeshSource::parse(spec).with_context(|| format!("--scene {spec:?}"))?
-    } else {
-        default_scene()
-    };
+    let source = a.scene.source()?;
     let mesh = source
         .load_placed(&p)
         .with_context(|| format!("loading scene {}", source.name()))?;

@@ -157,6 +157,35 @@ impl Run {
         }
     }
 
+    /// Flies a whole mission: starts the pair, waits up to `timeout` for the firmware to
+    /// exit successfully, and checks what every completed mission must show: at least
+    /// `o.views` views, landed, no setpoint outside the safe box.
+    pub fn fly(o: &RunOpts, timeout: Duration) -> Flown {
+        let mut run = Run::start(o);
+        let status = run.wait_firmware(timeout);
+        let log = run.log("firmware.log");
+        assert!(
+            status.is_some_and(|s| s.success()),
+            "firmware failed ({status:?}):\n{log}"
+        );
+        let report = run.vehicle_report();
+        assert!(
+            report["views_captured"].as_u64().unwrap_or(0) >= o.views as u64,
+            "{report:#}"
+        );
+        assert_eq!(report["landed"], true, "{report:#}");
+        assert_eq!(report["setpoint_violations"], 0, "{report:#}");
+        let fw = run
+            .firmware_result()
+            .unwrap_or_else(|| panic!("no HESTIA_RESULT line:\n{log}"));
+        Flown {
+            run,
+            report,
+            log,
+            fw,
+        }
+    }
+
     /// Waits for an event matching `pred`.
     pub fn wait_event(
         &mut self,
@@ -257,6 +286,20 @@ impl Run {
             eprintln!("kept {}", self.dir.path().display());
         }
     }
+}
+
+/// What [`Run::fly`] leaves: the finished run, the vehicle's report, the firmware's log
+/// and its `HESTIA_RESULT` line.
+#[derive(Debug)]
+pub struct Flown {
+    /// The finished run (its folder, for `keep_if_asked`).
+    pub run: Run,
+    /// The vehicle's report.
+    pub report: Value,
+    /// The firmware's log.
+    pub log: String,
+    /// The firmware's mission report.
+    pub fw: Value,
 }
 
 impl Drop for Run {

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use hestia_e2e::{Run, RunOpts, commands_heard, note, serial};
+use hestia_e2e::{Flown, Run, RunOpts, commands_heard, note, serial};
 
 const VIEW_WAIT: Duration = Duration::from_secs(60);
 
@@ -47,14 +47,9 @@ fn hold_during_dropout(autopilot: &'static str) {
         "--telemetry-dropout-at-view=2".into(),
         "--telemetry-dropout-s=12".into(),
     ];
-    let mut run = Run::start(&o);
-    let status = run.wait_firmware(Duration::from_secs(120));
-    let report = run.vehicle_report();
-    let log = run.log("firmware.log");
-    assert!(
-        status.is_some_and(|s| s.success()),
-        "firmware failed:\n{log}"
-    );
+    let Flown {
+        run, report, log, ..
+    } = Run::fly(&o, Duration::from_secs(120));
     let d = &report["dropout"];
     assert!(d.is_object(), "the dropout happened: {report:#}");
     // The firmware may finish the move it had started when telemetry stopped (at most
@@ -79,13 +74,7 @@ fn hold_during_dropout(autopilot: &'static str) {
         log.to_lowercase().contains("hold"),
         "the firmware logs the hold:\n{log}"
     );
-    // And the mission resumed: all views, landed, nothing outside the safe box.
-    assert!(
-        report["views_captured"].as_u64().unwrap() >= 4,
-        "{report:#}"
-    );
-    assert_eq!(report["landed"], true);
-    assert_eq!(report["setpoint_violations"], 0);
+    // And the mission resumed: `fly` checked all views, landed, nothing outside the box.
     run.keep_if_asked();
 }
 
@@ -104,26 +93,15 @@ fn corrupt_frames_are_counted_and_the_mission_flies_on() {
     let _one = serial();
     let mut o = RunOpts::new("px4", 10);
     o.vehicle_args = vec!["--corrupt-every=3".into()];
-    let mut run = Run::start(&o);
-    let status = run.wait_firmware(Duration::from_secs(150));
-    let report = run.vehicle_report();
-    let log = run.log("firmware.log");
-    assert!(
-        status.is_some_and(|s| s.success()),
-        "firmware failed:\n{log}"
-    );
+    let Flown {
+        run, report, fw, ..
+    } = Run::fly(&o, Duration::from_secs(150));
     let corrupted = report["camera"]["frames_corrupted"].as_u64().unwrap();
     note(&format!(
         "corrupted {corrupted} of {} frames; views {}",
         report["camera"]["frames_sent"], report["views_captured"]
     ));
     assert!(corrupted >= 3, "{report:#}");
-    assert!(
-        report["views_captured"].as_u64().unwrap() >= 10,
-        "{report:#}"
-    );
-    assert_eq!(report["landed"], true);
-    let fw = run.firmware_result().expect("firmware result line");
     assert!(
         fw["malformed_camera"].as_u64().unwrap() >= corrupted,
         "the firmware counts every corrupt frame: {fw:#}"
@@ -137,15 +115,7 @@ fn failing_planner_falls_back_and_logs_it() {
     let _one = serial();
     let mut o = RunOpts::new("ardupilot", 10);
     o.planner = "fail".into();
-    let mut run = Run::start(&o);
-    let status = run.wait_firmware(Duration::from_secs(150));
-    let report = run.vehicle_report();
-    let log = run.log("firmware.log");
-    assert!(
-        status.is_some_and(|s| s.success()),
-        "firmware failed:\n{log}"
-    );
-    let fw = run.firmware_result().expect("firmware result line");
+    let Flown { run, log, fw, .. } = Run::fly(&o, Duration::from_secs(150));
     assert!(
         fw["fallbacks"].as_u64().unwrap() >= 9,
         "every plan fell back: {fw:#}"
@@ -154,11 +124,5 @@ fn failing_planner_falls_back_and_logs_it() {
         log.to_lowercase().contains("fall"),
         "the fallback is logged:\n{log}"
     );
-    assert!(
-        report["views_captured"].as_u64().unwrap() >= 10,
-        "{report:#}"
-    );
-    assert_eq!(report["landed"], true);
-    assert_eq!(report["setpoint_violations"], 0);
     run.keep_if_asked();
 }

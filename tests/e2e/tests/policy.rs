@@ -5,7 +5,7 @@
 use std::process::Command;
 use std::time::Duration;
 
-use hestia_e2e::{Run, RunOpts, bin, serial};
+use hestia_e2e::{Flown, Run, RunOpts, bin, serial};
 
 /// Exports a random network of the default widths (same graph and cost as a trained one).
 fn export(dir: &std::path::Path) -> std::path::PathBuf {
@@ -23,33 +23,18 @@ fn export(dir: &std::path::Path) -> std::path::PathBuf {
     model
 }
 
-fn fly(model: std::path::PathBuf, views: usize) -> (Run, serde_json::Value, String) {
+fn fly(model: std::path::PathBuf, views: usize) -> Flown {
     let mut o = RunOpts::new("ardupilot", views);
     o.planner = "policy".into();
     o.model = Some(model);
-    let mut run = Run::start(&o);
-    let status = run.wait_firmware(Duration::from_secs(150));
-    let log = run.log("firmware.log");
-    assert!(
-        status.is_some_and(|s| s.success()),
-        "firmware failed:\n{log}"
-    );
-    let report = run.vehicle_report();
-    assert_eq!(report["landed"], true, "{report:#}");
-    assert_eq!(report["setpoint_violations"], 0, "{report:#}");
-    assert!(
-        report["views_captured"].as_u64().unwrap() >= views as u64,
-        "{report:#}"
-    );
-    (run, report, log)
+    Run::fly(&o, Duration::from_secs(150))
 }
 
 #[test]
 fn exported_policy_flies_the_mission() {
     let _one = serial();
     let tmp = tempfile::tempdir().unwrap();
-    let (run, _, log) = fly(export(tmp.path()), 6);
-    let fw = run.firmware_result().expect("firmware result line");
+    let Flown { run, log, fw, .. } = fly(export(tmp.path()), 6);
     assert_eq!(fw["planner"], "policy", "{fw:#}");
     assert_eq!(
         fw["fallbacks"], 0,
@@ -66,8 +51,7 @@ fn truncated_policy_is_refused_and_frontier_flies() {
     let model = export(tmp.path());
     let bytes = std::fs::read(&model).unwrap();
     std::fs::write(&model, &bytes[..bytes.len() / 3]).unwrap();
-    let (run, _, log) = fly(model, 5);
-    let fw = run.firmware_result().expect("firmware result line");
+    let Flown { run, log, fw, .. } = fly(model, 5);
     assert_eq!(fw["planner"], "frontier", "{fw:#}");
     assert!(fw["fallbacks"].as_u64().unwrap() >= 1, "{fw:#}");
     assert!(

@@ -8,8 +8,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hestia_core::fusion::DepthImage;
-use hestia_core::observation::{ObservationBuffers, POSE_LEN, grid_tensor_len, write_observation};
-use hestia_core::planner::{Frontier, FrontierConfig, ImageView, PlanContext, Planner};
+use hestia_core::planner::{Frontier, FrontierConfig, PlanContext, Planner};
 use hestia_core::snap::{FlightLimits, nearest_collision_free};
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
@@ -48,26 +47,12 @@ fn benches(c: &mut Criterion) {
             ))
         })
     });
-    let mut grid_buf = vec![0.0f32; grid_tensor_len::<20>()];
     let gray = vec![0.5f32; k.pixels()];
-    let mut img_buf = vec![0.0f32; 64 * 64];
+    let mut obs = common::Observation::new();
     c.bench_function("pack observation (grid + pose + 64x64 image)", |b| {
         b.iter(|| {
-            let mut m = [0.0f32; POSE_LEN];
-            let gray = ImageView {
-                width: 300,
-                height: 300,
-                data: &gray,
-            };
-            let out = ObservationBuffers {
-                grid: &mut grid_buf,
-                pose: &mut m,
-                image: &mut img_buf,
-                image_width: 64,
-                image_height: 64,
-            };
-            write_observation(&grid, &pose, 10.0, Some(gray), out).unwrap();
-            black_box(&grid_buf);
+            obs.write(&grid, &pose, &gray);
+            black_box(&obs.grid);
         })
     });
     let mut frontier = Box::new(Frontier::<20>::new(FrontierConfig::default(), 7));

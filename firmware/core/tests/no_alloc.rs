@@ -6,10 +6,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use hestia_core::fusion::DepthImage;
-use hestia_core::observation::{ObservationBuffers, POSE_LEN, grid_tensor_len, write_observation};
-use hestia_core::planner::{
-    Frontier, FrontierConfig, ImageView, Orbit, PlanContext, Planner, RandomViews,
-};
+use hestia_core::planner::{Frontier, FrontierConfig, Orbit, PlanContext, Planner, RandomViews};
 use hestia_core::snap::{FlightLimits, nearest_collision_free};
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
@@ -58,8 +55,7 @@ fn core_hot_paths_do_not_allocate() {
     ];
     let depth = common::box_depth(&k, &pose, &boxes);
     let gray = vec![0.5f32; k.pixels()];
-    let mut grid_buf = vec![0.0f32; grid_tensor_len::<20>()];
-    let mut image_buf = vec![0.0f32; 64 * 64];
+    let mut obs = common::Observation::new();
     let mut grid = Box::new(Grid20::new(SceneBox::default()));
     let limits = FlightLimits::new(SceneBox::default(), 10.0, 1.0).unwrap();
     let mut frontier = Box::new(Frontier::<20>::new(FrontierConfig::default(), 1));
@@ -79,20 +75,7 @@ fn core_hot_paths_do_not_allocate() {
     assert_eq!(n, 0, "snapping allocated");
 
     let n = allocations_in(|| {
-        let mut m = [0.0f32; POSE_LEN];
-        let gray = ImageView {
-            width: 300,
-            height: 300,
-            data: &gray,
-        };
-        let out = ObservationBuffers {
-            grid: &mut grid_buf,
-            pose: &mut m,
-            image: &mut image_buf,
-            image_width: 64,
-            image_height: 64,
-        };
-        write_observation(&grid, &pose, 10.0, Some(gray), out).unwrap();
+        obs.write(&grid, &pose, &gray);
     });
     assert_eq!(n, 0, "observation packing allocated");
 

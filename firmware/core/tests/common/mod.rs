@@ -3,7 +3,9 @@
 
 #![allow(dead_code)]
 
-use hestia_core::{CameraPose, Intrinsics, SceneBox, Vec3};
+use hestia_core::observation::{ObservationBuffers, POSE_LEN, grid_tensor_len, write_observation};
+use hestia_core::planner::ImageView;
+use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
 /// Ray / axis-aligned box intersection: entry distance along `dir`, if any.
 pub fn ray_box(origin: &Vec3, dir: &Vec3, b: &SceneBox) -> Option<f32> {
@@ -43,4 +45,39 @@ pub fn box_depth(k: &Intrinsics, pose: &CameraPose, boxes: &[SceneBox]) -> Vec<f
         }
     }
     out
+}
+
+/// Observation buffers for a 20-grid and a 64 x 64 image, allocated once.
+pub struct Observation {
+    pub grid: Vec<f32>,
+    pub pose: [f32; POSE_LEN],
+    pub image: Vec<f32>,
+}
+
+impl Observation {
+    pub fn new() -> Self {
+        Self {
+            grid: vec![0.0; grid_tensor_len::<20>()],
+            pose: [0.0; POSE_LEN],
+            image: vec![0.0; 64 * 64],
+        }
+    }
+
+    /// Writes the observation of `grid` from `pose` (H = 10 m) with the 300 x 300
+    /// camera image `gray`; allocates nothing.
+    pub fn write(&mut self, grid: &Grid20, pose: &CameraPose, gray: &[f32]) {
+        let gray = ImageView {
+            width: 300,
+            height: 300,
+            data: gray,
+        };
+        let out = ObservationBuffers {
+            grid: &mut self.grid,
+            pose: &mut self.pose,
+            image: &mut self.image,
+            image_width: 64,
+            image_height: 64,
+        };
+        write_observation(grid, pose, 10.0, Some(gray), out).unwrap();
+    }
 }

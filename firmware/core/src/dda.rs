@@ -22,8 +22,13 @@ pub struct Traversal<const G: usize> {
 /// inside it. Parts of the segment outside the grid are skipped; a non-finite input
 /// yields nothing.
 pub fn traverse<const G: usize>(scene: &SceneBox, from: &Vec3, to: &Vec3) -> Traversal<G> {
-    let a = scene.to_grid::<G>(from);
-    let b = scene.to_grid::<G>(to);
+    traverse_grid(&scene.to_grid::<G>(from), &scene.to_grid::<G>(to))
+}
+
+/// [`traverse`] for a segment already in continuous grid coordinates
+/// ([`SceneBox::to_grid`]): fusion converts the camera once per frame, not per ray.
+pub fn traverse_grid<const G: usize>(a: &Vec3, b: &Vec3) -> Traversal<G> {
+    let (a, b) = (*a, *b);
     let mut it = Traversal {
         voxel: [0; 3],
         step: [0; 3],
@@ -39,13 +44,15 @@ pub fn traverse<const G: usize>(scene: &SceneBox, from: &Vec3, to: &Vec3) -> Tra
     let d = b - a;
     // Clip the parameter range [0, 1] to the grid box [0, G]^3 (slab method).
     let (mut t0, mut t1) = (0.0f32, 1.0f32);
+    // One division per axis, reused below (divisions were most of a ray's setup).
+    let inv = d.map(|v| 1.0 / v);
     for ax in 0..3 {
         if d[ax] == 0.0 {
             if a[ax] < 0.0 || a[ax] >= G as f32 {
                 return it;
             }
         } else {
-            let inv = 1.0 / d[ax];
+            let inv = inv[ax];
             let (mut lo, mut hi) = ((0.0 - a[ax]) * inv, (G as f32 - a[ax]) * inv);
             if lo > hi {
                 core::mem::swap(&mut lo, &mut hi);
@@ -61,8 +68,9 @@ pub fn traverse<const G: usize>(scene: &SceneBox, from: &Vec3, to: &Vec3) -> Tra
     // the segment entered through; the voxel is then unambiguous.
     let start = a + d * t0;
     for ax in 0..3 {
-        let mut v = libm::floorf(start[ax]) as i32;
-        if d[ax] < 0.0 && start[ax] == libm::floorf(start[ax]) {
+        let floor = libm::floorf(start[ax]);
+        let mut v = floor as i32;
+        if d[ax] < 0.0 && start[ax] == floor {
             // Entering exactly on a boundary while moving down: the voxel below.
             v -= 1;
         }
@@ -70,17 +78,65 @@ pub fn traverse<const G: usize>(scene: &SceneBox, from: &Vec3, to: &Vec3) -> Tra
         it.voxel[ax] = v;
         if d[ax] > 0.0 {
             it.step[ax] = 1;
-            it.t_delta[ax] = 1.0 / d[ax];
-            it.t_max[ax] = (v as f32 + 1.0 - a[ax]) / d[ax];
+            it.t_delta[ax] = inv[ax];
+            it.t_max[ax] = (v as f32 + 1.0 - a[ax]) * inv[ax];
         } else if d[ax] < 0.0 {
             it.step[ax] = -1;
-            it.t_delta[ax] = -1.0 / d[ax];
-            it.t_max[ax] = (v as f32 - a[ax]) / d[ax];
+            it.t_delta[ax] = -inv[ax];
+            it.t_max[ax] = (v as f32 - a[ax]) * inv[ax];
         }
     }
     it.t_end = t1;
     it.done = false;
     it
+}
+
+impl<const G: usize> Traversal<G> {
+    /// Calls `f` with the flat index `(x * G + y) * G + z` of every voxel the iterator
+    /// would yield, in the same order: fusion's inner loop. No voxel is built, bounds
+    /// checks become room left on each axis, and the state stays in registers (every
+    /// update is a select with a constant index: indexing by the chosen axis put a
+    /// store-to-load round trip on the critical path).
+    pub fn for_each_index(self, mut f: impl FnMut(usize)) {
+        if self.done {
+            return;
+        }
+        let g = G as isize;
+        let v = self.voxel.map(|c| c as isize);
+        let mut index = (v[0] * g + v[1]) * g + v[2];
+        let mut stride = [0isize; 3];
+        // Steps each axis can still take before leaving the grid; negative: it left.
+        let mut room = [0isize; 3];
+        for ax in 0..3 {
+            stride[ax] = [g * g, g, 1][ax] * self.step[ax] as isize;
+            room[ax] = match self.step[ax] {
+                1 => g - 1 - v[ax],
+                -1 => v[ax],
+                _ => 0,
+            };
+        }
+        let (mut t, dt, t_end) = (self.t_max, self.t_delta, self.t_end);
+        for _ in 0..self.remaining {
+            f(index as usize);
+            // The axis whose boundary comes first (ties: x, then y), as in `next`.
+            let x_first = (t[0] <= t[1]) & (t[0] <= t[2]);
+            let y_first = !x_first & (t[1] <= t[2]);
+            let z_first = !x_first & !y_first;
+            if t[0].min(t[1]).min(t[2]) >= t_end {
+                return;
+            }
+            let moves = [x_first, y_first, z_first];
+            for ax in 0..3 {
+                let m = isize::from(moves[ax]);
+                index += stride[ax] * m;
+                room[ax] -= m;
+                t[ax] += if moves[ax] { dt[ax] } else { 0.0 };
+            }
+            if (room[0] | room[1] | room[2]) < 0 {
+                return;
+            }
+        }
+    }
 }
 
 impl<const G: usize> Iterator for Traversal<G> {
@@ -96,20 +152,24 @@ impl<const G: usize> Iterator for Traversal<G> {
             self.voxel[1] as usize,
             self.voxel[2] as usize,
         ];
-        // Advance along the axis whose boundary comes first.
-        let ax = if self.t_max[0] <= self.t_max[1] && self.t_max[0] <= self.t_max[2] {
-            0
-        } else if self.t_max[1] <= self.t_max[2] {
-            1
-        } else {
-            2
-        };
-        if self.t_max[ax] >= self.t_end {
+        // Advance along the axis whose boundary comes first (ties: x, then y). Every
+        // field is updated by a select with a constant index, so the state stays in
+        // registers: indexing by the chosen axis put a store-to-load round trip on the
+        // loop's critical path (~6 ns a step).
+        let t = self.t_max;
+        let x_first = (t[0] <= t[1]) & (t[0] <= t[2]);
+        let y_first = !x_first & (t[1] <= t[2]);
+        let z_first = !x_first & !y_first;
+        if t[0].min(t[1]).min(t[2]) >= self.t_end {
             self.done = true;
         } else {
-            self.voxel[ax] += self.step[ax];
-            self.t_max[ax] += self.t_delta[ax];
-            if self.voxel[ax] < 0 || self.voxel[ax] >= G as i32 {
+            for (ax, moves) in [x_first, y_first, z_first].into_iter().enumerate() {
+                if moves {
+                    self.voxel[ax] += self.step[ax];
+                    self.t_max[ax] += self.t_delta[ax];
+                }
+            }
+            if self.voxel.iter().any(|&v| v < 0 || v >= G as i32) {
                 self.done = true;
             }
         }
@@ -138,6 +198,34 @@ mod tests {
         let v: heapless::Vec<Voxel, 64> =
             traverse::<20>(&s, &Vec3::new(0.5, 0.5, 30.0), &Vec3::new(0.5, 0.5, 17.5)).collect();
         assert_eq!(v.as_slice(), &[[10, 10, 19], [10, 10, 18], [10, 10, 17]]);
+    }
+
+    #[test]
+    fn flat_indices_match_the_iterator() {
+        let s = SceneBox::default();
+        let mut rng = crate::rng::SplitMix64::new(5);
+        let mut p = || {
+            Vec3::new(
+                rng.range(-14.0, 14.0),
+                rng.range(-14.0, 14.0),
+                rng.range(-4.0, 24.0),
+            )
+        };
+        for case in 0..2000 {
+            let (a, mut b) = (p(), p());
+            if case % 4 == 0 {
+                b.x = a.x; // axis-parallel and on-boundary segments too
+            }
+            if case % 8 == 0 {
+                b.y = libm::floorf(b.y);
+            }
+            let want: heapless::Vec<usize, 128> = traverse::<20>(&s, &a, &b)
+                .map(|v| (v[0] * 20 + v[1]) * 20 + v[2])
+                .collect();
+            let mut got: heapless::Vec<usize, 128> = heapless::Vec::new();
+            traverse::<20>(&s, &a, &b).for_each_index(|i| got.push(i).unwrap());
+            assert_eq!(got, want, "{a:?} -> {b:?}");
+        }
     }
 
     #[test]

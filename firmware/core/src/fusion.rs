@@ -9,12 +9,12 @@
 use thiserror::Error;
 
 use crate::camera::{CameraPose, Intrinsics, IntrinsicsError};
-use crate::dda::traverse;
+use crate::dda::traverse_grid;
 use crate::grid::{
     FLAG_FRAME_CARVED, FLAG_FRAME_HIT, FLAG_OBSERVED, LOGODDS_CLAMP, LOGODDS_FREE, LOGODDS_HIT,
     LOGODDS_OCCUPIED, VoxelGrid, faces_seen_from,
 };
-use crate::scene::Vec3;
+use crate::scene::{Vec3, grid_voxel};
 
 /// A borrowed row-major z-depth image (metres).
 #[derive(Debug, Clone, Copy)]
@@ -130,7 +130,10 @@ impl<const G: usize> VoxelGrid<G> {
         }
         let rot = pose.rotation();
         let scene = *self.scene();
+        let cam_grid = scene.to_grid::<G>(&cam);
         let mut stats = FusionStats::default();
+        // Marks are ORed, so the order rays are walked in does not matter.
+        let flags = self.flags.as_flattened_mut().as_flattened_mut();
 
         for v in (0..k.height).step_by(stride as usize) {
             for u in (0..k.width).step_by(stride as usize) {
@@ -152,23 +155,20 @@ impl<const G: usize> VoxelGrid<G> {
                     stats.hits += 1;
                     (d, true)
                 };
-                let end = cam + rot * (k.pixel_ray(u, v) * range);
-                let hit_voxel = if is_hit {
-                    scene.voxel_of::<G>(&end)
-                } else {
-                    None
-                };
+                let end = scene.to_grid::<G>(&(cam + rot * (k.pixel_ray(u, v) * range)));
+                let hit_voxel = if is_hit { grid_voxel::<G>(&end) } else { None };
                 if is_hit && hit_voxel.is_none() {
                     stats.hits_outside_grid += 1;
                 }
-                for c in traverse::<G>(&scene, &cam, &end) {
-                    if Some(c) != hit_voxel {
-                        self.flags[c[0]][c[1]][c[2]] |= FLAG_FRAME_CARVED;
+                let hit = hit_voxel.map_or(usize::MAX, |h| (h[0] * G + h[1]) * G + h[2]);
+                if hit_voxel.is_some() {
+                    flags[hit] |= FLAG_FRAME_HIT;
+                }
+                traverse_grid::<G>(&cam_grid, &end).for_each_index(|i| {
+                    if i != hit {
+                        flags[i] |= FLAG_FRAME_CARVED;
                     }
-                }
-                if let Some(h) = hit_voxel {
-                    self.flags[h[0]][h[1]][h[2]] |= FLAG_FRAME_HIT;
-                }
+                });
             }
         }
         self.apply_frame(&cam, &mut stats);

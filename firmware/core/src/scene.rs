@@ -106,17 +106,7 @@ impl SceneBox {
 
     /// The voxel holding `p`, or `None` outside the grid (or for a non-finite point).
     pub fn voxel_of<const G: usize>(&self, p: &Vec3) -> Option<Voxel> {
-        let g = self.to_grid::<G>(p);
-        let mut out = [0usize; 3];
-        for a in 0..3 {
-            let f = libm::floorf(g[a]);
-            // NaN fails both comparisons.
-            if !(f >= 0.0 && f < G as f32) {
-                return None;
-            }
-            out[a] = f as usize;
-        }
-        Some(out)
+        grid_voxel::<G>(&self.to_grid::<G>(p))
     }
 
     /// Centre of voxel `v`.
@@ -142,6 +132,21 @@ impl SceneBox {
 /// Every voxel index of a `G`-grid, x-major (x slowest, z fastest).
 pub fn voxels<const G: usize>() -> impl Iterator<Item = Voxel> {
     (0..G).flat_map(|x| (0..G).flat_map(move |y| (0..G).map(move |z| [x, y, z])))
+}
+
+/// The voxel at continuous grid coordinates `g` ([`SceneBox::to_grid`]), or `None`
+/// outside the grid (or for a non-finite point).
+pub fn grid_voxel<const G: usize>(g: &Vec3) -> Option<Voxel> {
+    let mut out = [0usize; 3];
+    for a in 0..3 {
+        let f = libm::floorf(g[a]);
+        // NaN fails both comparisons.
+        if !(f >= 0.0 && f < G as f32) {
+            return None;
+        }
+        out[a] = f as usize;
+    }
+    Some(out)
 }
 
 #[cfg(test)]

@@ -395,13 +395,23 @@ impl GraphBuilder {
         );
         let energy = self.node("MatMul", &[&qt, &k], vec![], None);
         let attn = self.node("Softmax", &[&energy], vec![attr_i("axis", 2)], None);
-        let attn_t = self.node(
+        // out = v attn^T, computed as (attn v^T)^T: the attention matrix then feeds the
+        // second product untransposed, and tract keeps the softmax on the contiguous last
+        // axis (its vectorised path). With `v attn^T` it moved the softmax to axis 0 of
+        // the transposed energy, a strided path 40x slower: 5.2 of the 8.7 ms per plan.
+        let vt = self.node(
             "Transpose",
-            &[&attn],
+            &[&v],
             vec![attr_ints("perm", &[0, 2, 1])],
             None,
         );
-        let out = self.node("MatMul", &[&v, &attn_t], vec![], None);
+        let out_t = self.node("MatMul", &[&attn, &vt], vec![], None);
+        let out = self.node(
+            "Transpose",
+            &[&out_t],
+            vec![attr_ints("perm", &[0, 2, 1])],
+            None,
+        );
         let out = self.node("Reshape", &[&out, &cube], vec![], None);
         // gamma * BN(out) folded into one per-channel affine.
         let gamma = floats(a.gamma.val())?[0];

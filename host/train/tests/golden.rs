@@ -80,6 +80,45 @@ fn attention_matches() {
     );
 }
 
+/// The exported attention keeps tract's softmax on the contiguous last axis. Written as
+/// `v attn^T`, tract's optimiser moved it to axis 0 of a transposed energy matrix: a
+/// strided path that cost 5.2 of the 8.7 ms per plan. Outputs agree either way, so only
+/// this test notices.
+#[test]
+fn attention_softmax_stays_on_the_last_axis_in_tract() {
+    use tract_onnx::prelude::*;
+    use tract_onnx::tract_core::ops::nn::Softmax;
+    let cfg = PolicyConfig::default();
+    let n = net(&cfg);
+    let c = cfg.grid_widths[2];
+    let mut b = GraphBuilder::default();
+    let out = b.attention("x", &n.attention, 5).unwrap();
+    let model = b.finish(
+        vec![value_info("x", &[1, c, 5, 5, 5])],
+        vec![value_info(&out, &[1, c, 5, 5, 5])],
+        vec![],
+    );
+    let typed = tract_onnx::onnx()
+        .model_for_read(&mut &model.encode_to_vec()[..])
+        .unwrap()
+        .into_optimized()
+        .unwrap();
+    let mut softmaxes = 0;
+    for node in typed.nodes() {
+        if let Some(op) = node.op_as::<Softmax>() {
+            softmaxes += 1;
+            let rank = typed.outlet_fact(node.inputs[0]).unwrap().rank();
+            assert_eq!(
+                &op.axes[..],
+                &[rank - 1],
+                "{node}: softmax over {:?}",
+                op.axes
+            );
+        }
+    }
+    assert_eq!(softmaxes, 1, "one softmax in the attention layer");
+}
+
 #[test]
 fn conv2d_bn_matches() {
     let cfg = PolicyConfig::tiny();

@@ -178,59 +178,6 @@ pub enum CameraSource {
     None,
 }
 
-/// `[camera.intrinsics]`, defaults: the paper's camera.
-#[derive(Debug, Clone, Copy, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct IntrinsicsConfig {
-    /// Pixels.
-    pub width: u32,
-    /// Pixels.
-    pub height: u32,
-    /// Pixels.
-    pub fx: f32,
-    /// Pixels.
-    pub fy: f32,
-    /// Pixels.
-    pub cx: f32,
-    /// Pixels.
-    pub cy: f32,
-    /// Metres.
-    pub min_range: f32,
-    /// Metres.
-    pub max_range: f32,
-}
-
-impl Default for IntrinsicsConfig {
-    fn default() -> Self {
-        let k = Intrinsics::default();
-        Self {
-            width: k.width,
-            height: k.height,
-            fx: k.fx,
-            fy: k.fy,
-            cx: k.cx,
-            cy: k.cy,
-            min_range: k.min_range,
-            max_range: k.max_range,
-        }
-    }
-}
-
-impl From<IntrinsicsConfig> for Intrinsics {
-    fn from(c: IntrinsicsConfig) -> Self {
-        Intrinsics {
-            width: c.width,
-            height: c.height,
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            min_range: c.min_range,
-            max_range: c.max_range,
-        }
-    }
-}
-
 /// `[camera]`.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -246,9 +193,9 @@ pub struct CameraConfig {
     /// When set, every frame received is also written here (for later replays).
     #[serde(default)]
     pub record_directory: Option<PathBuf>,
-    /// Camera intrinsics.
+    /// `[camera.intrinsics]`: every field, or none for the paper's camera.
     #[serde(default)]
-    pub intrinsics: IntrinsicsConfig,
+    pub intrinsics: Intrinsics,
 }
 
 /// Planner names.
@@ -569,7 +516,7 @@ impl Config {
 
     /// The camera intrinsics.
     pub fn intrinsics(&self) -> Intrinsics {
-        self.camera.intrinsics.into()
+        self.camera.intrinsics
     }
 
     /// Checks every range; the error names the key.

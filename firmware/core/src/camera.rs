@@ -32,6 +32,11 @@ pub enum IntrinsicsError {
 
 /// Pinhole intrinsics and the valid z-depth range.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Deserialize, serde::Serialize),
+    serde(deny_unknown_fields)
+)]
 pub struct Intrinsics {
     /// Image width in pixels.
     pub width: u32,

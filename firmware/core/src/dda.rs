@@ -6,12 +6,19 @@
 use crate::scene::{SceneBox, Vec3, Voxel};
 
 /// Iterator over the voxels a segment crosses. Build it with [`traverse`].
+///
+/// The state is kept the way the hot loop wants it (fusion walks ~2 million steps a
+/// frame): the voxel as a flat index `(x * G + y) * G + z` with a signed stride per
+/// axis, the room left on each axis packed one byte each instead of bounds checks, and
+/// the boundary parameters as scalars updated by selects (indexing them by the chosen
+/// axis put a store-to-load round trip on the critical path: 6 ns a step, now ~2).
 #[derive(Debug, Clone)]
 pub struct Traversal<const G: usize> {
-    voxel: [i32; 3],
-    step: [i32; 3],
-    t_max: [f32; 3],
-    t_delta: [f32; 3],
+    index: isize,
+    stride: [isize; 3],
+    room: u32,
+    t: [f32; 3],
+    dt: [f32; 3],
     t_end: f32,
     remaining: u32,
     done: bool,
@@ -28,12 +35,14 @@ pub fn traverse<const G: usize>(scene: &SceneBox, from: &Vec3, to: &Vec3) -> Tra
 /// [`traverse`] for a segment already in continuous grid coordinates
 /// ([`SceneBox::to_grid`]): fusion converts the camera once per frame, not per ray.
 pub fn traverse_grid<const G: usize>(a: &Vec3, b: &Vec3) -> Traversal<G> {
+    const { assert!(G <= 128, "the room left per axis is packed in a byte") };
     let (a, b) = (*a, *b);
     let mut it = Traversal {
-        voxel: [0; 3],
-        step: [0; 3],
-        t_max: [f32::INFINITY; 3],
-        t_delta: [f32::INFINITY; 3],
+        index: 0,
+        stride: [0; 3],
+        room: 0,
+        t: [f32::INFINITY; 3],
+        dt: [f32::INFINITY; 3],
         t_end: 1.0,
         remaining: 3 * G as u32 + 1,
         done: true,
@@ -67,24 +76,36 @@ pub fn traverse_grid<const G: usize>(a: &Vec3, b: &Vec3) -> Traversal<G> {
     // Start in the middle of the first step's interval to stay clear of the boundary
     // the segment entered through; the voxel is then unambiguous.
     let start = a + d * t0;
+    let g = G as isize;
+    let unit = [g * g, g, 1];
     for ax in 0..3 {
-        let floor = libm::floorf(start[ax]);
-        let mut v = floor as i32;
+        // Floor by truncation, exact for |x| < 2^31 (`start` is inside the grid) and far
+        // cheaper than libm's: this runs three times per fused pixel.
+        let mut v = start[ax] as i32;
+        if v as f32 > start[ax] {
+            v -= 1;
+        }
+        let floor = v as f32;
         if d[ax] < 0.0 && start[ax] == floor {
             // Entering exactly on a boundary while moving down: the voxel below.
             v -= 1;
         }
-        v = v.clamp(0, G as i32 - 1);
-        it.voxel[ax] = v;
-        if d[ax] > 0.0 {
-            it.step[ax] = 1;
-            it.t_delta[ax] = inv[ax];
-            it.t_max[ax] = (v as f32 + 1.0 - a[ax]) * inv[ax];
+        let v = v.clamp(0, G as i32 - 1);
+        it.index += unit[ax] * v as isize;
+        let room = if d[ax] > 0.0 {
+            it.stride[ax] = unit[ax];
+            it.dt[ax] = inv[ax];
+            it.t[ax] = (v as f32 + 1.0 - a[ax]) * inv[ax];
+            G as i32 - 1 - v
         } else if d[ax] < 0.0 {
-            it.step[ax] = -1;
-            it.t_delta[ax] = -inv[ax];
-            it.t_max[ax] = (v as f32 - a[ax]) * inv[ax];
-        }
+            it.stride[ax] = -unit[ax];
+            it.dt[ax] = -inv[ax];
+            it.t[ax] = (v as f32 - a[ax]) * inv[ax];
+            v
+        } else {
+            0
+        };
+        it.room |= (room as u32) << (8 * ax);
     }
     it.t_end = t1;
     it.done = false;
@@ -92,47 +113,47 @@ pub fn traverse_grid<const G: usize>(a: &Vec3, b: &Vec3) -> Traversal<G> {
 }
 
 impl<const G: usize> Traversal<G> {
+    /// Moves to the next voxel; `false` when there is none (the walk is over).
+    #[inline(always)]
+    fn advance(&mut self) -> bool {
+        let [tx, ty, tz] = self.t;
+        // The axis whose boundary comes first (ties: x, then y).
+        let x_first = (tx <= ty) & (tx <= tz);
+        let y_first = !x_first & (ty <= tz);
+        let z_first = !x_first & !y_first;
+        let (t, dt, stride) = if x_first {
+            (tx, self.dt[0], self.stride[0])
+        } else if y_first {
+            (ty, self.dt[1], self.stride[1])
+        } else {
+            (tz, self.dt[2], self.stride[2])
+        };
+        if t >= self.t_end {
+            return false;
+        }
+        self.index += stride;
+        let next = t + dt;
+        self.t = [
+            if x_first { next } else { tx },
+            if y_first { next } else { ty },
+            if z_first { next } else { tz },
+        ];
+        // A step past the grid's edge borrows into that axis's top bit.
+        self.room = self
+            .room
+            .wrapping_sub(u32::from(x_first) | u32::from(y_first) << 8 | u32::from(z_first) << 16);
+        self.room & 0x0080_8080 == 0
+    }
+
     /// Calls `f` with the flat index `(x * G + y) * G + z` of every voxel the iterator
-    /// would yield, in the same order: fusion's inner loop. No voxel is built, bounds
-    /// checks become room left on each axis, and the state stays in registers (every
-    /// update is a select with a constant index: indexing by the chosen axis put a
-    /// store-to-load round trip on the critical path).
-    pub fn for_each_index(self, mut f: impl FnMut(usize)) {
+    /// would yield, in the same order: fusion's inner loop, with no voxel built.
+    pub fn for_each_index(mut self, mut f: impl FnMut(usize)) {
         if self.done {
             return;
         }
-        let g = G as isize;
-        let v = self.voxel.map(|c| c as isize);
-        let mut index = (v[0] * g + v[1]) * g + v[2];
-        let mut stride = [0isize; 3];
-        // Steps each axis can still take before leaving the grid; negative: it left.
-        let mut room = [0isize; 3];
-        for ax in 0..3 {
-            stride[ax] = [g * g, g, 1][ax] * self.step[ax] as isize;
-            room[ax] = match self.step[ax] {
-                1 => g - 1 - v[ax],
-                -1 => v[ax],
-                _ => 0,
-            };
-        }
-        let (mut t, dt, t_end) = (self.t_max, self.t_delta, self.t_end);
         for _ in 0..self.remaining {
-            f(index as usize);
-            // The axis whose boundary comes first (ties: x, then y), as in `next`.
-            let x_first = (t[0] <= t[1]) & (t[0] <= t[2]);
-            let y_first = !x_first & (t[1] <= t[2]);
-            let z_first = !x_first & !y_first;
-            if t[0].min(t[1]).min(t[2]) >= t_end {
-                return;
-            }
-            let moves = [x_first, y_first, z_first];
-            for ax in 0..3 {
-                let m = isize::from(moves[ax]);
-                index += stride[ax] * m;
-                room[ax] -= m;
-                t[ax] += if moves[ax] { dt[ax] } else { 0.0 };
-            }
-            if (room[0] | room[1] | room[2]) < 0 {
+            f(self.index as usize);
+            if !self.advance() {
                 return;
             }
         }
@@ -147,31 +168,10 @@ impl<const G: usize> Iterator for Traversal<G> {
             return None;
         }
         self.remaining -= 1;
-        let out = [
-            self.voxel[0] as usize,
-            self.voxel[1] as usize,
-            self.voxel[2] as usize,
-        ];
-        // Advance along the axis whose boundary comes first (ties: x, then y). Every
-        // field is updated by a select with a constant index, so the state stays in
-        // registers: indexing by the chosen axis put a store-to-load round trip on the
-        // loop's critical path (~6 ns a step).
-        let t = self.t_max;
-        let x_first = (t[0] <= t[1]) & (t[0] <= t[2]);
-        let y_first = !x_first & (t[1] <= t[2]);
-        let z_first = !x_first & !y_first;
-        if t[0].min(t[1]).min(t[2]) >= self.t_end {
+        let i = self.index as usize;
+        let out = [i / (G * G), i / G % G, i % G];
+        if !self.advance() {
             self.done = true;
-        } else {
-            for (ax, moves) in [x_first, y_first, z_first].into_iter().enumerate() {
-                if moves {
-                    self.voxel[ax] += self.step[ax];
-                    self.t_max[ax] += self.t_delta[ax];
-                }
-            }
-            if self.voxel.iter().any(|&v| v < 0 || v >= G as i32) {
-                self.done = true;
-            }
         }
         Some(out)
     }

@@ -131,11 +131,18 @@ impl<const G: usize> VoxelGrid<G> {
         let rot = pose.rotation();
         let scene = *self.scene();
         let cam_grid = scene.to_grid::<G>(&cam);
+        // Per frame, not per pixel: camera-frame offsets straight to grid units, and the
+        // focal lengths inverted (divisions were a third of a ray's setup).
+        let to_grid =
+            nalgebra::Matrix3::from_diagonal(&scene.voxel_size::<G>().map(|s| 1.0 / s)) * rot;
+        let (inv_fx, inv_fy) = (1.0 / k.fx, 1.0 / k.fy);
         let mut stats = FusionStats::default();
         // Marks are ORed, so the order rays are walked in does not matter.
         let flags = self.flags.as_flattened_mut().as_flattened_mut();
 
         for v in (0..k.height).step_by(stride as usize) {
+            // `Intrinsics::pixel_ray`, by multiplication.
+            let ray_y = (v as f32 + 0.5 - k.cy) * inv_fy;
             for u in (0..k.width).step_by(stride as usize) {
                 stats.pixels_visited += 1;
                 let d = depth.data[(v * k.width + u) as usize];
@@ -155,19 +162,19 @@ impl<const G: usize> VoxelGrid<G> {
                     stats.hits += 1;
                     (d, true)
                 };
-                let end = scene.to_grid::<G>(&(cam + rot * (k.pixel_ray(u, v) * range)));
+                let ray = Vec3::new((u as f32 + 0.5 - k.cx) * inv_fx, ray_y, 1.0);
+                let end = cam_grid + to_grid * (ray * range);
                 let hit_voxel = if is_hit { grid_voxel::<G>(&end) } else { None };
                 if is_hit && hit_voxel.is_none() {
                     stats.hits_outside_grid += 1;
                 }
-                let hit = hit_voxel.map_or(usize::MAX, |h| (h[0] * G + h[1]) * G + h[2]);
-                if hit_voxel.is_some() {
-                    flags[hit] |= FLAG_FRAME_HIT;
+                if let Some(h) = hit_voxel {
+                    flags[(h[0] * G + h[1]) * G + h[2]] |= FLAG_FRAME_HIT;
                 }
+                // The walk marks the hit voxel carved too: a hit mark wins over a carve
+                // in `apply_frame`, so the hit voxel is excluded without a test per step.
                 traverse_grid::<G>(&cam_grid, &end).for_each_index(|i| {
-                    if i != hit {
-                        flags[i] |= FLAG_FRAME_CARVED;
-                    }
+                    flags[i] |= FLAG_FRAME_CARVED;
                 });
             }
         }

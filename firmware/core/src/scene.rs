@@ -139,12 +139,12 @@ pub fn voxels<const G: usize>() -> impl Iterator<Item = Voxel> {
 pub fn grid_voxel<const G: usize>(g: &Vec3) -> Option<Voxel> {
     let mut out = [0usize; 3];
     for a in 0..3 {
-        let f = libm::floorf(g[a]);
-        // NaN fails both comparisons.
-        if !(f >= 0.0 && f < G as f32) {
+        // NaN fails both comparisons. On [0, G) truncation is the floor (and much
+        // cheaper than libm's): this runs once per fused pixel.
+        if !(g[a] >= 0.0 && g[a] < G as f32) {
             return None;
         }
-        out[a] = f as usize;
+        out[a] = g[a] as usize;
     }
     Some(out)
 }

@@ -263,69 +263,77 @@ impl GraphBuilder {
         bn: &BatchNorm,
         geometry: ConvGeometry,
     ) -> Result<String, ExportError> {
-        let dims = weight.dims();
-        let (cout, per_out) = (dims[0], dims[1..].iter().product::<usize>());
-        let mut w = floats(weight)?;
-        let b = match bias {
-            Some(b) => floats(b)?,
-            None => vec![0.0; cout],
-        };
-        let (scale, shift) = bn_affine(bn)?;
-        let mut bf = vec![0.0; cout];
-        for o in 0..cout {
-            w[o * per_out..(o + 1) * per_out]
-                .iter_mut()
-                .for_each(|v| *v *= scale[o]);
-            bf[o] = b[o] * scale[o] + shift[o];
-        }
-        let rank = geometry.kernel.len();
-        let wdims: Vec<usize> = dims[..2 + rank].to_vec();
-        let wn = self.constant("w", &wdims, w);
-        let bn_ = self.constant("b", &[cout], bf);
-        let pads: Vec<i64> = geometry
-            .pads
-            .iter()
-            .chain(&geometry.pads)
-            .map(|&p| p as i64)
-            .collect();
+        let folded = fold_bn(weight, bias, bn, geometry.kernel.len())?;
+        Ok(self.conv(x, folded, &geometry))
+    }
+
+    /// A Conv node with the given (folded) weights.
+    fn conv(&mut self, x: &str, f: FoldedConv, geometry: &ConvGeometry) -> String {
+        let wn = self.constant("w", &f.dims, f.weight);
+        let bn_ = self.constant("b", &[f.dims[0]], f.bias);
+        let ints = |v: &[usize]| v.iter().map(|&k| k as i64).collect::<Vec<_>>();
+        let pads: Vec<i64> = ints(&geometry.pads).repeat(2);
         let attrs = vec![
-            attr_ints(
-                "kernel_shape",
-                &geometry
-                    .kernel
-                    .iter()
-                    .map(|&k| k as i64)
-                    .collect::<Vec<_>>(),
-            ),
-            attr_ints(
-                "strides",
-                &geometry
-                    .strides
-                    .iter()
-                    .map(|&k| k as i64)
-                    .collect::<Vec<_>>(),
-            ),
-            attr_ints(
-                "dilations",
-                &geometry
-                    .dilations
-                    .iter()
-                    .map(|&k| k as i64)
-                    .collect::<Vec<_>>(),
-            ),
+            attr_ints("kernel_shape", &ints(&geometry.kernel)),
+            attr_ints("strides", &ints(&geometry.strides)),
+            attr_ints("dilations", &ints(&geometry.dilations)),
             attr_ints("pads", &pads),
         ];
-        Ok(self.node("Conv", &[x, &wn, &bn_], attrs, None))
+        self.node("Conv", &[x, &wn, &bn_], attrs, None)
+    }
+
+    /// Two Conv3d + BN + leaky ReLU layers that read the same input with the same
+    /// geometry, emitted as one convolution whose output channels are split after the
+    /// activation: the proposal net's and the grid encoder's first levels. Both read
+    /// the 20^3 grid, and one im2col of it instead of two saves a millisecond a plan.
+    pub fn conv_bn3_shared(
+        &mut self,
+        x: &str,
+        a: &ConvBn3,
+        b: &ConvBn3,
+    ) -> Result<(String, String), ExportError> {
+        let (ga, gb) = (conv3d_geometry(&a.conv), conv3d_geometry(&b.conv));
+        if ga != gb || a.slope != b.slope {
+            return Ok((self.conv_bn3(x, a)?, self.conv_bn3(x, b)?));
+        }
+        let fa = fold_bn(
+            a.conv.weight.val(),
+            a.conv.bias.as_ref().map(|v| v.val()),
+            &a.bn,
+            3,
+        )?;
+        let fb = fold_bn(
+            b.conv.weight.val(),
+            b.conv.bias.as_ref().map(|v| v.val()),
+            &b.bn,
+            3,
+        )?;
+        let (ca, cb) = (fa.dims[0], fb.dims[0]);
+        let mut dims = fa.dims.clone();
+        dims[0] = ca + cb;
+        let both = FoldedConv {
+            dims,
+            weight: [fa.weight, fb.weight].concat(),
+            bias: [fa.bias, fb.bias].concat(),
+        };
+        let y = self.conv(x, both, &ga);
+        let y = self.leaky(&y, a.slope);
+        let axis = self.constant_i64("axes", &[1]);
+        let slice = |lo: usize, hi: usize, b: &mut Self| {
+            let (lo, hi) = (
+                b.constant_i64("lo", &[lo as i64]),
+                b.constant_i64("hi", &[hi as i64]),
+            );
+            b.node("Slice", &[&y, &lo, &hi, &axis], vec![], None)
+        };
+        let ya = slice(0, ca, self);
+        let yb = slice(ca, ca + cb, self);
+        Ok((ya, yb))
     }
 
     /// Conv3d + BN + leaky ReLU.
     pub fn conv_bn3(&mut self, x: &str, l: &ConvBn3) -> Result<String, ExportError> {
-        let g = ConvGeometry {
-            kernel: l.conv.kernel_size.to_vec(),
-            strides: l.conv.stride.to_vec(),
-            dilations: l.conv.dilation.to_vec(),
-            pads: conv3d_pads(&l.conv),
-        };
+        let g = conv3d_geometry(&l.conv);
         let y = self.conv_bn(
             x,
             l.conv.weight.val(),
@@ -510,12 +518,59 @@ impl GraphBuilder {
 }
 
 /// Kernel, strides, dilations and symmetric pads of a convolution.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 struct ConvGeometry {
     kernel: Vec<usize>,
     strides: Vec<usize>,
     dilations: Vec<usize>,
     pads: Vec<usize>,
+}
+
+fn conv3d_geometry(c: &Conv3d) -> ConvGeometry {
+    ConvGeometry {
+        kernel: c.kernel_size.to_vec(),
+        strides: c.stride.to_vec(),
+        dilations: c.dilation.to_vec(),
+        pads: conv3d_pads(c),
+    }
+}
+
+/// A convolution's weights with its batch-norm folded in.
+struct FoldedConv {
+    /// `[out, in, k...]`.
+    dims: Vec<usize>,
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+/// Folds `bn` into the convolution (`rank` spatial dimensions; 2-D kernels arrive
+/// with a unit fifth axis).
+fn fold_bn(
+    weight: Tensor<5>,
+    bias: Option<Tensor<1>>,
+    bn: &BatchNorm,
+    rank: usize,
+) -> Result<FoldedConv, ExportError> {
+    let dims = weight.dims();
+    let (cout, per_out) = (dims[0], dims[1..].iter().product::<usize>());
+    let mut w = floats(weight)?;
+    let b = match bias {
+        Some(b) => floats(b)?,
+        None => vec![0.0; cout],
+    };
+    let (scale, shift) = bn_affine(bn)?;
+    let mut bf = vec![0.0; cout];
+    for o in 0..cout {
+        w[o * per_out..(o + 1) * per_out]
+            .iter_mut()
+            .for_each(|v| *v *= scale[o]);
+        bf[o] = b[o] * scale[o] + shift[o];
+    }
+    Ok(FoldedConv {
+        dims: dims[..2 + rank].to_vec(),
+        weight: w,
+        bias: bf,
+    })
 }
 
 fn conv3d_pads(c: &Conv3d) -> Vec<usize> {
@@ -565,9 +620,13 @@ pub fn policy_model(
     let [_, _, l3] = cfg.grid_levels();
     let mut b = GraphBuilder::default();
 
+    // The first 3-D level of both stacks, as one convolution.
+    let (first_proposal, first_view) =
+        b.conv_bn3_shared(names::GRID, &net.proposal.levels[0], &net.view.levels[0])?;
+
     // Proposal net -> look-at mean.
-    let mut x = names::GRID.to_owned();
-    for l in &net.proposal.levels {
+    let mut x = first_proposal;
+    for l in &net.proposal.levels[1..] {
         x = b.conv_bn3(&x, l)?;
     }
     let x = b.attention(&x, &net.attention, l3)?;
@@ -577,9 +636,9 @@ pub fn policy_model(
 
     // Grid encoder sampled at the look-at.
     let grid = b.sample_grid(&look_at);
-    let mut x = names::GRID.to_owned();
-    let mut view = Vec::new();
-    for l in &net.view.levels {
+    let mut x = first_view;
+    let mut view = vec![b.sample(&x, &grid)];
+    for l in &net.view.levels[1..] {
         x = b.conv_bn3(&x, l)?;
         view.push(b.sample(&x, &grid));
     }

@@ -8,7 +8,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hestia_core::fusion::DepthImage;
-use hestia_core::planner::{Frontier, FrontierConfig, PlanContext, Planner};
+use hestia_core::planner::{Frontier, FrontierConfig, Planner};
 use hestia_core::snap::{FlightLimits, nearest_collision_free};
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
@@ -56,15 +56,7 @@ fn benches(c: &mut Criterion) {
         })
     });
     let mut frontier = Box::new(Frontier::<20>::new(FrontierConfig::default(), 7));
-    let ctx = PlanContext {
-        grid: &grid,
-        pose,
-        limits,
-        intrinsics: k,
-        views_taken: 1,
-        budget: 30,
-        image: None,
-    };
+    let ctx = common::first_view(&grid, pose, limits, k);
     c.bench_function("frontier plan", |b| {
         b.iter(|| black_box(frontier.plan(&ctx).unwrap()))
     });

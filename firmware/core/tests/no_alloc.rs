@@ -6,7 +6,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use hestia_core::fusion::DepthImage;
-use hestia_core::planner::{Frontier, FrontierConfig, Orbit, PlanContext, Planner, RandomViews};
+use hestia_core::planner::{Frontier, FrontierConfig, Orbit, Planner, RandomViews};
 use hestia_core::snap::{FlightLimits, nearest_collision_free};
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
@@ -79,15 +79,7 @@ fn core_hot_paths_do_not_allocate() {
     });
     assert_eq!(n, 0, "observation packing allocated");
 
-    let ctx = PlanContext {
-        grid: &grid,
-        pose,
-        limits,
-        intrinsics: k,
-        views_taken: 1,
-        budget: 30,
-        image: None,
-    };
+    let ctx = common::first_view(&grid, pose, limits, k);
     let n = allocations_in(|| {
         frontier.plan(&ctx).unwrap();
         orbit.plan(&ctx).unwrap();

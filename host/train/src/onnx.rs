@@ -249,6 +249,11 @@ impl GraphBuilder {
         output
     }
 
+    /// `[B, M, N] -> [B, N, M]`.
+    fn swap_last_two(&mut self, x: &str) -> String {
+        self.node("Transpose", &[x], vec![attr_ints("perm", &[0, 2, 1])], None)
+    }
+
     fn leaky(&mut self, x: &str, slope: f64) -> String {
         self.node("LeakyRelu", &[x], vec![attr_f("alpha", slope as f32)], None)
     }
@@ -395,31 +400,16 @@ impl GraphBuilder {
         let q = proj(&a.q, self)?;
         let k = proj(&a.k, self)?;
         let v = proj(&a.v, self)?;
-        let qt = self.node(
-            "Transpose",
-            &[&q],
-            vec![attr_ints("perm", &[0, 2, 1])],
-            None,
-        );
+        let qt = self.swap_last_two(&q);
         let energy = self.node("MatMul", &[&qt, &k], vec![], None);
         let attn = self.node("Softmax", &[&energy], vec![attr_i("axis", 2)], None);
         // out = v attn^T, computed as (attn v^T)^T: the attention matrix then feeds the
         // second product untransposed, and tract keeps the softmax on the contiguous last
         // axis (its vectorised path). With `v attn^T` it moved the softmax to axis 0 of
         // the transposed energy, a strided path 40x slower: 5.2 of the 8.7 ms per plan.
-        let vt = self.node(
-            "Transpose",
-            &[&v],
-            vec![attr_ints("perm", &[0, 2, 1])],
-            None,
-        );
+        let vt = self.swap_last_two(&v);
         let out_t = self.node("MatMul", &[&attn, &vt], vec![], None);
-        let out = self.node(
-            "Transpose",
-            &[&out_t],
-            vec![attr_ints("perm", &[0, 2, 1])],
-            None,
-        );
+        let out = self.swap_last_two(&out_t);
         let out = self.node("Reshape", &[&out, &cube], vec![], None);
         // gamma * BN(out) folded into one per-channel affine.
         let gamma = floats(a.gamma.val())?[0];

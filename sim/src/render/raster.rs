@@ -135,6 +135,16 @@ impl Rasteriser {
         }
     }
 
+    /// Every vertex in the camera frame, projected (across threads when `parallel`).
+    fn project_vertices(&self, k: &Intrinsics, cam: &CamFrame, parallel: bool) -> Vec<ProjVert> {
+        let one = |v| project(k, cam.world_to_cam(v));
+        if parallel {
+            self.vertices.par_iter().map(one).collect()
+        } else {
+            self.vertices.iter().map(one).collect()
+        }
+    }
+
     /// Draws and shades the rows from `row0` that `depth` holds: the whole frame, or one
     /// band of the parallel path.
     #[allow(clippy::too_many_arguments)]
@@ -274,11 +284,7 @@ impl DepthRenderer for Rasteriser {
         frame: &mut Frame,
     ) -> Result<(), RenderError> {
         let cam = begin(k, pose, frame)?;
-        let verts: Vec<ProjVert> = self
-            .vertices
-            .iter()
-            .map(|v| project(k, cam.world_to_cam(v)))
-            .collect();
+        let verts = self.project_vertices(k, &cam, false);
         let mut tri = vec![NONE; k.pixels()];
         self.band(
             k,
@@ -300,11 +306,7 @@ impl DepthRenderer for Rasteriser {
         frame: &mut Frame,
     ) -> Result<(), RenderError> {
         let cam = begin(k, pose, frame)?;
-        let verts: Vec<ProjVert> = self
-            .vertices
-            .par_iter()
-            .map(|v| project(k, cam.world_to_cam(v)))
-            .collect();
+        let verts = self.project_vertices(k, &cam, true);
         let mut tri = vec![NONE; k.pixels()];
         let bands = (rayon::current_num_threads() * 2).max(1) as u32;
         let rows = k.height.div_ceil(bands).max(1);

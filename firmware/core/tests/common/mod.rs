@@ -4,7 +4,8 @@
 #![allow(dead_code)]
 
 use hestia_core::observation::{ObservationBuffers, POSE_LEN, grid_tensor_len, write_observation};
-use hestia_core::planner::ImageView;
+use hestia_core::planner::{ImageView, PlanContext};
+use hestia_core::snap::FlightLimits;
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
 /// Ray / axis-aligned box intersection: entry distance along `dir`, if any.
@@ -79,5 +80,23 @@ impl Observation {
             image_height: 64,
         };
         write_observation(grid, pose, 10.0, Some(gray), out).unwrap();
+    }
+}
+
+/// The planning state after the first view of a 30-view mission, without an image.
+pub fn first_view<'a>(
+    grid: &'a Grid20,
+    pose: CameraPose,
+    limits: FlightLimits,
+    k: Intrinsics,
+) -> PlanContext<'a, 20> {
+    PlanContext {
+        grid,
+        pose,
+        limits,
+        intrinsics: k,
+        views_taken: 1,
+        budget: 30,
+        image: None,
     }
 }

@@ -578,33 +578,27 @@ mod tests {
             height: MAX_DIM,
         };
         assert_eq!(big.encode(0), Err(WireError::Encode));
-        // Hand-build a header whose CRC checks but whose size is absurd.
-        let mut h = FrameHeader {
-            seq: 0,
-            timestamp_us: 0,
-            width: 2,
-            height: 2,
-        }
-        .encode(0)
-        .unwrap();
-        h[24..28].copy_from_slice(&u32::MAX.to_le_bytes());
-        let c = crc32(&h[0..32]);
-        h[32..36].copy_from_slice(&c.to_le_bytes());
+        // Hand-built headers whose CRC checks but whose size or version is wrong.
+        let edited = |edit: &dyn Fn(&mut [u8])| {
+            let mut h = FrameHeader {
+                seq: 0,
+                timestamp_us: 0,
+                width: 2,
+                height: 2,
+            }
+            .encode(0)
+            .unwrap();
+            edit(&mut h);
+            let c = crc32(&h[0..32]);
+            h[32..36].copy_from_slice(&c.to_le_bytes());
+            h
+        };
+        let h = edited(&|h| h[24..28].copy_from_slice(&u32::MAX.to_le_bytes()));
         assert!(matches!(
             decode_frame(&h),
             Err(WireError::Size { skip: 1, .. })
         ));
-        let mut v = FrameHeader {
-            seq: 0,
-            timestamp_us: 0,
-            width: 2,
-            height: 2,
-        }
-        .encode(0)
-        .unwrap();
-        v[4] = 9;
-        let c = crc32(&v[0..32]);
-        v[32..36].copy_from_slice(&c.to_le_bytes());
+        let v = edited(&|h| h[4] = 9);
         assert!(matches!(
             decode_frame(&v),
             Err(WireError::Version { version: 9, .. })

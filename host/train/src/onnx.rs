@@ -290,7 +290,7 @@ impl GraphBuilder {
     /// Two Conv3d + BN + leaky ReLU layers that read the same input with the same
     /// geometry, emitted as one convolution whose output channels are split after the
     /// activation: the proposal net's and the grid encoder's first levels. Both read
-    /// the 20^3 grid, and one im2col of it instead of two saves a millisecond a plan.
+    /// the 20^3 grid, and one im2col of it instead of two saved 0.6 of 3.6 ms a plan.
     pub fn conv_bn3_shared(
         &mut self,
         x: &str,
@@ -301,18 +301,7 @@ impl GraphBuilder {
         if ga != gb || a.slope != b.slope {
             return Ok((self.conv_bn3(x, a)?, self.conv_bn3(x, b)?));
         }
-        let fa = fold_bn(
-            a.conv.weight.val(),
-            a.conv.bias.as_ref().map(|v| v.val()),
-            &a.bn,
-            3,
-        )?;
-        let fb = fold_bn(
-            b.conv.weight.val(),
-            b.conv.bias.as_ref().map(|v| v.val()),
-            &b.bn,
-            3,
-        )?;
+        let (fa, fb) = (fold_bn3(a)?, fold_bn3(b)?);
         let (ca, cb) = (fa.dims[0], fb.dims[0]);
         let mut dims = fa.dims.clone();
         dims[0] = ca + cb;
@@ -338,14 +327,7 @@ impl GraphBuilder {
 
     /// Conv3d + BN + leaky ReLU.
     pub fn conv_bn3(&mut self, x: &str, l: &ConvBn3) -> Result<String, ExportError> {
-        let g = conv3d_geometry(&l.conv);
-        let y = self.conv_bn(
-            x,
-            l.conv.weight.val(),
-            l.conv.bias.as_ref().map(|b| b.val()),
-            &l.bn,
-            g,
-        )?;
+        let y = self.conv(x, fold_bn3(l)?, &conv3d_geometry(&l.conv));
         Ok(self.leaky(&y, l.slope))
     }
 
@@ -531,6 +513,16 @@ struct FoldedConv {
     dims: Vec<usize>,
     weight: Vec<f32>,
     bias: Vec<f32>,
+}
+
+/// A Conv3d + BN level, folded.
+fn fold_bn3(l: &ConvBn3) -> Result<FoldedConv, ExportError> {
+    fold_bn(
+        l.conv.weight.val(),
+        l.conv.bias.as_ref().map(|b| b.val()),
+        &l.bn,
+        3,
+    )
 }
 
 /// Folds `bn` into the convolution (`rank` spatial dimensions; 2-D kernels arrive

@@ -8,6 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
+use hestia_core::schedule::{HSchedule, HStep};
 use hestia_core::snap::FlightLimits;
 use hestia_core::{Intrinsics, SceneBox, Vec3};
 use serde::Deserialize;
@@ -104,16 +105,6 @@ pub struct SafetyConfig {
     /// Takeoff height (scene z).
     #[serde(default = "five")]
     pub takeoff_height_m: f32,
-}
-
-/// One step of the H schedule: from view `from_view` on, the maximum flyable height.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct HStep {
-    /// First view (0-based count of views taken) this height applies to.
-    pub from_view: usize,
-    /// Maximum flyable height H (scene z, metres).
-    pub max_height: f32,
 }
 
 /// A configured view: where to capture from and what to look at.
@@ -498,15 +489,16 @@ impl Config {
         }
     }
 
+    /// The H schedule: `mission.h_schedule`, or the safe box's top for every view.
+    pub fn h_schedule(&self) -> HSchedule {
+        // `validate` refused a schedule `HSchedule::new` refuses.
+        HSchedule::new(&self.mission.h_schedule)
+            .unwrap_or_else(|_| HSchedule::constant(self.safety.safe_max[2]))
+    }
+
     /// Flight limits for view number `views_taken` (the H schedule applied).
     pub fn limits_for(&self, views_taken: usize) -> FlightLimits {
-        let h = self
-            .mission
-            .h_schedule
-            .iter()
-            .rev()
-            .find(|s| s.from_view <= views_taken)
-            .map_or(self.safety.safe_max[2], |s| s.max_height);
+        let h = self.h_schedule().max_height(views_taken);
         FlightLimits {
             safe_box: self.safe_box(),
             max_height: h,
@@ -564,18 +556,10 @@ impl Config {
         in_range("mission.views", mi.views, 1, 10_000)?;
         in_range("mission.target_coverage", mi.target_coverage, 0.01, 1.0)?;
         in_range("mission.fusion_stride", mi.fusion_stride, 1, 64)?;
-        if let Some(first) = mi.h_schedule.first()
-            && first.from_view != 0
+        if !mi.h_schedule.is_empty()
+            && let Err(e) = HSchedule::new(&mi.h_schedule)
         {
-            return Err(invalid(
-                "mission.h_schedule",
-                "the first step must have from_view = 0",
-            ));
-        }
-        for w in mi.h_schedule.windows(2) {
-            if w[1].from_view <= w[0].from_view {
-                return Err(invalid("mission.h_schedule", "from_view must increase"));
-            }
+            return Err(invalid("mission.h_schedule", e.to_string()));
         }
         for step in &mi.h_schedule {
             in_range(
@@ -767,5 +751,20 @@ source = "none"
         assert_eq!(c.limits_for(20).max_height, 10.0);
         assert_eq!(c.limits_for(21).max_height, 5.0);
         assert_eq!(c.limits_for(29).max_height, 2.0);
+    }
+
+    #[test]
+    fn example_config_flies_the_evaluation_schedule() {
+        // The SITL example must give the planner the H the benchmark's protocol gives it.
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sitl.toml");
+        let c = Config::load(&path).unwrap();
+        assert_eq!(c.h_schedule(), HSchedule::evaluation(c.mission.views));
+        for v in 0..=c.mission.views {
+            assert_eq!(
+                c.limits_for(v).max_height,
+                HSchedule::evaluation(c.mission.views).max_height(v),
+                "after {v} views"
+            );
+        }
     }
 }

@@ -474,11 +474,6 @@ impl<const G: usize> PolicyOrFallback<G> {
         self.policy.is_some()
     }
 
-    /// Views planned by the fallback so far (since construction).
-    pub fn fallbacks(&self) -> usize {
-        self.fallbacks
-    }
-
     /// The last reason the policy was not used.
     pub fn last_error(&self) -> Option<&str> {
         self.last_error.as_deref()
@@ -488,6 +483,10 @@ impl<const G: usize> PolicyOrFallback<G> {
 impl<const G: usize> Planner<G> for PolicyOrFallback<G> {
     fn name(&self) -> &'static str {
         "policy"
+    }
+
+    fn fallbacks(&self) -> usize {
+        self.fallbacks
     }
 
     fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {

@@ -61,7 +61,7 @@ pub fn run(args: &ScanArgs) -> Result<()> {
         args.seed,
         &PlannerOptions::prepare(std::slice::from_ref(&args.planner), args.model.as_deref())?,
     )?;
-    let mut env = EvalEnv::new(EnvConfig::default(), args.views, args.seed)?;
+    let mut env = EvalEnv::new(EnvConfig::default(), args.views)?;
     env.reset_eval(placed.clone());
     println!(
         "scanning {} ({} triangles) at ({}, {}) with {}, {} views",
@@ -73,39 +73,58 @@ pub fn run(args: &ScanArgs) -> Result<()> {
         args.views
     );
     println!(
-        "{:>4}  {:>7} {:>7} {:>6} {:>6}  {:>7} {:>7} {:>7}  {:>8}",
-        "view", "x", "y", "z", "yaw", "pitch", "voxCR%", "faceCR%", "pointCR%"
+        "{:>4}  {:>7} {:>7} {:>6} {:>6}  {:>7} {:>6} {:>7} {:>7} {:>8}",
+        "view", "x", "y", "z", "yaw", "pitch", "CR%", "CR1m%", "faceCR%", "pointCR%"
     );
     let outcome = run_episode(&mut env, planner.as_mut(), args.seed, |v| {
         let p = v.pose;
         println!(
-            "{:>4}  {:>7.2} {:>7.2} {:>6.2} {:>6.1}  {:>7.1} {:>7.1} {:>7.1}  {:>8.1}  ({:.1} ms)",
+            "{:>4}  {:>7.2} {:>7.2} {:>6.2} {:>6.1}  {:>7.1} {:>6} {:>7.1} {:>7.1} {:>8.1}  ({:.1} ms{})",
             v.view,
             p[0],
             p[1],
             p[2],
             p[3].to_degrees(),
             p[4].to_degrees(),
-            v.voxel_cr,
+            pct(v.cr),
+            v.cr_1m,
             v.face_cr,
             v.point_cr,
-            v.plan_ms
+            v.plan_ms,
+            if v.repeat { ", repeat" } else { "" }
         );
     });
-    let m = env.metrics()?;
-    println!(
-        "final: voxel CR {:.1}%  face CR {:.1}%  point CR {:.1}%  CD {}  AUC {:.1}%",
-        m.voxel_cr,
-        m.face_cr,
-        m.point_cr,
-        outcome
-            .cd_cm
-            .map(|c| format!("{c:.1} cm"))
-            .unwrap_or_else(|| "-".into()),
-        m.auc
-    );
+    if let Some(last) = outcome.views.last() {
+        let cd = outcome.chamfer.map(|(_, c)| c);
+        let auc = hestia_sim::metrics::auc_percent(
+            &outcome
+                .views
+                .iter()
+                .map(|v| v.cr.unwrap_or(0.0) / 100.0)
+                .collect::<Vec<_>>(),
+        );
+        println!(
+            "final: CR {}%  CR at 1 m {:.1}%  face CR {:.1}%  point CR {:.1}%  CD {} (accuracy {}, completeness {})  AUC {:.1}%",
+            pct(last.cr),
+            last.cr_1m,
+            last.face_cr,
+            last.point_cr,
+            cm(cd.map(|c| c.total_cm())),
+            cm(cd.map(|c| c.accuracy_cm)),
+            cm(cd.map(|c| c.completeness_cm)),
+            auc
+        );
+    }
     if let Some(e) = outcome.error {
         bail!("episode stopped early: {e}");
     }
     Ok(())
+}
+
+fn pct(x: Option<f32>) -> String {
+    x.map_or_else(|| "-".into(), |c| format!("{c:.1}"))
+}
+
+fn cm(x: Option<f32>) -> String {
+    x.map_or_else(|| "-".into(), |c| format!("{c:.1} cm"))
 }

@@ -1,26 +1,14 @@
-//! `hestia bench` end to end: a real run over meshes the test writes, one of them
-//! broken. The files parse, the summary has exactly the issue's keys, the broken mesh
-//! is counted as a failure without stopping the run, and the same seed gives the same
-//! numbers.
+//! `hestia bench` end to end: real runs over meshes the test writes, one of them broken
+//! and one flat. The files parse, the summary has exactly the issue's keys (and none
+//! beyond `--views`), the broken mesh is counted as failures without stopping the run,
+//! the flat one is left out of the means, ceilings are computed then read from the
+//! cache, and the results do not depend on `--jobs` or on the order of `--planners` or
+//! of the manifest.
 
 use std::path::Path;
 use std::process::Command;
 
 use serde_json::Value;
-
-const KEYS: [&str; 11] = [
-    "cr@5",
-    "cr@15",
-    "cr@30",
-    "face_cr@30",
-    "point_cr@30",
-    "auc@30",
-    "cd_cm@30",
-    "plan_ms_median",
-    "plan_ms_p99",
-    "episodes",
-    "failures",
-];
 
 /// An OBJ box with a lintel on two posts: an overhang, so some faces face down.
 fn write_meshes(dir: &Path) {
@@ -61,29 +49,46 @@ fn write_meshes(dir: &Path) {
         "v 0 0 0\nf 1 2 3 this is not an obj\n",
     )
     .unwrap();
+    // A plate 16 x 16 x 1: normalised to 8 m wide and 0.5 m tall, nothing above 1 m.
+    let plate = "v 0 0 0\nv 16 0 0\nv 16 16 0\nv 0 16 0\nv 0 0 1\nv 16 0 1\nv 16 16 1\nv 0 16 1\n\
+                 f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\n\
+                 f 3 4 8\nf 3 8 7\nf 4 1 5\nf 4 5 8\n";
+    std::fs::write(dir.join("plate.obj"), plate).unwrap();
+}
+
+/// A manifest listing `files` in that order.
+fn manifest(dir: &Path, name: &str, files: &[&str]) -> std::path::PathBuf {
+    let mut t = String::from("file\tcategory\tup\n");
+    for f in files {
+        t.push_str(&format!("{f}\tobject\tz\n"));
+    }
+    let p = dir.join(name);
+    std::fs::write(&p, t).unwrap();
+    p
 }
 
 fn hestia() -> Command {
     Command::new(env!("CARGO_BIN_EXE_hestia"))
 }
 
-fn bench(meshes: &Path, out: &Path) -> Value {
+fn bench(meshes: &Path, out: &Path, cache: &Path, extra: &[&str]) -> Value {
     let status = hestia()
         .args([
             "bench",
-            "--planners",
-            "orbit,frontier",
-            "--views",
-            "4",
             "--positions",
             "0,0;4,-4",
             "--seed",
             "9",
+            "--eval-size",
+            "60",
         ])
+        .args(extra)
         .arg("--meshes")
         .arg(meshes)
         .arg("--out")
         .arg(out)
+        .arg("--ceiling-cache")
+        .arg(cache)
         .status()
         .unwrap();
     assert!(status.success(), "hestia bench failed: {status}");
@@ -93,55 +98,197 @@ fn bench(meshes: &Path, out: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap()
 }
 
+/// The summary keys at `views` views.
+fn keys(views: usize) -> Vec<String> {
+    let mut k: Vec<String> = [
+        "ceiling_cr",
+        "repeat_views",
+        "fallback_views",
+        "plan_ms_median",
+        "plan_ms_p99",
+        "episodes",
+        "failures",
+    ]
+    .map(String::from)
+    .to_vec();
+    for n in [5, 15, 30].into_iter().filter(|&n| n <= views) {
+        for m in ["cr", "cr_1m", "face_cr", "point_cr"] {
+            k.push(format!("{m}@{n}"));
+        }
+    }
+    if views >= 30 {
+        for m in ["cd_cm", "cd_acc_cm", "cd_comp_cm", "auc", "cr_of_ceiling"] {
+            k.push(format!("{m}@30"));
+        }
+    }
+    k.sort();
+    k
+}
+
+fn summary_keys(s: &Value) -> Vec<String> {
+    let mut k: Vec<String> = s.as_object().unwrap().keys().cloned().collect();
+    k.sort();
+    k
+}
+
+/// The results without what depends on the clock or the command line.
+fn strip(v: &Value) -> Value {
+    let mut v = v.clone();
+    let o = v.as_object_mut().unwrap();
+    for k in ["command", "wall_s", "cost"] {
+        o.remove(k);
+    }
+    for s in o["summary"].as_object_mut().unwrap().values_mut() {
+        let s = s.as_object_mut().unwrap();
+        s.remove("plan_ms_median");
+        s.remove("plan_ms_p99");
+    }
+    for c in o["categories"].as_object_mut().unwrap().values_mut() {
+        for s in c.as_object_mut().unwrap().values_mut() {
+            let s = s.as_object_mut().unwrap();
+            s.remove("plan_ms_median");
+            s.remove("plan_ms_p99");
+        }
+    }
+    for e in o["episodes"].as_array_mut().unwrap() {
+        let e = e.as_object_mut().unwrap();
+        e.remove("wall_s");
+        e.remove("chamfer_ms");
+        for v in e["views"].as_array_mut().unwrap() {
+            let v = v.as_object_mut().unwrap();
+            v.remove("plan_ms");
+            v.remove("cost");
+        }
+    }
+    for c in o["ceilings"].as_array_mut().unwrap() {
+        let c = c.as_object_mut().unwrap();
+        c.remove("wall_s");
+        c.remove("cached");
+    }
+    v
+}
+
 #[test]
-fn bench_writes_results_counts_failures_and_repeats() {
+fn bench_counts_failures_pairs_planners_and_does_not_depend_on_order_or_jobs() {
     let dir = tempfile::tempdir().unwrap();
     let meshes = dir.path().join("meshes");
     std::fs::create_dir(&meshes).unwrap();
     write_meshes(&meshes);
-    let a = bench(&meshes, &dir.path().join("a"));
+    let cache = dir.path().join("cache");
+    let one = manifest(&meshes, "one.tsv", &["arch.obj", "plate.obj", "broken.obj"]);
+    let two = manifest(&meshes, "two.tsv", &["broken.obj", "arch.obj", "plate.obj"]);
+    let common = ["--views", "6", "--seeds", "2"];
+    let a = bench(
+        &one,
+        &dir.path().join("a"),
+        &cache,
+        &[
+            &common[..],
+            &["--planners", "orbit,frontier", "--jobs", "1"],
+        ]
+        .concat(),
+    );
     let summary = a["summary"].as_object().unwrap();
     assert_eq!(summary.len(), 2);
     for (planner, s) in summary {
-        let s = s.as_object().unwrap();
-        let mut keys: Vec<&str> = s.keys().map(String::as_str).collect();
-        keys.sort();
-        let mut want = KEYS.to_vec();
-        want.sort();
-        assert_eq!(keys, want, "{planner}");
-        assert_eq!(s["episodes"], 4, "{planner}: 2 meshes x 2 positions");
+        assert_eq!(summary_keys(s), keys(6), "{planner}");
         assert_eq!(
-            s["failures"], 2,
+            s["episodes"], 12,
+            "{planner}: 3 meshes x 2 positions x 2 seeds"
+        );
+        assert_eq!(
+            s["failures"], 4,
             "{planner}: the broken mesh at both positions"
         );
-        let cr = s["cr@30"].as_f64().unwrap();
-        assert!(cr > 0.0 && cr <= 100.0, "{planner}: cr {cr}");
+        let cr = s["cr@5"].as_f64().unwrap();
+        let ceiling = s["ceiling_cr"].as_f64().unwrap();
+        assert!(
+            cr > 0.0 && cr < ceiling && ceiling <= 100.0,
+            "{planner}: cr {cr}, ceiling {ceiling}"
+        );
     }
+    assert_eq!(a["excluded"], serde_json::json!(["plate"]));
     let failed: Vec<&Value> = a["episodes"]
         .as_array()
         .unwrap()
         .iter()
         .filter(|e| !e["failure"].is_null())
         .collect();
-    assert_eq!(failed.len(), 4);
+    assert_eq!(failed.len(), 8);
     assert!(
         failed
             .iter()
             .all(|e| e["failure"].as_str().unwrap().contains("broken")),
         "reason names the file"
     );
-    // Same seed, same numbers (wall-clock fields aside).
-    let b = bench(&meshes, &dir.path().join("b"));
-    let strip = |v: &Value| {
-        let mut s = v["summary"].clone();
-        for p in s.as_object_mut().unwrap().values_mut() {
-            let o = p.as_object_mut().unwrap();
-            o.remove("plan_ms_median");
-            o.remove("plan_ms_p99");
-        }
-        s
-    };
+    let p = &a["paired"]["orbit"]["cr@5"];
+    assert_eq!(p["baseline"], "frontier");
+    let (lo, hi) = (
+        p["ci95"][0].as_f64().unwrap(),
+        p["ci95"][1].as_f64().unwrap(),
+    );
+    let d = p["mean_diff"].as_f64().unwrap();
+    assert!(lo <= d && d <= hi, "{p}");
+    assert!(
+        a["paired"].get("frontier").is_none(),
+        "the baseline is not paired with itself"
+    );
+    assert!(
+        a["ceilings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["cached"] == false)
+    );
+    // Other order of planners and of the manifest, two jobs, ceilings from the cache:
+    // the same results.
+    let b = bench(
+        &two,
+        &dir.path().join("b"),
+        &cache,
+        &[
+            &common[..],
+            &["--planners", "frontier,orbit", "--jobs", "2"],
+        ]
+        .concat(),
+    );
+    assert!(
+        b["ceilings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["cached"] == true)
+    );
     assert_eq!(strip(&a), strip(&b));
+}
+
+#[test]
+fn a_30_view_bench_reports_every_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let meshes = dir.path().join("meshes");
+    std::fs::create_dir(&meshes).unwrap();
+    write_meshes(&meshes);
+    std::fs::remove_file(meshes.join("broken.obj")).unwrap();
+    std::fs::remove_file(meshes.join("plate.obj")).unwrap();
+    let r = bench(
+        &meshes,
+        &dir.path().join("out"),
+        &dir.path().join("cache"),
+        &["--views", "30", "--seeds", "1", "--planners", "frontier"],
+    );
+    let s = &r["summary"]["frontier"];
+    assert_eq!(summary_keys(s), keys(30));
+    let (cd, acc, comp) = (
+        s["cd_cm@30"].as_f64().unwrap(),
+        s["cd_acc_cm@30"].as_f64().unwrap(),
+        s["cd_comp_cm@30"].as_f64().unwrap(),
+    );
+    assert!(
+        (cd - acc - comp).abs() < 1e-3 && acc > 0.0 && comp > 0.0,
+        "{s}"
+    );
+    let of = s["cr_of_ceiling@30"].as_f64().unwrap();
+    assert!(of > 50.0 && of <= 101.0, "{s}");
 }
 
 #[test]
@@ -165,9 +312,14 @@ fn bench_flies_an_exported_policy_and_refuses_a_truncated_one() {
                 "--planners",
                 "policy",
                 "--views",
-                "3",
+                "5",
+                "--seeds",
+                "1",
                 "--positions",
                 "centre",
+                "--no-ceiling",
+                "--eval-size",
+                "60",
                 "--model",
             ])
             .arg(model)
@@ -189,7 +341,9 @@ fn bench_flies_an_exported_policy_and_refuses_a_truncated_one() {
     let s = &r["summary"]["policy"];
     assert_eq!(s["episodes"], 1, "{s}");
     assert_eq!(s["failures"], 0, "{s}");
-    assert!(s["cr@30"].as_f64().unwrap() > 0.0, "{s}");
+    assert!(s["cr@5"].as_f64().unwrap() > 0.0, "{s}");
+    assert!(s["cr@15"].is_null() && s["ceiling_cr"].is_null(), "{s}");
+    assert_eq!(s["fallback_views"], 0.0, "{s}");
 
     let bytes = std::fs::read(&model).unwrap();
     let cut = dir.path().join("cut.onnx");

@@ -1,6 +1,8 @@
 //! Simulator benchmarks: 300 x 300 depth + gray frames on a 50k-triangle mesh on one
-//! core (both renderers), ground-truth build time, and environment steps per second on
-//! two cores.
+//! core (both renderers), ground-truth build time (with the evaluation grid), the
+//! evaluation's per-view work on a 900 x 900 metric frame (render, derived planner
+//! frame, evaluation grid + captured cloud + point coverage, Chamfer), and environment
+//! steps per second on two cores.
 //!
 //! `CARGO_TARGET_DIR=... cargo bench -p hestia-sim --bench sim`
 
@@ -12,6 +14,7 @@ use hestia_core::observation::{POSE_LEN, grid_tensor_len};
 use hestia_core::{CameraPose, Intrinsics, SceneBox, Vec3};
 use hestia_sim::env::{Action, EnvConfig, PlacedScene, SceneSource, VecEnv};
 use hestia_sim::mesh::TriMesh;
+use hestia_sim::metrics::EpisodeMetrics;
 use hestia_sim::render::{DepthRenderer, Frame, Rasteriser, RayCaster};
 use hestia_sim::truth::{GroundTruth, TruthOptions};
 use rand::Rng;
@@ -109,6 +112,64 @@ fn truth(c: &mut Criterion) {
     g.finish();
 }
 
+fn evaluation(c: &mut Criterion) {
+    let mesh = bench_mesh();
+    let scene = SceneBox::default();
+    let placed = PlacedScene::<20>::new(&mesh, &scene, &TruthOptions::default()).unwrap();
+    let cfg = EnvConfig::default();
+    let (k, planner) = (cfg.eval_camera, cfg.camera);
+    let mut g = c.benchmark_group("evaluation_900x900_50k_tris_1core");
+    g.sample_size(10)
+        .measurement_time(Duration::from_secs(4))
+        .throughput(Throughput::Elements(1));
+    let mut frame = Frame::default();
+    let mut small = Frame::default();
+    for (name, pose) in poses() {
+        g.bench_function(format!("render_metric_frame/{name}"), |b| {
+            b.iter(|| {
+                placed
+                    .renderer()
+                    .render_into(&k, &pose, &mut frame)
+                    .unwrap()
+            })
+        });
+        placed
+            .renderer()
+            .render_into(&k, &pose, &mut frame)
+            .unwrap();
+        g.bench_function(format!("derive_planner_frame/{name}"), |b| {
+            b.iter(|| small.subsample_from(&frame, 3))
+        });
+        g.bench_function(format!("render_planner_frame_directly/{name}"), |b| {
+            b.iter(|| {
+                placed
+                    .renderer()
+                    .render_into(&planner, &pose, &mut small)
+                    .unwrap()
+            })
+        });
+        g.bench_function(format!("metrics_add_frame/{name}"), |b| {
+            b.iter_batched(
+                || EpisodeMetrics::new(placed.truth()),
+                |mut m| m.add_frame(placed.truth(), &frame, &k, &pose),
+                criterion::BatchSize::LargeInput,
+            )
+        });
+    }
+    let mut m = EpisodeMetrics::new(placed.truth());
+    for (_, pose) in poses() {
+        placed
+            .renderer()
+            .render_into(&k, &pose, &mut frame)
+            .unwrap();
+        m.add_frame(placed.truth(), &frame, &k, &pose);
+    }
+    g.bench_function("chamfer_two_views", |b| {
+        b.iter(|| m.chamfer(placed.truth()))
+    });
+    g.finish();
+}
+
 fn env_steps(c: &mut Criterion) {
     let mesh = bench_mesh();
     let scene = SceneBox::default();
@@ -159,5 +220,5 @@ fn env_steps(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, render, truth, env_steps);
+criterion_group!(benches, render, truth, evaluation, env_steps);
 criterion_main!(benches);

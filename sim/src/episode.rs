@@ -10,15 +10,19 @@ use hestia_core::planner::{ImageView, PlanContext, PlanError, Planner};
 use hestia_core::{CameraPose, DEFAULT_G};
 use serde::{Deserialize, Serialize};
 
-use crate::env::{EnvError, EvalEnv};
+use crate::env::{EnvError, EvalEnv, ViewCost};
+use crate::metrics::Chamfer;
 
 /// One view of an episode.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct ViewRecord {
     /// 1-based image index.
     pub view: usize,
-    /// Voxel coverage ratio, percent.
-    pub voxel_cr: f32,
+    /// Headline CR on the evaluation grid, percent (`None`: the object has no counted
+    /// cell).
+    pub cr: Option<f32>,
+    /// CR on the planner's 1 m grid, percent.
+    pub cr_1m: f32,
     /// Face coverage ratio, percent.
     pub face_cr: f32,
     /// Point coverage at 0.1 m, percent.
@@ -29,6 +33,29 @@ pub struct ViewRecord {
     pub pose: [f32; 5],
     /// The pose lies in the ground-truth collision set (reported, not enforced).
     pub collided: bool,
+    /// Within [`REPEAT_DISTANCE_M`] and [`REPEAT_ANGLE_DEG`] of an earlier view.
+    pub repeat: bool,
+    /// The planner's fallback chose this view.
+    pub fallback: bool,
+    /// Where the view's time went.
+    pub cost: ViewCost,
+}
+
+/// A view this close to an earlier one (and within [`REPEAT_ANGLE_DEG`]) repeats it.
+pub const REPEAT_DISTANCE_M: f32 = 0.5;
+/// Largest angle between two viewing directions for a repeat, degrees.
+pub const REPEAT_ANGLE_DEG: f32 = 10.0;
+/// The view at which Chamfer distance is measured (the reference's last view).
+pub const CHAMFER_VIEW: usize = 30;
+
+/// Whether `pose` repeats one of `earlier` (positions within [`REPEAT_DISTANCE_M`],
+/// viewing directions within [`REPEAT_ANGLE_DEG`]).
+pub fn repeats(pose: &CameraPose, earlier: &[CameraPose]) -> bool {
+    let cos_max = REPEAT_ANGLE_DEG.to_radians().cos();
+    let dir = pose.forward();
+    earlier.iter().any(|e| {
+        (e.position - pose.position).norm() <= REPEAT_DISTANCE_M && e.forward().dot(&dir) >= cos_max
+    })
 }
 
 /// Why an episode stopped early.
@@ -50,13 +77,16 @@ pub enum EpisodeError {
 }
 
 /// What an episode produced: the views it completed (even when it stopped early) and
-/// the Chamfer distance at its last view.
+/// the Chamfer distance at view [`CHAMFER_VIEW`] (or at its last view, if it ended
+/// sooner).
 #[derive(Debug)]
 pub struct EpisodeOutcome {
     /// Views in order.
     pub views: Vec<ViewRecord>,
-    /// Chamfer distance after the last view, cm.
-    pub cd_cm: Option<f32>,
+    /// Chamfer distance and the view it was measured at.
+    pub chamfer: Option<(usize, Chamfer)>,
+    /// Time the Chamfer pass took, ms.
+    pub chamfer_ms: f64,
     /// Set when the episode stopped before its budget.
     pub error: Option<EpisodeError>,
 }
@@ -66,8 +96,7 @@ fn pose_array(p: &CameraPose) -> [f32; 5] {
 }
 
 /// Runs one episode on the object `env` was reset to (`EvalEnv::reset_eval`), calling
-/// `on_view` after each view (progress output). Point CR is measured at every view,
-/// CD at the end.
+/// `on_view` after each view (progress output).
 pub fn run_episode(
     env: &mut EvalEnv<DEFAULT_G>,
     planner: &mut dyn Planner<DEFAULT_G>,
@@ -76,34 +105,52 @@ pub fn run_episode(
 ) -> EpisodeOutcome {
     planner.reset(seed);
     let mut views = Vec::with_capacity(env.budget());
-    let mut record =
-        |env: &mut EvalEnv<DEFAULT_G>, pose: &CameraPose, plan_ms: f64| -> Result<(), EnvError> {
-            let stats = env.capture(pose)?;
-            let v = ViewRecord {
-                view: stats.view,
-                voxel_cr: stats.voxel_cr * 100.0,
-                face_cr: stats.face_cr * 100.0,
-                point_cr: env.point_cr() * 100.0,
-                plan_ms,
-                pose: pose_array(pose),
-                collided: stats.collided,
-            };
-            on_view(&v);
-            views.push(v);
-            Ok(())
+    let mut poses: Vec<CameraPose> = Vec::with_capacity(env.budget());
+    let mut chamfer = None;
+    let mut chamfer_ms = 0.0;
+    let mut record = |env: &mut EvalEnv<DEFAULT_G>,
+                      pose: &CameraPose,
+                      plan_ms: f64,
+                      fallback: bool|
+     -> Result<(), EnvError> {
+        let stats = env.capture(pose)?;
+        let f = stats.figures;
+        let v = ViewRecord {
+            view: stats.view,
+            cr: f.cr,
+            cr_1m: f.cr_1m,
+            face_cr: f.face_cr,
+            point_cr: f.point_cr,
+            plan_ms,
+            pose: pose_array(pose),
+            collided: stats.collided,
+            repeat: repeats(pose, &poses),
+            fallback,
+            cost: stats.cost,
         };
+        poses.push(*pose);
+        if v.view == CHAMFER_VIEW {
+            let t = Instant::now();
+            chamfer = env.chamfer().map(|c| (v.view, c));
+            chamfer_ms = t.elapsed().as_secs_f64() * 1e3;
+        }
+        on_view(&v);
+        views.push(v);
+        Ok(())
+    };
     let first = match env.start_pose() {
         Ok(p) => p,
         Err(e) => {
             return EpisodeOutcome {
                 views,
-                cd_cm: None,
+                chamfer: None,
+                chamfer_ms: 0.0,
                 error: Some(e.into()),
             };
         }
     };
     let mut pose = first;
-    let mut error = record(env, &pose, 0.0).err().map(EpisodeError::from);
+    let mut error = record(env, &pose, 0.0, false).err().map(EpisodeError::from);
     while error.is_none() && !env.done() {
         let limits = match env.limits() {
             Ok(l) => l,
@@ -125,13 +172,17 @@ pub fn run_episode(
                 data: &env.frame().gray,
             }),
         };
+        let fallbacks = planner.fallbacks();
         let t = Instant::now();
         let planned = planner.plan(&ctx);
         let plan_ms = t.elapsed().as_secs_f64() * 1e3;
+        let fallback = planner.fallbacks() > fallbacks;
         match planned.and_then(|vp| vp.pose().map_err(|_| PlanError::NotFinite)) {
             Ok(next) => {
                 pose = next;
-                error = record(env, &pose, plan_ms).err().map(EpisodeError::from);
+                error = record(env, &pose, plan_ms, fallback)
+                    .err()
+                    .map(EpisodeError::from);
             }
             Err(e) => {
                 error = Some(EpisodeError::Planner {
@@ -142,10 +193,16 @@ pub fn run_episode(
             }
         }
     }
-    let cd_cm = env.metrics().ok().and_then(|m| m.cd_cm);
+    let last = env.views();
+    if chamfer.is_none() && last < CHAMFER_VIEW {
+        let t = Instant::now();
+        chamfer = env.chamfer().map(|c| (last, c));
+        chamfer_ms = t.elapsed().as_secs_f64() * 1e3;
+    }
     EpisodeOutcome {
         views,
-        cd_cm,
+        chamfer,
+        chamfer_ms,
         error,
     }
 }

@@ -1,13 +1,16 @@
 //! Hestia host simulator: meshes, scenes, ground truth, rendering, metrics and the NBV environment.
 
+pub mod ceiling;
 pub mod dataset;
 pub mod env;
 pub mod episode;
+pub mod evalgrid;
 pub mod mesh;
 pub mod metrics;
 pub mod oracle;
 pub mod placement;
 pub mod procedural;
 pub mod render;
+pub mod spatial;
 pub mod truth;
 pub mod vehicle;

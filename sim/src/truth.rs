@@ -2,16 +2,19 @@
 //! the visible ground-truth point cloud.
 //!
 //! Occupancy is exact triangle-box overlap (separating axis test) at the planner's grid,
-//! with half-open voxels like [`SceneBox::voxel_of`]: a triangle lying exactly in the
-//! plane between two voxels belongs to the upper one, as a floored sample point would.
+//! one rule on every side of a cell: a triangle marks the cells whose interior it
+//! reaches into, so one that only ends on a cell plane does not mark the cell beyond;
+//! a triangle lying in a cell plane marks the cell behind it (against its normal), the
+//! cell its material is in. The evaluation grid ([`crate::evalgrid`]) is built by the
+//! same voxelise-and-fill at its finer resolution.
 //! The floor layer is solid; free space is flood-filled (6-connected) from the grid's
 //! side and top faces; whatever the fill does not reach is solid (closed cavities and
 //! the inside of soups). Surface voxels are solid voxels with a face toward reached free
 //! space (a face on the grid's side or top boundary counts as such; the floor's
 //! underside does not). The core counts coverage from the [`SurfaceTruth`] filled here.
 //!
-//! Point visibility (why a GT point counts): the same voxelise-and-fill is run on a grid
-//! `visibility_subdiv` times finer; a sampled point counts when a cell in the 3x3x3
+//! Point visibility (why a GT point counts): on the evaluation grid (`eval_subdiv` times
+//! finer than the planner's) a sampled point counts when a cell in the 3x3x3
 //! block around its fine cell is reached free space. A point in a closed cavity or in a
 //! soup's interior is then dropped unless it is within about one fine cell (0.25 m by
 //! default) of outside air: walls thinner than that cannot be resolved.
@@ -23,7 +26,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
+use crate::evalgrid::{CUT_HEIGHT_M, EvalGrid};
 use crate::mesh::TriMesh;
+use crate::metrics::{CD_CELL_M, POINT_CR_RADIUS};
+use crate::spatial::{CellIndex, KdTree, downsample};
 
 /// Why ground truth could not be built.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -62,8 +68,9 @@ pub struct TruthOptions {
     pub points: usize,
     /// Seed of the point sampler.
     pub seed: u64,
-    /// Subdivision of a planner voxel for the point-visibility fill (1..=16).
-    pub visibility_subdiv: usize,
+    /// Cells per planner voxel edge of the evaluation grid (1..=16; 4 = 0.25 m cells),
+    /// also the resolution of the point-visibility fill.
+    pub eval_subdiv: usize,
 }
 
 impl Default for TruthOptions {
@@ -71,7 +78,7 @@ impl Default for TruthOptions {
         Self {
             points: 100_000,
             seed: 0,
-            visibility_subdiv: 4,
+            eval_subdiv: 4,
         }
     }
 }
@@ -102,8 +109,13 @@ impl Volume {
     }
 }
 
-/// Marks every cell of a `dims` grid over `scene` whose half-open box a triangle overlaps.
-/// Returns whether any triangle touched the grid.
+/// How far inside a cell (in cells) a triangle must reach to mark it; within this of a
+/// cell plane a triangle counts as lying in that plane.
+const PLANE_EPS: f32 = 1e-4;
+
+/// Marks the cells of a `dims` grid over `scene` that hold a triangle (see the module
+/// doc: interiors, and in-plane triangles to the cell behind them). Returns whether any
+/// triangle touched the grid.
 fn voxelise(mesh: &TriMesh, scene: &SceneBox, dims: [usize; 3], occ: &mut Volume) -> bool {
     let ext = scene.extent();
     let scale = Vec3::new(
@@ -111,27 +123,31 @@ fn voxelise(mesh: &TriMesh, scene: &SceneBox, dims: [usize; 3], occ: &mut Volume
         dims[1] as f32 / ext.y,
         dims[2] as f32 / ext.z,
     );
-    // Half-open cells: test the closed box [i, i + 1 - EPS].
-    const EPS: f32 = 1e-4;
-    let half = Vec3::repeat(0.5 - EPS * 0.5);
+    // The open cell, shrunk by PLANE_EPS: touching a cell's boundary does not mark it.
+    let half = Vec3::repeat(0.5 - PLANE_EPS);
     let mut any = false;
     for t in 0..mesh.len() {
-        let tri = mesh
+        let mut tri = mesh
             .triangle(t)
             .map(|p| (p - scene.min).component_mul(&scale));
+        move_into_cell_behind(&mut tri);
         let lo = tri[0].inf(&tri[1]).inf(&tri[2]);
         let hi = tri[0].sup(&tri[1]).sup(&tri[2]);
         let mut range = [(0usize, 0usize); 3];
         let mut inside = true;
         for a in 0..3 {
             let n = dims[a] as f32;
-            if hi[a] < 0.0 || lo[a] >= n {
+            let (mut l, mut h) = ((lo[a] + PLANE_EPS).floor(), (hi[a] - PLANE_EPS).floor());
+            if l > h {
+                // Thinner than 2 PLANE_EPS along this axis but not on a plane.
+                l = ((lo[a] + hi[a]) * 0.5).floor();
+                h = l;
+            }
+            if h < 0.0 || l >= n {
                 inside = false;
                 break;
             }
-            let l = lo[a].floor().max(0.0) as usize;
-            let h = (hi[a].floor().min(n - 1.0)) as usize;
-            range[a] = (l, h);
+            range[a] = (l.max(0.0) as usize, h.min(n - 1.0) as usize);
         }
         if !inside {
             continue;
@@ -145,11 +161,7 @@ fn voxelise(mesh: &TriMesh, scene: &SceneBox, dims: [usize; 3], occ: &mut Volume
                         any = true;
                         continue;
                     }
-                    let centre = Vec3::new(
-                        x as f32 + 0.5 - EPS * 0.5,
-                        y as f32 + 0.5 - EPS * 0.5,
-                        z as f32 + 0.5 - EPS * 0.5,
-                    );
+                    let centre = Vec3::new(x as f32 + 0.5, y as f32 + 0.5, z as f32 + 0.5);
                     if single || tri_box_overlap(&centre, &half, &tri) {
                         occ.set(c);
                         any = true;
@@ -159,6 +171,25 @@ fn voxelise(mesh: &TriMesh, scene: &SceneBox, dims: [usize; 3], occ: &mut Volume
         }
     }
     any
+}
+
+/// A triangle lying in a cell plane (all three vertices within [`PLANE_EPS`] of it) is
+/// moved half a cell against its normal, into the cell behind the face: a closed
+/// object's face on a grid plane then marks the object's own cell on every side (a
+/// floored-sample rule would put the +x, +y and top faces one cell outside). A soup
+/// with flipped winding can put such a face one cell out, no worse than that rule.
+fn move_into_cell_behind(tri: &mut [Vec3; 3]) {
+    let n = (tri[1] - tri[0]).cross(&(tri[2] - tri[0]));
+    for a in 0..3 {
+        let plane = tri[0][a].round();
+        if n[a] != 0.0 && tri.iter().all(|v| (v[a] - plane).abs() <= PLANE_EPS) {
+            let shift = if n[a] > 0.0 { -0.5 } else { 0.5 };
+            for v in tri.iter_mut() {
+                v[a] = plane + shift;
+            }
+            return;
+        }
+    }
 }
 
 /// Akenine-Moller's triangle / axis-aligned box overlap test (13 separating axes).
@@ -257,9 +288,12 @@ pub struct GroundTruth<const G: usize = DEFAULT_G> {
     collision: Volume,
     /// Visible faces per voxel, floor layer included (the core excludes it when counting).
     surface: Box<SurfaceTruth<G>>,
-    points: Vec<Vec3>,
-    /// The same points as a tree, built once: every metric query reuses it.
-    points_tree: crate::metrics::KdTree,
+    /// Visible ground-truth points above the metrics' height cut, bucketed for point
+    /// coverage.
+    points: CellIndex,
+    /// The same points downsampled for Chamfer distance, as a tree.
+    cd_points: KdTree,
+    eval: EvalGrid,
     bounds: (Vec3, Vec3),
 }
 
@@ -268,6 +302,7 @@ impl<const G: usize> std::fmt::Debug for GroundTruth<G> {
         f.debug_struct("GroundTruth")
             .field("surface", &self.surface)
             .field("points", &self.points.len())
+            .field("eval_countable", &self.eval.countable())
             .field("bounds", &self.bounds)
             .finish()
     }
@@ -281,8 +316,8 @@ impl<const G: usize> GroundTruth<G> {
         opts: &TruthOptions,
     ) -> Result<Self, TruthError> {
         validate_mesh(mesh)?;
-        if !(1..=16).contains(&opts.visibility_subdiv) {
-            return Err(TruthError::BadOption("visibility_subdiv must be in 1..=16"));
+        if !(1..=16).contains(&opts.eval_subdiv) {
+            return Err(TruthError::BadOption("eval_subdiv must be in 1..=16"));
         }
         let bounds = mesh.bounds().ok_or(TruthError::EmptyMesh)?;
 
@@ -325,8 +360,18 @@ impl<const G: usize> GroundTruth<G> {
             }
         }
 
-        let points = visible_points(mesh, scene, opts, G)?;
-        let points_tree = crate::metrics::KdTree::new(&points);
+        let n = G * opts.eval_subdiv;
+        let mut fine = Volume::new([n; 3]);
+        voxelise(mesh, scene, [n; 3], &mut fine);
+        let fine_reached = fill_from_outside(&mut fine);
+        let eval = EvalGrid::from_volumes(scene, n, &fine.cells, &fine_reached.cells);
+        let cut = scene.min.z + CUT_HEIGHT_M;
+        let points: Vec<Vec3> = visible_points(mesh, scene, opts, &fine_reached)
+            .into_iter()
+            .filter(|p| p.z > cut)
+            .collect();
+        let cd_points = KdTree::new(&downsample(&points, CD_CELL_M));
+        let points = CellIndex::new(&points, POINT_CR_RADIUS);
         Ok(Self {
             scene: *scene,
             solid,
@@ -334,7 +379,8 @@ impl<const G: usize> GroundTruth<G> {
             collision,
             surface,
             points,
-            points_tree,
+            cd_points,
+            eval,
             bounds,
         })
     }
@@ -380,14 +426,20 @@ impl<const G: usize> GroundTruth<G> {
             .is_some_and(|v| self.collision.get(v))
     }
 
-    /// Visible ground-truth surface points (world frame).
-    pub fn points_tree(&self) -> &crate::metrics::KdTree {
-        &self.points_tree
+    /// The ground-truth surface points visible from outside and above the metrics'
+    /// height cut (world frame), bucketed for radius queries.
+    pub fn points(&self) -> &CellIndex {
+        &self.points
     }
 
-    /// The ground-truth points visible from outside.
-    pub fn points(&self) -> &[Vec3] {
-        &self.points
+    /// The same points downsampled to [`CD_CELL_M`], for Chamfer distance.
+    pub fn cd_points(&self) -> &KdTree {
+        &self.cd_points
+    }
+
+    /// The evaluation grid's ground truth.
+    pub fn eval_grid(&self) -> &EvalGrid {
+        &self.eval
     }
 
     /// Axis-aligned bounds of the object's mesh.
@@ -427,22 +479,18 @@ fn validate_mesh(mesh: &TriMesh) -> Result<(), TruthError> {
     Ok(())
 }
 
-/// Area-weighted surface samples that pass the fine visibility fill (see the module doc).
+/// Area-weighted surface samples that pass the fine visibility fill (see the module
+/// doc); `reached` is the evaluation grid's free space reached from outside.
 fn visible_points(
     mesh: &TriMesh,
     scene: &SceneBox,
     opts: &TruthOptions,
-    g: usize,
-) -> Result<Vec<Vec3>, TruthError> {
+    reached: &Volume,
+) -> Vec<Vec3> {
     if opts.points == 0 {
-        return Ok(Vec::new());
+        return Vec::new();
     }
-    let n = g * opts.visibility_subdiv;
-    let dims = [n; 3];
-    let mut occ = Volume::new(dims);
-    voxelise(mesh, scene, dims, &mut occ);
-    let reached = fill_from_outside(&mut occ);
-
+    let n = reached.dims[0];
     let mut cdf = Vec::with_capacity(mesh.len());
     let mut total = 0.0f64;
     for t in 0..mesh.len() {
@@ -451,7 +499,7 @@ fn visible_points(
         cdf.push(total);
     }
     if total <= 0.0 {
-        return Ok(Vec::new());
+        return Vec::new();
     }
     let ext = scene.extent();
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
@@ -491,7 +539,7 @@ fn visible_points(
             out.push(p);
         }
     }
-    Ok(out)
+    out
 }
 
 #[cfg(test)]
@@ -550,6 +598,42 @@ mod tests {
     }
 
     #[test]
+    fn faces_on_cell_planes_mark_the_object_s_own_cells() {
+        // A box exactly on grid planes: x, y in [-2, 2], z in [0, 3]. Every side keeps
+        // the object's own cells (voxels -2..=1 across, layers 1..=2), on the planner
+        // grid and on the evaluation grid (0.25 m: 16 cells across, layers 4..=11).
+        let m = TriMesh::cuboid(v3(-2.0, -2.0, 0.0), v3(2.0, 2.0, 3.0));
+        let gt = Gt::build(&m, &scene(), &opts()).unwrap();
+        let s = gt.surface();
+        assert_eq!(
+            s.surface_voxels(),
+            2 * 12 + 4,
+            "ring of 12 per layer + the top's inside"
+        );
+        assert!(gt.is_surface(vox(1.5, 0.5, 2.5)) && !gt.is_surface(vox(2.5, 0.5, 2.5)));
+        assert!(gt.is_surface(vox(-1.5, 0.5, 2.5)) && !gt.is_surface(vox(-2.5, 0.5, 2.5)));
+        assert!(gt.is_surface(vox(0.5, 0.5, 2.5)) && !gt.is_surface(vox(0.5, 0.5, 3.5)));
+        let e = gt.eval_grid();
+        let ring = 16 * 4 - 4;
+        assert_eq!(
+            e.countable(),
+            8 * ring + 14 * 14,
+            "8 counted layers + the top's inside"
+        );
+        assert!(e.surface_index(&v3(1.9, 0.1, 2.9)).is_some());
+        assert!(e.surface_index(&v3(2.1, 0.1, 2.9)).is_none());
+        assert!(e.surface_index(&v3(-1.9, 0.1, 2.9)).is_some());
+        assert!(e.surface_index(&v3(0.1, 0.1, 3.1)).is_none());
+        assert!(
+            e.surface_index(&v3(0.1, 0.1, 0.9)).is_none(),
+            "below the 1 m cut"
+        );
+        // Points are cut at 1 m too.
+        assert!(gt.points().points().iter().all(|p| p.z > 1.0));
+        assert!(!gt.points().is_empty() && !gt.cd_points().is_empty());
+    }
+
+    #[test]
     fn closed_hollow_box_interior_does_not_count() {
         // Outer shell [-3.8, 3.8] x [-3.8, 3.8] x [0, 5.8]; inner shell 2 voxels in.
         let mut m = TriMesh::cuboid(v3(-3.8, -3.8, 0.0), v3(3.8, 3.8, 5.8));
@@ -564,6 +648,7 @@ mod tests {
         // No GT point on the inner shell.
         assert!(
             gt.points()
+                .points()
                 .iter()
                 .all(|p| p.x.abs() > 3.0 || p.y.abs() > 3.0 || p.z > 5.0)
         );
@@ -588,6 +673,7 @@ mod tests {
         // GT points exist on the inner wall face.
         assert!(
             gt.points()
+                .points()
                 .iter()
                 .any(|p| (p.x + 2.2).abs() < 1e-3 && p.z > 2.5)
         );
@@ -612,12 +698,13 @@ mod tests {
         let gt = Gt::build(&m, &scene(), &opts()).unwrap();
         assert!(
             gt.points()
+                .points()
                 .iter()
                 .all(|p| p.x.abs() > 3.0 || p.y.abs() > 3.0 || p.z > 5.0)
         );
         // Same seed, same points.
         let again = Gt::build(&m, &scene(), &opts()).unwrap();
-        assert_eq!(gt.points(), again.points());
+        assert_eq!(gt.points().points(), again.points().points());
     }
 
     #[test]

@@ -5,9 +5,9 @@
 use std::sync::Arc;
 
 use hestia_core::planner::{Frontier, FrontierConfig, Orbit, Planner, RandomViews};
+use hestia_core::schedule::HSchedule;
 use hestia_core::{DEFAULT_G, SceneBox};
 use hestia_sim::dataset::MeshSource;
-use hestia_sim::env::protocol::eval_max_height;
 use hestia_sim::env::{EnvConfig, EvalEnv, PlacedScene};
 use hestia_sim::episode::{EpisodeOutcome, run_episode};
 use hestia_sim::oracle::{Oracle, OracleConfig};
@@ -35,7 +35,7 @@ fn episode(
     placed: &Arc<PlacedScene<DEFAULT_G>>,
     planner: &mut dyn Planner<DEFAULT_G>,
 ) -> EpisodeOutcome {
-    let mut env = EvalEnv::new(EnvConfig::with_sizes(200, 64), VIEWS, 3).unwrap();
+    let mut env = EvalEnv::new(EnvConfig::with_sizes(200, 64), VIEWS).unwrap();
     env.reset_eval(placed.clone());
     run_episode(&mut env, planner, 11, |_| {})
 }
@@ -57,12 +57,12 @@ fn every_planner_flies_collision_free_under_h() {
         assert!(out.error.is_none(), "{}: {:?}", p.name(), out.error);
         assert_eq!(out.views.len(), VIEWS);
         for v in &out.views[1..] {
-            // View k (1-based) was chosen after image k - 1, i.e. index k - 2.
-            let h = eval_max_height(v.view - 2, VIEWS);
+            // View k (1-based) was chosen after k - 1 views.
+            let h = HSchedule::evaluation(VIEWS).max_height(v.view - 1);
             // Clearance to the real surface (the voxel-level `collided` flag also marks
             // voxels an object only grazes, which a camera may legitimately enter).
             let at = hestia_core::Vec3::new(v.pose[0], v.pose[1], v.pose[2]);
-            let clearance = scene.truth().points_tree().nearest_distance(&at).unwrap();
+            let clearance = scene.truth().cd_points().nearest_distance(&at).unwrap();
             assert!(
                 clearance > 0.3,
                 "{} view {} is {clearance:.2} m from the object at {:?}",

@@ -22,6 +22,7 @@ pub mod observation;
 pub mod planner;
 pub mod rng;
 pub mod scene;
+pub mod schedule;
 pub mod snap;
 pub mod wire;
 

@@ -1,27 +1,35 @@
-//! `hestia bench`: every (mesh, position, planner) episode of the evaluation protocol,
-//! in parallel, written to `results.json`, `results.csv`, `summary.md` and
-//! `cr_curves.png`. Same seed, same numbers: each episode's seed derives from the run
-//! seed and the episode's indices, never from scheduling.
+//! `hestia bench`: every (mesh, position, planner, repetition) episode of the
+//! evaluation protocol, placements in parallel, with each placement's ceiling, written
+//! to `results.json`, `results.csv`, `summary.md` and `cr_curves.png`. Same seed, same
+//! numbers: each episode's seed derives from the run seed, the planner's and mesh's
+//! names, the position and the repetition, never from the order of the inputs or from
+//! scheduling, so any `--jobs` and any order of `--planners` or of the manifest give
+//! the same results.
 
 pub mod plot;
 pub mod report;
+pub mod stats;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use hestia_core::{DEFAULT_G, Intrinsics};
+use hestia_sim::ceiling::{Ceiling, ceiling};
 use hestia_sim::dataset::{MeshSource, open_sources};
 use hestia_sim::env::{EnvConfig, EvalEnv, PlacedScene};
 use hestia_sim::episode::run_episode;
+use hestia_sim::evalgrid::EXACT_VIEWS;
+use hestia_sim::mesh::TriMesh;
 use hestia_sim::placement::{EVAL_POSITIONS, Placement};
 use hestia_sim::truth::TruthOptions;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use crate::planners::{self, PlannerOptions};
-use report::{EpisodeRecord, Results};
+use report::{CeilingRecord, ChamferRecord, EpisodeRecord, Results, SummaryContext};
 
 /// Arguments of `hestia bench`.
 #[derive(Debug, Args)]
@@ -32,7 +40,7 @@ pub struct BenchArgs {
     /// Comma-separated planners.
     #[arg(long, default_value = "orbit,frontier,oracle")]
     pub planners: String,
-    /// Views per episode, the first included.
+    /// Views per episode, the first included (at most 60).
     #[arg(long, default_value_t = 30)]
     pub views: usize,
     /// `all` (the five evaluation positions), `centre`, or `tx,ty[;tx,ty...]`.
@@ -41,9 +49,32 @@ pub struct BenchArgs {
     /// Output folder (created).
     #[arg(long)]
     pub out: PathBuf,
-    /// Run seed.
+    /// Run seed (mixed into every episode's seed and the ground-truth point sampling).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Repetitions of each (mesh, position, planner) episode, each with its own seed.
+    #[arg(long, default_value_t = 3)]
+    pub seeds: usize,
+    /// Repetitions for `oracle` (the slowest planner), default `--seeds`.
+    #[arg(long)]
+    pub oracle_seeds: Option<usize>,
+    /// The planner every other one is paired against.
+    #[arg(long, default_value = "frontier")]
+    pub baseline: String,
+    /// Cell edge of the evaluation grid, metres: 1/k of the planner's 1 m voxel, k in 1..=16.
+    #[arg(long, default_value_t = 0.25)]
+    pub eval_resolution: f32,
+    /// Side of the square metric camera, pixels (its 82 degree field of view is kept;
+    /// 900 is the reference's evaluation camera, and derives the planner's 300 x 300
+    /// frame exactly).
+    #[arg(long, default_value_t = 900)]
+    pub eval_size: u32,
+    /// Where per-placement ceilings are cached.
+    #[arg(long, default_value = ".hestia-cache/ceiling")]
+    pub ceiling_cache: PathBuf,
+    /// Skip the per-placement ceiling (thousands of frames per placement when not cached).
+    #[arg(long)]
+    pub no_ceiling: bool,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub jobs: Option<usize>,
@@ -85,19 +116,51 @@ pub fn parse_positions(s: &str) -> Result<Vec<Placement>> {
     }
 }
 
-/// A stable seed for one episode (splitmix of the indices).
-fn episode_seed(run: u64, mesh: usize, pos: usize, planner: usize) -> u64 {
-    let mut r = hestia_core::rng::SplitMix64::new(
-        run ^ ((mesh as u64) << 32) ^ ((pos as u64) << 16) ^ planner as u64,
-    );
-    r.next_u64()
+/// FNV-1a, 64 bits: a stable hash (std's `DefaultHasher` may change between releases).
+fn fnv1a(bytes: impl IntoIterator<Item = u8>) -> u64 {
+    bytes.into_iter().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }
 
+/// The seed of one episode, from what the episode is: never from the order of
+/// `--planners`, of the manifest, or of scheduling.
+pub fn episode_seed(
+    run: u64,
+    planner: &str,
+    mesh: &str,
+    position: [f32; 2],
+    repetition: usize,
+) -> u64 {
+    let key = format!(
+        "{planner}\0{mesh}\0{},{}\0{repetition}",
+        position[0], position[1]
+    );
+    hestia_core::rng::SplitMix64::new(run ^ fnv1a(key.into_bytes())).next_u64()
+}
+
+/// The evaluation grid's subdivision for a cell edge of `res` metres.
+fn eval_subdiv(res: f32) -> Result<usize> {
+    let k = (1.0 / res).round();
+    if !(res.is_finite() && res > 0.0 && (1.0..=16.0).contains(&k) && (k * res - 1.0).abs() < 1e-3)
+    {
+        bail!("--eval-resolution {res} must be 1/k m for k in 1..=16 (1, 0.5, 0.25, 0.2, ...)");
+    }
+    Ok(k as usize)
+}
+
+/// One placement: a mesh at a position, with every episode run on it.
 struct Job {
-    mesh_index: usize,
     source: MeshSource,
-    pos_index: usize,
     placement: Placement,
+}
+
+/// What one placement produced.
+struct JobOutput {
+    episodes: Vec<EpisodeRecord>,
+    ceiling: Option<CeilingRecord>,
+    /// The placement has no counted evaluation cell.
+    uncountable: bool,
 }
 
 /// Runs the benchmark; returns the results it wrote.
@@ -107,9 +170,18 @@ pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
     if args.views == 0 {
         bail!("--views must be at least 1");
     }
+    if args.views > EXACT_VIEWS {
+        bail!(
+            "--views must be at most {EXACT_VIEWS} (the evaluation grid's hit rule is exact up to there)"
+        );
+    }
     if args.stride == 0 {
         bail!("--stride must be at least 1");
     }
+    if args.seeds == 0 || args.oracle_seeds == Some(0) {
+        bail!("--seeds and --oracle-seeds must be at least 1");
+    }
+    let subdiv = eval_subdiv(args.eval_resolution)?;
     let mut sources = open_sources(&args.meshes, args.count)
         .with_context(|| format!("opening {}", args.meshes))?;
     if let Some(n) = args.limit {
@@ -121,26 +193,42 @@ pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
     let positions = parse_positions(&args.positions)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
+    if !args.no_ceiling {
+        std::fs::create_dir_all(&args.ceiling_cache)
+            .with_context(|| format!("creating {}", args.ceiling_cache.display()))?;
+    }
+    if !(16..=4096).contains(&args.eval_size) {
+        bail!("--eval-size must be in 16..=4096 pixels");
+    }
+    let d = EnvConfig::default();
     let cfg = EnvConfig {
         fusion_stride: args.stride,
-        ..EnvConfig::default()
+        eval_camera: Intrinsics {
+            min_range: d.eval_camera.min_range,
+            ..d.camera.scaled(args.eval_size, args.eval_size)
+        },
+        ..d
     };
     let opts = PlannerOptions::prepare(&planner_names, args.model.as_deref())?;
+    let repetitions = |p: &str| {
+        if p == "oracle" {
+            args.oracle_seeds.unwrap_or(args.seeds)
+        } else {
+            args.seeds
+        }
+    };
+    let per_job: usize = planner_names.iter().map(|p| repetitions(p)).sum();
 
     let jobs: Vec<Job> = sources
         .iter()
-        .enumerate()
-        .flat_map(|(mi, s)| {
-            positions.iter().enumerate().map(move |(pi, p)| Job {
-                mesh_index: mi,
+        .flat_map(|s| {
+            positions.iter().map(move |p| Job {
                 source: s.clone(),
-                pos_index: pi,
                 placement: *p,
             })
         })
         .collect();
-    let total = (jobs.len() * planner_names.len()) as u64;
-    let bar = ProgressBar::new(total);
+    let bar = ProgressBar::new((jobs.len() * per_job) as u64);
     bar.set_style(
         ProgressStyle::with_template(
             "{elapsed_precise} [{bar:40}] {pos}/{len} episodes  {per_sec}  ETA {eta}  {msg}",
@@ -151,102 +239,267 @@ pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.jobs.unwrap_or(0))
         .build()?;
-    let mut episodes: Vec<EpisodeRecord> = pool.install(|| {
-        jobs.par_iter()
-            .flat_map_iter(|job| {
-                let recs = run_job(job, &planner_names, args, &cfg, &opts);
-                bar.inc(recs.len() as u64);
-                bar.set_message(job.source.name());
-                recs
-            })
-            .collect()
-    });
+    let ctx = JobContext {
+        args,
+        cfg: &cfg,
+        opts: &opts,
+        planners: &planner_names,
+        repetitions: &repetitions,
+        subdiv,
+        bar: &bar,
+    };
+    let outputs: Vec<JobOutput> =
+        pool.install(|| jobs.par_iter().map(|job| run_job(job, &ctx)).collect());
     bar.finish_and_clear();
-    // Parallel collection keeps job order, but sort anyway so files never depend on it.
+
+    let mut episodes = Vec::new();
+    let mut ceilings = Vec::new();
+    let mut excluded: Vec<String> = Vec::new();
+    for (job, out) in jobs.iter().zip(outputs) {
+        episodes.extend(out.episodes);
+        ceilings.extend(out.ceiling);
+        let name = job.source.name();
+        if out.uncountable && !excluded.contains(&name) {
+            excluded.push(name);
+        }
+    }
+    excluded.sort();
+    for m in &excluded {
+        eprintln!(
+            "warning: {m} has no evaluation cell at or above 1 m (a flat object): reported, left out of the means"
+        );
+    }
+    // Files never depend on scheduling or on the order of the inputs.
     episodes.sort_by(|a, b| {
-        (&a.mesh, &a.planner).cmp(&(&b.mesh, &b.planner)).then(
-            a.position
-                .partial_cmp(&b.position)
-                .unwrap_or(std::cmp::Ordering::Equal),
-        )
+        (&a.mesh, &a.planner, a.repetition)
+            .cmp(&(&b.mesh, &b.planner, b.repetition))
+            .then(a.position[0].total_cmp(&b.position[0]))
+            .then(a.position[1].total_cmp(&b.position[1]))
     });
-    let summary = report::summarise_all(&episodes, args.views);
+    ceilings.sort_by(|a, b| {
+        a.mesh
+            .cmp(&b.mesh)
+            .then(a.position[0].total_cmp(&b.position[0]))
+            .then(a.position[1].total_cmp(&b.position[1]))
+    });
+    let sctx = SummaryContext {
+        views: args.views,
+        ceilings: &ceilings,
+        excluded: &excluded,
+    };
     let results = Results {
         command,
         seed: args.seed,
         views: args.views,
+        seeds: args.seeds,
+        eval_resolution: args.eval_resolution,
+        baseline: args.baseline.clone(),
         wall_s: started.elapsed().as_secs_f64(),
+        cost: report::cost(&episodes, &ceilings),
+        summary: report::summarise_all(&episodes, &sctx),
+        categories: report::summarise_categories(&episodes, &sctx),
+        paired: report::pair_all(&episodes, &sctx, &args.baseline),
+        excluded,
+        ceilings,
         episodes,
-        summary,
     };
     report::write_json(&results, &args.out)?;
     report::write_csv(&results, &args.out)?;
     report::write_markdown(&results, &args.out)?;
-    plot::write_curves(
-        &results.episodes,
-        args.views,
-        &args.out.join("cr_curves.png"),
-    )?;
+    plot::write_curves(&results, &args.out.join("cr_curves.png"))?;
     Ok(results)
 }
 
-/// All planners' episodes on one (mesh, position); a mesh that fails to load or place
-/// fails each of them, with its reason.
-fn run_job(
-    job: &Job,
-    planners: &[String],
-    args: &BenchArgs,
-    cfg: &EnvConfig,
-    opts: &PlannerOptions,
-) -> Vec<EpisodeRecord> {
+/// What every job shares.
+struct JobContext<'a> {
+    args: &'a BenchArgs,
+    cfg: &'a EnvConfig,
+    opts: &'a PlannerOptions,
+    planners: &'a [String],
+    repetitions: &'a (dyn Fn(&str) -> usize + Sync),
+    subdiv: usize,
+    bar: &'a ProgressBar,
+}
+
+/// Every episode on one placement; a mesh that fails to load or place fails each of
+/// them, with its reason.
+fn run_job(job: &Job, ctx: &JobContext<'_>) -> JobOutput {
     let name = job.source.name();
     let category = job.source.category().to_string();
     let pos = [job.placement.tx, job.placement.ty];
-    let placed = job
+    let total: usize = ctx.planners.iter().map(|p| (ctx.repetitions)(p)).sum();
+    let mesh = job
         .source
         .load_placed(&job.placement)
-        .map_err(|e| format!("mesh did not load: {e}"))
-        .and_then(|mesh| {
-            let topts = TruthOptions {
-                seed: args.seed,
-                ..TruthOptions::default()
-            };
-            PlacedScene::new(&mesh, &hestia_core::SceneBox::default(), &topts)
-                .map_err(|e| format!("ground truth failed: {e}"))
-        })
-        .map(Arc::new);
+        .map_err(|e| format!("mesh did not load: {e}"));
+    let placed = mesh.as_ref().map_err(Clone::clone).and_then(|mesh| {
+        let topts = TruthOptions {
+            seed: ctx.args.seed,
+            eval_subdiv: ctx.subdiv,
+            ..TruthOptions::default()
+        };
+        PlacedScene::new(mesh, &hestia_core::SceneBox::default(), &topts)
+            .map(Arc::new)
+            .map_err(|e| format!("ground truth failed: {e}"))
+    });
     let placed = match placed {
         Ok(p) => p,
         Err(why) => {
-            return planners
+            ctx.bar.inc(total as u64);
+            let episodes = ctx
+                .planners
                 .iter()
-                .map(|p| EpisodeRecord::failed(&name, &category, pos, p, why.clone()))
+                .flat_map(|p| {
+                    (0..(ctx.repetitions)(p)).map({
+                        let why = why.clone();
+                        let (name, category) = (name.clone(), category.clone());
+                        move |r| {
+                            let mut e =
+                                EpisodeRecord::failed(&name, &category, pos, p, why.clone());
+                            e.repetition = r;
+                            e
+                        }
+                    })
+                })
                 .collect();
+            return JobOutput {
+                episodes,
+                ceiling: None,
+                uncountable: false,
+            };
         }
     };
-    planners
+    ctx.bar.set_message(name.clone());
+    let ceiling = (!ctx.args.no_ceiling).then(|| {
+        let mesh = mesh.as_ref().expect("placed implies loaded");
+        cached_ceiling(&ctx.args.ceiling_cache, mesh, &placed, ctx.cfg, ctx.subdiv).map(
+            |(ceiling, wall_s, cached)| CeilingRecord {
+                mesh: name.clone(),
+                position: pos,
+                ceiling,
+                wall_s,
+                cached,
+            },
+        )
+    });
+    let ceiling = match ceiling {
+        Some(Err(e)) => {
+            eprintln!("warning: no ceiling for {name} at {pos:?}: {e:#}");
+            None
+        }
+        Some(Ok(c)) => Some(c),
+        None => None,
+    };
+    let mut episodes = Vec::with_capacity(total);
+    for planner_name in ctx.planners {
+        for r in 0..(ctx.repetitions)(planner_name) {
+            episodes.push(run_one(
+                &placed,
+                &name,
+                &category,
+                pos,
+                planner_name,
+                r,
+                ctx,
+            ));
+            ctx.bar.inc(1);
+        }
+    }
+    JobOutput {
+        episodes,
+        ceiling,
+        uncountable: placed.truth().eval_grid().countable() == 0,
+    }
+}
+
+/// One episode.
+fn run_one(
+    placed: &Arc<PlacedScene<DEFAULT_G>>,
+    mesh: &str,
+    category: &str,
+    pos: [f32; 2],
+    planner_name: &str,
+    repetition: usize,
+    ctx: &JobContext<'_>,
+) -> EpisodeRecord {
+    let seed = episode_seed(ctx.args.seed, planner_name, mesh, pos, repetition);
+    let t = Instant::now();
+    let mut rec = EpisodeRecord::failed(mesh, category, pos, planner_name, String::new());
+    rec.repetition = repetition;
+    rec.seed = seed;
+    let outcome = planners::build(planner_name, placed, seed, ctx.opts).and_then(|mut planner| {
+        let mut env = EvalEnv::new(*ctx.cfg, ctx.args.views)?;
+        env.reset_eval(placed.clone());
+        Ok(run_episode(&mut env, planner.as_mut(), seed, |_| {}))
+    });
+    match outcome {
+        Ok(o) => {
+            rec.views = o.views;
+            rec.chamfer = o.chamfer.map(|(view, c)| ChamferRecord {
+                view,
+                accuracy_cm: c.accuracy_cm,
+                completeness_cm: c.completeness_cm,
+                cd_cm: c.total_cm(),
+            });
+            rec.chamfer_ms = o.chamfer_ms;
+            rec.failure = o.error.map(|e| e.to_string());
+        }
+        Err(e) => rec.failure = Some(format!("{e:#}")),
+    }
+    rec.wall_s = t.elapsed().as_secs_f64();
+    rec
+}
+
+/// Version of the ceiling's definition in its cache key: bump it when the capture or
+/// the evaluation grid changes.
+const CEILING_VERSION: u32 = 1;
+
+/// The placement's ceiling from the cache, or computed and cached: `(ceiling, wall
+/// seconds, cached)`. Keyed by the placed mesh's geometry, the metric camera and the
+/// evaluation grid, so a changed mesh or setting never reads a stale value.
+fn cached_ceiling(
+    dir: &Path,
+    mesh: &TriMesh,
+    placed: &PlacedScene<DEFAULT_G>,
+    cfg: &EnvConfig,
+    subdiv: usize,
+) -> Result<(Ceiling, f64, bool)> {
+    let k = cfg.camera;
+    let head = format!(
+        "{CEILING_VERSION} {subdiv} {:?} {} {} {} {} {} {} {} {}",
+        hestia_sim::ceiling::LAYERS,
+        k.width,
+        k.height,
+        k.fx,
+        k.fy,
+        k.cx,
+        k.cy,
+        k.min_range,
+        k.max_range
+    );
+    let geometry = mesh
+        .vertices
         .iter()
-        .enumerate()
-        .map(|(k, planner_name)| {
-            let seed = episode_seed(args.seed, job.mesh_index, job.pos_index, k);
-            let t = Instant::now();
-            let mut rec = EpisodeRecord::failed(&name, &category, pos, planner_name, String::new());
-            let outcome =
-                planners::build(planner_name, &placed, seed, opts).and_then(|mut planner| {
-                    let mut env = EvalEnv::new(*cfg, args.views, seed)?;
-                    env.reset_eval(placed.clone());
-                    Ok(run_episode(&mut env, planner.as_mut(), seed, |_| {}))
-                });
-            match outcome {
-                Ok(o) => {
-                    rec.views = o.views;
-                    rec.cd_cm = o.cd_cm;
-                    rec.failure = o.error.map(|e| e.to_string());
-                }
-                Err(e) => rec.failure = Some(format!("{e:#}")),
-            }
-            rec.wall_s = t.elapsed().as_secs_f64();
-            rec
-        })
-        .collect()
+        .flat_map(|v| v.iter().flat_map(|c| c.to_le_bytes()).collect::<Vec<u8>>())
+        .chain(
+            mesh.triangles
+                .iter()
+                .flat_map(|t| t.iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<u8>>()),
+        );
+    let key = fnv1a(head.into_bytes().into_iter().chain(geometry));
+    let path = dir.join(format!("{key:016x}.json"));
+    if let Ok(text) = std::fs::read_to_string(&path)
+        && let Ok(c) = serde_json::from_str::<Ceiling>(&text)
+    {
+        return Ok((c, 0.0, true));
+    }
+    let t = Instant::now();
+    let c = ceiling(placed, &k)?;
+    let wall = t.elapsed().as_secs_f64();
+    // Write then rename: a reader never sees half a file.
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    std::fs::write(&tmp, serde_json::to_string(&c)?)
+        .and_then(|()| std::fs::rename(&tmp, &path))
+        .with_context(|| format!("caching {}", path.display()))?;
+    Ok((c, wall, false))
 }

@@ -1,4 +1,5 @@
-//! `cr_curves.png`: mean voxel CR against view index, one line per planner.
+//! `cr_curves.png`: the mean headline CR against the view index, one line per planner,
+//! with its 95% band over meshes (per-mesh means first, as in the summary).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -7,58 +8,95 @@ use anyhow::{Result, anyhow};
 use hestia_train::plot::register_font;
 use plotters::prelude::*;
 
-use super::report::EpisodeRecord;
+use super::report::{EpisodeRecord, Metric, Results};
+use super::stats;
 
-/// Mean voxel CR per view index (1-based, index 0 = view 1) for each planner, over the
-/// episodes that completed.
-pub fn mean_curves(episodes: &[EpisodeRecord], views: usize) -> BTreeMap<String, Vec<f32>> {
-    let mut sums: BTreeMap<String, (Vec<f64>, Vec<usize>)> = BTreeMap::new();
-    for e in episodes.iter().filter(|e| e.failure.is_none()) {
-        let (s, n) = sums
-            .entry(e.planner.clone())
-            .or_insert_with(|| (vec![0.0; views], vec![0; views]));
-        for v in e.views.iter().take(views) {
-            s[v.view - 1] += v.voxel_cr as f64;
-            n[v.view - 1] += 1;
+/// A planner's curve: per view (index 0 = view 1), the mean over meshes and the band's
+/// half width.
+pub type Curve = Vec<(f64, f64)>;
+
+/// Curves of the headline CR per planner, over the counted episodes (failed ones held
+/// at their last view).
+pub fn mean_curves(results: &Results) -> BTreeMap<String, Curve> {
+    let mut by: BTreeMap<&str, Vec<&EpisodeRecord>> = BTreeMap::new();
+    for e in &results.episodes {
+        if !e.views.is_empty() && !results.excluded.contains(&e.mesh) {
+            by.entry(e.planner.as_str()).or_default().push(e);
         }
     }
-    sums.into_iter()
-        .map(|(k, (s, n))| {
-            let curve = s
-                .iter()
-                .zip(&n)
-                .take_while(|(_, c)| **c > 0)
-                .map(|(s, c)| (s / *c as f64) as f32)
+    by.into_iter()
+        .map(|(planner, eps)| {
+            let curve = (1..=results.views)
+                .map_while(|n| {
+                    let per_mesh = stats::per_mesh(eps.iter().filter_map(|e| {
+                        e.at(Metric::Cr, n, results.views)
+                            .map(|v| (e.mesh.as_str(), f64::from(v)))
+                    }));
+                    stats::mean_band(&per_mesh.into_values().collect::<Vec<_>>())
+                })
                 .collect();
-            (k, curve)
+            (planner.to_string(), curve)
         })
         .collect()
 }
 
 /// Draws the curves into `path`.
-pub fn write_curves(episodes: &[EpisodeRecord], views: usize, path: &Path) -> Result<()> {
+pub fn write_curves(results: &Results, path: &Path) -> Result<()> {
     register_font();
-    let curves = mean_curves(episodes, views);
+    let curves = mean_curves(results);
+    let lo = curves
+        .values()
+        .flat_map(|c| c.iter().map(|(m, w)| m - w))
+        .fold(100.0f64, f64::min);
+    let y0 = ((lo / 10.0).floor() * 10.0).clamp(0.0, 90.0) as f32;
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let mut chart = ChartBuilder::on(&root)
-        .caption("Mean voxel coverage ratio", ("sans-serif", 24))
+        .caption(
+            format!(
+                "Coverage ratio on the {} m evaluation grid (95% band over meshes)",
+                results.eval_resolution
+            ),
+            ("sans-serif", 22),
+        )
         .margin(16)
         .x_label_area_size(40)
         .y_label_area_size(50)
-        .build_cartesian_2d(1f32..views.max(2) as f32, 0f32..100f32)
+        .build_cartesian_2d(1f32..results.views.max(2) as f32, y0..100f32)
         .map_err(|e| anyhow!("{e}"))?;
     chart
         .configure_mesh()
         .x_desc("view")
-        .y_desc("voxel CR (%)")
+        .y_desc("CR (%)")
         .draw()
         .map_err(|e| anyhow!("{e}"))?;
     for (i, (name, curve)) in curves.iter().enumerate() {
         let colour = Palette99::pick(i).to_rgba();
+        let at = |k: usize| k as f32 + 1.0;
+        let band: Vec<(f32, f32)> = curve
+            .iter()
+            .enumerate()
+            .map(|(k, (m, w))| (at(k), (m + w) as f32))
+            .chain(
+                curve
+                    .iter()
+                    .enumerate()
+                    .rev()
+                    .map(|(k, (m, w))| (at(k), (m - w) as f32)),
+            )
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                band,
+                colour.mix(0.2).filled(),
+            )))
+            .map_err(|e| anyhow!("{e}"))?;
         chart
             .draw_series(LineSeries::new(
-                curve.iter().enumerate().map(|(k, &c)| (k as f32 + 1.0, c)),
+                curve
+                    .iter()
+                    .enumerate()
+                    .map(|(k, (m, _))| (at(k), *m as f32)),
                 colour.stroke_width(2),
             ))
             .map_err(|e| anyhow!("{e}"))?

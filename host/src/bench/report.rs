@@ -1,15 +1,42 @@
-//! The benchmark's records and the files written from them: `results.json`,
-//! `results.csv` and `summary.md` (tables laid out like the paper's Tables 1 and 2).
+//! The benchmark's records, their summary, and the files written from them:
+//! `results.json`, `results.csv` and `summary.md` (tables laid out like the paper's
+//! Tables 1 and 2, then the paired comparisons).
+//!
+//! Values at view `n`: an episode that stopped early keeps its last view's value for the
+//! views it missed (a failure is counted, never dropped); a view beyond `--views` has no
+//! value, and its keys are absent from the summary.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use hestia_sim::ceiling::Ceiling;
 use hestia_sim::episode::ViewRecord;
 use serde::{Deserialize, Serialize};
 
-/// One (mesh, position, planner) episode.
+use super::stats::{self, Paired};
+
+/// The views at which every coverage metric is reported.
+pub const CHECKPOINTS: [usize; 3] = [5, 15, 30];
+
+/// The view of Chamfer distance and AUC.
+pub const FINAL_VIEW: usize = 30;
+
+/// Chamfer distance of an episode, cm, at the view it was measured.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
+pub struct ChamferRecord {
+    /// The view it was measured after.
+    pub view: usize,
+    /// Captured -> truth.
+    pub accuracy_cm: f32,
+    /// Truth -> captured.
+    pub completeness_cm: f32,
+    /// Their sum.
+    pub cd_cm: f32,
+}
+
+/// One (mesh, position, planner, seed) episode.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct EpisodeRecord {
     /// Mesh name.
@@ -20,14 +47,57 @@ pub struct EpisodeRecord {
     pub position: [f32; 2],
     /// Planner name.
     pub planner: String,
+    /// Which of the `--seeds` repetitions (0-based).
+    pub repetition: usize,
+    /// The episode's seed (from planner, mesh, position and repetition).
+    pub seed: u64,
     /// Views in order.
     pub views: Vec<ViewRecord>,
-    /// Chamfer distance at the last view, cm.
-    pub cd_cm: Option<f32>,
+    /// Chamfer distance.
+    pub chamfer: Option<ChamferRecord>,
     /// Why the episode failed, if it did.
     pub failure: Option<String>,
     /// Wall time of the episode, s.
     pub wall_s: f64,
+    /// Wall time of its Chamfer pass, ms.
+    pub chamfer_ms: f64,
+}
+
+/// A coverage metric of a view.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Metric {
+    /// Headline CR on the evaluation grid.
+    Cr,
+    /// CR on the planner's 1 m grid.
+    Cr1m,
+    /// Face CR.
+    FaceCr,
+    /// Point CR at 0.1 m.
+    PointCr,
+}
+
+impl Metric {
+    /// Every coverage metric.
+    pub const ALL: [Metric; 4] = [Metric::Cr, Metric::Cr1m, Metric::FaceCr, Metric::PointCr];
+
+    /// The summary key's stem (`cr`, `cr_1m`, ...).
+    pub fn key(self) -> &'static str {
+        match self {
+            Metric::Cr => "cr",
+            Metric::Cr1m => "cr_1m",
+            Metric::FaceCr => "face_cr",
+            Metric::PointCr => "point_cr",
+        }
+    }
+
+    fn of(self, v: &ViewRecord) -> Option<f32> {
+        match self {
+            Metric::Cr => v.cr,
+            Metric::Cr1m => Some(v.cr_1m),
+            Metric::FaceCr => Some(v.face_cr),
+            Metric::PointCr => Some(v.point_cr),
+        }
+    }
 }
 
 impl EpisodeRecord {
@@ -44,47 +114,86 @@ impl EpisodeRecord {
             category: category.into(),
             position,
             planner: planner.into(),
+            repetition: 0,
+            seed: 0,
             views: Vec::new(),
-            cd_cm: None,
+            chamfer: None,
             failure: Some(why),
             wall_s: 0.0,
+            chamfer_ms: 0.0,
         }
     }
 
-    /// Voxel CR after `n` views (the last one if the episode is shorter).
-    pub fn cr_at(&self, n: usize) -> Option<f32> {
-        self.views
-            .get(n.min(self.views.len()).checked_sub(1)?)
-            .map(|v| v.voxel_cr)
+    /// `metric` after `n` views of a `budget`-view run: the last view's value if the
+    /// episode stopped sooner; `None` beyond the budget or without any view.
+    pub fn at(&self, metric: Metric, n: usize, budget: usize) -> Option<f32> {
+        if n > budget || n == 0 {
+            return None;
+        }
+        let v = self.views.get(n.min(self.views.len()).checked_sub(1)?)?;
+        metric.of(v)
     }
 
-    /// AUC over views 1..n: mean voxel CR, percent.
-    pub fn auc(&self, n: usize) -> Option<f32> {
-        let k = n.min(self.views.len());
-        (k > 0).then(|| self.views[..k].iter().map(|v| v.voxel_cr).sum::<f32>() / k as f32)
+    /// AUC over views 1..n: mean headline CR, percent, missing views at the last value.
+    pub fn auc(&self, n: usize, budget: usize) -> Option<f32> {
+        let vals: Option<Vec<f32>> = (1..=n).map(|k| self.at(Metric::Cr, k, budget)).collect();
+        let vals = vals?;
+        Some(vals.iter().sum::<f32>() / n as f32)
+    }
+
+    /// Views the planner chose (all but the first).
+    fn planned(&self) -> &[ViewRecord] {
+        self.views.get(1..).unwrap_or(&[])
     }
 }
 
-/// The per-planner summary, with exactly the keys the issue fixes.
+/// The ceiling of one placement.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct CeilingRecord {
+    /// Mesh name.
+    pub mesh: String,
+    /// Object position.
+    pub position: [f32; 2],
+    /// What the dense capture reached.
+    pub ceiling: Ceiling,
+    /// Time to compute it, s (0 when read from the cache).
+    pub wall_s: f64,
+    /// Read from the cache.
+    pub cached: bool,
+}
+
+/// Where the run's time went, mean per episode, s.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Default)]
+pub struct Cost {
+    /// Rendering the metric frames (the planner's frames derived from them).
+    pub render_s: f64,
+    /// Fusing the planner's frames.
+    pub fusion_s: f64,
+    /// Updating the per-view metrics.
+    pub metrics_s: f64,
+    /// The Chamfer pass.
+    pub chamfer_s: f64,
+    /// Planning.
+    pub plan_s: f64,
+    /// The whole episode.
+    pub episode_s: f64,
+    /// Computing one placement's ceiling (uncached ones only).
+    pub ceiling_s: f64,
+}
+
+/// The per-planner summary, with the issue's keys. A key whose view lies beyond
+/// `--views` is absent.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Default)]
 pub struct PlannerSummary {
-    #[serde(rename = "cr@5")]
-    pub cr5: f32,
-    #[serde(rename = "cr@15")]
-    pub cr15: f32,
-    #[serde(rename = "cr@30")]
-    pub cr30: f32,
-    #[serde(rename = "face_cr@30")]
-    pub face_cr30: f32,
-    #[serde(rename = "point_cr@30")]
-    pub point_cr30: f32,
-    #[serde(rename = "auc@30")]
-    pub auc30: f32,
-    #[serde(rename = "cd_cm@30")]
-    pub cd_cm30: f32,
-    pub plan_ms_median: f64,
-    pub plan_ms_p99: f64,
+    /// `cr@5`, `cr_1m@15`, `face_cr@30`, `point_cr@5`, ... (percent), `cd_cm@30`,
+    /// `cd_acc_cm@30`, `cd_comp_cm@30` (cm), `auc@30`, `ceiling_cr`, `cr_of_ceiling@30`,
+    /// `repeat_views`, `fallback_views` (percent of planned views), `plan_ms_median`,
+    /// `plan_ms_p99`.
+    #[serde(flatten)]
+    pub values: BTreeMap<String, f64>,
+    /// Episodes run.
     pub episodes: usize,
+    /// Episodes that stopped early (their values count, held at their last view).
     pub failures: usize,
 }
 
@@ -97,71 +206,215 @@ pub struct Results {
     pub seed: u64,
     /// Views per episode.
     pub views: usize,
+    /// Repetitions per (mesh, position, planner).
+    pub seeds: usize,
+    /// Edge of the evaluation grid's cells, m.
+    pub eval_resolution: f32,
+    /// The planner every other is paired against.
+    pub baseline: String,
     /// Wall time of the whole run, s.
     pub wall_s: f64,
-    /// Every episode.
+    /// Mean cost per episode.
+    pub cost: Cost,
+    /// Meshes with no counted evaluation cell (left out of every mean).
+    pub excluded: Vec<String>,
+    /// The ceiling of every placement.
+    pub ceilings: Vec<CeilingRecord>,
+    /// Every episode, sorted by mesh, planner, position and repetition.
     pub episodes: Vec<EpisodeRecord>,
     /// Keyed by planner.
     pub summary: BTreeMap<String, PlannerSummary>,
+    /// Keyed by category, then planner.
+    pub categories: BTreeMap<String, BTreeMap<String, PlannerSummary>>,
+    /// `paired[planner]["cr@5"]`: the per-mesh difference against the baseline.
+    pub paired: BTreeMap<String, BTreeMap<String, Paired>>,
 }
 
-fn mean(xs: impl Iterator<Item = f32>) -> f32 {
-    let (s, n) = xs.fold((0.0f64, 0usize), |(s, n), x| (s + x as f64, n + 1));
-    if n == 0 {
-        f32::NAN
-    } else {
-        (s / n as f64) as f32
+/// Everything the summary needs besides the episodes.
+#[derive(Debug, Clone, Copy)]
+pub struct SummaryContext<'a> {
+    /// Views per episode.
+    pub views: usize,
+    /// Ceilings by (mesh, position).
+    pub ceilings: &'a [CeilingRecord],
+    /// Meshes left out of the means.
+    pub excluded: &'a [String],
+}
+
+impl SummaryContext<'_> {
+    fn ceiling(&self, mesh: &str, pos: [f32; 2]) -> Option<f32> {
+        self.ceilings
+            .iter()
+            .find(|c| c.mesh == mesh && c.position == pos)
+            .and_then(|c| c.ceiling.cr)
+    }
+
+    fn counted<'e>(&self, eps: &[&'e EpisodeRecord]) -> Vec<&'e EpisodeRecord> {
+        eps.iter()
+            .copied()
+            .filter(|e| !e.views.is_empty() && !self.excluded.contains(&e.mesh))
+            .collect()
     }
 }
 
-/// The `q`-quantile (nearest rank) of `xs`, NaN when empty.
-pub fn quantile(xs: &mut [f64], q: f64) -> f64 {
-    if xs.is_empty() {
-        return f64::NAN;
-    }
-    xs.sort_by(f64::total_cmp);
-    let rank = ((q * xs.len() as f64).ceil() as usize).clamp(1, xs.len());
-    xs[rank - 1]
+/// Per-mesh means of `f` over the counted episodes.
+fn mesh_values<'e>(
+    eps: &[&'e EpisodeRecord],
+    f: impl Fn(&EpisodeRecord) -> Option<f32>,
+) -> BTreeMap<&'e str, f64> {
+    stats::per_mesh(
+        eps.iter()
+            .filter_map(|e| f(e).map(|v| (e.mesh.as_str(), f64::from(v)))),
+    )
 }
 
-/// Summary of one planner's episodes. Means are over the episodes that completed; the
-/// failed ones are counted in `failures`.
-pub fn summarise(episodes: &[&EpisodeRecord], views: usize) -> PlannerSummary {
-    let ok: Vec<&EpisodeRecord> = episodes
-        .iter()
-        .copied()
-        .filter(|e| e.failure.is_none())
+/// The per-mesh values behind every key of the summary at `budget` views, by key.
+fn keyed_values<'e>(
+    eps: &[&'e EpisodeRecord],
+    ctx: &SummaryContext<'_>,
+) -> BTreeMap<String, BTreeMap<&'e str, f64>> {
+    let v = ctx.views;
+    let mut out = BTreeMap::new();
+    for n in CHECKPOINTS.into_iter().filter(|&n| n <= v) {
+        for m in Metric::ALL {
+            out.insert(
+                format!("{}@{n}", m.key()),
+                mesh_values(eps, |e| e.at(m, n, v)),
+            );
+        }
+    }
+    if FINAL_VIEW <= v {
+        let f = FINAL_VIEW;
+        let cd =
+            |g: fn(&ChamferRecord) -> f32| mesh_values(eps, move |e| e.chamfer.as_ref().map(g));
+        out.insert(format!("cd_cm@{f}"), cd(|c| c.cd_cm));
+        out.insert(format!("cd_acc_cm@{f}"), cd(|c| c.accuracy_cm));
+        out.insert(format!("cd_comp_cm@{f}"), cd(|c| c.completeness_cm));
+        out.insert(format!("auc@{f}"), mesh_values(eps, |e| e.auc(f, v)));
+        out.insert(
+            format!("cr_of_ceiling@{f}"),
+            mesh_values(eps, |e| {
+                let c = ctx.ceiling(&e.mesh, e.position)?;
+                (c > 0.0).then(|| e.at(Metric::Cr, f, v).map(|x| x / c * 100.0))?
+            }),
+        );
+    }
+    out.insert(
+        "ceiling_cr".into(),
+        mesh_values(eps, |e| ctx.ceiling(&e.mesh, e.position)),
+    );
+    out.retain(|_, m| !m.is_empty());
+    out
+}
+
+/// Summary of one planner's episodes.
+pub fn summarise(episodes: &[&EpisodeRecord], ctx: &SummaryContext<'_>) -> PlannerSummary {
+    let eps = ctx.counted(episodes);
+    let mut values: BTreeMap<String, f64> = keyed_values(&eps, ctx)
+        .into_iter()
+        .filter_map(|(k, m)| stats::mean(m.into_values()).map(|x| (k, x)))
         .collect();
-    let at = |n: usize| mean(ok.iter().filter_map(|e| e.cr_at(n)));
-    let last = |f: fn(&ViewRecord) -> f32| mean(ok.iter().filter_map(|e| e.views.last().map(f)));
-    let mut plan: Vec<f64> = ok
-        .iter()
-        .flat_map(|e| e.views.iter().skip(1).map(|v| v.plan_ms))
-        .collect();
+    let planned: Vec<&ViewRecord> = eps.iter().flat_map(|e| e.planned()).collect();
+    let share = |f: fn(&ViewRecord) -> bool| {
+        stats::mean(planned.iter().map(|v| if f(v) { 100.0 } else { 0.0 }))
+    };
+    let mut plan: Vec<f64> = planned.iter().map(|v| v.plan_ms).collect();
+    for (k, x) in [
+        ("repeat_views", share(|v| v.repeat)),
+        ("fallback_views", share(|v| v.fallback)),
+        ("plan_ms_median", stats::quantile(&mut plan, 0.5)),
+        ("plan_ms_p99", stats::quantile(&mut plan, 0.99)),
+    ] {
+        if let Some(x) = x {
+            values.insert(k.into(), x);
+        }
+    }
     PlannerSummary {
-        cr5: at(5),
-        cr15: at(15),
-        cr30: at(views),
-        face_cr30: last(|v| v.face_cr),
-        point_cr30: last(|v| v.point_cr),
-        auc30: mean(ok.iter().filter_map(|e| e.auc(views))),
-        cd_cm30: mean(ok.iter().filter_map(|e| e.cd_cm)),
-        plan_ms_median: quantile(&mut plan, 0.5),
-        plan_ms_p99: quantile(&mut plan, 0.99),
+        values,
         episodes: episodes.len(),
-        failures: episodes.len() - ok.len(),
+        failures: episodes.iter().filter(|e| e.failure.is_some()).count(),
     }
+}
+
+fn by_planner(episodes: &[EpisodeRecord]) -> BTreeMap<&str, Vec<&EpisodeRecord>> {
+    let mut by: BTreeMap<&str, Vec<&EpisodeRecord>> = BTreeMap::new();
+    for e in episodes {
+        by.entry(e.planner.as_str()).or_default().push(e);
+    }
+    by
 }
 
 /// Summaries keyed by planner.
-pub fn summarise_all(episodes: &[EpisodeRecord], views: usize) -> BTreeMap<String, PlannerSummary> {
-    let mut by: BTreeMap<String, Vec<&EpisodeRecord>> = BTreeMap::new();
-    for e in episodes {
-        by.entry(e.planner.clone()).or_default().push(e);
-    }
-    by.into_iter()
-        .map(|(k, v)| (k, summarise(&v, views)))
+pub fn summarise_all(
+    episodes: &[EpisodeRecord],
+    ctx: &SummaryContext<'_>,
+) -> BTreeMap<String, PlannerSummary> {
+    by_planner(episodes)
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), summarise(&v, ctx)))
         .collect()
+}
+
+/// Summaries keyed by category, then planner.
+pub fn summarise_categories(
+    episodes: &[EpisodeRecord],
+    ctx: &SummaryContext<'_>,
+) -> BTreeMap<String, BTreeMap<String, PlannerSummary>> {
+    let mut cats: BTreeMap<&str, Vec<EpisodeRecord>> = BTreeMap::new();
+    for e in episodes {
+        cats.entry(e.category.as_str()).or_default().push(e.clone());
+    }
+    cats.into_iter()
+        .map(|(c, eps)| (c.to_string(), summarise_all(&eps, ctx)))
+        .collect()
+}
+
+/// Paired comparisons of every planner against `baseline`, for each coverage key at
+/// each checkpoint (and CD and AUC at the final view).
+pub fn pair_all(
+    episodes: &[EpisodeRecord],
+    ctx: &SummaryContext<'_>,
+    baseline: &str,
+) -> BTreeMap<String, BTreeMap<String, Paired>> {
+    let by = by_planner(episodes);
+    let Some(base) = by.get(baseline) else {
+        return BTreeMap::new();
+    };
+    let base = keyed_values(&ctx.counted(base), ctx);
+    by.iter()
+        .filter(|(p, _)| **p != baseline)
+        .map(|(p, eps)| {
+            let mine = keyed_values(&ctx.counted(eps), ctx);
+            let pairs = mine
+                .iter()
+                .filter(|(k, _)| k.as_str() != "ceiling_cr")
+                .filter_map(|(k, m)| {
+                    let b = base.get(k)?;
+                    Some((k.clone(), stats::paired(m, b, baseline)?))
+                })
+                .collect();
+            (p.to_string(), pairs)
+        })
+        .collect()
+}
+
+/// The mean cost per episode, and per uncached ceiling.
+pub fn cost(episodes: &[EpisodeRecord], ceilings: &[CeilingRecord]) -> Cost {
+    let per =
+        |f: &dyn Fn(&EpisodeRecord) -> f64| stats::mean(episodes.iter().map(f)).unwrap_or(0.0);
+    let views = |f: fn(&ViewRecord) -> f64| {
+        move |e: &EpisodeRecord| e.views.iter().map(f).sum::<f64>() / 1e3
+    };
+    Cost {
+        render_s: per(&views(|v| v.cost.render_ms)),
+        fusion_s: per(&views(|v| v.cost.fusion_ms)),
+        metrics_s: per(&views(|v| v.cost.metrics_ms)),
+        chamfer_s: per(&|e| e.chamfer_ms / 1e3),
+        plan_s: per(&views(|v| v.plan_ms)),
+        episode_s: per(&|e| e.wall_s),
+        ceiling_s: stats::mean(ceilings.iter().filter(|c| !c.cached).map(|c| c.wall_s))
+            .unwrap_or(0.0),
+    }
 }
 
 /// Writes `results.json`.
@@ -171,31 +424,49 @@ pub fn write_json(results: &Results, dir: &Path) -> Result<()> {
     std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
 }
 
-/// Writes `results.csv`: one row per episode and view (failed episodes get one row).
+fn opt(x: Option<f32>, digits: usize) -> String {
+    x.map(|c| format!("{c:.digits$}")).unwrap_or_default()
+}
+
+/// Writes `results.csv`: one row per episode and view (an episode without views gets
+/// one row).
 pub fn write_csv(results: &Results, dir: &Path) -> Result<()> {
     let mut s = String::from(
-        "mesh,category,tx,ty,planner,view,voxel_cr,face_cr,point_cr,plan_ms,x,y,z,yaw,pitch,cd_cm,failure\n",
+        "mesh,category,tx,ty,planner,repetition,view,cr,cr_1m,face_cr,point_cr,plan_ms,x,y,z,yaw,pitch,repeat,fallback,cd_cm,failure\n",
     );
     for e in &results.episodes {
         let head = format!(
-            "{},{},{},{},{}",
+            "{},{},{},{},{},{}",
             csv_field(&e.mesh),
             csv_field(&e.category),
             e.position[0],
             e.position[1],
-            e.planner
+            e.planner,
+            e.repetition
         );
-        let cd = e.cd_cm.map(|c| c.to_string()).unwrap_or_default();
+        let cd = opt(e.chamfer.map(|c| c.cd_cm), 3);
         let fail = csv_field(e.failure.as_deref().unwrap_or(""));
         if e.views.is_empty() {
-            writeln!(s, "{head},,,,,,,,,,,{cd},{fail}")?;
+            writeln!(s, "{head},,,,,,,,,,,,,,{cd},{fail}")?;
         }
         for v in &e.views {
             let p = v.pose;
             writeln!(
                 s,
-                "{head},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{cd},{fail}",
-                v.view, v.voxel_cr, v.face_cr, v.point_cr, v.plan_ms, p[0], p[1], p[2], p[3], p[4]
+                "{head},{},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{},{},{cd},{fail}",
+                v.view,
+                opt(v.cr, 4),
+                v.cr_1m,
+                v.face_cr,
+                v.point_cr,
+                v.plan_ms,
+                p[0],
+                p[1],
+                p[2],
+                p[3],
+                p[4],
+                u8::from(v.repeat),
+                u8::from(v.fallback)
             )?;
         }
     }
@@ -211,29 +482,59 @@ fn csv_field(s: &str) -> String {
     }
 }
 
-fn fmt(x: f32) -> String {
-    if x.is_finite() {
-        format!("{x:.1}")
-    } else {
-        "-".into()
+fn fmt(x: Option<&f64>) -> String {
+    match x {
+        Some(x) if x.is_finite() => format!("{x:.1}"),
+        _ => "-".into(),
     }
 }
 
-/// Writes `summary.md`: Table 1 (CR / CD / AUC per object position and overall) and
-/// Table 2 (CR at 5 and 15 views), then the planning-time figures.
+fn fmt_pair(p: Option<&Paired>) -> String {
+    match p {
+        Some(p) => format!(
+            "{:+.2} [{:+.2}, {:+.2}]{}",
+            p.mean_diff,
+            p.ci95[0],
+            p.ci95[1],
+            if p.separates() { " *" } else { "" }
+        ),
+        None => "-".into(),
+    }
+}
+
+/// Writes `summary.md`: Table 1 (CR / CD / AUC per object position and overall),
+/// Table 2 (CR at 5, 15 and 30 views), the paired differences against the baseline,
+/// the other metrics, the categories, and the cost.
 pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
     let mut s = String::new();
     let v = results.views;
+    let f = FINAL_VIEW.min(v);
     writeln!(s, "# Benchmark summary\n")?;
     writeln!(s, "Command: `{}`  ", results.command)?;
     writeln!(
         s,
-        "Seed {}, {} views, {} episodes, wall time {:.0} s.\n",
+        "Seed {}, {} views, {} repetitions, {} episodes, wall time {:.0} s. CR is the \
+         headline coverage on the {} m evaluation grid (z >= 1 m); `cr_1m` is the paper's \
+         1 m grid. Means are per mesh first, then over meshes.\n",
         results.seed,
         v,
+        results.seeds,
         results.episodes.len(),
-        results.wall_s
+        results.wall_s,
+        results.eval_resolution
     )?;
+    if !results.excluded.is_empty() {
+        writeln!(
+            s,
+            "**Left out of every mean** (no evaluation cell at or above 1 m): {}.\n",
+            results.excluded.join(", ")
+        )?;
+    }
+    let ctx = SummaryContext {
+        views: v,
+        ceilings: &results.ceilings,
+        excluded: &results.excluded,
+    };
     let mut positions: Vec<[f32; 2]> = Vec::new();
     for e in &results.episodes {
         if !positions.contains(&e.position) {
@@ -242,7 +543,7 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
     }
     writeln!(
         s,
-        "## Table 1: CR (%) / CD (cm) / AUC (%) at {v} views, per object position\n"
+        "## Table 1: CR (%) / CD (cm) / AUC (%) at {f} views, per object position\n"
     )?;
     write!(s, "| planner |")?;
     for p in &positions {
@@ -250,6 +551,14 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
     }
     writeln!(s, " overall |")?;
     writeln!(s, "|---|{}---|", "---|".repeat(positions.len()))?;
+    let t1 = |m: &PlannerSummary| {
+        format!(
+            "{} / {} / {}",
+            fmt(m.values.get(&format!("cr@{f}"))),
+            fmt(m.values.get(&format!("cd_cm@{f}"))),
+            fmt(m.values.get(&format!("auc@{f}")))
+        )
+    };
     for planner in results.summary.keys() {
         write!(s, "| {planner} |")?;
         for p in &positions {
@@ -258,70 +567,129 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
                 .iter()
                 .filter(|e| &e.planner == planner && e.position == *p)
                 .collect();
-            let m = summarise(&eps, v);
-            write!(
-                s,
-                " {} / {} / {} |",
-                fmt(m.cr30),
-                fmt(m.cd_cm30),
-                fmt(m.auc30)
-            )?;
+            write!(s, " {} |", t1(&summarise(&eps, &ctx)))?;
         }
-        let m = &results.summary[planner];
-        writeln!(
-            s,
-            " {} / {} / {} |",
-            fmt(m.cr30),
-            fmt(m.cd_cm30),
-            fmt(m.auc30)
-        )?;
+        writeln!(s, " {} |", t1(&results.summary[planner]))?;
     }
+    let checkpoints: Vec<usize> = CHECKPOINTS.into_iter().filter(|&n| n <= v).collect();
     writeln!(s, "\n## Table 2: CR (%) with limited acquisitions\n")?;
-    writeln!(
-        s,
-        "| planner | 5 views | 15 views | {v} views |\n|---|---|---|---|"
-    )?;
+    write!(s, "| planner |")?;
+    for n in &checkpoints {
+        write!(s, " {n} views |")?;
+    }
+    writeln!(s, " ceiling | CR of ceiling at {f} |")?;
+    writeln!(s, "|---|{}---|---|", "---|".repeat(checkpoints.len()))?;
     for (planner, m) in &results.summary {
+        write!(s, "| {planner} |")?;
+        for n in &checkpoints {
+            write!(s, " {} |", fmt(m.values.get(&format!("cr@{n}"))))?;
+        }
         writeln!(
             s,
-            "| {planner} | {} | {} | {} |",
-            fmt(m.cr5),
-            fmt(m.cr15),
-            fmt(m.cr30)
+            " {} | {} |",
+            fmt(m.values.get("ceiling_cr")),
+            fmt(m.values.get(&format!("cr_of_ceiling@{f}")))
         )?;
     }
-    writeln!(s, "\n## Other metrics at {v} views\n")?;
-    writeln!(
-        s,
-        "| planner | face CR (%) | point CR @0.1 m (%) | plan ms median | plan ms p99 | episodes | failures |\n|---|---|---|---|---|---|---|"
-    )?;
-    for (planner, m) in &results.summary {
+    for (title, metric) in [
+        ("Headline CR", Metric::Cr),
+        ("CR at 1 m", Metric::Cr1m),
+        ("Face CR", Metric::FaceCr),
+        ("Point CR", Metric::PointCr),
+    ] {
         writeln!(
             s,
-            "| {planner} | {} | {} | {:.2} | {:.2} | {} | {} |",
-            fmt(m.face_cr30),
-            fmt(m.point_cr30),
-            m.plan_ms_median,
-            m.plan_ms_p99,
+            "\n## {title}: paired difference against `{}` (points; 95% bootstrap interval over meshes; * = excludes 0)\n",
+            results.baseline
+        )?;
+        write!(s, "| planner |")?;
+        for n in &checkpoints {
+            write!(s, " {n} views |")?;
+        }
+        writeln!(s, "\n|---|{}", "---|".repeat(checkpoints.len()))?;
+        for (planner, pairs) in &results.paired {
+            write!(s, "| {planner} |")?;
+            for n in &checkpoints {
+                write!(
+                    s,
+                    " {} |",
+                    fmt_pair(pairs.get(&format!("{}@{n}", metric.key())))
+                )?;
+            }
+            writeln!(s)?;
+        }
+    }
+    writeln!(s, "\n## Other metrics\n")?;
+    writeln!(
+        s,
+        "| planner | CR 1 m at {f} | face CR at {f} | point CR at {f} | CD acc / comp (cm) | repeat views (%) | fallback views (%) | plan ms median / p99 | episodes | failures |\n|---|---|---|---|---|---|---|---|---|---|"
+    )?;
+    for (planner, m) in &results.summary {
+        let g = |k: &str| fmt(m.values.get(k));
+        writeln!(
+            s,
+            "| {planner} | {} | {} | {} | {} / {} | {} | {} | {} / {} | {} | {} |",
+            g(&format!("cr_1m@{f}")),
+            g(&format!("face_cr@{f}")),
+            g(&format!("point_cr@{f}")),
+            g(&format!("cd_acc_cm@{f}")),
+            g(&format!("cd_comp_cm@{f}")),
+            g("repeat_views"),
+            g("fallback_views"),
+            g("plan_ms_median"),
+            g("plan_ms_p99"),
             m.episodes,
             m.failures
         )?;
     }
+    writeln!(s, "\n## Headline CR (%) per category\n")?;
+    write!(s, "| category | planner |")?;
+    for n in &checkpoints {
+        write!(s, " {n} views |")?;
+    }
+    writeln!(s, "\n|---|---|{}", "---|".repeat(checkpoints.len()))?;
+    for (cat, planners) in &results.categories {
+        for (planner, m) in planners {
+            write!(s, "| {cat} | {planner} |")?;
+            for n in &checkpoints {
+                write!(s, " {} |", fmt(m.values.get(&format!("cr@{n}"))))?;
+            }
+            writeln!(s)?;
+        }
+    }
+    let c = &results.cost;
+    writeln!(
+        s,
+        "\n## Cost\n\nPer episode, mean (s): render {:.2}, fusion {:.2}, metrics {:.2}, \
+         Chamfer {:.2}, planning {:.2}, whole episode {:.2}. One placement's ceiling: {:.1} s \
+         ({} of {} computed, the rest cached).",
+        c.render_s,
+        c.fusion_s,
+        c.metrics_s,
+        c.chamfer_s,
+        c.plan_s,
+        c.episode_s,
+        c.ceiling_s,
+        results.ceilings.iter().filter(|c| !c.cached).count(),
+        results.ceilings.len()
+    )?;
     let failures: Vec<&EpisodeRecord> = results
         .episodes
         .iter()
         .filter(|e| e.failure.is_some())
         .collect();
     if !failures.is_empty() {
-        writeln!(s, "\n## Failed episodes (not in the means)\n")?;
+        writeln!(s, "\n## Failed episodes (held at their last view)\n")?;
         for e in failures {
             writeln!(
                 s,
-                "- {} at ({}, {}) with {}: {}",
+                "- {} at ({}, {}) with {} (repetition {}), {} views: {}",
                 e.mesh,
                 e.position[0],
                 e.position[1],
                 e.planner,
+                e.repetition,
+                e.views.len(),
                 e.failure.as_deref().unwrap_or("")
             )?;
         }
@@ -334,46 +702,119 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
 mod tests {
     use super::*;
 
-    fn episode(planner: &str, crs: &[f32], failure: Option<&str>) -> EpisodeRecord {
+    fn episode(mesh: &str, planner: &str, crs: &[f32], failure: Option<&str>) -> EpisodeRecord {
         EpisodeRecord {
-            mesh: "m".into(),
+            mesh: mesh.into(),
             category: "c".into(),
             position: [0.0, 0.0],
             planner: planner.into(),
+            repetition: 0,
+            seed: 0,
             views: crs
                 .iter()
                 .enumerate()
                 .map(|(i, &c)| ViewRecord {
                     view: i + 1,
-                    voxel_cr: c,
+                    cr: Some(c),
+                    cr_1m: c,
                     face_cr: c,
                     point_cr: c,
                     plan_ms: i as f64,
                     pose: [0.0; 5],
                     collided: false,
+                    repeat: i == 3,
+                    fallback: false,
+                    cost: Default::default(),
                 })
                 .collect(),
-            cd_cm: failure.is_none().then_some(3.0),
+            chamfer: failure.is_none().then_some(ChamferRecord {
+                view: 30,
+                accuracy_cm: 1.0,
+                completeness_cm: 2.0,
+                cd_cm: 3.0,
+            }),
             failure: failure.map(Into::into),
             wall_s: 1.0,
+            chamfer_ms: 0.0,
+        }
+    }
+
+    fn ctx(views: usize) -> SummaryContext<'static> {
+        SummaryContext {
+            views,
+            ceilings: &[],
+            excluded: &[],
         }
     }
 
     #[test]
-    fn summary_reads_cr_at_views_and_excludes_failures() {
+    fn failures_count_at_their_last_view_and_meshes_count_once() {
         let crs: Vec<f32> = (1..=30).map(|i| i as f32).collect();
         let eps = vec![
-            episode("a", &crs, None),
-            episode("a", &[], Some("mesh did not load")),
+            episode("m", "a", &crs, None),
+            episode("m", "a", &crs, None),
+            // Stopped after 10 views: held at 10 for views 15 and 30.
+            episode("n", "a", &crs[..10], Some("planner failed")),
         ];
-        let s = summarise_all(&eps, 30);
+        let s = summarise_all(&eps, &ctx(30));
         let a = &s["a"];
-        assert_eq!((a.cr5, a.cr15, a.cr30), (5.0, 15.0, 30.0));
-        assert!((a.auc30 - 15.5).abs() < 1e-5);
-        assert_eq!((a.episodes, a.failures), (2, 1));
-        assert_eq!(a.plan_ms_median, 15.0);
-        assert_eq!(a.plan_ms_p99, 29.0);
-        // The key names are the issue's contract, checked on a real run's results.json
-        // by tests/bench_cli.rs.
+        let g = |k: &str| a.values[k];
+        assert_eq!(g("cr@5"), 5.0);
+        assert_eq!(g("cr@15"), (15.0 + 10.0) / 2.0);
+        assert_eq!(g("cr@30"), (30.0 + 10.0) / 2.0);
+        assert_eq!(g("cd_cm@30"), 3.0, "the failed episode has no CD");
+        assert_eq!((a.episodes, a.failures), (3, 1));
+        // Mesh m: 15.5; mesh n: views 1..10 then 10 for 20 views.
+        let n_auc = ((1..=10).sum::<i32>() as f64 + 200.0) / 30.0;
+        assert!((g("auc@30") - (15.5 + n_auc) / 2.0).abs() < 1e-4);
+        // View 4 of each episode repeats: 3 of 29 + 29 + 9 planned views.
+        assert!((g("repeat_views") - 300.0 / 67.0).abs() < 1e-9);
+        assert!(!a.values.contains_key("ceiling_cr"));
+    }
+
+    #[test]
+    fn keys_beyond_the_budget_are_absent() {
+        let eps = vec![episode("m", "a", &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], None)];
+        let a = &summarise_all(&eps, &ctx(6))["a"];
+        assert!(a.values.contains_key("cr@5") && a.values.contains_key("point_cr@5"));
+        assert!(!a.values.contains_key("cr@15") && !a.values.contains_key("cr@30"));
+        assert!(!a.values.contains_key("cd_cm@30") && !a.values.contains_key("auc@30"));
+    }
+
+    #[test]
+    fn excluded_meshes_and_ceilings() {
+        let crs: Vec<f32> = (1..=30).map(|i| i as f32).collect();
+        let eps = vec![
+            episode("m", "a", &crs, None),
+            episode("flat", "a", &[0.0; 30], None),
+            episode("m", "b", &[10.0; 30], None),
+        ];
+        let ceilings = [CeilingRecord {
+            mesh: "m".into(),
+            position: [0.0, 0.0],
+            ceiling: Ceiling {
+                cr: Some(60.0),
+                views: 100,
+            },
+            wall_s: 1.0,
+            cached: false,
+        }];
+        let excluded = ["flat".to_string()];
+        let c = SummaryContext {
+            views: 30,
+            ceilings: &ceilings,
+            excluded: &excluded,
+        };
+        let s = summarise_all(&eps, &c);
+        assert_eq!(
+            s["a"].values["cr@30"], 30.0,
+            "the flat mesh is not averaged in"
+        );
+        assert_eq!(s["a"].values["ceiling_cr"], 60.0);
+        assert_eq!(s["a"].values["cr_of_ceiling@30"], 50.0);
+        let p = pair_all(&eps, &c, "b");
+        assert_eq!(p["a"]["cr@30"].mean_diff, 20.0);
+        assert_eq!(p["a"]["cr@30"].meshes, 1);
+        assert!(!p.contains_key("b") && !p["a"].contains_key("ceiling_cr"));
     }
 }

@@ -29,6 +29,7 @@ use hestia_core::coverage::Coverage;
 use hestia_core::fusion::{FusionError, FusionStats};
 use hestia_core::observation::{ObservationBuffers, ObservationError, POSE_LEN, grid_tensor_len};
 use hestia_core::planner::ImageView;
+use hestia_core::schedule::HSchedule;
 use hestia_core::snap::{FlightLimits, LimitsError, nearest_collision_free};
 use hestia_core::{CameraPose, DEFAULT_G, Intrinsics, SceneBox, Vec3, VoxelGrid};
 use rand::{Rng, SeedableRng};
@@ -40,7 +41,7 @@ use crate::render::{DepthRenderer as _, Frame, RenderError, Renderer};
 use crate::truth::{GroundTruth, TruthError, TruthOptions};
 
 pub use cache::{SceneCache, SceneKey};
-pub use protocol::{EvalEnv, FrameStats, eval_max_height, eval_start_pose};
+pub use protocol::{EvalEnv, FrameStats, ViewCost, eval_start_pose};
 pub use vec::{SceneSource, VecEnv};
 
 /// Why the environment refused a call.
@@ -111,8 +112,12 @@ impl<const G: usize> PlacedScene<G> {
 /// Environment settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EnvConfig {
-    /// The camera that renders (and whose depth is fused). Default: the paper's 300 x 300.
+    /// The planner's camera: its depth is fused, its image observed. Default: the
+    /// paper's 300 x 300.
     pub camera: Intrinsics,
+    /// The evaluation's metric camera (benchmark metrics only; no planner sees it).
+    /// Default: the reference's 900 x 900, fx = 517.5, range 0.01..60 m.
+    pub eval_camera: Intrinsics,
     /// Width of the observation image (resized from the camera image).
     pub image_width: usize,
     /// Height of the observation image.
@@ -137,6 +142,10 @@ impl Default for EnvConfig {
     fn default() -> Self {
         Self {
             camera: Intrinsics::default(),
+            eval_camera: Intrinsics {
+                min_range: 0.01,
+                ..Intrinsics::default().scaled(900, 900)
+            },
             image_width: 300,
             image_height: 300,
             fusion_stride: 1,
@@ -151,11 +160,14 @@ impl Default for EnvConfig {
 }
 
 impl EnvConfig {
-    /// A config rendering at `render` pixels square and observing `image` pixels square.
+    /// A config rendering at `render` pixels square and observing `image` pixels square;
+    /// the metric camera is the planner's (cheap, for tests and training).
     pub fn with_sizes(render: u32, image: usize) -> Self {
         let d = Self::default();
+        let camera = d.camera.scaled(render, render);
         Self {
-            camera: d.camera.scaled(render, render),
+            camera,
+            eval_camera: camera,
             image_width: image,
             image_height: image,
             ..d
@@ -166,6 +178,9 @@ impl EnvConfig {
         self.camera
             .validate()
             .map_err(|_| EnvError::Config("camera intrinsics are invalid"))?;
+        self.eval_camera
+            .validate()
+            .map_err(|_| EnvError::Config("metric camera intrinsics are invalid"))?;
         if self.image_width == 0 || self.image_height == 0 {
             return Err(EnvError::Config("observation image must be non-empty"));
         }
@@ -280,7 +295,7 @@ pub struct HestiaEnv<const G: usize = DEFAULT_G> {
     placed: Arc<PlacedScene<G>>,
     grid: Box<VoxelGrid<G>>,
     pose: CameraPose,
-    max_height: f32,
+    schedule: HSchedule,
     images: usize,
     coverage: Coverage,
     frame: Frame,
@@ -299,7 +314,7 @@ impl<const G: usize> HestiaEnv<G> {
             placed,
             grid: Box::new(VoxelGrid::new(scene)),
             pose,
-            max_height: cfg.train_max_height,
+            schedule: HSchedule::constant(cfg.train_max_height),
             images: 0,
             coverage: Coverage::default(),
             frame: Frame::default(),
@@ -322,23 +337,21 @@ impl<const G: usize> HestiaEnv<G> {
             h = self.rng.random_range((top - 1)..=top);
         }
         let h = h as f32 + placed.scene().min.z;
-        self.reset_with(placed, start, h)
+        self.reset_with(placed, start, HSchedule::constant(h))
     }
 
-    /// Starts an episode from an explicit pose and H (tests, curricula).
+    /// Starts an episode from an explicit pose and H schedule (tests, curricula; the
+    /// evaluation's is `HSchedule::evaluation`).
     pub fn reset_with(
         &mut self,
         placed: Arc<PlacedScene<G>>,
         start: CameraPose,
-        h: f32,
+        schedule: HSchedule,
     ) -> Result<(), EnvError> {
-        if !h.is_finite() {
-            return Err(EnvError::Config("H must be finite"));
-        }
         *self.grid = VoxelGrid::new(*placed.scene());
         self.placed = placed;
         self.pose = start;
-        self.max_height = h;
+        self.schedule = schedule;
         self.images = 0;
         self.done = false;
         self.capture()?;
@@ -366,7 +379,7 @@ impl<const G: usize> HestiaEnv<G> {
     pub fn limits(&self) -> Result<FlightLimits, EnvError> {
         Ok(FlightLimits::new(
             *self.placed.scene(),
-            self.max_height,
+            self.max_height(),
             self.cfg.floor_margin,
         )?)
     }
@@ -383,7 +396,7 @@ impl<const G: usize> HestiaEnv<G> {
         let not_free = scene
             .voxel_of::<G>(&raw)
             .is_none_or(|v| self.grid.probability(v) >= 0.5);
-        let above_height = raw.z > self.max_height;
+        let above_height = raw.z > self.max_height();
         let snapped = nearest_collision_free(&self.grid, &limits, &raw);
         let snap_failed = snapped.is_none();
         let position = snapped.unwrap_or(self.pose.position);
@@ -438,7 +451,7 @@ impl<const G: usize> HestiaEnv<G> {
             &self.cfg,
             &self.grid,
             &self.pose,
-            self.max_height,
+            self.max_height(),
             &self.frame,
             grid,
             pose,
@@ -487,9 +500,9 @@ impl<const G: usize> HestiaEnv<G> {
         &self.pose
     }
 
-    /// H of this episode (world z).
+    /// H for the next action (world z).
     pub fn max_height(&self) -> f32 {
-        self.max_height
+        self.schedule.max_height(self.images)
     }
 
     /// The privileged look-at target: centroid of the voxels with unseen GT faces,

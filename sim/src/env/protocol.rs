@@ -1,27 +1,37 @@
 //! The evaluation protocol (reference notes §7) and the evaluation environment.
 //!
 //! The first image is taken from (0, -9, 6) looking at the object's base centre
-//! (tx, ty, 0). The planner then picks each next view; H follows the 10 / 5 / 2
-//! schedule: the action chosen after image `i` (0-based) uses H = 10 for `i <= 20`,
-//! 5 for `21..=25` and 2 after, for the 30-view budget. For another budget `B` the
-//! thresholds scale proportionally: H = 10 while `30 i <= 20 B`, 5 while
-//! `30 i <= 25 B`, then 2. No collision check stops the camera at evaluation (as in
-//! the reference); [`FrameStats::collided`] reports it.
+//! (tx, ty, 0). The planner then picks each next view under the H schedule of
+//! [`HSchedule::evaluation`] (10 / 5 / 2 m for 30 views, scaled for other budgets). No
+//! collision check stops the camera at evaluation (as in the reference);
+//! [`FrameStats::collided`] reports it.
+//!
+//! Two cameras, as in the reference: the planner's (300 x 300, fused into its 1 m grid
+//! and shown to the policy) and the metric camera (900 x 900, fx = 517.5, the same 82°
+//! field of view), whose frames feed the evaluation grid, point coverage and Chamfer
+//! distance. Each view is rendered once, with the metric camera; when the planner's
+//! camera is the metric camera with every pixel split 3 x 3 (the default), the
+//! planner's frame is the metric frame's centre samples ([`Frame::subsample_from`]):
+//! the same rays, so the same depths up to float rounding. Otherwise both are rendered.
 //!
 //! An episode runner drives [`EvalEnv`]: `reset_eval`, `capture(start)`, then for each
-//! view: ask the planner (with `grid()`, `limits()`), `capture(pose)`; finally `metrics()`.
+//! view: ask the planner (with `grid()`, `limits()`), `capture(pose)`; finally
+//! `chamfer()`.
 
 use std::sync::Arc;
+use std::time::Instant;
 
 use hestia_core::coverage::Coverage;
 use hestia_core::fusion::FusionStats;
 use hestia_core::observation::POSE_LEN;
+use hestia_core::schedule::HSchedule;
 use hestia_core::snap::FlightLimits;
 use hestia_core::{CameraPose, DEFAULT_G, Vec3, VoxelGrid};
 
 use super::{EnvConfig, EnvError, PlacedScene, write_observation};
-use crate::metrics::{self, Metrics, OBSERVED_CAP, ObservedCloud, PointCoverage};
-use crate::render::{DepthRenderer as _, Frame};
+use crate::evalgrid::EXACT_VIEWS;
+use crate::metrics::{Chamfer, CoverageFigures, EpisodeMetrics};
+use crate::render::{DepthRenderer as _, Frame, subsample_factor};
 use crate::truth::GroundTruth;
 
 /// Where the first evaluation image is taken (world frame).
@@ -38,16 +48,15 @@ pub fn eval_start_pose(base_centre: &Vec3) -> Result<CameraPose, EnvError> {
     )?)
 }
 
-/// H (world z, metres) for the action chosen after image `index` (0-based) in an
-/// episode of `budget` views (see the module doc).
-pub fn eval_max_height(index: usize, budget: usize) -> f32 {
-    if index * EVAL_VIEWS <= 20 * budget {
-        10.0
-    } else if index * EVAL_VIEWS <= 25 * budget {
-        5.0
-    } else {
-        2.0
-    }
+/// Where one view's time went, ms.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+pub struct ViewCost {
+    /// Rendering (the metric frame, and the planner's frame from it).
+    pub render_ms: f64,
+    /// Fusing the planner's frame into its grid.
+    pub fusion_ms: f64,
+    /// Updating the metrics (evaluation grid, captured cloud, point coverage).
+    pub metrics_ms: f64,
 }
 
 /// What one captured view did.
@@ -59,12 +68,12 @@ pub struct FrameStats {
     pub fusion: FusionStats,
     /// The core's coverage counts after the view.
     pub coverage: Coverage,
-    /// Voxel CR after the view (fraction).
-    pub voxel_cr: f32,
-    /// Face CR after the view (fraction).
-    pub face_cr: f32,
+    /// Every coverage figure after the view, percent.
+    pub figures: CoverageFigures,
     /// The pose was inside the ground-truth collision set (reported, not enforced).
     pub collided: bool,
+    /// Where the time went.
+    pub cost: ViewCost,
 }
 
 /// The evaluation environment: renders, fuses and tracks metrics for poses a planner picks.
@@ -72,37 +81,44 @@ pub struct FrameStats {
 pub struct EvalEnv<const G: usize = DEFAULT_G> {
     cfg: EnvConfig,
     budget: usize,
-    seed: u64,
+    schedule: HSchedule,
     placed: Option<Arc<PlacedScene<G>>>,
     grid: Box<VoxelGrid<G>>,
-    cloud: ObservedCloud,
-    points: PointCoverage,
-    voxel_history: Vec<f32>,
-    face_history: Vec<f32>,
+    metrics: Option<EpisodeMetrics>,
+    history: Vec<CoverageFigures>,
     pose: Option<CameraPose>,
     frame: Frame,
+    metric_frame: Frame,
+    /// `Some(f)`: the planner's frame is the metric frame subsampled by `f`.
+    derive: Option<u32>,
 }
 
 impl<const G: usize> EvalEnv<G> {
-    /// An evaluation environment with `budget` views; `seed` seeds the observed-cloud
-    /// subsampling. Uses `cfg`'s camera, fusion stride and floor margin.
-    pub fn new(cfg: EnvConfig, budget: usize, seed: u64) -> Result<Self, EnvError> {
+    /// An evaluation environment with `budget` views (at most [`EXACT_VIEWS`], for which
+    /// the evaluation grid's occupancy is exact). Uses `cfg`'s cameras, fusion stride
+    /// and floor margin.
+    pub fn new(cfg: EnvConfig, budget: usize) -> Result<Self, EnvError> {
         cfg.validate()?;
         if budget == 0 {
             return Err(EnvError::Config("budget must be at least 1"));
         }
+        if budget > EXACT_VIEWS {
+            return Err(EnvError::Config(
+                "budget above 60 views: the evaluation grid's hit rule is exact up to 60",
+            ));
+        }
         Ok(Self {
             cfg,
             budget,
-            seed,
+            schedule: HSchedule::evaluation(budget),
             placed: None,
             grid: Box::new(VoxelGrid::new(hestia_core::SceneBox::default())),
-            cloud: ObservedCloud::new(OBSERVED_CAP, seed),
-            points: PointCoverage::default(),
-            voxel_history: Vec::new(),
-            face_history: Vec::new(),
+            metrics: None,
+            history: Vec::new(),
             pose: None,
             frame: Frame::default(),
+            metric_frame: Frame::default(),
+            derive: subsample_factor(&cfg.eval_camera, &cfg.camera),
         })
     }
 
@@ -110,11 +126,9 @@ impl<const G: usize> EvalEnv<G> {
     /// `capture(&env.start_pose()?)` for the first image.
     pub fn reset_eval(&mut self, placed: Arc<PlacedScene<G>>) {
         *self.grid = VoxelGrid::new(*placed.scene());
+        self.metrics = Some(EpisodeMetrics::new(placed.truth()));
         self.placed = Some(placed);
-        self.cloud.reset(self.seed);
-        self.points = PointCoverage::new(placed_points(&self.placed));
-        self.voxel_history.clear();
-        self.face_history.clear();
+        self.history.clear();
         self.pose = None;
     }
 
@@ -129,40 +143,54 @@ impl<const G: usize> EvalEnv<G> {
         eval_start_pose(&self.placed()?.truth().base_centre())
     }
 
-    /// Renders from `pose`, fuses, collects object points and updates the metrics.
+    /// Renders from `pose`, fuses the planner's frame and updates the metrics from the
+    /// metric frame.
     pub fn capture(&mut self, pose: &CameraPose) -> Result<FrameStats, EnvError> {
         let placed = self.placed()?.clone();
-        placed
-            .renderer()
-            .render_into(&self.cfg.camera, pose, &mut self.frame)?;
+        let t = Instant::now();
+        let renderer = placed.renderer();
+        renderer.render_into(&self.cfg.eval_camera, pose, &mut self.metric_frame)?;
+        match self.derive {
+            Some(f) => self.frame.subsample_from(&self.metric_frame, f),
+            None => renderer.render_into(&self.cfg.camera, pose, &mut self.frame)?,
+        }
+        let render_ms = ms(t);
+        let t = Instant::now();
         let fusion = self.grid.fuse_depth(
             &self.cfg.camera,
             pose,
             &self.frame.depth_image(),
             self.cfg.fusion_stride,
         )?;
-        let tree = placed.truth().points_tree();
-        for p in metrics::object_points(&self.frame, &self.cfg.camera, pose, 1) {
-            self.cloud.push(p);
-            self.points.add(tree, &p);
-        }
-        let coverage = placed.truth().surface().coverage(&self.grid);
-        self.voxel_history.push(coverage.voxel_ratio());
-        self.face_history.push(coverage.face_ratio());
+        let fusion_ms = ms(t);
+        let t = Instant::now();
+        let truth = placed.truth();
+        let metrics = self
+            .metrics
+            .as_mut()
+            .ok_or(EnvError::Config("reset_eval before use"))?;
+        metrics.add_frame(truth, &self.metric_frame, &self.cfg.eval_camera, pose);
+        let figures = metrics.figures(truth, &self.grid);
+        let metrics_ms = ms(t);
+        self.history.push(figures);
         self.pose = Some(*pose);
         Ok(FrameStats {
-            view: self.voxel_history.len(),
+            view: self.history.len(),
             fusion,
-            coverage,
-            voxel_cr: coverage.voxel_ratio(),
-            face_cr: coverage.face_ratio(),
-            collided: placed.truth().collides(&pose.position),
+            coverage: truth.surface().coverage(&self.grid),
+            figures,
+            collided: truth.collides(&pose.position),
+            cost: ViewCost {
+                render_ms,
+                fusion_ms,
+                metrics_ms,
+            },
         })
     }
 
     /// H for the next action.
     pub fn max_height(&self) -> f32 {
-        eval_max_height(self.views().saturating_sub(1), self.budget)
+        self.schedule.max_height(self.views())
     }
 
     /// Flight limits for the next action (scene box, H of the schedule, floor margin).
@@ -177,7 +205,7 @@ impl<const G: usize> EvalEnv<G> {
 
     /// Views captured so far.
     pub fn views(&self) -> usize {
-        self.voxel_history.len()
+        self.history.len()
     }
 
     /// The view budget.
@@ -190,39 +218,16 @@ impl<const G: usize> EvalEnv<G> {
         self.views() >= self.budget
     }
 
-    /// The core's coverage counts now (zeros before `reset_eval`).
-    pub fn coverage(&self) -> Coverage {
-        self.placed
-            .as_ref()
-            .map(|p| p.truth().surface().coverage(&self.grid))
-            .unwrap_or_default()
+    /// The coverage figures after each view.
+    pub fn history(&self) -> &[CoverageFigures] {
+        &self.history
     }
 
-    /// Voxel CR after each view (fractions).
-    pub fn voxel_cr_history(&self) -> &[f32] {
-        &self.voxel_history
-    }
-
-    /// Face CR after each view (fractions).
-    pub fn face_cr_history(&self) -> &[f32] {
-        &self.face_history
-    }
-
-    /// Point CR now (fraction), over every object point observed so far; cheap.
-    pub fn point_cr(&self) -> f32 {
-        self.points.ratio()
-    }
-
-    /// All metrics now (CD costs a nearest-neighbour pass: tens of ms).
-    pub fn metrics(&self) -> Result<Metrics, EnvError> {
-        let obs = metrics::KdTree::new(self.cloud.points());
-        Ok(metrics::compute_with(
-            self.placed()?.truth(),
-            &self.grid,
-            &obs,
-            self.points.ratio(),
-            &self.voxel_history,
-        ))
+    /// Chamfer distance of what was captured so far (a nearest-neighbour pass over
+    /// both clouds: call it once per episode). `None` before any object point.
+    pub fn chamfer(&self) -> Option<Chamfer> {
+        let placed = self.placed.as_ref()?;
+        self.metrics.as_ref()?.chamfer(placed.truth())
     }
 
     /// Writes the policy observation (same contract as training) for the current pose.
@@ -267,14 +272,9 @@ impl<const G: usize> EvalEnv<G> {
         self.pose
     }
 
-    /// The last frame.
+    /// The last frame the planner sees.
     pub fn frame(&self) -> &Frame {
         &self.frame
-    }
-
-    /// The observed object points kept for CD.
-    pub fn cloud(&self) -> &ObservedCloud {
-        &self.cloud
     }
 
     /// The config.
@@ -283,6 +283,6 @@ impl<const G: usize> EvalEnv<G> {
     }
 }
 
-fn placed_points<const G: usize>(placed: &Option<Arc<PlacedScene<G>>>) -> usize {
-    placed.as_ref().map_or(0, |p| p.truth().points_tree().len())
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
 }

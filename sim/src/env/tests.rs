@@ -1,5 +1,6 @@
 use super::*;
 use crate::env::vec::env_seed;
+use hestia_core::schedule::HSchedule;
 
 fn v3(x: f32, y: f32, z: f32) -> Vec3 {
     Vec3::new(x, y, z)
@@ -80,7 +81,8 @@ fn reward_signs() {
     let p = placed(0.0);
     let mut e = HestiaEnv::new(cfg(), p.clone(), 1).unwrap();
     let start = CameraPose::look_at(v3(0.0, -8.0, 5.0), v3(0.0, 0.0, 2.0)).unwrap();
-    e.reset_with(p.clone(), start, 10.0).unwrap();
+    e.reset_with(p.clone(), start, HSchedule::constant(10.0))
+        .unwrap();
     // Fly to the observed free space near the start and look at the object's other side
     // from a new angle: new faces, positive reward.
     let scene = SceneBox::default();
@@ -219,20 +221,10 @@ fn vec_env_equals_sequential_envs() {
 }
 
 #[test]
-fn eval_height_schedule() {
-    let h: Vec<f32> = (0..30).map(|i| eval_max_height(i, 30)).collect();
-    assert!(h[..=20].iter().all(|&x| x == 10.0));
-    assert!(h[21..=25].iter().all(|&x| x == 5.0));
-    assert!(h[26..].iter().all(|&x| x == 2.0));
-    assert_eq!(eval_max_height(40, 60), 10.0);
-    assert_eq!(eval_max_height(41, 60), 5.0);
-    assert_eq!(eval_max_height(51, 60), 2.0);
-}
-
-#[test]
 fn eval_env_captures_and_measures() {
     let p = placed(4.0);
-    let mut e = EvalEnv::<20>::new(EnvConfig::with_sizes(96, 32), 30, 0).unwrap();
+    assert!(EvalEnv::<20>::new(EnvConfig::with_sizes(96, 32), 61).is_err());
+    let mut e = EvalEnv::<20>::new(EnvConfig::with_sizes(96, 32), 30).unwrap();
     assert!(
         e.capture(&eval_start_pose(&Vec3::zeros()).unwrap())
             .is_err(),
@@ -243,15 +235,15 @@ fn eval_env_captures_and_measures() {
     assert_eq!(start.position, v3(0.0, -9.0, 6.0));
     let f = e.capture(&start).unwrap();
     assert_eq!(f.view, 1);
-    assert!(f.voxel_cr > 0.0 && f.face_cr > 0.0 && !f.collided);
+    let g = f.figures;
+    assert!(g.cr.unwrap() > 0.0 && g.cr_1m > 0.0 && g.face_cr > 0.0 && !f.collided);
     let other = CameraPose::look_at(v3(9.0, 8.0, 8.0), v3(4.0, 0.0, 1.0)).unwrap();
     let f2 = e.capture(&other).unwrap();
-    assert!(f2.face_cr > f.face_cr);
-    let m = e.metrics().unwrap();
-    assert_eq!(m.views, 2);
-    assert!(m.point_cr > 0.0 && m.point_cr <= 100.0);
-    assert!(m.cd_cm.unwrap() > 0.0);
-    assert!((m.auc - (f.voxel_cr + f2.voxel_cr) * 50.0).abs() < 1e-3);
+    assert!(f2.figures.face_cr > g.face_cr && f2.figures.cr > g.cr);
+    assert_eq!(e.history().len(), 2);
+    assert!(f2.figures.point_cr > 0.0 && f2.figures.point_cr <= 100.0);
+    let cd = e.chamfer().unwrap();
+    assert!(cd.accuracy_cm > 0.0 && cd.completeness_cm > 0.0);
     assert_eq!(e.limits().unwrap().max_height, 10.0);
     let mut obs = (
         vec![0.0; grid_tensor_len::<20>()],

@@ -111,10 +111,52 @@ impl Frame {
         }
     }
 
+    /// Makes this frame the centre samples of `src`, a frame taken from the same pose
+    /// with a camera `factor` times finer ([`subsample_factor`]): pixel `(u, v)` is
+    /// `src`'s `(factor u + (factor - 1) / 2, factor v + (factor - 1) / 2)`, whose ray is
+    /// exactly this camera's pixel-centre ray. Equal to a direct render up to float
+    /// rounding (the z-buffer's plane evaluation and edge tests run in the finer
+    /// camera's pixel units).
+    pub fn subsample_from(&mut self, src: &Frame, factor: u32) {
+        let f = factor.max(1);
+        let (w, h) = (src.width / f, src.height / f);
+        self.resize(w, h);
+        let off = (f - 1) / 2;
+        for v in 0..h {
+            for u in 0..w {
+                let i = (v * w + u) as usize;
+                let j = ((f * v + off) * src.width + f * u + off) as usize;
+                self.depth[i] = src.depth[j];
+                self.gray[i] = src.gray[j];
+                self.surface[i] = src.surface[j];
+            }
+        }
+    }
+
     /// Number of pixels showing `s`.
     pub fn count(&self, s: Surface) -> usize {
         self.surface.iter().filter(|&&x| x == s).count()
     }
+}
+
+/// The odd factor `f` such that `fine` is `coarse` with every pixel split `f x f` (same
+/// field of view and optical centre), so [`Frame::subsample_from`] derives the coarse
+/// frame exactly; `None` when there is no such factor.
+pub fn subsample_factor(fine: &Intrinsics, coarse: &Intrinsics) -> Option<u32> {
+    if coarse.width == 0 || coarse.height == 0 {
+        return None;
+    }
+    let f = fine.width / coarse.width;
+    let close = |a: f32, b: f32| (a - b).abs() <= 1e-4 * b.abs().max(1.0);
+    (f >= 1
+        && f % 2 == 1
+        && fine.width == f * coarse.width
+        && fine.height == f * coarse.height
+        && close(fine.fx, f as f32 * coarse.fx)
+        && close(fine.fy, f as f32 * coarse.fy)
+        && close(fine.cx, f as f32 * coarse.cx)
+        && close(fine.cy, f as f32 * coarse.cy))
+    .then_some(f)
 }
 
 /// A renderer of one placed mesh. Shared by parallel episodes, hence `Send + Sync`.

@@ -226,3 +226,37 @@ fn bad_inputs_are_errors() {
     assert!(rc.render(&small_k(), &pose).is_ok());
     assert_eq!(Rasteriser::new(&m, &SceneBox::default()).triangles(), 11);
 }
+
+#[test]
+fn planner_frame_derived_from_the_metric_frame_matches_a_direct_render() {
+    let m = clutter();
+    let r = Renderer::new(&m, &SceneBox::default());
+    let coarse = Intrinsics::default().scaled(100, 100);
+    let fine = Intrinsics::default().scaled(300, 300);
+    assert_eq!(super::subsample_factor(&fine, &coarse), Some(3));
+    assert_eq!(
+        super::subsample_factor(&Intrinsics::default().scaled(200, 200), &coarse),
+        None
+    );
+    assert_eq!(super::subsample_factor(&coarse, &coarse), Some(1));
+    let pose = CameraPose::look_at(v3(-6.0, -8.0, 6.0), v3(0.0, 0.0, 1.5)).unwrap();
+    let direct = r.render(&coarse, &pose).unwrap();
+    let mut derived = Frame::default();
+    derived.subsample_from(&r.render(&fine, &pose).unwrap(), 3);
+    assert_eq!((derived.width, derived.height), (100, 100));
+    // Same rays: the same surface everywhere but at a few silhouette pixels, and the
+    // same depth up to float rounding.
+    let mut differ = 0;
+    for i in 0..direct.depth.len() {
+        if direct.surface[i] != derived.surface[i] {
+            differ += 1;
+            continue;
+        }
+        if direct.surface[i] != Surface::None {
+            let (a, b) = (direct.depth[i], derived.depth[i]);
+            assert!((a - b).abs() <= 1e-4 * a, "pixel {i}: {a} vs {b}");
+            assert!((direct.gray[i] - derived.gray[i]).abs() < 1e-4);
+        }
+    }
+    assert!(differ <= 20, "{differ} pixels differ in surface");
+}

@@ -16,7 +16,7 @@ use hestia_core::wire::{self, CaptureRequest, FrameHeader};
 use hestia_core::{CameraPose, Grid20, Intrinsics};
 use serde::Serialize;
 
-use crate::metrics::{self, Metrics, ObservedCloud};
+use crate::metrics::{self, EpisodeMetrics, Metrics};
 use crate::render::Frame;
 use crate::truth::GroundTruth;
 
@@ -163,17 +163,15 @@ pub fn corrupt(bytes: &mut [u8]) {
     }
 }
 
-/// Object points kept for point coverage and Chamfer distance.
-const CLOUD_CAP: usize = 50_000;
-
 /// Scores the frames the camera handed out: fused with the core into the vehicle's own
-/// grid, counted against the ground truth with [`crate::metrics`], as the benchmark does.
+/// grid, counted against the ground truth with [`crate::metrics`], as the benchmark does
+/// (with the camera's own frames as the metric frames).
 #[derive(Debug)]
 pub struct Scorer {
     truth: GroundTruth,
     grid: Box<Grid20>,
     k: Intrinsics,
-    cloud: ObservedCloud,
+    metrics: EpisodeMetrics,
     voxel_cr: Vec<f32>,
     /// Frames fused.
     pub views: u32,
@@ -183,11 +181,12 @@ impl Scorer {
     /// A scorer over `truth` for a camera with intrinsics `k`.
     pub fn new(truth: GroundTruth, k: Intrinsics) -> Self {
         let grid = Box::new(Grid20::new(*truth.scene()));
+        let metrics = EpisodeMetrics::new(&truth);
         Self {
             truth,
             grid,
             k,
-            cloud: ObservedCloud::new(CLOUD_CAP, 0),
+            metrics,
             voxel_cr: Vec::new(),
             views: 0,
         }
@@ -198,15 +197,22 @@ impl Scorer {
         let s = self
             .grid
             .fuse_depth(&self.k, pose, &frame.depth_image(), 1)?;
-        self.cloud.add_frame(frame, &self.k, pose, 1);
+        self.metrics.add_frame(&self.truth, frame, &self.k, pose);
         self.views += 1;
         self.voxel_cr.push(self.coverage().voxel_ratio());
         Ok(s)
     }
 
-    /// All metrics so far (voxel, face and point CR, Chamfer distance, AUC).
+    /// All metrics so far (CR on the evaluation grid and at 1 m, face and point CR,
+    /// Chamfer distance, AUC).
     pub fn metrics(&self) -> Metrics {
-        metrics::compute(&self.truth, &self.grid, &self.cloud, &self.voxel_cr)
+        Metrics {
+            views: self.voxel_cr.len(),
+            figures: self.metrics.figures(&self.truth, &self.grid),
+            chamfer: self.metrics.chamfer(&self.truth),
+            auc_1m: metrics::auc_percent(&self.voxel_cr),
+            coverage: self.coverage(),
+        }
     }
 
     /// Ground-truth coverage so far.

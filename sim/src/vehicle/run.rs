@@ -172,6 +172,9 @@ pub struct Report {
     pub face_coverage: f32,
     /// Voxel coverage ratio in [0, 1].
     pub voxel_coverage: f32,
+    /// Headline coverage on the evaluation grid (0.25 m cells), in [0, 1]; `None`
+    /// when the object has no counted cell.
+    pub eval_coverage: Option<f32>,
     /// Point coverage at 0.1 m, in [0, 1].
     pub point_coverage: f32,
     /// Chamfer distance (cm), when object points were seen.
@@ -474,9 +477,10 @@ pub fn run(a: VehicleArgs) -> Result<Report> {
         views_captured: scorer.views,
         face_coverage: c.face_ratio(),
         voxel_coverage: c.voxel_ratio(),
-        point_coverage: m.point_cr / 100.0,
-        chamfer_cm: m.cd_cm,
-        auc: m.auc,
+        eval_coverage: m.figures.cr.map(|c| c / 100.0),
+        point_coverage: m.figures.point_cr / 100.0,
+        chamfer_cm: m.chamfer.map(|c| c.total_cm()),
+        auc: m.auc_1m,
         coverage: CoverageCounts {
             faces_seen: c.faces_seen,
             faces_total: c.faces_total,

@@ -122,6 +122,12 @@ pub trait Planner<const G: usize> {
     fn reset(&mut self, seed: u64) {
         let _ = seed;
     }
+
+    /// Views a fallback planned instead of this planner, since construction (0 for a
+    /// planner without one). Read it before and after `plan` to attribute a view.
+    fn fallbacks(&self) -> usize {
+        0
+    }
 }
 
 /// Centroid of the occupied voxels at or above `floor_layers` (the object seen so far,

@@ -99,16 +99,6 @@ impl EvalGrid {
         }
     }
 
-    /// Cells per axis.
-    pub fn dims(&self) -> usize {
-        self.dims
-    }
-
-    /// Cell edge along z, metres.
-    pub fn cell_m(&self) -> f32 {
-        self.scene.extent().z / self.dims as f32
-    }
-
     /// Number of counted ground-truth surface cells (0: the object is not countable).
     pub fn countable(&self) -> usize {
         self.countable

@@ -1,4 +1,6 @@
-//! Hestia host simulator: meshes, scenes, ground truth, rendering, metrics and the NBV environment.
+//! Hestia host simulator: meshes, scenes, ground truth (with the evaluation-only fine
+//! grid), rendering, spatial indexes, metrics, the per-placement ceiling and the NBV
+//! environment, plus the mock flight controller (`vehicle`).
 
 pub mod ceiling;
 pub mod dataset;

@@ -180,7 +180,7 @@ impl EpisodeMetrics {
     }
 
     /// Share of truth points covered, in [0, 1] (0 when the truth has none).
-    pub fn point_ratio(&self) -> f32 {
+    fn point_ratio(&self) -> f32 {
         if self.covered_points.is_empty() {
             0.0
         } else {

@@ -15,11 +15,7 @@ pub struct KdTree {
 impl KdTree {
     /// Builds the tree over `points` (non-finite points are dropped).
     pub fn new(points: &[Vec3]) -> Self {
-        let mut pts: Vec<Vec3> = points
-            .iter()
-            .copied()
-            .filter(|p| p.iter().all(|c| c.is_finite()))
-            .collect();
+        let mut pts = finite(points);
         build(&mut pts, 0);
         Self { pts }
     }
@@ -44,17 +40,7 @@ impl KdTree {
         if self.pts.is_empty() {
             return None;
         }
-        Some(nearest(&self.pts, q, f32::INFINITY).sqrt())
-    }
-
-    /// Calls `f` with the tree-order index of every point within `r` (inclusive) of `q`.
-    pub fn for_each_within(&self, q: &Vec3, r: f32, mut f: impl FnMut(usize)) {
-        within(&self.pts, 0, q, r * r, 0, &mut f);
-    }
-
-    /// Whether some point lies within `r` (inclusive) of `q`.
-    pub fn any_within(&self, q: &Vec3, r: f32) -> bool {
-        self.nearest_distance(q).is_some_and(|d| d <= r)
+        Some(nearest(&self.pts, q).sqrt())
     }
 }
 
@@ -102,29 +88,20 @@ fn nearest_in(pts: &[Vec3], q: &Vec3, depth: usize, best: &mut f32, off: &mut [f
     }
 }
 
-fn within(pts: &[Vec3], base: usize, q: &Vec3, r2: f32, depth: usize, f: &mut impl FnMut(usize)) {
-    if pts.is_empty() {
-        return;
-    }
-    let mid = pts.len() / 2;
-    if (pts[mid] - q).norm_squared() <= r2 {
-        f(base + mid);
-    }
-    let axis = depth % 3;
-    let diff = q[axis] - pts[mid][axis];
-    if diff <= 0.0 || diff * diff <= r2 {
-        within(&pts[..mid], base, q, r2, depth + 1, f);
-    }
-    if diff >= 0.0 || diff * diff <= r2 {
-        within(&pts[mid + 1..], base + mid + 1, q, r2, depth + 1, f);
-    }
-}
-
-/// Squared distance from `q` to the nearest point closer than `sqrt(bound)`, or `bound`.
-fn nearest(pts: &[Vec3], q: &Vec3, bound: f32) -> f32 {
-    let mut best = bound;
+/// Squared distance from `q` to the nearest point (infinite when there is none).
+fn nearest(pts: &[Vec3], q: &Vec3) -> f32 {
+    let mut best = f32::INFINITY;
     nearest_in(pts, q, 0, &mut best, &mut [0.0; 3], 0.0);
     best
+}
+
+/// The finite points of `points` (a NaN or infinite sample cannot be indexed).
+fn finite(points: &[Vec3]) -> Vec<Vec3> {
+    points
+        .iter()
+        .copied()
+        .filter(|p| p.iter().all(|c| c.is_finite()))
+        .collect()
 }
 
 /// Points bucketed in a uniform grid of cubic cells (compressed rows): fixed-radius
@@ -142,11 +119,7 @@ pub struct CellIndex {
 impl CellIndex {
     /// Buckets the finite `points` in cells of side `cell` (> 0) over their bounds.
     pub fn new(points: &[Vec3], cell: f32) -> Self {
-        let pts: Vec<Vec3> = points
-            .iter()
-            .copied()
-            .filter(|p| p.iter().all(|c| c.is_finite()))
-            .collect();
+        let pts = finite(points);
         if pts.is_empty() || !(cell > 0.0 && cell.is_finite()) {
             return Self::default();
         }
@@ -353,7 +326,6 @@ mod tests {
                 .map(|p| (p - q).norm())
                 .fold(f32::INFINITY, f32::min);
             assert!((t.nearest_distance(&q).unwrap() - brute).abs() < 1e-6);
-            assert_eq!(t.any_within(&q, 0.2), brute <= 0.2);
         }
         assert_eq!(KdTree::new(&[]).nearest_distance(&Vec3::zeros()), None);
     }
@@ -361,18 +333,15 @@ mod tests {
     #[test]
     fn radius_queries_match_brute_force() {
         let pts = cloud(3000, 3);
-        let tree = KdTree::new(&pts);
         let cells = CellIndex::new(&pts, 0.1);
         assert_eq!(cells.len(), pts.len());
         for (k, q) in cloud(300, 4).iter().enumerate() {
             // Radii below, at and above the cell size.
             let r = [0.05, 0.1, 0.3][k % 3];
             let brute = pts.iter().filter(|p| (*p - q).norm() <= r).count();
-            let mut a = 0;
-            tree.for_each_within(q, r, |_| a += 1);
             let mut found = Vec::new();
             cells.for_each_within(q, r, |i| found.push(i));
-            assert_eq!((a, found.len()), (brute, brute));
+            assert_eq!(found.len(), brute);
             assert!(found.iter().all(|&i| (cells.points()[i] - q).norm() <= r));
         }
         // Far away and non-finite queries find nothing.

@@ -6,6 +6,7 @@
 //! scheduling, so any `--jobs` and any order of `--planners` or of the manifest give
 //! the same results.
 
+pub mod files;
 pub mod plot;
 pub mod report;
 pub mod stats;
@@ -303,9 +304,9 @@ pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
         ceilings,
         episodes,
     };
-    report::write_json(&results, &args.out)?;
-    report::write_csv(&results, &args.out)?;
-    report::write_markdown(&results, &args.out)?;
+    files::write_json(&results, &args.out)?;
+    files::write_csv(&results, &args.out)?;
+    files::write_markdown(&results, &args.out)?;
     plot::write_curves(&results, &args.out.join("cr_curves.png"))?;
     Ok(results)
 }

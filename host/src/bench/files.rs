@@ -1,0 +1,295 @@
+//! The files a benchmark run writes from its [`Results`]: `results.json`, `results.csv`
+//! and `summary.md` (tables laid out like the paper's Tables 1 and 2, then the paired
+//! comparisons, the other metrics, the categories and the cost).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+
+use super::report::{
+    CHECKPOINTS, EpisodeRecord, FINAL_VIEW, Metric, PlannerSummary, Results, SummaryContext,
+    summarise,
+};
+use super::stats::Paired;
+
+/// Writes `results.json`.
+pub fn write_json(results: &Results, dir: &Path) -> Result<()> {
+    let path = dir.join("results.json");
+    let text = serde_json::to_string_pretty(results)?;
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+fn opt(x: Option<f32>, digits: usize) -> String {
+    x.map(|c| format!("{c:.digits$}")).unwrap_or_default()
+}
+
+/// Writes `results.csv`: one row per episode and view (an episode without views gets
+/// one row).
+pub fn write_csv(results: &Results, dir: &Path) -> Result<()> {
+    let mut s = String::from(
+        "mesh,category,tx,ty,planner,repetition,view,cr,cr_1m,face_cr,point_cr,plan_ms,x,y,z,yaw,pitch,repeat,fallback,cd_cm,failure\n",
+    );
+    for e in &results.episodes {
+        let head = format!(
+            "{},{},{},{},{},{}",
+            csv_field(&e.mesh),
+            csv_field(&e.category),
+            e.position[0],
+            e.position[1],
+            e.planner,
+            e.repetition
+        );
+        let cd = opt(e.chamfer.map(|c| c.cd_cm), 3);
+        let fail = csv_field(e.failure.as_deref().unwrap_or(""));
+        if e.views.is_empty() {
+            writeln!(s, "{head},,,,,,,,,,,,,,{cd},{fail}")?;
+        }
+        for v in &e.views {
+            let p = v.pose;
+            writeln!(
+                s,
+                "{head},{},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{},{},{cd},{fail}",
+                v.view,
+                opt(v.cr, 4),
+                v.cr_1m,
+                v.face_cr,
+                v.point_cr,
+                v.plan_ms,
+                p[0],
+                p[1],
+                p[2],
+                p[3],
+                p[4],
+                u8::from(v.repeat),
+                u8::from(v.fallback)
+            )?;
+        }
+    }
+    let path = dir.join("results.csv");
+    std::fs::write(&path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+fn fmt(x: Option<&f64>) -> String {
+    match x {
+        Some(x) if x.is_finite() => format!("{x:.1}"),
+        _ => "-".into(),
+    }
+}
+
+fn fmt_pair(p: Option<&Paired>) -> String {
+    match p {
+        Some(p) => format!(
+            "{:+.2} [{:+.2}, {:+.2}]{}",
+            p.mean_diff,
+            p.ci95[0],
+            p.ci95[1],
+            if p.separates() { " *" } else { "" }
+        ),
+        None => "-".into(),
+    }
+}
+
+/// Writes `summary.md`: Table 1 (CR / CD / AUC per object position and overall),
+/// Table 2 (CR at 5, 15 and 30 views), the paired differences against the baseline,
+/// the other metrics, the categories, and the cost.
+pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
+    let mut s = String::new();
+    let v = results.views;
+    let f = FINAL_VIEW.min(v);
+    writeln!(s, "# Benchmark summary\n")?;
+    writeln!(s, "Command: `{}`  ", results.command)?;
+    writeln!(
+        s,
+        "Seed {}, {} views, {} repetitions, {} episodes, wall time {:.0} s. CR is the \
+         headline coverage on the {} m evaluation grid (z >= 1 m); `cr_1m` is the paper's \
+         1 m grid. Means are per mesh first, then over meshes.\n",
+        results.seed,
+        v,
+        results.seeds,
+        results.episodes.len(),
+        results.wall_s,
+        results.eval_resolution
+    )?;
+    if !results.excluded.is_empty() {
+        writeln!(
+            s,
+            "**Left out of every mean** (no evaluation cell at or above 1 m): {}.\n",
+            results.excluded.join(", ")
+        )?;
+    }
+    let ctx = SummaryContext {
+        views: v,
+        ceilings: &results.ceilings,
+        excluded: &results.excluded,
+    };
+    let mut positions: Vec<[f32; 2]> = Vec::new();
+    for e in &results.episodes {
+        if !positions.contains(&e.position) {
+            positions.push(e.position);
+        }
+    }
+    writeln!(
+        s,
+        "## Table 1: CR (%) / CD (cm) / AUC (%) at {f} views, per object position\n"
+    )?;
+    write!(s, "| planner |")?;
+    for p in &positions {
+        write!(s, " ({}, {}) |", p[0], p[1])?;
+    }
+    writeln!(s, " overall |")?;
+    writeln!(s, "|---|{}---|", "---|".repeat(positions.len()))?;
+    let t1 = |m: &PlannerSummary| {
+        format!(
+            "{} / {} / {}",
+            fmt(m.values.get(&format!("cr@{f}"))),
+            fmt(m.values.get(&format!("cd_cm@{f}"))),
+            fmt(m.values.get(&format!("auc@{f}")))
+        )
+    };
+    for planner in results.summary.keys() {
+        write!(s, "| {planner} |")?;
+        for p in &positions {
+            let eps: Vec<&EpisodeRecord> = results
+                .episodes
+                .iter()
+                .filter(|e| &e.planner == planner && e.position == *p)
+                .collect();
+            write!(s, " {} |", t1(&summarise(&eps, &ctx)))?;
+        }
+        writeln!(s, " {} |", t1(&results.summary[planner]))?;
+    }
+    let checkpoints: Vec<usize> = CHECKPOINTS.into_iter().filter(|&n| n <= v).collect();
+    writeln!(s, "\n## Table 2: CR (%) with limited acquisitions\n")?;
+    write!(s, "| planner |")?;
+    for n in &checkpoints {
+        write!(s, " {n} views |")?;
+    }
+    writeln!(s, " ceiling | CR of ceiling at {f} |")?;
+    writeln!(s, "|---|{}---|---|", "---|".repeat(checkpoints.len()))?;
+    for (planner, m) in &results.summary {
+        write!(s, "| {planner} |")?;
+        for n in &checkpoints {
+            write!(s, " {} |", fmt(m.values.get(&format!("cr@{n}"))))?;
+        }
+        writeln!(
+            s,
+            " {} | {} |",
+            fmt(m.values.get("ceiling_cr")),
+            fmt(m.values.get(&format!("cr_of_ceiling@{f}")))
+        )?;
+    }
+    for (title, metric) in [
+        ("Headline CR", Metric::Cr),
+        ("CR at 1 m", Metric::Cr1m),
+        ("Face CR", Metric::FaceCr),
+        ("Point CR", Metric::PointCr),
+    ] {
+        writeln!(
+            s,
+            "\n## {title}: paired difference against `{}` (points; 95% bootstrap interval over meshes; * = excludes 0)\n",
+            results.baseline
+        )?;
+        write!(s, "| planner |")?;
+        for n in &checkpoints {
+            write!(s, " {n} views |")?;
+        }
+        writeln!(s, "\n|---|{}", "---|".repeat(checkpoints.len()))?;
+        for (planner, pairs) in &results.paired {
+            write!(s, "| {planner} |")?;
+            for n in &checkpoints {
+                write!(
+                    s,
+                    " {} |",
+                    fmt_pair(pairs.get(&format!("{}@{n}", metric.key())))
+                )?;
+            }
+            writeln!(s)?;
+        }
+    }
+    writeln!(s, "\n## Other metrics\n")?;
+    writeln!(
+        s,
+        "| planner | CR 1 m at {f} | face CR at {f} | point CR at {f} | CD acc / comp (cm) | repeat views (%) | fallback views (%) | plan ms median / p99 | episodes | failures |\n|---|---|---|---|---|---|---|---|---|---|"
+    )?;
+    for (planner, m) in &results.summary {
+        let g = |k: &str| fmt(m.values.get(k));
+        writeln!(
+            s,
+            "| {planner} | {} | {} | {} | {} / {} | {} | {} | {} / {} | {} | {} |",
+            g(&format!("cr_1m@{f}")),
+            g(&format!("face_cr@{f}")),
+            g(&format!("point_cr@{f}")),
+            g(&format!("cd_acc_cm@{f}")),
+            g(&format!("cd_comp_cm@{f}")),
+            g("repeat_views"),
+            g("fallback_views"),
+            g("plan_ms_median"),
+            g("plan_ms_p99"),
+            m.episodes,
+            m.failures
+        )?;
+    }
+    writeln!(s, "\n## Headline CR (%) per category\n")?;
+    write!(s, "| category | planner |")?;
+    for n in &checkpoints {
+        write!(s, " {n} views |")?;
+    }
+    writeln!(s, "\n|---|---|{}", "---|".repeat(checkpoints.len()))?;
+    for (cat, planners) in &results.categories {
+        for (planner, m) in planners {
+            write!(s, "| {cat} | {planner} |")?;
+            for n in &checkpoints {
+                write!(s, " {} |", fmt(m.values.get(&format!("cr@{n}"))))?;
+            }
+            writeln!(s)?;
+        }
+    }
+    let c = &results.cost;
+    writeln!(
+        s,
+        "\n## Cost\n\nPer episode, mean (s): render {:.2}, fusion {:.2}, metrics {:.2}, \
+         Chamfer {:.2}, planning {:.2}, whole episode {:.2}. One placement's ceiling: {:.1} s \
+         ({} of {} computed, the rest cached).",
+        c.render_s,
+        c.fusion_s,
+        c.metrics_s,
+        c.chamfer_s,
+        c.plan_s,
+        c.episode_s,
+        c.ceiling_s,
+        results.ceilings.iter().filter(|c| !c.cached).count(),
+        results.ceilings.len()
+    )?;
+    let failures: Vec<&EpisodeRecord> = results
+        .episodes
+        .iter()
+        .filter(|e| e.failure.is_some())
+        .collect();
+    if !failures.is_empty() {
+        writeln!(s, "\n## Failed episodes (held at their last view)\n")?;
+        for e in failures {
+            writeln!(
+                s,
+                "- {} at ({}, {}) with {} (repetition {}), {} views: {}",
+                e.mesh,
+                e.position[0],
+                e.position[1],
+                e.planner,
+                e.repetition,
+                e.views.len(),
+                e.failure.as_deref().unwrap_or("")
+            )?;
+        }
+    }
+    let path = dir.join("summary.md");
+    std::fs::write(&path, s).with_context(|| format!("writing {}", path.display()))
+}

@@ -481,11 +481,11 @@ fn cached_ceiling(
     let geometry = mesh
         .vertices
         .iter()
-        .flat_map(|v| v.iter().flat_map(|c| c.to_le_bytes()).collect::<Vec<u8>>())
+        .flat_map(|v| v.iter().flat_map(|c| c.to_le_bytes()))
         .chain(
             mesh.triangles
                 .iter()
-                .flat_map(|t| t.iter().flat_map(|i| i.to_le_bytes()).collect::<Vec<u8>>()),
+                .flat_map(|t| t.iter().flat_map(|i| i.to_le_bytes())),
         );
     let key = fnv1a(head.into_bytes().into_iter().chain(geometry));
     let path = dir.join(format!("{key:016x}.json"));

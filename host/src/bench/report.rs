@@ -331,7 +331,9 @@ pub fn summarise(episodes: &[&EpisodeRecord], ctx: &SummaryContext<'_>) -> Plann
     }
 }
 
-fn by_planner(episodes: &[EpisodeRecord]) -> BTreeMap<&str, Vec<&EpisodeRecord>> {
+fn by_planner<'e>(
+    episodes: impl IntoIterator<Item = &'e EpisodeRecord>,
+) -> BTreeMap<&'e str, Vec<&'e EpisodeRecord>> {
     let mut by: BTreeMap<&str, Vec<&EpisodeRecord>> = BTreeMap::new();
     for e in episodes {
         by.entry(e.planner.as_str()).or_default().push(e);
@@ -339,9 +341,8 @@ fn by_planner(episodes: &[EpisodeRecord]) -> BTreeMap<&str, Vec<&EpisodeRecord>>
     by
 }
 
-/// Summaries keyed by planner.
-pub fn summarise_all(
-    episodes: &[EpisodeRecord],
+fn summarise_by_planner<'e>(
+    episodes: impl IntoIterator<Item = &'e EpisodeRecord>,
     ctx: &SummaryContext<'_>,
 ) -> BTreeMap<String, PlannerSummary> {
     by_planner(episodes)
@@ -350,17 +351,25 @@ pub fn summarise_all(
         .collect()
 }
 
+/// Summaries keyed by planner.
+pub fn summarise_all(
+    episodes: &[EpisodeRecord],
+    ctx: &SummaryContext<'_>,
+) -> BTreeMap<String, PlannerSummary> {
+    summarise_by_planner(episodes, ctx)
+}
+
 /// Summaries keyed by category, then planner.
 pub fn summarise_categories(
     episodes: &[EpisodeRecord],
     ctx: &SummaryContext<'_>,
 ) -> BTreeMap<String, BTreeMap<String, PlannerSummary>> {
-    let mut cats: BTreeMap<&str, Vec<EpisodeRecord>> = BTreeMap::new();
+    let mut cats: BTreeMap<&str, Vec<&EpisodeRecord>> = BTreeMap::new();
     for e in episodes {
-        cats.entry(e.category.as_str()).or_default().push(e.clone());
+        cats.entry(e.category.as_str()).or_default().push(e);
     }
     cats.into_iter()
-        .map(|(c, eps)| (c.to_string(), summarise_all(&eps, ctx)))
+        .map(|(c, eps)| (c.to_string(), summarise_by_planner(eps, ctx)))
         .collect()
 }
 

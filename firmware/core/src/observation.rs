@@ -5,14 +5,14 @@
 //! [`CONTRACT_VERSION`]; a model records the version it was trained on and the onboard
 //! program refuses a model whose version differs.
 //!
-//! # Version 1
+//! # Version 2
 //!
 //! **Grid tensor** `[10, G, G, G]`, f32, index order (channel, x, y, z), i.e. element
 //! `(c, x, y, z)` is at `((c * G + x) * G + y) * G + z`:
 //!
 //! | channel | content |
 //! |---|---|
-//! | 0 | occupancy probability `sigmoid(logodds)`; exactly 0.5 when unknown |
+//! | 0 | tri-state occupancy `clamp(100 * logodds, -1, 1)`: -1 observed free, 0 unknown, +1 occupied |
 //! | 1, 2, 3 | voxel centre x, y, z normalised to [-1, 1] over the scene box: `(i + 0.5) / G * 2 - 1` |
 //! | 4 .. 9 | face bits, 0.0 or 1.0, in the order +x, -x, +y, -y, +z, -z |
 //!
@@ -23,6 +23,27 @@
 //!
 //! **Image** `[1, h, w]` f32 in [0, 1]: grayscale, resized from the camera image by
 //! bilinear sampling at pixel centres; non-finite source pixels read as 0.
+//!
+//! **Candidates** `[CANDIDATES, CANDIDATE_FEATURES]` f32: the flyable viewpoints the
+//! policy's head scores (sampled by `planner::candidates`), one row each, padded with
+//! zero rows (feature 0 = 0). Per row, see [`CandidateStats`] and [`write_candidate`]:
+//!
+//! | feature | content |
+//! |---|---|
+//! | 0 | 1.0 for a real candidate, 0.0 for padding |
+//! | 1, 2, 3 | position, mapped to [-1, 1] over the scene box like the pose |
+//! | 4, 5, 6 | look-at point, mapped the same way |
+//! | 7 | distance from the current camera position / scene diagonal |
+//! | 8 | unseen exposed faces the ray bundle reaches / rays |
+//! | 9 | unknown voxels near the object the bundle reaches / rays |
+//! | 10 | occupied voxels the bundle reaches (seen or not) / rays |
+//! | 11 | mean range of the bundle's occupied hits / scene diagonal (0 without hits) |
+//! | 12 | distance to the nearest earlier capture position / scene diagonal, at most 1 |
+//! | 13 | angle between this view direction and that capture's, / pi |
+//! | 14 | views taken / view budget |
+//!
+//! Version 1 had channel 0 = `sigmoid(logodds)` (free 0.4975 against unknown 0.5: the
+//! network could not tell them apart), no candidates, and a position-action output.
 
 use core::f32::consts::{FRAC_PI_2, PI};
 
@@ -31,14 +52,20 @@ use thiserror::Error;
 use crate::camera::CameraPose;
 use crate::grid::VoxelGrid;
 use crate::planner::ImageView;
-use crate::scene::{SceneBox, voxels};
+use crate::scene::{SceneBox, Vec3, voxels};
 
 /// Version of the layout documented above.
-pub const CONTRACT_VERSION: u32 = 1;
+pub const CONTRACT_VERSION: u32 = 2;
 /// Channels of the grid tensor.
 pub const GRID_CHANNELS: usize = 10;
 /// Length of the pose vector.
 pub const POSE_LEN: usize = 6;
+/// Rows of the candidate tensor (real candidates first, then padding).
+pub const CANDIDATES: usize = crate::planner::frontier::MAX_CANDIDATES;
+/// Features per candidate row.
+pub const CANDIDATE_FEATURES: usize = 15;
+/// Gain of the log-odds in channel 0: one carve (-0.01) already reads -1.
+pub const TRISTATE_GAIN: f32 = 100.0;
 
 /// Why an observation could not be written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
@@ -123,7 +150,7 @@ pub fn write_grid_tensor<const G: usize>(
     let n = G * G * G;
     let enc = |i: usize| (i as f32 + 0.5) / G as f32 * 2.0 - 1.0;
     for (flat, v) in voxels::<G>().enumerate() {
-        out[flat] = grid.probability(v);
+        out[flat] = (TRISTATE_GAIN * grid.logodds(v)).clamp(-1.0, 1.0);
         out[n + flat] = enc(v[0]);
         out[2 * n + flat] = enc(v[1]);
         out[3 * n + flat] = enc(v[2]);
@@ -146,6 +173,65 @@ pub fn write_pose_vector(scene: &SceneBox, pose: &CameraPose, h: f32, out: &mut 
         pose.pitch / FRAC_PI_2,
         pose.yaw / PI,
         norm(h, 2),
+    ];
+}
+
+/// What the planner measured of one candidate viewpoint, before normalisation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CandidateStats {
+    /// Camera position of the candidate.
+    pub position: Vec3,
+    /// Its look-at point.
+    pub look_at: Vec3,
+    /// The current camera position.
+    pub current: Vec3,
+    /// Rays in the estimating bundle (> 0).
+    pub rays: u32,
+    /// Unseen exposed faces the bundle reaches.
+    pub faces: u32,
+    /// Unknown voxels near the object the bundle reaches.
+    pub unknown: u32,
+    /// Occupied voxels the bundle reaches.
+    pub occupied: u32,
+    /// Sum of the ranges of the bundle's occupied hits (m).
+    pub range_sum: f32,
+    /// Distance to the nearest earlier capture position (m; infinite without one).
+    pub nearest_view: f32,
+    /// Angle between this view direction and the nearest capture's (rad).
+    pub nearest_angle: f32,
+    /// Views taken so far.
+    pub views_taken: usize,
+    /// Views in the mission.
+    pub budget: usize,
+}
+
+/// Writes one candidate row (see the module doc's table).
+pub fn write_candidate(scene: &SceneBox, c: &CandidateStats, out: &mut [f32; CANDIDATE_FEATURES]) {
+    let norm =
+        |v: f32, ax: usize| 2.0 * (v - scene.min[ax]) / (scene.max[ax] - scene.min[ax]) - 1.0;
+    let diag = scene.extent().norm().max(f32::EPSILON);
+    let rays = c.rays.max(1) as f32;
+    let range = if c.occupied > 0 {
+        c.range_sum / c.occupied as f32 / diag
+    } else {
+        0.0
+    };
+    *out = [
+        1.0,
+        norm(c.position.x, 0),
+        norm(c.position.y, 1),
+        norm(c.position.z, 2),
+        norm(c.look_at.x, 0),
+        norm(c.look_at.y, 1),
+        norm(c.look_at.z, 2),
+        (c.position - c.current).norm() / diag,
+        c.faces as f32 / rays,
+        c.unknown as f32 / rays,
+        c.occupied as f32 / rays,
+        range,
+        (c.nearest_view / diag).min(1.0),
+        c.nearest_angle / PI,
+        c.views_taken as f32 / c.budget.max(1) as f32,
     ];
 }
 
@@ -196,18 +282,19 @@ pub fn write_image(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Vec3;
     use crate::grid::{Face, LOGODDS_HIT};
 
     #[test]
     fn grid_layout_is_channel_x_y_z() {
         let mut g = VoxelGrid::<4>::new(SceneBox::default());
         g.set([1, 2, 3], LOGODDS_HIT, Face::PosY.bit() | Face::NegZ.bit());
+        g.set([0, 0, 1], crate::grid::LOGODDS_FREE, 0);
         let mut out = [0.0f32; grid_tensor_len::<4>()];
         write_grid_tensor(&g, &mut out).unwrap();
         let at = |c: usize, x: usize, y: usize, z: usize| out[((c * 4 + x) * 4 + y) * 4 + z];
-        assert_eq!(at(0, 0, 0, 0), 0.5);
-        assert!((at(0, 1, 2, 3) - 0.731_058_6).abs() < 1e-6);
+        assert_eq!(at(0, 0, 0, 0), 0.0, "unknown");
+        assert_eq!(at(0, 0, 0, 1), -1.0, "free after one carve");
+        assert_eq!(at(0, 1, 2, 3), 1.0, "occupied");
         assert_eq!(at(1, 1, 2, 3), -0.25);
         assert_eq!(at(2, 1, 2, 3), 0.25);
         assert_eq!(at(3, 1, 2, 3), 0.75);

@@ -84,6 +84,10 @@ pub struct Gain {
     pub faces: u32,
     /// Unknown voxels near the object the bundle reaches.
     pub unknown: u32,
+    /// Occupied voxels above the floor the bundle reaches, seen or not.
+    pub occupied: u32,
+    /// Sum of the camera-to-centre ranges of those occupied voxels (m).
+    pub range_sum: f32,
 }
 
 impl<const G: usize> Frontier<G> {
@@ -141,6 +145,8 @@ impl<const G: usize> Frontier<G> {
                                 & !grid.faces(c)
                                 & exposed(grid, c);
                             gain.faces += new.count_ones();
+                            gain.occupied += 1;
+                            gain.range_sum += (centre - pose.position).norm();
                         } else if region.is_none_or(|r| r.contains(&scene.voxel_centre::<G>(c))) {
                             gain.unknown += 1;
                         }

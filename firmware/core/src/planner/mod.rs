@@ -7,7 +7,9 @@
 //! Planners that need ground truth (`oracle`) live in the simulator; the learned policy
 //! lives with the onboard program (it needs tract).
 
+pub mod candidates;
 pub mod frontier;
+pub mod history;
 pub mod orbit;
 pub mod random;
 
@@ -20,7 +22,9 @@ use crate::grid::{VoxelGrid, VoxelState};
 use crate::scene::{Vec3, voxels};
 use crate::snap::FlightLimits;
 
+pub use candidates::{CandidateSampler, CandidateSet, Choice};
 pub use frontier::{Candidates, Frontier, FrontierConfig};
+pub use history::ViewHistory;
 pub use orbit::Orbit;
 pub use random::RandomViews;
 

@@ -1,0 +1,164 @@
+//! The views a mission has captured, and the repeated-view rule.
+//!
+//! A learned policy is deterministic: a view that adds nothing leaves its observation
+//! almost unchanged, so it would plan the same view again. The history lets the policy
+//! see how close each candidate is to an earlier capture (a contract feature) and lets
+//! the onboard guard refuse repeats.
+
+use core::f32::consts::PI;
+
+use crate::camera::CameraPose;
+use crate::grid::VoxelGrid;
+use crate::scene::Vec3;
+
+/// Most captures remembered (a mission's budget is at most this).
+pub const MAX_VIEWS: usize = 64;
+/// Two views closer than this (m) ...
+pub const REPEAT_DISTANCE_M: f32 = 0.5;
+/// ... and turned less than this (rad, 10 degrees) are the same view.
+pub const REPEAT_ANGLE_RAD: f32 = 10.0 * PI / 180.0;
+
+/// What the grid held after a capture: two counts that only grow when a view adds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+struct Seen {
+    faces: usize,
+    observed: usize,
+}
+
+impl Seen {
+    fn of<const G: usize>(grid: &VoxelGrid<G>) -> Self {
+        Self {
+            faces: grid.faces_seen(),
+            observed: grid.count(|s| s != crate::grid::VoxelState::Unknown),
+        }
+    }
+}
+
+/// The capture poses of one mission, oldest first.
+#[derive(Debug, Clone, Default)]
+pub struct ViewHistory {
+    poses: heapless::Vec<CameraPose, MAX_VIEWS>,
+    seen: [Seen; 2],
+    views: usize,
+}
+
+impl ViewHistory {
+    /// Forgets everything (a new mission).
+    pub fn clear(&mut self) {
+        *self = Self::default();
+    }
+
+    /// Records the capture that made `views_taken` views, at `pose`, once per view: a
+    /// planning call repeated for the same view records nothing.
+    pub fn record<const G: usize>(
+        &mut self,
+        pose: &CameraPose,
+        views_taken: usize,
+        grid: &VoxelGrid<G>,
+    ) {
+        if views_taken <= self.views {
+            return;
+        }
+        self.views = views_taken;
+        if self.poses.is_full() {
+            self.poses.remove(0);
+        }
+        // Not full after the removal: cannot fail.
+        let _ = self.poses.push(*pose);
+        self.seen = [self.seen[1], Seen::of(grid)];
+    }
+
+    /// Captures remembered.
+    pub fn len(&self) -> usize {
+        self.poses.len()
+    }
+
+    /// Whether nothing was captured yet.
+    pub fn is_empty(&self) -> bool {
+        self.poses.is_empty()
+    }
+
+    /// Whether the last capture added neither a seen face nor an observed voxel.
+    pub fn last_added_nothing(&self) -> bool {
+        self.poses.len() >= 2 && self.seen[0] == self.seen[1]
+    }
+
+    /// The last capture's pose.
+    pub fn last(&self) -> Option<&CameraPose> {
+        self.poses.last()
+    }
+
+    /// Distance to the nearest earlier capture position and the angle between the two
+    /// view directions (infinite distance and 0 without captures).
+    pub fn nearest(&self, position: &Vec3, forward: &Vec3) -> (f32, f32) {
+        let mut best = (f32::INFINITY, 0.0);
+        for p in &self.poses {
+            let d = (p.position - position).norm();
+            if d < best.0 {
+                best = (d, angle(&p.forward(), forward));
+            }
+        }
+        best
+    }
+
+    /// Whether a view at `position` looking along `forward` repeats an earlier capture:
+    /// within [`REPEAT_DISTANCE_M`] and [`REPEAT_ANGLE_RAD`] of one.
+    pub fn is_repeat(&self, position: &Vec3, forward: &Vec3) -> bool {
+        self.poses.iter().any(|p| {
+            (p.position - position).norm() <= REPEAT_DISTANCE_M
+                && angle(&p.forward(), forward) <= REPEAT_ANGLE_RAD
+        })
+    }
+}
+
+fn angle(a: &Vec3, b: &Vec3) -> f32 {
+    let c = a.dot(b) / (a.norm() * b.norm()).max(f32::EPSILON);
+    c.clamp(-1.0, 1.0).acos()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::SceneBox;
+
+    fn pose(x: f32, yaw_deg: f32) -> CameraPose {
+        CameraPose::new(Vec3::new(x, 0.0, 3.0), yaw_deg.to_radians(), 0.0).unwrap()
+    }
+
+    #[test]
+    fn repeats_need_both_position_and_direction() {
+        let g = VoxelGrid::<4>::new(SceneBox::default());
+        let mut h = ViewHistory::default();
+        h.record(&pose(0.0, 0.0), 1, &g);
+        let f = |yaw: f32| pose(0.0, yaw).forward();
+        assert!(h.is_repeat(&Vec3::new(0.4, 0.0, 3.0), &f(9.0)));
+        assert!(!h.is_repeat(&Vec3::new(0.6, 0.0, 3.0), &f(0.0)), "too far");
+        assert!(!h.is_repeat(&Vec3::new(0.0, 0.0, 3.0), &f(11.0)), "turned");
+        let (d, a) = h.nearest(&Vec3::new(3.0, 4.0, 3.0), &f(90.0));
+        assert!((d - 5.0).abs() < 1e-5 && (a - PI / 2.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn records_once_per_view_and_notices_a_view_that_added_nothing() {
+        let mut g = VoxelGrid::<4>::new(SceneBox::default());
+        let mut h = ViewHistory::default();
+        h.record(&pose(0.0, 0.0), 1, &g);
+        h.record(&pose(1.0, 0.0), 1, &g);
+        assert_eq!(h.len(), 1, "same view planned twice");
+        assert!(
+            !h.last_added_nothing(),
+            "one view cannot have added nothing"
+        );
+        h.record(&pose(2.0, 0.0), 2, &g);
+        assert!(h.last_added_nothing());
+        g.set([1, 1, 1], crate::grid::LOGODDS_HIT, 1);
+        h.record(&pose(3.0, 0.0), 3, &g);
+        assert!(!h.last_added_nothing());
+        for v in 4..=MAX_VIEWS + 10 {
+            h.record(&pose(v as f32, 0.0), v, &g);
+        }
+        assert_eq!(h.len(), MAX_VIEWS);
+        h.clear();
+        assert!(h.is_empty());
+    }
+}

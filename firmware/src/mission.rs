@@ -121,6 +121,8 @@ pub struct Report {
     pub view_budget: usize,
     /// Times a plan fell back (planner error or over budget).
     pub fallbacks: u64,
+    /// Views on which the planner's repeated-view guard refused its first choice.
+    pub guarded: u64,
     /// Rounds in which every planner failed and the vehicle held.
     pub holds: u64,
     /// Onboard coverage estimate: share of the grid's voxels observed.
@@ -304,6 +306,7 @@ impl<C: Clock> Mission<C> {
             views_taken: 0,
             view_budget: cfg.mission.views,
             fallbacks: 0,
+            guarded: 0,
             holds: 0,
             coverage_estimate: 0.0,
             unsettled_captures: 0,
@@ -1195,7 +1198,15 @@ impl<C: Clock> Mission<C> {
                 Err(e) => Err(e.to_string()),
             }
         };
+        let guarded = self.planner.guarded();
         let mut result = run(self.planner.as_mut(), &self.clock);
+        if self.planner.guarded() > guarded {
+            self.report.guarded += 1;
+            log::info!(
+                "view {}: the planner's first choice repeated an earlier view; took its next best",
+                views + 1
+            );
+        }
         if let Err(why) = &result {
             self.report.fallbacks += 1;
             if self.planner_name != PlannerName::Frontier.as_str() {

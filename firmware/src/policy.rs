@@ -4,23 +4,26 @@
 //! (a truncated or corrupt file is a clear error), checks the metadata and the input
 //! shapes against the core's observation contract, and only then lets tract build an
 //! optimised plan, inside `catch_unwind` because tract can panic on a malformed
-//! initializer (tract issue #2390). Each view: grid tensor, pose vector and resized image
-//! through the core's contract, one run of the plan, outputs mapped with the core's action
-//! mapping and snapped to the nearest collision-free point. Non-finite outputs and
-//! inference errors are planner errors; [`PolicyOrFallback`] turns them into a `frontier`
+//! initializer (tract issue #2390). Each view: the core's candidate sampler draws the
+//! flyable candidate viewpoints and their rows; grid tensor, pose vector, resized image and
+//! candidate rows go through the core's contract into one run of the plan; the network's
+//! head scores every candidate and the best one that does not repeat an earlier capture
+//! wins (the guard). Non-finite outputs, inference errors and a candidate set the guard
+//! refuses whole are planner errors; [`PolicyOrFallback`] turns them into a `frontier`
 //! view and counts them.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::Path;
 use std::sync::Arc;
 
-use hestia_core::action::{action_to_position, lookat_to_point};
 use hestia_core::observation::{
-    CONTRACT_VERSION, GRID_CHANNELS, ObservationBuffers, POSE_LEN, grid_tensor_len,
-    write_observation,
+    CANDIDATE_FEATURES, CANDIDATES, CONTRACT_VERSION, GRID_CHANNELS, ObservationBuffers, POSE_LEN,
+    grid_tensor_len, write_observation,
 };
-use hestia_core::planner::{Frontier, PlanContext, PlanError, Planner, Viewpoint, check_viewpoint};
-use hestia_core::snap::nearest_collision_free;
+use hestia_core::planner::{
+    CandidateSampler, CandidateSet, Frontier, PlanContext, PlanError, Planner, Viewpoint,
+    check_viewpoint,
+};
 use prost::Message;
 use thiserror::Error;
 use tract_onnx::pb::{
@@ -38,9 +41,9 @@ pub const KEY_GRID_SIZE: &str = "hestia.grid_size";
 /// Metadata key: square image side.
 pub const KEY_IMAGE_SIZE: &str = "hestia.image_size";
 /// Input names the model must have.
-pub const INPUTS: [&str; 3] = ["grid", "image", "pose"];
+pub const INPUTS: [&str; 4] = ["grid", "image", "pose", "candidates"];
 /// Output names, in the order the plan returns them.
-pub const OUTPUTS: [&str; 2] = ["look_at", "action"];
+pub const OUTPUTS: [&str; 2] = ["look_at", "scores"];
 /// Largest model file accepted (the Pi budget is 10 MB; leave headroom).
 pub const MAX_MODEL_BYTES: usize = 64 << 20;
 
@@ -234,10 +237,11 @@ impl PolicyModel {
                 value: "0".into(),
             });
         }
-        let expected: [Vec<usize>; 3] = [
+        let expected: [Vec<usize>; 4] = [
             vec![1, GRID_CHANNELS, grid, grid, grid],
             vec![1, 1, image_size, image_size],
             vec![1, POSE_LEN],
+            vec![1, CANDIDATES, CANDIDATE_FEATURES],
         ];
         let initializers: Vec<&str> = graph.initializer.iter().map(|t| t.name.as_str()).collect();
         let inputs: Vec<&ValueInfoProto> = graph
@@ -313,9 +317,10 @@ impl PolicyModel {
         // A dry run on a neutral observation proves the plan runs end to end.
         let g = grid_tensor_len_dyn(grid);
         model.run(
-            &vec![0.5; g],
+            &vec![0.0; g],
             &vec![0.0; image_size * image_size],
             &[0.0; POSE_LEN],
+            &[0.0; CANDIDATES * CANDIDATE_FEATURES],
         )?;
         Ok(model)
     }
@@ -325,13 +330,14 @@ impl PolicyModel {
         &self.info
     }
 
-    /// One inference: `(look_at in [0,1]^3, action in [-1,1]^3)`.
+    /// One inference: the look-at in [0,1]^3 and one score per candidate row.
     pub fn run(
         &self,
         grid: &[f32],
         image: &[f32],
         pose: &[f32; POSE_LEN],
-    ) -> Result<([f32; 3], [f32; 3]), PolicyError> {
+        candidates: &[f32],
+    ) -> Result<Inference, PolicyError> {
         let g = self.info.grid_size;
         let s = self.info.image_size;
         let inf = |e: tract_onnx::prelude::TractError| PolicyError::Inference(format!("{e:#}"));
@@ -339,27 +345,52 @@ impl PolicyModel {
             TValue::from(TTensor::from_shape(&[1, GRID_CHANNELS, g, g, g], grid).map_err(inf)?),
             TValue::from(TTensor::from_shape(&[1, 1, s, s], image).map_err(inf)?),
             TValue::from(TTensor::from_shape(&[1, POSE_LEN], pose).map_err(inf)?),
+            TValue::from(
+                TTensor::from_shape(&[1, CANDIDATES, CANDIDATE_FEATURES], candidates)
+                    .map_err(inf)?
+            ),
         ];
         let out = catch_unwind(AssertUnwindSafe(|| self.plan.run(inputs)))
             .map_err(|p| PolicyError::Inference(panic_message(p)))?
             .map_err(inf)?;
-        let three = |i: usize| -> Result<[f32; 3], PolicyError> {
+        let output = |i: usize, len: usize| -> Result<Vec<f32>, PolicyError> {
             let t = out
                 .get(i)
                 .ok_or_else(|| PolicyError::Inference(format!("no output {i}")))?;
-            let v = t.to_plain_array_view::<f32>().map_err(inf)?;
-            let v: Vec<f32> = v.iter().copied().collect();
-            let arr: [f32; 3] = v.try_into().map_err(|v: Vec<f32>| {
-                PolicyError::Inference(format!("output {i} has {} values", v.len()))
-            })?;
-            if arr.iter().all(|x| x.is_finite()) {
-                Ok(arr)
+            let v: Vec<f32> = t
+                .to_plain_array_view::<f32>()
+                .map_err(inf)?
+                .iter()
+                .copied()
+                .collect();
+            if v.len() != len {
+                return Err(PolicyError::Inference(format!(
+                    "output {i} has {} values, expected {len}",
+                    v.len()
+                )));
+            }
+            if v.iter().all(|x| x.is_finite()) {
+                Ok(v)
             } else {
                 Err(PolicyError::NotFinite)
             }
         };
-        Ok((three(0)?, three(1)?))
+        let look = output(0, 3)?;
+        let scores = output(1, CANDIDATES)?;
+        Ok(Inference {
+            look_at: [look[0], look[1], look[2]],
+            scores: scores.try_into().map_err(|_| PolicyError::NotFinite)?,
+        })
     }
+}
+
+/// What one inference gives.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Inference {
+    /// The proposal net's look-at in [0, 1]^3 over the scene box.
+    pub look_at: [f32; 3],
+    /// One score per candidate row (padding rows' scores mean nothing).
+    pub scores: [f32; CANDIDATES],
 }
 
 fn grid_tensor_len_dyn(g: usize) -> usize {
@@ -370,8 +401,11 @@ fn grid_tensor_len_dyn(g: usize) -> usize {
 #[derive(Debug, Clone)]
 pub struct PolicyPlanner<const G: usize> {
     model: PolicyModel,
+    sampler: CandidateSampler<G>,
+    candidates: Box<CandidateSet>,
     grid_buf: Vec<f32>,
     image_buf: Vec<f32>,
+    guarded: usize,
 }
 
 impl<const G: usize> PolicyPlanner<G> {
@@ -386,8 +420,11 @@ impl<const G: usize> PolicyPlanner<G> {
         let s = model.info.image_size;
         Ok(Self {
             model,
+            sampler: CandidateSampler::new(0),
+            candidates: Box::default(),
             grid_buf: vec![0.0; grid_tensor_len::<G>()],
             image_buf: vec![0.0; s * s],
+            guarded: 0,
         })
     }
 
@@ -401,8 +438,10 @@ impl<const G: usize> PolicyPlanner<G> {
         &self.model
     }
 
-    /// The raw network outputs for a planning state: `(look_at, action)`.
-    pub fn infer(&mut self, ctx: &PlanContext<'_, G>) -> Result<([f32; 3], [f32; 3]), PolicyError> {
+    /// Samples this state's candidates (recording the capture at `ctx.pose`) and runs the
+    /// network on them; the candidates are then in [`Self::candidates`].
+    pub fn infer(&mut self, ctx: &PlanContext<'_, G>) -> Result<Inference, PlanError> {
+        self.sampler.sample(ctx, &mut self.candidates)?;
         let s = self.model.info.image_size;
         let mut pose = [0.0; POSE_LEN];
         let out = ObservationBuffers {
@@ -413,8 +452,23 @@ impl<const G: usize> PolicyPlanner<G> {
             image_height: s,
         };
         write_observation(ctx.grid, &ctx.pose, ctx.limits.max_height, ctx.image, out)
-            .map_err(|e| PolicyError::Inference(e.to_string()))?;
-        self.model.run(&self.grid_buf, &self.image_buf, &pose)
+            .map_err(PlanError::failed)?;
+        self.model
+            .run(
+                &self.grid_buf,
+                &self.image_buf,
+                &pose,
+                self.candidates.flat(),
+            )
+            .map_err(|e| match e {
+                PolicyError::NotFinite => PlanError::NotFinite,
+                e => PlanError::failed(e),
+            })
+    }
+
+    /// The candidates of the last [`Self::infer`].
+    pub fn candidates(&self) -> &CandidateSet {
+        &self.candidates
     }
 }
 
@@ -423,17 +477,24 @@ impl<const G: usize> Planner<G> for PolicyPlanner<G> {
         "policy"
     }
 
+    fn guarded(&self) -> usize {
+        self.guarded
+    }
+
     fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
-        let (l, a) = self.infer(ctx).map_err(|e| match e {
-            PolicyError::NotFinite => PlanError::NotFinite,
-            e => PlanError::failed(e),
-        })?;
-        let scene = ctx.grid.scene();
-        let look_at = lookat_to_point(scene, &l).map_err(|_| PlanError::NotFinite)?;
-        let target = action_to_position(scene, &a).map_err(|_| PlanError::NotFinite)?;
-        let position = nearest_collision_free(ctx.grid, &ctx.limits, &target)
-            .ok_or(PlanError::NoFlyableViewpoint)?;
-        check_viewpoint(ctx, Viewpoint { position, look_at })
+        let inference = self.infer(ctx)?;
+        let choice = self
+            .sampler
+            .choose(&self.candidates, &inference.scores)
+            .ok_or_else(|| PlanError::failed("every candidate repeats an earlier view"))?;
+        if choice.guarded {
+            self.guarded += 1;
+        }
+        check_viewpoint(ctx, choice.view)
+    }
+
+    fn reset(&mut self, seed: u64) {
+        self.sampler.reset(seed);
     }
 }
 
@@ -489,6 +550,10 @@ impl<const G: usize> Planner<G> for PolicyOrFallback<G> {
         self.fallbacks
     }
 
+    fn guarded(&self) -> usize {
+        self.policy.as_ref().map_or(0, Planner::guarded)
+    }
+
     fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
         if let Some(p) = self.policy.as_mut() {
             match p.plan(ctx) {
@@ -502,5 +567,8 @@ impl<const G: usize> Planner<G> for PolicyOrFallback<G> {
 
     fn reset(&mut self, seed: u64) {
         self.fallback.reset(seed);
+        if let Some(p) = self.policy.as_mut() {
+            p.reset(seed);
+        }
     }
 }

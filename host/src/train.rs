@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context as _, bail};
 use clap::Args;
+use hestia_core::observation::{CANDIDATE_FEATURES, CANDIDATES};
 use hestia_train::onnx::{ExportInfo, export_policy};
 use hestia_train::testing::{perturb_net, random, run_tract, values};
 use hestia_train::{PolicyConfig, PolicyNet, RunDir};
@@ -74,13 +75,16 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
         let (gt, gv) = random([1, 10, g, g, g], 0.0, 1.0, &d);
         let (it, iv) = random([1, 1, s, s], 0.0, 1.0, &d);
         let (pt, pv) = random([1, 6], -1.0, 1.0, &d);
-        let (look, act) = net.infer(gt, it, pt);
+        let (k, f) = (CANDIDATES, CANDIDATE_FEATURES);
+        let (ct, cv) = random([1, k, f], -1.0, 1.0, &d);
+        let (look, scores) = net.infer(gt, it, pt, ct);
         let tract = run_tract(
             &bytes,
             &[
                 (vec![1, 10, g, g, g], gv.clone()),
                 (vec![1, 1, s, s], iv.clone()),
                 (vec![1, 6], pv.clone()),
+                (vec![1, k, f], cv.clone()),
             ],
         )
         .map_err(|e| anyhow::anyhow!("tract: {e:#}"))?;
@@ -93,9 +97,10 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
                 "grid": {"shape": [1, 10, g, g, g], "data": gv},
                 "image": {"shape": [1, 1, s, s], "data": iv},
                 "pose": {"shape": [1, 6], "data": pv},
+                "candidates": {"shape": [1, k, f], "data": cv},
             },
-            "burn": {"look_at": values(look), "action": values(act)},
-            "tract": {"look_at": tract[0], "action": tract[1]},
+            "burn": {"look_at": values(look), "scores": values(scores)},
+            "tract": {"look_at": tract[0], "scores": tract[1]},
         });
         std::fs::write(golden, serde_json::to_vec(&doc)?)
             .with_context(|| format!("writing {}", golden.display()))?;
@@ -107,27 +112,31 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
 /// `hestia train`: train the policy in the simulator.
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// `ppo` (the paper's recipe) or `distill` (DAgger on the `oracle` planner).
-    #[arg(long, default_value = "distill")]
+    /// `rank` (listwise ranking of the candidates against their true gains, DAgger) or
+    /// `ppo` (the paper's recipe, over the candidate choice).
+    #[arg(long, default_value = "rank")]
     pub algo: String,
-    /// Run directory (config, curves, checkpoints, model.onnx).
+    /// Run directory (config, curves, checkpoints with the replay, model.onnx).
     #[arg(long)]
     pub out: PathBuf,
-    /// Continue from the run directory's checkpoint.
+    /// Continue from the run directory's checkpoint (replay included).
     #[arg(long)]
     pub resume: bool,
     /// Environment samples to train on.
     #[arg(long)]
     pub steps: Option<u64>,
-    /// Environments stepped together.
+    /// Environments stepped together (spread over the cores).
     #[arg(long, default_value_t = 4)]
     pub envs: usize,
     /// Steps per environment per iteration.
     #[arg(long)]
     pub rollout: Option<usize>,
-    /// Passes over the data per iteration.
+    /// PPO: passes over the data per iteration.
     #[arg(long)]
     pub epochs: Option<usize>,
+    /// Ranker: times each label is fitted (updates per iteration = reuse x labels / batch).
+    #[arg(long)]
+    pub reuse: Option<f64>,
     /// Minibatch size.
     #[arg(long)]
     pub batch: Option<usize>,
@@ -137,12 +146,24 @@ pub struct TrainArgs {
     /// Seed.
     #[arg(long, default_value_t = 42)]
     pub seed: u64,
-    /// Views per episode.
+    /// Views per episode (every episode runs to this budget).
     #[arg(long, default_value_t = 30)]
     pub views: usize,
-    /// Train on this mesh manifest instead of procedural scenes.
+    /// Also train on this mesh manifest (repeatable); name its split in the model card.
     #[arg(long)]
-    pub manifest: Option<PathBuf>,
+    pub manifest: Vec<PathBuf>,
+    /// Procedural scenes (houses and objects alternating; 0 for none).
+    #[arg(long, default_value_t = 64)]
+    pub procedural: usize,
+    /// First procedural seed (the default scene and tests use small seeds; keep clear).
+    #[arg(long, default_value_t = 1000)]
+    pub procedural_seed: u64,
+    /// Side of the label renders, pixels.
+    #[arg(long, default_value_t = 100)]
+    pub label_size: u32,
+    /// Side of the fused camera, pixels (the vehicle fuses 300).
+    #[arg(long, default_value_t = 300)]
+    pub render_size: u32,
     /// The tiny test network.
     #[arg(long)]
     pub tiny: bool,
@@ -163,14 +184,12 @@ pub struct TrainArgs {
 /// Runs `hestia train`.
 pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     use hestia_sim::env::EnvConfig;
-    use hestia_train::sim_env::{SimTrainEnv, procedural_sources, scene_pool};
-    use hestia_train::{Algo, TrainConfig};
+    use hestia_train::TrainConfig;
+    use hestia_train::run::Algo;
+    use hestia_train::sim_env::{EpisodeMix, SimTrainEnv, procedural_sources};
 
-    let algo = match args.algo.as_str() {
-        "ppo" => Algo::Ppo,
-        "distill" => Algo::Distill,
-        other => bail!("unknown --algo {other:?} (ppo or distill)"),
-    };
+    let algo = Algo::parse(&args.algo)
+        .with_context(|| format!("unknown --algo {:?} (rank or ppo)", args.algo))?;
     let mut cfg = TrainConfig::for_algo(algo);
     cfg.policy = if args.tiny {
         PolicyConfig::tiny()
@@ -185,29 +204,36 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
         ($($field:ident <- $arg:expr),*) => { $( if let Some(v) = $arg { cfg.$field = v; } )* };
     }
     set!(total_steps <- args.steps, rollout <- args.rollout, epochs <- args.epochs, batch <- args.batch,
-         lr <- args.lr, checkpoint_every <- args.checkpoint_every);
+         lr <- args.lr, checkpoint_every <- args.checkpoint_every, reuse <- args.reuse);
     if args.envs == 0 || args.views < 2 {
         bail!("--envs must be >= 1 and --views >= 2");
     }
 
-    let (sources, data) = match &args.manifest {
-        Some(m) => {
-            let ds = hestia_sim::dataset::Dataset::open(m)
-                .with_context(|| format!("opening {}", m.display()))?;
-            (ds.sources(), format!("manifest {}", m.display()))
-        }
-        None => (
-            procedural_sources(32, args.seed),
-            "procedural houses and objects (32 scenes)".to_string(),
-        ),
-    };
-    eprintln!("building {} training scenes ...", sources.len().max(16));
-    let pool =
-        scene_pool(&sources, sources.len().max(16), args.seed).map_err(anyhow::Error::msg)?;
-    // Render at 100 px (fusion and oracle cost), observe at the network's image size.
-    let mut env_cfg = EnvConfig::with_sizes(100, cfg.policy.image_size);
+    let mut sources = procedural_sources(args.procedural, args.procedural_seed);
+    let mut data = vec![format!(
+        "{} procedural scenes (seeds {}..{})",
+        args.procedural,
+        args.procedural_seed,
+        args.procedural_seed + args.procedural as u64
+    )];
+    for m in &args.manifest {
+        let ds = hestia_sim::dataset::Dataset::open(m)
+            .with_context(|| format!("opening {}", m.display()))?;
+        let found = ds.sources();
+        data.push(format!("{} meshes of {}", found.len(), m.display()));
+        sources.extend(found);
+    }
+    let data = data.join(" + ");
+    eprintln!("loading {} training objects ...", sources.len());
+    let mut env_cfg = EnvConfig::with_sizes(args.render_size, cfg.policy.image_size);
     env_cfg.max_images = args.views;
-    let mut env = SimTrainEnv::new(env_cfg, args.envs, pool, data);
+    let mix = EpisodeMix {
+        budget: args.views,
+        label_size: args.label_size,
+        ..EpisodeMix::default()
+    };
+    let mut env =
+        SimTrainEnv::new(env_cfg, mix, args.envs, &sources, data).map_err(anyhow::Error::msg)?;
 
     let run = RunDir::create(&args.out)?;
     let started = std::time::Instant::now();

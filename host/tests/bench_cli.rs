@@ -104,6 +104,7 @@ fn keys(views: usize) -> Vec<String> {
         "ceiling_cr",
         "repeat_views",
         "fallback_views",
+        "guarded_views",
         "plan_ms_median",
         "plan_ms_p99",
         "episodes",

@@ -37,6 +37,9 @@ pub struct ViewRecord {
     pub repeat: bool,
     /// The planner's fallback chose this view.
     pub fallback: bool,
+    /// The planner's repeated-view guard refused its first choice for this view.
+    #[serde(default)]
+    pub guarded: bool,
     /// Where the view's time went.
     pub cost: ViewCost,
 }
@@ -111,7 +114,7 @@ pub fn run_episode(
     let mut record = |env: &mut EvalEnv<DEFAULT_G>,
                       pose: &CameraPose,
                       plan_ms: f64,
-                      fallback: bool|
+                      (fallback, guarded): (bool, bool)|
      -> Result<(), EnvError> {
         let stats = env.capture(pose)?;
         let f = stats.figures;
@@ -126,6 +129,7 @@ pub fn run_episode(
             collided: stats.collided,
             repeat: repeats(pose, &poses),
             fallback,
+            guarded,
             cost: stats.cost,
         };
         poses.push(*pose);
@@ -150,7 +154,9 @@ pub fn run_episode(
         }
     };
     let mut pose = first;
-    let mut error = record(env, &pose, 0.0, false).err().map(EpisodeError::from);
+    let mut error = record(env, &pose, 0.0, (false, false))
+        .err()
+        .map(EpisodeError::from);
     while error.is_none() && !env.done() {
         let limits = match env.limits() {
             Ok(l) => l,
@@ -172,15 +178,15 @@ pub fn run_episode(
                 data: &env.frame().gray,
             }),
         };
-        let fallbacks = planner.fallbacks();
+        let (fallbacks, guarded) = (planner.fallbacks(), planner.guarded());
         let t = Instant::now();
         let planned = planner.plan(&ctx);
         let plan_ms = t.elapsed().as_secs_f64() * 1e3;
-        let fallback = planner.fallbacks() > fallbacks;
+        let flags = (planner.fallbacks() > fallbacks, planner.guarded() > guarded);
         match planned.and_then(|vp| vp.pose().map_err(|_| PlanError::NotFinite)) {
             Ok(next) => {
                 pose = next;
-                error = record(env, &pose, plan_ms, fallback)
+                error = record(env, &pose, plan_ms, flags)
                     .err()
                     .map(EpisodeError::from);
             }

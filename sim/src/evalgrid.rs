@@ -152,6 +152,22 @@ impl EvalCoverage {
         }
     }
 
+    /// Counted cells not hit yet among the cells holding `points` (each cell once): what
+    /// a frame with these samples would add. Nothing is recorded.
+    pub fn count_new(&self, grid: &EvalGrid, points: impl Iterator<Item = Vec3>) -> usize {
+        let mut fresh: Vec<usize> = points
+            .filter_map(|p| grid.surface_index(&p))
+            .filter(|&i| {
+                self.hit
+                    .get(i / 64)
+                    .is_some_and(|w| w & (1u64 << (i % 64)) == 0)
+            })
+            .collect();
+        fresh.sort_unstable();
+        fresh.dedup();
+        fresh.len()
+    }
+
     /// Counted cells hit.
     pub fn covered(&self) -> usize {
         self.count

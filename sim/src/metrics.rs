@@ -139,6 +139,21 @@ impl EpisodeMetrics {
         }
     }
 
+    /// Evaluation cells a frame taken with `k` from `pose` would newly hit (the headline
+    /// CR's gain, in cells); nothing is recorded.
+    pub fn new_cells<const G: usize>(
+        &self,
+        truth: &GroundTruth<G>,
+        frame: &Frame,
+        k: &Intrinsics,
+        pose: &CameraPose,
+    ) -> usize {
+        self.eval.count_new(
+            truth.eval_grid(),
+            frame_hits(frame, k, pose).map(|(p, _)| p),
+        )
+    }
+
     /// Adds a metric frame taken with `k` from `pose`: every pixel whose depth lies in
     /// the camera's range marks its evaluation cell; object hits above the cut join the
     /// captured cloud and cover the truth points near them.

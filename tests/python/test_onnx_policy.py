@@ -50,8 +50,8 @@ def test_checker_accepts_and_metadata_present(exported):
         assert f"hestia.{key}" in meta, key
     assert m.opset_import[0].version >= 16
     names = [i.name for i in m.graph.input]
-    assert names == ["grid", "image", "pose"]
-    assert [o.name for o in m.graph.output] == ["look_at", "action"]
+    assert names == ["grid", "image", "pose", "candidates"]
+    assert [o.name for o in m.graph.output] == ["look_at", "scores"]
     assert any(n.op_type == "GridSample" for n in m.graph.node)
     assert not any(n.op_type == "BatchNormalization" for n in m.graph.node), "BN must be folded"
 
@@ -59,11 +59,12 @@ def test_checker_accepts_and_metadata_present(exported):
 def test_onnxruntime_matches_burn_and_tract(exported):
     path, doc = exported
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    look, act = sess.run(["look_at", "action"], inputs(doc))
+    look, scores = sess.run(["look_at", "scores"], inputs(doc))
     for ref in ("burn", "tract"):
         np.testing.assert_allclose(look.ravel(), doc[ref]["look_at"], atol=TOL, rtol=0)
-        np.testing.assert_allclose(act.ravel(), doc[ref]["action"], atol=TOL, rtol=0)
-    assert np.all((look >= 0) & (look <= 1)) and np.all(np.abs(act) <= 1)
+        np.testing.assert_allclose(scores.ravel(), doc[ref]["scores"], atol=TOL, rtol=0)
+    assert np.all((look >= 0) & (look <= 1)) and scores.shape == (1, 96)
+    assert np.ptp(scores) > 0, "scores differ between candidates"
 
 
 def test_onnxruntime_output_depends_on_inputs(exported):
@@ -75,3 +76,15 @@ def test_onnxruntime_output_depends_on_inputs(exported):
     x["grid"] = np.ascontiguousarray(x["grid"][:, :, ::-1])
     flipped = sess.run(["look_at"], x)[0]
     assert np.max(np.abs(base - flipped)) > 1e-6
+
+
+def test_scores_follow_their_candidate_rows(exported):
+    """Each score reads its own row: permuting the rows permutes the scores."""
+    path, doc = exported
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    x = inputs(doc)
+    base = sess.run(["scores"], x)[0].ravel()
+    perm = np.random.default_rng(0).permutation(x["candidates"].shape[1])
+    x["candidates"] = np.ascontiguousarray(x["candidates"][:, perm])
+    moved = sess.run(["scores"], x)[0].ravel()
+    np.testing.assert_allclose(moved, base[perm], atol=TOL, rtol=0)

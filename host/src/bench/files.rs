@@ -28,7 +28,7 @@ fn opt(x: Option<f32>, digits: usize) -> String {
 /// one row).
 pub fn write_csv(results: &Results, dir: &Path) -> Result<()> {
     let mut s = String::from(
-        "mesh,category,tx,ty,planner,repetition,view,cr,cr_1m,face_cr,point_cr,plan_ms,x,y,z,yaw,pitch,repeat,fallback,cd_cm,failure\n",
+        "mesh,category,tx,ty,planner,repetition,view,cr,cr_1m,face_cr,point_cr,plan_ms,x,y,z,yaw,pitch,repeat,fallback,guarded,cd_cm,failure\n",
     );
     for e in &results.episodes {
         let head = format!(
@@ -43,13 +43,13 @@ pub fn write_csv(results: &Results, dir: &Path) -> Result<()> {
         let cd = opt(e.chamfer.map(|c| c.cd_cm), 3);
         let fail = csv_field(e.failure.as_deref().unwrap_or(""));
         if e.views.is_empty() {
-            writeln!(s, "{head},,,,,,,,,,,,,,{cd},{fail}")?;
+            writeln!(s, "{head},,,,,,,,,,,,,,,{cd},{fail}")?;
         }
         for v in &e.views {
             let p = v.pose;
             writeln!(
                 s,
-                "{head},{},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{},{},{cd},{fail}",
+                "{head},{},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{},{},{},{cd},{fail}",
                 v.view,
                 opt(v.cr, 4),
                 v.cr_1m,
@@ -62,7 +62,8 @@ pub fn write_csv(results: &Results, dir: &Path) -> Result<()> {
                 p[3],
                 p[4],
                 u8::from(v.repeat),
-                u8::from(v.fallback)
+                u8::from(v.fallback),
+                u8::from(v.guarded)
             )?;
         }
     }
@@ -218,13 +219,13 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
     writeln!(s, "\n## Other metrics\n")?;
     writeln!(
         s,
-        "| planner | CR 1 m at {f} | face CR at {f} | point CR at {f} | CD acc / comp (cm) | repeat views (%) | fallback views (%) | plan ms median / p99 | episodes | failures |\n|---|---|---|---|---|---|---|---|---|---|"
+        "| planner | CR 1 m at {f} | face CR at {f} | point CR at {f} | CD acc / comp (cm) | repeat views (%) | fallback views (%) | guarded views (%) | plan ms median / p99 | episodes | failures |\n|---|---|---|---|---|---|---|---|---|---|---|"
     )?;
     for (planner, m) in &results.summary {
         let g = |k: &str| fmt(m.values.get(k));
         writeln!(
             s,
-            "| {planner} | {} | {} | {} | {} / {} | {} | {} | {} / {} | {} | {} |",
+            "| {planner} | {} | {} | {} | {} / {} | {} | {} | {} | {} / {} | {} | {} |",
             g(&format!("cr_1m@{f}")),
             g(&format!("face_cr@{f}")),
             g(&format!("point_cr@{f}")),
@@ -232,6 +233,7 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
             g(&format!("cd_comp_cm@{f}")),
             g("repeat_views"),
             g("fallback_views"),
+            g("guarded_views"),
             g("plan_ms_median"),
             g("plan_ms_p99"),
             m.episodes,

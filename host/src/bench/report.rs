@@ -182,7 +182,7 @@ pub struct Cost {
 pub struct PlannerSummary {
     /// `cr@5`, `cr_1m@15`, `face_cr@30`, `point_cr@5`, ... (percent), `cd_cm@30`,
     /// `cd_acc_cm@30`, `cd_comp_cm@30` (cm), `auc@30`, `ceiling_cr`, `cr_of_ceiling@30`,
-    /// `repeat_views`, `fallback_views` (percent of planned views), `plan_ms_median`,
+    /// `repeat_views`, `fallback_views`, `guarded_views` (percent of planned views), `plan_ms_median`,
     /// `plan_ms_p99`.
     #[serde(flatten)]
     pub values: BTreeMap<String, f64>,
@@ -317,6 +317,7 @@ pub fn summarise(episodes: &[&EpisodeRecord], ctx: &SummaryContext<'_>) -> Plann
     for (k, x) in [
         ("repeat_views", share(|v| v.repeat)),
         ("fallback_views", share(|v| v.fallback)),
+        ("guarded_views", share(|v| v.guarded)),
         ("plan_ms_median", stats::quantile(&mut plan, 0.5)),
         ("plan_ms_p99", stats::quantile(&mut plan, 0.99)),
     ] {
@@ -447,6 +448,7 @@ mod tests {
                     collided: false,
                     repeat: i == 3,
                     fallback: false,
+                    guarded: false,
                     cost: Default::default(),
                 })
                 .collect(),

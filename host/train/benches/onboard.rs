@@ -1,5 +1,6 @@
-//! Onboard planning latency per view: fusion of a 300x300 depth frame, the policy's
-//! inference (tract, optimised plan, one core) and snapping. Uses
+//! Onboard planning latency per view: fusion of a 300x300 depth frame, the candidate
+//! rows (sampling + ray bundles), the policy's inference (tract, optimised plan, one
+//! core) and the choice with its checks. Uses
 //! `models/hestia-default.onnx` when it exists, else a random network of the default
 //! widths (same cost). Run: `cargo bench -p hestia-train --bench onboard`.
 //! Prints median and p99 besides criterion's report.
@@ -9,7 +10,7 @@ use std::time::Instant;
 use criterion::{Criterion, criterion_group, criterion_main};
 use hestia_core::camera::{CameraPose, Intrinsics};
 use hestia_core::fusion::DepthImage;
-use hestia_core::planner::{ImageView, PlanContext, Planner};
+use hestia_core::planner::{CandidateSampler, CandidateSet, ImageView, PlanContext, Planner};
 use hestia_core::snap::FlightLimits;
 use hestia_core::{Grid20, SceneBox, Vec3};
 use hestia_firmware::policy::{PolicyModel, PolicyPlanner};
@@ -114,9 +115,12 @@ fn bench(c: &mut Criterion) {
         fuse(&mut grid, p, f);
     }
     // Per stage, measured directly over many views: fusion (at stride 1 and 2), the
-    // network alone, and a whole plan (inference + snapping + checks).
+    // candidate rows alone, rows + the network, and a whole plan (+ choice and checks).
     let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
-    let (mut fuse1, mut fuse2, mut infer, mut plan) = (vec![], vec![], vec![], vec![]);
+    let (mut fuse1, mut fuse2, mut rows, mut infer, mut plan) =
+        (vec![], vec![], vec![], vec![], vec![]);
+    let mut sampler = CandidateSampler::<20>::new(1);
+    let mut set = CandidateSet::default();
     for i in 0..300 {
         let (p, f) = (&poses[i % poses.len()], &frames[i % frames.len()]);
         let t = Instant::now();
@@ -127,6 +131,9 @@ fn bench(c: &mut Criterion) {
         grid.fuse_depth(&k, p, &image, 2).unwrap();
         fuse2.push(ms(t));
         let ctx = ctx(&grid, p, limits, k, &gray);
+        let t = Instant::now();
+        std::hint::black_box(sampler.sample(&ctx, &mut set).ok());
+        rows.push(ms(t));
         let t = Instant::now();
         std::hint::black_box(planner.infer(&ctx).ok());
         infer.push(ms(t));
@@ -146,8 +153,12 @@ fn bench(c: &mut Criterion) {
     let mut view2 = per_view(&fuse2, &plan);
     stat("fusion 300x300 stride 1", &mut fuse1);
     stat("fusion 300x300 stride 2", &mut fuse2);
-    stat("inference (tract, optimised plan)", &mut infer);
-    stat("plan = inference + snap + checks", &mut plan);
+    stat("candidate rows (96 candidates, 8x8 rays each)", &mut rows);
+    stat(
+        "candidate rows + observation + inference (tract)",
+        &mut infer,
+    );
+    stat("plan = rows + inference + choice + checks", &mut plan);
     stat("per view, stride 1 (fusion + plan)", &mut view1);
     stat("per view, stride 2 (fusion + plan)", &mut view2);
 

@@ -11,6 +11,8 @@ pub struct Inputs {
     pub image: Tensor<4>,
     /// `[B, 6]`.
     pub pose: Tensor<2>,
+    /// `[B, K, F]` candidate rows.
+    pub candidates: Tensor<3>,
 }
 
 /// A `[B, 3]` tensor from rows.

@@ -1,10 +1,12 @@
 //! Compact storage of observations for replay and rollout buffers.
 //!
 //! A grid tensor is 10 x G^3 f32 (320 KB at G = 20), but channels 1..3 are the fixed
-//! positional encoding and channels 4..9 are 0/1 face bits. Storing the probability
+//! positional encoding and channels 4..9 are 0/1 face bits. Storing the occupancy
 //! channel and one face byte per voxel (40 KB) keeps thousands of samples in memory;
-//! [`CompactObs::expand`] gives back the exact contract tensor.
+//! [`CompactObs::expand`] gives back the exact contract tensor. [`CompactObs::write`] and
+//! [`CompactObs::read`] put one on disk (the replay is checkpointed, append-only).
 
+use std::io::{self, Read, Write};
 use std::sync::Arc;
 
 use crate::env::Obs;
@@ -19,6 +21,10 @@ pub struct CompactObs {
     pub image: Vec<f32>,
     /// Pose vector.
     pub pose: [f32; 6],
+    /// Candidate rows.
+    pub candidates: Vec<f32>,
+    /// Real candidates.
+    pub valid: usize,
     /// Ground-truth look-at target.
     pub gt_look_at: Option<[f32; 3]>,
 }
@@ -60,9 +66,95 @@ impl Compactor {
             coords: shared,
             image: o.image.clone(),
             pose: o.pose,
+            candidates: o.candidates.clone(),
+            valid: o.valid,
             gt_look_at: o.gt_look_at,
         })
     }
+
+    /// Reads one observation written by [`CompactObs::write`] with the same grid size.
+    pub fn read(&mut self, r: &mut impl Read) -> io::Result<CompactObs> {
+        let n = read_u32(r)? as usize;
+        let prob = read_f32s(r, n)?;
+        let mut faces = vec![0u8; n];
+        r.read_exact(&mut faces)?;
+        let image = {
+            let len = read_u32(r)? as usize;
+            read_f32s(r, len)?
+        };
+        let pose: [f32; 6] = read_f32s(r, 6)?.try_into().map_err(|_| bad("pose"))?;
+        let candidates = {
+            let len = read_u32(r)? as usize;
+            read_f32s(r, len)?
+        };
+        let valid = read_u32(r)? as usize;
+        let has_gt = read_u32(r)? == 1;
+        let gt: [f32; 3] = read_f32s(r, 3)?.try_into().map_err(|_| bad("look-at"))?;
+        let coords = self
+            .coords
+            .clone()
+            .ok_or_else(|| bad("no positional encoding yet"))?;
+        if coords.len() != 3 * n {
+            return Err(bad("grid size differs from the replay's"));
+        }
+        Ok(CompactObs {
+            prob,
+            faces,
+            coords,
+            image,
+            pose,
+            candidates,
+            valid,
+            gt_look_at: has_gt.then_some(gt),
+        })
+    }
+
+    /// The positional-encoding channels for a `g`-grid (so a resumed replay can be read
+    /// before any observation arrives).
+    pub fn with_grid(g: usize) -> Self {
+        let enc = |i: usize| (i as f32 + 0.5) / g as f32 * 2.0 - 1.0;
+        let n = g * g * g;
+        let mut coords = vec![0.0; 3 * n];
+        for x in 0..g {
+            for y in 0..g {
+                for z in 0..g {
+                    let flat = (x * g + y) * g + z;
+                    coords[flat] = enc(x);
+                    coords[n + flat] = enc(y);
+                    coords[2 * n + flat] = enc(z);
+                }
+            }
+        }
+        Self {
+            coords: Some(Arc::new(coords)),
+        }
+    }
+}
+
+fn bad(what: &str) -> io::Error {
+    io::Error::new(io::ErrorKind::InvalidData, format!("replay record: {what}"))
+}
+
+fn read_u32(r: &mut impl Read) -> io::Result<u32> {
+    let mut b = [0u8; 4];
+    r.read_exact(&mut b)?;
+    Ok(u32::from_le_bytes(b))
+}
+
+fn read_f32s(r: &mut impl Read, n: usize) -> io::Result<Vec<f32>> {
+    if n > 1 << 24 {
+        return Err(bad("length out of range"));
+    }
+    let mut b = vec![0u8; 4 * n];
+    r.read_exact(&mut b)?;
+    Ok(b.chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect())
+}
+
+fn write_f32s(w: &mut impl Write, v: &[f32]) -> io::Result<()> {
+    let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
+    w.write_all(&bytes)
 }
 
 impl CompactObs {
@@ -83,8 +175,26 @@ impl CompactObs {
             grid,
             image: self.image.clone(),
             pose: self.pose,
+            candidates: self.candidates.clone(),
+            valid: self.valid,
             gt_look_at: self.gt_look_at,
         }
+    }
+
+    /// Writes the observation (little-endian; read back with [`Compactor::read`]).
+    pub fn write(&self, w: &mut impl Write) -> io::Result<()> {
+        let len = |n: usize| (n as u32).to_le_bytes();
+        w.write_all(&len(self.prob.len()))?;
+        write_f32s(w, &self.prob)?;
+        w.write_all(&self.faces)?;
+        w.write_all(&len(self.image.len()))?;
+        write_f32s(w, &self.image)?;
+        write_f32s(w, &self.pose)?;
+        w.write_all(&len(self.candidates.len()))?;
+        write_f32s(w, &self.candidates)?;
+        w.write_all(&len(self.valid))?;
+        w.write_all(&len(usize::from(self.gt_look_at.is_some())))?;
+        write_f32s(w, &self.gt_look_at.unwrap_or([0.0; 3]))
     }
 }
 
@@ -106,11 +216,21 @@ mod tests {
             grid,
             image: vec![0.25; 4],
             pose: [0.1; 6],
+            candidates: vec![0.5, -0.25, 1.0],
+            valid: 1,
             gt_look_at: Some([0.5; 3]),
         };
         let mut c = Compactor::default();
         let small = c.compact(&o).unwrap();
         assert_eq!(small.expand(), o);
+        let mut bytes = Vec::new();
+        small.write(&mut bytes).unwrap();
+        let back = Compactor::with_grid(6).read(&mut &bytes[..]).unwrap();
+        assert_eq!(back.expand(), o, "a record reads back exactly");
+        assert!(
+            c.read(&mut &bytes[..bytes.len() - 1]).is_err(),
+            "truncated record"
+        );
         let mut bad = o.clone();
         bad.grid[5 * 216] = 0.5;
         assert!(c.compact(&bad).is_none());

@@ -1,5 +1,5 @@
 //! Hestia trainer: the hierarchical policy network (burn), its ONNX exporter, and the
-//! PPO and oracle-distillation trainers.
+//! listwise candidate ranker and PPO trainers.
 
 pub mod batch;
 pub mod buffer;

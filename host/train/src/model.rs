@@ -1,9 +1,12 @@
 //! The hierarchical policy in burn: proposal net (where to look), grid and image
-//! encoders, fusion with the pose vector, policy, value and auxiliary heads.
+//! encoders, fusion with the pose vector, the candidate score head and the value head.
 //!
 //! Layout follows the reference (notes §5) with the project's changes: per-sample
 //! reparameterisation noise and the mean at inference, look-at features sampled with
-//! the grid's own axis order, and a pooled image head instead of flatten-to-linear.
+//! the grid's own axis order, a pooled image head instead of flatten-to-linear, and a
+//! final head that scores the flyable candidate viewpoints (contract v2) instead of
+//! regressing a position: a regression averages the modes of a multimodal expert and can
+//! land inside the object; a score over flyable candidates can do neither.
 
 use burn::module::Param;
 use burn::nn::conv::{Conv2d, Conv2dConfig, Conv3d, Conv3dConfig};
@@ -198,6 +201,60 @@ impl Head {
     }
 }
 
+/// Scores candidate rows against the fused state feature: per candidate,
+/// `tanh(W_f f + W_c c)`, a tanh hidden layer, a linear score.
+#[derive(Module, Debug)]
+pub struct ScoreHead {
+    /// Fused state feature -> hidden.
+    pub state: Linear,
+    /// Candidate row -> hidden.
+    pub candidate: Linear,
+    /// Hidden layer.
+    pub hidden: Linear,
+    /// Hidden -> score.
+    pub out: Linear,
+}
+
+impl ScoreHead {
+    fn new(fuse: usize, width: usize, d: &Device) -> Self {
+        let f = hestia_core::observation::CANDIDATE_FEATURES;
+        Self {
+            state: LinearConfig::new(fuse, width).init(d),
+            candidate: LinearConfig::new(f, width).init(d),
+            hidden: LinearConfig::new(width, width).init(d),
+            out: LinearConfig::new(width, 1)
+                .with_initializer(Initializer::Normal {
+                    mean: 0.0,
+                    std: 0.01,
+                })
+                .init(d),
+        }
+    }
+
+    /// Scores `[B, K]` of candidates `[B, K, F]` given the fused feature `[B, fuse]`.
+    pub fn forward(&self, fused: Tensor<2>, candidates: Tensor<3>) -> Tensor<2> {
+        let [b, k, f] = candidates.dims();
+        let hs = self.state.forward(fused).unsqueeze_dim::<3>(1); // [B, 1, W]
+        let hc = self.candidate.forward(candidates.reshape([b * k, f]));
+        let w = hc.dims()[1];
+        let h = tanh(hc.reshape([b, k, w]) + hs).reshape([b * k, w]);
+        let h = tanh(self.hidden.forward(h));
+        self.out.forward(h).reshape([b, k])
+    }
+}
+
+/// Where the branches below the proposal net look.
+#[derive(Debug, Clone)]
+pub enum LookAt {
+    /// The proposal's mean (inference, supervised fitting).
+    Mean,
+    /// A reparameterised sample with this standard-normal noise `[B, 3]` (rollouts).
+    Noise(Tensor<2>),
+    /// A look-at in [0, 1]^3 sampled earlier `[B, 3]`: PPO's update scores the action the
+    /// rollout took, with the features it was taken with.
+    Given(Tensor<2>),
+}
+
 /// Everything one forward pass gives.
 #[derive(Debug, Clone)]
 pub struct PolicyOutput {
@@ -205,12 +262,10 @@ pub struct PolicyOutput {
     pub lookat_mean: Tensor<2>,
     /// Look-at in [0, 1]^3 `[B, 3]`: a reparameterised sample when noise was given, else the mean.
     pub look_at: Tensor<2>,
-    /// Mean of the position-action Gaussian `[B, 3]` (unclipped).
-    pub action_mean: Tensor<2>,
+    /// One score per candidate `[B, K]` (logits of the candidate choice).
+    pub scores: Tensor<2>,
     /// State value `[B, 1]`.
     pub value: Tensor<2>,
-    /// Predicted snapping offset `[B, 3]` (auxiliary head).
-    pub offset: Tensor<2>,
 }
 
 /// The whole hierarchical policy.
@@ -232,14 +287,10 @@ pub struct PolicyNet {
     pub image_fc: Linear,
     /// Fusion layer.
     pub fuse: Linear,
-    /// Policy head (position-action mean).
-    pub pi: Head,
-    /// Position-action log standard deviation (state-independent, initialised to 0).
-    pub action_log_std: Param<Tensor<1>>,
+    /// The final head: one score per candidate viewpoint.
+    pub score: ScoreHead,
     /// Value head.
     pub vf: Head,
-    /// Auxiliary snapping-offset head.
-    pub off: Linear,
     /// Leaky ReLU slope.
     pub slope: f64,
 }
@@ -270,10 +321,8 @@ impl PolicyNet {
             ],
             image_fc: LinearConfig::new(i3, cfg.image_features).init(d),
             fuse: LinearConfig::new(cfg.fuse_input(), cfg.fuse).init(d),
-            pi: Head::new(cfg.fuse, cfg.head, 3, 0.01, d),
-            action_log_std: Param::from_tensor(Tensor::zeros([3], d)),
+            score: ScoreHead::new(cfg.fuse, cfg.head, d),
             vf: Head::new(cfg.fuse, cfg.head, 1, 1.0 / (cfg.head as f64).sqrt(), d),
-            off: LinearConfig::new(cfg.fuse, 3).init(d),
             slope: s,
         }
     }
@@ -307,22 +356,24 @@ impl PolicyNet {
         )
     }
 
-    /// The full forward pass. `noise` (`[B, 3]`, standard normal) reparameterises the
-    /// look-at; `None` takes the mean. The branches below the look-at see it detached.
+    /// The full forward pass over `candidates` `[B, K, F]`. The branches below the
+    /// look-at see it detached.
     pub fn forward(
         &self,
         grid: Tensor<5>,
         image: Tensor<4>,
         pose: Tensor<2>,
-        noise: Option<Tensor<2>>,
+        candidates: Tensor<3>,
+        look: LookAt,
     ) -> PolicyOutput {
         let lookat_mean = self.propose(grid.clone());
-        let look_at = match noise {
-            Some(eps) => {
+        let look_at = match look {
+            LookAt::Mean => sigmoid(lookat_mean.clone()),
+            LookAt::Noise(eps) => {
                 let std = self.lookat_log_std.val().exp().unsqueeze_dim::<2>(0);
                 sigmoid(lookat_mean.clone() + eps * std)
             }
-            None => sigmoid(lookat_mean.clone()),
+            LookAt::Given(l) => l,
         };
         let view = self.view_feature(grid, look_at.clone().detach());
         let img = self.image_feature(image);
@@ -333,22 +384,21 @@ impl PolicyNet {
         PolicyOutput {
             lookat_mean,
             look_at,
-            action_mean: self.pi.forward(f.clone()),
-            value: self.vf.forward(f.clone()),
-            offset: self.off.forward(f),
+            scores: self.score.forward(f.clone(), candidates),
+            value: self.vf.forward(f),
         }
     }
 
-    /// What the exported model computes: look-at mean in [0, 1]^3 and the position-action
-    /// mean clipped to [-1, 1]^3.
+    /// What the exported model computes: the look-at mean in [0, 1]^3 and the scores.
     pub fn infer(
         &self,
         grid: Tensor<5>,
         image: Tensor<4>,
         pose: Tensor<2>,
+        candidates: Tensor<3>,
     ) -> (Tensor<2>, Tensor<2>) {
-        let out = self.forward(grid, image, pose, None);
-        (out.look_at, out.action_mean.clamp(-1.0, 1.0))
+        let out = self.forward(grid, image, pose, candidates, LookAt::Mean);
+        (out.look_at, out.scores)
     }
 }
 

@@ -7,13 +7,16 @@
 //! GridSample's (W, H, D) order so it indexes the grid's own axes). Opset 17: tract and
 //! onnxruntime both run 5-D GridSample there, and `onnx.checker` accepts it.
 //!
-//! Inputs `grid` `[1, 10, G, G, G]`, `image` `[1, 1, h, w]`, `pose` `[1, 6]`; outputs
-//! `look_at` `[1, 3]` in [0, 1] and `action` `[1, 3]` in [-1, 1] (the means).
+//! Inputs `grid` `[1, 10, G, G, G]`, `image` `[1, 1, h, w]`, `pose` `[1, 6]`,
+//! `candidates` `[1, K, F]`; outputs `look_at` `[1, 3]` in [0, 1] (the mean) and `scores`
+//! `[1, K]`, one per candidate row (contract v2).
 
 use burn::nn::conv::Conv3d;
 use burn::nn::{BatchNorm, Linear};
 use burn::prelude::*;
-use hestia_core::observation::{CONTRACT_VERSION, GRID_CHANNELS, POSE_LEN};
+use hestia_core::observation::{
+    CANDIDATE_FEATURES, CANDIDATES, CONTRACT_VERSION, GRID_CHANNELS, POSE_LEN,
+};
 use prost::Message;
 use thiserror::Error;
 use tract_onnx::pb::{
@@ -23,7 +26,7 @@ use tract_onnx::pb::{
 };
 
 use crate::config::PolicyConfig;
-use crate::model::{ConvBn2, ConvBn3, Head, PolicyNet, SelfAttention3};
+use crate::model::{ConvBn2, ConvBn3, Head, PolicyNet, ScoreHead, SelfAttention3};
 
 /// The opset the exporter writes.
 pub const OPSET: i64 = 17;
@@ -38,7 +41,7 @@ pub mod keys {
     pub const GRID_SIZE: &str = "hestia.grid_size";
     /// Image side (the image input is square).
     pub const IMAGE_SIZE: &str = "hestia.image_size";
-    /// Training algorithm (`ppo`, `distill`, `none`).
+    /// Training algorithm (`rank`, `ppo`, `none`).
     pub const ALGORITHM: &str = "hestia.algorithm";
     /// Training data (scene source).
     pub const DATA: &str = "hestia.data";
@@ -60,8 +63,10 @@ pub mod names {
     pub const POSE: &str = "pose";
     /// Look-at output.
     pub const LOOK_AT: &str = "look_at";
-    /// Position-action output.
-    pub const ACTION: &str = "action";
+    /// Candidate rows input.
+    pub const CANDIDATES: &str = "candidates";
+    /// Candidate scores output.
+    pub const SCORES: &str = "scores";
 }
 
 /// How the model was made, for its metadata.
@@ -434,6 +439,29 @@ impl GraphBuilder {
         self.linear(&y, &h.out)
     }
 
+    /// The candidate score head on `fused` `[1, fuse]` and `candidates` `[1, K, F]`:
+    /// scores `[1, K]`, named `name`.
+    pub fn score_head(
+        &mut self,
+        fused: &str,
+        candidates: &str,
+        h: &ScoreHead,
+        k: usize,
+        name: &str,
+    ) -> Result<String, ExportError> {
+        let rows = self.constant_i64("shape", &[k as i64, CANDIDATE_FEATURES as i64]);
+        let c = self.node("Reshape", &[candidates, &rows], vec![], None);
+        let hc = self.linear(&c, &h.candidate)?; // [K, W]
+        let hs = self.linear(fused, &h.state)?; // [1, W], broadcast over the rows
+        let x = self.node("Add", &[&hc, &hs], vec![], None);
+        let x = self.node("Tanh", &[&x], vec![], None);
+        let x = self.linear(&x, &h.hidden)?;
+        let x = self.node("Tanh", &[&x], vec![], None);
+        let x = self.linear(&x, &h.out)?; // [K, 1]
+        let shape = self.constant_i64("shape", &[1, k as i64]);
+        Ok(self.node("Reshape", &[&x, &shape], vec![], Some(name)))
+    }
+
     /// The GridSample grid for a look-at `[1, 3]` in [0, 1]: `(z, y, x) * 2 - 1` as `[1, 1, 1, 1, 3]`.
     pub fn sample_grid(&mut self, look_at: &str) -> String {
         let reverse = self.constant("rev", &[3, 3], vec![0., 0., 1., 0., 1., 0., 1., 0., 0.]);
@@ -641,10 +669,7 @@ pub fn policy_model(
     let f = b.node("Concat", &parts, vec![attr_i("axis", 1)], None);
     let f = b.linear(&f, &net.fuse)?;
     let f = b.leaky(&f, net.slope);
-    let a = b.head(&f, &net.pi)?;
-    let lo = b.constant("lo", &[], vec![-1.0]);
-    let hi = b.constant("hi", &[], vec![1.0]);
-    b.node("Clip", &[&a, &lo, &hi], vec![], Some(names::ACTION));
+    b.score_head(&f, names::CANDIDATES, &net.score, CANDIDATES, names::SCORES)?;
 
     let config_json = serde_json::to_string(cfg).map_err(|e| ExportError::Config(e.to_string()))?;
     let metadata = vec![
@@ -662,10 +687,11 @@ pub fn policy_model(
             value_info(names::GRID, &[1, GRID_CHANNELS, g, g, g]),
             value_info(names::IMAGE, &[1, 1, s, s]),
             value_info(names::POSE, &[1, POSE_LEN]),
+            value_info(names::CANDIDATES, &[1, CANDIDATES, CANDIDATE_FEATURES]),
         ],
         vec![
             value_info(names::LOOK_AT, &[1, 3]),
-            value_info(names::ACTION, &[1, 3]),
+            value_info(names::SCORES, &[1, CANDIDATES]),
         ],
         metadata,
     ))

@@ -22,19 +22,26 @@ use crate::config::PolicyConfig;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
-    /// The paper's PPO.
+    /// Listwise ranking of the candidates against their true gains, DAgger-style.
+    Rank,
+    /// The paper's PPO, over the candidate choice.
     Ppo,
-    /// DAgger distillation of the `oracle` planner.
-    Distill,
 }
 
 impl Algo {
     /// The command-line spelling.
     pub fn name(self) -> &'static str {
         match self {
+            Algo::Rank => "rank",
             Algo::Ppo => "ppo",
-            Algo::Distill => "distill",
         }
+    }
+
+    /// The algorithm a command-line name spells.
+    pub fn parse(name: &str) -> Option<Self> {
+        [Algo::Rank, Algo::Ppo]
+            .into_iter()
+            .find(|a| a.name() == name)
     }
 }
 
@@ -47,17 +54,25 @@ pub struct TrainConfig {
     pub policy: PolicyConfig,
     /// Environment samples to train on (stops at the first iteration reaching it).
     pub total_steps: u64,
-    /// Steps per environment per iteration (PPO's `n_steps`; DAgger's collection length).
+    /// Steps per environment per iteration (PPO's `n_steps`; the ranker's collection length).
     pub rollout: usize,
-    /// Passes over the data per iteration.
+    /// PPO: passes over the rollout per iteration.
     pub epochs: usize,
+    /// Ranker: minibatch updates per iteration are `reuse x new labels / batch`, so each
+    /// label is fitted about `reuse` times whatever the replay's size (no quadratic refit).
+    pub reuse: f64,
+    /// Ranker: temperature of the target distribution over candidates, relative to the
+    /// state's best gain.
+    pub tau: f32,
+    /// Ranker: share of rollout steps that fly a uniformly random candidate.
+    pub explore: f32,
     /// Minibatch size.
     pub batch: usize,
     /// Base learning rate (PPO's schedule scales it step-wise).
     pub lr: f64,
     /// Seed of the network, the noise and the scenes.
     pub seed: u64,
-    /// Replay capacity (DAgger): the most recent labelled states kept.
+    /// Replay capacity (ranker): the most recent labelled states kept.
     pub buffer: usize,
     /// PPO discount.
     pub gamma: f32,
@@ -78,6 +93,9 @@ impl TrainConfig {
             total_steps: 20_000,
             rollout: 64,
             epochs: 10,
+            reuse: 0.0,
+            tau: 0.0,
+            explore: 0.0,
             batch: 64,
             lr: 3e-4,
             seed: 42,
@@ -89,15 +107,19 @@ impl TrainConfig {
         }
     }
 
-    /// DAgger defaults.
-    pub fn distill() -> Self {
+    /// Ranker defaults.
+    pub fn rank() -> Self {
         Self {
-            algo: Algo::Distill,
-            rollout: 16,
-            epochs: 2,
+            algo: Algo::Rank,
+            total_steps: 1_000_000,
+            rollout: 4,
+            epochs: 1,
+            reuse: 4.0,
+            tau: 0.1,
+            explore: 0.1,
             batch: 32,
             lr: 1e-3,
-            buffer: 6000,
+            buffer: 20_000,
             ..Self::ppo()
         }
     }
@@ -106,14 +128,14 @@ impl TrainConfig {
     pub fn for_algo(algo: Algo) -> Self {
         match algo {
             Algo::Ppo => Self::ppo(),
-            Algo::Distill => Self::distill(),
+            Algo::Rank => Self::rank(),
         }
     }
 
     /// PPO's step-wise learning-rate schedule (reference: 3e-4 to 30 % of the run, then
     /// halved at 40, 50 and 60 %), as a function of samples seen.
     pub fn lr_at(&self, samples: u64) -> f64 {
-        if self.algo == Algo::Distill {
+        if self.algo == Algo::Rank {
             return self.lr;
         }
         let f = samples as f64 / self.total_steps.max(1) as f64;
@@ -131,6 +153,9 @@ pub struct TrainState {
     pub samples: u64,
     /// Training wall time so far, seconds.
     pub elapsed_s: f64,
+    /// Bytes of the replay file the checkpoint covers (a resume cuts the file here).
+    #[serde(default)]
+    pub replay_bytes: u64,
 }
 
 /// One row of the training curves.
@@ -148,11 +173,16 @@ pub struct CurveRow {
     pub loss: f64,
     /// Mean reward per step in the iteration's rollouts.
     pub reward: f64,
-    /// Mean final face coverage of the episodes that ended in the iteration (NaN if none).
+    /// Mean final coverage of the episodes that ended in the iteration (NaN if none).
     pub coverage: f64,
+    /// States labelled per second of the iteration's collection (rollout + labels).
+    pub label_per_s: f64,
+    /// Samples fitted per second of the iteration's updates (minibatch rows).
+    pub update_per_s: f64,
 }
 
-const CSV_HEADER: &str = "iteration,samples,elapsed_s,samples_per_s,loss,reward,coverage";
+const CSV_HEADER: &str =
+    "iteration,samples,elapsed_s,samples_per_s,loss,reward,coverage,label_per_s,update_per_s";
 
 /// Why a run directory could not be used.
 #[derive(Debug, Error)]
@@ -217,6 +247,11 @@ impl RunDir {
         ]
     }
 
+    /// The append-only replay file.
+    pub fn replay_path(&self) -> PathBuf {
+        self.root.join("checkpoint").join("replay.bin")
+    }
+
     /// Whether a checkpoint exists.
     pub fn has_checkpoint(&self) -> bool {
         self.checkpoint_paths().iter().all(|p| p.exists())
@@ -278,7 +313,7 @@ impl RunDir {
                 path: p.clone(),
                 msg: format!("bad row {line:?}"),
             };
-            if f.len() != 7 {
+            if f.len() != 9 {
                 return Err(bad());
             }
             let num = |i: usize| f[i].parse::<f64>().map_err(|_| bad());
@@ -290,6 +325,8 @@ impl RunDir {
                 loss: num(4)?,
                 reward: num(5)?,
                 coverage: num(6)?,
+                label_per_s: num(7)?,
+                update_per_s: num(8)?,
             });
         }
         Ok(rows)
@@ -303,8 +340,16 @@ impl RunDir {
         for r in rows {
             writeln!(
                 f,
-                "{},{},{:.3},{:.3},{:.6},{:.6},{:.6}",
-                r.iteration, r.samples, r.elapsed_s, r.samples_per_s, r.loss, r.reward, r.coverage
+                "{},{},{:.3},{:.3},{:.6},{:.6},{:.6},{:.3},{:.3}",
+                r.iteration,
+                r.samples,
+                r.elapsed_s,
+                r.samples_per_s,
+                r.loss,
+                r.reward,
+                r.coverage,
+                r.label_per_s,
+                r.update_per_s
             )
             .map_err(io(&p))?;
         }

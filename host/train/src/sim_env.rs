@@ -1,19 +1,27 @@
-//! The simulator's vectorised environment as the trainers' [`VecEnv`], with the
-//! `oracle` planner as the expert and the ground-truth unseen centroid as the look-at
-//! target. Scenes: a pool of procedural houses and objects (default) or a mesh list,
-//! each placed at a random training offset and yaw, built once and shared.
+//! The simulator's evaluation environment as the trainers' [`VecEnv`].
+//!
+//! Each episode draws a fresh object and placement, so the training distribution covers
+//! what the benchmark flies: the evaluation placements (the centre and the four corners,
+//! random yaw) in a share of episodes, random training offsets in the others; the
+//! evaluation start pose and H schedule in a share of episodes, the reference's random
+//! start and a constant H in the others; every episode to its full view budget. Fusion
+//! runs on the vehicle's camera (300 px by default). Candidates come from the core's
+//! sampler, the one the vehicle runs. A candidate's label is its true gain: the
+//! evaluation cells (the headline CR's) a render from it would newly hit.
 
 use std::sync::Arc;
 
-use hestia_core::action::{point_to_lookat, position_to_action};
-use hestia_core::observation::grid_tensor_len;
-use hestia_core::planner::{PlanContext, Planner};
-use hestia_core::{DEFAULT_G, SceneBox};
+use hestia_core::action::point_to_lookat;
+use hestia_core::observation::{CANDIDATE_FEATURES, CANDIDATES, grid_tensor_len};
+use hestia_core::planner::{CandidateSampler, CandidateSet, PlanContext};
+use hestia_core::schedule::HSchedule;
+use hestia_core::{CameraPose, DEFAULT_G, SceneBox};
 use hestia_sim::dataset::MeshSource;
-use hestia_sim::env::{Action, EnvConfig, HestiaEnv, PlacedScene, SceneSource, VecEnv as SimVec};
-use hestia_sim::oracle::{Oracle, OracleConfig};
+use hestia_sim::env::{EnvConfig, EvalEnv, PlacedScene, training_start};
+use hestia_sim::mesh::{TriMesh, UpAxis};
 use hestia_sim::placement::{Placement, place};
 use hestia_sim::procedural::Kind;
+use hestia_sim::render::{DepthRenderer as _, Frame};
 use hestia_sim::truth::TruthOptions;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -22,39 +30,6 @@ use rayon::prelude::*;
 use crate::env::{Label, Obs, Step, VecEnv};
 
 const G: usize = DEFAULT_G;
-
-/// Builds `n` placed scenes from `sources` (cycled), each at a random training placement.
-pub fn scene_pool(
-    sources: &[MeshSource],
-    n: usize,
-    seed: u64,
-) -> Result<Vec<Arc<PlacedScene<G>>>, String> {
-    if sources.is_empty() || n == 0 {
-        return Err("no training scenes".into());
-    }
-    (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let src = &sources[i % sources.len()];
-            let mesh = src.load().map_err(|e| format!("{}: {e}", src.name()))?;
-            let mut rng =
-                ChaCha8Rng::seed_from_u64(seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            let placed = place(
-                &mesh,
-                hestia_sim::mesh::UpAxis::Z,
-                &Placement::random_training(&mut rng, true),
-            );
-            // Few GT points: training never computes the Chamfer distance.
-            let opts = TruthOptions {
-                points: 2_000,
-                ..TruthOptions::default()
-            };
-            PlacedScene::new(&placed, &SceneBox::default(), &opts)
-                .map(Arc::new)
-                .map_err(|e| format!("{}: {e}", src.name()))
-        })
-        .collect()
-}
 
 /// Procedural training sources: houses and objects alternating, seeds from `seed`.
 pub fn procedural_sources(n: usize, seed: u64) -> Vec<MeshSource> {
@@ -70,111 +45,198 @@ pub fn procedural_sources(n: usize, seed: u64) -> Vec<MeshSource> {
         .collect()
 }
 
-struct Pool(Vec<Arc<PlacedScene<G>>>);
+/// How episodes are drawn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeMix {
+    /// Views per episode (the first included).
+    pub budget: usize,
+    /// Share of episodes placed at one of the evaluation positions (else a random offset).
+    pub eval_placement: f32,
+    /// Share of episodes with the evaluation start pose and H schedule.
+    pub eval_protocol: f32,
+    /// Side of the label renders, pixels (the camera's field of view is kept).
+    pub label_size: u32,
+}
 
-impl SceneSource<G> for Pool {
-    fn draw(&self, rng: &mut ChaCha8Rng) -> Arc<PlacedScene<G>> {
-        self.0[rng.random_range(0..self.0.len())].clone()
+impl Default for EpisodeMix {
+    fn default() -> Self {
+        Self {
+            budget: 30,
+            eval_placement: 0.5,
+            eval_protocol: 0.7,
+            label_size: 100,
+        }
     }
+}
+
+struct Slot {
+    env: EvalEnv<G>,
+    sampler: CandidateSampler<G>,
+    set: Box<CandidateSet>,
+    rng: ChaCha8Rng,
+    frame: Frame,
 }
 
 /// The simulator's environments behind the trainers' interface.
 pub struct SimTrainEnv {
     cfg: EnvConfig,
+    mix: EpisodeMix,
+    meshes: Arc<Vec<(String, TriMesh)>>,
+    slots: Vec<Slot>,
     n: usize,
-    pool: Arc<Pool>,
-    inner: Option<SimVec<G>>,
-    oracles: Vec<Option<(Arc<PlacedScene<G>>, Oracle)>>,
-    oracle_cfg: OracleConfig,
     description: String,
-    seed: u64,
 }
 
 impl std::fmt::Debug for SimTrainEnv {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SimTrainEnv")
             .field("n", &self.n)
+            .field("mix", &self.mix)
             .field("data", &self.description)
             .finish_non_exhaustive()
     }
 }
 
 impl SimTrainEnv {
-    /// `n` environments over `pool`, rendering `cfg`.
+    /// `n` environments drawing objects from `sources` (loaded once here).
     pub fn new(
         cfg: EnvConfig,
+        mix: EpisodeMix,
         n: usize,
-        pool: Vec<Arc<PlacedScene<G>>>,
+        sources: &[MeshSource],
         description: String,
-    ) -> Self {
-        Self {
-            cfg,
-            n,
-            pool: Arc::new(Pool(pool)),
-            inner: None,
-            oracles: (0..n).map(|_| None).collect(),
-            oracle_cfg: OracleConfig::default(),
-            description,
-            seed: 0,
+    ) -> Result<Self, String> {
+        if sources.is_empty() || n == 0 {
+            return Err("no training scenes or no environments".into());
         }
-    }
-
-    fn envs(&self) -> Result<&SimVec<G>, String> {
-        self.inner
-            .as_ref()
-            .ok_or_else(|| "environment used before reset".to_string())
-    }
-
-    fn observe_all(&self) -> Result<Vec<Obs>, String> {
-        let v = self.envs()?;
-        let gl = grid_tensor_len::<G>();
-        let il = self.cfg.image_width * self.cfg.image_height;
-        let n = v.len();
-        let (mut grid, mut pose, mut image) =
-            (vec![0.0; n * gl], vec![0.0; n * 6], vec![0.0; n * il]);
-        v.observe(&mut grid, &mut pose, &mut image)
-            .map_err(|e| e.to_string())?;
-        Ok(v.envs()
-            .iter()
-            .enumerate()
-            .map(|(i, env)| Obs {
-                grid: grid[i * gl..(i + 1) * gl].to_vec(),
-                image: image[i * il..(i + 1) * il].to_vec(),
-                pose: core::array::from_fn(|k| pose[i * 6 + k]),
-                gt_look_at: env
-                    .lookat_target()
-                    .map(|p| point_to_lookat(env.grid().scene(), &p)),
+        EvalEnv::<G>::new(cfg, mix.budget).map_err(|e| e.to_string())?;
+        let meshes = sources
+            .par_iter()
+            .map(|s| {
+                s.load()
+                    .map(|m| (s.name(), m))
+                    .map_err(|e| format!("{}: {e}", s.name()))
             })
-            .collect())
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            cfg,
+            mix,
+            meshes: Arc::new(meshes),
+            slots: Vec::new(),
+            n,
+            description,
+        })
+    }
+
+    fn label_camera(&self) -> hestia_core::Intrinsics {
+        self.cfg
+            .camera
+            .scaled(self.mix.label_size, self.mix.label_size)
     }
 }
 
-fn label(env: &HestiaEnv<G>, oracle: &mut Oracle) -> Result<Label, String> {
-    let scene = *env.grid().scene();
+/// Starts a fresh episode in `slot`: object, placement, start, schedule, first capture.
+fn new_episode(
+    slot: &mut Slot,
+    meshes: &[(String, TriMesh)],
+    mix: &EpisodeMix,
+) -> Result<(), String> {
+    let rng = &mut slot.rng;
+    let (name, mesh) = &meshes[rng.random_range(0..meshes.len())];
+    let mut p = if rng.random::<f32>() < mix.eval_placement {
+        Placement::evaluation()[rng.random_range(0..5)]
+    } else {
+        Placement::random_training(rng, false)
+    };
+    p.yaw = rng.random_range(0.0..std::f32::consts::TAU);
+    let placed = place(mesh, UpAxis::Z, &p);
+    // Few truth points: training needs the evaluation grid, not the point CR.
+    let opts = TruthOptions {
+        points: 2_000,
+        seed: rng.random(),
+        ..TruthOptions::default()
+    };
+    let placed = Arc::new(
+        PlacedScene::new(&placed, &SceneBox::default(), &opts)
+            .map_err(|e| format!("{name}: {e}"))?,
+    );
+    let scene = *placed.scene();
+    let (start, schedule) = if rng.random::<f32>() < mix.eval_protocol {
+        (None, HSchedule::evaluation(mix.budget))
+    } else {
+        let start = training_start(rng, placed.truth(), &scene).map_err(|e| e.to_string())?;
+        let h = scene.min.z + rng.random_range(6..=10) as f32;
+        (Some(start), HSchedule::constant(h))
+    };
+    slot.env.reset_with_schedule(placed, schedule);
+    let start = match start {
+        Some(s) => s,
+        None => slot.env.start_pose().map_err(|e| e.to_string())?,
+    };
+    slot.sampler.reset(rng.random());
+    slot.env.capture(&start).map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+/// The observation of `slot`'s current state; samples its candidates. `None`: nothing
+/// is flyable (the episode cannot go on).
+fn observe(slot: &mut Slot, cfg: &EnvConfig) -> Result<Option<Obs>, String> {
+    let env = &slot.env;
+    let pose = env.pose().ok_or("no capture yet")?;
     let limits = env.limits().map_err(|e| e.to_string())?;
     let ctx = PlanContext {
         grid: env.grid(),
-        pose: *env.pose(),
+        pose,
         limits,
-        intrinsics: env.config().camera,
-        views_taken: env.images(),
-        budget: env.config().max_images,
+        intrinsics: cfg.camera,
+        views_taken: env.views(),
+        budget: env.budget(),
         image: None,
     };
-    match oracle.plan(&ctx) {
-        Ok(vp) => Ok(Label {
-            action: position_to_action(&scene, &vp.position),
-            look_at: point_to_lookat(&scene, &vp.look_at),
-        }),
-        // Nothing flyable: the expert stays and looks at what is left to see.
-        Err(_) => {
-            let target = env.lookat_target().unwrap_or(env.truth().base_centre());
-            Ok(Label {
-                action: position_to_action(&scene, &env.pose().position),
-                look_at: point_to_lookat(&scene, &target),
-            })
+    if slot.sampler.sample(&ctx, &mut slot.set).is_err() {
+        return Ok(None);
+    }
+    let il = cfg.image_width * cfg.image_height;
+    let mut grid = vec![0.0; grid_tensor_len::<G>()];
+    let mut pose_v = [0.0; 6];
+    let mut image = vec![0.0; il];
+    env.observe(&mut grid, &mut pose_v, &mut image)
+        .map_err(|e| e.to_string())?;
+    let truth = env.truth().ok_or("no truth")?;
+    Ok(Some(Obs {
+        grid,
+        image,
+        pose: pose_v,
+        candidates: slot.set.flat().to_vec(),
+        valid: slot.set.views.len(),
+        gt_look_at: truth
+            .surface()
+            .unseen_centroid(env.grid())
+            .map(|p| point_to_lookat(env.grid().scene(), &p)),
+    }))
+}
+
+/// Episodes until one has something to fly.
+fn fresh(
+    slot: &mut Slot,
+    meshes: &[(String, TriMesh)],
+    mix: &EpisodeMix,
+    cfg: &EnvConfig,
+) -> Result<Obs, String> {
+    for _ in 0..8 {
+        new_episode(slot, meshes, mix)?;
+        if let Some(o) = observe(slot, cfg)? {
+            return Ok(o);
         }
     }
+    Err("eight episodes in a row had no flyable candidate".into())
+}
+
+fn coverage(env: &EvalEnv<G>) -> f32 {
+    env.history()
+        .last()
+        .and_then(|f| f.cr)
+        .map_or(0.0, |cr| cr / 100.0)
 }
 
 impl VecEnv for SimTrainEnv {
@@ -187,53 +249,86 @@ impl VecEnv for SimTrainEnv {
     }
 
     fn reset(&mut self, seed: u64) -> Result<Vec<Obs>, String> {
-        self.seed = seed;
-        let source: Arc<dyn SceneSource<G>> = self.pool.clone();
-        self.inner = Some(SimVec::new(self.cfg, self.n, seed, source).map_err(|e| e.to_string())?);
-        self.oracles.iter_mut().for_each(|o| *o = None);
-        self.observe_all()
+        let (cfg, budget) = (self.cfg, self.mix.budget);
+        self.slots = (0..self.n)
+            .map(|i| {
+                Ok(Slot {
+                    env: EvalEnv::new(cfg, budget).map_err(|e| e.to_string())?,
+                    sampler: CandidateSampler::new(0),
+                    set: Box::default(),
+                    rng: ChaCha8Rng::seed_from_u64(
+                        seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                    ),
+                    frame: Frame::default(),
+                })
+            })
+            .collect::<Result<_, String>>()?;
+        let (meshes, mix) = (self.meshes.clone(), self.mix);
+        self.slots
+            .par_iter_mut()
+            .map(|s| fresh(s, &meshes, &mix, &cfg))
+            .collect()
     }
 
-    fn step(&mut self, actions: &[([f32; 3], [f32; 3])]) -> Result<Vec<Step>, String> {
-        let acts: Vec<Action> = actions
-            .iter()
-            .map(|(l, p)| Action {
-                lookat: *l,
-                position: *p,
+    fn step(&mut self, choices: &[usize]) -> Result<Vec<Step>, String> {
+        if choices.len() != self.slots.len() {
+            return Err(format!(
+                "{} choices for {} environments",
+                choices.len(),
+                self.slots.len()
+            ));
+        }
+        let (meshes, mix, cfg) = (self.meshes.clone(), self.mix, self.cfg);
+        self.slots
+            .par_iter_mut()
+            .zip(choices)
+            .map(|(slot, &i)| {
+                let vp = *slot
+                    .set
+                    .views
+                    .get(i)
+                    .ok_or_else(|| format!("candidate {i} of {}", slot.set.views.len()))?;
+                let pose = vp.pose().map_err(|e| e.to_string())?;
+                let before = coverage(&slot.env);
+                slot.env.capture(&pose).map_err(|e| e.to_string())?;
+                let after = coverage(&slot.env);
+                // The close-greedy reward on the headline CR (in tenths of the object).
+                let reward = 10.0 * (after - before);
+                let next = if slot.env.done() {
+                    None
+                } else {
+                    observe(slot, &cfg)?
+                };
+                let (obs, done) = match next {
+                    Some(o) => (o, false),
+                    None => (fresh(slot, &meshes, &mix, &cfg)?, true),
+                };
+                Ok(Step {
+                    obs,
+                    reward,
+                    done,
+                    coverage: after,
+                })
             })
-            .collect();
-        let inner = self.inner.as_mut().ok_or("environment used before reset")?;
-        let steps = inner.step(&acts).map_err(|e| e.to_string())?;
-        let obs = self.observe_all()?;
-        let scene = SceneBox::default();
-        Ok(steps
-            .into_iter()
-            .zip(obs)
-            .map(|(s, o)| Step {
-                obs: o,
-                reward: s.reward,
-                done: s.done,
-                snapped_action: position_to_action(&scene, &s.info.position),
-                coverage: s.info.coverage.face_ratio(),
-            })
-            .collect())
+            .collect()
     }
 
     fn labels(&mut self) -> Result<Vec<Label>, String> {
-        let inner = self.inner.as_ref().ok_or("environment used before reset")?;
-        let (cfg, seed) = (self.oracle_cfg, self.seed);
-        self.oracles
+        let k = self.label_camera();
+        self.slots
             .par_iter_mut()
-            .zip(inner.envs().par_iter())
-            .enumerate()
-            .map(|(i, (slot, env))| {
-                let fresh = !matches!(slot, Some((p, _)) if Arc::ptr_eq(p, env.placed()));
-                if fresh {
-                    let o = Oracle::new(cfg, env.placed().clone(), seed ^ i as u64);
-                    *slot = Some((env.placed().clone(), o));
+            .map(|slot| {
+                let placed = slot.env.placed_scene().ok_or("no scene")?.clone();
+                let mut gains = Vec::with_capacity(slot.set.views.len());
+                for vp in &slot.set.views {
+                    let pose: CameraPose = vp.pose().map_err(|e| e.to_string())?;
+                    placed
+                        .renderer()
+                        .render_into(&k, &pose, &mut slot.frame)
+                        .map_err(|e| e.to_string())?;
+                    gains.push(slot.env.new_cells(&slot.frame, &k, &pose) as f32);
                 }
-                let (_, o) = slot.as_mut().ok_or("oracle missing")?;
-                label(env, o)
+                Ok(Label { gains })
             })
             .collect()
     }
@@ -242,3 +337,5 @@ impl VecEnv for SimTrainEnv {
         self.description.clone()
     }
 }
+
+const _: () = assert!(CANDIDATES * CANDIDATE_FEATURES > 0);

@@ -1,24 +1,35 @@
-//! The two trainers, PPO and DAgger distillation, over one network and one loop.
+//! The two trainers over one network and one loop: the listwise candidate ranker
+//! (default) and PPO over the candidate choice.
 //!
 //! burn autodiff on the CPU (`flex`) backend. Rollouts run the network in evaluation
 //! mode (batch-norm running statistics, as on the vehicle); updates run it in training
-//! mode. The position branch sees the look-at detached, so the proposal net learns only
-//! from its own look-at loss.
+//! mode. The score branch sees the look-at detached, so the proposal net learns only
+//! from its own look-at loss (L_gt: the centroid of the surface left unseen).
+//!
+//! The ranker is DAgger over candidate lists: the expert (the candidate of best true
+//! gain) or the learner flies, every visited state is labelled with the true gain of
+//! all its candidates, and a fixed number of minibatch updates per new label fits the
+//! scores to `softmax(gain / (tau * best gain))` (listwise cross-entropy). The next
+//! rollout is collected on the environments' threads while the updates run on another:
+//! both cores work.
 
+use std::io::{BufReader, BufWriter, Write as _};
 use std::time::Instant;
 
 use burn::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::Distribution;
+use burn::tensor::activation::{log_softmax, softmax};
+use hestia_core::observation::{CANDIDATE_FEATURES, CANDIDATES};
 use hestia_core::rng::SplitMix64;
 use indicatif::{ProgressBar, ProgressStyle};
 use thiserror::Error;
 
-use crate::batch::{Inputs, rows3, to_rows3, vec1};
+use crate::batch::{Inputs, rows3, vec1};
 use crate::buffer::{CompactObs, Compactor};
 use crate::env::{Label, Obs, Step, VecEnv};
-use crate::model::PolicyNet;
+use crate::model::{LookAt, PolicyNet};
 use crate::onnx::{ExportError, ExportInfo, export_policy, utc_now};
 use crate::run::{Algo, CurveRow, RunDir, RunError, TrainConfig, TrainState};
 use crate::testing::values;
@@ -46,39 +57,126 @@ pub enum TrainError {
     Diverged(usize),
 }
 
-/// One stored transition.
+/// One labelled state of the ranker's replay.
 #[derive(Debug, Clone)]
-struct Sample {
+struct Labelled {
     obs: CompactObs,
-    /// Distill: the expert action; PPO: the sampled raw action.
-    action: [f32; 3],
-    /// Distill: the expert look-at.
+    /// True gain per real candidate.
+    gains: Vec<f32>,
+}
+
+/// One PPO transition.
+#[derive(Debug, Clone)]
+struct Transition {
+    obs: CompactObs,
+    /// The candidate flown.
+    choice: usize,
+    /// The look-at the rollout sampled (the score branch's features depend on it).
     look_at: [f32; 3],
-    /// PPO: log-probability of `action` under the rollout policy.
+    /// Log-probability of `choice` under the rollout policy.
     logp: f32,
-    /// PPO: advantage and return.
     adv: f32,
     ret: f32,
-    /// PPO: snapped minus clipped action (auxiliary target).
-    offset: [f32; 3],
-}
-
-const LN_2PI: f32 = 1.837_877_1;
-
-/// Log-density of `a` under N(mu, exp(log_std)^2), summed over the 3 components: `[B]`.
-fn log_prob(mu: Tensor<2>, log_std: Tensor<1>, a: Tensor<2>) -> Tensor<1> {
-    let ls = log_std.unsqueeze_dim::<2>(0);
-    let z = (a - mu) / ls.clone().exp();
-    let per = z.powi_scalar(2) * (-0.5) - ls - 0.5 * LN_2PI;
-    per.sum_dim(1).flatten::<1>(0, 1)
-}
-
-fn mse(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
-    (a - b).powi_scalar(2).mean()
 }
 
 fn scalar(t: &Tensor<1>) -> f64 {
     f64::from(values(t.clone())[0])
+}
+
+fn io_err(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> TrainError + '_ {
+    move |source| {
+        TrainError::Run(RunError::Io {
+            path: path.to_owned(),
+            source,
+        })
+    }
+}
+
+/// Batched inputs of `obs` on `device`.
+fn inputs(obs: &[&CompactObs], g: usize, s: usize, device: &Device) -> Inputs {
+    let b = obs.len();
+    let mut grid = Vec::with_capacity(b * 10 * g * g * g);
+    let mut image = Vec::with_capacity(b * s * s);
+    let mut pose = Vec::with_capacity(b * 6);
+    let mut cands = Vec::with_capacity(b * CANDIDATES * CANDIDATE_FEATURES);
+    for o in obs {
+        o.expand_grid_into(&mut grid);
+        image.extend_from_slice(&o.image);
+        pose.extend_from_slice(&o.pose);
+        cands.extend_from_slice(&o.candidates);
+    }
+    Inputs {
+        grid: Tensor::from_data(TensorData::new(grid, [b, 10, g, g, g]), device),
+        image: Tensor::from_data(TensorData::new(image, [b, 1, s, s]), device),
+        pose: Tensor::from_data(TensorData::new(pose, [b, 6]), device),
+        candidates: Tensor::from_data(
+            TensorData::new(cands, [b, CANDIDATES, CANDIDATE_FEATURES]),
+            device,
+        ),
+    }
+}
+
+/// `[B, K]`: 0 on real candidates, -1e4 on padding (added to scores before a softmax).
+fn padding_mask(obs: &[&CompactObs], device: &Device) -> Tensor<2> {
+    let m: Vec<f32> = obs
+        .iter()
+        .flat_map(|o| (0..CANDIDATES).map(move |i| if i < o.valid { 0.0 } else { -1e4 }))
+        .collect();
+    Tensor::from_data(TensorData::new(m, [obs.len(), CANDIDATES]), device)
+}
+
+/// Listwise targets `[B, K]` and per-state weights `[B]` (0: nothing left to gain).
+fn rank_targets(samples: &[&Labelled], tau: f32, device: &Device) -> (Tensor<2>, Tensor<1>) {
+    let mut q = vec![0.0f32; samples.len() * CANDIDATES];
+    let mut w = vec![0.0f32; samples.len()];
+    for (b, s) in samples.iter().enumerate() {
+        let best = s.gains.iter().copied().fold(0.0f32, f32::max);
+        if best <= 0.0 {
+            continue;
+        }
+        w[b] = 1.0;
+        let row = &mut q[b * CANDIDATES..(b + 1) * CANDIDATES];
+        let t = tau.max(1e-3) * best;
+        let mut sum = 0.0;
+        for (i, g) in s.gains.iter().enumerate().take(CANDIDATES) {
+            row[i] = ((g - best) / t).exp();
+            sum += row[i];
+        }
+        row.iter_mut().for_each(|v| *v /= sum);
+    }
+    (
+        Tensor::from_data(TensorData::new(q, [samples.len(), CANDIDATES]), device),
+        vec1(&w, device),
+    )
+}
+
+/// Weighted mean squared error of the proposal's look-at mean against L_gt.
+fn lookat_loss(mean: Tensor<2>, obs: &[&CompactObs], device: &Device) -> Tensor<1> {
+    let gt: Vec<([f32; 3], f32)> = obs
+        .iter()
+        .map(|o| o.gt_look_at.map_or(([0.5; 3], 0.0), |g| (g, 1.0)))
+        .collect();
+    let t = rows3(&gt.iter().map(|g| g.0).collect::<Vec<_>>(), device);
+    let w = vec1(&gt.iter().map(|g| g.1).collect::<Vec<_>>(), device).unsqueeze_dim::<2>(1);
+    let sq = (burn::tensor::activation::sigmoid(mean) - t).powi_scalar(2) * w.clone();
+    sq.sum() / (w.sum() * 3.0 + 1e-6)
+}
+
+/// The ranker's loss on a minibatch: listwise cross-entropy plus the look-at term.
+fn rank_loss(
+    model: &PolicyNet,
+    batch: &[&Labelled],
+    cfg: &TrainConfig,
+    device: &Device,
+) -> Tensor<1> {
+    let obs: Vec<&CompactObs> = batch.iter().map(|s| &s.obs).collect();
+    let x = inputs(&obs, cfg.policy.grid, cfg.policy.image_size, device);
+    let out = model.forward(x.grid, x.image, x.pose, x.candidates, LookAt::Mean);
+    let logp = log_softmax(out.scores + padding_mask(&obs, device), 1);
+    let (q, w) = rank_targets(batch, cfg.tau, device);
+    let ce = (q * logp).sum_dim(1).flatten::<1>(0, 1).neg() * w.clone();
+    let ce = ce.sum() / (w.sum() + 1e-6);
+    ce + lookat_loss(out.lookat_mean, &obs, device)
 }
 
 /// A trainer: network, optimizer, progress and the run directory.
@@ -96,8 +194,10 @@ pub struct Trainer {
     device: Device,
     rng: SplitMix64,
     compactor: Compactor,
-    replay: Vec<Sample>,
+    replay: Vec<Labelled>,
     replay_next: usize,
+    /// Labels collected since the last update, waiting for their updates.
+    pending: usize,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -110,7 +210,7 @@ impl std::fmt::Debug for Trainer {
 }
 
 impl Trainer {
-    /// A new run in `run` (or the checkpoint there when `resume`).
+    /// A new run in `run` (or the checkpoint there, replay included, when `resume`).
     pub fn new(cfg: TrainConfig, run: RunDir, resume: bool) -> Result<Self, TrainError> {
         cfg.policy.validate().map_err(TrainError::Config)?;
         if cfg.batch == 0 || cfg.rollout == 0 || cfg.epochs == 0 {
@@ -127,7 +227,8 @@ impl Trainer {
             .init();
         let mut state = TrainState::default();
         let mut curves = Vec::new();
-        if resume && run.has_checkpoint() {
+        let resuming = resume && run.has_checkpoint();
+        if resuming {
             let saved = run.read_config()?;
             if saved.policy != cfg.policy || saved.algo != cfg.algo {
                 return Err(TrainError::Config(format!(
@@ -152,7 +253,8 @@ impl Trainer {
         let rng = SplitMix64::new(
             cfg.seed ^ (state.iteration as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
         );
-        Ok(Self {
+        let mut tr = Self {
+            compactor: Compactor::with_grid(cfg.policy.grid),
             cfg,
             model,
             optim,
@@ -161,13 +263,87 @@ impl Trainer {
             run,
             device,
             rng,
-            compactor: Compactor::default(),
             replay: Vec::new(),
             replay_next: 0,
-        })
+            pending: 0,
+        };
+        tr.open_replay(resuming)?;
+        Ok(tr)
     }
 
-    /// Saves model, optimizer, state and curves, and exports the model.
+    /// Reads the replay a checkpoint covers (cutting what was appended after it), or
+    /// starts an empty file.
+    fn open_replay(&mut self, resuming: bool) -> Result<(), TrainError> {
+        let path = self.run.replay_path();
+        if !resuming {
+            std::fs::File::create(&path).map_err(io_err(&path))?;
+            self.state.replay_bytes = 0;
+            return Ok(());
+        }
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        f.set_len(self.state.replay_bytes).map_err(io_err(&path))?;
+        let mut r = BufReader::new(f);
+        let mut read = 0u64;
+        while read < self.state.replay_bytes {
+            let obs = self
+                .compactor
+                .read(&mut r)
+                .map_err(|e| TrainError::Checkpoint(format!("{}: {e}", path.display())))?;
+            let gains = {
+                let mut b = [0u8; 4];
+                std::io::Read::read_exact(&mut r, &mut b).map_err(io_err(&path))?;
+                let n = u32::from_le_bytes(b) as usize;
+                let mut v = vec![0u8; 4 * n.min(CANDIDATES)];
+                std::io::Read::read_exact(&mut r, &mut v).map_err(io_err(&path))?;
+                v.chunks_exact(4)
+                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                    .collect::<Vec<f32>>()
+            };
+            read += record_len(&obs, gains.len());
+            self.push_replay(Labelled { obs, gains });
+        }
+        Ok(())
+    }
+
+    fn push_replay(&mut self, s: Labelled) {
+        let cap = self.cfg.buffer.max(1);
+        if self.replay.len() < cap {
+            self.replay.push(s);
+        } else {
+            self.replay[self.replay_next] = s;
+        }
+        self.replay_next = (self.replay_next + 1) % cap;
+    }
+
+    /// Appends new labels to the replay and its file.
+    fn append(&mut self, new: Vec<Labelled>) -> Result<(), TrainError> {
+        let path = self.run.replay_path();
+        let f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .map_err(io_err(&path))?;
+        let mut w = BufWriter::new(f);
+        for s in new {
+            s.obs.write(&mut w).map_err(io_err(&path))?;
+            w.write_all(&(s.gains.len() as u32).to_le_bytes())
+                .map_err(io_err(&path))?;
+            let bytes: Vec<u8> = s.gains.iter().flat_map(|g| g.to_le_bytes()).collect();
+            w.write_all(&bytes).map_err(io_err(&path))?;
+            self.state.replay_bytes += record_len(&s.obs, s.gains.len());
+            self.pending += 1;
+            self.push_replay(s);
+        }
+        w.flush().map_err(io_err(&path))
+    }
+
+    /// Saves model, optimizer, state and curves, and exports the model. The replay file
+    /// is already on disk; the state records how much of it this checkpoint covers.
     pub fn checkpoint(&self, data: &str) -> Result<(), TrainError> {
         let [m, o, _] = self.run.checkpoint_paths();
         self.model
@@ -183,13 +359,8 @@ impl Trainer {
         if let Err(e) = self.run.plot_curves(&self.curves) {
             eprintln!("warning: curves.png not drawn: {e}");
         }
-        std::fs::write(self.run.path("model.onnx"), self.export(data)?).map_err(|e| {
-            TrainError::Run(RunError::Io {
-                path: self.run.path("model.onnx"),
-                source: e,
-            })
-        })?;
-        Ok(())
+        let path = self.run.path("model.onnx");
+        std::fs::write(&path, self.export(data)?).map_err(io_err(&path))
     }
 
     /// The current network as ONNX bytes.
@@ -203,57 +374,10 @@ impl Trainer {
         Ok(export_policy(&self.model.valid(), &self.cfg.policy, &info)?)
     }
 
-    fn inputs(&self, obs: &[&CompactObs], device: &Device) -> Inputs {
-        let g = self.cfg.policy.grid;
-        let s = self.cfg.policy.image_size;
-        let b = obs.len();
-        let mut grid = Vec::with_capacity(b * 10 * g * g * g);
-        let mut image = Vec::with_capacity(b * s * s);
-        let mut pose = Vec::with_capacity(b * 6);
-        for o in obs {
-            o.expand_grid_into(&mut grid);
-            image.extend_from_slice(&o.image);
-            pose.extend_from_slice(&o.pose);
-        }
-        Inputs {
-            grid: Tensor::from_data(TensorData::new(grid, [b, 10, g, g, g]), device),
-            image: Tensor::from_data(TensorData::new(image, [b, 1, s, s]), device),
-            pose: Tensor::from_data(TensorData::new(pose, [b, 6]), device),
-        }
-    }
-
     fn compact(&mut self, o: &Obs) -> Result<CompactObs, TrainError> {
         self.compactor.compact(o).ok_or_else(|| {
             TrainError::Env("observation does not follow the contract layout".into())
         })
-    }
-
-    /// Rollout-policy outputs for the current observations: (look-at mean or sample,
-    /// action mean, value).
-    fn act(
-        &self,
-        eval: &PolicyNet,
-        obs: &[CompactObs],
-        sample_lookat: bool,
-    ) -> (Vec<[f32; 3]>, Vec<[f32; 3]>, Vec<f32>) {
-        let d = self.device.clone().without_autodiff();
-        let refs: Vec<&CompactObs> = obs.iter().collect();
-        let x = self.inputs(&refs, &d);
-        let noise = sample_lookat
-            .then(|| Tensor::random([obs.len(), 3], Distribution::Normal(0.0, 1.0), &d));
-        let out = eval.forward(x.grid, x.image, x.pose, noise);
-        (
-            to_rows3(out.look_at),
-            to_rows3(out.action_mean),
-            values(out.value),
-        )
-    }
-
-    fn gaussian(&mut self) -> f32 {
-        // Box-Muller from the trainer's own generator, so rollouts are repeatable per seed.
-        let u1 = self.rng.next_f32().max(1e-7);
-        let u2 = self.rng.next_f32();
-        (-2.0 * u1.ln()).sqrt() * (core::f32::consts::TAU * u2).cos()
     }
 
     /// One iteration of the configured algorithm; `obs` carries the current observations.
@@ -263,184 +387,143 @@ impl Trainer {
         obs: &mut [Obs],
     ) -> Result<CurveRow, TrainError> {
         let t0 = Instant::now();
-        let (loss, reward, coverage, samples) = match self.cfg.algo {
-            Algo::Distill => self.distill_iteration(env, obs)?,
+        let it = match self.cfg.algo {
+            Algo::Rank => self.rank_iteration(env, obs)?,
             Algo::Ppo => self.ppo_iteration(env, obs)?,
         };
-        if !loss.is_finite() {
+        if !it.loss.is_finite() {
             return Err(TrainError::Diverged(self.state.iteration + 1));
         }
         let dt = t0.elapsed().as_secs_f64();
         self.state.iteration += 1;
-        self.state.samples += samples;
+        self.state.samples += it.samples;
         self.state.elapsed_s += dt;
         let row = CurveRow {
             iteration: self.state.iteration,
             samples: self.state.samples,
             elapsed_s: self.state.elapsed_s,
-            samples_per_s: samples as f64 / dt.max(1e-9),
-            loss,
-            reward,
-            coverage,
+            samples_per_s: it.samples as f64 / dt.max(1e-9),
+            loss: it.loss,
+            reward: it.reward,
+            coverage: it.coverage,
+            label_per_s: it.samples as f64 / it.collect_s.max(1e-9),
+            update_per_s: it.fitted as f64 / it.update_s.max(1e-9),
         };
         self.curves.push(row.clone());
         Ok(row)
     }
 
-    fn step_env(
-        env: &mut dyn VecEnv,
-        actions: &[([f32; 3], [f32; 3])],
-    ) -> Result<Vec<Step>, TrainError> {
-        let steps = env.step(actions).map_err(TrainError::Env)?;
-        if steps.len() != actions.len() {
-            return Err(TrainError::Env(format!(
-                "{} steps for {} actions",
-                steps.len(),
-                actions.len()
-            )));
-        }
-        Ok(steps)
-    }
-
-    fn distill_iteration(
+    fn rank_iteration(
         &mut self,
         env: &mut dyn VecEnv,
         obs: &mut [Obs],
-    ) -> Result<(f64, f64, f64, u64), TrainError> {
-        let n = obs.len();
+    ) -> Result<Iteration, TrainError> {
+        // DAgger's mixing: the expert flies half the steps of the first iteration, then a
+        // share that halves every 8 iterations down to 10 %.
+        let beta = (0.5f32 * 0.5f32.powf(self.state.iteration as f32 / 8.0)).max(0.1);
         let eval = self.model.valid();
-        // DAgger's mixing: the expert flies the first iteration, then a vanishing share.
-        let beta = 0.5f32.powi(self.state.iteration as i32);
-        let (mut reward, mut cov, mut ended) = (0.0f64, 0.0f64, 0usize);
-        for _ in 0..self.cfg.rollout {
-            let labels: Vec<Label> = env.labels().map_err(TrainError::Env)?;
-            if labels.len() != n {
-                return Err(TrainError::Env(format!(
-                    "{} labels for {n} environments",
-                    labels.len()
-                )));
-            }
-            let compact: Vec<CompactObs> = obs
-                .iter()
-                .map(|o| self.compact(o))
-                .collect::<Result<_, _>>()?;
-            let (look, act, _) = self.act(&eval, &compact, false);
-            let mut actions = Vec::with_capacity(n);
-            for (i, (c, l)) in compact.into_iter().zip(&labels).enumerate() {
-                let expert = self.rng.next_f32() < beta;
-                actions.push(if expert {
-                    (l.look_at, l.action)
-                } else {
-                    (look[i], act[i])
-                });
-                let s = Sample {
-                    obs: c,
-                    action: l.action,
-                    look_at: l.look_at,
-                    logp: 0.0,
-                    adv: 0.0,
-                    ret: 0.0,
-                    offset: [0.0; 3],
-                };
-                if self.replay.len() < self.cfg.buffer.max(1) {
-                    self.replay.push(s);
-                } else {
-                    self.replay[self.replay_next] = s;
-                }
-                self.replay_next = (self.replay_next + 1) % self.cfg.buffer.max(1);
-            }
-            let steps = Self::step_env(env, &actions)?;
-            for (o, s) in obs.iter_mut().zip(steps) {
-                reward += f64::from(s.reward);
-                if s.done {
-                    cov += f64::from(s.coverage);
-                    ended += 1;
-                }
-                *o = s.obs;
-            }
-        }
-        let samples = (n * self.cfg.rollout) as u64;
-        // Regress both outputs on the replay: the expert's action and look-at.
-        let loss = self.fit_replay(self.cfg.epochs);
-        let cov = if ended > 0 {
-            cov / ended as f64
-        } else {
-            f64::NAN
-        };
-        Ok((loss, reward / samples as f64, cov, samples))
-    }
-
-    fn distill_loss(&self, model: &PolicyNet, idx: &[usize], device: &Device) -> Tensor<1> {
-        let refs: Vec<&CompactObs> = idx.iter().map(|&i| &self.replay[i].obs).collect();
-        let x = self.inputs(&refs, device);
-        let target_a = rows3(
-            &idx.iter()
-                .map(|&i| self.replay[i].action)
-                .collect::<Vec<_>>(),
-            device,
+        let updates =
+            (self.pending as f64 * self.cfg.reuse / self.cfg.batch as f64).ceil() as usize;
+        let seed = self.rng.next_u64();
+        let (cfg, g, s) = (
+            self.cfg.clone(),
+            self.cfg.policy.grid,
+            self.cfg.policy.image_size,
         );
-        let target_l = rows3(
-            &idx.iter()
-                .map(|&i| self.replay[i].look_at)
-                .collect::<Vec<_>>(),
-            device,
-        );
-        // Regression on the look-at mean: the exported model flies the mean, and the
-        // Gaussian's noise (std e at initialisation) would only blur the target.
-        let out = model.forward(x.grid, x.image, x.pose, None);
-        mse(out.action_mean, target_a) + mse(out.look_at, target_l)
-    }
-
-    /// `epochs` passes of Adam over the DAgger replay; the mean minibatch loss.
-    pub fn fit_replay(&mut self, epochs: usize) -> f64 {
-        let (mut total, mut batches) = (0.0, 0usize);
         let lr = self.cfg.lr_at(self.state.samples);
-        for _ in 0..epochs {
-            let order = self.permutation(self.replay.len());
-            for idx in order.chunks(self.cfg.batch) {
-                let loss = self.distill_loss(&self.model, idx, &self.device);
-                total += scalar(&loss);
-                batches += 1;
-                let grads = GradientsParams::from_grads(loss.backward(), &self.model);
-                self.model = self.optim.step(lr, self.model.clone(), grads);
+        let mut fit_rng = SplitMix64::new(self.rng.next_u64());
+        // Collect the next rollout with the snapshot while the updates fit the labels
+        // collected so far.
+        let (collected, fitted) = std::thread::scope(|scope| {
+            let collector = scope.spawn(|| {
+                let t = Instant::now();
+                collect(env, obs, &eval, &cfg, beta, seed, (g, s))
+                    .map(|c| (c, t.elapsed().as_secs_f64()))
+            });
+            let t = Instant::now();
+            let (model, optim, replay) = (&mut self.model, &mut self.optim, &self.replay);
+            let mut fit = Fit::default();
+            let mut m = model.clone();
+            for _ in 0..updates.min(if replay.is_empty() { 0 } else { usize::MAX }) {
+                let batch: Vec<&Labelled> = (0..cfg.batch)
+                    .map(|_| &replay[fit_rng.below(replay.len() as u64) as usize])
+                    .collect();
+                let loss = rank_loss(&m, &batch, &cfg, &self.device);
+                fit.total += scalar(&loss);
+                fit.batches += 1;
+                let grads = GradientsParams::from_grads(loss.backward(), &m);
+                m = optim.step(lr, m, grads);
             }
+            *model = m;
+            fit.seconds = t.elapsed().as_secs_f64();
+            let collected = collector
+                .join()
+                .map_err(|_| TrainError::Env("collector thread panicked".into()))?;
+            Ok::<_, TrainError>((collected?, fit))
+        })?;
+        let ((rollout, collect_s), fit) = (collected, fitted);
+        if fit.batches > 0 {
+            self.pending = 0;
         }
-        total / batches.max(1) as f64
+        let samples = rollout.labelled.len() as u64;
+        let mut new = Vec::with_capacity(rollout.labelled.len());
+        for (o, gains) in rollout.labelled {
+            new.push(Labelled {
+                obs: self.compact(&o)?,
+                gains,
+            });
+        }
+        self.append(new)?;
+        Ok(Iteration {
+            loss: if fit.batches > 0 {
+                fit.total / fit.batches as f64
+            } else {
+                0.0
+            },
+            reward: rollout.reward / samples.max(1) as f64,
+            coverage: rollout.coverage,
+            samples,
+            collect_s,
+            update_s: fit.seconds,
+            fitted: (fit.batches * self.cfg.batch) as u64,
+        })
     }
 
-    /// The distillation loss over the whole replay with the network in evaluation mode
-    /// (the look-at term at its mean), for monitoring.
+    /// The ranker's mean loss over the replay (evaluation mode), for monitoring.
     pub fn replay_loss(&self) -> f64 {
         let eval = self.model.valid();
         let d = self.device.clone().without_autodiff();
-        let idx: Vec<usize> = (0..self.replay.len()).collect();
         let (mut total, mut n) = (0.0, 0usize);
-        for chunk in idx.chunks(self.cfg.batch.max(1)) {
-            let refs: Vec<&CompactObs> = chunk.iter().map(|&i| &self.replay[i].obs).collect();
-            let x = self.inputs(&refs, &d);
-            let ta = rows3(
-                &chunk
-                    .iter()
-                    .map(|&i| self.replay[i].action)
-                    .collect::<Vec<_>>(),
-                &d,
-            );
-            let tl = rows3(
-                &chunk
-                    .iter()
-                    .map(|&i| self.replay[i].look_at)
-                    .collect::<Vec<_>>(),
-                &d,
-            );
-            let out = eval.forward(x.grid, x.image, x.pose, None);
-            total +=
-                scalar(&(mse(out.action_mean, ta) + mse(out.look_at, tl))) * chunk.len() as f64;
+        for chunk in self.replay.chunks(self.cfg.batch.max(1)) {
+            let refs: Vec<&Labelled> = chunk.iter().collect();
+            total += scalar(&rank_loss(&eval, &refs, &self.cfg, &d)) * chunk.len() as f64;
             n += chunk.len();
         }
         total / n.max(1) as f64
     }
 
-    /// Labelled states in the DAgger replay.
+    /// `updates` minibatch updates on the replay; the mean loss.
+    pub fn fit_replay(&mut self, updates: usize) -> f64 {
+        let (mut total, mut n) = (0.0, 0usize);
+        let lr = self.cfg.lr_at(self.state.samples);
+        for _ in 0..updates {
+            if self.replay.is_empty() {
+                break;
+            }
+            let idx: Vec<usize> = (0..self.cfg.batch)
+                .map(|_| self.rng.below(self.replay.len() as u64) as usize)
+                .collect();
+            let batch: Vec<&Labelled> = idx.iter().map(|&i| &self.replay[i]).collect();
+            let loss = rank_loss(&self.model, &batch, &self.cfg, &self.device);
+            total += scalar(&loss);
+            n += 1;
+            let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+            self.model = self.optim.step(lr, self.model.clone(), grads);
+        }
+        total / n.max(1) as f64
+    }
+
+    /// Labelled states in the replay.
     pub fn replay_len(&self) -> usize {
         self.replay.len()
     }
@@ -458,15 +541,14 @@ impl Trainer {
         &mut self,
         env: &mut dyn VecEnv,
         obs: &mut [Obs],
-    ) -> Result<(f64, f64, f64, u64), TrainError> {
+    ) -> Result<Iteration, TrainError> {
         let n = obs.len();
         let t_len = self.cfg.rollout;
+        let (g, s) = (self.cfg.policy.grid, self.cfg.policy.image_size);
         let eval = self.model.valid();
-        let std: Vec<f32> = values(eval.action_log_std.val())
-            .iter()
-            .map(|l| l.exp())
-            .collect();
-        let mut rollout: Vec<Vec<Sample>> = vec![Vec::with_capacity(t_len); n];
+        let d = self.device.clone().without_autodiff();
+        let t0 = Instant::now();
+        let mut rollout: Vec<Vec<Transition>> = vec![Vec::with_capacity(t_len); n];
         let mut values_t: Vec<Vec<f32>> = vec![Vec::with_capacity(t_len + 1); n];
         let mut rewards: Vec<Vec<f32>> = vec![Vec::with_capacity(t_len); n];
         let mut dones: Vec<Vec<bool>> = vec![Vec::with_capacity(t_len); n];
@@ -476,40 +558,37 @@ impl Trainer {
                 .iter()
                 .map(|o| self.compact(o))
                 .collect::<Result<_, _>>()?;
-            let (look, mean, value) = self.act(&eval, &compact, true);
-            let mut actions = Vec::with_capacity(n);
-            let mut raw = Vec::with_capacity(n);
-            for (i, m) in mean.iter().enumerate() {
-                let a: [f32; 3] = core::array::from_fn(|k| m[k] + std[k] * self.gaussian());
-                actions.push((look[i], a));
-                raw.push(a);
+            let refs: Vec<&CompactObs> = compact.iter().collect();
+            let x = inputs(&refs, g, s, &d);
+            let noise = Tensor::random([n, 3], Distribution::Normal(0.0, 1.0), &d);
+            let out = eval.forward(x.grid, x.image, x.pose, x.candidates, LookAt::Noise(noise));
+            let probs = values(softmax(out.scores + padding_mask(&refs, &d), 1));
+            let looks = crate::batch::to_rows3(out.look_at);
+            let value = values(out.value);
+            let mut choices = Vec::with_capacity(n);
+            for (i, o) in refs.iter().enumerate() {
+                let p = &probs[i * CANDIDATES..(i + 1) * CANDIDATES];
+                choices.push(sample_index(&mut self.rng, &p[..o.valid.max(1)]));
             }
-            let d = self.device.clone().without_autodiff();
-            let logp = values(log_prob(
-                rows3(&mean, &d),
-                eval.action_log_std.val(),
-                rows3(&raw, &d),
-            ));
-            let steps = Self::step_env(env, &actions)?;
-            for (i, (c, s)) in compact.into_iter().zip(steps).enumerate() {
-                let clipped = raw[i].map(|v| v.clamp(-1.0, 1.0));
-                rollout[i].push(Sample {
+            let steps = step_env(env, &choices)?;
+            for (i, (c, st)) in compact.into_iter().zip(steps).enumerate() {
+                let k = choices[i];
+                rollout[i].push(Transition {
                     obs: c,
-                    action: raw[i],
-                    look_at: look[i],
-                    logp: logp[i],
+                    choice: k,
+                    look_at: looks[i],
+                    logp: probs[i * CANDIDATES + k].max(1e-12).ln(),
                     adv: 0.0,
                     ret: 0.0,
-                    offset: core::array::from_fn(|k| s.snapped_action[k] - clipped[k]),
                 });
                 values_t[i].push(value[i]);
-                rewards[i].push(s.reward);
-                dones[i].push(s.done);
-                if s.done {
-                    cov += f64::from(s.coverage);
+                rewards[i].push(st.reward);
+                dones[i].push(st.done);
+                if st.done {
+                    cov += f64::from(st.coverage);
                     ended += 1;
                 }
-                obs[i] = s.obs;
+                obs[i] = st.obs;
             }
         }
         // Bootstrap values of the observations after the rollout.
@@ -517,8 +596,14 @@ impl Trainer {
             .iter()
             .map(|o| self.compact(o))
             .collect::<Result<_, _>>()?;
-        let (_, _, last_v) = self.act(&eval, &last, true);
-        let (g, lam) = (self.cfg.gamma, self.cfg.gae_lambda);
+        let refs: Vec<&CompactObs> = last.iter().collect();
+        let x = inputs(&refs, g, s, &d);
+        let last_v = values(
+            eval.forward(x.grid, x.image, x.pose, x.candidates, LookAt::Mean)
+                .value,
+        );
+        let collect_s = t0.elapsed().as_secs_f64();
+        let (gamma, lam) = (self.cfg.gamma, self.cfg.gae_lambda);
         let mut all = Vec::with_capacity(n * t_len);
         let mut reward_sum = 0.0f64;
         for i in 0..n {
@@ -526,8 +611,8 @@ impl Trainer {
             let mut adv = 0.0f32;
             for t in (0..t_len).rev() {
                 let keep = if dones[i][t] { 0.0 } else { 1.0 };
-                let delta = rewards[i][t] + g * keep * values_t[i][t + 1] - values_t[i][t];
-                adv = delta + g * lam * keep * adv;
+                let delta = rewards[i][t] + gamma * keep * values_t[i][t + 1] - values_t[i][t];
+                adv = delta + gamma * lam * keep * adv;
                 rollout[i][t].adv = adv;
                 rollout[i][t].ret = adv + values_t[i][t];
                 reward_sum += f64::from(rewards[i][t]);
@@ -535,45 +620,40 @@ impl Trainer {
             all.append(&mut rollout[i]);
         }
         let samples = all.len() as u64;
+        let t1 = Instant::now();
         let lr = self.cfg.lr_at(self.state.samples);
         let clip = self.cfg.clip;
-        let (mut total, mut batches) = (0.0, 0usize);
+        let (mut total, mut batches, mut fitted) = (0.0, 0usize, 0u64);
         for _ in 0..self.cfg.epochs {
             let order = self.permutation(all.len());
             for idx in order.chunks(self.cfg.batch) {
-                let d = &self.device;
-                let refs: Vec<&CompactObs> = idx.iter().map(|&i| &all[i].obs).collect();
-                let x = self.inputs(&refs, d);
-                let pick3 = |f: fn(&Sample) -> [f32; 3]| {
-                    rows3(&idx.iter().map(|&i| f(&all[i])).collect::<Vec<_>>(), d)
-                };
-                let pick1 =
-                    |f: fn(&Sample) -> f32| idx.iter().map(|&i| f(&all[i])).collect::<Vec<f32>>();
-                let a = pick3(|s| s.action);
-                let offset_t = pick3(|s| s.offset);
-                let old_logp = vec1(&pick1(|s| s.logp), d);
-                let mut adv = pick1(|s| s.adv);
+                let dv = &self.device;
+                let batch: Vec<&Transition> = idx.iter().map(|&i| &all[i]).collect();
+                let refs: Vec<&CompactObs> = batch.iter().map(|t| &t.obs).collect();
+                let x = inputs(&refs, g, s, dv);
+                let one_hot: Vec<f32> = batch
+                    .iter()
+                    .flat_map(|t| (0..CANDIDATES).map(move |k| f32::from(u8::from(k == t.choice))))
+                    .collect();
+                let one_hot =
+                    Tensor::from_data(TensorData::new(one_hot, [batch.len(), CANDIDATES]), dv);
+                let old_logp = vec1(&batch.iter().map(|t| t.logp).collect::<Vec<_>>(), dv);
+                let mut adv: Vec<f32> = batch.iter().map(|t| t.adv).collect();
                 let m = adv.iter().sum::<f32>() / adv.len() as f32;
                 let sd =
                     (adv.iter().map(|v| (v - m).powi(2)).sum::<f32>() / adv.len() as f32).sqrt();
                 adv.iter_mut().for_each(|v| *v = (*v - m) / (sd + 1e-8));
-                let adv = vec1(&adv, d);
-                let ret = vec1(&pick1(|s| s.ret), d);
-                let gt: Vec<([f32; 3], f32)> = idx
-                    .iter()
-                    .map(|&i| all[i].obs.gt_look_at.map_or(([0.5; 3], 0.0), |g| (g, 1.0)))
-                    .collect();
-                let gt_t = rows3(&gt.iter().map(|g| g.0).collect::<Vec<_>>(), d);
-                let gt_w =
-                    vec1(&gt.iter().map(|g| g.1).collect::<Vec<_>>(), d).unsqueeze_dim::<2>(1);
-
-                let noise = Tensor::random([idx.len(), 3], Distribution::Normal(0.0, 1.0), d);
-                let out = self.model.forward(x.grid, x.image, x.pose, Some(noise));
-                let logp = log_prob(
-                    out.action_mean.clone(),
-                    self.model.action_log_std.val(),
-                    a.clone(),
-                );
+                let adv = vec1(&adv, dv);
+                let ret = vec1(&batch.iter().map(|t| t.ret).collect::<Vec<_>>(), dv);
+                // The look-at the rollout sampled, not fresh noise: the ratio compares the
+                // same action under the same features.
+                let look = rows3(&batch.iter().map(|t| t.look_at).collect::<Vec<_>>(), dv);
+                let out =
+                    self.model
+                        .forward(x.grid, x.image, x.pose, x.candidates, LookAt::Given(look));
+                let logp = (log_softmax(out.scores + padding_mask(&refs, dv), 1) * one_hot)
+                    .sum_dim(1)
+                    .flatten::<1>(0, 1);
                 let ratio = (logp - old_logp).exp();
                 let s1 = ratio.clone() * adv.clone();
                 let s2 = ratio.clamp(1.0 - clip, 1.0 + clip) * adv;
@@ -582,28 +662,168 @@ impl Trainer {
                     .mean()
                     .neg();
                 let vf = (out.value.flatten::<1>(0, 1) - ret).powi_scalar(2).mean();
-                let aux = mse(out.offset, offset_t);
-                let prop = ((out.look_at - gt_t).powi_scalar(2) * gt_w.clone()).sum()
-                    / (gt_w.sum() * 3.0 + 1e-6);
-                let loss = pg + vf * 0.5 + aux * 0.5 + prop;
+                let loss = pg + vf * 0.5 + lookat_loss(out.lookat_mean, &refs, dv);
                 total += scalar(&loss);
                 batches += 1;
+                fitted += batch.len() as u64;
                 let grads = GradientsParams::from_grads(loss.backward(), &self.model);
                 self.model = self.optim.step(lr, self.model.clone(), grads);
             }
         }
-        let cov = if ended > 0 {
-            cov / ended as f64
-        } else {
-            f64::NAN
-        };
-        Ok((
-            total / batches.max(1) as f64,
-            reward_sum / samples.max(1) as f64,
-            cov,
+        Ok(Iteration {
+            loss: total / batches.max(1) as f64,
+            reward: reward_sum / samples.max(1) as f64,
+            coverage: if ended > 0 {
+                cov / ended as f64
+            } else {
+                f64::NAN
+            },
             samples,
-        ))
+            collect_s,
+            update_s: t1.elapsed().as_secs_f64(),
+            fitted,
+        })
     }
+}
+
+/// What one iteration did.
+struct Iteration {
+    loss: f64,
+    reward: f64,
+    coverage: f64,
+    samples: u64,
+    collect_s: f64,
+    update_s: f64,
+    fitted: u64,
+}
+
+#[derive(Default)]
+struct Fit {
+    total: f64,
+    batches: usize,
+    seconds: f64,
+}
+
+/// One ranker rollout: labelled states, reward, mean final coverage of ended episodes.
+struct Rollout {
+    labelled: Vec<(Obs, Vec<f32>)>,
+    reward: f64,
+    coverage: f64,
+}
+
+/// Bytes of one replay record.
+fn record_len(obs: &CompactObs, gains: usize) -> u64 {
+    let mut n = Vec::new();
+    // Records are small next to the time to label them; measuring the encoding keeps
+    // this in step with `CompactObs::write` by construction.
+    let _ = obs.write(&mut n);
+    (n.len() + 4 + 4 * gains) as u64
+}
+
+fn step_env(env: &mut dyn VecEnv, choices: &[usize]) -> Result<Vec<Step>, TrainError> {
+    let steps = env.step(choices).map_err(TrainError::Env)?;
+    if steps.len() != choices.len() {
+        return Err(TrainError::Env(format!(
+            "{} steps for {} choices",
+            steps.len(),
+            choices.len()
+        )));
+    }
+    Ok(steps)
+}
+
+fn argmax(v: &[f32]) -> usize {
+    v.iter()
+        .enumerate()
+        .fold(
+            (0, f32::NEG_INFINITY),
+            |b, (i, &x)| if x > b.1 { (i, x) } else { b },
+        )
+        .0
+}
+
+fn sample_index(rng: &mut SplitMix64, p: &[f32]) -> usize {
+    let total: f32 = p.iter().sum();
+    let mut u = rng.next_f32() * total;
+    for (i, &x) in p.iter().enumerate() {
+        if u < x {
+            return i;
+        }
+        u -= x;
+    }
+    p.len().saturating_sub(1)
+}
+
+/// Flies `cfg.rollout` steps of every environment: the expert (best true gain) with
+/// probability `beta`, a random candidate with `cfg.explore`, else the learner's best
+/// score; labels every visited state.
+fn collect(
+    env: &mut dyn VecEnv,
+    obs: &mut [Obs],
+    eval: &PolicyNet,
+    cfg: &TrainConfig,
+    beta: f32,
+    seed: u64,
+    (g, s): (usize, usize),
+) -> Result<Rollout, TrainError> {
+    let mut rng = SplitMix64::new(seed);
+    let d = Device::flex();
+    let mut compactor = Compactor::with_grid(g);
+    let mut out = Rollout {
+        labelled: Vec::new(),
+        reward: 0.0,
+        coverage: f64::NAN,
+    };
+    let (mut cov, mut ended) = (0.0f64, 0usize);
+    for _ in 0..cfg.rollout {
+        let labels: Vec<Label> = env.labels().map_err(TrainError::Env)?;
+        if labels.len() != obs.len() {
+            return Err(TrainError::Env(format!(
+                "{} labels for {} environments",
+                labels.len(),
+                obs.len()
+            )));
+        }
+        let compact: Vec<CompactObs> = obs
+            .iter()
+            .map(|o| compactor.compact(o))
+            .collect::<Option<_>>()
+            .ok_or_else(|| TrainError::Env("observation does not follow the contract".into()))?;
+        let refs: Vec<&CompactObs> = compact.iter().collect();
+        let x = inputs(&refs, g, s, &d);
+        let scores = values(
+            eval.forward(x.grid, x.image, x.pose, x.candidates, LookAt::Mean)
+                .scores,
+        );
+        let mut choices = Vec::with_capacity(obs.len());
+        for (i, (o, l)) in obs.iter().zip(&labels).enumerate() {
+            let valid = o.valid.min(l.gains.len()).max(1);
+            let u = rng.next_f32();
+            choices.push(if u < cfg.explore {
+                rng.below(valid as u64) as usize
+            } else if u < cfg.explore + beta {
+                argmax(&l.gains[..valid.min(l.gains.len())])
+            } else {
+                argmax(&scores[i * CANDIDATES..i * CANDIDATES + valid])
+            });
+        }
+        for (o, l) in obs.iter().zip(labels) {
+            out.labelled.push((o.clone(), l.gains));
+        }
+        let steps = step_env(env, &choices)?;
+        for (o, st) in obs.iter_mut().zip(steps) {
+            out.reward += f64::from(st.reward);
+            if st.done {
+                cov += f64::from(st.coverage);
+                ended += 1;
+            }
+            *o = st.obs;
+        }
+    }
+    if ended > 0 {
+        out.coverage = cov / ended as f64;
+    }
+    Ok(out)
 }
 
 /// What a finished run reports.
@@ -652,8 +872,13 @@ pub fn train(
         let row = tr.iterate(env, &mut obs)?;
         bar.set_position(row.samples);
         let msg = format!(
-            "{:.1} samples/s  loss {:.4}  reward {:+.4}  coverage {:.3}",
-            row.samples_per_s, row.loss, row.reward, row.coverage
+            "{:.1} samples/s (labels {:.1}/s, updates {:.1}/s)  loss {:.4}  reward {:+.4}  coverage {:.3}",
+            row.samples_per_s,
+            row.label_per_s,
+            row.update_per_s,
+            row.loss,
+            row.reward,
+            row.coverage
         );
         if !show_progress {
             eprintln!("iteration {} samples {} {msg}", row.iteration, row.samples);

@@ -2,6 +2,7 @@
 //! running the exported bytes agree within 1e-4, per layer type and for the whole network.
 
 use burn::prelude::*;
+use hestia_core::observation::{CANDIDATE_FEATURES, CANDIDATES};
 use hestia_train::PolicyConfig;
 use hestia_train::model::{PolicyNet, sample_trilinear};
 use hestia_train::onnx::{ExportInfo, GraphBuilder, export_policy, value_info};
@@ -164,15 +165,40 @@ fn linear_head_matches() {
     let n = net(&cfg);
     let d = device();
     let (x, xv) = random([1, cfg.fuse], -1.0, 1.0, &d);
-    let y = n.pi.forward(x);
+    let y = n.vf.forward(x);
     let mut b = GraphBuilder::default();
-    let out = b.head("x", &n.pi).unwrap();
+    let out = b.head("x", &n.vf).unwrap();
     check(
         b,
         &out,
-        &[1, 3],
+        &[1, 1],
         vec![("x", vec![1, cfg.fuse], xv)],
         values(y),
+    );
+}
+
+#[test]
+fn score_head_matches() {
+    let cfg = PolicyConfig::tiny();
+    let n = net(&cfg);
+    let d = device();
+    let (k, f) = (CANDIDATES, CANDIDATE_FEATURES);
+    let (x, xv) = random([1, cfg.fuse], -1.0, 1.0, &d);
+    let (c, cv) = random([1, k, f], -1.0, 1.0, &d);
+    let y = n.score.forward(x, c);
+    let mut b = GraphBuilder::default();
+    let out = b.score_head("x", "c", &n.score, k, "scores").unwrap();
+    let expect = values(y);
+    assert!(
+        expect.iter().any(|v| (v - expect[0]).abs() > 1e-6),
+        "scores depend on the rows"
+    );
+    check(
+        b,
+        &out,
+        &[1, k],
+        vec![("x", vec![1, cfg.fuse], xv), ("c", vec![1, k, f], cv)],
+        expect,
     );
 }
 
@@ -183,7 +209,9 @@ fn whole_network(cfg: &PolicyConfig) -> f32 {
     let (g, gv) = random([1, 10, 20, 20, 20], 0.0, 1.0, &d);
     let (i, iv) = random([1, 1, s, s], 0.0, 1.0, &d);
     let (p, pv) = random([1, 6], -1.0, 1.0, &d);
-    let (look, act) = n.infer(g, i, p);
+    let (k, f) = (CANDIDATES, CANDIDATE_FEATURES);
+    let (c, cv) = random([1, k, f], -1.0, 1.0, &d);
+    let (look, scores) = n.infer(g, i, p, c);
     let bytes = export_policy(&n, cfg, &ExportInfo::untrained()).unwrap();
     let got = run_tract(
         &bytes,
@@ -191,10 +219,11 @@ fn whole_network(cfg: &PolicyConfig) -> f32 {
             (vec![1, 10, 20, 20, 20], gv),
             (vec![1, 1, s, s], iv),
             (vec![1, 6], pv),
+            (vec![1, k, f], cv),
         ],
     )
     .unwrap();
-    max_abs_diff(&got[0], &values(look)).max(max_abs_diff(&got[1], &values(act)))
+    max_abs_diff(&got[0], &values(look)).max(max_abs_diff(&got[1], &values(scores)))
 }
 
 #[test]

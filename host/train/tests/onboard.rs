@@ -96,6 +96,36 @@ fn tiny_model_plans_collision_free_views() {
     }
 }
 
+#[test]
+fn a_captured_view_is_never_planned_again() {
+    let model = PolicyModel::from_bytes(&tiny_bytes(), 20).unwrap();
+    let mut planner = PolicyPlanner::<20>::new(model).unwrap();
+    planner.reset(3);
+    let g = grid();
+    let mut pose = CameraPose::look_at(Vec3::new(7.0, 0.5, 5.0), Vec3::new(0.0, 0.0, 3.0)).unwrap();
+    let mut flown: Vec<CameraPose> = vec![pose];
+    // The grid never changes: a deterministic policy would pick the same view each time.
+    for views in 1..=12 {
+        let mut c = ctx(&g, pose, 10.0, None);
+        c.views_taken = views;
+        let vp = planner.plan(&c).expect("plans");
+        pose = vp.pose().unwrap();
+        for earlier in &flown {
+            let d = (earlier.position - pose.position).norm();
+            let a = earlier
+                .forward()
+                .dot(&pose.forward())
+                .clamp(-1.0, 1.0)
+                .acos();
+            assert!(
+                d > 0.5 || a > 10f32.to_radians(),
+                "view {views} repeats {earlier:?}"
+            );
+        }
+        flown.push(pose);
+    }
+}
+
 fn refused(bytes: &[u8]) -> PolicyError {
     PolicyModel::from_bytes(bytes, 20).expect_err("model must be refused")
 }

@@ -1,6 +1,7 @@
-//! A tiny real training run in the simulator (seconds): the distillation loss falls on
-//! the labelled replay, the run directory has its config, curves, checkpoint and model,
-//! the checkpoint resumes, and the exported model loads onboard and plans flyable views.
+//! A tiny real training run in the simulator (seconds): the ranking loss falls on the
+//! labelled replay, the run directory has its config, curves, checkpoint (replay
+//! included) and model, the checkpoint resumes with its replay, PPO over the candidate
+//! choice runs, and the exported model loads onboard and plans flyable views.
 
 use hestia_core::camera::{CameraPose, Intrinsics};
 use hestia_core::planner::{PlanContext, Planner};
@@ -9,14 +10,19 @@ use hestia_core::{Grid20, SceneBox, Vec3};
 use hestia_firmware::policy::{PolicyModel, PolicyPlanner};
 use hestia_sim::env::EnvConfig;
 use hestia_train::env::VecEnv;
-use hestia_train::sim_env::{SimTrainEnv, procedural_sources, scene_pool};
+use hestia_train::sim_env::{EpisodeMix, SimTrainEnv, procedural_sources};
 use hestia_train::{Algo, PolicyConfig, RunDir, TrainConfig, Trainer, train};
 
 fn env(n: usize) -> SimTrainEnv {
-    let pool = scene_pool(&procedural_sources(2, 5), 2, 5).expect("scenes build");
     let mut cfg = EnvConfig::with_sizes(48, PolicyConfig::tiny().image_size);
     cfg.max_images = 4;
-    SimTrainEnv::new(cfg, n, pool, "test scenes".into())
+    let mix = EpisodeMix {
+        budget: 4,
+        label_size: 24,
+        ..EpisodeMix::default()
+    };
+    SimTrainEnv::new(cfg, mix, n, &procedural_sources(2, 5), "test scenes".into())
+        .expect("scenes load")
 }
 
 fn tiny(algo: Algo) -> TrainConfig {
@@ -26,6 +32,7 @@ fn tiny(algo: Algo) -> TrainConfig {
         rollout: 2,
         epochs: 1,
         batch: 4,
+        reuse: 2.0,
         checkpoint_every: 1,
         ..TrainConfig::for_algo(algo)
     }
@@ -33,7 +40,7 @@ fn tiny(algo: Algo) -> TrainConfig {
 
 fn plans_flyable(bytes: &[u8]) {
     let model = PolicyModel::from_bytes(bytes, 20).expect("trained model loads onboard");
-    assert_eq!(model.info().get("hestia.algorithm"), Some("distill"));
+    assert_eq!(model.info().get("hestia.algorithm"), Some("rank"));
     let mut p = PolicyPlanner::<20>::new(model).unwrap();
     let mut g = Grid20::new(SceneBox::default());
     for x in 0..20usize {
@@ -64,19 +71,59 @@ fn plans_flyable(bytes: &[u8]) {
 }
 
 #[test]
-fn distill_loss_falls_and_model_flies() {
+fn labels_are_true_gains_of_real_candidates() {
+    let mut e = env(2);
+    let obs = e.reset(1).unwrap();
+    let labels = e.labels().unwrap();
+    for (o, l) in obs.iter().zip(&labels) {
+        assert!(o.valid > 0 && o.valid <= 96);
+        assert_eq!(l.gains.len(), o.valid);
+        assert!(l.gains.iter().all(|g| *g >= 0.0 && g.is_finite()));
+        assert!(
+            l.gains.iter().any(|g| *g > 0.0),
+            "after one view, some candidate adds cells"
+        );
+    }
+    // Flying the best candidate gains coverage.
+    let best: Vec<usize> = labels
+        .iter()
+        .map(|l| {
+            (0..l.gains.len())
+                .max_by(|&a, &b| l.gains[a].total_cmp(&l.gains[b]))
+                .unwrap()
+        })
+        .collect();
+    let steps = e.step(&best).unwrap();
+    assert!(
+        steps.iter().all(|s| s.reward > 0.0),
+        "{:?}",
+        steps.iter().map(|s| s.reward).collect::<Vec<_>>()
+    );
+    assert!(
+        e.step(&[500, 0]).is_err(),
+        "an index past the candidates is refused"
+    );
+}
+
+#[test]
+fn rank_loss_falls_and_model_flies() {
     let dir = tempfile::tempdir().unwrap();
     let run = RunDir::create(dir.path()).unwrap();
     let mut e = env(2);
-    let mut tr = Trainer::new(tiny(Algo::Distill), run.clone(), false).unwrap();
+    let cfg = TrainConfig {
+        lr: 5e-3,
+        ..tiny(Algo::Rank)
+    };
+    let mut tr = Trainer::new(cfg, run.clone(), false).unwrap();
     let mut obs = e.reset(1).unwrap();
     let row = tr.iterate(&mut e, &mut obs).unwrap();
     assert_eq!(row.samples, 4);
     assert_eq!(tr.replay_len(), 4);
     let before = tr.replay_loss();
-    tr.fit_replay(80);
+    tr.fit_replay(150);
     let after = tr.replay_loss();
-    assert!(after < 0.7 * before, "replay loss {before} -> {after}");
+    // Cross-entropy against soft targets: its floor is their entropy, not 0.
+    assert!(after < before - 0.5, "replay loss {before} -> {after}");
     plans_flyable(&tr.export("test").unwrap());
 }
 
@@ -85,8 +132,9 @@ fn run_directory_checkpoints_and_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let run = RunDir::create(dir.path()).unwrap();
     let mut e = env(2);
-    let s = train(tiny(Algo::Distill), &mut e, run.clone(), false, false, None).unwrap();
+    let s = train(tiny(Algo::Rank), &mut e, run.clone(), false, false, None).unwrap();
     assert_eq!(s.state.samples, 8);
+    assert!(s.state.replay_bytes > 0);
     for f in [
         "config.json",
         "curves.csv",
@@ -94,14 +142,19 @@ fn run_directory_checkpoints_and_resumes() {
         "model.onnx",
         "checkpoint/model.bpk",
         "checkpoint/state.json",
+        "checkpoint/replay.bin",
     ] {
         assert!(dir.path().join(f).exists(), "{f} missing");
     }
     assert_eq!(run.read_curves().unwrap().len(), 2);
+    // The replay comes back whole with the checkpoint.
+    let resumed = Trainer::new(tiny(Algo::Rank), run.clone(), true).unwrap();
+    assert_eq!(resumed.replay_len(), 8);
+    drop(resumed);
     // Resume and train further: the counters continue from the checkpoint.
     let more = TrainConfig {
         total_steps: 12,
-        ..tiny(Algo::Distill)
+        ..tiny(Algo::Rank)
     };
     let s2 = train(more, &mut e, run.clone(), true, false, None).unwrap();
     assert_eq!(s2.state.samples, 12);

@@ -539,7 +539,9 @@ impl<const G: usize> HestiaEnv<G> {
 
 /// The reference's training start pose (see the module doc); falls back to the
 /// evaluation start when no sample is accepted in 1000 draws.
-fn training_start<const G: usize>(
+/// A training start pose: a random free point 5.5 m or more from the object's base,
+/// looking at it (the reference's training start).
+pub fn training_start<const G: usize>(
     rng: &mut ChaCha8Rng,
     truth: &GroundTruth<G>,
     scene: &SceneBox,

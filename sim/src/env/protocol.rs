@@ -26,7 +26,7 @@ use hestia_core::fusion::FusionStats;
 use hestia_core::observation::POSE_LEN;
 use hestia_core::schedule::HSchedule;
 use hestia_core::snap::FlightLimits;
-use hestia_core::{CameraPose, DEFAULT_G, Vec3, VoxelGrid};
+use hestia_core::{CameraPose, DEFAULT_G, Intrinsics, Vec3, VoxelGrid};
 
 use super::{EnvConfig, EnvError, PlacedScene, write_observation};
 use crate::evalgrid::EXACT_VIEWS;
@@ -125,6 +125,12 @@ impl<const G: usize> EvalEnv<G> {
     /// Starts an episode on a placed object. Nothing is captured yet: call
     /// `capture(&env.start_pose()?)` for the first image.
     pub fn reset_eval(&mut self, placed: Arc<PlacedScene<G>>) {
+        self.reset_with_schedule(placed, HSchedule::evaluation(self.budget));
+    }
+
+    /// [`Self::reset_eval`] with another H schedule (training varies it).
+    pub fn reset_with_schedule(&mut self, placed: Arc<PlacedScene<G>>, schedule: HSchedule) {
+        self.schedule = schedule;
         *self.grid = VoxelGrid::new(*placed.scene());
         self.metrics = Some(EpisodeMetrics::new(placed.truth()));
         self.placed = Some(placed);
@@ -186,6 +192,15 @@ impl<const G: usize> EvalEnv<G> {
                 metrics_ms,
             },
         })
+    }
+
+    /// Evaluation cells a frame taken with `k` from `pose` would newly hit (a candidate's
+    /// true gain; nothing is recorded). 0 before `reset_eval`.
+    pub fn new_cells(&self, frame: &Frame, k: &Intrinsics, pose: &CameraPose) -> usize {
+        match (&self.metrics, &self.placed) {
+            (Some(m), Some(p)) => m.new_cells(p.truth(), frame, k, pose),
+            _ => 0,
+        }
     }
 
     /// H for the next action.

@@ -132,6 +132,12 @@ pub trait Planner<const G: usize> {
     fn fallbacks(&self) -> usize {
         0
     }
+
+    /// Views on which a repeated-view guard refused this planner's first choice, since
+    /// construction (0 for a planner without one). Read like [`Planner::fallbacks`].
+    fn guarded(&self) -> usize {
+        0
+    }
 }
 
 /// Centroid of the occupied voxels at or above `floor_layers` (the object seen so far,

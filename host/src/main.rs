@@ -27,7 +27,7 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Software-in-the-loop mission: hestia-vehicle and hestia-firmware on loopback.
     Sitl(sitl::SitlArgs),
-    /// Train the hierarchical policy in the simulator (PPO or oracle distillation).
+    /// Train the hierarchical policy in the simulator (the candidate ranker, or PPO).
     Train(train::TrainArgs),
     /// Export a training run (or a random network) as an ONNX policy.
     Export(train::ExportArgs),

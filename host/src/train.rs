@@ -6,7 +6,7 @@ use anyhow::{Context as _, bail};
 use clap::Args;
 use hestia_core::observation::{CANDIDATE_FEATURES, CANDIDATES};
 use hestia_train::onnx::{ExportInfo, export_policy};
-use hestia_train::testing::{perturb_net, random, run_tract, values};
+use hestia_train::testing::{perturb_net, random, random_grid, run_tract, values};
 use hestia_train::{PolicyConfig, PolicyNet, RunDir};
 
 /// `hestia export`: write an ONNX policy.
@@ -72,7 +72,7 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
     if let Some(golden) = &args.golden {
         let s = cfg.image_size;
         let g = cfg.grid;
-        let (gt, gv) = random([1, 10, g, g, g], 0.0, 1.0, &d);
+        let (gt, gv) = random_grid(g, &d);
         let (it, iv) = random([1, 1, s, s], 0.0, 1.0, &d);
         let (pt, pv) = random([1, 6], -1.0, 1.0, &d);
         let (k, f) = (CANDIDATES, CANDIDATE_FEATURES);

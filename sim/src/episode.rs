@@ -33,7 +33,7 @@ pub struct ViewRecord {
     pub pose: [f32; 5],
     /// The pose lies in the ground-truth collision set (reported, not enforced).
     pub collided: bool,
-    /// Within [`REPEAT_DISTANCE_M`] and [`REPEAT_ANGLE_DEG`] of an earlier view.
+    /// Within 0.5 m and 10 degrees of an earlier view ([`repeats`]).
     pub repeat: bool,
     /// The planner's fallback chose this view.
     pub fallback: bool,
@@ -44,21 +44,16 @@ pub struct ViewRecord {
     pub cost: ViewCost,
 }
 
-/// A view this close to an earlier one (and within [`REPEAT_ANGLE_DEG`]) repeats it.
-pub const REPEAT_DISTANCE_M: f32 = 0.5;
-/// Largest angle between two viewing directions for a repeat, degrees.
-pub const REPEAT_ANGLE_DEG: f32 = 10.0;
 /// The view at which Chamfer distance is measured (the reference's last view).
 pub const CHAMFER_VIEW: usize = 30;
 
-/// Whether `pose` repeats one of `earlier` (positions within [`REPEAT_DISTANCE_M`],
-/// viewing directions within [`REPEAT_ANGLE_DEG`]).
+/// Whether `pose` repeats one of `earlier` (the core's rule, `planner::same_view`: within
+/// 0.5 m and 10 degrees).
 pub fn repeats(pose: &CameraPose, earlier: &[CameraPose]) -> bool {
-    let cos_max = REPEAT_ANGLE_DEG.to_radians().cos();
     let dir = pose.forward();
-    earlier.iter().any(|e| {
-        (e.position - pose.position).norm() <= REPEAT_DISTANCE_M && e.forward().dot(&dir) >= cos_max
-    })
+    earlier
+        .iter()
+        .any(|e| hestia_core::planner::same_view(e, &pose.position, &dir))
 }
 
 /// Why an episode stopped early.

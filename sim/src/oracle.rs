@@ -1,5 +1,5 @@
 //! `oracle`: greedy planning with the ground truth, the practical upper bound of greedy
-//! next-best-view planning and the teacher for distillation.
+//! next-best-view planning on the 1 m face gain (a benchmark reference).
 //!
 //! It samples the same candidates as `frontier` (plus the ground-truth unseen-face
 //! centroid as a look-at point), scores every (position, look-at) pair by the true face

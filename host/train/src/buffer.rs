@@ -109,26 +109,32 @@ impl Compactor {
         })
     }
 
-    /// The positional-encoding channels for a `g`-grid (so a resumed replay can be read
-    /// before any observation arrives).
+    /// A compactor that already holds the contract's positional encoding for a
+    /// `g`-grid, so a resumed replay can be read before any observation arrives (for a
+    /// grid the contract has no writer for, it learns the encoding from the first one).
     pub fn with_grid(g: usize) -> Self {
-        let enc = |i: usize| (i as f32 + 0.5) / g as f32 * 2.0 - 1.0;
-        let n = g * g * g;
-        let mut coords = vec![0.0; 3 * n];
-        for x in 0..g {
-            for y in 0..g {
-                for z in 0..g {
-                    let flat = (x * g + y) * g + z;
-                    coords[flat] = enc(x);
-                    coords[n + flat] = enc(y);
-                    coords[2 * n + flat] = enc(z);
-                }
-            }
-        }
-        Self {
-            coords: Some(Arc::new(coords)),
-        }
+        let coords = empty_grid_tensor(g).map(|t| {
+            let n = g * g * g;
+            Arc::new(t[n..4 * n].to_vec())
+        });
+        Self { coords }
     }
+}
+
+/// The contract's grid tensor of an empty `g`-grid (only the positional encoding is
+/// non-zero), from the core's writer; `None` unless `g` is the core's `DEFAULT_G`.
+pub fn empty_grid_tensor(g: usize) -> Option<Vec<f32>> {
+    use hestia_core::observation::{grid_tensor_len, write_grid_tensor};
+    const G: usize = hestia_core::DEFAULT_G;
+    if g != G {
+        return None;
+    }
+    let grid = Box::new(hestia_core::VoxelGrid::<G>::new(
+        hestia_core::SceneBox::default(),
+    ));
+    let mut out = vec![0.0; grid_tensor_len::<G>()];
+    write_grid_tensor(&grid, &mut out).ok()?;
+    Some(out)
 }
 
 fn bad(what: &str) -> io::Error {
@@ -225,8 +231,12 @@ mod tests {
         assert_eq!(small.expand(), o);
         let mut bytes = Vec::new();
         small.write(&mut bytes).unwrap();
-        let back = Compactor::with_grid(6).read(&mut &bytes[..]).unwrap();
+        let back = c.clone().read(&mut &bytes[..]).unwrap();
         assert_eq!(back.expand(), o, "a record reads back exactly");
+        assert!(
+            Compactor::with_grid(6).read(&mut &bytes[..]).is_err(),
+            "no encoding for 6"
+        );
         assert!(
             c.read(&mut &bytes[..bytes.len() - 1]).is_err(),
             "truncated record"

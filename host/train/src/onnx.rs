@@ -296,11 +296,17 @@ impl GraphBuilder {
     /// geometry, emitted as one convolution whose output channels are split after the
     /// activation: the proposal net's and the grid encoder's first levels. Both read
     /// the 20^3 grid, and one im2col of it instead of two saved 0.6 of 3.6 ms a plan.
+    ///
+    /// `grid`: `x` is the contract's grid tensor, whose channels 1..3 (the positional
+    /// encoding) are the same for every observation. Their contribution, bias included,
+    /// is then computed here once (a constant map) and the convolution reads only the 7
+    /// channels that vary: 30 % less work in the network's most expensive layer.
     pub fn conv_bn3_shared(
         &mut self,
         x: &str,
         a: &ConvBn3,
         b: &ConvBn3,
+        grid: Option<usize>,
     ) -> Result<(String, String), ExportError> {
         let (ga, gb) = (conv3d_geometry(&a.conv), conv3d_geometry(&b.conv));
         if ga != gb || a.slope != b.slope {
@@ -315,7 +321,24 @@ impl GraphBuilder {
             weight: [fa.weight, fb.weight].concat(),
             bias: [fa.bias, fb.bias].concat(),
         };
-        let y = self.conv(x, both, &ga);
+        let y = match grid {
+            Some(g) if both.dims[1] == GRID_CHANNELS => {
+                let constant = [encoding_map(a, g)?, encoding_map(b, g)?].concat();
+                let out: Vec<usize> = vec![1, ca + cb, g, g, g];
+                if constant.len() != out.iter().product::<usize>() {
+                    return Err(ExportError::Config(
+                        "the first level changes the grid size".into(),
+                    ));
+                }
+                let kept = varying_channels(&both);
+                let idx = self.constant_i64("idx", &VARYING.map(|c| c as i64));
+                let xv = self.node("Gather", &[x, &idx], vec![attr_i("axis", 1)], None);
+                let y = self.conv(&xv, kept, &ga);
+                let c = self.constant("enc", &out, constant);
+                self.node("Add", &[&y, &c], vec![], None)
+            }
+            _ => self.conv(x, both, &ga),
+        };
         let y = self.leaky(&y, a.slope);
         let axis = self.constant_i64("axes", &[1]);
         let slice = |lo: usize, hi: usize, b: &mut Self| {
@@ -517,6 +540,42 @@ impl GraphBuilder {
     }
 }
 
+/// Grid channels that vary between observations (occupancy and the six face bits).
+const VARYING: [usize; 7] = [0, 4, 5, 6, 7, 8, 9];
+
+/// The folded convolution restricted to the [`VARYING`] input channels, without bias
+/// (the bias is in the encoding map).
+fn varying_channels(f: &FoldedConv) -> FoldedConv {
+    let (cout, cin) = (f.dims[0], f.dims[1]);
+    let k: usize = f.dims[2..].iter().product();
+    let mut weight = Vec::with_capacity(cout * VARYING.len() * k);
+    for o in 0..cout {
+        for &c in &VARYING {
+            let at = (o * cin + c) * k;
+            weight.extend_from_slice(&f.weight[at..at + k]);
+        }
+    }
+    let mut dims = f.dims.clone();
+    dims[1] = VARYING.len();
+    FoldedConv {
+        dims,
+        weight,
+        bias: vec![0.0; cout],
+    }
+}
+
+/// Level `l` (convolution + batch-norm, before the activation) on the positional
+/// encoding alone: what the constant channels and the bias add to every observation.
+fn encoding_map(l: &ConvBn3, g: usize) -> Result<Vec<f32>, ExportError> {
+    // The contract tensor of an empty grid: occupancy 0 (unknown), no faces, only the
+    // positional encoding, written by the core's own writer.
+    let empty = crate::buffer::empty_grid_tensor(g)
+        .ok_or_else(|| ExportError::Config(format!("grid {g}: the contract is built for 20")))?;
+    let d = l.conv.weight.val().device();
+    let t = Tensor::<5>::from_data(TensorData::new(empty, [1, GRID_CHANNELS, g, g, g]), &d);
+    floats(l.bn.forward(l.conv.forward(t)))
+}
+
 /// Kernel, strides, dilations and symmetric pads of a convolution.
 #[derive(Debug, Clone, PartialEq)]
 struct ConvGeometry {
@@ -631,8 +690,12 @@ pub fn policy_model(
     let mut b = GraphBuilder::default();
 
     // The first 3-D level of both stacks, as one convolution.
-    let (first_proposal, first_view) =
-        b.conv_bn3_shared(names::GRID, &net.proposal.levels[0], &net.view.levels[0])?;
+    let (first_proposal, first_view) = b.conv_bn3_shared(
+        names::GRID,
+        &net.proposal.levels[0],
+        &net.view.levels[0],
+        Some(g),
+    )?;
 
     // Proposal net -> look-at mean.
     let mut x = first_proposal;

@@ -69,7 +69,7 @@ fn panel(
     Ok(())
 }
 
-/// Writes the PNG: loss (top) and the final face coverage of the episodes that ended in
+/// Writes the PNG: loss (top) and the final headline coverage of the episodes that ended in
 /// each iteration (bottom), against samples.
 pub fn plot(path: &Path, rows: &[CurveRow]) -> Result<(), String> {
     register_font();
@@ -81,7 +81,7 @@ pub fn plot(path: &Path, rows: &[CurveRow]) -> Result<(), String> {
     panel(&top, "training loss", &xs, &col(|r| r.loss), RED)?;
     panel(
         &bottom,
-        "face coverage at episode end",
+        "headline CR at episode end (0.25 m grid)",
         &xs,
         &col(|r| r.coverage),
         BLUE,

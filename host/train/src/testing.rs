@@ -50,6 +50,30 @@ pub fn random<const D: usize>(
     (t, v)
 }
 
+/// A random grid tensor with the contract's layout `[1, 10, g, g, g]`: occupancy uniform
+/// in [-1, 1], face bits 0 or 1, the contract's positional encoding (the exporter folds
+/// that constant into the first layer, so a golden input must carry it).
+pub fn random_grid(g: usize, d: &Device) -> (Tensor<5>, Vec<f32>) {
+    let mut v = crate::buffer::empty_grid_tensor(g).expect("the contract's grid size");
+    let n = g * g * g;
+    let occ = values(Tensor::<1>::random(
+        [n],
+        Distribution::Uniform(-1.0, 1.0),
+        d,
+    ));
+    let bits = values(Tensor::<1>::random(
+        [6 * n],
+        Distribution::Uniform(0.0, 1.0),
+        d,
+    ));
+    v[..n].copy_from_slice(&occ);
+    for (dst, b) in v[4 * n..].iter_mut().zip(bits) {
+        *dst = if b < 0.5 { 0.0 } else { 1.0 };
+    }
+    let t = Tensor::from_data(TensorData::new(v.clone(), [1, 10, g, g, g]), d);
+    (t, v)
+}
+
 /// A tensor's values as f32.
 pub fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     floats(t).unwrap_or_else(|e: ExportError| panic!("{e}"))

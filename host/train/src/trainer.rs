@@ -391,7 +391,8 @@ impl Trainer {
             Algo::Rank => self.rank_iteration(env, obs)?,
             Algo::Ppo => self.ppo_iteration(env, obs)?,
         };
-        if !it.loss.is_finite() {
+        // An iteration without updates (the first: nothing labelled yet) has no loss.
+        if it.fitted > 0 && !it.loss.is_finite() {
             return Err(TrainError::Diverged(self.state.iteration + 1));
         }
         let dt = t0.elapsed().as_secs_f64();
@@ -478,7 +479,7 @@ impl Trainer {
             loss: if fit.batches > 0 {
                 fit.total / fit.batches as f64
             } else {
-                0.0
+                f64::NAN
             },
             reward: rollout.reward / samples.max(1) as f64,
             coverage: rollout.coverage,

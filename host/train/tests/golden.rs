@@ -6,7 +6,7 @@ use hestia_core::observation::{CANDIDATE_FEATURES, CANDIDATES};
 use hestia_train::PolicyConfig;
 use hestia_train::model::{PolicyNet, sample_trilinear};
 use hestia_train::onnx::{ExportInfo, GraphBuilder, export_policy, value_info};
-use hestia_train::testing::{max_abs_diff, perturb_net, random, run_tract, values};
+use hestia_train::testing::{max_abs_diff, perturb_net, random, random_grid, run_tract, values};
 use prost::Message;
 
 const TOL: f32 = 1e-4;
@@ -206,7 +206,7 @@ fn whole_network(cfg: &PolicyConfig) -> f32 {
     let n = net(cfg);
     let d = device();
     let s = cfg.image_size;
-    let (g, gv) = random([1, 10, 20, 20, 20], 0.0, 1.0, &d);
+    let (g, gv) = random_grid(20, &d);
     let (i, iv) = random([1, 1, s, s], 0.0, 1.0, &d);
     let (p, pv) = random([1, 6], -1.0, 1.0, &d);
     let (k, f) = (CANDIDATES, CANDIDATE_FEATURES);

@@ -40,7 +40,13 @@ fn exported_policy_flies_the_mission() {
         fw["fallbacks"], 0,
         "the policy planned every view: {fw:#}\n{log}"
     );
-    assert!(log.contains("hestia.contract_version=1"), "{log}");
+    assert!(
+        log.contains(&format!(
+            "hestia.contract_version={}",
+            hestia_core::observation::CONTRACT_VERSION
+        )),
+        "{log}"
+    );
     run.keep_if_asked();
 }
 

@@ -104,11 +104,16 @@ impl ViewHistory {
     /// Whether a view at `position` looking along `forward` repeats an earlier capture:
     /// within [`REPEAT_DISTANCE_M`] and [`REPEAT_ANGLE_RAD`] of one.
     pub fn is_repeat(&self, position: &Vec3, forward: &Vec3) -> bool {
-        self.poses.iter().any(|p| {
-            (p.position - position).norm() <= REPEAT_DISTANCE_M
-                && angle(&p.forward(), forward) <= REPEAT_ANGLE_RAD
-        })
+        self.poses.iter().any(|p| same_view(p, position, forward))
     }
+}
+
+/// Whether a view at `position` looking along `forward` is the capture `earlier` again:
+/// within [`REPEAT_DISTANCE_M`] and [`REPEAT_ANGLE_RAD`] of it. The one rule for the
+/// onboard guard and the benchmark's `repeat_views`.
+pub fn same_view(earlier: &CameraPose, position: &Vec3, forward: &Vec3) -> bool {
+    (earlier.position - position).norm() <= REPEAT_DISTANCE_M
+        && angle(&earlier.forward(), forward) <= REPEAT_ANGLE_RAD
 }
 
 fn angle(a: &Vec3, b: &Vec3) -> f32 {

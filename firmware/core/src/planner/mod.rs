@@ -24,7 +24,7 @@ use crate::snap::FlightLimits;
 
 pub use candidates::{CandidateSampler, CandidateSet, Choice};
 pub use frontier::{Candidates, Frontier, FrontierConfig};
-pub use history::ViewHistory;
+pub use history::{ViewHistory, same_view};
 pub use orbit::Orbit;
 pub use random::RandomViews;
 

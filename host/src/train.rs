@@ -38,9 +38,14 @@ fn load_run(dir: &std::path::Path) -> anyhow::Result<(PolicyNet, PolicyConfig, E
     let net = PolicyNet::new(&cfg.policy, &Device::flex())
         .try_load_file(&m)
         .map_err(|e| anyhow::anyhow!("{}: {e:?}", m.display()))?;
+    // The training data's description is in the run's own export.
+    let data = std::fs::read(run.path("model.onnx"))
+        .ok()
+        .and_then(|b| hestia_train::onnx::metadata(&b, hestia_train::onnx::keys::DATA))
+        .unwrap_or_else(|| "see the run's config".into());
     let info = ExportInfo {
         algorithm: cfg.algo.name().into(),
-        data: "see run config".into(),
+        data,
         steps: state.samples,
         date: hestia_train::onnx::utc_now(),
     };

@@ -760,6 +760,16 @@ pub fn policy_model(
     ))
 }
 
+/// The metadata value `key` of an ONNX file's bytes (`None`: no such entry or not ONNX).
+pub fn metadata(bytes: &[u8], key: &str) -> Option<String> {
+    ModelProto::decode(bytes)
+        .ok()?
+        .metadata_props
+        .into_iter()
+        .find(|e| e.key == key)
+        .map(|e| e.value)
+}
+
 /// The exported policy as ONNX bytes.
 pub fn export_policy(
     net: &PolicyNet,

@@ -12,7 +12,7 @@
 use std::sync::Arc;
 
 use hestia_core::action::point_to_lookat;
-use hestia_core::observation::{CANDIDATE_FEATURES, CANDIDATES, grid_tensor_len};
+use hestia_core::observation::grid_tensor_len;
 use hestia_core::planner::{CandidateSampler, CandidateSet, PlanContext};
 use hestia_core::schedule::HSchedule;
 use hestia_core::{CameraPose, DEFAULT_G, SceneBox};
@@ -337,5 +337,3 @@ impl VecEnv for SimTrainEnv {
         self.description.clone()
     }
 }
-
-const _: () = assert!(CANDIDATES * CANDIDATE_FEATURES > 0);

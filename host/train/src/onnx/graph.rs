@@ -1,143 +1,23 @@
-//! ONNX export of the hierarchical policy, written with tract-onnx's protobuf types.
-//!
-//! burn cannot export ONNX, so the graph is emitted by hand, layer by layer, from the
-//! trained weights: batch-norm (running statistics) folded into each convolution,
-//! attention as Conv/MatMul/Softmax/Transpose/Reshape, look-at feature sampling as 5-D
-//! `GridSample` (trilinear, `align_corners = 1`; the look-at's (x, y, z) is reversed into
-//! GridSample's (W, H, D) order so it indexes the grid's own axes). Opset 17: tract and
-//! onnxruntime both run 5-D GridSample there, and `onnx.checker` accepts it.
-//!
-//! Inputs `grid` `[1, 10, G, G, G]`, `image` `[1, 1, h, w]`, `pose` `[1, 6]`,
-//! `candidates` `[1, K, F]`; outputs `look_at` `[1, 3]` in [0, 1] (the mean) and `scores`
-//! `[1, K]`, one per candidate row (contract v2).
+//! The graph builder: nodes, initializers and the layer patterns the policy is made of.
 
 use burn::nn::conv::Conv3d;
 use burn::nn::{BatchNorm, Linear};
 use burn::prelude::*;
-use hestia_core::observation::{
-    CANDIDATE_FEATURES, CANDIDATES, CONTRACT_VERSION, GRID_CHANNELS, POSE_LEN,
-};
-use prost::Message;
-use thiserror::Error;
+use hestia_core::observation::{CANDIDATE_FEATURES, GRID_CHANNELS};
 use tract_onnx::pb::{
     AttributeProto, GraphProto, ModelProto, NodeProto, OperatorSetIdProto, StringStringEntryProto,
     TensorProto, TensorShapeProto, TypeProto, ValueInfoProto, attribute_proto::AttributeType,
     tensor_proto::DataType, tensor_shape_proto, type_proto,
 };
 
-use crate::config::PolicyConfig;
-use crate::model::{ConvBn2, ConvBn3, Head, PolicyNet, ScoreHead, SelfAttention3};
+use super::fold::{
+    ConvGeometry, FoldedConv, VARYING, bn_affine, conv3d_geometry, encoding_map, fold_bn, fold_bn3,
+    varying_channels,
+};
+use super::{ExportError, IR_VERSION, OPSET, floats};
+use crate::model::{ConvBn2, ConvBn3, Head, ScoreHead, SelfAttention3};
 
-/// The opset the exporter writes.
-pub const OPSET: i64 = 17;
-/// IR version matching [`OPSET`].
-pub const IR_VERSION: i64 = 8;
-
-/// Metadata keys every exported model carries (values are strings).
-pub mod keys {
-    /// Observation contract version (`hestia_core::observation::CONTRACT_VERSION`).
-    pub const CONTRACT_VERSION: &str = "hestia.contract_version";
-    /// Grid resolution G.
-    pub const GRID_SIZE: &str = "hestia.grid_size";
-    /// Image side (the image input is square).
-    pub const IMAGE_SIZE: &str = "hestia.image_size";
-    /// Training algorithm (`rank`, `ppo`, `none`).
-    pub const ALGORITHM: &str = "hestia.algorithm";
-    /// Training data (scene source).
-    pub const DATA: &str = "hestia.data";
-    /// Training steps (environment samples).
-    pub const STEPS: &str = "hestia.steps";
-    /// Export date (UTC, RFC 3339).
-    pub const DATE: &str = "hestia.date";
-    /// The network's widths, as the JSON of `PolicyConfig`.
-    pub const CONFIG: &str = "hestia.config";
-}
-
-/// Input and output names.
-pub mod names {
-    /// Grid tensor input.
-    pub const GRID: &str = "grid";
-    /// Image input.
-    pub const IMAGE: &str = "image";
-    /// Pose vector input.
-    pub const POSE: &str = "pose";
-    /// Look-at output.
-    pub const LOOK_AT: &str = "look_at";
-    /// Candidate rows input.
-    pub const CANDIDATES: &str = "candidates";
-    /// Candidate scores output.
-    pub const SCORES: &str = "scores";
-}
-
-/// How the model was made, for its metadata.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct ExportInfo {
-    /// Training algorithm.
-    pub algorithm: String,
-    /// Training data.
-    pub data: String,
-    /// Environment samples seen in training.
-    pub steps: u64,
-    /// Date (UTC).
-    pub date: String,
-}
-
-impl ExportInfo {
-    /// Info for an untrained network, dated now.
-    pub fn untrained() -> Self {
-        Self {
-            algorithm: "none".into(),
-            data: "none".into(),
-            steps: 0,
-            date: utc_now(),
-        }
-    }
-}
-
-/// Why a model could not be exported.
-#[derive(Debug, Error)]
-pub enum ExportError {
-    /// A weight tensor could not be read back.
-    #[error("reading weights: {0}")]
-    Weights(String),
-    /// The configuration is not usable.
-    #[error("invalid policy config: {0}")]
-    Config(String),
-}
-
-/// The current time as RFC 3339 UTC, to the second (no date crate needed).
-pub fn utc_now() -> String {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
-    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
-    // Civil-from-days (H. Hinnant), proleptic Gregorian.
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
-}
-
-pub(crate) fn floats<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, ExportError> {
-    t.into_data()
-        .convert::<f32>()
-        .try_to_vec::<f32>()
-        .map_err(|e| ExportError::Weights(format!("{e:?}")))
-}
-
-fn attr_i(name: &str, i: i64) -> AttributeProto {
+pub(super) fn attr_i(name: &str, i: i64) -> AttributeProto {
     AttributeProto {
         name: name.into(),
         r#type: AttributeType::Int as i32,
@@ -161,7 +41,7 @@ fn attr_s(name: &str, s: &str) -> AttributeProto {
         ..Default::default()
     }
 }
-fn attr_ints(name: &str, v: &[i64]) -> AttributeProto {
+pub(super) fn attr_ints(name: &str, v: &[i64]) -> AttributeProto {
     AttributeProto {
         name: name.into(),
         r#type: AttributeType::Ints as i32,
@@ -259,7 +139,7 @@ impl GraphBuilder {
         self.node("Transpose", &[x], vec![attr_ints("perm", &[0, 2, 1])], None)
     }
 
-    fn leaky(&mut self, x: &str, slope: f64) -> String {
+    pub(super) fn leaky(&mut self, x: &str, slope: f64) -> String {
         self.node("LeakyRelu", &[x], vec![attr_f("alpha", slope as f32)], None)
     }
 
@@ -538,243 +418,4 @@ impl GraphBuilder {
             ..Default::default()
         }
     }
-}
-
-/// Grid channels that vary between observations (occupancy and the six face bits).
-const VARYING: [usize; 7] = [0, 4, 5, 6, 7, 8, 9];
-
-/// The folded convolution restricted to the [`VARYING`] input channels, without bias
-/// (the bias is in the encoding map).
-fn varying_channels(f: &FoldedConv) -> FoldedConv {
-    let (cout, cin) = (f.dims[0], f.dims[1]);
-    let k: usize = f.dims[2..].iter().product();
-    let mut weight = Vec::with_capacity(cout * VARYING.len() * k);
-    for o in 0..cout {
-        for &c in &VARYING {
-            let at = (o * cin + c) * k;
-            weight.extend_from_slice(&f.weight[at..at + k]);
-        }
-    }
-    let mut dims = f.dims.clone();
-    dims[1] = VARYING.len();
-    FoldedConv {
-        dims,
-        weight,
-        bias: vec![0.0; cout],
-    }
-}
-
-/// Level `l` (convolution + batch-norm, before the activation) on the positional
-/// encoding alone: what the constant channels and the bias add to every observation.
-fn encoding_map(l: &ConvBn3, g: usize) -> Result<Vec<f32>, ExportError> {
-    // The contract tensor of an empty grid: occupancy 0 (unknown), no faces, only the
-    // positional encoding, written by the core's own writer.
-    let empty = crate::buffer::empty_grid_tensor(g)
-        .ok_or_else(|| ExportError::Config(format!("grid {g}: the contract is built for 20")))?;
-    let d = l.conv.weight.val().device();
-    let t = Tensor::<5>::from_data(TensorData::new(empty, [1, GRID_CHANNELS, g, g, g]), &d);
-    floats(l.bn.forward(l.conv.forward(t)))
-}
-
-/// Kernel, strides, dilations and symmetric pads of a convolution.
-#[derive(Debug, Clone, PartialEq)]
-struct ConvGeometry {
-    kernel: Vec<usize>,
-    strides: Vec<usize>,
-    dilations: Vec<usize>,
-    pads: Vec<usize>,
-}
-
-fn conv3d_geometry(c: &Conv3d) -> ConvGeometry {
-    ConvGeometry {
-        kernel: c.kernel_size.to_vec(),
-        strides: c.stride.to_vec(),
-        dilations: c.dilation.to_vec(),
-        pads: conv3d_pads(c),
-    }
-}
-
-/// A convolution's weights with its batch-norm folded in.
-struct FoldedConv {
-    /// `[out, in, k...]`.
-    dims: Vec<usize>,
-    weight: Vec<f32>,
-    bias: Vec<f32>,
-}
-
-/// A Conv3d + BN level, folded.
-fn fold_bn3(l: &ConvBn3) -> Result<FoldedConv, ExportError> {
-    fold_bn(
-        l.conv.weight.val(),
-        l.conv.bias.as_ref().map(|b| b.val()),
-        &l.bn,
-        3,
-    )
-}
-
-/// Folds `bn` into the convolution (`rank` spatial dimensions; 2-D kernels arrive
-/// with a unit fifth axis).
-fn fold_bn(
-    weight: Tensor<5>,
-    bias: Option<Tensor<1>>,
-    bn: &BatchNorm,
-    rank: usize,
-) -> Result<FoldedConv, ExportError> {
-    let dims = weight.dims();
-    let (cout, per_out) = (dims[0], dims[1..].iter().product::<usize>());
-    let mut w = floats(weight)?;
-    let b = match bias {
-        Some(b) => floats(b)?,
-        None => vec![0.0; cout],
-    };
-    let (scale, shift) = bn_affine(bn)?;
-    let mut bf = vec![0.0; cout];
-    for o in 0..cout {
-        w[o * per_out..(o + 1) * per_out]
-            .iter_mut()
-            .for_each(|v| *v *= scale[o]);
-        bf[o] = b[o] * scale[o] + shift[o];
-    }
-    Ok(FoldedConv {
-        dims: dims[..2 + rank].to_vec(),
-        weight: w,
-        bias: bf,
-    })
-}
-
-fn conv3d_pads(c: &Conv3d) -> Vec<usize> {
-    match &c.padding {
-        burn::nn::PaddingConfig3d::Explicit(a, b, d) => vec![*a, *b, *d],
-        burn::nn::PaddingConfig3d::Valid => vec![0, 0, 0],
-        // `Same` is never built by the model (odd kernels, stride 1): k / 2 * dilation.
-        burn::nn::PaddingConfig3d::Same => c
-            .kernel_size
-            .iter()
-            .zip(&c.dilation)
-            .map(|(k, d)| k / 2 * d)
-            .collect(),
-    }
-}
-
-/// Per-channel `(scale, shift)` of a batch-norm in inference mode.
-fn bn_affine(bn: &BatchNorm) -> Result<(Vec<f32>, Vec<f32>), ExportError> {
-    let gamma = floats(bn.gamma.val())?;
-    let beta = floats(bn.beta.val())?;
-    let mean = floats(bn.running_mean.value())?;
-    let var = floats(bn.running_var.value())?;
-    let eps = bn.epsilon;
-    let scale: Vec<f32> = gamma
-        .iter()
-        .zip(&var)
-        .map(|(g, v)| (f64::from(*g) / (f64::from(*v) + eps).sqrt()) as f32)
-        .collect();
-    let shift = beta
-        .iter()
-        .zip(&mean)
-        .zip(&scale)
-        .map(|((b, m), s)| b - m * s)
-        .collect();
-    Ok((scale, shift))
-}
-
-/// Builds the whole policy graph.
-pub fn policy_model(
-    net: &PolicyNet,
-    cfg: &PolicyConfig,
-    info: &ExportInfo,
-) -> Result<ModelProto, ExportError> {
-    cfg.validate().map_err(ExportError::Config)?;
-    let g = cfg.grid;
-    let s = cfg.image_size;
-    let [_, _, l3] = cfg.grid_levels();
-    let mut b = GraphBuilder::default();
-
-    // The first 3-D level of both stacks, as one convolution.
-    let (first_proposal, first_view) = b.conv_bn3_shared(
-        names::GRID,
-        &net.proposal.levels[0],
-        &net.view.levels[0],
-        Some(g),
-    )?;
-
-    // Proposal net -> look-at mean.
-    let mut x = first_proposal;
-    for l in &net.proposal.levels[1..] {
-        x = b.conv_bn3(&x, l)?;
-    }
-    let x = b.attention(&x, &net.attention, l3)?;
-    let x = b.node("Flatten", &[&x], vec![attr_i("axis", 1)], None);
-    let mean = b.linear(&x, &net.proposal_head)?;
-    let look_at = b.node("Sigmoid", &[&mean], vec![], Some(names::LOOK_AT));
-
-    // Grid encoder sampled at the look-at.
-    let grid = b.sample_grid(&look_at);
-    let mut x = first_view;
-    let mut view = vec![b.sample(&x, &grid)];
-    for l in &net.view.levels[1..] {
-        x = b.conv_bn3(&x, l)?;
-        view.push(b.sample(&x, &grid));
-    }
-
-    // Image encoder: convs, global average pool, linear.
-    let mut y = names::IMAGE.to_owned();
-    for l in &net.image {
-        y = b.conv_bn2(&y, l)?;
-    }
-    let y = b.node("GlobalAveragePool", &[&y], vec![], None);
-    let y = b.node("Flatten", &[&y], vec![attr_i("axis", 1)], None);
-    let y = b.linear(&y, &net.image_fc)?;
-    let img = b.leaky(&y, net.slope);
-
-    // Fusion and policy head.
-    let mut parts: Vec<&str> = vec![names::POSE, &img];
-    parts.extend(view.iter().map(String::as_str));
-    let f = b.node("Concat", &parts, vec![attr_i("axis", 1)], None);
-    let f = b.linear(&f, &net.fuse)?;
-    let f = b.leaky(&f, net.slope);
-    b.score_head(&f, names::CANDIDATES, &net.score, CANDIDATES, names::SCORES)?;
-
-    let config_json = serde_json::to_string(cfg).map_err(|e| ExportError::Config(e.to_string()))?;
-    let metadata = vec![
-        (keys::CONTRACT_VERSION.into(), CONTRACT_VERSION.to_string()),
-        (keys::GRID_SIZE.into(), g.to_string()),
-        (keys::IMAGE_SIZE.into(), s.to_string()),
-        (keys::ALGORITHM.into(), info.algorithm.clone()),
-        (keys::DATA.into(), info.data.clone()),
-        (keys::STEPS.into(), info.steps.to_string()),
-        (keys::DATE.into(), info.date.clone()),
-        (keys::CONFIG.into(), config_json),
-    ];
-    Ok(b.finish(
-        vec![
-            value_info(names::GRID, &[1, GRID_CHANNELS, g, g, g]),
-            value_info(names::IMAGE, &[1, 1, s, s]),
-            value_info(names::POSE, &[1, POSE_LEN]),
-            value_info(names::CANDIDATES, &[1, CANDIDATES, CANDIDATE_FEATURES]),
-        ],
-        vec![
-            value_info(names::LOOK_AT, &[1, 3]),
-            value_info(names::SCORES, &[1, CANDIDATES]),
-        ],
-        metadata,
-    ))
-}
-
-/// The metadata value `key` of an ONNX file's bytes (`None`: no such entry or not ONNX).
-pub fn metadata(bytes: &[u8], key: &str) -> Option<String> {
-    ModelProto::decode(bytes)
-        .ok()?
-        .metadata_props
-        .into_iter()
-        .find(|e| e.key == key)
-        .map(|e| e.value)
-}
-
-/// The exported policy as ONNX bytes.
-pub fn export_policy(
-    net: &PolicyNet,
-    cfg: &PolicyConfig,
-    info: &ExportInfo,
-) -> Result<Vec<u8>, ExportError> {
-    Ok(policy_model(net, cfg, info)?.encode_to_vec())
 }

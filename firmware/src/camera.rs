@@ -1,9 +1,10 @@
 //! Depth cameras: a trait and its sources. The SITL camera talks to `hestia-vehicle`
-//! over TCP with the core's wire format (`hestia_core::wire`); the replay camera serves
+//! over TCP with the camera wire format (`hestia_wire`); the replay camera serves
 //! recorded frames from a directory; a [`Recorder`] writes such a directory.
 //!
-//! Corrupt input is reported as [`CameraError::Corrupt`] (the caller counts it) and the
-//! stream resynchronises; nothing a camera sends can stop the program.
+//! Corrupt input is reported as [`CameraError::Corrupt`] (the caller counts it; a frame
+//! it may ask again for is named by [`CameraError::corrupt_frame_seq`]) and the stream
+//! resynchronises; nothing a camera sends can stop the program.
 
 use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
@@ -11,7 +12,7 @@ use std::net::{SocketAddr, TcpStream};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use hestia_core::wire::{self, CaptureRequest, FrameHeader, FrameView, WireError};
+use hestia_wire::{self as wire, CaptureRequest, FrameHeader, FrameView, WireError};
 use thiserror::Error;
 
 /// One depth frame.
@@ -44,6 +45,16 @@ impl Frame {
         }
     }
 
+    /// The grayscale image in [0, 1], row-major (`hestia_wire::gray_to_unit` of each
+    /// byte); empty when `gray` does not hold `width * height` intensities.
+    pub fn image(&self) -> Vec<f32> {
+        let pixels = (self.width as usize).checked_mul(self.height as usize);
+        if pixels != Some(self.gray.len()) {
+            return Vec::new();
+        }
+        self.gray.iter().copied().map(wire::gray_to_unit).collect()
+    }
+
     /// The frame in the wire format.
     pub fn encode(&self) -> Result<Vec<u8>, WireError> {
         let header = FrameHeader {
@@ -70,6 +81,18 @@ pub enum CameraError {
     /// A recorded frame could not be read, or none is left.
     #[error("replay: {0}")]
     Replay(String),
+}
+
+impl CameraError {
+    /// The request sequence number of a frame whose header arrived whole but whose
+    /// payload failed its CRC (the frame was skipped: asking again for it makes sense);
+    /// `None` for every other error.
+    pub fn corrupt_frame_seq(&self) -> Option<u32> {
+        match self {
+            CameraError::Corrupt(WireError::PayloadCrc { seq, .. }) => Some(*seq),
+            _ => None,
+        }
+    }
 }
 
 /// A depth camera the mission asks for frames.
@@ -349,6 +372,40 @@ mod tests {
             depth: (0..12).map(|i| i as f32).collect(),
             gray: (0..12).map(|i| i as u8 * 10).collect(),
         }
+    }
+
+    #[test]
+    fn image_is_the_gray_in_unit_range() {
+        let f = frame(1);
+        let image = f.image();
+        assert_eq!(image.len(), 12);
+        for (v, &g) in image.iter().zip(&f.gray) {
+            assert_eq!(v.to_bits(), (f32::from(g) / 255.0).to_bits());
+        }
+        let mut short = frame(2);
+        short.gray.pop();
+        assert!(short.image().is_empty());
+        let mut wide = frame(3);
+        wide.width = 5;
+        assert!(wide.image().is_empty());
+    }
+
+    #[test]
+    fn only_a_payload_crc_names_a_frame() {
+        let crc = CameraError::Corrupt(WireError::PayloadCrc { seq: 9, skip: 40 });
+        assert_eq!(crc.corrupt_frame_seq(), Some(9));
+        for e in [
+            CameraError::Corrupt(WireError::HeaderCrc { skip: 1 }),
+            CameraError::Corrupt(WireError::Garbage { skip: 3 }),
+            CameraError::Disconnected("down".into()),
+            CameraError::Replay("none left".into()),
+        ] {
+            assert_eq!(e.corrupt_frame_seq(), None, "{e}");
+        }
+        assert_eq!(
+            crc.to_string(),
+            "corrupt camera data: payload CRC mismatch in frame 9"
+        );
     }
 
     #[test]

@@ -1,24 +1,40 @@
 //! Hestia's onboard program: it flies the next-best-view mission on a companion
 //! computer, talking MAVLink 2 over UDP to the flight controller and owning a depth camera.
 //!
-//! - [`config`]: the one TOML file, checked at start-up;
-//! - [`frames`]: the only ENU <-> NED conversion;
+//! One module per role, data flowing one way (camera -> fusion -> observation -> planner
+//! -> guard -> link):
+//!
+//! - [`config`]: the one TOML file, parsed into validated types at start-up;
 //! - [`link`] / [`mavparse`]: the MAVLink socket, malformed input counted;
-//! - [`command`]: acknowledged, retried, or failed commands;
-//! - [`safety`]: the guard every setpoint passes;
 //! - [`camera`]: depth cameras (SITL over TCP, replay, recorder);
-//! - [`mission`]: the pure, clock-driven state machine;
-//! - [`planners`]: planners by name (the learned policy plugs in there).
+//! - [`telemetry`]: what the flight controller reports, as state;
+//! - [`session`]: the vehicle session (discovery, handshake, failsafes, landing, stop);
+//! - [`views`]: the view cycle (fly, settle, capture, fuse, plan);
+//! - [`planners`] / [`fallback`]: planners by name, and the one fallback path;
+//! - [`policy`]: the learned planner (an ONNX model run by tract);
+//! - [`safety`]: the guard every setpoint passes;
+//! - [`messages`] / [`command`]: what is sent, and acknowledged, retried commands;
+//! - [`frames`]: the only ENU <-> NED conversion;
+//! - [`mission`]: the pure, clock-driven router between session and view cycle, and
+//!   [`output`], what it asks the program to do;
+//! - [`report`]: the `HESTIA_RESULT` summary, a typed contract.
 
 pub mod camera;
 pub mod clock;
 pub mod command;
 pub mod config;
+pub mod fallback;
 pub mod frames;
 pub mod history;
 pub mod link;
 pub mod mavparse;
+pub mod messages;
 pub mod mission;
+pub mod output;
 pub mod planners;
 pub mod policy;
+pub mod report;
 pub mod safety;
+pub mod session;
+pub mod telemetry;
+pub mod views;

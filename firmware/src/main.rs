@@ -1,10 +1,11 @@
 //! `hestia-firmware --config FILE [--planner NAME] [--model FILE] [--log-json]`
 //!
 //! Runs one mission. Logs go to stderr; the last line on stdout is
-//! `HESTIA_RESULT {json}` (see `mission::Report`). Exit code 0 when the mission completed
+//! `HESTIA_RESULT {json}` (see `report::Report`). Exit code 0 when the mission completed
 //! and the vehicle landed, 1 when the mission failed or was interrupted, 2 when it could
 //! not start (bad configuration, socket).
 
+use std::collections::VecDeque;
 use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -18,10 +19,19 @@ use hestia_firmware::camera::{
     CameraError, DepthCamera, NoCamera, Recorder, RecordingCamera, ReplayCamera, SitlCamera,
 };
 use hestia_firmware::clock::{Clock, SystemClock};
-use hestia_firmware::config::{CameraSource, Config, PlannerName};
-use hestia_firmware::link::{Endpoint, Link};
-use hestia_firmware::mission::{Input, Mission, Output, Report};
-use hestia_firmware::planners;
+use hestia_firmware::config::{CameraSource, Config, ConfigFile};
+use hestia_firmware::fallback::PlannerWithFallback;
+use hestia_firmware::link::Link;
+use hestia_firmware::mission::{Input, Mission, Output};
+use hestia_firmware::planners::PlannerName;
+use hestia_firmware::report::Report;
+
+/// Camera reads per loop turn, so a flood of corrupt camera bytes cannot starve the link.
+const CAMERA_POLLS_PER_TURN: usize = 64;
+/// How long one turn waits for MAVLink input.
+const LINK_WAIT: Duration = Duration::from_millis(5);
+/// Interval of the status log line.
+const STATUS_EVERY: Duration = Duration::from_secs(10);
 
 /// Hestia's onboard program: flies the next-best-view mission over MAVLink.
 #[derive(Debug, Parser)]
@@ -32,7 +42,7 @@ struct Cli {
     config: PathBuf,
     /// Planner: frontier, orbit, random or policy (overrides planner.name).
     #[arg(long)]
-    planner: Option<String>,
+    planner: Option<PlannerName>,
     /// ONNX model for the policy planner (overrides planner.model).
     #[arg(long)]
     model: Option<PathBuf>,
@@ -63,44 +73,35 @@ fn print_result(report: &Report) {
     let json = serde_json::to_string(report)
         .unwrap_or_else(|e| format!("{{\"ok\":false,\"reason\":\"{e}\"}}"));
     let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "HESTIA_RESULT {json}");
+    let _ = writeln!(out, "{}{json}", hestia_firmware::report::RESULT_PREFIX);
     let _ = out.flush();
 }
 
+/// The file, the command line's overrides, then validation.
 fn load_config(cli: &Cli) -> anyhow::Result<Config> {
-    let mut cfg = Config::load(&cli.config)?;
-    if let Some(name) = &cli.planner {
-        cfg.planner.name = PlannerName::parse(name).with_context(|| {
-            format!("--planner {name:?}: expected frontier, orbit, random or policy")
-        })?;
+    let mut file = ConfigFile::read(&cli.config)?;
+    if let Some(name) = cli.planner {
+        file.planner.name = name;
     }
     if let Some(model) = &cli.model {
-        cfg.planner.model = Some(model.clone());
+        file.planner.model = Some(model.clone());
     }
-    cfg.validate()?;
-    Ok(cfg)
+    Ok(Config::try_from(file)?)
 }
 
 fn open_camera(cfg: &Config) -> anyhow::Result<Box<dyn DepthCamera>> {
     let c = &cfg.camera;
-    let cam: Box<dyn DepthCamera> = match c.source {
-        CameraSource::Sitl => {
-            let addr = c
-                .address
-                .as_deref()
-                .context("camera.address")?
-                .parse()
-                .context("camera.address")?;
-            log::info!("camera: SITL at {addr}");
-            Box::new(SitlCamera::new(addr))
+    let cam: Box<dyn DepthCamera> = match &c.source {
+        CameraSource::Sitl { address } => {
+            log::info!("camera: SITL at {address}");
+            Box::new(SitlCamera::new(*address))
         }
-        CameraSource::Replay => {
-            let dir = c.directory.as_deref().context("camera.directory")?;
-            let cam = ReplayCamera::open(dir)?;
+        CameraSource::Replay { directory } => {
+            let cam = ReplayCamera::open(directory)?;
             log::info!(
                 "camera: replay of {} frames from {}",
                 cam.remaining(),
-                dir.display()
+                directory.display()
             );
             Box::new(cam)
         }
@@ -121,28 +122,123 @@ fn open_camera(cfg: &Config) -> anyhow::Result<Box<dyn DepthCamera>> {
     })
 }
 
-struct Io {
+/// The mission with its link and camera: each loop turn takes the inputs in, hands them
+/// to the mission and carries out what it returns.
+struct Program {
     link: Link,
     camera: Box<dyn DepthCamera>,
+    mission: Mission<SystemClock>,
+    /// Capture requests the camera refused: they come back as inputs, in the loop, not
+    /// from inside carrying out.
+    camera_faults: VecDeque<CameraError>,
+    signalled: bool,
+    status_clock: SystemClock,
+    next_status: Duration,
 }
 
-impl Io {
-    /// Carries out outputs; camera request failures come back as inputs.
-    fn dispatch(&mut self, mission: &mut Mission<SystemClock>, outputs: Vec<Output>) {
-        let mut queue = std::collections::VecDeque::from(outputs);
-        while let Some(o) = queue.pop_front() {
+impl Program {
+    fn feed(&mut self, input: Input<'_>) {
+        let outputs = self.mission.handle(input);
+        self.carry_out(outputs);
+        while let Some(e) = self.camera_faults.pop_front() {
+            let outputs = self.mission.handle(Input::CameraFault(&e));
+            self.carry_out(outputs);
+        }
+    }
+
+    fn carry_out(&mut self, outputs: Vec<Output>) {
+        for o in outputs {
             match o {
                 Output::Send(m) => {
                     self.link.send(&m);
                 }
                 Output::Capture { seq, fc_time_us } => {
                     if let Err(e) = self.camera.request(seq, fc_time_us) {
-                        queue.extend(mission.handle(Input::CameraFault(&e)));
+                        self.camera_faults.push_back(e);
                     }
                 }
             }
         }
     }
+
+    fn poll_camera(&mut self) {
+        for _ in 0..CAMERA_POLLS_PER_TURN {
+            match self.camera.poll() {
+                Ok(None) => break,
+                Ok(Some(frame)) => self.feed(Input::Frame(frame)),
+                Err(e) => {
+                    let disconnected = matches!(e, CameraError::Disconnected(_));
+                    self.feed(Input::CameraFault(&e));
+                    if disconnected {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+
+    /// One loop turn; `true` once the mission is over.
+    fn turn(&mut self, stop: &AtomicBool) -> bool {
+        if stop.load(Ordering::SeqCst) && !self.signalled {
+            self.signalled = true;
+            self.feed(Input::Shutdown);
+        }
+        for r in self.link.recv(LINK_WAIT) {
+            self.feed(Input::Mavlink(&r));
+        }
+        self.poll_camera();
+        self.feed(Input::Tick);
+        if self.mission.outcome().is_some() {
+            return true;
+        }
+        self.log_status();
+        false
+    }
+
+    fn log_status(&mut self) {
+        if self.status_clock.now() < self.next_status {
+            return;
+        }
+        self.next_status += STATUS_EVERY;
+        let m = self.link.malformed();
+        let r = self.mission.report();
+        log::info!(
+            "status: {} views, {} setpoints, malformed MAVLink {} (bad CRC {}, truncated {}, junk bytes {}), camera faults {}",
+            r.views_taken,
+            r.setpoints_sent,
+            m.total(),
+            m.bad_crc,
+            m.truncated,
+            m.junk_bytes,
+            r.malformed_camera
+        );
+    }
+}
+
+fn start(cfg: Config) -> anyhow::Result<Program> {
+    let m = &cfg.mavlink;
+    let link = Link::open(m.endpoint, m.system_id, m.component_id)
+        .with_context(|| format!("opening {}", m.endpoint_text))?;
+    log::info!(
+        "MAVLink {} (local {}), system {} component {}",
+        m.endpoint_text,
+        link.local_addr().map_or("?".into(), |a| a.to_string()),
+        m.system_id,
+        m.component_id
+    );
+    let camera = open_camera(&cfg)?;
+    let p = &cfg.planner;
+    let planner = PlannerWithFallback::build(p.name, cfg.mission.seed, p.model.as_deref());
+    log::info!("planner: {}", planner.flying());
+    Ok(Program {
+        link,
+        camera,
+        mission: Mission::new(cfg, SystemClock::new(), planner),
+        camera_faults: VecDeque::new(),
+        signalled: false,
+        status_clock: SystemClock::new(),
+        next_status: STATUS_EVERY,
+    })
 }
 
 fn run(cli: &Cli) -> anyhow::Result<Report> {
@@ -152,86 +248,10 @@ fn run(cli: &Cli) -> anyhow::Result<Report> {
         signal_hook::flag::register(sig, Arc::clone(&stop))
             .context("installing signal handlers")?;
     }
-    let endpoint = Endpoint::parse(&cfg.mavlink.endpoint)?;
-    let link = Link::open(endpoint, cfg.mavlink.system_id, cfg.mavlink.component_id)
-        .with_context(|| format!("opening {}", cfg.mavlink.endpoint))?;
-    log::info!(
-        "MAVLink {} (local {}), system {} component {}",
-        cfg.mavlink.endpoint,
-        link.local_addr().map_or("?".into(), |a| a.to_string()),
-        cfg.mavlink.system_id,
-        cfg.mavlink.component_id
-    );
-    let camera = open_camera(&cfg)?;
-    let name = cfg.planner.name;
-    let (planner, planner_name, startup_fallback) = match planners::build(name, &cfg) {
-        Ok(p) => (p, name.as_str(), false),
-        Err(e) => {
-            log::error!("planner {}: {e}; flying frontier instead", name.as_str());
-            let p: planners::BoxedPlanner = Box::new(planners::frontier(cfg.mission.seed));
-            (p, PlannerName::Frontier.as_str(), true)
-        }
-    };
-    log::info!("planner: {planner_name}");
-    let mut mission = Mission::new(cfg, SystemClock::new(), planner, planner_name);
-    let mut io = Io { link, camera };
-    let mut signalled = false;
-    let status_clock = SystemClock::new();
-    let mut next_status = Duration::from_secs(10);
-    loop {
-        if stop.load(Ordering::SeqCst) && !signalled {
-            signalled = true;
-            let o = mission.handle(Input::Shutdown);
-            io.dispatch(&mut mission, o);
-        }
-        for r in io.link.recv(Duration::from_millis(5)) {
-            let o = mission.handle(Input::Mavlink(&r));
-            io.dispatch(&mut mission, o);
-        }
-        // Bounded per turn so a flood of corrupt camera bytes cannot starve the link.
-        for _ in 0..64 {
-            match io.camera.poll() {
-                Ok(None) => break,
-                Ok(Some(frame)) => {
-                    let o = mission.handle(Input::Frame(frame));
-                    io.dispatch(&mut mission, o);
-                }
-                Err(e) => {
-                    let disconnected = matches!(e, CameraError::Disconnected(_));
-                    let o = mission.handle(Input::CameraFault(&e));
-                    io.dispatch(&mut mission, o);
-                    if disconnected {
-                        break;
-                    }
-                }
-            }
-        }
-        let o = mission.handle(Input::Tick);
-        io.dispatch(&mut mission, o);
-        if mission.outcome().is_some() {
-            break;
-        }
-        if status_clock.now() >= next_status {
-            next_status += Duration::from_secs(10);
-            let m = io.link.malformed();
-            let r = mission.report();
-            log::info!(
-                "status: {} views, {} setpoints, malformed MAVLink {} (bad CRC {}, truncated {}, junk bytes {}), camera faults {}",
-                r.views_taken,
-                r.setpoints_sent,
-                m.total(),
-                m.bad_crc,
-                m.truncated,
-                m.junk_bytes,
-                r.malformed_camera
-            );
-        }
-    }
-    let mut report = mission.report();
-    report.malformed_mavlink = io.link.malformed();
-    if startup_fallback {
-        report.fallbacks += 1;
-    }
+    let mut program = start(cfg)?;
+    while !program.turn(&stop) {}
+    let mut report = program.mission.report();
+    report.malformed_mavlink = program.link.malformed();
     if !report.ok && report.reason.is_empty() {
         bail!("mission ended without a reason");
     }
@@ -254,7 +274,7 @@ fn main() -> ExitCode {
         Err(e) => {
             log::error!("{e:#}");
             let json = serde_json::json!({ "ok": false, "reason": format!("{e:#}") });
-            println!("HESTIA_RESULT {json}");
+            println!("{}{json}", hestia_firmware::report::RESULT_PREFIX);
             ExitCode::from(2)
         }
     }

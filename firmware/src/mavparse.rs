@@ -7,7 +7,7 @@
 
 use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::{MavHeader, MavlinkVersion, Message};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 const STX_V1: u8 = 0xFE;
 const STX_V2: u8 = 0xFD;
@@ -16,7 +16,7 @@ const IFLAG_SIGNED: u8 = 0x01;
 const SIGNATURE_LEN: usize = 13;
 
 /// Malformed input seen on the MAVLink socket.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct MalformedCounts {
     /// Bytes that start no frame (noise between or instead of frames).
     pub junk_bytes: u64,
@@ -61,66 +61,93 @@ pub fn parse_datagram(datagram: &[u8], counts: &mut MalformedCounts) -> Vec<Rece
     let mut out = Vec::new();
     let mut i = 0usize;
     while i < datagram.len() {
-        let rest = &datagram[i..];
-        let version = match rest[0] {
-            STX_V2 => MavlinkVersion::V2,
-            STX_V1 => MavlinkVersion::V1,
-            _ => {
-                counts.junk_bytes += 1;
-                i += 1;
-                continue;
+        match parse_at(&datagram[i..], counts) {
+            Scan::Skip(n) => i += n,
+            Scan::Frame(n, received) => {
+                out.extend(received);
+                i += n;
             }
-        };
-        // Header length including the start byte.
-        let header_len = if version == MavlinkVersion::V2 { 10 } else { 6 };
-        if rest.len() < header_len {
-            counts.truncated += 1;
-            break;
+            Scan::End => break,
         }
-        let payload_len = rest[1] as usize;
-        let mut signature = 0;
-        if version == MavlinkVersion::V2 {
-            let incompat = rest[2];
-            if incompat & !IFLAG_SIGNED != 0 {
-                counts.bad_header += 1;
-                i += 1;
-                continue;
-            }
-            if incompat & IFLAG_SIGNED != 0 {
-                signature = SIGNATURE_LEN;
-            }
+    }
+    out
+}
+
+/// What the bytes at one offset held.
+// Returned once per frame and consumed at once: boxing the frame would only allocate.
+#[allow(clippy::large_enum_variant)]
+enum Scan {
+    /// Not a frame here: move on by this many bytes.
+    Skip(usize),
+    /// A whole frame of this length (decoded, or counted and dropped).
+    Frame(usize, Option<Received>),
+    /// A frame cut off by the end of the datagram.
+    End,
+}
+
+/// The frame header's fields: sequence, system, component, message id.
+fn header_fields(version: MavlinkVersion, rest: &[u8]) -> (u8, u8, u8, u32) {
+    if version == MavlinkVersion::V2 {
+        (
+            rest[4],
+            rest[5],
+            rest[6],
+            u32::from_le_bytes([rest[7], rest[8], rest[9], 0]),
+        )
+    } else {
+        (rest[2], rest[3], rest[4], u32::from(rest[5]))
+    }
+}
+
+fn parse_at(rest: &[u8], counts: &mut MalformedCounts) -> Scan {
+    let version = match rest[0] {
+        STX_V2 => MavlinkVersion::V2,
+        STX_V1 => MavlinkVersion::V1,
+        _ => {
+            counts.junk_bytes += 1;
+            return Scan::Skip(1);
         }
-        let crc_at = header_len + payload_len;
-        let frame_len = crc_at + 2 + signature;
-        if rest.len() < frame_len {
-            counts.truncated += 1;
-            break;
+    };
+    // Header length including the start byte.
+    let header_len = if version == MavlinkVersion::V2 { 10 } else { 6 };
+    if rest.len() < header_len {
+        counts.truncated += 1;
+        return Scan::End;
+    }
+    let payload_len = rest[1] as usize;
+    let mut signature = 0;
+    if version == MavlinkVersion::V2 {
+        let incompat = rest[2];
+        if incompat & !IFLAG_SIGNED != 0 {
+            counts.bad_header += 1;
+            return Scan::Skip(1);
         }
-        let (seq, sys, comp, msg_id) = if version == MavlinkVersion::V2 {
-            (
-                rest[4],
-                rest[5],
-                rest[6],
-                u32::from_le_bytes([rest[7], rest[8], rest[9], 0]),
-            )
-        } else {
-            (rest[2], rest[3], rest[4], u32::from(rest[5]))
-        };
-        if MavMessage::default_message_from_id(msg_id).is_none() {
-            // Routers forward unknown messages whole; we drop them whole.
-            counts.unknown_message += 1;
-            i += frame_len;
-            continue;
+        if incompat & IFLAG_SIGNED != 0 {
+            signature = SIGNATURE_LEN;
         }
-        let crc = mavlink::calculate_crc(&rest[1..crc_at], MavMessage::extra_crc(msg_id));
-        if crc != u16::from_le_bytes([rest[crc_at], rest[crc_at + 1]]) {
-            // Resynchronise from the next byte: a real frame may start inside this one.
-            counts.bad_crc += 1;
-            i += 1;
-            continue;
-        }
-        match MavMessage::parse(version, msg_id, &rest[header_len..crc_at]) {
-            Ok(message) => out.push(Received {
+    }
+    let crc_at = header_len + payload_len;
+    let frame_len = crc_at + 2 + signature;
+    if rest.len() < frame_len {
+        counts.truncated += 1;
+        return Scan::End;
+    }
+    let (seq, sys, comp, msg_id) = header_fields(version, rest);
+    if MavMessage::default_message_from_id(msg_id).is_none() {
+        // Routers forward unknown messages whole; we drop them whole.
+        counts.unknown_message += 1;
+        return Scan::Frame(frame_len, None);
+    }
+    let crc = mavlink::calculate_crc(&rest[1..crc_at], MavMessage::extra_crc(msg_id));
+    if crc != u16::from_le_bytes([rest[crc_at], rest[crc_at + 1]]) {
+        // Resynchronise from the next byte: a real frame may start inside this one.
+        counts.bad_crc += 1;
+        return Scan::Skip(1);
+    }
+    match MavMessage::parse(version, msg_id, &rest[header_len..crc_at]) {
+        Ok(message) => Scan::Frame(
+            frame_len,
+            Some(Received {
                 header: MavHeader {
                     system_id: sys.into(),
                     component_id: comp,
@@ -129,14 +156,13 @@ pub fn parse_datagram(datagram: &[u8], counts: &mut MalformedCounts) -> Vec<Rece
                 message,
                 version,
             }),
-            Err(e) => {
-                log::debug!("MAVLink payload of message {msg_id} refused: {e}");
-                counts.parse_errors += 1;
-            }
+        ),
+        Err(e) => {
+            log::debug!("MAVLink payload of message {msg_id} refused: {e}");
+            counts.parse_errors += 1;
+            Scan::Frame(frame_len, None)
         }
-        i += frame_len;
     }
-    out
 }
 
 /// Encodes one MAVLink 2 frame.

@@ -1,19 +1,87 @@
 //! Planners by name. `frontier`, `orbit` and `random` come from the core; `policy` (the
-//! learned planner, an ONNX model run by tract) plugs in through [`load_policy`].
+//! learned planner, an ONNX model run by tract) plugs in through [`load_policy`]. The one
+//! fallback path around whichever flies is [`crate::fallback`].
 
+use std::fmt;
 use std::path::Path;
+use std::str::FromStr;
 
+use hestia_core::DEFAULT_G;
 use hestia_core::planner::{
     Frontier, FrontierConfig, Orbit, PlanContext, PlanError, Planner, RandomViews, Viewpoint,
 };
+use serde::Deserialize;
 use thiserror::Error;
 
-use crate::config::{Config, PlannerName};
-use crate::mission::G;
 use crate::policy::PolicyPlanner;
+
+/// Grid resolution flown onboard (the paper's, and the default model's).
+pub const G: usize = DEFAULT_G;
 
 /// A boxed planner the mission can own.
 pub type BoxedPlanner = Box<dyn Planner<G> + Send>;
+
+/// The onboard planners, as the configuration and every command line spell them.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Hash)]
+#[serde(rename_all = "lowercase")]
+pub enum PlannerName {
+    /// The classical next-best-view planner (also the fallback).
+    Frontier,
+    /// Rings around the scene.
+    Orbit,
+    /// Random flyable views.
+    Random,
+    /// The learned policy (an ONNX model).
+    Policy,
+    /// A planner that always errors: the fallback path, for tests (`fail`).
+    Fail,
+}
+
+impl PlannerName {
+    /// Every name, in the order help texts list them.
+    pub const ALL: [PlannerName; 5] = [
+        Self::Frontier,
+        Self::Orbit,
+        Self::Random,
+        Self::Policy,
+        Self::Fail,
+    ];
+
+    /// Parses a command-line name.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|n| n.as_str() == s)
+    }
+
+    /// The name as the command line spells it.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Self::Frontier => "frontier",
+            Self::Orbit => "orbit",
+            Self::Random => "random",
+            Self::Policy => "policy",
+            Self::Fail => "fail",
+        }
+    }
+}
+
+impl fmt::Display for PlannerName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A name no onboard planner has.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("unknown planner {0:?}; known: frontier, orbit, random, policy, fail")]
+pub struct UnknownPlanner(pub String);
+
+impl FromStr for PlannerName {
+    type Err = UnknownPlanner;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::parse(s).ok_or_else(|| UnknownPlanner(s.into()))
+    }
+}
 
 /// Why a planner could not be built (the caller falls back to `frontier`).
 #[derive(Debug, Error)]
@@ -31,27 +99,23 @@ pub enum PlannerBuildError {
     },
 }
 
-/// The fallback planner, seeded.
+/// The classical planner, seeded (what flies when another planner cannot).
 pub fn frontier(seed: u64) -> Frontier<G> {
     Frontier::new(FrontierConfig::default(), seed)
 }
 
-/// Builds the planner `name` for the configuration.
-pub fn build(name: PlannerName, config: &Config) -> Result<BoxedPlanner, PlannerBuildError> {
-    let seed = config.mission.seed;
+/// Builds the planner `name`, seeded; `policy` loads `model`.
+pub fn build(
+    name: PlannerName,
+    seed: u64,
+    model: Option<&Path>,
+) -> Result<BoxedPlanner, PlannerBuildError> {
     Ok(match name {
         PlannerName::Frontier => Box::new(frontier(seed)),
         PlannerName::Orbit => Box::new(Orbit::default()),
         PlannerName::Random => Box::new(RandomViews::new(seed)),
         PlannerName::Fail => Box::new(Failing),
-        PlannerName::Policy => {
-            let model = config
-                .planner
-                .model
-                .as_deref()
-                .ok_or(PlannerBuildError::NoModel)?;
-            load_policy(model)?
-        }
+        PlannerName::Policy => load_policy(model.ok_or(PlannerBuildError::NoModel)?)?,
     })
 }
 

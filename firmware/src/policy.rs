@@ -17,33 +17,23 @@ use std::path::Path;
 use std::sync::Arc;
 
 use hestia_core::observation::{
-    CANDIDATE_FEATURES, CANDIDATES, CONTRACT_VERSION, GRID_CHANNELS, ObservationBuffers, POSE_LEN,
-    grid_tensor_len, write_observation,
+    CANDIDATE_FEATURES, CANDIDATES, CONTRACT_VERSION, GRID_CHANNELS, INPUTS, KEY_CONTRACT_VERSION,
+    KEY_GRID_SIZE, KEY_IMAGE_SIZE, OUTPUTS, ObservationBuffers, POSE_LEN, grid_tensor_len,
+    write_observation,
 };
 use hestia_core::planner::{
-    CandidateSampler, CandidateSet, Frontier, PlanContext, PlanError, Planner, Viewpoint,
-    check_viewpoint,
+    CandidateSampler, CandidateSet, PlanContext, PlanError, Planner, Viewpoint, check_viewpoint,
 };
 use prost::Message;
 use thiserror::Error;
 use tract_onnx::pb::{
-    ModelProto, ValueInfoProto, tensor_shape_proto::dimension::Value as Dim, type_proto,
+    GraphProto, ModelProto, ValueInfoProto, tensor_shape_proto::dimension::Value as Dim, type_proto,
 };
 use tract_onnx::prelude::{
     Framework, InferenceModelExt, TValue, Tensor as TTensor, TypedRunnableModel, tvec,
 };
 use tract_onnx::tract_core::model::IntoRunnable as _;
 
-/// Metadata key: observation contract version.
-pub const KEY_CONTRACT_VERSION: &str = "hestia.contract_version";
-/// Metadata key: grid resolution.
-pub const KEY_GRID_SIZE: &str = "hestia.grid_size";
-/// Metadata key: square image side.
-pub const KEY_IMAGE_SIZE: &str = "hestia.image_size";
-/// Input names the model must have.
-pub const INPUTS: [&str; 4] = ["grid", "image", "pose", "candidates"];
-/// Output names, in the order the plan returns them.
-pub const OUTPUTS: [&str; 2] = ["look_at", "scores"];
 /// Largest model file accepted (the Pi budget is 10 MB; leave headroom).
 pub const MAX_MODEL_BYTES: usize = 64 << 20;
 
@@ -192,6 +182,121 @@ fn panic_message(p: Box<dyn std::any::Any + Send>) -> String {
         .unwrap_or_else(|| "unknown panic".into())
 }
 
+/// The model's metadata, checked against the contract and a `grid`-resolution planner.
+fn read_info(proto: &ModelProto, grid: usize) -> Result<ModelInfo, PolicyError> {
+    let contract_version = meta_usize(proto, KEY_CONTRACT_VERSION)? as u32;
+    if contract_version != CONTRACT_VERSION {
+        return Err(PolicyError::ContractVersion {
+            model: contract_version,
+            expected: CONTRACT_VERSION,
+        });
+    }
+    let grid_size = meta_usize(proto, KEY_GRID_SIZE)?;
+    if grid_size != grid {
+        return Err(PolicyError::GridSize {
+            model: grid_size,
+            expected: grid,
+        });
+    }
+    let image_size = meta_usize(proto, KEY_IMAGE_SIZE)?;
+    if image_size == 0 {
+        return Err(PolicyError::BadMetadata {
+            key: KEY_IMAGE_SIZE,
+            value: "0".into(),
+        });
+    }
+    let metadata = proto
+        .metadata_props
+        .iter()
+        .map(|e| (e.key.clone(), e.value.clone()))
+        .collect();
+    Ok(ModelInfo {
+        contract_version,
+        grid_size,
+        image_size,
+        metadata,
+    })
+}
+
+/// The graph's inputs (initializers aside) are the contract's, in its order and shapes.
+fn check_inputs(graph: &GraphProto, grid: usize, image_size: usize) -> Result<(), PolicyError> {
+    let expected: [Vec<usize>; 4] = [
+        vec![1, GRID_CHANNELS, grid, grid, grid],
+        vec![1, 1, image_size, image_size],
+        vec![1, POSE_LEN],
+        vec![1, CANDIDATES, CANDIDATE_FEATURES],
+    ];
+    let initializers: Vec<&str> = graph.initializer.iter().map(|t| t.name.as_str()).collect();
+    let inputs: Vec<&ValueInfoProto> = graph
+        .input
+        .iter()
+        .filter(|v| !initializers.contains(&v.name.as_str()))
+        .collect();
+    if inputs.len() != INPUTS.len() {
+        return Err(PolicyError::Decode(format!(
+            "model has {} inputs, expected {INPUTS:?}",
+            inputs.len()
+        )));
+    }
+    for (i, (name, shape)) in INPUTS.iter().zip(&expected).enumerate() {
+        let v = inputs
+            .iter()
+            .find(|v| v.name == *name)
+            .ok_or(PolicyError::MissingTensor {
+                kind: "input",
+                name,
+            })?;
+        let want: Vec<Option<i64>> = shape.iter().map(|&d| Some(d as i64)).collect();
+        let got = shape_of(v);
+        // Inputs are fed in contract order; the file must list them the same way.
+        let in_order = inputs[i].name == *name;
+        if got.as_ref() != Some(&(1, want)) || !in_order {
+            let got = match got {
+                Some((t, dims)) => format!(
+                    "type {t} {dims:?}{}",
+                    if in_order { "" } else { " (out of order)" }
+                ),
+                None => "without a fixed shape".into(),
+            };
+            return Err(PolicyError::InputShape {
+                name,
+                expected: shape.clone(),
+                got,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// The graph's first outputs are the contract's, in its order.
+fn check_outputs(graph: &GraphProto) -> Result<(), PolicyError> {
+    for (i, name) in OUTPUTS.iter().enumerate() {
+        if graph.output.get(i).map(|o| o.name.as_str()) != Some(*name) {
+            return Err(PolicyError::MissingTensor {
+                kind: "output",
+                name,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// tract's optimised plan of a checked model, inside `catch_unwind` (tract can panic on
+/// a malformed initializer).
+fn build_plan(proto: &ModelProto) -> Result<Arc<TypedRunnableModel>, PolicyError> {
+    let built = catch_unwind(AssertUnwindSafe(
+        || -> tract_onnx::prelude::TractResult<_> {
+            let model = tract_onnx::onnx().model_for_proto_model(proto)?;
+            model.into_optimized()?.into_runnable()
+        },
+    ));
+    match built {
+        Ok(Ok(plan)) => Ok(plan),
+        Ok(Err(e)) => Err(PolicyError::Tract(format!("{e:#}"))),
+        Err(p) => Err(PolicyError::Panicked(panic_message(p))),
+    }
+}
+
 impl PolicyModel {
     /// Reads and checks a model file for a `grid`-resolution planner.
     pub fn load(path: &Path, grid: usize) -> Result<Self, PolicyError> {
@@ -216,113 +321,28 @@ impl PolicyModel {
             .graph
             .as_ref()
             .ok_or_else(|| PolicyError::Decode("no graph".into()))?;
-        let contract_version = meta_usize(&proto, KEY_CONTRACT_VERSION)? as u32;
-        if contract_version != CONTRACT_VERSION {
-            return Err(PolicyError::ContractVersion {
-                model: contract_version,
-                expected: CONTRACT_VERSION,
-            });
-        }
-        let grid_size = meta_usize(&proto, KEY_GRID_SIZE)?;
-        if grid_size != grid {
-            return Err(PolicyError::GridSize {
-                model: grid_size,
-                expected: grid,
-            });
-        }
-        let image_size = meta_usize(&proto, KEY_IMAGE_SIZE)?;
-        if image_size == 0 {
-            return Err(PolicyError::BadMetadata {
-                key: KEY_IMAGE_SIZE,
-                value: "0".into(),
-            });
-        }
-        let expected: [Vec<usize>; 4] = [
-            vec![1, GRID_CHANNELS, grid, grid, grid],
-            vec![1, 1, image_size, image_size],
-            vec![1, POSE_LEN],
-            vec![1, CANDIDATES, CANDIDATE_FEATURES],
-        ];
-        let initializers: Vec<&str> = graph.initializer.iter().map(|t| t.name.as_str()).collect();
-        let inputs: Vec<&ValueInfoProto> = graph
-            .input
-            .iter()
-            .filter(|v| !initializers.contains(&v.name.as_str()))
-            .collect();
-        if inputs.len() != INPUTS.len() {
-            return Err(PolicyError::Decode(format!(
-                "model has {} inputs, expected {INPUTS:?}",
-                inputs.len()
-            )));
-        }
-        for (i, (name, shape)) in INPUTS.iter().zip(&expected).enumerate() {
-            let v = inputs
-                .iter()
-                .find(|v| v.name == *name)
-                .ok_or(PolicyError::MissingTensor {
-                    kind: "input",
-                    name,
-                })?;
-            let want: Vec<Option<i64>> = shape.iter().map(|&d| Some(d as i64)).collect();
-            let got = shape_of(v);
-            // Inputs are fed in contract order; the file must list them the same way.
-            let in_order = inputs[i].name == *name;
-            if got.as_ref() != Some(&(1, want)) || !in_order {
-                let got = match got {
-                    Some((t, dims)) => format!(
-                        "type {t} {dims:?}{}",
-                        if in_order { "" } else { " (out of order)" }
-                    ),
-                    None => "without a fixed shape".into(),
-                };
-                return Err(PolicyError::InputShape {
-                    name,
-                    expected: shape.clone(),
-                    got,
-                });
-            }
-        }
-        for (i, name) in OUTPUTS.iter().enumerate() {
-            if graph.output.get(i).map(|o| o.name.as_str()) != Some(*name) {
-                return Err(PolicyError::MissingTensor {
-                    kind: "output",
-                    name,
-                });
-            }
-        }
-        let metadata = proto
-            .metadata_props
-            .iter()
-            .map(|e| (e.key.clone(), e.value.clone()))
-            .collect();
-        let info = ModelInfo {
-            contract_version,
-            grid_size,
-            image_size,
-            metadata,
+        let info = read_info(&proto, grid)?;
+        check_inputs(graph, grid, info.image_size)?;
+        check_outputs(graph)?;
+        let model = Self {
+            plan: build_plan(&proto)?,
+            info,
         };
+        model.dry_run()?;
+        Ok(model)
+    }
 
-        let built = catch_unwind(AssertUnwindSafe(
-            || -> tract_onnx::prelude::TractResult<_> {
-                let model = tract_onnx::onnx().model_for_proto_model(&proto)?;
-                model.into_optimized()?.into_runnable()
-            },
-        ));
-        let plan = match built {
-            Ok(Ok(plan)) => plan,
-            Ok(Err(e)) => return Err(PolicyError::Tract(format!("{e:#}"))),
-            Err(p) => return Err(PolicyError::Panicked(panic_message(p))),
-        };
-        let model = Self { plan, info };
-        // A dry run on a neutral observation proves the plan runs end to end.
-        let g = grid_tensor_len_dyn(grid);
-        model.run(
+    /// A dry run on a neutral observation: proves the plan runs end to end.
+    fn dry_run(&self) -> Result<(), PolicyError> {
+        let g = grid_tensor_len_dyn(self.info.grid_size);
+        let s = self.info.image_size;
+        self.run(
             &vec![0.0; g],
-            &vec![0.0; image_size * image_size],
+            &vec![0.0; s * s],
             &[0.0; POSE_LEN],
             &[0.0; CANDIDATES * CANDIDATE_FEATURES],
         )?;
-        Ok(model)
+        Ok(())
     }
 
     /// What the model says about itself.
@@ -495,80 +515,5 @@ impl<const G: usize> Planner<G> for PolicyPlanner<G> {
 
     fn reset(&mut self, seed: u64) {
         self.sampler.reset(seed);
-    }
-}
-
-/// The policy when it works, `frontier` when it is absent or fails; counts fallbacks.
-#[derive(Debug)]
-pub struct PolicyOrFallback<const G: usize> {
-    policy: Option<PolicyPlanner<G>>,
-    fallback: Frontier<G>,
-    fallbacks: usize,
-    last_error: Option<String>,
-}
-
-impl<const G: usize> PolicyOrFallback<G> {
-    /// Wraps a policy (or none: the load failed) with a default `frontier` fallback.
-    pub fn new(policy: Option<PolicyPlanner<G>>) -> Self {
-        Self {
-            policy,
-            fallback: Frontier::new(Default::default(), 0),
-            fallbacks: 0,
-            last_error: None,
-        }
-    }
-
-    /// Loads `path`; a refused model is logged as the last error and the fallback flies.
-    pub fn load(path: &Path) -> Self {
-        match PolicyPlanner::load(path) {
-            Ok(p) => Self::new(Some(p)),
-            Err(e) => {
-                let mut s = Self::new(None);
-                s.last_error = Some(e.to_string());
-                s
-            }
-        }
-    }
-
-    /// Whether a model is loaded.
-    pub fn has_policy(&self) -> bool {
-        self.policy.is_some()
-    }
-
-    /// The last reason the policy was not used.
-    pub fn last_error(&self) -> Option<&str> {
-        self.last_error.as_deref()
-    }
-}
-
-impl<const G: usize> Planner<G> for PolicyOrFallback<G> {
-    fn name(&self) -> &'static str {
-        "policy"
-    }
-
-    fn fallbacks(&self) -> usize {
-        self.fallbacks
-    }
-
-    fn guarded(&self) -> usize {
-        self.policy.as_ref().map_or(0, Planner::guarded)
-    }
-
-    fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
-        if let Some(p) = self.policy.as_mut() {
-            match p.plan(ctx) {
-                Ok(v) => return Ok(v),
-                Err(e) => self.last_error = Some(e.to_string()),
-            }
-        }
-        self.fallbacks += 1;
-        self.fallback.plan(ctx)
-    }
-
-    fn reset(&mut self, seed: u64) {
-        self.fallback.reset(seed);
-        if let Some(p) = self.policy.as_mut() {
-            p.reset(seed);
-        }
     }
 }

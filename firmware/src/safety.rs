@@ -4,7 +4,7 @@
 
 use hestia_core::camera::wrap_angle;
 use hestia_core::{SceneBox, Vec3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// A position and yaw (scene ENU frame) that passed the guard. Fields are private: no
@@ -39,7 +39,7 @@ pub enum GuardError {
 }
 
 /// What the guard had to change, counted over the mission.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct GuardStats {
     /// Setpoints built.
     pub built: u64,
@@ -49,6 +49,44 @@ pub struct GuardStats {
     pub step_limited: u64,
     /// Targets outside the safe box (clamped).
     pub box_clamped: u64,
+}
+
+/// A finite, non-empty safe box and a positive step limit: what a guard needs, checked
+/// once (by the configuration) so the guard itself cannot fail to build.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GuardLimits {
+    safe: SceneBox,
+    max_step: f32,
+}
+
+impl GuardLimits {
+    /// Checks the box and the step.
+    pub fn new(safe: SceneBox, max_step: f32) -> Result<Self, GuardError> {
+        SceneBox::new(safe.min, safe.max).map_err(|_| GuardError::BadLimits)?;
+        if !(max_step.is_finite() && max_step > 0.0) {
+            return Err(GuardError::BadLimits);
+        }
+        Ok(Self { safe, max_step })
+    }
+
+    /// The safe box.
+    pub fn safe_box(&self) -> SceneBox {
+        self.safe
+    }
+
+    /// The step limit, metres.
+    pub fn max_step(&self) -> f32 {
+        self.max_step
+    }
+
+    /// The nearest point of the safe box to `target`, or `None` when it is not finite:
+    /// a viewpoint the vehicle can actually reach.
+    pub fn confine(&self, target: &Vec3) -> Option<Vec3> {
+        target
+            .iter()
+            .all(|v| v.is_finite())
+            .then(|| self.safe.clamp(target))
+    }
 }
 
 /// Confines setpoints to the safe box and the step limit.
@@ -62,15 +100,16 @@ pub struct SetpointGuard {
 impl SetpointGuard {
     /// A guard for `safe` with steps of at most `max_step` metres.
     pub fn new(safe: SceneBox, max_step: f32) -> Result<Self, GuardError> {
-        SceneBox::new(safe.min, safe.max).map_err(|_| GuardError::BadLimits)?;
-        if !(max_step.is_finite() && max_step > 0.0) {
-            return Err(GuardError::BadLimits);
-        }
-        Ok(Self {
-            safe,
-            max_step,
+        GuardLimits::new(safe, max_step).map(Self::with_limits)
+    }
+
+    /// A guard for checked limits.
+    pub fn with_limits(limits: GuardLimits) -> Self {
+        Self {
+            safe: limits.safe,
+            max_step: limits.max_step,
             stats: GuardStats::default(),
-        })
+        }
     }
 
     /// The safe box.
@@ -81,15 +120,6 @@ impl SetpointGuard {
     /// Counts so far.
     pub fn stats(&self) -> GuardStats {
         self.stats
-    }
-
-    /// The nearest point of the safe box to `target`, or `None` when it is not finite:
-    /// a viewpoint the vehicle can actually reach.
-    pub fn confine(&self, target: &Vec3) -> Option<Vec3> {
-        target
-            .iter()
-            .all(|v| v.is_finite())
-            .then(|| self.safe.clamp(target))
     }
 
     /// A setpoint toward `target` / `yaw` for a vehicle at `current` / `current_yaw`.

@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use hestia_sim::dataset::SceneArgs;
 use hestia_sim::env::{EnvConfig, EvalEnv, PlacedScene};
-use hestia_sim::episode::run_episode;
+use hestia_sim::episode::{EpisodeOutcome, ViewRecord, run_episode};
 use hestia_sim::placement::Placement;
 use hestia_sim::truth::TruthOptions;
 
@@ -76,24 +76,36 @@ pub fn run(args: &ScanArgs) -> Result<()> {
         "{:>4}  {:>7} {:>7} {:>6} {:>6}  {:>7} {:>6} {:>7} {:>7} {:>8}",
         "view", "x", "y", "z", "yaw", "pitch", "CR%", "CR1m%", "faceCR%", "pointCR%"
     );
-    let outcome = run_episode(&mut env, planner.as_mut(), args.seed, |v| {
-        let p = v.pose;
-        println!(
-            "{:>4}  {:>7.2} {:>7.2} {:>6.2} {:>6.1}  {:>7.1} {:>6} {:>7.1} {:>7.1} {:>8.1}  ({:.1} ms{})",
-            v.view,
-            p[0],
-            p[1],
-            p[2],
-            p[3].to_degrees(),
-            p[4].to_degrees(),
-            pct(v.cr),
-            v.cr_1m,
-            v.face_cr,
-            v.point_cr,
-            v.plan_ms,
-            if v.repeat { ", repeat" } else { "" }
-        );
-    });
+    let outcome = run_episode(&mut env, planner.as_mut(), args.seed, print_view);
+    print_final(&outcome);
+    if let Some(e) = outcome.error {
+        bail!("episode stopped early: {e}");
+    }
+    Ok(())
+}
+
+/// One view's line.
+fn print_view(v: &ViewRecord) {
+    let p = v.pose;
+    println!(
+        "{:>4}  {:>7.2} {:>7.2} {:>6.2} {:>6.1}  {:>7.1} {:>6} {:>7.1} {:>7.1} {:>8.1}  ({:.1} ms{})",
+        v.view,
+        p[0],
+        p[1],
+        p[2],
+        p[3].to_degrees(),
+        p[4].to_degrees(),
+        pct(v.cr),
+        v.cr_1m,
+        v.face_cr,
+        v.point_cr,
+        v.plan_ms,
+        if v.repeat { ", repeat" } else { "" }
+    );
+}
+
+/// The episode's last line: every metric at its last view.
+fn print_final(outcome: &EpisodeOutcome) {
     if let Some(last) = outcome.views.last() {
         let cd = outcome.chamfer.map(|(_, c)| c);
         let auc = hestia_sim::metrics::auc_percent(
@@ -115,10 +127,6 @@ pub fn run(args: &ScanArgs) -> Result<()> {
             auc
         );
     }
-    if let Some(e) = outcome.error {
-        bail!("episode stopped early: {e}");
-    }
-    Ok(())
 }
 
 fn pct(x: Option<f32>) -> String {

@@ -1,23 +1,24 @@
 //! `hestia sitl`: a software-in-the-loop mission with real processes on loopback.
 //!
-//! Starts `hestia-vehicle` (mock flight controller + SITL camera) on free ports, writes
-//! the onboard program's TOML config into a temporary folder, starts `hestia-firmware`
-//! against it, follows the vehicle's JSON event lines to show progress, and scores the
-//! run from the vehicle's final report (ground-truth coverage, landing, safe-box audit).
+//! Starts `hestia-vehicle` (mock flight controller + SITL camera) and `hestia-firmware`
+//! with the launcher of [`hestia_sim::vehicle::sitl`], follows the vehicle's events to
+//! show progress, and scores the run from the vehicle's final report (ground-truth
+//! coverage, landing, safe-box audit) and the firmware's.
 //! The binaries are looked up next to this executable (`HESTIA_VEHICLE` /
 //! `HESTIA_FIRMWARE` override them).
 
-use std::io::{BufRead, BufReader, Write};
-use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, Command, Stdio};
-use std::sync::mpsc;
+use std::path::PathBuf;
+use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hestia_sim::dataset::SceneArgs;
-use hestia_sim::vehicle::sitl::{firmware_toml, vehicle_flags};
-use serde_json::Value;
+use hestia_sim::vehicle::sitl::{FirmwareReport, Sitl, SitlOptions};
+use hestia_sim::vehicle::{Flavour, Report, VehicleEvent};
+
+/// How long the vehicle gets to write its report once asked to stop.
+const REPORT_GRACE: Duration = Duration::from_secs(10);
 
 /// Flags of `hestia sitl`.
 #[derive(Debug, Clone, Args)]
@@ -26,8 +27,8 @@ pub struct SitlArgs {
     #[command(flatten)]
     pub scene: SceneArgs,
     /// ardupilot or px4.
-    #[arg(long, default_value = "ardupilot")]
-    pub autopilot: String,
+    #[arg(long, value_enum, default_value_t = Flavour::ArduPilot)]
+    pub autopilot: Flavour,
     /// Planner the onboard program flies (frontier, orbit, random, policy, ...); default
     /// `policy` when a model is given or models/hestia-default.onnx exists, else `frontier`.
     #[arg(long)]
@@ -78,23 +79,9 @@ pub fn sibling(name: &str, env: &str) -> Result<PathBuf> {
     )
 }
 
-struct Kill(Child);
-
-impl Drop for Kill {
-    fn drop(&mut self) {
-        if matches!(self.0.try_wait(), Ok(None)) {
-            let _ = self.0.kill();
-        }
-        let _ = self.0.wait();
-    }
-}
-
-/// Runs a SITL mission; `Ok(false)` when the mission failed.
-pub fn run(a: &SitlArgs) -> Result<bool> {
-    let vehicle_bin = sibling("hestia-vehicle", "HESTIA_VEHICLE")?;
-    let firmware_bin = sibling("hestia-firmware", "HESTIA_FIRMWARE")?;
-    // The shipped model flies by default; the firmware itself falls back to `frontier`
-    // (logged) if the model it is given is refused.
+/// The planner to fly and its model. The shipped model flies by default; the firmware
+/// itself falls back to `frontier` (logged) if the model it is given is refused.
+fn choose_planner(a: &SitlArgs) -> Result<(String, Option<PathBuf>)> {
     let model = a
         .model
         .clone()
@@ -112,177 +99,89 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
             crate::planners::DEFAULT_MODEL
         );
     }
-    let tmp;
-    let dir: &Path = match &a.keep {
+    Ok((planner, model))
+}
+
+/// The folder of the run: `--keep`'s (created), else a temporary one held in `tmp`.
+fn run_dir(a: &SitlArgs, tmp: &mut Option<tempfile::TempDir>) -> Result<PathBuf> {
+    match &a.keep {
         Some(d) => {
             std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-            d
+            Ok(d.clone())
         }
-        None => {
-            tmp = tempfile::tempdir()?;
-            tmp.path()
-        }
-    };
-    let report_path = dir.join("vehicle-report.json");
-    let mut vcmd = Command::new(&vehicle_bin);
-    vcmd.args([
-        "--mavlink=127.0.0.1:0",
-        "--camera=127.0.0.1:0",
-        "--stdin-lifeline",
-    ])
-    .arg(format!("--autopilot={}", a.autopilot))
-    .arg(format!("--speedup={}", a.speedup))
-    .arg("--report")
-    .arg(&report_path)
-    .args(vehicle_flags());
-    vcmd.args(a.scene.to_flags());
-    vcmd.args(&a.vehicle_arg);
-    let vlog = std::fs::File::create(dir.join("vehicle.log"))?;
-    let mut vehicle = Kill(
-        vcmd.stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(vlog)
-            .spawn()
-            .with_context(|| format!("starting {}", vehicle_bin.display()))?,
-    );
-    let lifeline: Option<ChildStdin> = vehicle.0.stdin.take();
-    let (tx, rx) = mpsc::channel::<Value>();
-    let out = vehicle.0.stdout.take().context("vehicle stdout")?;
-    let events_log = dir.join("vehicle-events.jsonl");
-    std::thread::spawn(move || {
-        let mut log = std::fs::File::create(events_log).ok();
-        for line in BufReader::new(out).lines().map_while(Result::ok) {
-            if let Some(f) = log.as_mut() {
-                let _ = writeln!(f, "{line}");
-            }
-            if let Ok(v) = serde_json::from_str::<Value>(&line)
-                && tx.send(v).is_err()
-            {
-                break;
-            }
-        }
-    });
-    let ready = rx
-        .recv_timeout(Duration::from_secs(60))
-        .context("the vehicle did not start (see vehicle.log)")?;
-    let (Some(mav), Some(cam)) = (ready["mavlink"].as_str(), ready["camera"].as_str()) else {
-        bail!("unexpected first vehicle event: {ready}");
-    };
-    let config = dir.join("firmware.toml");
-    std::fs::write(
-        &config,
-        firmware_toml(
-            mav,
-            cam,
-            &planner,
-            model.as_deref(),
-            a.views,
-            &a.firmware_toml,
-        ),
-    )?;
-    let flog = std::fs::File::create(dir.join("firmware.log"))?;
-    let mut firmware = Kill(
-        Command::new(&firmware_bin)
-            .arg("--config")
-            .arg(&config)
-            .stdout(flog.try_clone()?)
-            .stderr(flog)
-            .spawn()
-            .with_context(|| format!("starting {}", firmware_bin.display()))?,
-    );
-    println!(
-        "sitl: {} ({}), planner {}, {} views, speedup {}; logs in {}",
-        ready["scene"],
-        a.autopilot,
-        planner,
-        a.views,
-        a.speedup,
-        dir.display()
-    );
-
-    let start = Instant::now();
-    let status = loop {
-        while let Ok(e) = rx.try_recv() {
-            match e["event"].as_str() {
-                Some("capture") => println!(
-                    "view {} of {}: face coverage {:.1}%, voxel coverage {:.1}%",
-                    e["view"],
-                    a.views,
-                    e["face_coverage"].as_f64().unwrap_or(0.0) * 100.0,
-                    e["voxel_coverage"].as_f64().unwrap_or(0.0) * 100.0
-                ),
-                Some("status") => println!("vehicle: {}", e["text"].as_str().unwrap_or("")),
-                _ => {}
-            }
-        }
-        if let Some(s) = firmware.0.try_wait()? {
-            break Some(s);
-        }
-        if start.elapsed().as_secs_f64() > a.timeout {
-            println!("sitl: timed out after {:.0} s", a.timeout);
-            break None;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    // Let the vehicle settle (landing disarm) before it reports.
-    std::thread::sleep(Duration::from_millis(300));
-    drop(lifeline);
-    let t0 = Instant::now();
-    while vehicle.0.try_wait()?.is_none() && t0.elapsed() < Duration::from_secs(10) {
-        std::thread::sleep(Duration::from_millis(50));
+        None => Ok(tmp.insert(tempfile::tempdir()?).path().to_path_buf()),
     }
-    let report: Value = serde_json::from_str(
-        &std::fs::read_to_string(&report_path)
-            .with_context(|| format!("no vehicle report at {}", report_path.display()))?,
-    )?;
-    let wall = start.elapsed().as_secs_f64();
-    let face = report["face_coverage"].as_f64().unwrap_or(0.0);
+}
+
+/// A string as JSON writes it (quoted), as the run's header has always shown the scene.
+fn quoted(s: &str) -> String {
+    serde_json::Value::from(s).to_string()
+}
+
+/// Shows the mission's progress until the firmware exits; `None` on `--timeout`.
+fn follow(sitl: &mut Sitl, a: &SitlArgs) -> Result<Option<ExitStatus>> {
+    let timeout = Duration::try_from_secs_f64(a.timeout.max(0.0)).unwrap_or(Duration::MAX);
+    let status = sitl.wait_firmware(timeout, |e| match e {
+        VehicleEvent::Capture {
+            view,
+            face_coverage,
+            voxel_coverage,
+            ..
+        } => println!(
+            "view {view} of {}: face coverage {:.1}%, voxel coverage {:.1}%",
+            a.views,
+            face_coverage * 100.0,
+            voxel_coverage * 100.0
+        ),
+        VehicleEvent::Status { text, .. } => println!("vehicle: {text}"),
+        _ => {}
+    })?;
+    if status.is_none() {
+        println!("sitl: timed out after {:.0} s", a.timeout);
+    }
+    Ok(status)
+}
+
+/// The ground-truth metrics of the vehicle's report.
+fn print_metrics(r: &Report, wall: f64) {
     println!("--- sitl metrics ---");
-    println!("views captured     {}", report["views_captured"]);
-    println!("face coverage      {:.1}%", face * 100.0);
+    println!("views captured     {}", r.views_captured);
+    println!(
+        "face coverage      {:.1}%",
+        f64::from(r.face_coverage) * 100.0
+    );
     println!(
         "voxel coverage     {:.1}%",
-        report["voxel_coverage"].as_f64().unwrap_or(0.0) * 100.0
+        f64::from(r.voxel_coverage) * 100.0
     );
-    println!("landed             {}", report["landed"]);
+    println!("landed             {}", r.landed);
     println!(
         "setpoints          {} ({} outside the safe box)",
-        report["setpoints"], report["setpoint_violations"]
+        r.setpoints, r.setpoint_violations
     );
-    println!("fence breaches     {}", report["fence_breaches"]);
-    println!(
-        "corrupt frames     {}",
-        report["camera"]["frames_corrupted"]
-    );
-    println!(
-        "distance flown     {:.1} m",
-        report["distance_m"].as_f64().unwrap_or(0.0)
-    );
+    println!("fence breaches     {}", r.fence_breaches);
+    println!("corrupt frames     {}", r.camera.frames_corrupted);
+    println!("distance flown     {:.1} m", f64::from(r.distance_m));
     println!(
         "simulated time     {:.1} s, wall time {:.1} s",
-        report["sim_time_s"].as_f64().unwrap_or(0.0),
-        wall
+        r.sim_time_s, wall
     );
-    let flog = std::fs::read_to_string(dir.join("firmware.log")).unwrap_or_default();
-    let fw: Option<Value> = flog
-        .lines()
-        .rev()
-        .find_map(|l| l.strip_prefix("HESTIA_RESULT "))
-        .and_then(|j| serde_json::from_str(j).ok());
-    if let Some(fw) = &fw {
-        println!(
-            "firmware           {} ({}), fallbacks {}, corrupt camera input {}, onboard coverage {:.1}%",
-            if fw["ok"] == Value::Bool(true) {
-                "ok"
-            } else {
-                "failed"
-            },
-            fw["reason"].as_str().unwrap_or(""),
-            fw["fallbacks"],
-            fw["malformed_camera"],
-            fw["coverage_estimate"].as_f64().unwrap_or(0.0) * 100.0
-        );
-    }
+}
+
+/// The firmware's own account.
+fn print_firmware(fw: &FirmwareReport) {
+    println!(
+        "firmware           {} ({}), fallbacks {}, corrupt camera input {}, onboard coverage {:.1}%",
+        if fw.ok { "ok" } else { "failed" },
+        fw.reason,
+        fw.fallbacks,
+        fw.malformed_camera,
+        f64::from(fw.coverage_estimate) * 100.0
+    );
+}
+
+/// Why the mission failed, if it did.
+fn failures(status: Option<ExitStatus>, r: &Report, min_coverage: f32) -> Vec<String> {
     let mut failures = Vec::new();
     match status {
         Some(s) if s.success() => {}
@@ -291,24 +190,65 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
         )),
         None => failures.push("timed out".into()),
     }
-    if report["landed"] != Value::Bool(true) {
+    if !r.landed {
         failures.push("the vehicle did not land".into());
     }
-    if report["setpoint_violations"].as_u64() != Some(0) {
+    if r.setpoint_violations != 0 {
         failures.push("setpoints outside the safe box".into());
     }
-    if (face as f32) < a.min_coverage {
+    if r.face_coverage < min_coverage {
         failures.push(format!(
             "face coverage {:.3} below {}",
-            face, a.min_coverage
+            f64::from(r.face_coverage),
+            min_coverage
         ));
     }
+    failures
+}
+
+/// Runs a SITL mission; `Ok(false)` when the mission failed.
+pub fn run(a: &SitlArgs) -> Result<bool> {
+    let vehicle_bin = sibling("hestia-vehicle", "HESTIA_VEHICLE")?;
+    let firmware_bin = sibling("hestia-firmware", "HESTIA_FIRMWARE")?;
+    let (planner, model) = choose_planner(a)?;
+    let mut tmp = None;
+    let dir = run_dir(a, &mut tmp)?;
+    let mut sitl = Sitl::launch(&SitlOptions {
+        vehicle_bin,
+        firmware_bin,
+        dir: dir.clone(),
+        scene: a.scene.clone(),
+        autopilot: a.autopilot,
+        speedup: a.speedup,
+        vehicle_args: a.vehicle_arg.clone(),
+        planner: planner.clone(),
+        model,
+        views: a.views,
+        firmware_toml: a.firmware_toml.clone(),
+    })?;
+    println!(
+        "sitl: {} ({}), planner {}, {} views, speedup {}; logs in {}",
+        quoted(sitl.scene()),
+        a.autopilot,
+        planner,
+        a.views,
+        a.speedup,
+        dir.display()
+    );
+    let start = Instant::now();
+    let status = follow(&mut sitl, a)?;
+    let finished = sitl.finish(REPORT_GRACE)?;
+    print_metrics(&finished.vehicle, start.elapsed().as_secs_f64());
+    if let Some(fw) = &finished.firmware {
+        print_firmware(fw);
+    }
+    let failures = failures(status, &finished.vehicle, a.min_coverage);
     for f in &failures {
         println!("FAILED: {f}");
     }
     if failures.is_empty() {
         println!("mission completed");
     }
-    drop(firmware);
+    drop(sitl);
     Ok(failures.is_empty())
 }

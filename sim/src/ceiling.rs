@@ -6,10 +6,11 @@
 //! bounds. The benchmark captures it with the planner's 300 x 300 camera, not the
 //! 900 x 900 metric camera: a 0.25 m cell spans several of its pixels from anywhere in
 //! the scene, thousands of viewpoints make up for the coarser pixels, and it costs a
-//! ninth (the note with the benchmark figures gives the measured difference). That is every flyable lattice point under the evaluation's highest H (a
-//! planner flies from layer 2 up, as the floor and its neighbour layer collide), so a
-//! planner can beat the ceiling only by a view between lattice points. Hundreds to
-//! thousands of frames: the benchmark caches the result per placement.
+//! ninth (the note with the benchmark figures gives the measured difference). That is
+//! every flyable lattice point under the evaluation's highest H (a planner flies from
+//! layer 2 up, as the floor and its neighbour layer collide), so a planner can beat
+//! the ceiling only by a view between lattice points. Hundreds to thousands of frames:
+//! the benchmark caches the result per placement.
 
 use hestia_core::{CameraPose, Intrinsics};
 

@@ -27,10 +27,9 @@ use crate::render::{Frame, Surface};
 use crate::spatial::{Downsampler, KdTree};
 use crate::truth::GroundTruth;
 
-/// Radius of the point CR, metres.
-pub const POINT_CR_RADIUS: f32 = 0.1;
-/// Cell of the downsampled clouds that Chamfer distance and point CR use, metres.
-pub const CD_CELL_M: f32 = 0.02;
+/// The point CR's radius and the Chamfer clouds' cell: the ground truth prepares its
+/// clouds for them, so they are defined there.
+pub use crate::truth::{CD_CELL_M, POINT_CR_RADIUS};
 
 /// Mean of the per-view values (each in [0, 1]) over views 1..N, in percent.
 pub fn auc_percent(per_view: &[f32]) -> f32 {

@@ -59,11 +59,6 @@ impl Placement {
         };
         Self { tx, ty, yaw }
     }
-
-    /// The placed object's base centre: `(tx, ty, 0)`.
-    pub fn base_centre(&self) -> Vec3 {
-        Vec3::new(self.tx, self.ty, 0.0)
-    }
 }
 
 /// Converts `mesh` (in axes `up`) to z-up, turns it by `p.yaw`, normalises it (bbox centre
@@ -89,11 +84,6 @@ pub fn place(mesh: &TriMesh, up: UpAxis, p: &Placement) -> TriMesh {
     let offset = Vec3::new(p.tx, p.ty, (centre.z - lo.z) * scale);
     out.map_vertices(|v| (v - centre) * scale + offset);
     out
-}
-
-/// [`place`] at the origin without yaw: the reference's normalised object.
-pub fn normalise(mesh: &TriMesh, up: UpAxis) -> TriMesh {
-    place(mesh, up, &Placement::default())
 }
 
 #[cfg(test)]

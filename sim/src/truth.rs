@@ -28,8 +28,12 @@ use thiserror::Error;
 
 use crate::evalgrid::{CUT_HEIGHT_M, EvalGrid};
 use crate::mesh::TriMesh;
-use crate::metrics::{CD_CELL_M, POINT_CR_RADIUS};
 use crate::spatial::{CellIndex, KdTree, downsample};
+
+/// Radius of the point CR, metres (the truth points are indexed for queries of it).
+pub const POINT_CR_RADIUS: f32 = 0.1;
+/// Cell of the downsampled clouds that Chamfer distance and point CR use, metres.
+pub const CD_CELL_M: f32 = 0.02;
 
 /// Why ground truth could not be built.
 #[derive(Debug, Clone, PartialEq, Error)]

@@ -125,16 +125,21 @@ impl Intrinsics {
         )
     }
 
-    /// Projects an optical-frame point to continuous pixel coordinates `(u, v)` (pixel
-    /// `u` spans `[u, u + 1)`), or `None` behind the camera.
-    pub fn project(&self, p: &Vec3) -> Option<(f32, f32)> {
-        (p.z > 0.0).then(|| (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
-    }
-
     /// Horizontal field of view, radians.
     pub fn hfov(&self) -> f32 {
         2.0 * libm::atanf(self.width as f32 * 0.5 / self.fx)
     }
+}
+
+/// A borrowed grayscale image, row-major, values in [0, 1].
+#[derive(Debug, Clone, Copy)]
+pub struct ImageView<'a> {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `width * height` values.
+    pub data: &'a [f32],
 }
 
 /// Why a pose was refused.
@@ -189,16 +194,6 @@ impl CameraPose {
         let right = Vec3::new(sy, -cy, 0.0);
         let down = forward.cross(&right);
         Matrix3::from_columns(&[right, down, forward])
-    }
-
-    /// An optical-frame point in the world frame.
-    pub fn to_world(&self, p_cam: &Vec3) -> Vec3 {
-        self.position + self.rotation() * p_cam
-    }
-
-    /// A world point in the optical frame.
-    pub fn to_camera(&self, p_world: &Vec3) -> Vec3 {
-        self.rotation().transpose() * (p_world - self.position)
     }
 }
 

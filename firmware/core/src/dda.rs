@@ -11,7 +11,7 @@ use crate::scene::{SceneBox, Vec3, Voxel};
 /// frame): the voxel as a flat index `(x * G + y) * G + z` with a signed stride per
 /// axis, the room left on each axis packed one byte each instead of bounds checks, and
 /// the boundary parameters as scalars updated by selects (indexing them by the chosen
-/// axis put a store-to-load round trip on the critical path: 6 ns a step, now ~2).
+/// axis puts a store-to-load round trip on the critical path).
 #[derive(Debug, Clone)]
 pub struct Traversal<const G: usize> {
     index: isize,

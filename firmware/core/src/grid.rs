@@ -241,19 +241,6 @@ impl<const G: usize> VoxelGrid<G> {
             .sum()
     }
 
-    /// Centroid of the occupied voxels' centres, or `None` when there are none.
-    pub fn occupied_centroid(&self) -> Option<Vec3> {
-        let mut sum = Vec3::zeros();
-        let mut n = 0usize;
-        for v in crate::scene::voxels::<G>() {
-            if self.state(v) == VoxelState::Occupied {
-                sum += self.scene.voxel_centre::<G>(v);
-                n += 1;
-            }
-        }
-        (n > 0).then(|| sum / n as f32)
-    }
-
     /// Sets a voxel directly: tests and simulators use it to build known grids.
     pub fn set(&mut self, v: Voxel, logodds: f32, faces: u8) {
         self.logodds[v[0]][v[1]][v[2]] = logodds.clamp(-LOGODDS_CLAMP, LOGODDS_CLAMP);

@@ -3,8 +3,10 @@
 //! Everything the planner computes about the world lives here, once: the voxel-face
 //! grid, depth fusion, the nearest collision-free point, the action mapping, the
 //! planners that fly on the vehicle and the observation contract the learned policy
-//! reads. The simulator, the trainer and the onboard program all link this crate, so
-//! the observation a policy sees in training is byte-for-byte the one it sees in flight.
+//! reads (with the ONNX metadata keys and tensor names a model carries). The simulator,
+//! the trainer and the onboard program all link this crate, so the observation a policy
+//! sees in training is byte-for-byte the one it sees in flight. The depth camera's
+//! transport is not planning: it is its own crate, `hestia-wire`.
 //!
 //! The crate is `#![no_std]` without `alloc`: no I/O, no clock, no heap. All storage is
 //! fixed-size arrays sized by the grid resolution `G` (a const generic); callers
@@ -24,7 +26,6 @@ pub mod rng;
 pub mod scene;
 pub mod schedule;
 pub mod snap;
-pub mod wire;
 
 pub use camera::{CameraPose, Intrinsics};
 pub use grid::{Face, VoxelGrid, VoxelState};

@@ -67,6 +67,32 @@ pub const CANDIDATE_FEATURES: usize = 15;
 /// Gain of the log-odds in channel 0: one carve (-0.01) already reads -1.
 pub const TRISTATE_GAIN: f32 = 100.0;
 
+/// ONNX metadata key: the observation contract version a model was trained on
+/// ([`CONTRACT_VERSION`], as a decimal string). The exporter writes it, the onboard
+/// loader refuses a model without it or with another version.
+pub const KEY_CONTRACT_VERSION: &str = "hestia.contract_version";
+/// ONNX metadata key: the grid resolution `G` a model reads.
+pub const KEY_GRID_SIZE: &str = "hestia.grid_size";
+/// ONNX metadata key: the side of the square image a model reads.
+pub const KEY_IMAGE_SIZE: &str = "hestia.image_size";
+
+/// ONNX input: the grid tensor, `[1, GRID_CHANNELS, G, G, G]`.
+pub const INPUT_GRID: &str = "grid";
+/// ONNX input: the image, `[1, 1, s, s]`.
+pub const INPUT_IMAGE: &str = "image";
+/// ONNX input: the pose vector, `[1, POSE_LEN]`.
+pub const INPUT_POSE: &str = "pose";
+/// ONNX input: the candidate rows, `[1, CANDIDATES, CANDIDATE_FEATURES]`.
+pub const INPUT_CANDIDATES: &str = "candidates";
+/// ONNX output: the look-at in [0, 1]^3, `[1, 3]`.
+pub const OUTPUT_LOOK_AT: &str = "look_at";
+/// ONNX output: one score per candidate row, `[1, CANDIDATES]`.
+pub const OUTPUT_SCORES: &str = "scores";
+/// A model's inputs, in the order they are fed.
+pub const INPUTS: [&str; 4] = [INPUT_GRID, INPUT_IMAGE, INPUT_POSE, INPUT_CANDIDATES];
+/// A model's outputs, in the order the plan returns them.
+pub const OUTPUTS: [&str; 2] = [OUTPUT_LOOK_AT, OUTPUT_SCORES];
+
 /// Why an observation could not be written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Error)]
 pub enum ObservationError {

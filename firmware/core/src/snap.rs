@@ -63,14 +63,6 @@ impl FlightLimits {
         })
     }
 
-    /// The same limits with another maximum height (the evaluation's H schedule).
-    pub fn with_max_height(&self, max_height: f32) -> Self {
-        Self {
-            max_height,
-            ..*self
-        }
-    }
-
     /// The box flyable points lie in on a `G`-grid over `scene`: the safe box above the
     /// floor margin, up to the top of the voxel layer holding H. H bounds the voxel
     /// index, as in the reference (z index <= H): with 1 m voxels, H = 2 admits the layer

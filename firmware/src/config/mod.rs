@@ -1,21 +1,34 @@
 //! The onboard program's configuration: one TOML file, checked whole at start-up.
 //!
-//! Unknown keys are refused by serde (`deny_unknown_fields`, the message names the key
-//! and its line); out-of-range values are refused by [`Config::validate`], which names
-//! the key (`section.key`). Every geometric value is in the scene frame (ENU metres)
-//! except `scene.origin_ned`, which places that frame in the flight controller's local
-//! NED frame (see `frames.rs`).
+//! Parse, don't validate: [`ConfigFile`] is the file as written (unknown keys are refused
+//! by serde, `deny_unknown_fields`, the message names the key and its line), and the only
+//! way to a [`Config`] is [`Config::try_from`] a file, which checks every range and builds
+//! the typed values the program flies with (the endpoint, the scene and safe boxes, the
+//! guard's limits, the H schedule, the camera source). An error names the key
+//! (`section.key`). Every geometric value is in the scene frame (ENU metres) except
+//! `scene.origin_ned`, which places that frame in the flight controller's local NED frame
+//! (see `frames.rs`).
 
-use std::path::PathBuf;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
 
-use hestia_core::Intrinsics;
-use hestia_core::schedule::HStep;
-use serde::Deserialize;
+use hestia_core::planner::Viewpoint;
+use hestia_core::schedule::HSchedule;
+use hestia_core::snap::FlightLimits;
+use hestia_core::{Intrinsics, SceneBox, Vec3};
 use thiserror::Error;
 
 use crate::link::Endpoint;
+use crate::planners::PlannerName;
+use crate::safety::GuardLimits;
 
-mod load;
+mod file;
+mod parse;
+
+pub use file::{
+    CameraFile, CameraKind, ConfigFile, Finish, MavlinkFile, MissionFile, PlannerFile, SafetyFile,
+    SceneFile, SettleConfig, TimeoutsConfig, ViewFile,
+};
 
 /// Why a configuration was refused.
 #[derive(Debug, Error)]
@@ -41,387 +54,166 @@ pub enum ConfigError {
     },
 }
 
-fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
-    ConfigError::Invalid {
-        key,
-        reason: reason.into(),
+impl ConfigError {
+    /// The offending key (`section.key`) when a value was refused.
+    pub fn key(&self) -> Option<&'static str> {
+        match self {
+            Self::Invalid { key, .. } => Some(key),
+            _ => None,
+        }
     }
 }
 
-/// `[mavlink]`: the link to the flight controller.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MavlinkConfig {
-    /// `udpout:HOST:PORT` (send to the flight controller) or `udpin:HOST:PORT` (listen).
-    pub endpoint: String,
-    /// Our MAVLink system id (usually the vehicle's).
-    #[serde(default = "one")]
+/// `[mavlink]`, checked.
+#[derive(Debug, Clone)]
+pub struct Mavlink {
+    /// Where the link talks.
+    pub endpoint: Endpoint,
+    /// The endpoint as configured (for logs).
+    pub endpoint_text: String,
+    /// Our system id, 1..=255.
     pub system_id: u8,
-    /// Our component id: 191 = `MAV_COMP_ID_ONBOARD_COMPUTER`.
-    #[serde(default = "onboard_computer")]
+    /// Our component id, 1..=255.
     pub component_id: u8,
     /// The flight controller's system id; 0 = the first autopilot heard.
-    #[serde(default)]
     pub target_system: u8,
-    /// The flight controller's component id (1 = `MAV_COMP_ID_AUTOPILOT1`).
-    #[serde(default = "one")]
+    /// The flight controller's component id; 0 = any.
     pub target_component: u8,
-    /// Position setpoint stream rate, Hz (at least 10).
-    #[serde(default = "twenty")]
+    /// Setpoint stream rate, 10..=50 Hz.
     pub setpoint_rate_hz: f64,
-    /// Ask the autopilot to stream the telemetry the mission needs (`SET_MESSAGE_INTERVAL`).
-    #[serde(default = "yes")]
+    /// Ask the autopilot for the telemetry streams.
     pub request_streams: bool,
 }
 
-/// `[scene]`: the box the grid covers and where it is.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SceneConfig {
-    /// Lower corner (ENU metres).
-    #[serde(default = "scene_min")]
-    pub min: [f32; 3],
-    /// Upper corner.
-    #[serde(default = "scene_max")]
-    pub max: [f32; 3],
-    /// NED position, in the flight controller's local frame, of the scene frame's origin.
-    #[serde(default)]
-    pub origin_ned: [f32; 3],
+/// `[scene]`, checked.
+#[derive(Debug, Clone, Copy)]
+pub struct Scene {
+    /// The box the grid covers (non-empty, finite).
+    pub bounds: SceneBox,
+    /// The scene frame's origin in the flight controller's local NED frame.
+    pub origin_ned: Vec3,
 }
 
-/// `[safety]`: where setpoints may go.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SafetyConfig {
-    /// Lower corner of the safe box (ENU metres); no setpoint ever leaves it.
-    pub safe_min: [f32; 3],
-    /// Upper corner of the safe box.
-    pub safe_max: [f32; 3],
-    /// Minimum height (scene z) for planned views.
-    #[serde(default = "one_f32")]
+/// `[safety]`, checked.
+#[derive(Debug, Clone, Copy)]
+pub struct Safety {
+    /// The safe box and the step limit every setpoint obeys.
+    pub limits: GuardLimits,
+    /// Minimum height (scene z) for planned views, inside the safe box's height.
     pub floor_margin_m: f32,
-    /// Largest distance between the vehicle and any setpoint sent.
-    #[serde(default = "three")]
-    pub max_step_m: f32,
-    /// Takeoff height (scene z).
-    #[serde(default = "five")]
+    /// Takeoff height (scene z), inside the safe box.
     pub takeoff_height_m: f32,
 }
 
-/// A configured view: where to capture from and what to look at.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct ViewConfig {
-    /// Camera position (ENU metres).
-    pub position: [f32; 3],
-    /// Look-at point (ENU metres).
-    pub look_at: [f32; 3],
+impl Safety {
+    /// The safe box.
+    pub fn safe_box(&self) -> SceneBox {
+        self.limits.safe_box()
+    }
 }
 
-/// How the mission ends.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum Finish {
-    /// `MAV_CMD_NAV_RETURN_TO_LAUNCH`.
-    #[default]
-    Rtl,
-    /// `MAV_CMD_NAV_LAND` where the vehicle is.
-    Land,
-}
-
-/// `[mission]`.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MissionConfig {
-    /// View budget: captures to take.
-    #[serde(default = "thirty")]
+/// `[mission]`, checked.
+#[derive(Debug, Clone)]
+pub struct MissionSettings {
+    /// View budget, 1..=10 000.
     pub views: usize,
-    /// Stop early once the grid's own coverage estimate (share of scene voxels observed;
-    /// there is no ground truth onboard) reaches this. 1.0 = always fly the whole budget.
-    #[serde(default = "one_f32")]
+    /// Stop once the coverage estimate reaches this (1.0: never early).
     pub target_coverage: f32,
-    /// H schedule; empty = the safe box's top for every view.
-    #[serde(default)]
-    pub h_schedule: Vec<HStep>,
-    /// Views flown before the planner takes over; empty = one view at the takeoff point
-    /// looking at the scene centre, 2 m above the scene floor.
-    #[serde(default)]
-    pub initial_views: Vec<ViewConfig>,
-    /// `rtl` or `land`.
-    #[serde(default)]
+    /// Maximum flyable height per view (the file's schedule, or the safe box's top).
+    pub schedule: HSchedule,
+    /// Views flown before the planner takes over, positions inside the safe box.
+    pub initial_views: Vec<Viewpoint>,
+    /// How the mission ends.
     pub finish: Finish,
-    /// Fuse every n-th pixel in both directions.
-    #[serde(default = "one_u32")]
+    /// Fuse every n-th pixel, 1..=64.
     pub fusion_stride: u32,
     /// Seed of the stochastic planners.
-    #[serde(default)]
     pub seed: u64,
 }
 
-/// Where depth frames come from.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "lowercase")]
+/// Where depth frames come from, with what each source needs.
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub enum CameraSource {
-    /// The SITL camera of `hestia-vehicle`, over TCP.
-    Sitl,
+    /// The SITL camera of `hestia-vehicle`, over TCP at this address.
+    Sitl {
+        /// `HOST:PORT`.
+        address: SocketAddr,
+    },
     /// Recorded frames from a directory.
-    Replay,
+    Replay {
+        /// The directory.
+        directory: PathBuf,
+    },
     /// No camera: requests are never answered (link and interoperability checks).
     None,
 }
 
-/// `[camera]`.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CameraConfig {
-    /// `sitl`, `replay` or `none`.
+/// `[camera]`, checked.
+#[derive(Debug, Clone)]
+pub struct Camera {
+    /// The source.
     pub source: CameraSource,
-    /// `HOST:PORT` of the SITL camera (source `sitl`).
-    #[serde(default)]
-    pub address: Option<String>,
-    /// Directory of recorded frames (source `replay`).
-    #[serde(default)]
-    pub directory: Option<PathBuf>,
-    /// When set, every frame received is also written here (for later replays).
-    #[serde(default)]
+    /// When set, every frame received is also written here.
     pub record_directory: Option<PathBuf>,
-    /// `[camera.intrinsics]`: every field, or none for the paper's camera.
-    #[serde(default)]
+    /// The intrinsics (valid, at most 2048 x 2048).
     pub intrinsics: Intrinsics,
 }
 
-/// Planner names.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "lowercase")]
-pub enum PlannerName {
-    /// The classical next-best-view planner (also the fallback).
-    Frontier,
-    /// Rings around the scene.
-    Orbit,
-    /// Random flyable views.
-    Random,
-    /// The learned policy (an ONNX model).
-    Policy,
-    /// A planner that always errors: the fallback path, for tests (`fail`).
-    Fail,
-}
-
-impl PlannerName {
-    /// Parses a command-line name.
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "frontier" => Some(Self::Frontier),
-            "orbit" => Some(Self::Orbit),
-            "random" => Some(Self::Random),
-            "policy" => Some(Self::Policy),
-            "fail" => Some(Self::Fail),
-            _ => None,
-        }
-    }
-
-    /// The name as the command line spells it.
-    pub fn as_str(&self) -> &'static str {
-        match self {
-            Self::Frontier => "frontier",
-            Self::Orbit => "orbit",
-            Self::Random => "random",
-            Self::Policy => "policy",
-            Self::Fail => "fail",
-        }
-    }
-}
-
-/// `[planner]`.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PlannerConfig {
+/// `[planner]`, checked.
+#[derive(Debug, Clone)]
+pub struct PlannerSettings {
     /// Which planner flies.
-    #[serde(default = "frontier")]
     pub name: PlannerName,
-    /// The ONNX model (planner `policy`).
-    #[serde(default)]
+    /// The ONNX model; always set for `policy`.
     pub model: Option<PathBuf>,
-    /// Longest a plan may take (seconds); a slower plan is discarded and the fallback
-    /// used. Planning runs in the main loop, so this must stay under the autopilot's
-    /// setpoint-loss timeout.
-    #[serde(default = "half")]
+    /// Longest a plan may take, seconds (0.001..=0.8).
     pub time_budget_s: f64,
     /// After every planner failed: hold this long, then plan again.
-    #[serde(default = "one_f64")]
     pub retry_s: f64,
     /// Consecutive rounds of failed planning before the mission ends.
-    #[serde(default = "three_u32")]
     pub max_failures: u32,
 }
 
-/// `[timeouts]` (seconds).
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TimeoutsConfig {
-    /// Flight-controller heartbeat silence that stops the mission.
-    #[serde(default = "three_f64")]
-    pub heartbeat_s: f64,
-    /// Position older than this: hold.
-    #[serde(default = "one_f64")]
-    pub position_s: f64,
-    /// Position stale this long: end the mission (return/land).
-    #[serde(default = "thirty_f64")]
-    pub stale_abort_s: f64,
-    /// Waiting for a `COMMAND_ACK`.
-    #[serde(default = "one_f64")]
-    pub command_ack_s: f64,
-    /// Resends of an unacknowledged command before it fails.
-    #[serde(default = "three_u32")]
-    pub command_retries: u32,
-    /// Waiting for the first flight-controller heartbeat and position; 0 = forever.
-    #[serde(default = "thirty_f64")]
-    pub connect_s: f64,
-    /// Takeoff to the takeoff height.
-    #[serde(default = "sixty")]
-    pub takeoff_s: f64,
-    /// Flying to a viewpoint; past it the frame is captured from where the vehicle is.
-    #[serde(default = "sixty")]
-    pub fly_s: f64,
-    /// Waiting for one depth frame.
-    #[serde(default = "five_f64")]
-    pub capture_s: f64,
-    /// Capture requests per view before the mission ends.
-    #[serde(default = "three_u32")]
-    pub capture_retries: u32,
-    /// Return and landing.
-    #[serde(default = "one_twenty")]
-    pub landing_s: f64,
-}
-
-/// `[settle]`: when the vehicle counts as at its viewpoint.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SettleConfig {
-    /// Position error, metres.
-    #[serde(default = "point_three")]
-    pub position_m: f32,
-    /// Yaw error, degrees.
-    #[serde(default = "three")]
-    pub yaw_deg: f32,
-    /// Gimbal pitch error, degrees.
-    #[serde(default = "three")]
-    pub gimbal_pitch_deg: f32,
-    /// Speed, metres per second.
-    #[serde(default = "half_f32")]
-    pub speed_m_s: f32,
-}
-
-/// The whole file.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// The validated configuration: only [`Config::try_from`] a [`ConfigFile`] makes one.
+#[derive(Debug, Clone)]
 pub struct Config {
     /// `[mavlink]`.
-    pub mavlink: MavlinkConfig,
+    pub mavlink: Mavlink,
     /// `[scene]`.
-    #[serde(default = "default_scene")]
-    pub scene: SceneConfig,
+    pub scene: Scene,
     /// `[safety]`.
-    pub safety: SafetyConfig,
+    pub safety: Safety,
     /// `[mission]`.
-    #[serde(default = "default_mission")]
-    pub mission: MissionConfig,
+    pub mission: MissionSettings,
     /// `[camera]`.
-    pub camera: CameraConfig,
+    pub camera: Camera,
     /// `[planner]`.
-    #[serde(default = "default_planner")]
-    pub planner: PlannerConfig,
+    pub planner: PlannerSettings,
     /// `[timeouts]`.
-    #[serde(default = "default_timeouts")]
     pub timeouts: TimeoutsConfig,
     /// `[settle]`.
-    #[serde(default = "default_settle")]
     pub settle: SettleConfig,
 }
 
-fn one() -> u8 {
-    1
-}
-fn onboard_computer() -> u8 {
-    191
-}
-fn twenty() -> f64 {
-    20.0
-}
-fn yes() -> bool {
-    true
-}
-fn scene_min() -> [f32; 3] {
-    [-10.0, -10.0, 0.0]
-}
-fn scene_max() -> [f32; 3] {
-    [10.0, 10.0, 20.0]
-}
-fn one_f32() -> f32 {
-    1.0
-}
-fn three() -> f32 {
-    3.0
-}
-fn five() -> f32 {
-    5.0
-}
-fn thirty() -> usize {
-    30
-}
-fn one_u32() -> u32 {
-    1
-}
-fn three_u32() -> u32 {
-    3
-}
-fn frontier() -> PlannerName {
-    PlannerName::Frontier
-}
-fn half() -> f64 {
-    0.5
-}
-fn half_f32() -> f32 {
-    0.5
-}
-fn one_f64() -> f64 {
-    1.0
-}
-fn three_f64() -> f64 {
-    3.0
-}
-fn five_f64() -> f64 {
-    5.0
-}
-fn thirty_f64() -> f64 {
-    30.0
-}
-fn sixty() -> f64 {
-    60.0
-}
-fn one_twenty() -> f64 {
-    120.0
-}
-fn point_three() -> f32 {
-    0.3
-}
-fn default_scene() -> SceneConfig {
-    SceneConfig {
-        min: scene_min(),
-        max: scene_max(),
-        origin_ned: [0.0; 3],
+impl Config {
+    /// Reads, parses and validates a file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        Self::try_from(ConfigFile::read(path)?)
     }
-}
-fn default_mission() -> MissionConfig {
-    toml::from_str("").expect("all mission keys have defaults")
-}
-fn default_planner() -> PlannerConfig {
-    toml::from_str("").expect("all planner keys have defaults")
-}
-fn default_timeouts() -> TimeoutsConfig {
-    toml::from_str("").expect("all timeout keys have defaults")
-}
-fn default_settle() -> SettleConfig {
-    toml::from_str("").expect("all settle keys have defaults")
+
+    /// Parses and validates TOML text.
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        Self::try_from(toml::from_str::<ConfigFile>(text)?)
+    }
+
+    /// Flight limits for view number `views_taken` (the H schedule applied).
+    pub fn limits_for(&self, views_taken: usize) -> FlightLimits {
+        FlightLimits {
+            safe_box: self.safety.safe_box(),
+            max_height: self.mission.schedule.max_height(views_taken),
+            floor_margin: self.safety.floor_margin_m,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -451,7 +243,7 @@ source = "none"
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sitl.toml");
         let c = Config::load(&path).unwrap();
         assert_eq!(c.mavlink.component_id, 191);
-        assert_eq!(c.camera.source, CameraSource::Sitl);
+        assert!(matches!(c.camera.source, CameraSource::Sitl { .. }));
         // The example flies the shipped model, found relative to the config file.
         assert_eq!(c.planner.name, PlannerName::Policy);
         let model = c.planner.model.unwrap();
@@ -545,7 +337,7 @@ source = "none"
         // The SITL example must give the planner the H the benchmark's protocol gives it.
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sitl.toml");
         let c = Config::load(&path).unwrap();
-        assert_eq!(c.h_schedule(), HSchedule::evaluation(c.mission.views));
+        assert_eq!(c.mission.schedule, HSchedule::evaluation(c.mission.views));
         for v in 0..=c.mission.views {
             assert_eq!(
                 c.limits_for(v).max_height,

@@ -4,12 +4,22 @@
 use super::*;
 use crate::clock::ManualClock;
 use crate::config::Config;
-use hestia_core::planner::PlanError;
+use crate::frames::{self, LocalFrame};
+use crate::messages::SETPOINT_TYPE_MASK;
+use crate::planners::PlannerName;
+use crate::report::Autopilot;
+use crate::session::{ARDUPILOT_GUIDED, PX4_OFFBOARD_MAIN};
+use hestia_core::planner::{PlanContext, PlanError, Planner, Viewpoint};
+use hestia_core::{CameraPose, Vec3};
 use mavlink::MavHeader;
 use mavlink::MavlinkVersion;
 use mavlink::dialects::ardupilotmega::{
     ATTITUDE_DATA, COMMAND_ACK_DATA, COMMAND_LONG_DATA, GIMBAL_DEVICE_ATTITUDE_STATUS_DATA,
     LOCAL_POSITION_NED_DATA, MavResult,
+};
+use mavlink::dialects::ardupilotmega::{
+    HEARTBEAT_DATA, MavAutopilot, MavCmd, MavFrame, MavMessage, MavModeFlag, MavState, MavType,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
 
 const STEP: f64 = 0.02;
@@ -207,14 +217,14 @@ impl Vehicle {
 
     /// Depth of a flat ground and a 2 x 2 x 3 m block at the scene centre, from the true pose.
     fn render(&self, cfg: &Config, seq: u32) -> Frame {
-        let frame = LocalFrame::new(Vec3::from(cfg.scene.origin_ned));
+        let frame = LocalFrame::new(cfg.scene.origin_ned);
         let pose = CameraPose::new(
             frame.ned_to_enu(&self.ned),
             frames::yaw_ned_to_enu(self.yaw),
             frames::gimbal_pitch_to_camera(self.gimbal_pitch),
         )
         .unwrap();
-        let k = cfg.intrinsics();
+        let k = cfg.camera.intrinsics;
         let rot = pose.rotation();
         let (lo, hi) = (Vec3::new(-1.0, -1.0, 0.0), Vec3::new(1.0, 1.0, 3.0));
         let mut depth = Vec::new();
@@ -267,7 +277,8 @@ impl Rig {
         name: &str,
     ) -> Self {
         let clock = ManualClock::new();
-        let mission = Mission::new(cfg.clone(), clock.clone(), planner, name);
+        let planning = PlannerWithFallback::new(name.parse().unwrap(), planner, cfg.mission.seed);
+        let mission = Mission::new(cfg.clone(), clock.clone(), planning);
         Self {
             clock,
             mission,
@@ -349,11 +360,11 @@ impl Rig {
 }
 
 fn setpoint_enu(cfg: &Config, s: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Vec3 {
-    LocalFrame::new(Vec3::from(cfg.scene.origin_ned)).ned_to_enu(&Vec3::new(s.x, s.y, s.z))
+    LocalFrame::new(cfg.scene.origin_ned).ned_to_enu(&Vec3::new(s.x, s.y, s.z))
 }
 
 fn assert_setpoints_safe(rig: &Rig) {
-    let safe = rig.cfg.safe_box();
+    let safe = rig.cfg.safety.safe_box();
     assert!(!rig.vehicle.setpoints.is_empty());
     for (t, s, vehicle_ned) in &rig.vehicle.setpoints {
         assert_eq!(s.coordinate_frame, MavFrame::MAV_FRAME_LOCAL_NED);
@@ -367,10 +378,10 @@ fn assert_setpoints_safe(rig: &Rig) {
             safe.contains(&p),
             "setpoint {p:?} outside the safe box at t={t}"
         );
-        let vehicle = safe
-            .clamp(&LocalFrame::new(Vec3::from(rig.cfg.scene.origin_ned)).ned_to_enu(vehicle_ned));
+        let vehicle =
+            safe.clamp(&LocalFrame::new(rig.cfg.scene.origin_ned).ned_to_enu(vehicle_ned));
         assert!(
-            (p - vehicle).norm() <= rig.cfg.safety.max_step_m + 1e-3,
+            (p - vehicle).norm() <= rig.cfg.safety.limits.max_step() + 1e-3,
             "step too long at t={t}"
         );
     }
@@ -466,7 +477,7 @@ fn px4_streams_setpoints_before_offboard() {
 fn airborne_at_a_view(autopilot: Autopilot, extra: &str) -> Rig {
     let mut rig = Rig::frontier(config(extra), autopilot);
     rig.run_until(60.0, |r| {
-        matches!(r.mission.phase, Phase::Fly { .. }) && r.mission.report().views_taken >= 1
+        r.mission.flying_to_view() && r.mission.report().views_taken >= 1
     });
     rig
 }
@@ -570,7 +581,8 @@ fn bad_rig(mode: u8, name: &str, extra: &str) -> Rig {
         mode,
         clock: clock.clone(),
     });
-    let mission = Mission::new(cfg.clone(), clock.clone(), planner, name);
+    let planning = PlannerWithFallback::new(name.parse().unwrap(), planner, cfg.mission.seed);
+    let mission = Mission::new(cfg.clone(), clock.clone(), planning);
     Rig {
         clock,
         mission,
@@ -713,12 +725,9 @@ fn shutdown_finishes_the_command_then_holds() {
 fn frame_pose_is_interpolated_at_its_timestamp() {
     let cfg = config("");
     let clock = ManualClock::new();
-    let mut m = Mission::new(
-        cfg,
-        clock.clone(),
-        Box::new(crate::planners::frontier(1)),
-        "frontier",
-    );
+    let frontier = Box::new(crate::planners::frontier(1));
+    let planning = PlannerWithFallback::new(PlannerName::Frontier, frontier, 0);
+    let mut m = Mission::new(cfg, clock.clone(), planning);
     let hb = Vehicle::new(Autopilot::Ardupilot).telemetry().remove(0);
     m.handle(Input::Mavlink(&hb));
     for (ms, north, yaw) in [(1000u32, 0.0f32, 0.0f32), (1100, 1.0, 0.2)] {
@@ -744,7 +753,7 @@ fn frame_pose_is_interpolated_at_its_timestamp() {
             m.handle(Input::Mavlink(&r));
         }
     }
-    let pose = m.pose_at(1_050_000).unwrap();
+    let pose = m.telemetry.pose_at(1_050_000, 0.0).unwrap();
     // Half-way north (ENU y), yaw half-way (NED 0.1 -> ENU pi/2 - 0.1), pitch 0.4 down.
     assert!(
         (pose.position - Vec3::new(0.0, 0.5, 5.0)).norm() < 1e-5,
@@ -753,13 +762,16 @@ fn frame_pose_is_interpolated_at_its_timestamp() {
     );
     assert!((pose.yaw - (core::f32::consts::FRAC_PI_2 - 0.1)).abs() < 1e-5);
     assert!((pose.pitch - 0.4).abs() < 1e-5);
-    assert!(m.pose_at(2_000_000).is_none(), "outside the history");
+    assert!(
+        m.telemetry.pose_at(2_000_000, 0.0).is_none(),
+        "outside the history"
+    );
 }
 
 #[test]
 fn camera_faults_and_stale_frames_are_counted_not_fatal() {
     let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 3");
-    let e = CameraError::Corrupt(hestia_core::wire::WireError::HeaderCrc { skip: 1 });
+    let e = CameraError::Corrupt(hestia_wire::WireError::HeaderCrc { skip: 1 });
     for _ in 0..5 {
         rig.feed(Input::CameraFault(&e));
     }
@@ -785,11 +797,9 @@ fn leaving_guided_stops_commanding() {
 fn corrupt_awaited_frame_is_requested_again_at_once() {
     let mut rig = Rig::frontier(config("[mission]\nviews = 3"), Autopilot::Ardupilot);
     rig.camera = false;
-    rig.run_until(60.0, |r| matches!(r.mission.phase, Phase::Capture { .. }));
-    let Phase::Capture { seq, .. } = rig.mission.phase else {
-        unreachable!()
-    };
-    let e = CameraError::Corrupt(hestia_core::wire::WireError::PayloadCrc { seq, skip: 100 });
+    rig.run_until(60.0, |r| r.mission.awaited_frame().is_some());
+    let seq = rig.mission.awaited_frame().unwrap();
+    let e = CameraError::Corrupt(hestia_wire::WireError::PayloadCrc { seq, skip: 100 });
     let outs = rig.mission.handle(Input::CameraFault(&e));
     assert!(
         outs.iter()
@@ -797,13 +807,8 @@ fn corrupt_awaited_frame_is_requested_again_at_once() {
         "no immediate new request: {outs:?}"
     );
     // A corrupt frame for another request changes nothing.
-    let Phase::Capture {
-        seq: now_waiting, ..
-    } = rig.mission.phase
-    else {
-        panic!()
-    };
-    let other = CameraError::Corrupt(hestia_core::wire::WireError::PayloadCrc {
+    let now_waiting = rig.mission.awaited_frame().unwrap();
+    let other = CameraError::Corrupt(hestia_wire::WireError::PayloadCrc {
         seq: now_waiting + 50,
         skip: 100,
     });

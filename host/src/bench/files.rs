@@ -106,6 +106,21 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
     let mut s = String::new();
     let v = results.views;
     let f = FINAL_VIEW.min(v);
+    let checkpoints: Vec<usize> = CHECKPOINTS.into_iter().filter(|&n| n <= v).collect();
+    write_header(&mut s, results)?;
+    write_table1(&mut s, results, f)?;
+    write_table2(&mut s, results, &checkpoints, f)?;
+    write_paired(&mut s, results, &checkpoints)?;
+    write_other_metrics(&mut s, results, f)?;
+    write_categories(&mut s, results, &checkpoints)?;
+    write_cost(&mut s, results)?;
+    write_failures(&mut s, results)?;
+    let path = dir.join("summary.md");
+    std::fs::write(&path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+/// The title, the command, the run's settings and the meshes left out of the means.
+fn write_header(s: &mut String, results: &Results) -> std::fmt::Result {
     writeln!(s, "# Benchmark summary\n")?;
     writeln!(s, "Command: `{}`  ", results.command)?;
     writeln!(
@@ -114,7 +129,7 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
          headline coverage on the {} m evaluation grid (z >= 1 m); `cr_1m` is the paper's \
          1 m grid. Means are per mesh first, then over meshes.\n",
         results.seed,
-        v,
+        results.views,
         results.seeds,
         results.episodes.len(),
         results.wall_s,
@@ -127,8 +142,14 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
             results.excluded.join(", ")
         )?;
     }
+    Ok(())
+}
+
+/// Table 1: CR / CD / AUC at `f` views, per object position (in the order they first
+/// appear) and overall.
+fn write_table1(s: &mut String, results: &Results, f: usize) -> std::fmt::Result {
     let ctx = SummaryContext {
-        views: v,
+        views: results.views,
         ceilings: &results.ceilings,
         excluded: &results.excluded,
     };
@@ -168,17 +189,26 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
         }
         writeln!(s, " {} |", t1(&results.summary[planner]))?;
     }
-    let checkpoints: Vec<usize> = CHECKPOINTS.into_iter().filter(|&n| n <= v).collect();
+    Ok(())
+}
+
+/// Table 2: CR at each checkpoint, the ceiling, and the CR of the ceiling at `f` views.
+fn write_table2(
+    s: &mut String,
+    results: &Results,
+    checkpoints: &[usize],
+    f: usize,
+) -> std::fmt::Result {
     writeln!(s, "\n## Table 2: CR (%) with limited acquisitions\n")?;
     write!(s, "| planner |")?;
-    for n in &checkpoints {
+    for n in checkpoints {
         write!(s, " {n} views |")?;
     }
     writeln!(s, " ceiling | CR of ceiling at {f} |")?;
     writeln!(s, "|---|{}---|---|", "---|".repeat(checkpoints.len()))?;
     for (planner, m) in &results.summary {
         write!(s, "| {planner} |")?;
-        for n in &checkpoints {
+        for n in checkpoints {
             write!(s, " {} |", fmt(m.values.get(&format!("cr@{n}"))))?;
         }
         writeln!(
@@ -188,6 +218,12 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
             fmt(m.values.get(&format!("cr_of_ceiling@{f}")))
         )?;
     }
+    Ok(())
+}
+
+/// One table per coverage metric: the paired difference against the baseline at each
+/// checkpoint.
+fn write_paired(s: &mut String, results: &Results, checkpoints: &[usize]) -> std::fmt::Result {
     for (title, metric) in [
         ("Headline CR", Metric::Cr),
         ("CR at 1 m", Metric::Cr1m),
@@ -200,13 +236,13 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
             results.baseline
         )?;
         write!(s, "| planner |")?;
-        for n in &checkpoints {
+        for n in checkpoints {
             write!(s, " {n} views |")?;
         }
         writeln!(s, "\n|---|{}", "---|".repeat(checkpoints.len()))?;
         for (planner, pairs) in &results.paired {
             write!(s, "| {planner} |")?;
-            for n in &checkpoints {
+            for n in checkpoints {
                 write!(
                     s,
                     " {} |",
@@ -216,6 +252,11 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
             writeln!(s)?;
         }
     }
+    Ok(())
+}
+
+/// The secondary metrics at `f` views, view flags, planning time and failures.
+fn write_other_metrics(s: &mut String, results: &Results, f: usize) -> std::fmt::Result {
     writeln!(s, "\n## Other metrics\n")?;
     writeln!(
         s,
@@ -240,21 +281,31 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
             m.failures
         )?;
     }
+    Ok(())
+}
+
+/// Headline CR at each checkpoint, per category and planner.
+fn write_categories(s: &mut String, results: &Results, checkpoints: &[usize]) -> std::fmt::Result {
     writeln!(s, "\n## Headline CR (%) per category\n")?;
     write!(s, "| category | planner |")?;
-    for n in &checkpoints {
+    for n in checkpoints {
         write!(s, " {n} views |")?;
     }
     writeln!(s, "\n|---|---|{}", "---|".repeat(checkpoints.len()))?;
     for (cat, planners) in &results.categories {
         for (planner, m) in planners {
             write!(s, "| {cat} | {planner} |")?;
-            for n in &checkpoints {
+            for n in checkpoints {
                 write!(s, " {} |", fmt(m.values.get(&format!("cr@{n}"))))?;
             }
             writeln!(s)?;
         }
     }
+    Ok(())
+}
+
+/// The mean cost per episode and per computed ceiling.
+fn write_cost(s: &mut String, results: &Results) -> std::fmt::Result {
     let c = &results.cost;
     writeln!(
         s,
@@ -270,28 +321,32 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
         c.ceiling_s,
         results.ceilings.iter().filter(|c| !c.cached).count(),
         results.ceilings.len()
-    )?;
+    )
+}
+
+/// The failed episodes, if any, with their reasons.
+fn write_failures(s: &mut String, results: &Results) -> std::fmt::Result {
     let failures: Vec<&EpisodeRecord> = results
         .episodes
         .iter()
         .filter(|e| e.failure.is_some())
         .collect();
-    if !failures.is_empty() {
-        writeln!(s, "\n## Failed episodes (held at their last view)\n")?;
-        for e in failures {
-            writeln!(
-                s,
-                "- {} at ({}, {}) with {} (repetition {}), {} views: {}",
-                e.mesh,
-                e.position[0],
-                e.position[1],
-                e.planner,
-                e.repetition,
-                e.views.len(),
-                e.failure.as_deref().unwrap_or("")
-            )?;
-        }
+    if failures.is_empty() {
+        return Ok(());
     }
-    let path = dir.join("summary.md");
-    std::fs::write(&path, s).with_context(|| format!("writing {}", path.display()))
+    writeln!(s, "\n## Failed episodes (held at their last view)\n")?;
+    for e in failures {
+        writeln!(
+            s,
+            "- {} at ({}, {}) with {} (repetition {}), {} views: {}",
+            e.mesh,
+            e.position[0],
+            e.position[1],
+            e.planner,
+            e.repetition,
+            e.views.len(),
+            e.failure.as_deref().unwrap_or("")
+        )?;
+    }
+    Ok(())
 }

@@ -167,49 +167,12 @@ struct JobOutput {
 /// Runs the benchmark; returns the results it wrote.
 pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
     let started = Instant::now();
-    let planner_names = planners::parse_list(&args.planners)?;
-    if args.views == 0 {
-        bail!("--views must be at least 1");
-    }
-    if args.views > EXACT_VIEWS {
-        bail!(
-            "--views must be at most {EXACT_VIEWS} (the evaluation grid's hit rule is exact up to there)"
-        );
-    }
-    if args.stride == 0 {
-        bail!("--stride must be at least 1");
-    }
-    if args.seeds == 0 || args.oracle_seeds == Some(0) {
-        bail!("--seeds and --oracle-seeds must be at least 1");
-    }
+    let planner_names = check_args(args)?;
     let subdiv = eval_subdiv(args.eval_resolution)?;
-    let mut sources = open_sources(&args.meshes, args.count)
-        .with_context(|| format!("opening {}", args.meshes))?;
-    if let Some(n) = args.limit {
-        sources.truncate(n);
-    }
-    if sources.is_empty() {
-        bail!("{} holds no mesh", args.meshes);
-    }
+    let sources = open_meshes(args)?;
     let positions = parse_positions(&args.positions)?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    if !args.no_ceiling {
-        std::fs::create_dir_all(&args.ceiling_cache)
-            .with_context(|| format!("creating {}", args.ceiling_cache.display()))?;
-    }
-    if !(16..=4096).contains(&args.eval_size) {
-        bail!("--eval-size must be in 16..=4096 pixels");
-    }
-    let d = EnvConfig::default();
-    let cfg = EnvConfig {
-        fusion_stride: args.stride,
-        eval_camera: Intrinsics {
-            min_range: d.eval_camera.min_range,
-            ..d.camera.scaled(args.eval_size, args.eval_size)
-        },
-        ..d
-    };
+    create_dirs(args)?;
+    let cfg = env_config(args)?;
     let opts = PlannerOptions::prepare(&planner_names, args.model.as_deref())?;
     let repetitions = |p: &str| {
         if p == "oracle" {
@@ -220,23 +183,8 @@ pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
     };
     let per_job: usize = planner_names.iter().map(|p| repetitions(p)).sum();
 
-    let jobs: Vec<Job> = sources
-        .iter()
-        .flat_map(|s| {
-            positions.iter().map(move |p| Job {
-                source: s.clone(),
-                placement: *p,
-            })
-        })
-        .collect();
-    let bar = ProgressBar::new((jobs.len() * per_job) as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:40}] {pos}/{len} episodes  {per_sec}  ETA {eta}  {msg}",
-        )
-        .expect("static template")
-        .progress_chars("=> "),
-    );
+    let jobs = placements(&sources, &positions);
+    let bar = progress_bar((jobs.len() * per_job) as u64);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.jobs.unwrap_or(0))
         .build()?;
@@ -253,6 +201,106 @@ pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
         pool.install(|| jobs.par_iter().map(|job| run_job(job, &ctx)).collect());
     bar.finish_and_clear();
 
+    let (episodes, ceilings, excluded) = gather(&jobs, outputs);
+    let results = assemble(args, command, started, episodes, ceilings, excluded);
+    write_files(&results, &args.out)?;
+    Ok(results)
+}
+
+/// Checks the numeric arguments; returns the planners' names.
+fn check_args(args: &BenchArgs) -> Result<Vec<String>> {
+    let planner_names = planners::parse_list(&args.planners)?;
+    if args.views == 0 {
+        bail!("--views must be at least 1");
+    }
+    if args.views > EXACT_VIEWS {
+        bail!(
+            "--views must be at most {EXACT_VIEWS} (the evaluation grid's hit rule is exact up to there)"
+        );
+    }
+    if args.stride == 0 {
+        bail!("--stride must be at least 1");
+    }
+    if args.seeds == 0 || args.oracle_seeds == Some(0) {
+        bail!("--seeds and --oracle-seeds must be at least 1");
+    }
+    Ok(planner_names)
+}
+
+/// The meshes of `--meshes`, cut to `--limit`; at least one.
+fn open_meshes(args: &BenchArgs) -> Result<Vec<MeshSource>> {
+    let mut sources = open_sources(&args.meshes, args.count)
+        .with_context(|| format!("opening {}", args.meshes))?;
+    if let Some(n) = args.limit {
+        sources.truncate(n);
+    }
+    if sources.is_empty() {
+        bail!("{} holds no mesh", args.meshes);
+    }
+    Ok(sources)
+}
+
+/// Creates the output folder and, unless ceilings are skipped, the ceiling cache.
+fn create_dirs(args: &BenchArgs) -> Result<()> {
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    if !args.no_ceiling {
+        std::fs::create_dir_all(&args.ceiling_cache)
+            .with_context(|| format!("creating {}", args.ceiling_cache.display()))?;
+    }
+    Ok(())
+}
+
+/// The environment: the default one with `--stride` and a square `--eval-size` metric
+/// camera.
+fn env_config(args: &BenchArgs) -> Result<EnvConfig> {
+    if !(16..=4096).contains(&args.eval_size) {
+        bail!("--eval-size must be in 16..=4096 pixels");
+    }
+    let d = EnvConfig::default();
+    Ok(EnvConfig {
+        fusion_stride: args.stride,
+        eval_camera: Intrinsics {
+            min_range: d.eval_camera.min_range,
+            ..d.camera.scaled(args.eval_size, args.eval_size)
+        },
+        ..d
+    })
+}
+
+/// Every (mesh, position) placement, mesh-major.
+fn placements(sources: &[MeshSource], positions: &[Placement]) -> Vec<Job> {
+    sources
+        .iter()
+        .flat_map(|s| {
+            positions.iter().map(move |p| Job {
+                source: s.clone(),
+                placement: *p,
+            })
+        })
+        .collect()
+}
+
+/// The progress bar over `episodes` episodes.
+fn progress_bar(episodes: u64) -> ProgressBar {
+    let bar = ProgressBar::new(episodes);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} episodes  {per_sec}  ETA {eta}  {msg}",
+        )
+        .expect("static template")
+        .progress_chars("=> "),
+    );
+    bar
+}
+
+/// Every job's episodes and ceilings, sorted so that the files never depend on
+/// scheduling or on the order of the inputs, and the meshes without a counted
+/// evaluation cell (warned about).
+fn gather(
+    jobs: &[Job],
+    outputs: Vec<JobOutput>,
+) -> (Vec<EpisodeRecord>, Vec<CeilingRecord>, Vec<String>) {
     let mut episodes = Vec::new();
     let mut ceilings = Vec::new();
     let mut excluded: Vec<String> = Vec::new();
@@ -270,7 +318,6 @@ pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
             "warning: {m} has no evaluation cell at or above 1 m (a flat object): reported, left out of the means"
         );
     }
-    // Files never depend on scheduling or on the order of the inputs.
     episodes.sort_by(|a, b| {
         (&a.mesh, &a.planner, a.repetition)
             .cmp(&(&b.mesh, &b.planner, b.repetition))
@@ -283,12 +330,24 @@ pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
             .then(a.position[0].total_cmp(&b.position[0]))
             .then(a.position[1].total_cmp(&b.position[1]))
     });
+    (episodes, ceilings, excluded)
+}
+
+/// The results of the run: its settings, the summaries and pairings, and the records.
+fn assemble(
+    args: &BenchArgs,
+    command: String,
+    started: Instant,
+    episodes: Vec<EpisodeRecord>,
+    ceilings: Vec<CeilingRecord>,
+    excluded: Vec<String>,
+) -> Results {
     let sctx = SummaryContext {
         views: args.views,
         ceilings: &ceilings,
         excluded: &excluded,
     };
-    let results = Results {
+    Results {
         command,
         seed: args.seed,
         views: args.views,
@@ -303,12 +362,15 @@ pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
         excluded,
         ceilings,
         episodes,
-    };
-    files::write_json(&results, &args.out)?;
-    files::write_csv(&results, &args.out)?;
-    files::write_markdown(&results, &args.out)?;
-    plot::write_curves(&results, &args.out.join("cr_curves.png"))?;
-    Ok(results)
+    }
+}
+
+/// Writes `results.json`, `results.csv`, `summary.md` and `cr_curves.png` into `out`.
+fn write_files(results: &Results, out: &Path) -> Result<()> {
+    files::write_json(results, out)?;
+    files::write_csv(results, out)?;
+    files::write_markdown(results, out)?;
+    plot::write_curves(results, &out.join("cr_curves.png"))
 }
 
 /// What every job shares.
@@ -347,49 +409,13 @@ fn run_job(job: &Job, ctx: &JobContext<'_>) -> JobOutput {
         Ok(p) => p,
         Err(why) => {
             ctx.bar.inc(total as u64);
-            let episodes = ctx
-                .planners
-                .iter()
-                .flat_map(|p| {
-                    (0..(ctx.repetitions)(p)).map({
-                        let why = why.clone();
-                        let (name, category) = (name.clone(), category.clone());
-                        move |r| {
-                            let mut e =
-                                EpisodeRecord::failed(&name, &category, pos, p, why.clone());
-                            e.repetition = r;
-                            e
-                        }
-                    })
-                })
-                .collect();
-            return JobOutput {
-                episodes,
-                ceiling: None,
-                uncountable: false,
-            };
+            return failed_job(&name, &category, pos, &why, ctx);
         }
     };
     ctx.bar.set_message(name.clone());
-    let ceiling = (!ctx.args.no_ceiling).then(|| {
-        let mesh = mesh.as_ref().expect("placed implies loaded");
-        cached_ceiling(&ctx.args.ceiling_cache, mesh, &placed, ctx.cfg, ctx.subdiv).map(
-            |(ceiling, wall_s, cached)| CeilingRecord {
-                mesh: name.clone(),
-                position: pos,
-                ceiling,
-                wall_s,
-                cached,
-            },
-        )
-    });
-    let ceiling = match ceiling {
-        Some(Err(e)) => {
-            eprintln!("warning: no ceiling for {name} at {pos:?}: {e:#}");
-            None
-        }
-        Some(Ok(c)) => Some(c),
-        None => None,
+    let ceiling = match &mesh {
+        Ok(mesh) if !ctx.args.no_ceiling => job_ceiling(mesh, &placed, &name, pos, ctx),
+        _ => None,
     };
     let mut episodes = Vec::with_capacity(total);
     for planner_name in ctx.planners {
@@ -410,6 +436,55 @@ fn run_job(job: &Job, ctx: &JobContext<'_>) -> JobOutput {
         episodes,
         ceiling,
         uncountable: placed.truth().eval_grid().countable() == 0,
+    }
+}
+
+/// Every episode of a placement that could not be set up, failed with `why`.
+fn failed_job(
+    name: &str,
+    category: &str,
+    pos: [f32; 2],
+    why: &str,
+    ctx: &JobContext<'_>,
+) -> JobOutput {
+    let episodes = ctx
+        .planners
+        .iter()
+        .flat_map(|p| {
+            (0..(ctx.repetitions)(p)).map(move |r| {
+                let mut e = EpisodeRecord::failed(name, category, pos, p, why.to_string());
+                e.repetition = r;
+                e
+            })
+        })
+        .collect();
+    JobOutput {
+        episodes,
+        ceiling: None,
+        uncountable: false,
+    }
+}
+
+/// The placement's ceiling (cached); a failure is a warning, not a failed job.
+fn job_ceiling(
+    mesh: &TriMesh,
+    placed: &PlacedScene<DEFAULT_G>,
+    name: &str,
+    pos: [f32; 2],
+    ctx: &JobContext<'_>,
+) -> Option<CeilingRecord> {
+    match cached_ceiling(&ctx.args.ceiling_cache, mesh, placed, ctx.cfg, ctx.subdiv) {
+        Ok((ceiling, wall_s, cached)) => Some(CeilingRecord {
+            mesh: name.to_string(),
+            position: pos,
+            ceiling,
+            wall_s,
+            cached,
+        }),
+        Err(e) => {
+            eprintln!("warning: no ceiling for {name} at {pos:?}: {e:#}");
+            None
+        }
     }
 }
 

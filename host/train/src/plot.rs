@@ -7,8 +7,6 @@ use std::sync::Once;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
-use crate::run::CurveRow;
-
 static FONT: Once = Once::new();
 
 /// Registers the embedded DejaVu font under "sans-serif" (once per process).
@@ -70,20 +68,18 @@ fn panel(
 }
 
 /// Writes the PNG: loss (top) and the final headline coverage of the episodes that ended in
-/// each iteration (bottom), against samples.
-pub fn plot(path: &Path, rows: &[CurveRow]) -> Result<(), String> {
+/// each iteration (bottom), against samples; one value of each per curve row.
+pub fn plot(path: &Path, samples: &[f64], loss: &[f64], coverage: &[f64]) -> Result<(), String> {
     register_font();
     let root = BitMapBackend::new(path, (800, 640)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| e.to_string())?;
     let (top, bottom) = root.split_vertically(320);
-    let xs: Vec<f64> = rows.iter().map(|r| r.samples as f64).collect();
-    let col = |f: fn(&CurveRow) -> f64| rows.iter().map(f).collect::<Vec<_>>();
-    panel(&top, "training loss", &xs, &col(|r| r.loss), RED)?;
+    panel(&top, "training loss", samples, loss, RED)?;
     panel(
         &bottom,
         "headline CR at episode end (0.25 m grid)",
-        &xs,
-        &col(|r| r.coverage),
+        samples,
+        coverage,
         BLUE,
     )?;
     root.present().map_err(|e| e.to_string())

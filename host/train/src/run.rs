@@ -358,6 +358,12 @@ impl RunDir {
 
     /// Draws `curves.png`: loss (top) and coverage (bottom) against samples.
     pub fn plot_curves(&self, rows: &[CurveRow]) -> Result<(), String> {
-        crate::plot::plot(&self.path("curves.png"), rows)
+        let col = |f: fn(&CurveRow) -> f64| rows.iter().map(f).collect::<Vec<_>>();
+        crate::plot::plot(
+            &self.path("curves.png"),
+            &col(|r| r.samples as f64),
+            &col(|r| r.loss),
+            &col(|r| r.coverage),
+        )
     }
 }

@@ -83,7 +83,7 @@ fn attention_matches() {
 
 /// The exported attention keeps tract's softmax on the contiguous last axis. Written as
 /// `v attn^T`, tract's optimiser moved it to axis 0 of a transposed energy matrix: a
-/// strided path that cost 5.2 of the 8.7 ms per plan. Outputs agree either way, so only
+/// strided path, far slower than the contiguous one. Outputs agree either way, so only
 /// this test notices.
 #[test]
 fn attention_softmax_stays_on_the_last_axis_in_tract() {

@@ -4,10 +4,13 @@
 
 use burn::prelude::*;
 use hestia_core::camera::{CameraPose, Intrinsics};
+use hestia_core::observation::{INPUT_IMAGE, KEY_CONTRACT_VERSION, KEY_IMAGE_SIZE};
 use hestia_core::planner::{PlanContext, Planner};
 use hestia_core::snap::{FlightLimits, point_flyable};
 use hestia_core::{Grid20, SceneBox, Vec3};
-use hestia_firmware::policy::{PolicyError, PolicyModel, PolicyOrFallback, PolicyPlanner};
+use hestia_firmware::fallback::PlannerWithFallback;
+use hestia_firmware::planners::PlannerName;
+use hestia_firmware::policy::{PolicyError, PolicyModel, PolicyPlanner};
 use hestia_train::onnx::{ExportInfo, export_policy, policy_model};
 use hestia_train::testing::perturb_net;
 use hestia_train::{PolicyConfig, PolicyNet};
@@ -175,13 +178,16 @@ fn wrong_shapes_and_metadata_are_refused() {
     }
     assert!(matches!(
         refused(&m.encode_to_vec()),
-        PolicyError::InputShape { name: "image", .. }
+        PolicyError::InputShape {
+            name: INPUT_IMAGE,
+            ..
+        }
     ));
 
     let mut m = good.clone();
     m.metadata_props
         .iter_mut()
-        .find(|e| e.key == "hestia.contract_version")
+        .find(|e| e.key == KEY_CONTRACT_VERSION)
         .unwrap()
         .value = "999".into();
     assert!(matches!(
@@ -190,10 +196,10 @@ fn wrong_shapes_and_metadata_are_refused() {
     ));
 
     let mut m = good.clone();
-    m.metadata_props.retain(|e| e.key != "hestia.image_size");
+    m.metadata_props.retain(|e| e.key != KEY_IMAGE_SIZE);
     assert!(matches!(
         refused(&m.encode_to_vec()),
-        PolicyError::MissingMetadata("hestia.image_size")
+        PolicyError::MissingMetadata(KEY_IMAGE_SIZE)
     ));
 
     let e = PolicyModel::from_bytes(&good.encode_to_vec(), 16).unwrap_err();
@@ -215,8 +221,8 @@ fn refused_model_falls_back_to_frontier() {
     let path = dir.path().join("bad.onnx");
     let bytes = tiny_bytes();
     std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
-    let mut p = PolicyOrFallback::<20>::load(&path);
-    assert!(!p.has_policy());
+    let mut p = PlannerWithFallback::build(PlannerName::Policy, 0, Some(&path));
+    assert!(!p.has_primary());
     assert!(
         p.last_error().unwrap().contains("truncated or corrupt"),
         "{:?}",
@@ -231,8 +237,8 @@ fn refused_model_falls_back_to_frontier() {
 
     let good = dir.path().join("good.onnx");
     std::fs::write(&good, &bytes).unwrap();
-    let mut p = PolicyOrFallback::<20>::load(&good);
-    assert!(p.has_policy(), "{:?}", p.last_error());
+    let mut p = PlannerWithFallback::build(PlannerName::Policy, 0, Some(&good));
+    assert!(p.has_primary(), "{:?}", p.last_error());
     p.plan(&c).unwrap();
     assert_eq!(p.fallbacks(), 0);
 }

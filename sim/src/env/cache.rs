@@ -84,16 +84,6 @@ impl<const G: usize> SceneCache<G> {
         Ok(built)
     }
 
-    /// Scenes held.
-    pub fn len(&self) -> usize {
-        self.lock().map.len()
-    }
-
-    /// Whether the cache is empty.
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
     fn lock(&self) -> std::sync::MutexGuard<'_, Inner<G>> {
         // A panic while holding the lock cannot leave the map inconsistent (single
         // inserts/removes), so a poisoned lock is still usable.

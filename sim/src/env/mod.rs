@@ -475,24 +475,9 @@ impl<const G: usize> HestiaEnv<G> {
         &self.cfg
     }
 
-    /// The observed grid.
-    pub fn grid(&self) -> &VoxelGrid<G> {
-        &self.grid
-    }
-
-    /// The current placed object.
-    pub fn placed(&self) -> &Arc<PlacedScene<G>> {
-        &self.placed
-    }
-
     /// Ground truth of the current object (privileged).
     pub fn truth(&self) -> &GroundTruth<G> {
         self.placed.truth()
-    }
-
-    /// The renderer of the current object.
-    pub fn renderer(&self) -> &Renderer {
-        self.placed.renderer()
     }
 
     /// The current camera pose.
@@ -505,17 +490,6 @@ impl<const G: usize> HestiaEnv<G> {
         self.schedule.max_height(self.images)
     }
 
-    /// The privileged look-at target: centroid of the voxels with unseen GT faces,
-    /// weighted by their number (`None` once everything is seen).
-    pub fn lookat_target(&self) -> Option<Vec3> {
-        self.placed.truth().surface().unseen_centroid(&self.grid)
-    }
-
-    /// The last rendered frame.
-    pub fn frame(&self) -> &Frame {
-        &self.frame
-    }
-
     /// The core's coverage counts now.
     pub fn coverage(&self) -> Coverage {
         self.coverage
@@ -524,11 +498,6 @@ impl<const G: usize> HestiaEnv<G> {
     /// Images taken in this episode (the first included).
     pub fn images(&self) -> usize {
         self.images
-    }
-
-    /// Whether the episode is over.
-    pub fn done(&self) -> bool {
-        self.done
     }
 
     /// The env's RNG (scene sources draw from it so that runs are reproducible).

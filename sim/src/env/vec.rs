@@ -77,21 +77,6 @@ impl<const G: usize> VecEnv<G> {
         Ok(Self { envs, source })
     }
 
-    /// Number of environments.
-    pub fn len(&self) -> usize {
-        self.envs.len()
-    }
-
-    /// Always false (a vector holds at least one env).
-    pub fn is_empty(&self) -> bool {
-        self.envs.is_empty()
-    }
-
-    /// The environments (privileged data for trainers: truth, grid, look-at target).
-    pub fn envs(&self) -> &[HestiaEnv<G>] {
-        &self.envs
-    }
-
     /// Steps every env with its action, in parallel; finished episodes are reset.
     pub fn step(&mut self, actions: &[Action]) -> Result<Vec<Step>, EnvError> {
         if actions.len() != self.envs.len() {

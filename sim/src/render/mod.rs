@@ -2,9 +2,9 @@
 //!
 //! Two renderers share one contract ([`DepthRenderer`]): a z-buffer rasteriser
 //! ([`Rasteriser`], the default, aliased [`Renderer`]) and parry3d BVH ray casting
-//! ([`RayCaster`]), kept for the benchmark and as a cross-check. Measured on a
-//! 50k-triangle mesh at 300 x 300 on one core, the rasteriser is the faster (see
-//! `benches/sim.rs`).
+//! ([`RayCaster`]), kept for the benchmark and as a cross-check. The rasteriser is the
+//! default because it is the faster of the two on the project's meshes (`benches/sim.rs`
+//! compares them).
 //!
 //! Contract of a [`Frame`]:
 //! - `depth`: z-depth in metres (distance along the optical axis, what the core fuses);

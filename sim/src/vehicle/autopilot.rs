@@ -14,19 +14,38 @@ use std::collections::VecDeque;
 
 use hestia_core::{SceneBox, Vec3};
 use mavlink::dialects::ardupilotmega::{MavCmd, MavLandedState, MavResult};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::dynamics::{Body, Control, Gimbal, Limits};
 use super::frames::{LocalFrame, yaw_enu_ned};
 
-/// Which autopilot the vehicle imitates.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+/// Which autopilot the vehicle imitates; `ardupilot` or `px4` on the command line and
+/// in JSON.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Flavour {
     /// ArduPilot copter.
+    #[value(name = "ardupilot")]
     ArduPilot,
     /// PX4.
+    #[value(name = "px4")]
     Px4,
+}
+
+impl Flavour {
+    /// The name on the command line and in JSON.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::ArduPilot => "ardupilot",
+            Self::Px4 => "px4",
+        }
+    }
+}
+
+impl std::fmt::Display for Flavour {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 impl std::str::FromStr for Flavour {
@@ -159,7 +178,7 @@ pub struct AutopilotConfig {
 }
 
 /// A position target received that fell outside the safe box.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Violation {
     /// Simulated time (s).
     pub t: f64,
@@ -168,7 +187,7 @@ pub struct Violation {
 }
 
 /// Counters for the final report.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Audit {
     /// Position targets received.
     pub setpoints: u64,

@@ -1,4 +1,4 @@
-//! The SITL depth camera: a TCP server on loopback speaking `hestia_core::wire`, and the
+//! The SITL depth camera: a TCP server on loopback speaking `hestia_wire`, and the
 //! ground-truth score of what it has handed out.
 //!
 //! One client at a time (the onboard program); a new connection replaces the old one.
@@ -12,8 +12,8 @@ use std::time::Duration;
 
 use hestia_core::coverage::Coverage;
 use hestia_core::fusion::{FusionError, FusionStats};
-use hestia_core::wire::{self, CaptureRequest, FrameHeader};
 use hestia_core::{CameraPose, Grid20, Intrinsics};
+use hestia_wire::{self as wire, CaptureRequest, FrameHeader};
 use serde::Serialize;
 
 use crate::metrics::{self, EpisodeMetrics, Metrics};
@@ -25,7 +25,7 @@ use crate::truth::GroundTruth;
 const MAX_PENDING: usize = 64 * 1024;
 
 /// Counters of the camera link.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct CameraStats {
     /// Connections accepted.
     pub connections: u64,
@@ -136,7 +136,8 @@ impl CameraServer {
     }
 }
 
-/// Encodes a rendered frame: depth as rendered, grayscale quantised to u8.
+/// Encodes a rendered frame: depth as rendered, grayscale quantised to u8
+/// ([`wire::quantise_gray`]).
 pub fn encode(frame: &Frame, seq: u32, timestamp_us: u64) -> Result<Vec<u8>, wire::WireError> {
     let header = FrameHeader {
         seq,
@@ -147,7 +148,8 @@ pub fn encode(frame: &Frame, seq: u32, timestamp_us: u64) -> Result<Vec<u8>, wir
     let gray: Vec<u8> = frame
         .gray
         .iter()
-        .map(|g| (g.clamp(0.0, 1.0) * 255.0).round() as u8)
+        .copied()
+        .map(wire::quantise_gray)
         .collect();
     let mut out = vec![0u8; header.encoded_len()];
     wire::encode_frame(&header, &frame.depth, &gray, &mut out)?;

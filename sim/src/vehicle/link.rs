@@ -12,6 +12,9 @@ use mavlink::{MavHeader, MavlinkReader};
 
 use super::autopilot::{Autopilot, Flavour};
 
+/// Component id of the autopilot (`MAV_COMP_ID_AUTOPILOT1`).
+pub const AUTOPILOT_COMPONENT: u8 = 1;
+
 /// Component id of the gimbal device (`MAV_COMP_ID_GIMBAL`).
 pub const GIMBAL_COMPONENT: u8 = 154;
 

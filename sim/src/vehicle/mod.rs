@@ -7,16 +7,22 @@
 //! renders depth at the true pose with [`crate::render`] and scores what it handed out
 //! against [`crate::truth`], so a SITL run can be graded.
 //!
-//! The logic ([`autopilot`], [`dynamics`], [`frames`]) is pure and stepped by the caller;
-//! [`link`], [`camera`] and [`run`] add the sockets and the clock.
+//! The logic ([`autopilot`], [`dynamics`], [`frames`], [`dropout`]) is pure and stepped by
+//! the caller; [`link`], [`telemetry`], [`camera`] and [`run`] add the sockets and the
+//! clock. What the vehicle process tells its supervisor is typed in [`events`]; [`sitl`]
+//! pairs it with the onboard program and launches both.
 
 pub mod autopilot;
 pub mod camera;
+pub mod dropout;
 pub mod dynamics;
+pub mod events;
 pub mod frames;
 pub mod link;
 pub mod run;
 pub mod sitl;
+pub mod telemetry;
 
 pub use autopilot::{Autopilot, AutopilotConfig, Flavour, Mode};
-pub use run::{Report, VehicleArgs, run};
+pub use events::{DropoutReport, Report, VehicleEvent};
+pub use run::{VehicleArgs, run};

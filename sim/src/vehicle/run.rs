@@ -4,8 +4,9 @@
 //! Simulated time advances in fixed physics steps, paced to `speedup` times real time.
 //! Telemetry is scheduled on simulated time, so at `--speedup 4` the companion sees
 //! 20 Hz positions four times as often in real seconds, with timestamps 50 ms apart.
-//! Events go to stdout as JSON lines (`ready`, `capture`, `status`, `exit`) so a
-//! supervisor (`hestia sitl`, the end-to-end tests) can follow the mission.
+//! Events go to stdout as JSON lines ([`VehicleEvent`]: `ready`, `capture`, `status`,
+//! `exit`, ...) so a supervisor (`hestia sitl`, the end-to-end tests) can follow the
+//! mission.
 
 use std::io::{BufRead, Write};
 use std::net::SocketAddr;
@@ -17,20 +18,19 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use hestia_core::{CameraPose, Intrinsics, SceneBox, Vec3};
-use serde::Serialize;
-use serde_json::json;
 
-use super::autopilot::{Audit, Autopilot, AutopilotConfig, Flavour};
-use super::camera::{self, CameraServer, CameraStats, Scorer};
+use super::autopilot::{Autopilot, AutopilotConfig, Flavour};
+use super::camera::{self, CameraServer, Scorer};
+use super::dropout::DropoutWatch;
 use super::dynamics::Limits;
+pub use super::events::{CoverageCounts, DropoutReport, Report, VehicleEvent};
 use super::frames::LocalFrame;
-use super::link::{self, GIMBAL_COMPONENT, Link};
+use super::link::{self, AUTOPILOT_COMPONENT, Link};
+use super::telemetry::Telemetry;
 use crate::dataset::SceneArgs;
 use crate::placement::Placement;
 use crate::render::{DepthRenderer, Frame, Renderer};
 use crate::truth::{GroundTruth, TruthOptions};
-
-const AUTOPILOT_COMPONENT: u8 = 1;
 
 /// `N` comma-separated finite numbers.
 fn parse_floats<const N: usize>(s: &str) -> Result<[f32; N], String> {
@@ -66,7 +66,7 @@ pub struct VehicleArgs {
     #[arg(long, default_value = "127.0.0.1:5770")]
     pub camera: SocketAddr,
     /// Which autopilot to imitate: ardupilot or px4.
-    #[arg(long, default_value = "ardupilot")]
+    #[arg(long, value_enum, default_value_t = Flavour::ArduPilot)]
     pub autopilot: Flavour,
     /// MAVLink system id.
     #[arg(long, default_value_t = 1)]
@@ -137,96 +137,13 @@ pub struct VehicleArgs {
     pub max_time: f64,
 }
 
-/// What happened while telemetry was withheld.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct DropoutReport {
-    /// Simulated start time (s).
-    pub start_s: f64,
-    /// Simulated end time (s).
-    pub end_s: f64,
-    /// Position targets received during the dropout.
-    pub setpoints: u64,
-    /// Largest distance (m) between the vehicle at the dropout's start and where it was
-    /// during the dropout.
-    pub max_drift_m: f32,
-    /// Largest distance the vehicle moved during the dropout's second half (once the
-    /// companion has had time to notice the stale telemetry).
-    pub late_drift_m: f32,
-    /// Largest distance between position targets received in the dropout's second half.
-    pub late_setpoint_spread_m: f32,
-    /// Distance between the vehicle and the last position target when the dropout ended:
-    /// small when the companion held a fixed point and the vehicle reached it.
-    pub end_offset_m: Option<f32>,
-}
-
-/// The final report.
-#[derive(Debug, Clone, Serialize)]
-pub struct Report {
-    /// ardupilot or px4.
-    pub autopilot: Flavour,
-    /// The scene's name.
-    pub scene: String,
-    /// Frames fused into the ground-truth score (sent uncorrupted).
-    pub views_captured: u32,
-    /// Face coverage ratio in [0, 1].
-    pub face_coverage: f32,
-    /// Voxel coverage ratio in [0, 1].
-    pub voxel_coverage: f32,
-    /// Headline coverage on the evaluation grid (0.25 m cells), in [0, 1]; `None`
-    /// when the object has no counted cell.
-    pub eval_coverage: Option<f32>,
-    /// Point coverage at 0.1 m, in [0, 1].
-    pub point_coverage: f32,
-    /// Chamfer distance (cm), when object points were seen.
-    pub chamfer_cm: Option<f32>,
-    /// Mean voxel coverage over the views, percent.
-    pub auc: f32,
-    /// Raw coverage counts.
-    pub coverage: CoverageCounts,
-    /// Position targets received.
-    pub setpoints: u64,
-    /// Position targets outside the safe box.
-    pub setpoint_violations: u64,
-    /// Geofence breaches.
-    pub fence_breaches: u64,
-    /// On the ground and disarmed at exit.
-    pub landed: bool,
-    /// Whether it ever took off.
-    pub took_off: bool,
-    /// Armed at exit.
-    pub armed: bool,
-    /// Mode at exit.
-    pub mode: String,
-    /// Simulated seconds run.
-    pub sim_time_s: f64,
-    /// Real seconds run.
-    pub wall_time_s: f64,
-    /// Path length flown (m).
-    pub distance_m: f32,
-    /// Camera link counters.
-    pub camera: CameraStats,
-    /// Autopilot counters.
-    pub audit: Audit,
-    /// The telemetry dropout, if one was asked for and happened.
-    pub dropout: Option<DropoutReport>,
-}
-
-/// Coverage counts.
-#[derive(Debug, Clone, Copy, Serialize)]
-pub struct CoverageCounts {
-    /// Faces seen.
-    pub faces_seen: u32,
-    /// Faces in the truth.
-    pub faces_total: u32,
-    /// Surface voxels covered.
-    pub voxels_covered: u32,
-    /// Surface voxels in the truth.
-    pub voxels_total: u32,
-}
-
-fn event(v: serde_json::Value) {
+/// Writes one event line to stdout.
+fn emit(e: &VehicleEvent) {
+    let Ok(line) = serde_json::to_string(e) else {
+        return;
+    };
     let mut out = std::io::stdout().lock();
-    let _ = writeln!(out, "{v}");
+    let _ = writeln!(out, "{line}");
     let _ = out.flush();
 }
 
@@ -240,69 +157,116 @@ fn load_scene(a: &VehicleArgs) -> Result<(String, crate::mesh::TriMesh)> {
     Ok((source.name(), mesh))
 }
 
-/// Runs the vehicle until a stop condition; writes the report.
-pub fn run(a: VehicleArgs) -> Result<Report> {
-    if !(a.speedup > 0.0
-        && a.speedup.is_finite()
-        && a.physics_hz >= 20.0
-        && a.physics_hz.is_finite())
-    {
-        bail!("--speedup must be > 0 and --physics-hz >= 20");
+/// The scene box, the safe box and the geofence the flags describe.
+struct Boxes {
+    scene: SceneBox,
+    safe: SceneBox,
+    fence: SceneBox,
+}
+
+impl Boxes {
+    fn new(a: &VehicleArgs) -> Result<Self> {
+        let scene = SceneBox::new(a.scene_min, a.scene_max)
+            .map_err(|e| anyhow::anyhow!("scene box: {e:?}"))?;
+        let safe = SceneBox::new(a.safe_min, a.safe_max)
+            .map_err(|e| anyhow::anyhow!("safe box: {e:?}"))?;
+        let m = a.fence_margin.max(0.0);
+        let fence = SceneBox::new(
+            scene.min - Vec3::new(m, m, 1.0),
+            Vec3::new(scene.max.x + m, scene.max.y + m, scene.max.z),
+        )
+        .map_err(|e| anyhow::anyhow!("fence: {e:?}"))?;
+        Ok(Self { scene, safe, fence })
     }
-    let scene =
-        SceneBox::new(a.scene_min, a.scene_max).map_err(|e| anyhow::anyhow!("scene box: {e:?}"))?;
-    let safe_box =
-        SceneBox::new(a.safe_min, a.safe_max).map_err(|e| anyhow::anyhow!("safe box: {e:?}"))?;
-    let m = a.fence_margin.max(0.0);
-    let fence = SceneBox::new(
-        scene.min - Vec3::new(m, m, 1.0),
-        Vec3::new(scene.max.x + m, scene.max.y + m, scene.max.z),
-    )
-    .map_err(|e| anyhow::anyhow!("fence: {e:?}"))?;
-    let k = Intrinsics::default().scaled(a.width, a.height);
-    k.validate().map_err(|e| anyhow::anyhow!("camera: {e}"))?;
 
-    let (scene_name, mesh) = load_scene(&a)?;
-    let truth = GroundTruth::build(
-        &mesh,
-        &scene,
-        &TruthOptions {
-            points: 20_000,
-            ..TruthOptions::default()
-        },
-    )
-    .map_err(|e| anyhow::anyhow!("ground truth of {scene_name}: {e}"))?;
-    let renderer: Box<dyn DepthRenderer> = Box::new(Renderer::new(&mesh, &scene));
-    let mut scorer = Scorer::new(truth, k);
+    fn autopilot(self, a: &VehicleArgs) -> AutopilotConfig {
+        AutopilotConfig {
+            flavour: a.autopilot,
+            frame: LocalFrame {
+                origin_ned: a.origin_ned,
+            },
+            home_enu: Vec3::new(a.home.0, a.home.1, self.scene.min.z),
+            limits: Limits {
+                speed_h: a.max_speed,
+                ..Limits::default()
+            },
+            gimbal_rate: a.gimbal_rate_deg.to_radians(),
+            safe_box: self.safe,
+            fence: self.fence,
+            rtl_height: 5.0,
+            land_speed: 1.0,
+        }
+    }
+}
 
-    let cfg = AutopilotConfig {
-        flavour: a.autopilot,
-        frame: LocalFrame {
-            origin_ned: a.origin_ned,
-        },
-        home_enu: Vec3::new(a.home.0, a.home.1, scene.min.z),
-        limits: Limits {
-            speed_h: a.max_speed,
-            ..Limits::default()
-        },
-        gimbal_rate: a.gimbal_rate_deg.to_radians(),
-        safe_box,
-        fence,
-        rtl_height: 5.0,
-        land_speed: 1.0,
-    };
-    let mut ap = Autopilot::new(cfg);
-    let mut mav = Link::bind(a.mavlink, a.system_id).context("binding the MAVLink port")?;
-    let mut cam = CameraServer::bind(a.camera).context("binding the camera port")?;
-    event(
-        json!({"event": "ready", "mavlink": mav.local_addr()?.to_string(), "camera": cam.local_addr()?.to_string(),
-                 "autopilot": a.autopilot, "scene": scene_name}),
-    );
+/// The scene, the autopilot and the bound ports: everything but the clock.
+struct World {
+    scene_name: String,
+    k: Intrinsics,
+    renderer: Box<dyn DepthRenderer>,
+    scorer: Scorer,
+    ap: Autopilot,
+    mav: Link,
+    cam: CameraServer,
+}
 
+impl World {
+    /// Checks the flags, builds the scene's ground truth and binds the ports.
+    fn build(a: &VehicleArgs) -> Result<Self> {
+        if !(a.speedup > 0.0
+            && a.speedup.is_finite()
+            && a.physics_hz >= 20.0
+            && a.physics_hz.is_finite())
+        {
+            bail!("--speedup must be > 0 and --physics-hz >= 20");
+        }
+        let boxes = Boxes::new(a)?;
+        let k = Intrinsics::default().scaled(a.width, a.height);
+        k.validate().map_err(|e| anyhow::anyhow!("camera: {e}"))?;
+
+        let (scene_name, mesh) = load_scene(a)?;
+        let truth = GroundTruth::build(
+            &mesh,
+            &boxes.scene,
+            &TruthOptions {
+                points: 20_000,
+                ..TruthOptions::default()
+            },
+        )
+        .map_err(|e| anyhow::anyhow!("ground truth of {scene_name}: {e}"))?;
+        let renderer: Box<dyn DepthRenderer> = Box::new(Renderer::new(&mesh, &boxes.scene));
+        let scorer = Scorer::new(truth, k);
+        let ap = Autopilot::new(boxes.autopilot(a));
+        let mav = Link::bind(a.mavlink, a.system_id).context("binding the MAVLink port")?;
+        let cam = CameraServer::bind(a.camera).context("binding the camera port")?;
+        Ok(Self {
+            scene_name,
+            k,
+            renderer,
+            scorer,
+            ap,
+            mav,
+            cam,
+        })
+    }
+
+    /// The `ready` line: the bound addresses.
+    fn ready(&self, a: &VehicleArgs) -> Result<VehicleEvent> {
+        Ok(VehicleEvent::Ready {
+            mavlink: self.mav.local_addr()?.to_string(),
+            camera: self.cam.local_addr()?.to_string(),
+            autopilot: a.autopilot,
+            scene: self.scene_name.clone(),
+        })
+    }
+}
+
+/// Set on SIGTERM, SIGINT, or (with `--stdin-lifeline`) when standard input closes.
+fn stop_flag(stdin_lifeline: bool) -> Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
     signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
-    if a.stdin_lifeline {
+    if stdin_lifeline {
         let s = stop.clone();
         std::thread::spawn(move || {
             let mut line = String::new();
@@ -313,201 +277,271 @@ pub fn run(a: VehicleArgs) -> Result<Report> {
             s.store(true, Ordering::SeqCst);
         });
     }
+    Ok(stop)
+}
 
-    let dt = 1.0 / a.physics_hz;
-    let start = Instant::now();
-    let mut t = 0.0f64;
-    // Next due time of each stream: heartbeat 1 Hz, position/attitude 20 Hz, gimbal 10 Hz,
-    // status 1 Hz, home 0.5 Hz.
-    let mut due = [0.0f64; 5];
-    let periods = [1.0, 0.05, 0.1, 1.0, 2.0];
-    let mut frame = Frame::new(k.width, k.height);
-    let mut dropout: Option<DropoutReport> = None;
-    let mut dropout_anchor = Vec3::zeros();
-    let (mut dropout_sp_start, mut dropout_setpoints) = (0u64, 0u64);
-    let (mut late_anchor, mut late_sp_anchor, mut late_sp_count) =
-        (None::<Vec3>, None::<Vec3>, 0u64);
-    let mut last_pos = ap.body.pos;
-    let mut distance = 0.0f32;
-    let mut took_off = false;
-    let mut was_armed = false;
+/// What the flight itself left: path length and whether it armed or took off.
+#[derive(Debug, Clone, Copy)]
+struct Flight {
+    last_pos: Vec3,
+    distance: f32,
+    took_off: bool,
+    was_armed: bool,
+}
 
-    while !stop.load(Ordering::SeqCst) && t < a.max_time {
-        for (_, msg) in mav.recv_all() {
-            for reply in link::handle(&mut ap, &msg) {
-                mav.send(AUTOPILOT_COMPONENT, &reply);
+/// The running vehicle: the world on the simulated clock.
+struct Vehicle<'a> {
+    a: &'a VehicleArgs,
+    w: World,
+    frame: Frame,
+    telemetry: Telemetry,
+    dropout: DropoutWatch,
+    flight: Flight,
+    /// When the clock started (real time).
+    start: Instant,
+    /// Simulated time (s).
+    t: f64,
+    /// Physics step (s).
+    dt: f64,
+}
+
+impl<'a> Vehicle<'a> {
+    /// Starts the simulated clock at zero.
+    fn new(a: &'a VehicleArgs, w: World) -> Self {
+        let start = Instant::now();
+        let frame = Frame::new(w.k.width, w.k.height);
+        let flight = Flight {
+            last_pos: w.ap.body.pos,
+            distance: 0.0,
+            took_off: false,
+            was_armed: false,
+        };
+        Self {
+            a,
+            w,
+            frame,
+            telemetry: Telemetry::default(),
+            dropout: DropoutWatch::default(),
+            flight,
+            start,
+            t: 0.0,
+            dt: 1.0 / a.physics_hz,
+        }
+    }
+
+    /// One round: serve the link and the camera, step the physics up to real time, report
+    /// what changed, send the telemetry due, and sleep a little.
+    fn tick(&mut self) {
+        self.serve_link();
+        self.serve_camera();
+        self.advance();
+        self.watch_arming();
+        let in_dropout = self.dropout.track(self.t, &self.w.ap);
+        self.relay_status();
+        self.telemetry
+            .send_due(&mut self.w.mav, &self.w.ap, self.t, in_dropout);
+        self.pace();
+    }
+
+    /// Answers every MAVLink message received.
+    fn serve_link(&mut self) {
+        for (_, msg) in self.w.mav.recv_all() {
+            for reply in link::handle(&mut self.w.ap, &msg) {
+                self.w.mav.send(AUTOPILOT_COMPONENT, &reply);
             }
         }
-        for req in cam.poll() {
-            let (pos, yaw, pitch) = ap.camera_pose_enu();
-            let pose = CameraPose {
-                position: pos,
-                yaw,
-                pitch,
-            };
-            if let Err(e) = renderer.render_par_into(&k, &pose, &mut frame) {
-                event(json!({"event": "error", "what": format!("render: {e}")}));
+    }
+
+    /// Answers every capture request; starts the dropout when its view is reached.
+    fn serve_camera(&mut self) {
+        for req in self.w.cam.poll() {
+            if !self.capture(req.seq) {
                 continue;
             }
-            let ts = (t * 1e6) as u64;
-            let Ok(mut bytes) = camera::encode(&frame, req.seq, ts) else {
-                continue;
-            };
-            let n = cam.stats.frames_sent + 1;
-            let corrupted = a.corrupt_every > 0 && n % a.corrupt_every == 0;
-            if corrupted {
-                camera::corrupt(&mut bytes);
-                cam.stats.frames_corrupted += 1;
-            }
-            if cam.send(&bytes).is_err() || corrupted {
-                continue;
-            }
-            if let Err(e) = scorer.add(&pose, &frame) {
-                event(json!({"event": "error", "what": format!("fusion: {e}")}));
-                continue;
-            }
-            let c = scorer.coverage();
-            event(
-                json!({"event": "capture", "view": scorer.views, "seq": req.seq, "t": t,
-                         "pose": [pos.x, pos.y, pos.z, yaw, pitch],
-                         "face_coverage": c.face_ratio(), "voxel_coverage": c.voxel_ratio()}),
-            );
-            if dropout.is_none()
-                && a.telemetry_dropout_at_view
-                    .is_some_and(|v| scorer.views >= v)
+            let reached = self
+                .a
+                .telemetry_dropout_at_view
+                .is_some_and(|v| self.w.scorer.views >= v);
+            if reached
+                && let Some((start, end)) =
+                    self.dropout
+                        .start(self.t, self.a.telemetry_dropout_s, &self.w.ap)
             {
-                dropout = Some(DropoutReport {
-                    start_s: t,
-                    end_s: t + a.telemetry_dropout_s,
-                    setpoints: 0,
-                    max_drift_m: 0.0,
-                    late_drift_m: 0.0,
-                    late_setpoint_spread_m: 0.0,
-                    end_offset_m: None,
-                });
-                late_anchor = None;
-                late_sp_anchor = None;
-                dropout_sp_start = ap.audit.setpoints;
-                dropout_anchor = ap.body.pos;
-                event(json!({"event": "dropout", "start": t, "end": t + a.telemetry_dropout_s}));
+                emit(&VehicleEvent::Dropout { start, end });
             }
         }
+    }
 
-        // Catch up with real time, at most a quarter simulated second per round so the
-        // network is served in between.
-        let target = start.elapsed().as_secs_f64() * a.speedup;
+    /// Renders at the true pose and sends the frame (corrupted every `--corrupt-every`);
+    /// scores it unless corrupted. Whether it was scored.
+    fn capture(&mut self, seq: u32) -> bool {
+        let (pos, yaw, pitch) = self.w.ap.camera_pose_enu();
+        let pose = CameraPose {
+            position: pos,
+            yaw,
+            pitch,
+        };
+        if let Err(e) = self
+            .w
+            .renderer
+            .render_par_into(&self.w.k, &pose, &mut self.frame)
+        {
+            emit(&VehicleEvent::Error {
+                what: format!("render: {e}"),
+            });
+            return false;
+        }
+        let ts = (self.t * 1e6) as u64;
+        let Ok(mut bytes) = camera::encode(&self.frame, seq, ts) else {
+            return false;
+        };
+        let cam = &mut self.w.cam;
+        let n = cam.stats.frames_sent + 1;
+        let corrupted = self.a.corrupt_every > 0 && n.is_multiple_of(self.a.corrupt_every);
+        if corrupted {
+            camera::corrupt(&mut bytes);
+            cam.stats.frames_corrupted += 1;
+        }
+        if cam.send(&bytes).is_err() || corrupted {
+            return false;
+        }
+        if let Err(e) = self.w.scorer.add(&pose, &self.frame) {
+            emit(&VehicleEvent::Error {
+                what: format!("fusion: {e}"),
+            });
+            return false;
+        }
+        let c = self.w.scorer.coverage();
+        emit(&VehicleEvent::Capture {
+            view: self.w.scorer.views,
+            seq,
+            t: self.t,
+            pose: [pos.x, pos.y, pos.z, yaw, pitch].map(f64::from),
+            face_coverage: f64::from(c.face_ratio()),
+            voxel_coverage: f64::from(c.voxel_ratio()),
+        });
+        true
+    }
+
+    /// Catches up with real time, at most a quarter simulated second per round so the
+    /// network is served in between.
+    fn advance(&mut self) {
+        let (dt, ap, f) = (self.dt, &mut self.w.ap, &mut self.flight);
+        let target = self.start.elapsed().as_secs_f64() * self.a.speedup;
         let mut steps = 0;
-        while t + dt <= target && steps < (0.25 / dt) as usize {
-            t += dt;
-            ap.step(t, dt as f32);
-            distance += (ap.body.pos - last_pos).norm();
-            last_pos = ap.body.pos;
+        while self.t + dt <= target && steps < (0.25 / dt) as usize {
+            self.t += dt;
+            ap.step(self.t, dt as f32);
+            f.distance += (ap.body.pos - f.last_pos).norm();
+            f.last_pos = ap.body.pos;
             steps += 1;
         }
-        took_off |= ap.body.height() > 0.5;
-        if ap.armed() != was_armed {
-            was_armed = ap.armed();
-            event(
-                json!({"event": if was_armed { "armed" } else { "disarmed" }, "t": t, "landed": ap.landed()}),
-            );
+        f.took_off |= ap.body.height() > 0.5;
+    }
+
+    /// Announces arming and disarming.
+    fn watch_arming(&mut self) {
+        let armed = self.w.ap.armed();
+        if armed == self.flight.was_armed {
+            return;
         }
-        let in_dropout = match dropout.as_mut() {
-            Some(d) if t < d.end_s => {
-                d.max_drift_m = d.max_drift_m.max((ap.body.pos - dropout_anchor).norm());
-                if t >= (d.start_s + d.end_s) / 2.0 {
-                    let anchor = *late_anchor.get_or_insert(ap.body.pos);
-                    d.late_drift_m = d.late_drift_m.max((ap.body.pos - anchor).norm());
-                    if ap.audit.setpoints != late_sp_count
-                        && let Some(sp) = ap.last_setpoint
-                    {
-                        let anchor = *late_sp_anchor.get_or_insert(sp);
-                        d.late_setpoint_spread_m =
-                            d.late_setpoint_spread_m.max((sp - anchor).norm());
-                    }
-                }
-                late_sp_count = ap.audit.setpoints;
-                d.end_offset_m = ap.last_setpoint.map(|sp| (ap.body.pos - sp).norm());
-                true
-            }
-            _ => false,
-        };
-        if in_dropout {
-            dropout_setpoints = ap.audit.setpoints - dropout_sp_start;
+        self.flight.was_armed = armed;
+        let (t, landed) = (self.t, self.w.ap.landed());
+        emit(&if armed {
+            VehicleEvent::Armed { t, landed }
+        } else {
+            VehicleEvent::Disarmed { t, landed }
+        });
+    }
+
+    /// Sends the autopilot's status texts, and announces them.
+    fn relay_status(&mut self) {
+        for text in std::mem::take(&mut self.w.ap.outbox) {
+            self.w
+                .mav
+                .send(AUTOPILOT_COMPONENT, &link::statustext(&text));
+            emit(&VehicleEvent::Status { t: self.t, text });
         }
-        for text in std::mem::take(&mut ap.outbox) {
-            mav.send(AUTOPILOT_COMPONENT, &link::statustext(&text));
-            event(json!({"event": "status", "t": t, "text": text}));
-        }
-        for (i, d) in due.iter_mut().enumerate() {
-            if t < *d {
-                continue;
-            }
-            *d = (*d + periods[i]).max(t);
-            match i {
-                0 => {
-                    mav.send(AUTOPILOT_COMPONENT, &link::heartbeat(&ap));
-                    mav.send(AUTOPILOT_COMPONENT, &link::extended_state(&ap));
-                }
-                1 if !in_dropout => {
-                    mav.send(AUTOPILOT_COMPONENT, &link::local_position(&ap, t));
-                    mav.send(AUTOPILOT_COMPONENT, &link::attitude(&ap, t));
-                }
-                2 if !in_dropout => mav.send(GIMBAL_COMPONENT, &link::gimbal_status(&ap, t)),
-                3 => mav.send(AUTOPILOT_COMPONENT, &link::sys_status()),
-                4 => mav.send(AUTOPILOT_COMPONENT, &link::home_position(&ap)),
-                _ => {}
-            }
-        }
-        let ahead = t - start.elapsed().as_secs_f64() * a.speedup;
+    }
+
+    /// Sleeps while the simulation is ahead of real time (briefly, to serve the network),
+    /// else yields a moment.
+    fn pace(&self) {
+        let ahead = self.t - self.start.elapsed().as_secs_f64() * self.a.speedup;
         if ahead > 0.0 {
-            std::thread::sleep(Duration::from_secs_f64((ahead / a.speedup).min(0.002)));
+            std::thread::sleep(Duration::from_secs_f64((ahead / self.a.speedup).min(0.002)));
         } else {
             std::thread::sleep(Duration::from_micros(200));
         }
     }
 
-    if let Some(d) = dropout.as_mut() {
-        d.setpoints = dropout_setpoints;
+    /// The final report.
+    fn report(self) -> Report {
+        let Self {
+            a,
+            w,
+            dropout,
+            flight,
+            start,
+            t,
+            ..
+        } = self;
+        let dropout = dropout.finish();
+        let c = w.scorer.coverage();
+        let m = w.scorer.metrics();
+        Report {
+            autopilot: a.autopilot,
+            scene: w.scene_name,
+            views_captured: w.scorer.views,
+            face_coverage: c.face_ratio(),
+            voxel_coverage: c.voxel_ratio(),
+            eval_coverage: m.figures.cr.map(|c| c / 100.0),
+            point_coverage: m.figures.point_cr / 100.0,
+            chamfer_cm: m.chamfer.map(|c| c.total_cm()),
+            auc: m.auc_1m,
+            coverage: CoverageCounts {
+                faces_seen: c.faces_seen,
+                faces_total: c.faces_total,
+                voxels_covered: c.voxels_covered,
+                voxels_total: c.voxels_total,
+            },
+            setpoints: w.ap.audit.setpoints,
+            setpoint_violations: w.ap.audit.violations,
+            fence_breaches: w.ap.audit.fence_breaches,
+            landed: w.ap.landed(),
+            took_off: flight.took_off,
+            armed: w.ap.armed(),
+            mode: format!("{:?}", w.ap.mode()),
+            sim_time_s: t,
+            wall_time_s: start.elapsed().as_secs_f64(),
+            distance_m: flight.distance,
+            camera: w.cam.stats,
+            audit: w.ap.audit.clone(),
+            dropout,
+        }
     }
-    let c = scorer.coverage();
-    let m = scorer.metrics();
-    let report = Report {
-        autopilot: a.autopilot,
-        scene: scene_name,
-        views_captured: scorer.views,
-        face_coverage: c.face_ratio(),
-        voxel_coverage: c.voxel_ratio(),
-        eval_coverage: m.figures.cr.map(|c| c / 100.0),
-        point_coverage: m.figures.point_cr / 100.0,
-        chamfer_cm: m.chamfer.map(|c| c.total_cm()),
-        auc: m.auc_1m,
-        coverage: CoverageCounts {
-            faces_seen: c.faces_seen,
-            faces_total: c.faces_total,
-            voxels_covered: c.voxels_covered,
-            voxels_total: c.voxels_total,
-        },
-        setpoints: ap.audit.setpoints,
-        setpoint_violations: ap.audit.violations,
-        fence_breaches: ap.audit.fence_breaches,
-        landed: ap.landed(),
-        took_off,
-        armed: ap.armed(),
-        mode: format!("{:?}", ap.mode()),
-        sim_time_s: t,
-        wall_time_s: start.elapsed().as_secs_f64(),
-        distance_m: distance,
-        camera: cam.stats,
-        audit: ap.audit.clone(),
-        dropout,
-    };
+}
+
+/// Runs the vehicle until a stop condition; writes the report.
+pub fn run(a: VehicleArgs) -> Result<Report> {
+    let world = World::build(&a)?;
+    emit(&world.ready(&a)?);
+    let stop = stop_flag(a.stdin_lifeline)?;
+    let mut v = Vehicle::new(&a, world);
+    while !stop.load(Ordering::SeqCst) && v.t < a.max_time {
+        v.tick();
+    }
+    let report = v.report();
     if let Some(path) = &a.report {
         write_report(path, &report)?;
     }
-    event(
-        json!({"event": "exit", "views": report.views_captured, "face_coverage": report.face_coverage,
-                 "voxel_coverage": report.voxel_coverage, "landed": report.landed, "violations": report.setpoint_violations}),
-    );
+    emit(&VehicleEvent::Exit {
+        views: report.views_captured,
+        face_coverage: f64::from(report.face_coverage),
+        voxel_coverage: f64::from(report.voxel_coverage),
+        landed: report.landed,
+        violations: report.setpoint_violations,
+    });
     Ok(report)
 }
 

@@ -1,18 +1,21 @@
 //! Harness for the end-to-end tests: real `hestia-vehicle` and `hestia-firmware`
-//! processes on loopback, followed through the vehicle's JSON event lines.
+//! processes on loopback, started by the SITL launcher
+//! ([`hestia_sim::vehicle::sitl::Sitl`]) and followed through the vehicle's typed events.
 //!
 //! The binaries are taken from the cargo target folder this test runs from; `cargo test
 //! --workspace` builds them (with `cargo test -p hestia-e2e` alone, build them first:
 //! `cargo build -p hestia-sim -p hestia-firmware -p hestia-host --bins`).
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
-use std::sync::mpsc::{self, Receiver};
+use std::process::ExitStatus;
+use std::sync::mpsc::RecvTimeoutError;
 use std::time::{Duration, Instant};
 
+use hestia_firmware::report::Report as FirmwareReport;
+use hestia_sim::vehicle::sitl::{Sitl, SitlOptions};
 pub use hestia_sim::vehicle::sitl::{firmware_toml, vehicle_flags};
-use serde_json::Value;
+pub use hestia_sim::vehicle::{Flavour, Report, VehicleEvent};
 
 /// The path of a workspace binary, or a panic saying how to build it.
 /// `HESTIA_VEHICLE`, `HESTIA_FIRMWARE` or `HESTIA` override the path.
@@ -37,11 +40,14 @@ pub fn bin(name: &str) -> PathBuf {
 /// the firmware's 20 Hz setpoint stream stays above PX4's 2 Hz (simulated) requirement.
 pub const SPEEDUP: f64 = 4.0;
 
+/// How long the vehicle gets to write its report once asked to stop.
+const REPORT_GRACE: Duration = Duration::from_secs(20);
+
 /// How a run is set up.
 #[derive(Debug, Clone)]
 pub struct RunOpts {
-    /// ardupilot or px4.
-    pub autopilot: &'static str,
+    /// The autopilot the vehicle imitates.
+    pub autopilot: Flavour,
     /// View budget.
     pub views: usize,
     /// Planner name.
@@ -54,7 +60,7 @@ pub struct RunOpts {
 
 impl RunOpts {
     /// A frontier mission of `views` views.
-    pub fn new(autopilot: &'static str, views: usize) -> Self {
+    pub fn new(autopilot: Flavour, views: usize) -> Self {
         Self {
             autopilot,
             views,
@@ -65,17 +71,15 @@ impl RunOpts {
     }
 }
 
-/// A running pair of processes.
+/// A running pair of processes (killed when dropped).
 #[derive(Debug)]
 pub struct Run {
+    /// The pair; declared before `dir` so the processes die before their folder goes.
+    sitl: Sitl,
     /// Logs, config and report.
     pub dir: tempfile::TempDir,
-    vehicle: Child,
-    firmware: Child,
-    lifeline: Option<ChildStdin>,
-    events: Receiver<Value>,
     /// Every event seen so far.
-    pub seen: Vec<Value>,
+    pub seen: Vec<VehicleEvent>,
     /// The vehicle's MAVLink address.
     pub mavlink: String,
 }
@@ -84,75 +88,28 @@ impl Run {
     /// Starts the vehicle, waits for its ports, then starts the firmware.
     pub fn start(o: &RunOpts) -> Run {
         let dir = tempfile::tempdir().expect("temp dir");
-        let report = dir.path().join("vehicle-report.json");
-        let mut vehicle = Command::new(bin("hestia-vehicle"))
-            .args([
-                "--mavlink=127.0.0.1:0",
-                "--camera=127.0.0.1:0",
-                "--stdin-lifeline",
-            ])
-            .arg(format!("--autopilot={}", o.autopilot))
-            .arg(format!("--speedup={SPEEDUP}"))
-            .arg("--report")
-            .arg(&report)
-            .args(vehicle_flags())
-            .args(&o.vehicle_args)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(dir.path().join("vehicle.log")).unwrap())
-            .spawn()
-            .expect("start hestia-vehicle");
-        let lifeline = vehicle.stdin.take();
-        let out = vehicle.stdout.take().unwrap();
-        let (tx, events) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(out).lines().map_while(Result::ok) {
-                if let Ok(v) = serde_json::from_str::<Value>(&line)
-                    && tx.send(v).is_err()
-                {
-                    break;
-                }
-            }
+        let sitl = Sitl::launch(&SitlOptions {
+            vehicle_bin: bin("hestia-vehicle"),
+            firmware_bin: bin("hestia-firmware"),
+            dir: dir.path().to_path_buf(),
+            scene: Default::default(),
+            autopilot: o.autopilot,
+            speedup: SPEEDUP,
+            vehicle_args: o.vehicle_args.clone(),
+            planner: o.planner.clone(),
+            model: o.model.clone(),
+            views: o.views,
+            firmware_toml: Vec::new(),
+        })
+        .unwrap_or_else(|e| {
+            let log = std::fs::read_to_string(dir.path().join("vehicle.log")).unwrap_or_default();
+            panic!("starting the SITL pair: {e:#}\nvehicle log:\n{log}")
         });
-        let ready = events
-            .recv_timeout(Duration::from_secs(60))
-            .expect("vehicle ready event");
-        let mavlink = ready["mavlink"]
-            .as_str()
-            .expect("mavlink address")
-            .to_string();
-        let camera = ready["camera"]
-            .as_str()
-            .expect("camera address")
-            .to_string();
-        let config = dir.path().join("firmware.toml");
-        std::fs::write(
-            &config,
-            firmware_toml(
-                &mavlink,
-                &camera,
-                &o.planner,
-                o.model.as_deref(),
-                o.views,
-                &[],
-            ),
-        )
-        .unwrap();
-        let log = std::fs::File::create(dir.path().join("firmware.log")).unwrap();
-        let firmware = Command::new(bin("hestia-firmware"))
-            .arg("--config")
-            .arg(&config)
-            .stdout(log.try_clone().unwrap())
-            .stderr(log)
-            .spawn()
-            .expect("start hestia-firmware");
+        let mavlink = sitl.mavlink().to_string();
         Run {
+            sitl,
             dir,
-            vehicle,
-            firmware,
-            lifeline,
-            events,
-            seen: vec![ready],
+            seen: Vec::new(),
             mavlink,
         }
     }
@@ -169,12 +126,9 @@ impl Run {
             "firmware failed ({status:?}):\n{log}"
         );
         let report = run.vehicle_report();
-        assert!(
-            report["views_captured"].as_u64().unwrap_or(0) >= o.views as u64,
-            "{report:#}"
-        );
-        assert_eq!(report["landed"], true, "{report:#}");
-        assert_eq!(report["setpoint_violations"], 0, "{report:#}");
+        assert!(report.views_captured as usize >= o.views, "{report:#?}");
+        assert!(report.landed, "{report:#?}");
+        assert_eq!(report.setpoint_violations, 0, "{report:#?}");
         let fw = run
             .firmware_result()
             .unwrap_or_else(|| panic!("no HESTIA_RESULT line:\n{log}"));
@@ -190,93 +144,71 @@ impl Run {
     pub fn wait_event(
         &mut self,
         timeout: Duration,
-        pred: impl Fn(&Value) -> bool,
-    ) -> Option<Value> {
+        pred: impl Fn(&VehicleEvent) -> bool,
+    ) -> Option<VehicleEvent> {
         let end = Instant::now() + timeout;
         while let Some(left) = end.checked_duration_since(Instant::now()) {
-            match self
-                .events
-                .recv_timeout(left.min(Duration::from_millis(100)))
-            {
-                Ok(v) => {
-                    self.seen.push(v.clone());
-                    if pred(&v) {
-                        return Some(v);
+            match self.sitl.next_event(left.min(Duration::from_millis(100))) {
+                Ok(e) => {
+                    self.seen.push(e.clone());
+                    if pred(&e) {
+                        return Some(e);
                     }
                 }
-                Err(mpsc::RecvTimeoutError::Timeout) => {
-                    if matches!(self.firmware.try_wait(), Ok(Some(_)))
-                        && matches!(self.vehicle.try_wait(), Ok(Some(_)))
-                    {
+                Err(RecvTimeoutError::Timeout) => {
+                    if !self.sitl.firmware_running() && !self.sitl.vehicle_running() {
                         return None;
                     }
                 }
-                Err(mpsc::RecvTimeoutError::Disconnected) => return None,
+                Err(RecvTimeoutError::Disconnected) => return None,
             }
         }
         None
     }
 
     /// Waits for the view-`k` capture event.
-    pub fn wait_view(&mut self, k: u64, timeout: Duration) -> Option<Value> {
-        self.wait_event(timeout, |e| {
-            e["event"] == "capture" && e["view"].as_u64() >= Some(k)
-        })
+    pub fn wait_view(&mut self, k: u64, timeout: Duration) -> Option<VehicleEvent> {
+        self.wait_event(
+            timeout,
+            |e| matches!(e, VehicleEvent::Capture { view, .. } if u64::from(*view) >= k),
+        )
     }
 
     /// Waits for the firmware to exit.
     pub fn wait_firmware(&mut self, timeout: Duration) -> Option<ExitStatus> {
-        let end = Instant::now() + timeout;
-        while Instant::now() < end {
-            if let Ok(Some(s)) = self.firmware.try_wait() {
-                return Some(s);
-            }
-            while let Ok(v) = self.events.try_recv() {
-                self.seen.push(v);
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        None
+        let seen = &mut self.seen;
+        self.sitl
+            .wait_firmware(timeout, |e| seen.push(e.clone()))
+            .ok()
+            .flatten()
     }
 
     /// Kills the vehicle outright (no report).
     pub fn kill_vehicle(&mut self) {
-        let _ = self.vehicle.kill();
-        let _ = self.vehicle.wait();
+        self.sitl.kill_vehicle();
     }
 
     /// Whether the firmware is still running.
     pub fn firmware_running(&mut self) -> bool {
-        matches!(self.firmware.try_wait(), Ok(None))
+        self.sitl.firmware_running()
     }
 
     /// Stops the vehicle through its lifeline and returns its report.
-    pub fn vehicle_report(&mut self) -> Value {
-        std::thread::sleep(Duration::from_millis(300));
-        self.lifeline = None;
-        let end = Instant::now() + Duration::from_secs(20);
-        while matches!(self.vehicle.try_wait(), Ok(None)) && Instant::now() < end {
-            std::thread::sleep(Duration::from_millis(50));
+    pub fn vehicle_report(&mut self) -> Report {
+        match self.sitl.finish(REPORT_GRACE) {
+            Ok(f) => f.vehicle,
+            Err(e) => panic!("{e:#}\nvehicle log:\n{}", self.log("vehicle.log")),
         }
-        let p = self.dir.path().join("vehicle-report.json");
-        let text = std::fs::read_to_string(&p).unwrap_or_else(|e| {
-            panic!(
-                "{}: {e}\nvehicle log:\n{}",
-                p.display(),
-                self.log("vehicle.log")
-            )
-        });
-        serde_json::from_str(&text).expect("report JSON")
     }
 
     /// The firmware's `HESTIA_RESULT {json}` line (its mission report), if printed.
-    pub fn firmware_result(&self) -> Option<Value> {
-        firmware_result(&self.log("firmware.log"))
+    pub fn firmware_result(&self) -> Option<FirmwareReport> {
+        self.sitl.firmware_result()
     }
 
     /// A log's text.
     pub fn log(&self, name: &str) -> String {
-        std::fs::read_to_string(self.dir.path().join(name)).unwrap_or_default()
+        self.sitl.log(name)
     }
 
     /// Keeps the folder for inspection when `HESTIA_E2E_KEEP` is set; prints where.
@@ -295,22 +227,11 @@ pub struct Flown {
     /// The finished run (its folder, for `keep_if_asked`).
     pub run: Run,
     /// The vehicle's report.
-    pub report: Value,
+    pub report: Report,
     /// The firmware's log.
     pub log: String,
     /// The firmware's mission report.
-    pub fw: Value,
-}
-
-impl Drop for Run {
-    fn drop(&mut self) {
-        for c in [&mut self.firmware, &mut self.vehicle] {
-            if matches!(c.try_wait(), Ok(None)) {
-                let _ = c.kill();
-            }
-            let _ = c.wait();
-        }
-    }
+    pub fw: FirmwareReport,
 }
 
 /// Listens on `addr` (the dead vehicle's port) for `dur` and returns, for each MAVLink
@@ -344,11 +265,8 @@ pub fn commands_heard(addr: &str, dur: Duration) -> Vec<(Duration, String)> {
 }
 
 /// The last `HESTIA_RESULT {json}` line of a firmware log.
-pub fn firmware_result(log: &str) -> Option<Value> {
-    log.lines()
-        .rev()
-        .find_map(|l| l.strip_prefix("HESTIA_RESULT "))
-        .and_then(|j| serde_json::from_str(j).ok())
+pub fn firmware_result(log: &str) -> Option<FirmwareReport> {
+    hestia_firmware::report::last_result(log)
 }
 
 /// Writes `s` to stderr (test output) with a prefix; used to record measured figures.

@@ -3,14 +3,14 @@
 
 use std::time::Duration;
 
-use hestia_e2e::{Flown, Run, RunOpts, commands_heard, note, serial};
+use hestia_e2e::{Flavour, Flown, Run, RunOpts, commands_heard, note, serial};
 
 const VIEW_WAIT: Duration = Duration::from_secs(60);
 
 #[test]
 fn vehicle_killed_mid_mission_firmware_stops_commanding_within_3_s() {
     let _one = serial();
-    let mut run = Run::start(&RunOpts::new("ardupilot", 30));
+    let mut run = Run::start(&RunOpts::new(Flavour::ArduPilot, 30));
     assert!(
         run.wait_view(2, VIEW_WAIT).is_some(),
         "no second view:\n{}",
@@ -38,7 +38,7 @@ fn vehicle_killed_mid_mission_firmware_stops_commanding_within_3_s() {
     run.keep_if_asked();
 }
 
-fn hold_during_dropout(autopilot: &'static str) {
+fn hold_during_dropout(autopilot: Flavour) {
     let _one = serial();
     let mut o = RunOpts::new(autopilot, 4);
     // 12 simulated seconds = 3 s real at the test speedup: beyond the firmware's 1 s
@@ -50,26 +50,29 @@ fn hold_during_dropout(autopilot: &'static str) {
     let Flown {
         run, report, log, ..
     } = Run::fly(&o, Duration::from_secs(120));
-    let d = &report["dropout"];
-    assert!(d.is_object(), "the dropout happened: {report:#}");
+    assert!(
+        report.dropout.is_some(),
+        "the dropout happened: {report:#?}"
+    );
+    let d = report.dropout.as_ref().unwrap();
     // The firmware may finish the move it had started when telemetry stopped (at most
     // one step of `max_step_m` = 3 m); then it holds a fixed point. What the vehicle saw
     // in the dropout's second half: one unchanging setpoint, reached by the end.
-    let late_spread = d["late_setpoint_spread_m"].as_f64().unwrap();
-    let end_offset = d["end_offset_m"].as_f64().unwrap();
+    let late_spread = d.late_setpoint_spread_m;
+    let end_offset = d.end_offset_m.unwrap();
     note(&format!(
         "{autopilot} dropout: max drift {:.2} m, late drift {:.2} m, late setpoint spread {late_spread:.3} m, end offset {end_offset:.3} m, {} setpoints",
-        d["max_drift_m"], d["late_drift_m"], d["setpoints"]
+        d.max_drift_m, d.late_drift_m, d.setpoints
     ));
     assert!(
         late_spread < 0.3,
-        "setpoints moved while telemetry was stale: {d:#}"
+        "setpoints moved while telemetry was stale: {d:#?}"
     );
     assert!(
         end_offset < 0.3,
-        "the vehicle was not holding at the firmware's point: {d:#}"
+        "the vehicle was not holding at the firmware's point: {d:#?}"
     );
-    assert!(d["max_drift_m"].as_f64().unwrap() < 3.5, "{d:#}");
+    assert!(d.max_drift_m < 3.5, "{d:#?}");
     assert!(
         log.to_lowercase().contains("hold"),
         "the firmware logs the hold:\n{log}"
@@ -80,46 +83,43 @@ fn hold_during_dropout(autopilot: &'static str) {
 
 #[test]
 fn telemetry_dropout_ardupilot_holds() {
-    hold_during_dropout("ardupilot");
+    hold_during_dropout(Flavour::ArduPilot);
 }
 
 #[test]
 fn telemetry_dropout_px4_holds() {
-    hold_during_dropout("px4");
+    hold_during_dropout(Flavour::Px4);
 }
 
 #[test]
 fn corrupt_frames_are_counted_and_the_mission_flies_on() {
     let _one = serial();
-    let mut o = RunOpts::new("px4", 10);
+    let mut o = RunOpts::new(Flavour::Px4, 10);
     o.vehicle_args = vec!["--corrupt-every=3".into()];
     let Flown {
         run, report, fw, ..
     } = Run::fly(&o, Duration::from_secs(150));
-    let corrupted = report["camera"]["frames_corrupted"].as_u64().unwrap();
+    let corrupted = report.camera.frames_corrupted;
     note(&format!(
         "corrupted {corrupted} of {} frames; views {}",
-        report["camera"]["frames_sent"], report["views_captured"]
+        report.camera.frames_sent, report.views_captured
     ));
-    assert!(corrupted >= 3, "{report:#}");
+    assert!(corrupted >= 3, "{report:#?}");
     assert!(
-        fw["malformed_camera"].as_u64().unwrap() >= corrupted,
-        "the firmware counts every corrupt frame: {fw:#}"
+        fw.malformed_camera >= corrupted,
+        "the firmware counts every corrupt frame: {fw:#?}"
     );
-    assert_eq!(fw["ok"], true, "{fw:#}");
+    assert!(fw.ok, "{fw:#?}");
     run.keep_if_asked();
 }
 
 #[test]
 fn failing_planner_falls_back_and_logs_it() {
     let _one = serial();
-    let mut o = RunOpts::new("ardupilot", 10);
+    let mut o = RunOpts::new(Flavour::ArduPilot, 10);
     o.planner = "fail".into();
     let Flown { run, log, fw, .. } = Run::fly(&o, Duration::from_secs(150));
-    assert!(
-        fw["fallbacks"].as_u64().unwrap() >= 9,
-        "every plan fell back: {fw:#}"
-    );
+    assert!(fw.fallbacks >= 9, "every plan fell back: {fw:#?}");
     assert!(
         log.to_lowercase().contains("fall"),
         "the fallback is logged:\n{log}"

@@ -3,8 +3,7 @@
 
 use std::process::Command;
 
-use hestia_e2e::{SPEEDUP, bin, note, serial};
-use serde_json::Value;
+use hestia_e2e::{Report, SPEEDUP, bin, note, serial};
 
 /// Face coverage a 10-view frontier mission must reach on the default scene
 /// (procedural:house:0). Measured with `hestia sitl --views 10 --speedup 4`: 95.6 %
@@ -36,33 +35,24 @@ fn mission(autopilot: &str) {
         String::from_utf8_lossy(&out.stderr),
         tail(&firmware_log)
     );
-    let report: Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.path().join("vehicle-report.json")).unwrap(),
-    )
-    .unwrap();
+    let report = Report::read(&dir.path().join("vehicle-report.json")).unwrap();
     note(&format!(
         "{autopilot}: {} views, face coverage {:.3}, voxel coverage {:.3}, {} setpoints, wall {:.1} s",
-        report["views_captured"],
-        report["face_coverage"].as_f64().unwrap(),
-        report["voxel_coverage"].as_f64().unwrap(),
-        report["setpoints"],
+        report.views_captured,
+        report.face_coverage,
+        report.voxel_coverage,
+        report.setpoints,
         t0.elapsed().as_secs_f64()
     ));
+    assert!(report.views_captured >= 10, "{report:#?}");
+    assert!(report.landed, "{report:#?}");
+    assert!(report.took_off);
+    assert_eq!(report.setpoint_violations, 0, "{report:#?}");
+    assert!(report.setpoints > 100, "the firmware streamed setpoints");
+    assert_eq!(report.fence_breaches, 0);
     assert!(
-        report["views_captured"].as_u64().unwrap() >= 10,
-        "{report:#}"
-    );
-    assert_eq!(report["landed"], true, "{report:#}");
-    assert_eq!(report["took_off"], true);
-    assert_eq!(report["setpoint_violations"], 0, "{report:#}");
-    assert!(
-        report["setpoints"].as_u64().unwrap() > 100,
-        "the firmware streamed setpoints"
-    );
-    assert_eq!(report["fence_breaches"], 0);
-    assert!(
-        report["face_coverage"].as_f64().unwrap() >= MIN_FACE_COVERAGE,
-        "{report:#}"
+        f64::from(report.face_coverage) >= MIN_FACE_COVERAGE,
+        "{report:#?}"
     );
     assert!(
         stdout.contains("view 10 of 10"),

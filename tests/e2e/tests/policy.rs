@@ -5,7 +5,7 @@
 use std::process::Command;
 use std::time::Duration;
 
-use hestia_e2e::{Flown, Run, RunOpts, bin, serial};
+use hestia_e2e::{Flavour, Flown, Run, RunOpts, bin, serial};
 
 /// Exports a random network of the default widths (same graph and cost as a trained one).
 fn export(dir: &std::path::Path) -> std::path::PathBuf {
@@ -24,7 +24,7 @@ fn export(dir: &std::path::Path) -> std::path::PathBuf {
 }
 
 fn fly(model: std::path::PathBuf, views: usize) -> Flown {
-    let mut o = RunOpts::new("ardupilot", views);
+    let mut o = RunOpts::new(Flavour::ArduPilot, views);
     o.planner = "policy".into();
     o.model = Some(model);
     Run::fly(&o, Duration::from_secs(150))
@@ -35,14 +35,15 @@ fn exported_policy_flies_the_mission() {
     let _one = serial();
     let tmp = tempfile::tempdir().unwrap();
     let Flown { run, log, fw, .. } = fly(export(tmp.path()), 6);
-    assert_eq!(fw["planner"], "policy", "{fw:#}");
+    assert_eq!(fw.planner, "policy", "{fw:#?}");
     assert_eq!(
-        fw["fallbacks"], 0,
-        "the policy planned every view: {fw:#}\n{log}"
+        fw.fallbacks, 0,
+        "the policy planned every view: {fw:#?}\n{log}"
     );
     assert!(
         log.contains(&format!(
-            "hestia.contract_version={}",
+            "{}={}",
+            hestia_core::observation::KEY_CONTRACT_VERSION,
             hestia_core::observation::CONTRACT_VERSION
         )),
         "{log}"
@@ -58,8 +59,8 @@ fn truncated_policy_is_refused_and_frontier_flies() {
     let bytes = std::fs::read(&model).unwrap();
     std::fs::write(&model, &bytes[..bytes.len() / 3]).unwrap();
     let Flown { run, log, fw, .. } = fly(model, 5);
-    assert_eq!(fw["planner"], "frontier", "{fw:#}");
-    assert!(fw["fallbacks"].as_u64().unwrap() >= 1, "{fw:#}");
+    assert_eq!(fw.planner, "frontier", "{fw:#?}");
+    assert!(fw.fallbacks >= 1, "{fw:#?}");
     assert!(
         log.contains("truncated or corrupt"),
         "the refusal is logged:\n{log}"

@@ -22,22 +22,13 @@ use crate::grid::{VoxelGrid, VoxelState};
 use crate::scene::{Vec3, voxels};
 use crate::snap::FlightLimits;
 
+// The planners' input image lives with the camera; re-exported where planners use it.
+pub use crate::camera::ImageView;
 pub use candidates::{CandidateSampler, CandidateSet, Choice};
 pub use frontier::{Candidates, Frontier, FrontierConfig};
 pub use history::{ViewHistory, same_view};
 pub use orbit::Orbit;
 pub use random::RandomViews;
-
-/// A borrowed grayscale image, row-major, values in [0, 1].
-#[derive(Debug, Clone, Copy)]
-pub struct ImageView<'a> {
-    /// Width in pixels.
-    pub width: usize,
-    /// Height in pixels.
-    pub height: usize,
-    /// `width * height` values.
-    pub data: &'a [f32],
-}
 
 /// Everything a planner may look at.
 #[derive(Debug, Clone, Copy)]

@@ -175,7 +175,7 @@ impl GraphBuilder {
     /// Two Conv3d + BN + leaky ReLU layers that read the same input with the same
     /// geometry, emitted as one convolution whose output channels are split after the
     /// activation: the proposal net's and the grid encoder's first levels. Both read
-    /// the 20^3 grid, and one im2col of it instead of two saved 0.6 of 3.6 ms a plan.
+    /// the 20^3 grid, so tract builds one im2col of it instead of two.
     ///
     /// `grid`: `x` is the contract's grid tensor, whose channels 1..3 (the positional
     /// encoding) are the same for every observation. Their contribution, bias included,
@@ -296,7 +296,7 @@ impl GraphBuilder {
         // out = v attn^T, computed as (attn v^T)^T: the attention matrix then feeds the
         // second product untransposed, and tract keeps the softmax on the contiguous last
         // axis (its vectorised path). With `v attn^T` it moved the softmax to axis 0 of
-        // the transposed energy, a strided path 40x slower: 5.2 of the 8.7 ms per plan.
+        // the transposed energy, a strided, unvectorised path.
         let vt = self.swap_last_two(&v);
         let out_t = self.node("MatMul", &[&attn, &vt], vec![], None);
         let out = self.swap_last_two(&out_t);

@@ -16,7 +16,9 @@ mod graph;
 
 use burn::prelude::*;
 use hestia_core::observation::{
-    CANDIDATE_FEATURES, CANDIDATES, CONTRACT_VERSION, GRID_CHANNELS, POSE_LEN,
+    CANDIDATE_FEATURES, CANDIDATES, CONTRACT_VERSION, GRID_CHANNELS, INPUT_CANDIDATES, INPUT_GRID,
+    INPUT_IMAGE, INPUT_POSE, KEY_CONTRACT_VERSION, KEY_GRID_SIZE, KEY_IMAGE_SIZE, OUTPUT_LOOK_AT,
+    OUTPUT_SCORES, POSE_LEN,
 };
 use prost::Message;
 use thiserror::Error;
@@ -33,14 +35,10 @@ pub const OPSET: i64 = 17;
 /// IR version matching [`OPSET`].
 pub const IR_VERSION: i64 = 8;
 
-/// Metadata keys every exported model carries (values are strings).
+/// Metadata keys every exported model carries besides the contract's own
+/// (`hestia_core::observation::KEY_CONTRACT_VERSION`, `KEY_GRID_SIZE`, `KEY_IMAGE_SIZE`,
+/// which the onboard loader checks); values are strings.
 pub mod keys {
-    /// Observation contract version (`hestia_core::observation::CONTRACT_VERSION`).
-    pub const CONTRACT_VERSION: &str = "hestia.contract_version";
-    /// Grid resolution G.
-    pub const GRID_SIZE: &str = "hestia.grid_size";
-    /// Image side (the image input is square).
-    pub const IMAGE_SIZE: &str = "hestia.image_size";
     /// Training algorithm (`rank`, `ppo`, `none`).
     pub const ALGORITHM: &str = "hestia.algorithm";
     /// Training data (scene source).
@@ -51,22 +49,6 @@ pub mod keys {
     pub const DATE: &str = "hestia.date";
     /// The network's widths, as the JSON of `PolicyConfig`.
     pub const CONFIG: &str = "hestia.config";
-}
-
-/// Input and output names.
-pub mod names {
-    /// Grid tensor input.
-    pub const GRID: &str = "grid";
-    /// Image input.
-    pub const IMAGE: &str = "image";
-    /// Pose vector input.
-    pub const POSE: &str = "pose";
-    /// Look-at output.
-    pub const LOOK_AT: &str = "look_at";
-    /// Candidate rows input.
-    pub const CANDIDATES: &str = "candidates";
-    /// Candidate scores output.
-    pub const SCORES: &str = "scores";
 }
 
 /// How the model was made, for its metadata.
@@ -151,7 +133,7 @@ pub fn policy_model(
 
     // The first 3-D level of both stacks, as one convolution.
     let (first_proposal, first_view) = b.conv_bn3_shared(
-        names::GRID,
+        INPUT_GRID,
         &net.proposal.levels[0],
         &net.view.levels[0],
         Some(g),
@@ -165,7 +147,7 @@ pub fn policy_model(
     let x = b.attention(&x, &net.attention, l3)?;
     let x = b.node("Flatten", &[&x], vec![attr_i("axis", 1)], None);
     let mean = b.linear(&x, &net.proposal_head)?;
-    let look_at = b.node("Sigmoid", &[&mean], vec![], Some(names::LOOK_AT));
+    let look_at = b.node("Sigmoid", &[&mean], vec![], Some(OUTPUT_LOOK_AT));
 
     // Grid encoder sampled at the look-at.
     let grid = b.sample_grid(&look_at);
@@ -177,7 +159,7 @@ pub fn policy_model(
     }
 
     // Image encoder: convs, global average pool, linear.
-    let mut y = names::IMAGE.to_owned();
+    let mut y = INPUT_IMAGE.to_owned();
     for l in &net.image {
         y = b.conv_bn2(&y, l)?;
     }
@@ -187,18 +169,18 @@ pub fn policy_model(
     let img = b.leaky(&y, net.slope);
 
     // Fusion and policy head.
-    let mut parts: Vec<&str> = vec![names::POSE, &img];
+    let mut parts: Vec<&str> = vec![INPUT_POSE, &img];
     parts.extend(view.iter().map(String::as_str));
     let f = b.node("Concat", &parts, vec![attr_i("axis", 1)], None);
     let f = b.linear(&f, &net.fuse)?;
     let f = b.leaky(&f, net.slope);
-    b.score_head(&f, names::CANDIDATES, &net.score, CANDIDATES, names::SCORES)?;
+    b.score_head(&f, INPUT_CANDIDATES, &net.score, CANDIDATES, OUTPUT_SCORES)?;
 
     let config_json = serde_json::to_string(cfg).map_err(|e| ExportError::Config(e.to_string()))?;
     let metadata = vec![
-        (keys::CONTRACT_VERSION.into(), CONTRACT_VERSION.to_string()),
-        (keys::GRID_SIZE.into(), g.to_string()),
-        (keys::IMAGE_SIZE.into(), s.to_string()),
+        (KEY_CONTRACT_VERSION.into(), CONTRACT_VERSION.to_string()),
+        (KEY_GRID_SIZE.into(), g.to_string()),
+        (KEY_IMAGE_SIZE.into(), s.to_string()),
         (keys::ALGORITHM.into(), info.algorithm.clone()),
         (keys::DATA.into(), info.data.clone()),
         (keys::STEPS.into(), info.steps.to_string()),
@@ -207,14 +189,14 @@ pub fn policy_model(
     ];
     Ok(b.finish(
         vec![
-            value_info(names::GRID, &[1, GRID_CHANNELS, g, g, g]),
-            value_info(names::IMAGE, &[1, 1, s, s]),
-            value_info(names::POSE, &[1, POSE_LEN]),
-            value_info(names::CANDIDATES, &[1, CANDIDATES, CANDIDATE_FEATURES]),
+            value_info(INPUT_GRID, &[1, GRID_CHANNELS, g, g, g]),
+            value_info(INPUT_IMAGE, &[1, 1, s, s]),
+            value_info(INPUT_POSE, &[1, POSE_LEN]),
+            value_info(INPUT_CANDIDATES, &[1, CANDIDATES, CANDIDATE_FEATURES]),
         ],
         vec![
-            value_info(names::LOOK_AT, &[1, 3]),
-            value_info(names::SCORES, &[1, CANDIDATES]),
+            value_info(OUTPUT_LOOK_AT, &[1, 3]),
+            value_info(OUTPUT_SCORES, &[1, CANDIDATES]),
         ],
         metadata,
     ))

@@ -1,8 +1,15 @@
-//! The SITL pairing: one scene, safe box, origin and home shared by `hestia-vehicle`'s
-//! flags and the onboard program's config, so `hestia sitl` and the end-to-end tests
-//! start both processes from one definition and cannot drift apart.
+//! Software in the loop: `hestia-vehicle` and `hestia-firmware` as real processes.
+//!
+//! The pairing ([`vehicle_flags`], [`firmware_toml`]): one scene, safe box, origin and
+//! home shared by the vehicle's flags and the onboard program's config. The launcher
+//! ([`Sitl`]) starts both from that one definition, for `hestia sitl` and the end-to-end
+//! tests alike, so they cannot drift apart.
 
 use std::path::Path;
+
+mod launch;
+
+pub use launch::{Finished, FirmwareReport, READY_TIMEOUT, Sitl, SitlOptions};
 
 /// The vehicle's flags that agree with [`firmware_toml`].
 pub fn vehicle_flags() -> Vec<String> {

@@ -1,0 +1,446 @@
+//! The TOML file as written: sections and keys, their defaults, nothing checked yet.
+//! [`Config::try_from`](super::Config) turns a file into the validated configuration.
+
+use std::path::{Path, PathBuf};
+
+use hestia_core::Intrinsics;
+use hestia_core::schedule::HStep;
+use serde::Deserialize;
+
+use super::ConfigError;
+use crate::planners::PlannerName;
+
+/// `[mavlink]`: the link to the flight controller.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MavlinkFile {
+    /// `udpout:HOST:PORT` (send to the flight controller) or `udpin:HOST:PORT` (listen).
+    pub endpoint: String,
+    /// Our MAVLink system id (usually the vehicle's).
+    #[serde(default = "defaults::system_id")]
+    pub system_id: u8,
+    /// Our component id: 191 = `MAV_COMP_ID_ONBOARD_COMPUTER`.
+    #[serde(default = "defaults::component_id")]
+    pub component_id: u8,
+    /// The flight controller's system id; 0 = the first autopilot heard.
+    #[serde(default)]
+    pub target_system: u8,
+    /// The flight controller's component id (1 = `MAV_COMP_ID_AUTOPILOT1`).
+    #[serde(default = "defaults::target_component")]
+    pub target_component: u8,
+    /// Position setpoint stream rate, Hz (at least 10).
+    #[serde(default = "defaults::setpoint_rate_hz")]
+    pub setpoint_rate_hz: f64,
+    /// Ask the autopilot to stream the telemetry the mission needs (`SET_MESSAGE_INTERVAL`).
+    #[serde(default = "defaults::request_streams")]
+    pub request_streams: bool,
+}
+
+/// `[scene]`: the box the grid covers and where it is.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneFile {
+    /// Lower corner (ENU metres).
+    #[serde(default = "defaults::scene_min")]
+    pub min: [f32; 3],
+    /// Upper corner.
+    #[serde(default = "defaults::scene_max")]
+    pub max: [f32; 3],
+    /// NED position, in the flight controller's local frame, of the scene frame's origin.
+    #[serde(default)]
+    pub origin_ned: [f32; 3],
+}
+
+impl Default for SceneFile {
+    fn default() -> Self {
+        Self {
+            min: defaults::scene_min(),
+            max: defaults::scene_max(),
+            origin_ned: [0.0; 3],
+        }
+    }
+}
+
+/// `[safety]`: where setpoints may go.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SafetyFile {
+    /// Lower corner of the safe box (ENU metres); no setpoint ever leaves it.
+    pub safe_min: [f32; 3],
+    /// Upper corner of the safe box.
+    pub safe_max: [f32; 3],
+    /// Minimum height (scene z) for planned views.
+    #[serde(default = "defaults::floor_margin_m")]
+    pub floor_margin_m: f32,
+    /// Largest distance between the vehicle and any setpoint sent.
+    #[serde(default = "defaults::max_step_m")]
+    pub max_step_m: f32,
+    /// Takeoff height (scene z).
+    #[serde(default = "defaults::takeoff_height_m")]
+    pub takeoff_height_m: f32,
+}
+
+/// A configured view: where to capture from and what to look at.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ViewFile {
+    /// Camera position (ENU metres).
+    pub position: [f32; 3],
+    /// Look-at point (ENU metres).
+    pub look_at: [f32; 3],
+}
+
+/// How the mission ends.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Finish {
+    /// `MAV_CMD_NAV_RETURN_TO_LAUNCH`.
+    #[default]
+    Rtl,
+    /// `MAV_CMD_NAV_LAND` where the vehicle is.
+    Land,
+}
+
+/// `[mission]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MissionFile {
+    /// View budget: captures to take.
+    #[serde(default = "defaults::views")]
+    pub views: usize,
+    /// Stop early once the grid's own coverage estimate (share of scene voxels observed;
+    /// there is no ground truth onboard) reaches this. 1.0 = always fly the whole budget.
+    #[serde(default = "defaults::target_coverage")]
+    pub target_coverage: f32,
+    /// H schedule; empty = the safe box's top for every view.
+    #[serde(default)]
+    pub h_schedule: Vec<HStep>,
+    /// Views flown before the planner takes over; empty = one view at the takeoff point
+    /// looking at the scene centre, 2 m above the scene floor.
+    #[serde(default)]
+    pub initial_views: Vec<ViewFile>,
+    /// `rtl` or `land`.
+    #[serde(default)]
+    pub finish: Finish,
+    /// Fuse every n-th pixel in both directions.
+    #[serde(default = "defaults::fusion_stride")]
+    pub fusion_stride: u32,
+    /// Seed of the stochastic planners.
+    #[serde(default)]
+    pub seed: u64,
+}
+
+impl Default for MissionFile {
+    fn default() -> Self {
+        Self {
+            views: defaults::views(),
+            target_coverage: defaults::target_coverage(),
+            h_schedule: Vec::new(),
+            initial_views: Vec::new(),
+            finish: Finish::default(),
+            fusion_stride: defaults::fusion_stride(),
+            seed: 0,
+        }
+    }
+}
+
+/// Where depth frames come from (the file's `camera.source`).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum CameraKind {
+    /// The SITL camera of `hestia-vehicle`, over TCP.
+    Sitl,
+    /// Recorded frames from a directory.
+    Replay,
+    /// No camera: requests are never answered (link and interoperability checks).
+    None,
+}
+
+/// `[camera]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraFile {
+    /// `sitl`, `replay` or `none`.
+    pub source: CameraKind,
+    /// `HOST:PORT` of the SITL camera (source `sitl`).
+    #[serde(default)]
+    pub address: Option<String>,
+    /// Directory of recorded frames (source `replay`).
+    #[serde(default)]
+    pub directory: Option<PathBuf>,
+    /// When set, every frame received is also written here (for later replays).
+    #[serde(default)]
+    pub record_directory: Option<PathBuf>,
+    /// `[camera.intrinsics]`: every field, or none for the paper's camera.
+    #[serde(default)]
+    pub intrinsics: Intrinsics,
+}
+
+/// `[planner]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlannerFile {
+    /// Which planner flies.
+    #[serde(default = "defaults::name")]
+    pub name: PlannerName,
+    /// The ONNX model (planner `policy`).
+    #[serde(default)]
+    pub model: Option<PathBuf>,
+    /// Longest a plan may take (seconds); a slower plan is discarded and the fallback
+    /// used. Planning runs in the main loop, so this must stay under the autopilot's
+    /// setpoint-loss timeout.
+    #[serde(default = "defaults::time_budget_s")]
+    pub time_budget_s: f64,
+    /// After every planner failed: hold this long, then plan again.
+    #[serde(default = "defaults::retry_s")]
+    pub retry_s: f64,
+    /// Consecutive rounds of failed planning before the mission ends.
+    #[serde(default = "defaults::max_failures")]
+    pub max_failures: u32,
+}
+
+impl Default for PlannerFile {
+    fn default() -> Self {
+        Self {
+            name: defaults::name(),
+            model: None,
+            time_budget_s: defaults::time_budget_s(),
+            retry_s: defaults::retry_s(),
+            max_failures: defaults::max_failures(),
+        }
+    }
+}
+
+/// `[timeouts]` (seconds).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimeoutsConfig {
+    /// Flight-controller heartbeat silence that stops the mission.
+    #[serde(default = "defaults::heartbeat_s")]
+    pub heartbeat_s: f64,
+    /// Position older than this: hold.
+    #[serde(default = "defaults::position_s")]
+    pub position_s: f64,
+    /// Position stale this long: end the mission (return/land).
+    #[serde(default = "defaults::stale_abort_s")]
+    pub stale_abort_s: f64,
+    /// Waiting for a `COMMAND_ACK`.
+    #[serde(default = "defaults::command_ack_s")]
+    pub command_ack_s: f64,
+    /// Resends of an unacknowledged command before it fails.
+    #[serde(default = "defaults::command_retries")]
+    pub command_retries: u32,
+    /// Waiting for the first flight-controller heartbeat and position; 0 = forever.
+    #[serde(default = "defaults::connect_s")]
+    pub connect_s: f64,
+    /// Takeoff to the takeoff height.
+    #[serde(default = "defaults::takeoff_s")]
+    pub takeoff_s: f64,
+    /// Flying to a viewpoint; past it the frame is captured from where the vehicle is.
+    #[serde(default = "defaults::fly_s")]
+    pub fly_s: f64,
+    /// Waiting for one depth frame.
+    #[serde(default = "defaults::capture_s")]
+    pub capture_s: f64,
+    /// Capture requests per view before the mission ends.
+    #[serde(default = "defaults::capture_retries")]
+    pub capture_retries: u32,
+    /// Return and landing.
+    #[serde(default = "defaults::landing_s")]
+    pub landing_s: f64,
+}
+
+impl Default for TimeoutsConfig {
+    fn default() -> Self {
+        Self {
+            heartbeat_s: defaults::heartbeat_s(),
+            position_s: defaults::position_s(),
+            stale_abort_s: defaults::stale_abort_s(),
+            command_ack_s: defaults::command_ack_s(),
+            command_retries: defaults::command_retries(),
+            connect_s: defaults::connect_s(),
+            takeoff_s: defaults::takeoff_s(),
+            fly_s: defaults::fly_s(),
+            capture_s: defaults::capture_s(),
+            capture_retries: defaults::capture_retries(),
+            landing_s: defaults::landing_s(),
+        }
+    }
+}
+
+/// `[settle]`: when the vehicle counts as at its viewpoint.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SettleConfig {
+    /// Position error, metres.
+    #[serde(default = "defaults::position_m")]
+    pub position_m: f32,
+    /// Yaw error, degrees.
+    #[serde(default = "defaults::yaw_deg")]
+    pub yaw_deg: f32,
+    /// Gimbal pitch error, degrees.
+    #[serde(default = "defaults::gimbal_pitch_deg")]
+    pub gimbal_pitch_deg: f32,
+    /// Speed, metres per second.
+    #[serde(default = "defaults::speed_m_s")]
+    pub speed_m_s: f32,
+}
+
+impl Default for SettleConfig {
+    fn default() -> Self {
+        Self {
+            position_m: defaults::position_m(),
+            yaw_deg: defaults::yaw_deg(),
+            gimbal_pitch_deg: defaults::gimbal_pitch_deg(),
+            speed_m_s: defaults::speed_m_s(),
+        }
+    }
+}
+
+/// The whole file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigFile {
+    /// `[mavlink]`.
+    pub mavlink: MavlinkFile,
+    /// `[scene]`.
+    #[serde(default)]
+    pub scene: SceneFile,
+    /// `[safety]`.
+    pub safety: SafetyFile,
+    /// `[mission]`.
+    #[serde(default)]
+    pub mission: MissionFile,
+    /// `[camera]`.
+    pub camera: CameraFile,
+    /// `[planner]`.
+    #[serde(default)]
+    pub planner: PlannerFile,
+    /// `[timeouts]`.
+    #[serde(default)]
+    pub timeouts: TimeoutsConfig,
+    /// `[settle]`.
+    #[serde(default)]
+    pub settle: SettleConfig,
+}
+
+impl ConfigFile {
+    /// Reads and parses a file (not yet validated: overrides may still apply).
+    pub fn read(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let mut f: Self = toml::from_str(&text)?;
+        // A relative model path is relative to the config file, so a deployed config and
+        // its model can move together.
+        if let (Some(m), Some(dir)) = (&f.planner.model, path.parent())
+            && m.is_relative()
+        {
+            f.planner.model = Some(dir.join(m));
+        }
+        Ok(f)
+    }
+}
+
+/// Defaults, one function per key, named after it.
+mod defaults {
+    use crate::planners::PlannerName;
+
+    pub fn system_id() -> u8 {
+        1
+    }
+    pub fn component_id() -> u8 {
+        191
+    }
+    pub fn target_component() -> u8 {
+        1
+    }
+    pub fn setpoint_rate_hz() -> f64 {
+        20.0
+    }
+    pub fn request_streams() -> bool {
+        true
+    }
+    pub fn scene_min() -> [f32; 3] {
+        [-10.0, -10.0, 0.0]
+    }
+    pub fn scene_max() -> [f32; 3] {
+        [10.0, 10.0, 20.0]
+    }
+    pub fn floor_margin_m() -> f32 {
+        1.0
+    }
+    pub fn max_step_m() -> f32 {
+        3.0
+    }
+    pub fn takeoff_height_m() -> f32 {
+        5.0
+    }
+    pub fn views() -> usize {
+        30
+    }
+    pub fn target_coverage() -> f32 {
+        1.0
+    }
+    pub fn fusion_stride() -> u32 {
+        1
+    }
+    pub fn name() -> PlannerName {
+        PlannerName::Frontier
+    }
+    pub fn time_budget_s() -> f64 {
+        0.5
+    }
+    pub fn retry_s() -> f64 {
+        1.0
+    }
+    pub fn max_failures() -> u32 {
+        3
+    }
+    pub fn heartbeat_s() -> f64 {
+        3.0
+    }
+    pub fn position_s() -> f64 {
+        1.0
+    }
+    pub fn stale_abort_s() -> f64 {
+        30.0
+    }
+    pub fn command_ack_s() -> f64 {
+        1.0
+    }
+    pub fn command_retries() -> u32 {
+        3
+    }
+    pub fn connect_s() -> f64 {
+        30.0
+    }
+    pub fn takeoff_s() -> f64 {
+        60.0
+    }
+    pub fn fly_s() -> f64 {
+        60.0
+    }
+    pub fn capture_s() -> f64 {
+        5.0
+    }
+    pub fn capture_retries() -> u32 {
+        3
+    }
+    pub fn landing_s() -> f64 {
+        120.0
+    }
+    pub fn position_m() -> f32 {
+        0.3
+    }
+    pub fn yaw_deg() -> f32 {
+        3.0
+    }
+    pub fn gimbal_pitch_deg() -> f32 {
+        3.0
+    }
+    pub fn speed_m_s() -> f32 {
+        0.5
+    }
+}

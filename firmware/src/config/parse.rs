@@ -1,0 +1,234 @@
+//! From the file to the validated configuration: every range checked, every typed value
+//! built once, the error naming the key.
+
+use hestia_core::planner::Viewpoint;
+use hestia_core::schedule::HSchedule;
+use hestia_core::{SceneBox, Vec3};
+
+use super::file::{CameraFile, CameraKind, MavlinkFile, MissionFile, PlannerFile, SafetyFile};
+use super::*;
+use crate::safety::GuardLimits;
+
+fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        key,
+        reason: reason.into(),
+    }
+}
+
+fn finite3(key: &'static str, a: [f32; 3]) -> Result<Vec3, ConfigError> {
+    if a.iter().all(|v| v.is_finite()) {
+        Ok(Vec3::new(a[0], a[1], a[2]))
+    } else {
+        Err(invalid(key, "values must be finite"))
+    }
+}
+
+fn in_range<T: PartialOrd + Copy + std::fmt::Display>(
+    key: &'static str,
+    v: T,
+    lo: T,
+    hi: T,
+) -> Result<(), ConfigError> {
+    // `!(a <= b)` also refuses NaN.
+    if !(v >= lo && v <= hi) {
+        return Err(invalid(key, format!("{v} is outside [{lo}, {hi}]")));
+    }
+    Ok(())
+}
+
+impl TryFrom<ConfigFile> for Config {
+    type Error = ConfigError;
+
+    fn try_from(f: ConfigFile) -> Result<Self, ConfigError> {
+        let mavlink = mavlink(f.mavlink)?;
+        let scene = scene(&f.scene)?;
+        let safety = safety(&f.safety, &scene.bounds)?;
+        let mission = mission(f.mission, &safety)?;
+        let camera = camera(f.camera)?;
+        let planner = planner(f.planner)?;
+        timeouts(&f.timeouts)?;
+        settle(&f.settle)?;
+        Ok(Self {
+            mavlink,
+            scene,
+            safety,
+            mission,
+            camera,
+            planner,
+            timeouts: f.timeouts,
+            settle: f.settle,
+        })
+    }
+}
+
+fn mavlink(m: MavlinkFile) -> Result<Mavlink, ConfigError> {
+    let endpoint =
+        Endpoint::parse(&m.endpoint).map_err(|e| invalid("mavlink.endpoint", e.to_string()))?;
+    if m.system_id == 0 {
+        return Err(invalid("mavlink.system_id", "must be 1..=255"));
+    }
+    if m.component_id == 0 {
+        return Err(invalid("mavlink.component_id", "must be 1..=255"));
+    }
+    in_range("mavlink.setpoint_rate_hz", m.setpoint_rate_hz, 10.0, 50.0)?;
+    Ok(Mavlink {
+        endpoint,
+        endpoint_text: m.endpoint,
+        system_id: m.system_id,
+        component_id: m.component_id,
+        target_system: m.target_system,
+        target_component: m.target_component,
+        setpoint_rate_hz: m.setpoint_rate_hz,
+        request_streams: m.request_streams,
+    })
+}
+
+fn scene(s: &SceneFile) -> Result<Scene, ConfigError> {
+    let min = finite3("scene.min", s.min)?;
+    let max = finite3("scene.max", s.max)?;
+    let origin_ned = finite3("scene.origin_ned", s.origin_ned)?;
+    let bounds = SceneBox::new(min, max).map_err(|e| invalid("scene.max", e.to_string()))?;
+    Ok(Scene { bounds, origin_ned })
+}
+
+fn safety(s: &SafetyFile, scene: &SceneBox) -> Result<Safety, ConfigError> {
+    let bmin = finite3("safety.safe_min", s.safe_min)?;
+    let bmax = finite3("safety.safe_max", s.safe_max)?;
+    let safe = SceneBox::new(bmin, bmax).map_err(|e| invalid("safety.safe_max", e.to_string()))?;
+    if scene.intersect(&safe).is_none() {
+        return Err(invalid(
+            "safety.safe_min",
+            "the safe box does not overlap the scene box",
+        ));
+    }
+    in_range("safety.floor_margin_m", s.floor_margin_m, 0.0, bmax.z)?;
+    in_range("safety.max_step_m", s.max_step_m, 0.1, 100.0)?;
+    in_range(
+        "safety.takeoff_height_m",
+        s.takeoff_height_m,
+        bmin.z.max(0.5),
+        bmax.z,
+    )?;
+    let limits = GuardLimits::new(safe, s.max_step_m)
+        .map_err(|e| invalid("safety.max_step_m", e.to_string()))?;
+    Ok(Safety {
+        limits,
+        floor_margin_m: s.floor_margin_m,
+        takeoff_height_m: s.takeoff_height_m,
+    })
+}
+
+fn mission(m: MissionFile, safety: &Safety) -> Result<MissionSettings, ConfigError> {
+    in_range("mission.views", m.views, 1, 10_000)?;
+    in_range("mission.target_coverage", m.target_coverage, 0.01, 1.0)?;
+    in_range("mission.fusion_stride", m.fusion_stride, 1, 64)?;
+    let safe = safety.safe_box();
+    let schedule = if m.h_schedule.is_empty() {
+        HSchedule::constant(safe.max.z)
+    } else {
+        HSchedule::new(&m.h_schedule).map_err(|e| invalid("mission.h_schedule", e.to_string()))?
+    };
+    for step in &m.h_schedule {
+        in_range(
+            "mission.h_schedule.max_height",
+            step.max_height,
+            safety.floor_margin_m,
+            safe.max.z,
+        )?;
+    }
+    let mut initial_views = Vec::with_capacity(m.initial_views.len());
+    for v in &m.initial_views {
+        let position = finite3("mission.initial_views.position", v.position)?;
+        let look_at = finite3("mission.initial_views.look_at", v.look_at)?;
+        if !safe.contains(&position) {
+            return Err(invalid(
+                "mission.initial_views.position",
+                "outside the safe box",
+            ));
+        }
+        initial_views.push(Viewpoint { position, look_at });
+    }
+    Ok(MissionSettings {
+        views: m.views,
+        target_coverage: m.target_coverage,
+        schedule,
+        initial_views,
+        finish: m.finish,
+        fusion_stride: m.fusion_stride,
+        seed: m.seed,
+    })
+}
+
+fn camera(c: CameraFile) -> Result<Camera, ConfigError> {
+    let source = match c.source {
+        CameraKind::Sitl => {
+            let a = c
+                .address
+                .as_deref()
+                .ok_or_else(|| invalid("camera.address", "required for source = \"sitl\""))?;
+            let address = a
+                .parse::<std::net::SocketAddr>()
+                .map_err(|e| invalid("camera.address", format!("{a:?}: {e}")))?;
+            CameraSource::Sitl { address }
+        }
+        CameraKind::Replay => CameraSource::Replay {
+            directory: c
+                .directory
+                .ok_or_else(|| invalid("camera.directory", "required for source = \"replay\""))?,
+        },
+        CameraKind::None => CameraSource::None,
+    };
+    c.intrinsics
+        .validate()
+        .map_err(|e| invalid("camera.intrinsics", e.to_string()))?;
+    in_range("camera.intrinsics.width", c.intrinsics.width, 1, 2048)?;
+    in_range("camera.intrinsics.height", c.intrinsics.height, 1, 2048)?;
+    Ok(Camera {
+        source,
+        record_directory: c.record_directory,
+        intrinsics: c.intrinsics,
+    })
+}
+
+fn planner(p: PlannerFile) -> Result<PlannerSettings, ConfigError> {
+    if p.name == PlannerName::Policy && p.model.is_none() {
+        return Err(invalid("planner.model", "required for name = \"policy\""));
+    }
+    in_range("planner.time_budget_s", p.time_budget_s, 0.001, 0.8)?;
+    in_range("planner.retry_s", p.retry_s, 0.0, 60.0)?;
+    in_range("planner.max_failures", p.max_failures, 1, 1000)?;
+    Ok(PlannerSettings {
+        name: p.name,
+        model: p.model,
+        time_budget_s: p.time_budget_s,
+        retry_s: p.retry_s,
+        max_failures: p.max_failures,
+    })
+}
+
+fn timeouts(t: &TimeoutsConfig) -> Result<(), ConfigError> {
+    in_range("timeouts.heartbeat_s", t.heartbeat_s, 0.5, 60.0)?;
+    in_range("timeouts.position_s", t.position_s, 0.1, 10.0)?;
+    in_range(
+        "timeouts.stale_abort_s",
+        t.stale_abort_s,
+        t.position_s,
+        600.0,
+    )?;
+    in_range("timeouts.command_ack_s", t.command_ack_s, 0.05, 30.0)?;
+    in_range("timeouts.command_retries", t.command_retries, 0, 20)?;
+    in_range("timeouts.connect_s", t.connect_s, 0.0, 3600.0)?;
+    in_range("timeouts.takeoff_s", t.takeoff_s, 1.0, 3600.0)?;
+    in_range("timeouts.fly_s", t.fly_s, 1.0, 3600.0)?;
+    in_range("timeouts.capture_s", t.capture_s, 0.05, 600.0)?;
+    in_range("timeouts.capture_retries", t.capture_retries, 0, 100)?;
+    in_range("timeouts.landing_s", t.landing_s, 1.0, 3600.0)
+}
+
+fn settle(s: &SettleConfig) -> Result<(), ConfigError> {
+    in_range("settle.position_m", s.position_m, 0.01, 10.0)?;
+    in_range("settle.yaw_deg", s.yaw_deg, 0.1, 90.0)?;
+    in_range("settle.gimbal_pitch_deg", s.gimbal_pitch_deg, 0.1, 90.0)?;
+    in_range("settle.speed_m_s", s.speed_m_s, 0.01, 10.0)
+}

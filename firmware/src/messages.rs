@@ -1,0 +1,114 @@
+//! Message encoding: what the companion sends the flight controller, built from typed
+//! values (a [`SafeSetpoint`], a camera pitch, a command). No state, no decisions.
+
+use std::time::Duration;
+
+use mavlink::dialects::ardupilotmega::{
+    GIMBAL_MANAGER_SET_PITCHYAW_DATA, GimbalManagerFlags, HEARTBEAT_DATA, MavAutopilot, MavCmd,
+    MavFrame, MavMessage, MavModeFlag, MavState, MavType, PositionTargetTypemask,
+    SET_POSITION_TARGET_LOCAL_NED_DATA,
+};
+
+use crate::command::CommandSpec;
+use crate::frames::{self, LocalFrame};
+use crate::safety::SafeSetpoint;
+
+/// Position and yaw used; velocity, acceleration and yaw rate ignored.
+pub const SETPOINT_TYPE_MASK: u16 = 8 | 16 | 32 | 64 | 128 | 256 | 2048;
+
+/// Our heartbeat: a companion computer, not an autopilot.
+pub fn heartbeat(status: MavState) -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: status,
+        mavlink_version: 3,
+    })
+}
+
+/// A position target in the flight controller's local NED frame.
+pub fn setpoint(
+    frame: &LocalFrame,
+    sp: &SafeSetpoint,
+    now: Duration,
+    (system, component): (u8, u8),
+) -> MavMessage {
+    let ned = frame.enu_to_ned(&sp.position());
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms: now.as_millis() as u32,
+        x: ned.x,
+        y: ned.y,
+        z: ned.z,
+        vx: 0.0,
+        vy: 0.0,
+        vz: 0.0,
+        afx: 0.0,
+        afy: 0.0,
+        afz: 0.0,
+        yaw: frames::yaw_enu_to_ned(sp.yaw()),
+        yaw_rate: 0.0,
+        type_mask: PositionTargetTypemask::from_bits_truncate(SETPOINT_TYPE_MASK),
+        target_system: system,
+        target_component: component,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+    })
+}
+
+/// Points the camera: `pitch` is the camera's (scene frame), yaw follows the vehicle.
+pub fn gimbal_pitch(pitch: f32, (system, component): (u8, u8)) -> MavMessage {
+    MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(GIMBAL_MANAGER_SET_PITCHYAW_DATA {
+        // Yaw follows the vehicle: the camera looks where the vehicle heads.
+        flags: GimbalManagerFlags::GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
+        pitch: frames::camera_pitch_to_gimbal(pitch),
+        yaw: 0.0,
+        pitch_rate: f32::NAN,
+        yaw_rate: f32::NAN,
+        target_system: system,
+        target_component: component,
+        gimbal_device_id: 0,
+    })
+}
+
+/// `MAV_CMD_SET_MESSAGE_INTERVAL`: stream message `id` every `interval_us`.
+pub fn message_interval(id: u32, interval_us: f32) -> CommandSpec {
+    CommandSpec::new(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [id as f32, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
+/// `MAV_CMD_DO_SET_MODE` to a custom main (and sub) mode.
+pub fn set_mode(main: u32, sub: u32) -> CommandSpec {
+    let flag = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits() as f32;
+    CommandSpec::new(
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [flag, main as f32, sub as f32, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
+/// `MAV_CMD_COMPONENT_ARM_DISARM`: arm.
+pub fn arm() -> CommandSpec {
+    CommandSpec::new(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
+/// `MAV_CMD_NAV_TAKEOFF` to `altitude` metres above home, yaw unchanged.
+pub fn takeoff(altitude: f32) -> CommandSpec {
+    CommandSpec::new(
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, f32::NAN, 0.0, 0.0, altitude],
+    )
+}
+
+/// The mission's end: `MAV_CMD_NAV_RETURN_TO_LAUNCH` or `MAV_CMD_NAV_LAND` here.
+pub fn finish(cmd: MavCmd) -> CommandSpec {
+    let params = match cmd {
+        MavCmd::MAV_CMD_NAV_LAND => [0.0, 0.0, 0.0, f32::NAN, 0.0, 0.0, 0.0],
+        _ => [0.0; 7],
+    };
+    CommandSpec::new(cmd, params)
+}

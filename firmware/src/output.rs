@@ -1,0 +1,20 @@
+//! What the mission asks the program to do: send a message, request a frame. The
+//! session and the view cycle produce these; only the program's loop carries them out.
+
+use mavlink::dialects::ardupilotmega::MavMessage;
+
+/// One output.
+// Messages are moved once, straight to the socket: boxing them buys nothing.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output {
+    /// Send this message to the flight controller.
+    Send(MavMessage),
+    /// Ask the camera for a frame.
+    Capture {
+        /// Request sequence number (the frame echoes it).
+        seq: u32,
+        /// The flight controller's clock now (microseconds).
+        fc_time_us: u64,
+    },
+}

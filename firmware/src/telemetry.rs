@@ -1,0 +1,251 @@
+//! What the flight controller reports, as state: which autopilot answers, the latest
+//! position, attitude, gimbal pitch and landed state, and the pose histories that pose a
+//! depth frame at its timestamp. It decides nothing; the session and the view cycle read
+//! it.
+
+use std::time::Duration;
+
+use hestia_core::{CameraPose, Vec3};
+use mavlink::dialects::ardupilotmega::{
+    COMMAND_ACK_DATA, HEARTBEAT_DATA, MavAutopilot, MavLandedState, MavMessage, MavModeFlag,
+    MavSeverity,
+};
+
+use crate::frames::{self, LocalFrame};
+use crate::history::{Angle, History};
+use crate::mavparse::Received;
+use crate::report::Autopilot;
+
+/// Frames may be stamped this far outside the pose history and still be posed.
+const POSE_TOLERANCE_US: u64 = 200_000;
+/// Samples kept per history (about 12 s at 20 Hz).
+const HISTORY_LEN: usize = 256;
+/// A position stamped this far before the last one means the flight controller rebooted.
+const REBOOT_BACKSTEP_US: u64 = 1_000_000;
+
+/// The autopilot we talk to.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FlightController {
+    pub autopilot: Autopilot,
+    pub system: u8,
+    pub component: u8,
+    pub custom_mode: u32,
+    pub armed: bool,
+    pub last_heartbeat: Duration,
+}
+
+/// The latest position report.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Position {
+    /// Our clock when it arrived.
+    pub received: Duration,
+    pub enu: Vec3,
+    pub velocity: Vec3,
+    /// The flight controller's clock (microseconds since boot).
+    pub fc_us: u64,
+}
+
+/// What a message meant for the rest of the mission.
+#[derive(Debug)]
+pub(crate) enum Heard<'a> {
+    /// Telemetry only (or nothing for us).
+    Nothing,
+    /// The first heartbeat of the flight controller we will talk to.
+    FlightControllerFound,
+    /// A later heartbeat of that flight controller.
+    Heartbeat { custom_mode: u32 },
+    /// A command acknowledgement from it.
+    Ack(&'a COMMAND_ACK_DATA),
+}
+
+/// The flight controller's state as last reported.
+#[derive(Debug)]
+pub(crate) struct Telemetry {
+    frame: LocalFrame,
+    /// Only this system / component is a flight controller for us (0: any).
+    target: (u8, u8),
+    pub fc: Option<FlightController>,
+    pub position: Option<Position>,
+    pub yaw: Option<f32>,
+    /// When the gimbal last reported, and its camera pitch.
+    pub gimbal: Option<(Duration, f32)>,
+    pub landed_state: Option<MavLandedState>,
+    positions: History<Vec3>,
+    yaws: History<Angle>,
+    pitches: History<Angle>,
+}
+
+impl Telemetry {
+    /// Telemetry in the scene frame `frame`, from the flight controller `target`.
+    pub fn new(frame: LocalFrame, target_system: u8, target_component: u8) -> Self {
+        Self {
+            frame,
+            target: (target_system, target_component),
+            fc: None,
+            position: None,
+            yaw: None,
+            gimbal: None,
+            landed_state: None,
+            positions: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
+            yaws: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
+            pitches: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
+        }
+    }
+
+    /// The autopilot, once found.
+    pub fn autopilot(&self) -> Option<Autopilot> {
+        self.fc.map(|f| f.autopilot)
+    }
+
+    /// System and component to address (the autopilot's defaults before it is found).
+    pub fn fc_ids(&self) -> (u8, u8) {
+        self.fc.map_or((1, 1), |f| (f.system, f.component))
+    }
+
+    /// How old the latest position is (`Duration::MAX` when there is none).
+    pub fn position_age(&self, now: Duration) -> Duration {
+        self.position
+            .map_or(Duration::MAX, |p| now.saturating_sub(p.received))
+    }
+
+    /// The latest position and yaw, when both are known.
+    pub fn here(&self) -> Option<(Vec3, f32)> {
+        Some((self.position?.enu, self.yaw?))
+    }
+
+    /// Takes in one message.
+    pub fn on_mavlink<'a>(&mut self, r: &'a Received, now: Duration) -> Heard<'a> {
+        let sys = r.header.system_id as u8;
+        let comp = r.header.component_id;
+        if let MavMessage::HEARTBEAT(hb) = &r.message {
+            return self.on_heartbeat(hb, sys, comp, now);
+        }
+        if self.fc.is_none_or(|fc| sys != fc.system) {
+            return Heard::Nothing;
+        }
+        match &r.message {
+            MavMessage::LOCAL_POSITION_NED(p) => {
+                let fc_us = u64::from(p.time_boot_ms) * 1000;
+                let ned = Vec3::new(p.x, p.y, p.z);
+                let vel = Vec3::new(p.vx, p.vy, p.vz);
+                self.on_position(fc_us, ned, vel, now);
+            }
+            MavMessage::ATTITUDE(a) if a.yaw.is_finite() => {
+                let yaw = frames::yaw_ned_to_enu(a.yaw);
+                self.yaws.push(u64::from(a.time_boot_ms) * 1000, Angle(yaw));
+                self.yaw = Some(yaw);
+            }
+            MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(g) => {
+                if let Some(p) = frames::quaternion_pitch(g.q) {
+                    let pitch = frames::gimbal_pitch_to_camera(p);
+                    self.pitches
+                        .push(u64::from(g.time_boot_ms) * 1000, Angle(pitch));
+                    self.gimbal = Some((now, pitch));
+                }
+            }
+            MavMessage::COMMAND_ACK(ack) => return Heard::Ack(ack),
+            MavMessage::STATUSTEXT(t) => {
+                let text = t.text.to_str().unwrap_or("<non-UTF-8 text>");
+                match t.severity {
+                    MavSeverity::MAV_SEVERITY_EMERGENCY
+                    | MavSeverity::MAV_SEVERITY_ALERT
+                    | MavSeverity::MAV_SEVERITY_CRITICAL
+                    | MavSeverity::MAV_SEVERITY_ERROR => log::error!("flight controller: {text}"),
+                    MavSeverity::MAV_SEVERITY_WARNING => log::warn!("flight controller: {text}"),
+                    _ => log::info!("flight controller: {text}"),
+                }
+            }
+            MavMessage::EXTENDED_SYS_STATE(s) => self.landed_state = Some(s.landed_state),
+            _ => {}
+        }
+        Heard::Nothing
+    }
+
+    fn on_position(&mut self, fc_us: u64, ned: Vec3, vel: Vec3, now: Duration) {
+        if let Some(last) = self.position
+            && fc_us + REBOOT_BACKSTEP_US < last.fc_us
+        {
+            log::warn!("flight controller clock went back: it rebooted; pose history cleared");
+            self.positions.clear();
+            self.yaws.clear();
+            self.pitches.clear();
+        }
+        if !(ned.iter().all(|v| v.is_finite())) {
+            return;
+        }
+        let enu = self.frame.ned_to_enu(&ned);
+        self.positions.push(fc_us, enu);
+        self.position = Some(Position {
+            received: now,
+            enu,
+            velocity: LocalFrame::ned_vector_to_enu(&vel),
+            fc_us,
+        });
+    }
+
+    fn on_heartbeat(
+        &mut self,
+        hb: &HEARTBEAT_DATA,
+        sys: u8,
+        comp: u8,
+        now: Duration,
+    ) -> Heard<'static> {
+        let autopilot = match hb.autopilot {
+            MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA => Autopilot::Ardupilot,
+            MavAutopilot::MAV_AUTOPILOT_PX4 => Autopilot::Px4,
+            // Ground stations, gimbals, other companions: not a flight controller.
+            _ => return Heard::Nothing,
+        };
+        let (want_sys, want_comp) = self.target;
+        if (want_sys != 0 && sys != want_sys) || (want_comp != 0 && comp != want_comp) {
+            return Heard::Nothing;
+        }
+        let armed = hb
+            .base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+        match &mut self.fc {
+            None => {
+                log::info!(
+                    "flight controller found: {autopilot:?}, system {sys}, component {comp}"
+                );
+                self.fc = Some(FlightController {
+                    autopilot,
+                    system: sys,
+                    component: comp,
+                    custom_mode: hb.custom_mode,
+                    armed,
+                    last_heartbeat: now,
+                });
+                Heard::FlightControllerFound
+            }
+            Some(fc) if fc.system == sys && fc.component == comp => {
+                fc.custom_mode = hb.custom_mode;
+                fc.armed = armed;
+                fc.last_heartbeat = now;
+                Heard::Heartbeat {
+                    custom_mode: hb.custom_mode,
+                }
+            }
+            Some(_) => Heard::Nothing,
+        }
+    }
+
+    /// Camera pose at a frame's timestamp: position and yaw interpolated from telemetry,
+    /// pitch from the gimbal's reports (`commanded_pitch` when it never reports).
+    pub fn pose_at(&self, t_us: u64, commanded_pitch: f32) -> Option<CameraPose> {
+        let position = self.positions.at(t_us)?;
+        let yaw = self.yaws.at(t_us)?.0;
+        let pitch = match self.pitches.latest() {
+            Some(_) => self.pitches.at(t_us)?.0,
+            None => commanded_pitch,
+        };
+        CameraPose::new(position, yaw, pitch).ok()
+    }
+
+    /// The camera pose now, from the latest samples.
+    pub fn current_pose(&self) -> Option<CameraPose> {
+        let p = self.position?;
+        let pitch = self.gimbal.map_or(0.0, |g| g.1);
+        CameraPose::new(p.enu, self.yaw?, pitch).ok()
+    }
+}

@@ -1,0 +1,151 @@
+//! Capturing: requesting a frame, taking it in (posed, fused) or asking again.
+
+use hestia_core::fusion::DepthImage;
+
+use super::*;
+use crate::camera::{CameraError, Frame};
+
+impl ViewCycle {
+    pub(super) fn request_capture<C: Clock>(
+        &mut self,
+        attempts: u32,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
+        let seq = self.next_seq;
+        self.next_seq = self.next_seq.wrapping_add(1).max(1);
+        let fc_time_us = at.tel.position.map_or(0, |p| p.fc_us);
+        self.state = ViewState::Capture {
+            seq,
+            sent_at: at.now,
+            attempts: attempts + 1,
+        };
+        out.push(ViewStep::Capture { seq, fc_time_us });
+    }
+
+    pub(super) fn retry_capture<C: Clock>(
+        &mut self,
+        attempts: u32,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
+        if attempts > at.cfg.timeouts.capture_retries {
+            out.push(ViewStep::Finish {
+                ok: false,
+                reason: format!("camera: no usable depth frame after {attempts} requests"),
+            });
+        } else {
+            self.request_capture(attempts, at, out);
+        }
+    }
+
+    /// A camera fault, counted; while the cycle is `active` and the frame we wait for
+    /// arrived corrupt: ask again now, not at the timeout.
+    pub fn on_camera_fault<C: Clock>(
+        &mut self,
+        e: &CameraError,
+        active: bool,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
+        self.counts.malformed_camera += 1;
+        log::warn!("camera: {e}");
+        if let (
+            Some(seq),
+            ViewState::Capture {
+                seq: want,
+                attempts,
+                ..
+            },
+        ) = (e.corrupt_frame_seq(), self.state)
+            && active
+            && seq == want
+        {
+            self.retry_capture(attempts, at, out);
+        }
+    }
+
+    /// A frame arrived after the cycle stopped flying: counted, not fused.
+    pub fn on_late_frame(&mut self) {
+        self.counts.stale_frames += 1;
+    }
+
+    /// A depth frame: fused when it answers the request we wait for and can be posed.
+    pub fn on_frame<C: Clock>(&mut self, f: Frame, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        let ViewState::Capture { seq, attempts, .. } = self.state else {
+            self.counts.stale_frames += 1;
+            return;
+        };
+        if f.seq != seq {
+            self.counts.stale_frames += 1;
+            return;
+        }
+        let commanded_pitch = self.goal.map_or(0.0, |g| g.pitch);
+        let Some(pose) = at.tel.pose_at(f.timestamp_us, commanded_pitch) else {
+            self.counts.unposed_frames += 1;
+            log::warn!(
+                "frame {seq} at t={} us is outside the pose history: captured again",
+                f.timestamp_us
+            );
+            self.retry_capture(attempts, at, out);
+            return;
+        };
+        let k = at.cfg.camera.intrinsics;
+        let image = DepthImage {
+            width: f.width,
+            height: f.height,
+            data: &f.depth,
+        };
+        match self
+            .grid
+            .fuse_depth(&k, &pose, &image, at.cfg.mission.fusion_stride)
+        {
+            Ok(stats) => {
+                self.counts.views_taken += 1;
+                self.last_pose = Some(pose);
+                self.image = f.image();
+                self.image_size = (f.width as usize, f.height as usize);
+                log::info!(
+                    "view {}/{} fused at ({:.2}, {:.2}, {:.2}) yaw {:.1} pitch {:.1}: {} hits, {} new faces, coverage estimate {:.3}",
+                    self.counts.views_taken,
+                    at.cfg.mission.views,
+                    pose.position.x,
+                    pose.position.y,
+                    pose.position.z,
+                    pose.yaw.to_degrees(),
+                    pose.pitch.to_degrees(),
+                    stats.hits,
+                    stats.faces_newly_seen,
+                    self.coverage_estimate()
+                );
+                self.after_capture(at, out);
+            }
+            Err(e) => {
+                self.counts.refused_frames += 1;
+                log::warn!("frame {seq} refused by fusion: {e}");
+                self.retry_capture(attempts, at, out);
+            }
+        }
+    }
+
+    fn after_capture<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        let views = self.counts.views_taken;
+        let target = at.cfg.mission.target_coverage;
+        if views >= at.cfg.mission.views {
+            out.push(ViewStep::Finish {
+                ok: true,
+                reason: format!("view budget reached ({views} views)"),
+            });
+        } else if target < 1.0 && self.coverage_estimate() >= target {
+            out.push(ViewStep::Finish {
+                ok: true,
+                reason: format!(
+                    "coverage estimate {:.3} reached the target",
+                    self.coverage_estimate()
+                ),
+            });
+        } else {
+            self.next_view(at, out);
+        }
+    }
+}

@@ -1,0 +1,291 @@
+//! The view cycle: fly to a viewpoint, settle, capture, fuse the frame at the pose
+//! interpolated at its timestamp, plan the next view through the one fallback path. It
+//! owns the grid and the planner; it never talks to the flight controller itself but
+//! returns [`ViewStep`]s (a new target, a gimbal pitch, a capture request, hold, finish)
+//! that the mission routes.
+
+mod capture;
+mod plan;
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use hestia_core::planner::Viewpoint;
+use hestia_core::{CameraPose, Vec3, VoxelGrid, VoxelState};
+
+use crate::clock::Clock;
+use crate::config::Config;
+use crate::fallback::PlannerWithFallback;
+use crate::planners::G;
+use crate::telemetry::Telemetry;
+
+/// Gimbal pitch commands are repeated at this interval while flying to a view.
+const GIMBAL_INTERVAL: Duration = Duration::from_millis(500);
+
+/// What the view cycle asks for; the mission carries it out.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum ViewStep {
+    /// Stream setpoints toward this position and yaw.
+    Target { position: Vec3, yaw: f32 },
+    /// Point the camera at this pitch.
+    Gimbal { pitch: f32 },
+    /// Ask the camera for frame `seq`.
+    Capture { seq: u32, fc_time_us: u64 },
+    /// Hold where the vehicle is.
+    HoldHere,
+    /// The mission is over.
+    Finish { ok: bool, reason: String },
+}
+
+/// Where the cycle is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum ViewState {
+    /// Not started (the vehicle is not up yet), or handed back.
+    Idle,
+    Fly {
+        since: Duration,
+    },
+    Capture {
+        seq: u32,
+        sent_at: Duration,
+        attempts: u32,
+    },
+    Hold {
+        until: Duration,
+    },
+}
+
+/// The viewpoint being flown to, as a camera pose.
+#[derive(Debug, Clone, Copy)]
+struct Goal {
+    position: Vec3,
+    yaw: f32,
+    pitch: f32,
+}
+
+/// What the cycle counted.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct ViewCounts {
+    pub views_taken: usize,
+    pub guarded: u64,
+    pub holds: u64,
+    pub unsettled_captures: u64,
+    pub malformed_camera: u64,
+    pub unposed_frames: u64,
+    pub refused_frames: u64,
+    pub stale_frames: u64,
+}
+
+/// What one call of the cycle reads: the time, the configuration, the telemetry.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Now<'a, C: Clock> {
+    pub now: Duration,
+    pub cfg: &'a Config,
+    pub tel: &'a Telemetry,
+    pub clock: &'a C,
+}
+
+/// The view cycle.
+pub(crate) struct ViewCycle {
+    grid: Box<VoxelGrid<G>>,
+    planner: PlannerWithFallback,
+    pending: VecDeque<Viewpoint>,
+    state: ViewState,
+    goal: Option<Goal>,
+    last_pose: Option<CameraPose>,
+    /// The last frame's gray image in [0, 1], and its size.
+    image: Vec<f32>,
+    image_size: (usize, usize),
+    next_seq: u32,
+    last_gimbal_sent: Option<Duration>,
+    plan_failures_in_row: u32,
+    warned_no_gimbal: bool,
+    counts: ViewCounts,
+}
+
+impl std::fmt::Debug for ViewCycle {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ViewCycle")
+            .field("state", &self.state)
+            .field("counts", &self.counts)
+            .finish_non_exhaustive()
+    }
+}
+
+impl ViewCycle {
+    /// A cycle over the configured scene, planning with `planner`.
+    pub fn new(cfg: &Config, planner: PlannerWithFallback) -> Self {
+        Self {
+            grid: Box::new(VoxelGrid::new(cfg.scene.bounds)),
+            planner,
+            pending: VecDeque::new(),
+            state: ViewState::Idle,
+            goal: None,
+            last_pose: None,
+            image: Vec::new(),
+            image_size: (0, 0),
+            next_seq: 1,
+            last_gimbal_sent: None,
+            plan_failures_in_row: 0,
+            warned_no_gimbal: false,
+            counts: ViewCounts::default(),
+        }
+    }
+
+    pub fn state(&self) -> ViewState {
+        self.state
+    }
+
+    pub fn counts(&self) -> ViewCounts {
+        self.counts
+    }
+
+    pub fn planner(&self) -> &PlannerWithFallback {
+        &self.planner
+    }
+
+    pub fn grid(&self) -> &VoxelGrid<G> {
+        &self.grid
+    }
+
+    /// Share of the grid's voxels observed: the onboard coverage estimate (no ground
+    /// truth onboard; it rises with every view and is 1 only when nothing is unknown).
+    pub fn coverage_estimate(&self) -> f32 {
+        let known = self.grid.count(|s| s != VoxelState::Unknown);
+        known as f32 / (G * G * G) as f32
+    }
+
+    /// The vehicle is up: fly the initial views, then plan.
+    pub fn begin<C: Clock>(&mut self, launch: Vec3, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        self.pending = initial_views(at.cfg, launch).into();
+        self.next_view(at, out);
+    }
+
+    /// Advances a timed state (flying, waiting for a frame, holding).
+    pub fn advance<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        match self.state {
+            ViewState::Idle => {}
+            ViewState::Fly { since } => self.fly(since, at, out),
+            ViewState::Capture {
+                sent_at, attempts, ..
+            } => {
+                if at.now.saturating_sub(sent_at).as_secs_f64() > at.cfg.timeouts.capture_s {
+                    log::warn!("no depth frame within {:.1} s", at.cfg.timeouts.capture_s);
+                    self.retry_capture(attempts, at, out);
+                }
+            }
+            ViewState::Hold { until } => {
+                if at.now >= until {
+                    self.plan_next(at, out);
+                }
+            }
+        }
+    }
+
+    fn next_view<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        if let Some(vp) = self.pending.pop_front() {
+            self.go_to(vp, at, out);
+        } else {
+            self.plan_next(at, out);
+        }
+    }
+
+    fn go_to<C: Clock>(&mut self, vp: Viewpoint, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        let Some(position) = at.cfg.safety.limits.confine(&vp.position) else {
+            log::warn!("viewpoint is not finite: holding");
+            self.hold_for_replan("viewpoint not finite".into(), at, out);
+            return;
+        };
+        let Ok(pose) = CameraPose::look_at(position, vp.look_at) else {
+            self.hold_for_replan("viewpoint gives no camera pose".into(), at, out);
+            return;
+        };
+        log::info!(
+            "view {}: flying to ({:.2}, {:.2}, {:.2}) yaw {:.1} pitch {:.1}",
+            self.counts.views_taken + 1,
+            position.x,
+            position.y,
+            position.z,
+            pose.yaw.to_degrees(),
+            pose.pitch.to_degrees()
+        );
+        self.goal = Some(Goal {
+            position,
+            yaw: pose.yaw,
+            pitch: pose.pitch,
+        });
+        out.push(ViewStep::Target {
+            position,
+            yaw: pose.yaw,
+        });
+        self.last_gimbal_sent = None;
+        self.state = ViewState::Fly { since: at.now };
+    }
+
+    fn fly<C: Clock>(&mut self, since: Duration, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        let Some(goal) = self.goal else { return };
+        if self
+            .last_gimbal_sent
+            .is_none_or(|t| at.now.saturating_sub(t) >= GIMBAL_INTERVAL)
+        {
+            self.last_gimbal_sent = Some(at.now);
+            out.push(ViewStep::Gimbal { pitch: goal.pitch });
+        }
+        if self.settled(&goal, at) {
+            self.request_capture(0, at, out);
+        } else if at.now.saturating_sub(since).as_secs_f64() > at.cfg.timeouts.fly_s {
+            self.counts.unsettled_captures += 1;
+            log::warn!(
+                "viewpoint not settled within {:.0} s: capturing from here",
+                at.cfg.timeouts.fly_s
+            );
+            self.request_capture(0, at, out);
+        }
+    }
+
+    fn settled<C: Clock>(&mut self, goal: &Goal, at: &Now<'_, C>) -> bool {
+        let s = &at.cfg.settle;
+        let Some(p) = at.tel.position else {
+            return false;
+        };
+        if at.now.saturating_sub(p.received).as_secs_f64() > at.cfg.timeouts.position_s {
+            return false;
+        }
+        let Some(yaw) = at.tel.yaw else { return false };
+        let gimbal_ok = match at.tel.gimbal {
+            Some((t, pitch)) if at.now.saturating_sub(t) <= Duration::from_secs(1) => {
+                angle_error(pitch, goal.pitch) <= s.gimbal_pitch_deg.to_radians()
+            }
+            Some(_) => false,
+            None => {
+                if !self.warned_no_gimbal {
+                    self.warned_no_gimbal = true;
+                    log::warn!("no GIMBAL_DEVICE_ATTITUDE_STATUS: assuming the commanded pitch");
+                }
+                true
+            }
+        };
+        (p.enu - goal.position).norm() <= s.position_m
+            && angle_error(yaw, goal.yaw) <= s.yaw_deg.to_radians()
+            && p.velocity.norm() <= s.speed_m_s
+            && gimbal_ok
+    }
+}
+
+fn angle_error(a: f32, b: f32) -> f32 {
+    hestia_core::camera::wrap_angle(a - b).abs()
+}
+
+/// The configured initial views, or one from the takeoff point looking at the scene
+/// centre 2 m above the scene floor.
+fn initial_views(cfg: &Config, launch: Vec3) -> Vec<Viewpoint> {
+    if !cfg.mission.initial_views.is_empty() {
+        return cfg.mission.initial_views.clone();
+    }
+    let s = cfg.scene.bounds;
+    let c = s.centre();
+    vec![Viewpoint {
+        position: cfg.safety.takeoff_point(launch),
+        look_at: Vec3::new(c.x, c.y, s.min.z + 2.0),
+    }]
+}

@@ -1,0 +1,253 @@
+//! What `hestia-vehicle` tells its supervisor (`hestia sitl`, the end-to-end tests): one
+//! JSON object per stdout line, a [`VehicleEvent`], and the final [`Report`] (the JSON
+//! file of `--report`). Both serialise and deserialise, so the vehicle and whoever reads
+//! it share one definition of every key.
+//!
+//! A line is `{"event": "<kind>", ...fields}`: `ready` first (the bound addresses), then
+//! `capture`, `status`, `armed` / `disarmed`, `dropout` and `error` as they happen, and
+//! `exit` last. Numbers the vehicle holds as `f32` are carried widened to `f64`.
+
+use serde::{Deserialize, Serialize};
+
+use super::autopilot::{Audit, Flavour};
+use super::camera::CameraStats;
+
+/// One stdout line of the vehicle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum VehicleEvent {
+    /// The ports are bound: the first line.
+    Ready {
+        /// The MAVLink endpoint's UDP address.
+        mavlink: String,
+        /// The SITL camera's TCP address.
+        camera: String,
+        /// The autopilot imitated.
+        autopilot: Flavour,
+        /// The scene's name.
+        scene: String,
+    },
+    /// A frame could not be rendered or scored (the request goes unanswered or unscored).
+    Error {
+        /// What failed.
+        what: String,
+    },
+    /// A frame was sent uncorrupted and fused into the ground-truth score.
+    Capture {
+        /// Views scored so far, this one included.
+        view: u32,
+        /// The request's sequence number.
+        seq: u32,
+        /// Simulated time (s).
+        t: f64,
+        /// The true camera pose: x, y, z (scene ENU, m), yaw, pitch (rad).
+        pose: [f64; 5],
+        /// Face coverage ratio in [0, 1] after this view.
+        face_coverage: f64,
+        /// Voxel coverage ratio in [0, 1] after this view.
+        voxel_coverage: f64,
+    },
+    /// The telemetry dropout asked for (`--telemetry-dropout-at-view`) began.
+    Dropout {
+        /// Simulated start time (s).
+        start: f64,
+        /// Simulated end time (s).
+        end: f64,
+    },
+    /// The vehicle armed.
+    Armed {
+        /// Simulated time (s).
+        t: f64,
+        /// On the ground.
+        landed: bool,
+    },
+    /// The vehicle disarmed.
+    Disarmed {
+        /// Simulated time (s).
+        t: f64,
+        /// On the ground.
+        landed: bool,
+    },
+    /// A STATUSTEXT the autopilot sent.
+    Status {
+        /// Simulated time (s).
+        t: f64,
+        /// The text.
+        text: String,
+    },
+    /// The vehicle stopped: the last line, after the report was written.
+    Exit {
+        /// Views scored.
+        views: u32,
+        /// Final face coverage ratio.
+        face_coverage: f64,
+        /// Final voxel coverage ratio.
+        voxel_coverage: f64,
+        /// On the ground and disarmed.
+        landed: bool,
+        /// Position targets outside the safe box.
+        violations: u64,
+    },
+}
+
+impl VehicleEvent {
+    /// The event on one stdout line, `None` for anything else.
+    pub fn parse(line: &str) -> Option<Self> {
+        serde_json::from_str(line).ok()
+    }
+}
+
+/// What happened while telemetry was withheld.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct DropoutReport {
+    /// Simulated start time (s).
+    pub start_s: f64,
+    /// Simulated end time (s).
+    pub end_s: f64,
+    /// Position targets received during the dropout.
+    pub setpoints: u64,
+    /// Largest distance (m) between the vehicle at the dropout's start and where it was
+    /// during the dropout.
+    pub max_drift_m: f32,
+    /// Largest distance the vehicle moved during the dropout's second half (once the
+    /// companion has had time to notice the stale telemetry).
+    pub late_drift_m: f32,
+    /// Largest distance between position targets received in the dropout's second half.
+    pub late_setpoint_spread_m: f32,
+    /// Distance between the vehicle and the last position target when the dropout ended:
+    /// small when the companion held a fixed point and the vehicle reached it.
+    pub end_offset_m: Option<f32>,
+}
+
+/// The final report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    /// ardupilot or px4.
+    pub autopilot: Flavour,
+    /// The scene's name.
+    pub scene: String,
+    /// Frames fused into the ground-truth score (sent uncorrupted).
+    pub views_captured: u32,
+    /// Face coverage ratio in [0, 1].
+    pub face_coverage: f32,
+    /// Voxel coverage ratio in [0, 1].
+    pub voxel_coverage: f32,
+    /// Headline coverage on the evaluation grid (0.25 m cells), in [0, 1]; `None`
+    /// when the object has no counted cell.
+    pub eval_coverage: Option<f32>,
+    /// Point coverage at 0.1 m, in [0, 1].
+    pub point_coverage: f32,
+    /// Chamfer distance (cm), when object points were seen.
+    pub chamfer_cm: Option<f32>,
+    /// Mean voxel coverage over the views, percent.
+    pub auc: f32,
+    /// Raw coverage counts.
+    pub coverage: CoverageCounts,
+    /// Position targets received.
+    pub setpoints: u64,
+    /// Position targets outside the safe box.
+    pub setpoint_violations: u64,
+    /// Geofence breaches.
+    pub fence_breaches: u64,
+    /// On the ground and disarmed at exit.
+    pub landed: bool,
+    /// Whether it ever took off.
+    pub took_off: bool,
+    /// Armed at exit.
+    pub armed: bool,
+    /// Mode at exit.
+    pub mode: String,
+    /// Simulated seconds run.
+    pub sim_time_s: f64,
+    /// Real seconds run.
+    pub wall_time_s: f64,
+    /// Path length flown (m).
+    pub distance_m: f32,
+    /// Camera link counters.
+    pub camera: CameraStats,
+    /// Autopilot counters.
+    pub audit: Audit,
+    /// The telemetry dropout, if one was asked for and happened.
+    pub dropout: Option<DropoutReport>,
+}
+
+impl Report {
+    /// Reads a report file written by `--report`.
+    pub fn read(path: &std::path::Path) -> anyhow::Result<Self> {
+        use anyhow::Context as _;
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("no vehicle report at {}", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("reading {}", path.display()))
+    }
+}
+
+/// Coverage counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CoverageCounts {
+    /// Faces seen.
+    pub faces_seen: u32,
+    /// Faces in the truth.
+    pub faces_total: u32,
+    /// Surface voxels covered.
+    pub voxels_covered: u32,
+    /// Surface voxels in the truth.
+    pub voxels_total: u32,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The keys and values the supervisors read, spelled as on the wire.
+    #[test]
+    fn lines_keep_their_wire_names() {
+        let ready = VehicleEvent::Ready {
+            mavlink: "127.0.0.1:1".into(),
+            camera: "127.0.0.1:2".into(),
+            autopilot: Flavour::ArduPilot,
+            scene: "procedural:house:0".into(),
+        };
+        let v: serde_json::Value = serde_json::to_value(&ready).unwrap();
+        assert_eq!(
+            v,
+            serde_json::json!({"event": "ready", "mavlink": "127.0.0.1:1",
+                "camera": "127.0.0.1:2", "autopilot": "ardupilot", "scene": "procedural:house:0"})
+        );
+        let line = r#"{"event":"capture","face_coverage":0.5,"pose":[1,2,3,0.5,-0.25],"seq":7,"t":2.5,"view":3,"voxel_coverage":0.25}"#;
+        let e = VehicleEvent::parse(line).unwrap();
+        assert_eq!(
+            e,
+            VehicleEvent::Capture {
+                view: 3,
+                seq: 7,
+                t: 2.5,
+                pose: [1.0, 2.0, 3.0, 0.5, -0.25],
+                face_coverage: 0.5,
+                voxel_coverage: 0.25,
+            }
+        );
+        let armed = serde_json::to_value(VehicleEvent::Disarmed {
+            t: 1.0,
+            landed: true,
+        })
+        .unwrap();
+        assert_eq!(
+            armed,
+            serde_json::json!({"event": "disarmed", "t": 1.0, "landed": true})
+        );
+        assert_eq!(VehicleEvent::parse("not json"), None);
+    }
+
+    /// The widened `f32` prints as `json!` printed it.
+    #[test]
+    fn widened_numbers_print_as_before() {
+        let x = 0.1f32;
+        let typed = serde_json::to_string(&VehicleEvent::Status {
+            t: f64::from(x),
+            text: String::new(),
+        })
+        .unwrap();
+        let old = serde_json::json!({ "t": x }).to_string();
+        assert!(typed.contains(&old[1..old.len() - 1]), "{typed} vs {old}");
+    }
+}

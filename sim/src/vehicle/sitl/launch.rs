@@ -1,0 +1,302 @@
+//! The SITL launcher: `hestia-vehicle` and `hestia-firmware` as child processes on
+//! loopback, started in the one order that works, followed through typed events, and
+//! killed when the handle goes.
+//!
+//! [`Sitl::launch`] starts the vehicle on free ports, reads its `ready` line, writes the
+//! firmware's config for those ports ([`firmware_toml`]) and starts the firmware. Everything
+//! lands in [`SitlOptions::dir`]:
+//! - `vehicle.log`: the vehicle's stderr; `vehicle-events.jsonl`: its stdout lines;
+//! - `vehicle-report.json`: its final [`Report`];
+//! - `firmware.toml`: the config; `firmware.log`: the firmware's stdout and stderr, whose
+//!   last `HESTIA_RESULT` line is its [`FirmwareReport`].
+
+use std::io::{BufRead, BufReader, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+pub use hestia_firmware::report::Report as FirmwareReport;
+
+use super::{firmware_toml, vehicle_flags};
+use crate::dataset::SceneArgs;
+use crate::vehicle::{Flavour, Report, VehicleEvent};
+
+/// How long the vehicle may take to load its scene and bind its ports.
+pub const READY_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// What to start.
+#[derive(Debug, Clone)]
+pub struct SitlOptions {
+    /// The `hestia-vehicle` binary.
+    pub vehicle_bin: PathBuf,
+    /// The `hestia-firmware` binary.
+    pub firmware_bin: PathBuf,
+    /// An existing folder for the config, the logs and the reports.
+    pub dir: PathBuf,
+    /// The scene the vehicle renders.
+    pub scene: SceneArgs,
+    /// The autopilot the vehicle imitates.
+    pub autopilot: Flavour,
+    /// Simulated seconds per real second.
+    pub speedup: f64,
+    /// More vehicle flags, after the pairing's ([`vehicle_flags`]) and the scene's.
+    pub vehicle_args: Vec<String>,
+    /// The planner the firmware flies.
+    pub planner: String,
+    /// Its ONNX model (`policy`).
+    pub model: Option<PathBuf>,
+    /// View budget.
+    pub views: usize,
+    /// More lines for the firmware's config, after the `[planner]` keys.
+    pub firmware_toml: Vec<String>,
+}
+
+/// A child process, killed (if still running) and reaped when dropped.
+#[derive(Debug)]
+struct Proc(Child);
+
+impl Proc {
+    fn running(&mut self) -> bool {
+        matches!(self.0.try_wait(), Ok(None))
+    }
+
+    fn kill(&mut self) {
+        if self.running() {
+            let _ = self.0.kill();
+        }
+        let _ = self.0.wait();
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// The running pair. Dropping it kills both (the firmware first).
+#[derive(Debug)]
+pub struct Sitl {
+    firmware: Proc,
+    vehicle: Proc,
+    /// The vehicle's stdin: closing it asks the vehicle to stop and write its report.
+    lifeline: Option<ChildStdin>,
+    events: Receiver<VehicleEvent>,
+    dir: PathBuf,
+    mavlink: String,
+    camera: String,
+    scene: String,
+}
+
+/// What a finished run left.
+#[derive(Debug, Clone)]
+pub struct Finished {
+    /// The vehicle's report.
+    pub vehicle: Report,
+    /// The firmware's report, if it printed one.
+    pub firmware: Option<FirmwareReport>,
+}
+
+impl Sitl {
+    /// Starts the vehicle, waits for its ports, writes the firmware's config and starts
+    /// the firmware.
+    pub fn launch(o: &SitlOptions) -> Result<Self> {
+        let (mut vehicle, events) = spawn_vehicle(o)?;
+        let ready = events
+            .recv_timeout(READY_TIMEOUT)
+            .context("the vehicle did not start (see vehicle.log)")?;
+        let VehicleEvent::Ready {
+            mavlink,
+            camera,
+            scene,
+            ..
+        } = ready
+        else {
+            bail!("unexpected first vehicle event: {ready:?}");
+        };
+        let lifeline = vehicle.0.stdin.take();
+        let firmware = spawn_firmware(o, &mavlink, &camera)?;
+        Ok(Self {
+            firmware,
+            vehicle,
+            lifeline,
+            events,
+            dir: o.dir.clone(),
+            mavlink,
+            camera,
+            scene,
+        })
+    }
+
+    /// The folder of the config, logs and reports.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// The vehicle's MAVLink address.
+    pub fn mavlink(&self) -> &str {
+        &self.mavlink
+    }
+
+    /// The vehicle's camera address.
+    pub fn camera(&self) -> &str {
+        &self.camera
+    }
+
+    /// The scene's name, as the vehicle gave it.
+    pub fn scene(&self) -> &str {
+        &self.scene
+    }
+
+    /// The next vehicle event, waiting at most `timeout`.
+    pub fn next_event(&self, timeout: Duration) -> Result<VehicleEvent, RecvTimeoutError> {
+        self.events.recv_timeout(timeout)
+    }
+
+    /// A vehicle event already received, if any.
+    pub fn try_event(&self) -> Option<VehicleEvent> {
+        self.events.try_recv().ok()
+    }
+
+    /// The firmware's exit status, if it exited.
+    pub fn firmware_exit(&mut self) -> Result<Option<ExitStatus>> {
+        Ok(self.firmware.0.try_wait()?)
+    }
+
+    /// Whether the firmware is still running.
+    pub fn firmware_running(&mut self) -> bool {
+        self.firmware.running()
+    }
+
+    /// Whether the vehicle is still running.
+    pub fn vehicle_running(&mut self) -> bool {
+        self.vehicle.running()
+    }
+
+    /// Kills the vehicle outright (it writes no report).
+    pub fn kill_vehicle(&mut self) {
+        self.vehicle.kill();
+    }
+
+    /// Waits up to `timeout` for the firmware to exit, handing each vehicle event to
+    /// `on_event` meanwhile; `None` when it was still running.
+    pub fn wait_firmware(
+        &mut self,
+        timeout: Duration,
+        mut on_event: impl FnMut(&VehicleEvent),
+    ) -> Result<Option<ExitStatus>> {
+        let start = Instant::now();
+        loop {
+            while let Some(e) = self.try_event() {
+                on_event(&e);
+            }
+            if let Some(s) = self.firmware_exit()? {
+                return Ok(Some(s));
+            }
+            if start.elapsed() > timeout {
+                return Ok(None);
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Stops the vehicle through its lifeline (after a moment to settle: the landing
+    /// disarm), waits up to `grace` for it to exit and reads its report and the
+    /// firmware's.
+    pub fn finish(&mut self, grace: Duration) -> Result<Finished> {
+        std::thread::sleep(Duration::from_millis(300));
+        self.lifeline = None;
+        let end = Instant::now() + grace;
+        while self.vehicle.running() && Instant::now() < end {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        Ok(Finished {
+            vehicle: Report::read(&self.dir.join("vehicle-report.json"))?,
+            firmware: self.firmware_result(),
+        })
+    }
+
+    /// The firmware's log so far (stdout and stderr).
+    pub fn firmware_log(&self) -> String {
+        self.log("firmware.log")
+    }
+
+    /// The firmware's last `HESTIA_RESULT` line, read as its report.
+    pub fn firmware_result(&self) -> Option<FirmwareReport> {
+        hestia_firmware::report::last_result(&self.firmware_log())
+    }
+
+    /// A file of [`Self::dir`] as text (empty if missing).
+    pub fn log(&self, name: &str) -> String {
+        std::fs::read_to_string(self.dir.join(name)).unwrap_or_default()
+    }
+}
+
+/// Starts the vehicle with its stdin as a lifeline; its stdout lines are copied to
+/// `vehicle-events.jsonl` and sent on as events.
+fn spawn_vehicle(o: &SitlOptions) -> Result<(Proc, Receiver<VehicleEvent>)> {
+    let mut cmd = Command::new(&o.vehicle_bin);
+    cmd.args([
+        "--mavlink=127.0.0.1:0",
+        "--camera=127.0.0.1:0",
+        "--stdin-lifeline",
+    ])
+    .arg(format!("--autopilot={}", o.autopilot))
+    .arg(format!("--speedup={}", o.speedup))
+    .arg("--report")
+    .arg(o.dir.join("vehicle-report.json"))
+    .args(vehicle_flags())
+    .args(o.scene.to_flags())
+    .args(&o.vehicle_args);
+    let log = std::fs::File::create(o.dir.join("vehicle.log"))?;
+    let mut vehicle = Proc(
+        cmd.stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("starting {}", o.vehicle_bin.display()))?,
+    );
+    let out = vehicle.0.stdout.take().context("vehicle stdout")?;
+    let (tx, rx) = mpsc::channel();
+    let events_log = o.dir.join("vehicle-events.jsonl");
+    std::thread::spawn(move || {
+        let mut log = std::fs::File::create(events_log).ok();
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if let Some(f) = log.as_mut() {
+                let _ = writeln!(f, "{line}");
+            }
+            if let Some(e) = VehicleEvent::parse(&line)
+                && tx.send(e).is_err()
+            {
+                break;
+            }
+        }
+    });
+    Ok((vehicle, rx))
+}
+
+/// Writes the firmware's config for the vehicle at `mavlink` / `camera` and starts it.
+fn spawn_firmware(o: &SitlOptions, mavlink: &str, camera: &str) -> Result<Proc> {
+    let config = o.dir.join("firmware.toml");
+    let toml = firmware_toml(
+        mavlink,
+        camera,
+        &o.planner,
+        o.model.as_deref(),
+        o.views,
+        &o.firmware_toml,
+    );
+    std::fs::write(&config, toml).with_context(|| format!("writing {}", config.display()))?;
+    let log = std::fs::File::create(o.dir.join("firmware.log"))?;
+    Ok(Proc(
+        Command::new(&o.firmware_bin)
+            .arg("--config")
+            .arg(&config)
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .with_context(|| format!("starting {}", o.firmware_bin.display()))?,
+    ))
+}

@@ -9,8 +9,9 @@
 //! candidate rows go through the core's contract into one run of the plan; the network's
 //! head scores every candidate and the best one that does not repeat an earlier capture
 //! wins (the guard). Non-finite outputs, inference errors and a candidate set the guard
-//! refuses whole are planner errors; [`PolicyOrFallback`] turns them into a `frontier`
-//! view and counts them.
+//! refuses whole are planner errors;
+//! [`PlannerWithFallback`](crate::fallback::PlannerWithFallback) turns them into a
+//! `frontier` view and counts them.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::Path;
@@ -350,7 +351,7 @@ impl PolicyModel {
         &self.info
     }
 
-    /// One inference: the look-at in [0,1]^3 and one score per candidate row.
+    /// One inference: the look-at in [0, 1]^3 and one score per candidate row.
     pub fn run(
         &self,
         grid: &[f32],

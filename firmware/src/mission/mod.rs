@@ -11,7 +11,7 @@
 //! (setpoints through the guard), settles, captures, fuses at the pose interpolated at the
 //! frame's timestamp and plans; at the view budget or the coverage estimate the session
 //! returns (or lands) and confirms landing. The mission routes the cycle's
-//! [`ViewStep`]s to the session and the encoder, and owns the outcome and the report.
+//! `ViewStep`s to the session and the encoder, and owns the outcome and the report.
 //!
 //! Failsafes: heartbeat lost -> stop commanding; stale position -> hold; planner error or
 //! over budget -> `frontier` ([`crate::fallback`]), then hold and retry; the autopilot

@@ -1,7 +1,7 @@
 //! The view cycle: fly to a viewpoint, settle, capture, fuse the frame at the pose
 //! interpolated at its timestamp, plan the next view through the one fallback path. It
 //! owns the grid and the planner; it never talks to the flight controller itself but
-//! returns [`ViewStep`]s (a new target, a gimbal pitch, a capture request, hold, finish)
+//! returns `ViewStep`s (a new target, a gimbal pitch, a capture request, hold, finish)
 //! that the mission routes.
 
 mod capture;

@@ -8,9 +8,9 @@
 //! against [`crate::truth`], so a SITL run can be graded.
 //!
 //! The logic ([`autopilot`], [`dynamics`], [`frames`], [`dropout`]) is pure and stepped by
-//! the caller; [`link`], [`telemetry`], [`camera`] and [`run`] add the sockets and the
-//! clock. What the vehicle process tells its supervisor is typed in [`events`]; [`sitl`]
-//! pairs it with the onboard program and launches both.
+//! the caller; [`link`], [`telemetry`], [`camera`] and [`run`](mod@run) add the sockets
+//! and the clock. What the vehicle process tells its supervisor is typed in [`events`];
+//! [`sitl`] pairs it with the onboard program and launches both.
 
 pub mod autopilot;
 pub mod camera;

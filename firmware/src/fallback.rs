@@ -49,12 +49,23 @@ impl std::fmt::Debug for PlannerWithFallback {
 impl PlannerWithFallback {
     /// `primary` (called `name`) with a `frontier` fallback, both seeded from `seed`.
     pub fn new(name: PlannerName, primary: BoxedPlanner, seed: u64) -> Self {
+        Self::assemble(name, Some(primary), None, seed)
+    }
+
+    /// The one constructor: a fallback unless the primary is `frontier` itself.
+    fn assemble(
+        name: PlannerName,
+        primary: Option<BoxedPlanner>,
+        last_error: Option<String>,
+        seed: u64,
+    ) -> Self {
+        let needs_fallback = primary.is_none() || name != PlannerName::Frontier;
         let mut s = Self {
-            primary: Some(primary),
+            primary,
             primary_name: name,
-            fallback: (name != PlannerName::Frontier).then(|| planners::frontier(0)),
+            fallback: needs_fallback.then(|| planners::frontier(0)),
             fallbacks: 0,
-            last_error: None,
+            last_error,
         };
         s.reset(seed);
         s
@@ -71,15 +82,7 @@ impl PlannerWithFallback {
             Ok(p) => Self::new(name, p, seed),
             Err(e) => {
                 log::error!("planner {name}: {e}; flying frontier instead");
-                let mut s = Self {
-                    primary: None,
-                    primary_name: name,
-                    fallback: Some(planners::frontier(0)),
-                    fallbacks: 0,
-                    last_error: Some(e.to_string()),
-                };
-                s.reset(seed);
-                s
+                Self::assemble(name, None, Some(e.to_string()), seed)
             }
         }
     }

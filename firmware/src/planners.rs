@@ -47,11 +47,6 @@ impl PlannerName {
         Self::Fail,
     ];
 
-    /// Parses a command-line name.
-    pub fn parse(s: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|n| n.as_str() == s)
-    }
-
     /// The name as the command line spells it.
     pub fn as_str(&self) -> &'static str {
         match self {
@@ -72,14 +67,17 @@ impl fmt::Display for PlannerName {
 
 /// A name no onboard planner has.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("unknown planner {0:?}; known: frontier, orbit, random, policy, fail")]
+#[error("unknown planner {0:?}; known: {known}", known = PlannerName::ALL.map(|n| n.as_str()).join(", "))]
 pub struct UnknownPlanner(pub String);
 
 impl FromStr for PlannerName {
     type Err = UnknownPlanner;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::parse(s).ok_or_else(|| UnknownPlanner(s.into()))
+        Self::ALL
+            .into_iter()
+            .find(|n| n.as_str() == s)
+            .ok_or_else(|| UnknownPlanner(s.into()))
     }
 }
 

@@ -166,11 +166,6 @@ impl SetpointGuard {
             yaw: wrap_angle(yaw),
         })
     }
-
-    /// A setpoint that holds the vehicle where it is.
-    pub fn hold(&mut self, current: Vec3, current_yaw: f32) -> Result<SafeSetpoint, GuardError> {
-        self.setpoint(current, current_yaw, current, current_yaw)
-    }
 }
 
 #[cfg(test)]

@@ -1,4 +1,6 @@
-//! The TOML file as written: sections and keys, their defaults, nothing checked yet.
+//! The TOML file as written: sections and keys, their defaults, nothing checked yet. A
+//! section whose every key has a default takes them from its `Default` (one place per
+//! value, in `defaults`).
 //! [`Config::try_from`](super::Config) turns a file into the validated configuration.
 
 use std::path::{Path, PathBuf};
@@ -38,16 +40,13 @@ pub struct MavlinkFile {
 
 /// `[scene]`: the box the grid covers and where it is.
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct SceneFile {
     /// Lower corner (ENU metres).
-    #[serde(default = "defaults::scene_min")]
     pub min: [f32; 3],
     /// Upper corner.
-    #[serde(default = "defaults::scene_max")]
     pub max: [f32; 3],
     /// NED position, in the flight controller's local frame, of the scene frame's origin.
-    #[serde(default)]
     pub origin_ned: [f32; 3],
 }
 
@@ -103,30 +102,23 @@ pub enum Finish {
 
 /// `[mission]`.
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct MissionFile {
     /// View budget: captures to take.
-    #[serde(default = "defaults::views")]
     pub views: usize,
     /// Stop early once the grid's own coverage estimate (share of scene voxels observed;
     /// there is no ground truth onboard) reaches this. 1.0 = always fly the whole budget.
-    #[serde(default = "defaults::target_coverage")]
     pub target_coverage: f32,
     /// H schedule; empty = the safe box's top for every view.
-    #[serde(default)]
     pub h_schedule: Vec<HStep>,
     /// Views flown before the planner takes over; empty = one view at the takeoff point
     /// looking at the scene centre, 2 m above the scene floor.
-    #[serde(default)]
     pub initial_views: Vec<ViewFile>,
     /// `rtl` or `land`.
-    #[serde(default)]
     pub finish: Finish,
     /// Fuse every n-th pixel in both directions.
-    #[serde(default = "defaults::fusion_stride")]
     pub fusion_stride: u32,
     /// Seed of the stochastic planners.
-    #[serde(default)]
     pub seed: u64,
 }
 
@@ -178,24 +170,19 @@ pub struct CameraFile {
 
 /// `[planner]`.
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct PlannerFile {
     /// Which planner flies.
-    #[serde(default = "defaults::name")]
     pub name: PlannerName,
     /// The ONNX model (planner `policy`).
-    #[serde(default)]
     pub model: Option<PathBuf>,
     /// Longest a plan may take (seconds); a slower plan is discarded and the fallback
     /// used. Planning runs in the main loop, so this must stay under the autopilot's
     /// setpoint-loss timeout.
-    #[serde(default = "defaults::time_budget_s")]
     pub time_budget_s: f64,
     /// After every planner failed: hold this long, then plan again.
-    #[serde(default = "defaults::retry_s")]
     pub retry_s: f64,
     /// Consecutive rounds of failed planning before the mission ends.
-    #[serde(default = "defaults::max_failures")]
     pub max_failures: u32,
 }
 
@@ -213,40 +200,29 @@ impl Default for PlannerFile {
 
 /// `[timeouts]` (seconds).
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct TimeoutsConfig {
     /// Flight-controller heartbeat silence that stops the mission.
-    #[serde(default = "defaults::heartbeat_s")]
     pub heartbeat_s: f64,
     /// Position older than this: hold.
-    #[serde(default = "defaults::position_s")]
     pub position_s: f64,
     /// Position stale this long: end the mission (return/land).
-    #[serde(default = "defaults::stale_abort_s")]
     pub stale_abort_s: f64,
     /// Waiting for a `COMMAND_ACK`.
-    #[serde(default = "defaults::command_ack_s")]
     pub command_ack_s: f64,
     /// Resends of an unacknowledged command before it fails.
-    #[serde(default = "defaults::command_retries")]
     pub command_retries: u32,
     /// Waiting for the first flight-controller heartbeat and position; 0 = forever.
-    #[serde(default = "defaults::connect_s")]
     pub connect_s: f64,
     /// Takeoff to the takeoff height.
-    #[serde(default = "defaults::takeoff_s")]
     pub takeoff_s: f64,
     /// Flying to a viewpoint; past it the frame is captured from where the vehicle is.
-    #[serde(default = "defaults::fly_s")]
     pub fly_s: f64,
     /// Waiting for one depth frame.
-    #[serde(default = "defaults::capture_s")]
     pub capture_s: f64,
     /// Capture requests per view before the mission ends.
-    #[serde(default = "defaults::capture_retries")]
     pub capture_retries: u32,
     /// Return and landing.
-    #[serde(default = "defaults::landing_s")]
     pub landing_s: f64,
 }
 
@@ -270,19 +246,15 @@ impl Default for TimeoutsConfig {
 
 /// `[settle]`: when the vehicle counts as at its viewpoint.
 #[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct SettleConfig {
     /// Position error, metres.
-    #[serde(default = "defaults::position_m")]
     pub position_m: f32,
     /// Yaw error, degrees.
-    #[serde(default = "defaults::yaw_deg")]
     pub yaw_deg: f32,
     /// Gimbal pitch error, degrees.
-    #[serde(default = "defaults::gimbal_pitch_deg")]
     pub gimbal_pitch_deg: f32,
     /// Speed, metres per second.
-    #[serde(default = "defaults::speed_m_s")]
     pub speed_m_s: f32,
 }
 

@@ -156,11 +156,3 @@ impl Session {
         }
     }
 }
-
-impl crate::config::Safety {
-    /// The takeoff point above `launch`, inside the safe box.
-    pub fn takeoff_point(&self, launch: Vec3) -> Vec3 {
-        let p = Vec3::new(launch.x, launch.y, self.takeoff_height_m);
-        self.limits.confine(&p).unwrap_or(p)
-    }
-}

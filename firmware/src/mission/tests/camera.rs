@@ -1,0 +1,94 @@
+//! Frames: posed at their timestamp, faults and stale frames counted, a corrupt awaited frame asked for again.
+
+use super::*;
+
+#[test]
+fn frame_pose_is_interpolated_at_its_timestamp() {
+    let cfg = config("");
+    let clock = ManualClock::new();
+    let frontier = Box::new(crate::planners::frontier(1));
+    let planning = PlannerWithFallback::new(PlannerName::Frontier, frontier, 0);
+    let mut m = Mission::new(cfg, clock.clone(), planning);
+    let hb = Vehicle::new(Autopilot::Ardupilot).telemetry().remove(0);
+    m.handle(Input::Mavlink(&hb));
+    for (ms, north, yaw) in [(1000u32, 0.0f32, 0.0f32), (1100, 1.0, 0.2)] {
+        let p = rx(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: ms,
+            x: north,
+            z: -5.0,
+            ..Default::default()
+        }));
+        let a = rx(MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: ms,
+            yaw,
+            ..Default::default()
+        }));
+        let g = rx(MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(
+            GIMBAL_DEVICE_ATTITUDE_STATUS_DATA {
+                time_boot_ms: ms,
+                q: frames::pitch_quaternion(-0.4),
+                ..Default::default()
+            },
+        ));
+        for r in [p, a, g] {
+            m.handle(Input::Mavlink(&r));
+        }
+    }
+    let pose = m.telemetry.pose_at(1_050_000, 0.0).unwrap();
+    // Half-way north (ENU y), yaw half-way (NED 0.1 -> ENU pi/2 - 0.1), pitch 0.4 down.
+    assert!(
+        (pose.position - Vec3::new(0.0, 0.5, 5.0)).norm() < 1e-5,
+        "{:?}",
+        pose.position
+    );
+    assert!((pose.yaw - (core::f32::consts::FRAC_PI_2 - 0.1)).abs() < 1e-5);
+    assert!((pose.pitch - 0.4).abs() < 1e-5);
+    assert!(
+        m.telemetry.pose_at(2_000_000, 0.0).is_none(),
+        "outside the history"
+    );
+}
+
+#[test]
+fn camera_faults_and_stale_frames_are_counted_not_fatal() {
+    let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 3");
+    let e = CameraError::Corrupt(hestia_wire::WireError::HeaderCrc { skip: 1 });
+    for _ in 0..5 {
+        rig.feed(Input::CameraFault(&e));
+    }
+    let f = rig.vehicle.render(&rig.cfg, 9999);
+    rig.feed(Input::Frame(f));
+    rig.run(120.0);
+    let r = rig.mission.report();
+    assert!(r.ok, "{}", r.reason);
+    assert_eq!(r.malformed_camera, 5);
+    assert_eq!(r.stale_frames, 1);
+}
+
+#[test]
+fn corrupt_awaited_frame_is_requested_again_at_once() {
+    let mut rig = Rig::frontier(config("[mission]\nviews = 3"), Autopilot::Ardupilot);
+    rig.camera = false;
+    rig.run_until(60.0, |r| r.mission.awaited_frame().is_some());
+    let seq = rig.mission.awaited_frame().unwrap();
+    let e = CameraError::Corrupt(hestia_wire::WireError::PayloadCrc { seq, skip: 100 });
+    let outs = rig.mission.handle(Input::CameraFault(&e));
+    assert!(
+        outs.iter()
+            .any(|o| matches!(o, Output::Capture { seq: s, .. } if *s != seq)),
+        "no immediate new request: {outs:?}"
+    );
+    // A corrupt frame for another request changes nothing.
+    let now_waiting = rig.mission.awaited_frame().unwrap();
+    let other = CameraError::Corrupt(hestia_wire::WireError::PayloadCrc {
+        seq: now_waiting + 50,
+        skip: 100,
+    });
+    assert!(
+        !rig.mission
+            .handle(Input::CameraFault(&other))
+            .iter()
+            .any(|o| matches!(o, Output::Capture { .. }))
+    );
+    assert_eq!(rig.mission.report().malformed_camera, 2);
+}

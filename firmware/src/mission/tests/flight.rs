@@ -1,0 +1,169 @@
+//! A whole mission on each autopilot, commands that go unanswered, and a shutdown.
+
+use super::*;
+
+#[test]
+fn ardupilot_mission_completes_and_lands() {
+    let cfg = config("[mission]\nviews = 4\n[scene]\norigin_ned = [1.0, -2.0, 0.0]");
+    let mut rig = Rig::frontier(cfg, Autopilot::Ardupilot);
+    rig.run(120.0);
+    let (ok, reason) = rig.mission.outcome().cloned().expect("mission ended");
+    assert!(ok, "{reason}");
+    assert!(
+        reason.contains("view budget") && reason.contains("landed"),
+        "{reason}"
+    );
+    let r = rig.mission.report();
+    assert_eq!(r.views_taken, 4);
+    assert_eq!(r.autopilot, Some(Autopilot::Ardupilot));
+    assert!(r.landed && r.coverage_estimate > 0.05, "{r:?}");
+    let cmds = rig.commands();
+    let pos = |c: MavCmd| {
+        cmds.iter()
+            .position(|&x| x == c)
+            .unwrap_or_else(|| panic!("{c:?} not sent: {cmds:?}"))
+    };
+    assert!(pos(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL) < pos(MavCmd::MAV_CMD_DO_SET_MODE));
+    assert!(pos(MavCmd::MAV_CMD_DO_SET_MODE) < pos(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM));
+    assert!(pos(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM) < pos(MavCmd::MAV_CMD_NAV_TAKEOFF));
+    assert!(pos(MavCmd::MAV_CMD_NAV_TAKEOFF) < pos(MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH));
+    let mode = &rig.vehicle.commands[pos(MavCmd::MAV_CMD_DO_SET_MODE)].1;
+    assert_eq!((mode.param1, mode.param2), (1.0, 4.0));
+    let takeoff = &rig.vehicle.commands[pos(MavCmd::MAV_CMD_NAV_TAKEOFF)].1;
+    assert_eq!(takeoff.param7, 4.0);
+    // ArduPilot: no setpoints before the takeoff command.
+    let t_takeoff = rig.vehicle.commands[pos(MavCmd::MAV_CMD_NAV_TAKEOFF)].0;
+    assert!(
+        rig.vehicle
+            .setpoints
+            .iter()
+            .all(|(t, _, _)| *t >= t_takeoff)
+    );
+    assert_setpoints_safe(&rig);
+    // At least 10 Hz while streaming.
+    let ts: Vec<f64> = rig.vehicle.setpoints.iter().map(|(t, _, _)| *t).collect();
+    assert!(
+        ts.windows(2).all(|w| w[1] - w[0] <= 0.1 + 1e-9),
+        "setpoint gap over 100 ms"
+    );
+    // Heartbeats at 1 Hz from the mission itself.
+    let hbs: Vec<f64> = rig
+        .sent
+        .iter()
+        .filter(|(_, m)| matches!(m, MavMessage::HEARTBEAT(_)))
+        .map(|(t, _)| *t)
+        .collect();
+    assert!(hbs.windows(2).all(|w| (w[1] - w[0] - 1.0).abs() < 0.05));
+    // The camera pitch was commanded through the gimbal manager.
+    assert!(
+        rig.sent
+            .iter()
+            .any(|(_, m)| matches!(m, MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(_)))
+    );
+}
+
+#[test]
+fn px4_streams_setpoints_before_offboard() {
+    let cfg = config("[mission]\nviews = 3\nfinish = \"land\"");
+    let mut rig = Rig::frontier(cfg, Autopilot::Px4);
+    rig.run(120.0);
+    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    assert!(ok, "{reason}");
+    let (t_mode, mode) = rig
+        .vehicle
+        .commands
+        .iter()
+        .find(|(_, c)| c.command == MavCmd::MAV_CMD_DO_SET_MODE)
+        .cloned()
+        .unwrap();
+    assert_eq!((mode.param1, mode.param2), (1.0, 6.0));
+    let before = rig
+        .vehicle
+        .setpoints
+        .iter()
+        .filter(|(t, _, _)| *t < t_mode)
+        .count();
+    assert!(before >= 10, "only {before} setpoints before OFFBOARD");
+    assert!(rig.commands().contains(&MavCmd::MAV_CMD_NAV_LAND));
+    assert!(!rig.commands().contains(&MavCmd::MAV_CMD_NAV_TAKEOFF));
+    assert_setpoints_safe(&rig);
+}
+
+#[test]
+fn unacknowledged_command_is_retried_then_fails_with_reason() {
+    let mut cfg = config("");
+    cfg.mavlink.request_streams = false;
+    let mut rig = Rig::frontier(cfg, Autopilot::Ardupilot);
+    rig.vehicle.ack = false;
+    rig.run(30.0);
+    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    assert!(
+        !ok && reason.contains("no COMMAND_ACK after 4 tries"),
+        "{reason}"
+    );
+    let modes = rig
+        .vehicle
+        .commands
+        .iter()
+        .filter(|(_, c)| c.command == MavCmd::MAV_CMD_DO_SET_MODE)
+        .count();
+    assert_eq!(modes, 4, "sent once, resent three times");
+    let confirmations: Vec<u8> = rig
+        .vehicle
+        .commands
+        .iter()
+        .map(|(_, c)| c.confirmation)
+        .collect();
+    assert_eq!(confirmations, vec![0, 1, 2, 3]);
+}
+
+#[test]
+fn shutdown_finishes_the_command_then_holds() {
+    let mut cfg = config("[mission]\nviews = 5");
+    cfg.mavlink.request_streams = false;
+    let mut rig = Rig::frontier(cfg, Autopilot::Ardupilot);
+    // Acks are held back and released one by one until the takeoff is in flight.
+    rig.vehicle.hold_acks = true;
+    for _ in 0..50 {
+        rig.run(0.1);
+        if rig.commands().contains(&MavCmd::MAV_CMD_NAV_TAKEOFF) {
+            break;
+        }
+        for ack in std::mem::take(&mut rig.vehicle.held_acks) {
+            let r = rx(MavMessage::COMMAND_ACK(ack));
+            rig.feed(Input::Mavlink(&r));
+        }
+    }
+    assert!(rig.commands().contains(&MavCmd::MAV_CMD_NAV_TAKEOFF));
+    let n = rig.vehicle.setpoints.len();
+    rig.feed(Input::Shutdown);
+    rig.run(0.5);
+    assert!(
+        rig.mission.outcome().is_none(),
+        "must not leave mid-command"
+    );
+    rig.vehicle.hold_acks = false;
+    for ack in std::mem::take(&mut rig.vehicle.held_acks) {
+        let r = rx(MavMessage::COMMAND_ACK(ack));
+        rig.feed(Input::Mavlink(&r));
+    }
+    rig.run(1.0);
+    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    assert!(!ok && reason.contains("holding"), "{reason}");
+    assert_eq!(
+        rig.vehicle.setpoints.len(),
+        n + 1,
+        "one hold setpoint after the ack"
+    );
+
+    // Mid-mission: the last thing sent is a hold setpoint where the vehicle is.
+    let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 10");
+    let n = rig.vehicle.setpoints.len();
+    rig.feed(Input::Shutdown);
+    rig.run(1.0);
+    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    assert!(!ok && reason.contains("vehicle left holding"), "{reason}");
+    let (_, last, at) = rig.vehicle.setpoints.last().unwrap();
+    assert!(rig.vehicle.setpoints.len() > n);
+    assert!((Vec3::new(last.x, last.y, last.z) - *at).norm() < 1e-4);
+}

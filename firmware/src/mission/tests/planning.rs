@@ -1,0 +1,105 @@
+//! Planning failures: errors, overruns and wild output fall back, then hold, never leave the box.
+
+use super::*;
+
+/// A planner that always fails, or sleeps past its budget on the manual clock, or
+/// returns a wild point.
+struct BadPlanner {
+    mode: u8,
+    clock: ManualClock,
+}
+
+impl Planner<G> for BadPlanner {
+    fn name(&self) -> &'static str {
+        "bad"
+    }
+
+    fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
+        match self.mode {
+            0 => Err(PlanError::failed("model exploded")),
+            1 => {
+                self.clock.advance_secs(2.0);
+                Ok(Viewpoint {
+                    position: ctx.pose.position,
+                    look_at: Vec3::zeros(),
+                })
+            }
+            2 => Ok(Viewpoint {
+                position: Vec3::new(f32::NAN, 0.0, 0.0),
+                look_at: Vec3::zeros(),
+            }),
+            _ => Ok(Viewpoint {
+                position: Vec3::new(1e6, -1e6, 1e6),
+                look_at: Vec3::zeros(),
+            }),
+        }
+    }
+}
+
+fn bad_rig(mode: u8, name: &str, extra: &str) -> Rig {
+    let clock = ManualClock::new();
+    let cfg = config(extra);
+    let planner = Box::new(BadPlanner {
+        mode,
+        clock: clock.clone(),
+    });
+    let planning = PlannerWithFallback::new(name.parse().unwrap(), planner, cfg.mission.seed);
+    let mission = Mission::new(cfg.clone(), clock.clone(), planning);
+    Rig {
+        clock,
+        mission,
+        vehicle: Vehicle::new(Autopilot::Ardupilot),
+        cfg,
+        t: 0.0,
+        sent: Vec::new(),
+        camera: true,
+    }
+}
+
+#[test]
+fn planner_errors_and_overruns_fall_back_to_frontier() {
+    for mode in [0u8, 1, 2] {
+        let mut rig = bad_rig(mode, "policy", "[mission]\nviews = 3");
+        rig.run(120.0);
+        let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+        assert!(ok, "mode {mode}: {reason}");
+        let r = rig.mission.report();
+        assert_eq!(r.fallbacks, 2, "mode {mode}: two plans, both fell back");
+        assert_eq!(r.views_taken, 3);
+        assert_setpoints_safe(&rig);
+    }
+}
+
+#[test]
+fn wild_planner_output_never_leaves_the_safe_box() {
+    let mut rig = bad_rig(3, "policy", "[mission]\nviews = 3");
+    rig.run(200.0);
+    assert!(
+        rig.mission.outcome().is_some_and(|o| o.0),
+        "{:?}",
+        rig.mission.outcome()
+    );
+    assert!(rig.mission.report().guard.box_clamped + rig.mission.report().guard.step_limited > 0);
+    assert_setpoints_safe(&rig);
+}
+
+#[test]
+fn every_planner_failing_holds_then_returns() {
+    // The failing planner is the fallback itself: nothing to fall back to but holding.
+    let mut rig = bad_rig(
+        0,
+        "frontier",
+        "[mission]\nviews = 5\n[planner]\nmax_failures = 3\nretry_s = 1.0",
+    );
+    rig.run(200.0);
+    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    assert!(
+        !ok && reason.contains("no viewpoint after 3 planning rounds") && reason.contains("landed"),
+        "{reason}"
+    );
+    assert_eq!(rig.mission.report().holds, 3);
+    assert!(
+        rig.commands()
+            .contains(&MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH)
+    );
+}

@@ -15,9 +15,12 @@
 //! - [`safety`]: the guard every setpoint passes;
 //! - [`messages`] / [`command`]: what is sent, and acknowledged, retried commands;
 //! - [`frames`]: the only ENU <-> NED conversion;
+//! - [`ftp`]: the MAVLink FTP server (files under one root) and its shared wire format;
 //! - [`mission`]: the pure, clock-driven router between session and view cycle, and
 //!   [`output`], what it asks the program to do;
-//! - [`report`]: the `HESTIA_RESULT` summary, a typed contract.
+//! - [`report`]: the `HESTIA_RESULT` summary, a typed contract;
+//! - [`service`]: the long-lived service around missions (idle, start command, start
+//!   interlock, abort), and [`models`], the model store (activation, rollback).
 
 pub mod camera;
 pub mod clock;
@@ -25,16 +28,19 @@ pub mod command;
 pub mod config;
 pub mod fallback;
 pub mod frames;
+pub mod ftp;
 pub mod history;
 pub mod link;
 pub mod mavparse;
 pub mod messages;
 pub mod mission;
+pub mod models;
 pub mod output;
 pub mod planners;
 pub mod policy;
 pub mod report;
 pub mod safety;
+pub mod service;
 pub mod session;
 pub mod telemetry;
 pub mod views;

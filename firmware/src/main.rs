@@ -1,13 +1,16 @@
-//! `hestia-firmware --config FILE [--planner NAME] [--model FILE] [--log-json]`
+//! `hestia-firmware --config FILE [--start] [--planner NAME] [--model FILE] [--state-dir DIR]`
+//! `hestia-firmware --check-config FILE`
 //!
-//! Runs one mission. Logs go to stderr; the last line on stdout is
-//! `HESTIA_RESULT {json}` (see `report::Report`). Exit code 0 when the mission completed
-//! and the vehicle landed, 1 when the mission failed or was interrupted, 2 when it could
-//! not start (bad configuration, socket).
+//! A long-lived service: idle until a ground station's `MAV_CMD_MISSION_START` (or at
+//! once with `--start`, exiting after that mission). Logs go to stderr; each mission's
+//! end prints `HESTIA_RESULT {json}` on stdout (see `report::Report`). Exit code: 0 for a
+//! clean stop (with `--start`: the mission completed and the vehicle landed), 1 when the
+//! `--start` mission failed or was interrupted, 2 when the service could not start (bad
+//! configuration, socket).
 
 use std::collections::VecDeque;
 use std::io::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -19,12 +22,16 @@ use hestia_firmware::camera::{
     CameraError, DepthCamera, NoCamera, Recorder, RecordingCamera, ReplayCamera, SitlCamera,
 };
 use hestia_firmware::clock::{Clock, SystemClock};
-use hestia_firmware::config::{CameraSource, Config, ConfigFile};
+use hestia_firmware::config::{CameraSource, Config, ConfigError, ConfigFile};
 use hestia_firmware::fallback::PlannerWithFallback;
+use hestia_firmware::ftp::{FtpEndpoint, FtpLimits, FtpServer};
 use hestia_firmware::link::Link;
-use hestia_firmware::mission::{Input, Mission, Output};
+use hestia_firmware::mission::{Input, Output};
+use hestia_firmware::models::check;
+use hestia_firmware::models::worker::ModelWorker;
 use hestia_firmware::planners::PlannerName;
 use hestia_firmware::report::Report;
+use hestia_firmware::service::{Service, StartPolicy};
 
 /// Camera reads per loop turn, so a flood of corrupt camera bytes cannot starve the link.
 const CAMERA_POLLS_PER_TURN: usize = 64;
@@ -33,19 +40,40 @@ const LINK_WAIT: Duration = Duration::from_millis(5);
 /// Interval of the status log line.
 const STATUS_EVERY: Duration = Duration::from_secs(10);
 
-/// Hestia's onboard program: flies the next-best-view mission over MAVLink.
+/// Hestia's onboard program: a companion service that flies next-best-view missions over
+/// MAVLink when a ground station starts one.
 #[derive(Debug, Parser)]
 #[command(name = "hestia-firmware", version)]
 struct Cli {
     /// The configuration file (TOML; see firmware/config/sitl.toml).
+    #[arg(long, required_unless_present_any = ["check_config", "check_model"])]
+    config: Option<PathBuf>,
+    /// Start a mission at once (scripted runs) and exit after it; without it the service
+    /// waits idle for a ground station's MAV_CMD_MISSION_START.
     #[arg(long)]
-    config: PathBuf,
+    start: bool,
     /// Planner: frontier, orbit, random or policy (overrides planner.name).
     #[arg(long)]
     planner: Option<PlannerName>,
-    /// ONNX model for the policy planner (overrides planner.model).
+    /// ONNX model for the policy planner (overrides planner.model; an activated model
+    /// in the store still comes first).
     #[arg(long)]
     model: Option<PathBuf>,
+    /// The model store's directory (overrides service.state_directory).
+    #[arg(long)]
+    state_dir: Option<PathBuf>,
+    /// Check a configuration file and exit: 0 when it is valid, else 1 and the key.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["config", "start"])]
+    check_config: Option<PathBuf>,
+    /// Internal: check a model in this (child) process and print the verdict.
+    #[arg(long, value_name = "FILE", hide = true)]
+    check_model: Option<PathBuf>,
+    /// Internal: the model check's address-space cap, MiB.
+    #[arg(long, hide = true, default_value_t = 2048)]
+    check_memory_mb: u64,
+    /// Internal: the model check's latency budget, milliseconds.
+    #[arg(long, hide = true, default_value_t = 500.0)]
+    check_latency_ms: f64,
     /// Log as one JSON object per line.
     #[arg(long)]
     log_json: bool,
@@ -78,13 +106,16 @@ fn print_result(report: &Report) {
 }
 
 /// The file, the command line's overrides, then validation.
-fn load_config(cli: &Cli) -> anyhow::Result<Config> {
-    let mut file = ConfigFile::read(&cli.config)?;
+fn load_config(cli: &Cli, path: &Path) -> anyhow::Result<Config> {
+    let mut file = ConfigFile::read(path)?;
     if let Some(name) = cli.planner {
         file.planner.name = name;
     }
     if let Some(model) = &cli.model {
         file.planner.model = Some(model.clone());
+    }
+    if let Some(dir) = &cli.state_dir {
+        file.service.state_directory = dir.clone();
     }
     Ok(Config::try_from(file)?)
 }
@@ -122,15 +153,20 @@ fn open_camera(cfg: &Config) -> anyhow::Result<Box<dyn DepthCamera>> {
     })
 }
 
-/// The mission with its link and camera: each loop turn takes the inputs in, hands them
-/// to the mission and carries out what it returns.
+/// The service with its link, camera and model store: each loop turn takes the inputs
+/// in, hands them to the service and carries out what it returns.
 struct Program {
     link: Link,
     camera: Box<dyn DepthCamera>,
-    mission: Mission<SystemClock>,
+    service: Service<SystemClock>,
+    models: ModelWorker,
+    /// MAVLink FTP into the store's uploads directory (`None`: the store is unavailable).
+    ftp: Option<FtpEndpoint>,
     /// Capture requests the camera refused: they come back as inputs, in the loop, not
     /// from inside carrying out.
     camera_faults: VecDeque<CameraError>,
+    /// The reports of finished missions (each printed as it ends).
+    reports: Vec<Report>,
     signalled: bool,
     status_clock: SystemClock,
     next_status: Duration,
@@ -138,11 +174,16 @@ struct Program {
 
 impl Program {
     fn feed(&mut self, input: Input<'_>) {
-        let outputs = self.mission.handle(input);
+        let outputs = self.service.handle(input);
         self.carry_out(outputs);
         while let Some(e) = self.camera_faults.pop_front() {
-            let outputs = self.mission.handle(Input::CameraFault(&e));
+            let outputs = self.service.handle(Input::CameraFault(&e));
             self.carry_out(outputs);
+        }
+        for mut report in self.service.take_finished() {
+            report.malformed_mavlink = self.link.malformed();
+            print_result(&report);
+            self.reports.push(report);
         }
     }
 
@@ -157,6 +198,7 @@ impl Program {
                         self.camera_faults.push_back(e);
                     }
                 }
+                Output::Model(action) => self.models.start(action),
             }
         }
     }
@@ -177,18 +219,34 @@ impl Program {
         }
     }
 
-    /// One loop turn; `true` once the mission is over.
+    /// One loop turn; `true` once the service is over.
     fn turn(&mut self, stop: &AtomicBool) -> bool {
         if stop.load(Ordering::SeqCst) && !self.signalled {
             self.signalled = true;
             self.feed(Input::Shutdown);
         }
+        let now = self.status_clock.now();
         for r in self.link.recv(LINK_WAIT) {
-            self.feed(Input::Mavlink(&r));
+            let served = self
+                .ftp
+                .as_mut()
+                .and_then(|f| f.on_message(&r, self.service.flying(), now));
+            match served {
+                Some(answers) => answers.iter().for_each(|m| {
+                    self.link.send(m);
+                }),
+                None => self.feed(Input::Mavlink(&r)),
+            }
+        }
+        if let Some(f) = &mut self.ftp {
+            f.tick(now);
+        }
+        if let Some(done) = self.models.poll() {
+            self.feed(Input::Model(&done));
         }
         self.poll_camera();
         self.feed(Input::Tick);
-        if self.mission.outcome().is_some() {
+        if self.service.ended().is_some() {
             return true;
         }
         self.log_status();
@@ -201,21 +259,25 @@ impl Program {
         }
         self.next_status += STATUS_EVERY;
         let m = self.link.malformed();
-        let r = self.mission.report();
+        let (views, setpoints, camera) = self.service.mission_report().map_or((0, 0, 0), |r| {
+            (r.views_taken, r.setpoints_sent, r.malformed_camera)
+        });
         log::info!(
-            "status: {} views, {} setpoints, malformed MAVLink {} (bad CRC {}, truncated {}, junk bytes {}), camera faults {}",
-            r.views_taken,
-            r.setpoints_sent,
+            "status: {}, {views} views, {setpoints} setpoints, malformed MAVLink {} (bad CRC {}, truncated {}, junk bytes {}), camera faults {camera}",
+            if self.service.flying() {
+                "flying"
+            } else {
+                "idle"
+            },
             m.total(),
             m.bad_crc,
             m.truncated,
             m.junk_bytes,
-            r.malformed_camera
         );
     }
 }
 
-fn start(cfg: Config) -> anyhow::Result<Program> {
+fn start(cfg: Config, policy: StartPolicy) -> anyhow::Result<Program> {
     let m = &cfg.mavlink;
     let link = Link::open(m.endpoint, m.system_id, m.component_id)
         .with_context(|| format!("opening {}", m.endpoint_text))?;
@@ -227,50 +289,114 @@ fn start(cfg: Config) -> anyhow::Result<Program> {
         m.component_id
     );
     let camera = open_camera(&cfg)?;
-    let p = &cfg.planner;
-    let planner = PlannerWithFallback::build(p.name, cfg.mission.seed, p.model.as_deref());
-    log::info!("planner: {}", planner.flying());
+    let models = ModelWorker::open(&cfg);
+    let ftp = models.uploads().and_then(|root| {
+        let limits = FtpLimits {
+            max_file_bytes: cfg.service.max_upload_bytes,
+            max_sessions: cfg.service.max_ftp_sessions,
+        };
+        FtpServer::new(root, limits)
+            .map_err(|e| log::error!("MAVLink FTP unavailable: {e}"))
+            .ok()
+            .map(|s| FtpEndpoint::new(s, (m.system_id, m.component_id)))
+    });
+    let active = models.active();
+    if let Some(a) = &active {
+        log::info!(
+            "active model {} sha256 {} (contract v{})",
+            a.name,
+            a.sha256,
+            a.contract_version
+        );
+    }
+    let planners = Box::new(|cfg: &Config, model: Option<&Path>| {
+        let p = &cfg.planner;
+        let planner = PlannerWithFallback::build(p.name, cfg.mission.seed, model);
+        log::info!("planner: {}", planner.flying());
+        planner
+    });
+    if policy == StartPolicy::OnCommand {
+        log::info!(
+            "idle: waiting for MAV_CMD_MISSION_START to component {}",
+            m.component_id
+        );
+    }
     Ok(Program {
         link,
         camera,
-        mission: Mission::new(cfg, SystemClock::new(), planner),
+        service: Service::new(cfg, SystemClock::new(), policy, active, planners),
+        models,
+        ftp,
         camera_faults: VecDeque::new(),
+        reports: Vec::new(),
         signalled: false,
         status_clock: SystemClock::new(),
         next_status: STATUS_EVERY,
     })
 }
 
-fn run(cli: &Cli) -> anyhow::Result<Report> {
-    let cfg = load_config(cli)?;
+/// Runs the service; `Ok(ok)` once it is over (the last mission's outcome with `--start`,
+/// `true` for a clean stop while idle).
+fn run(cli: &Cli, config: &Path) -> anyhow::Result<bool> {
+    let cfg = load_config(cli, config)?;
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&stop))
             .context("installing signal handlers")?;
     }
-    let mut program = start(cfg)?;
+    let policy = if cli.start {
+        StartPolicy::AtOnce
+    } else {
+        StartPolicy::OnCommand
+    };
+    let mut program = start(cfg, policy)?;
     while !program.turn(&stop) {}
-    let mut report = program.mission.report();
-    report.malformed_mavlink = program.link.malformed();
-    if !report.ok && report.reason.is_empty() {
+    if let Some(r) = program.reports.last()
+        && !r.ok
+        && r.reason.is_empty()
+    {
         bail!("mission ended without a reason");
     }
-    Ok(report)
+    Ok(program.service.ended().unwrap_or(false))
+}
+
+/// `--check-config FILE`: exit 0, or 1 with the key that is wrong.
+fn check_config(cli: &Cli, path: &Path) -> ExitCode {
+    match load_config(cli, path) {
+        Ok(_) => {
+            println!("{}: ok", path.display());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            let key = e
+                .downcast_ref::<ConfigError>()
+                .and_then(ConfigError::key)
+                .unwrap_or("(file)");
+            println!("{key}");
+            eprintln!("{}: {e:#}", path.display());
+            ExitCode::from(1)
+        }
+    }
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    if let Some(model) = &cli.check_model {
+        let budget = Duration::from_secs_f64(cli.check_latency_ms.max(0.0) / 1e3);
+        let code = check::run_child(model, cli.check_memory_mb << 20, budget);
+        return ExitCode::from(code as u8);
+    }
     init_logging(cli.log_json);
-    match run(&cli) {
-        Ok(report) => {
-            let ok = report.ok;
-            print_result(&report);
-            if ok {
-                ExitCode::SUCCESS
-            } else {
-                ExitCode::from(1)
-            }
-        }
+    if let Some(path) = &cli.check_config {
+        return check_config(&cli, path);
+    }
+    let Some(config) = &cli.config else {
+        // clap requires --config unless a check was asked for.
+        unreachable!("clap enforces --config");
+    };
+    match run(&cli, config) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
         Err(e) => {
             log::error!("{e:#}");
             let json = serde_json::json!({ "ok": false, "reason": format!("{e:#}") });

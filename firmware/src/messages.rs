@@ -4,9 +4,9 @@
 use std::time::Duration;
 
 use mavlink::dialects::ardupilotmega::{
-    GIMBAL_MANAGER_SET_PITCHYAW_DATA, GimbalManagerFlags, HEARTBEAT_DATA, MavAutopilot, MavCmd,
-    MavFrame, MavMessage, MavModeFlag, MavState, MavType, PositionTargetTypemask,
-    SET_POSITION_TARGET_LOCAL_NED_DATA,
+    COMMAND_ACK_DATA, GIMBAL_MANAGER_SET_PITCHYAW_DATA, GimbalManagerFlags, HEARTBEAT_DATA,
+    MavAutopilot, MavCmd, MavFrame, MavMessage, MavModeFlag, MavResult, MavSeverity, MavState,
+    MavType, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
 };
 
 use crate::command::CommandSpec;
@@ -111,4 +111,21 @@ pub fn finish(cmd: MavCmd) -> CommandSpec {
         _ => [0.0; 7],
     };
     CommandSpec::new(cmd, params)
+}
+
+/// `COMMAND_ACK` answering a ground station's command to us.
+pub fn command_ack(command: MavCmd, result: MavResult) -> MavMessage {
+    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result })
+}
+
+/// `STATUSTEXT`, cut to the 50 bytes MAVLink carries (at a character boundary).
+pub fn status_text(severity: MavSeverity, text: &str) -> MavMessage {
+    let mut end = text.len().min(50);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: text[..end].into(),
+    })
 }

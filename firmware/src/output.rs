@@ -17,4 +17,7 @@ pub enum Output {
         /// The flight controller's clock now (microseconds).
         fc_time_us: u64,
     },
+    /// Carry out a model action (a child process and disk writes, off the loop); the
+    /// result comes back as `Input::Model`.
+    Model(crate::service::ground::ModelAction),
 }

@@ -22,6 +22,8 @@ const POSE_TOLERANCE_US: u64 = 200_000;
 const HISTORY_LEN: usize = 256;
 /// A position stamped this far before the last one means the flight controller rebooted.
 const REBOOT_BACKSTEP_US: u64 = 1_000_000;
+/// Distinct autopilots remembered (more than one is enough to refuse a start).
+const AUTOPILOTS_KEPT: usize = 8;
 
 /// The autopilot we talk to.
 #[derive(Debug, Clone, Copy)]
@@ -70,6 +72,8 @@ pub(crate) struct Telemetry {
     /// When the gimbal last reported, and its camera pitch.
     pub gimbal: Option<(Duration, f32)>,
     pub landed_state: Option<MavLandedState>,
+    /// Every autopilot (system, component) that sent a heartbeat, first first.
+    autopilots: Vec<(u8, u8)>,
     positions: History<Vec3>,
     yaws: History<Angle>,
     pitches: History<Angle>,
@@ -86,6 +90,7 @@ impl Telemetry {
             yaw: None,
             gimbal: None,
             landed_state: None,
+            autopilots: Vec::new(),
             positions: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
             yaws: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
             pitches: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
@@ -95,6 +100,16 @@ impl Telemetry {
     /// The autopilot, once found.
     pub fn autopilot(&self) -> Option<Autopilot> {
         self.fc.map(|f| f.autopilot)
+    }
+
+    /// Every autopilot heard (system, component), the one we talk to first.
+    pub fn autopilots_heard(&self) -> &[(u8, u8)] {
+        &self.autopilots
+    }
+
+    /// Whether a flight controller to talk to was configured (not "the first heard").
+    pub fn target_configured(&self) -> bool {
+        self.target.0 != 0
     }
 
     /// System and component to address (the autopilot's defaults before it is found).
@@ -143,7 +158,12 @@ impl Telemetry {
                     self.gimbal = Some((now, pitch));
                 }
             }
-            MavMessage::COMMAND_ACK(ack) => return Heard::Ack(ack),
+            // Only the autopilot itself completes our commands: an ack from another
+            // component of its system (or a foreign sender reusing its system id) is not
+            // an answer.
+            MavMessage::COMMAND_ACK(ack) if self.fc.is_some_and(|fc| comp == fc.component) => {
+                return Heard::Ack(ack);
+            }
             MavMessage::STATUSTEXT(t) => {
                 let text = t.text.to_str().unwrap_or("<non-UTF-8 text>");
                 match t.severity {
@@ -196,6 +216,9 @@ impl Telemetry {
             // Ground stations, gimbals, other companions: not a flight controller.
             _ => return Heard::Nothing,
         };
+        if !self.autopilots.contains(&(sys, comp)) && self.autopilots.len() < AUTOPILOTS_KEPT {
+            self.autopilots.push((sys, comp));
+        }
         let (want_sys, want_comp) = self.target;
         if (want_sys != 0 && sys != want_sys) || (want_comp != 0 && comp != want_comp) {
             return Heard::Nothing;

@@ -85,7 +85,7 @@ class Firmware:
         self.log_path = Path(config).with_suffix(".log")
         self.log = open(self.log_path, "w")
         self.proc = subprocess.Popen(
-            [str(FIRMWARE), "--config", str(config), "--log-json"],
+            [str(FIRMWARE), "--config", str(config), "--start", "--log-json"],
             stdout=subprocess.PIPE,
             stderr=self.log,
             text=True,

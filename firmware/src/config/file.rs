@@ -269,6 +269,35 @@ impl Default for SettleConfig {
     }
 }
 
+/// `[service]`: the long-lived service, its model store and its FTP server.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServiceFile {
+    /// Where the model store lives (`models/` is the FTP root, `active/` the store).
+    /// Relative to the config file when relative.
+    pub state_directory: PathBuf,
+    /// Largest file the FTP server accepts, MiB.
+    pub max_upload_mb: u64,
+    /// Concurrent FTP sessions.
+    pub max_ftp_sessions: usize,
+    /// Address-space cap of the model check's child process, MiB.
+    pub check_memory_mb: u64,
+    /// The model check is killed past this, seconds.
+    pub check_timeout_s: f64,
+}
+
+impl Default for ServiceFile {
+    fn default() -> Self {
+        Self {
+            state_directory: defaults::state_directory(),
+            max_upload_mb: defaults::max_upload_mb(),
+            max_ftp_sessions: defaults::max_ftp_sessions(),
+            check_memory_mb: defaults::check_memory_mb(),
+            check_timeout_s: defaults::check_timeout_s(),
+        }
+    }
+}
+
 /// The whole file.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -294,6 +323,9 @@ pub struct ConfigFile {
     /// `[settle]`.
     #[serde(default)]
     pub settle: SettleConfig,
+    /// `[service]`.
+    #[serde(default)]
+    pub service: ServiceFile,
 }
 
 impl ConfigFile {
@@ -311,13 +343,36 @@ impl ConfigFile {
         {
             f.planner.model = Some(dir.join(m));
         }
+        if let Some(dir) = path.parent()
+            && f.service.state_directory.is_relative()
+        {
+            f.service.state_directory = dir.join(&f.service.state_directory);
+        }
         Ok(f)
     }
 }
 
 /// Defaults, one function per key, named after it.
 mod defaults {
+    use std::path::PathBuf;
+
     use crate::planners::PlannerName;
+
+    pub fn state_directory() -> PathBuf {
+        PathBuf::from("/var/lib/hestia")
+    }
+    pub fn max_upload_mb() -> u64 {
+        64
+    }
+    pub fn max_ftp_sessions() -> usize {
+        4
+    }
+    pub fn check_memory_mb() -> u64 {
+        2048
+    }
+    pub fn check_timeout_s() -> f64 {
+        60.0
+    }
 
     pub fn system_id() -> u8 {
         1

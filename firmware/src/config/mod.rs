@@ -27,7 +27,7 @@ mod parse;
 
 pub use file::{
     CameraFile, CameraKind, ConfigFile, Finish, MavlinkFile, MissionFile, PlannerFile, SafetyFile,
-    SceneFile, SettleConfig, TimeoutsConfig, ViewFile,
+    SceneFile, ServiceFile, SettleConfig, TimeoutsConfig, ViewFile,
 };
 
 /// Why a configuration was refused.
@@ -180,6 +180,19 @@ pub struct PlannerSettings {
     pub max_failures: u32,
 }
 
+/// `[service]`, checked.
+#[derive(Debug, Clone)]
+pub struct ServiceSettings {
+    /// The model store's directory.
+    pub state_directory: PathBuf,
+    /// Largest FTP upload, bytes.
+    pub max_upload_bytes: u64,
+    /// Concurrent FTP sessions, 1..=16.
+    pub max_ftp_sessions: usize,
+    /// The model check's limits (its latency budget is the planner's time budget).
+    pub check: crate::models::check::CheckLimits,
+}
+
 /// The validated configuration: only [`Config::try_from`] a [`ConfigFile`] makes one.
 #[derive(Debug, Clone)]
 pub struct Config {
@@ -199,6 +212,8 @@ pub struct Config {
     pub timeouts: TimeoutsConfig,
     /// `[settle]`.
     pub settle: SettleConfig,
+    /// `[service]`.
+    pub service: ServiceSettings,
 }
 
 impl Config {

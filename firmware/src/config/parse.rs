@@ -47,6 +47,7 @@ impl TryFrom<ConfigFile> for Config {
         let mission = mission(f.mission, &safety)?;
         let camera = camera(f.camera)?;
         let planner = planner(f.planner)?;
+        let service = service(f.service, planner.time_budget_s)?;
         timeouts(&f.timeouts)?;
         settle(&f.settle)?;
         Ok(Self {
@@ -58,8 +59,26 @@ impl TryFrom<ConfigFile> for Config {
             planner,
             timeouts: f.timeouts,
             settle: f.settle,
+            service,
         })
     }
+}
+
+fn service(s: ServiceFile, time_budget_s: f64) -> Result<ServiceSettings, ConfigError> {
+    in_range("service.max_upload_mb", s.max_upload_mb, 1, 1024)?;
+    in_range("service.max_ftp_sessions", s.max_ftp_sessions, 1, 16)?;
+    in_range("service.check_memory_mb", s.check_memory_mb, 64, 65536)?;
+    in_range("service.check_timeout_s", s.check_timeout_s, 1.0, 600.0)?;
+    Ok(ServiceSettings {
+        state_directory: s.state_directory,
+        max_upload_bytes: s.max_upload_mb << 20,
+        max_ftp_sessions: s.max_ftp_sessions,
+        check: crate::models::check::CheckLimits {
+            memory_bytes: s.check_memory_mb << 20,
+            timeout: std::time::Duration::from_secs_f64(s.check_timeout_s),
+            latency_budget: std::time::Duration::from_secs_f64(time_budget_s),
+        },
+    })
 }
 
 fn mavlink(m: MavlinkFile) -> Result<Mavlink, ConfigError> {

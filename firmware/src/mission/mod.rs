@@ -48,6 +48,8 @@ pub enum Input<'a> {
     Tick,
     /// SIGINT / SIGTERM.
     Shutdown,
+    /// A model action the service asked for is done (the service's, not the mission's).
+    Model(&'a crate::models::ModelDone),
 }
 
 /// What the view cycle reads now (a macro: it borrows fields, not the whole mission).
@@ -81,7 +83,7 @@ impl<C: Clock> std::fmt::Debug for Mission<C> {
 }
 
 impl<C: Clock> Mission<C> {
-    /// A mission under `cfg`, planning with `planner`.
+    /// A mission under `cfg`, planning with `planner`, knowing nothing of the vehicle yet.
     pub fn new(cfg: Config, clock: C, planner: PlannerWithFallback) -> Self {
         let m = &cfg.mavlink;
         let telemetry = Telemetry::new(
@@ -89,13 +91,48 @@ impl<C: Clock> Mission<C> {
             m.target_system,
             m.target_component,
         );
+        Self::starting_from(cfg, clock, planner, telemetry)
+    }
+
+    /// A mission that takes over what the service has heard of the vehicle.
+    pub(crate) fn starting_from(
+        cfg: Config,
+        clock: C,
+        planner: PlannerWithFallback,
+        telemetry: Telemetry,
+    ) -> Self {
+        let mut session = Session::new(&cfg, clock.now());
+        if telemetry.fc.is_some() {
+            session.on_found(&telemetry);
+        }
         Self {
-            session: Session::new(&cfg, clock.now()),
+            session,
             views: ViewCycle::new(&cfg, planner),
             telemetry,
             cfg,
             clock,
         }
+    }
+
+    /// The vehicle's state as heard.
+    pub(crate) fn telemetry(&self) -> &Telemetry {
+        &self.telemetry
+    }
+
+    /// Ends the mission, handing back what it heard of the vehicle.
+    pub(crate) fn into_telemetry(self) -> Telemetry {
+        self.telemetry
+    }
+
+    /// A ground station's abort: hold here, then return (or land).
+    pub fn abort(&mut self) -> Vec<Output> {
+        let now = self.clock.now();
+        let mut out = Vec::new();
+        if self.outcome().is_none() {
+            self.session
+                .abort(now, &self.telemetry, &self.cfg, &mut out);
+        }
+        out
     }
 
     /// `Some((ok, reason))` once the mission is over: the program may exit.
@@ -186,7 +223,7 @@ impl<C: Clock> Mission<C> {
             Input::Frame(f) => self.on_frame(f, now, &mut out),
             Input::CameraFault(e) => self.on_camera_fault(e, now, &mut out),
             Input::Shutdown => self.session.on_shutdown(&self.telemetry),
-            Input::Tick => {}
+            Input::Tick | Input::Model(_) => {}
         }
         self.step(now, &mut out);
         out
@@ -281,4 +318,4 @@ impl<C: Clock> Mission<C> {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

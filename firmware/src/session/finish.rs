@@ -114,6 +114,19 @@ impl Session {
         }
     }
 
+    /// A ground station's abort: hold where the vehicle is, then return (or land) as at
+    /// the end of a mission. Before takeoff nothing is flying: the mission just ends.
+    pub fn abort(&mut self, now: Duration, tel: &Telemetry, cfg: &Config, out: &mut Vec<Output>) {
+        if matches!(
+            self.state,
+            State::Finishing { .. } | State::Landing { .. } | State::Stopping(_) | State::Done
+        ) {
+            return;
+        }
+        self.hold_here(tel);
+        self.finish_mission(false, "aborted by ground station".into(), now, cfg, out);
+    }
+
     /// SIGINT / SIGTERM: finish the command in flight, then leave the vehicle holding.
     pub fn on_shutdown(&mut self, tel: &Telemetry) {
         if matches!(self.state, State::Stopping(_) | State::Done) {

@@ -353,6 +353,12 @@ impl Session {
     fn connect(&mut self, now: Duration, tel: &Telemetry, cfg: &Config, out: &mut Vec<Output>) {
         let fresh = tel.position_age(now).as_secs_f64() <= cfg.timeouts.position_s;
         if let (Some(fc), true) = (tel.fc, fresh) {
+            // The last look before the first command: the vehicle may have been armed
+            // or switched since the start was accepted.
+            if let Err(refusal) = crate::service::interlock::check(tel) {
+                self.end(false, format!("start refused: {refusal}"));
+                return;
+            }
             let launch = tel.position.map(|p| p.enu).unwrap_or_default();
             self.launch = Some(launch);
             log::info!(

@@ -59,7 +59,7 @@ fn camera_faults_and_stale_frames_are_counted_not_fatal() {
     let f = rig.vehicle.render(&rig.cfg, 9999);
     rig.feed(Input::Frame(f));
     rig.run(120.0);
-    let r = rig.mission.report();
+    let r = rig.subject.report();
     assert!(r.ok, "{}", r.reason);
     assert_eq!(r.malformed_camera, 5);
     assert_eq!(r.stale_frames, 1);
@@ -69,26 +69,26 @@ fn camera_faults_and_stale_frames_are_counted_not_fatal() {
 fn corrupt_awaited_frame_is_requested_again_at_once() {
     let mut rig = Rig::frontier(config("[mission]\nviews = 3"), Autopilot::Ardupilot);
     rig.camera = false;
-    rig.run_until(60.0, |r| r.mission.awaited_frame().is_some());
-    let seq = rig.mission.awaited_frame().unwrap();
+    rig.run_until(60.0, |r| r.subject.awaited_frame().is_some());
+    let seq = rig.subject.awaited_frame().unwrap();
     let e = CameraError::Corrupt(hestia_wire::WireError::PayloadCrc { seq, skip: 100 });
-    let outs = rig.mission.handle(Input::CameraFault(&e));
+    let outs = rig.subject.handle(Input::CameraFault(&e));
     assert!(
         outs.iter()
             .any(|o| matches!(o, Output::Capture { seq: s, .. } if *s != seq)),
         "no immediate new request: {outs:?}"
     );
     // A corrupt frame for another request changes nothing.
-    let now_waiting = rig.mission.awaited_frame().unwrap();
+    let now_waiting = rig.subject.awaited_frame().unwrap();
     let other = CameraError::Corrupt(hestia_wire::WireError::PayloadCrc {
         seq: now_waiting + 50,
         skip: 100,
     });
     assert!(
-        !rig.mission
+        !rig.subject
             .handle(Input::CameraFault(&other))
             .iter()
             .any(|o| matches!(o, Output::Capture { .. }))
     );
-    assert_eq!(rig.mission.report().malformed_camera, 2);
+    assert_eq!(rig.subject.report().malformed_camera, 2);
 }

@@ -10,7 +10,7 @@ fn heartbeat_loss_stops_commanding_within_3_s() {
     let lost_at = rig.t;
     let n = rig.sent.len();
     rig.run(5.0);
-    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
     assert!(!ok && reason.contains("heartbeat lost"), "{reason}");
     let last_command = rig.sent[n..]
         .iter()
@@ -25,7 +25,7 @@ fn heartbeat_loss_stops_commanding_within_3_s() {
     // Nothing at all comes out once stopped.
     for _ in 0..100 {
         rig.clock.advance_secs(0.1);
-        assert!(rig.mission.handle(Input::Tick).is_empty());
+        assert!(rig.subject.handle(Input::Tick).is_empty());
     }
 }
 
@@ -36,9 +36,9 @@ fn stale_position_holds_then_resumes() {
     rig.vehicle.position = false;
     let last = rig.vehicle.ned;
     rig.run(1.5);
-    assert!(rig.mission.holding());
+    assert!(rig.subject.holding());
     let since = rig.vehicle.setpoints.len();
-    let views = rig.mission.report().views_taken;
+    let views = rig.subject.report().views_taken;
     rig.run(3.0);
     let held = &rig.vehicle.setpoints[since..];
     assert!(
@@ -52,11 +52,11 @@ fn stale_position_holds_then_resumes() {
             "hold at the last known position"
         );
     }
-    assert_eq!(rig.mission.report().views_taken, views);
+    assert_eq!(rig.subject.report().views_taken, views);
     rig.vehicle.position = true;
     rig.camera = true;
     rig.run(120.0);
-    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
     assert!(ok, "{reason}");
 }
 
@@ -65,6 +65,6 @@ fn leaving_guided_stops_commanding() {
     let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 10");
     rig.vehicle.mode = 6; // RTL, e.g. a geofence breach
     rig.run(2.0);
-    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
     assert!(!ok && reason.contains("left GUIDED"), "{reason}");
 }

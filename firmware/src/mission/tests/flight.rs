@@ -7,13 +7,13 @@ fn ardupilot_mission_completes_and_lands() {
     let cfg = config("[mission]\nviews = 4\n[scene]\norigin_ned = [1.0, -2.0, 0.0]");
     let mut rig = Rig::frontier(cfg, Autopilot::Ardupilot);
     rig.run(120.0);
-    let (ok, reason) = rig.mission.outcome().cloned().expect("mission ended");
+    let (ok, reason) = rig.subject.outcome().cloned().expect("mission ended");
     assert!(ok, "{reason}");
     assert!(
         reason.contains("view budget") && reason.contains("landed"),
         "{reason}"
     );
-    let r = rig.mission.report();
+    let r = rig.subject.report();
     assert_eq!(r.views_taken, 4);
     assert_eq!(r.autopilot, Some(Autopilot::Ardupilot));
     assert!(r.landed && r.coverage_estimate > 0.05, "{r:?}");
@@ -67,7 +67,7 @@ fn px4_streams_setpoints_before_offboard() {
     let cfg = config("[mission]\nviews = 3\nfinish = \"land\"");
     let mut rig = Rig::frontier(cfg, Autopilot::Px4);
     rig.run(120.0);
-    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
     assert!(ok, "{reason}");
     let (t_mode, mode) = rig
         .vehicle
@@ -96,7 +96,7 @@ fn unacknowledged_command_is_retried_then_fails_with_reason() {
     let mut rig = Rig::frontier(cfg, Autopilot::Ardupilot);
     rig.vehicle.ack = false;
     rig.run(30.0);
-    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
     assert!(
         !ok && reason.contains("no COMMAND_ACK after 4 tries"),
         "{reason}"
@@ -139,7 +139,7 @@ fn shutdown_finishes_the_command_then_holds() {
     rig.feed(Input::Shutdown);
     rig.run(0.5);
     assert!(
-        rig.mission.outcome().is_none(),
+        rig.subject.outcome().is_none(),
         "must not leave mid-command"
     );
     rig.vehicle.hold_acks = false;
@@ -148,7 +148,7 @@ fn shutdown_finishes_the_command_then_holds() {
         rig.feed(Input::Mavlink(&r));
     }
     rig.run(1.0);
-    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
     assert!(!ok && reason.contains("holding"), "{reason}");
     assert_eq!(
         rig.vehicle.setpoints.len(),
@@ -161,7 +161,7 @@ fn shutdown_finishes_the_command_then_holds() {
     let n = rig.vehicle.setpoints.len();
     rig.feed(Input::Shutdown);
     rig.run(1.0);
-    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
     assert!(!ok && reason.contains("vehicle left holding"), "{reason}");
     let (_, last, at) = rig.vehicle.setpoints.last().unwrap();
     assert!(rig.vehicle.setpoints.len() > n);

@@ -25,7 +25,7 @@ use mavlink::dialects::ardupilotmega::{
 
 const STEP: f64 = 0.02;
 
-fn config(extra: &str) -> Config {
+pub(crate) fn config(extra: &str) -> Config {
     Config::parse(&format!(
         r#"
 [mavlink]
@@ -56,24 +56,24 @@ capture_s = 1.0
 }
 
 /// A flight controller that teleports to each setpoint (ArduPilot or PX4 flavour).
-struct Vehicle {
-    autopilot: Autopilot,
-    ned: Vec3,
-    yaw: f32,
-    gimbal_pitch: f32,
-    armed: bool,
-    mode: u32,
-    time_us: u64,
-    ack: bool,
+pub(crate) struct Vehicle {
+    pub autopilot: Autopilot,
+    pub ned: Vec3,
+    pub yaw: f32,
+    pub gimbal_pitch: f32,
+    pub armed: bool,
+    pub mode: u32,
+    pub time_us: u64,
+    pub ack: bool,
     held_acks: Vec<COMMAND_ACK_DATA>,
     hold_acks: bool,
-    commands: Vec<(f64, COMMAND_LONG_DATA)>,
-    setpoints: Vec<(f64, SET_POSITION_TARGET_LOCAL_NED_DATA, Vec3)>,
-    heartbeat: bool,
-    position: bool,
+    pub commands: Vec<(f64, COMMAND_LONG_DATA)>,
+    pub setpoints: Vec<(f64, SET_POSITION_TARGET_LOCAL_NED_DATA, Vec3)>,
+    pub heartbeat: bool,
+    pub position: bool,
 }
 
-fn rx(message: MavMessage) -> Received {
+pub(crate) fn rx(message: MavMessage) -> Received {
     Received {
         header: MavHeader {
             system_id: 1,
@@ -86,7 +86,7 @@ fn rx(message: MavMessage) -> Received {
 }
 
 impl Vehicle {
-    fn new(autopilot: Autopilot) -> Self {
+    pub fn new(autopilot: Autopilot) -> Self {
         Self {
             autopilot,
             ned: Vec3::new(2.0, -7.0, 0.0),
@@ -162,7 +162,7 @@ impl Vehicle {
                 Output::Send(MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(g)) => {
                     self.gimbal_pitch = g.pitch
                 }
-                Output::Send(_) => {}
+                Output::Send(_) | Output::Model(_) => {}
                 Output::Capture { seq, .. } => captures.push(*seq),
             }
         }
@@ -260,14 +260,30 @@ impl Vehicle {
     }
 }
 
-struct Rig {
-    clock: ManualClock,
-    mission: Mission<ManualClock>,
-    vehicle: Vehicle,
-    cfg: Config,
-    t: f64,
-    sent: Vec<(f64, MavMessage)>,
-    camera: bool,
+/// What the rig drives: a mission, or the service around one.
+pub(crate) trait Subject {
+    fn handle(&mut self, input: Input<'_>) -> Vec<Output>;
+    /// Over: the rig stops stepping.
+    fn over(&self) -> bool;
+}
+
+impl Subject for Mission<ManualClock> {
+    fn handle(&mut self, input: Input<'_>) -> Vec<Output> {
+        Mission::handle(self, input)
+    }
+    fn over(&self) -> bool {
+        self.outcome().is_some()
+    }
+}
+
+pub(crate) struct Rig<S: Subject = Mission<ManualClock>> {
+    pub clock: ManualClock,
+    pub subject: S,
+    pub vehicle: Vehicle,
+    pub cfg: Config,
+    pub t: f64,
+    pub sent: Vec<(f64, MavMessage)>,
+    pub camera: bool,
 }
 
 impl Rig {
@@ -280,15 +296,7 @@ impl Rig {
         let clock = ManualClock::new();
         let planning = PlannerWithFallback::new(name.parse().unwrap(), planner, cfg.mission.seed);
         let mission = Mission::new(cfg.clone(), clock.clone(), planning);
-        Self {
-            clock,
-            mission,
-            vehicle: Vehicle::new(autopilot),
-            cfg,
-            t: 0.0,
-            sent: Vec::new(),
-            camera: true,
-        }
+        Rig::with(cfg, clock, mission, autopilot)
     }
 
     fn frontier(cfg: Config, autopilot: Autopilot) -> Self {
@@ -299,13 +307,28 @@ impl Rig {
             "frontier",
         )
     }
+}
 
-    fn feed(&mut self, input: Input<'_>) {
-        let outs = self.mission.handle(input);
+impl<S: Subject> Rig<S> {
+    /// A rig around `subject`, whose clock is `clock`.
+    pub fn with(cfg: Config, clock: ManualClock, subject: S, autopilot: Autopilot) -> Self {
+        Self {
+            clock,
+            subject,
+            vehicle: Vehicle::new(autopilot),
+            cfg,
+            t: 0.0,
+            sent: Vec::new(),
+            camera: true,
+        }
+    }
+
+    pub fn feed(&mut self, input: Input<'_>) {
+        let outs = self.subject.handle(input);
         self.deliver(outs);
     }
 
-    fn deliver(&mut self, outs: Vec<Output>) {
+    pub fn deliver(&mut self, outs: Vec<Output>) {
         for o in &outs {
             if let Output::Send(m) = o {
                 self.sent.push((self.t, m.clone()));
@@ -313,27 +336,27 @@ impl Rig {
         }
         let (replies, captures) = self.vehicle.take(&outs, self.t);
         for r in replies {
-            let o = self.mission.handle(Input::Mavlink(&r));
+            let o = self.subject.handle(Input::Mavlink(&r));
             self.deliver(o);
         }
         if self.camera {
             for seq in captures {
                 let f = self.vehicle.render(&self.cfg, seq);
-                let o = self.mission.handle(Input::Frame(f));
+                let o = self.subject.handle(Input::Frame(f));
                 self.deliver(o);
             }
         }
     }
 
     /// Runs for `secs` of simulated time or until the mission ends.
-    fn run(&mut self, secs: f64) {
+    pub fn run(&mut self, secs: f64) {
         let end = self.t + secs;
-        while self.t < end && self.mission.outcome().is_none() {
+        while self.t < end && !self.subject.over() {
             self.step();
         }
     }
 
-    fn step(&mut self) {
+    pub fn step(&mut self) {
         self.clock.advance_secs(STEP);
         self.t += STEP;
         self.vehicle.time_us += (STEP * 1e6) as u64;
@@ -343,15 +366,15 @@ impl Rig {
         self.feed(Input::Tick);
     }
 
-    fn run_until(&mut self, secs: f64, pred: impl Fn(&Rig) -> bool) {
+    pub fn run_until(&mut self, secs: f64, pred: impl Fn(&Self) -> bool) {
         let end = self.t + secs;
-        while self.t < end && self.mission.outcome().is_none() && !pred(self) {
+        while self.t < end && !self.subject.over() && !pred(self) {
             self.step();
         }
         assert!(pred(self), "condition not reached by t = {:.2}", self.t);
     }
 
-    fn commands(&self) -> Vec<MavCmd> {
+    pub fn commands(&self) -> Vec<MavCmd> {
         self.vehicle
             .commands
             .iter()
@@ -391,7 +414,7 @@ fn assert_setpoints_safe(rig: &Rig) {
 fn airborne_at_a_view(autopilot: Autopilot, extra: &str) -> Rig {
     let mut rig = Rig::frontier(config(extra), autopilot);
     rig.run_until(60.0, |r| {
-        r.mission.flying_to_view() && r.mission.report().views_taken >= 1
+        r.subject.flying_to_view() && r.subject.report().views_taken >= 1
     });
     rig
 }

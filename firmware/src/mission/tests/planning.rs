@@ -45,15 +45,7 @@ fn bad_rig(mode: u8, name: &str, extra: &str) -> Rig {
     });
     let planning = PlannerWithFallback::new(name.parse().unwrap(), planner, cfg.mission.seed);
     let mission = Mission::new(cfg.clone(), clock.clone(), planning);
-    Rig {
-        clock,
-        mission,
-        vehicle: Vehicle::new(Autopilot::Ardupilot),
-        cfg,
-        t: 0.0,
-        sent: Vec::new(),
-        camera: true,
-    }
+    Rig::with(cfg, clock, mission, Autopilot::Ardupilot)
 }
 
 #[test]
@@ -61,9 +53,9 @@ fn planner_errors_and_overruns_fall_back_to_frontier() {
     for mode in [0u8, 1, 2] {
         let mut rig = bad_rig(mode, "policy", "[mission]\nviews = 3");
         rig.run(120.0);
-        let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+        let (ok, reason) = rig.subject.outcome().cloned().unwrap();
         assert!(ok, "mode {mode}: {reason}");
-        let r = rig.mission.report();
+        let r = rig.subject.report();
         assert_eq!(r.fallbacks, 2, "mode {mode}: two plans, both fell back");
         assert_eq!(r.views_taken, 3);
         assert_setpoints_safe(&rig);
@@ -75,11 +67,11 @@ fn wild_planner_output_never_leaves_the_safe_box() {
     let mut rig = bad_rig(3, "policy", "[mission]\nviews = 3");
     rig.run(200.0);
     assert!(
-        rig.mission.outcome().is_some_and(|o| o.0),
+        rig.subject.outcome().is_some_and(|o| o.0),
         "{:?}",
-        rig.mission.outcome()
+        rig.subject.outcome()
     );
-    assert!(rig.mission.report().guard.box_clamped + rig.mission.report().guard.step_limited > 0);
+    assert!(rig.subject.report().guard.box_clamped + rig.subject.report().guard.step_limited > 0);
     assert_setpoints_safe(&rig);
 }
 
@@ -92,12 +84,12 @@ fn every_planner_failing_holds_then_returns() {
         "[mission]\nviews = 5\n[planner]\nmax_failures = 3\nretry_s = 1.0",
     );
     rig.run(200.0);
-    let (ok, reason) = rig.mission.outcome().cloned().unwrap();
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
     assert!(
         !ok && reason.contains("no viewpoint after 3 planning rounds") && reason.contains("landed"),
         "{reason}"
     );
-    assert_eq!(rig.mission.report().holds, 3);
+    assert_eq!(rig.subject.report().holds, 3);
     assert!(
         rig.commands()
             .contains(&MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH)

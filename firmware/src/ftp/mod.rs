@@ -1,0 +1,39 @@
+//! MAVLink FTP (the "File Transfer Protocol" service, carried in FILE_TRANSFER_PROTOCOL
+//! messages): the onboard server, and the wire format a ground client shares with it.
+//!
+//! The program hands each FILE_TRANSFER_PROTOCOL `payload` addressed to it to
+//! [`FtpServer::handle`] and sends back what it returns, in order; the server keeps
+//! every file under one root directory and never panics on what it is sent. Uploaded
+//! files are written in place; whatever activates them checks their CRC/SHA first.
+//!
+//! One module per idea:
+//!
+//! - [`wire`]: the 251-byte payload, opcodes, NAK error codes (pure; the client uses it);
+//! - [`listing`]: ListDirectory's entry format (pure; both ends);
+//! - [`crc`]: the CRC32 CalcFileCRC32 answers with (PX4's and ArduPilot's, not zlib's);
+//! - [`jail`]: request paths resolved under the root, escapes refused;
+//! - [`server`]: sessions, resends, bursts, and the file operations;
+//! - [`endpoint`]: the server on the MAVLink link (addressing, refused while flying).
+//!
+//! The protocol is mavlink.io's; where it leaves room, [`server`] documents what was
+//! chosen to work with PX4's and ArduPilot's clients' expectations, pymavlink's mavftp
+//! and MAVSDK.
+
+pub mod crc;
+pub mod endpoint;
+pub mod jail;
+pub mod listing;
+pub mod server;
+pub mod wire;
+
+#[cfg(test)]
+mod tests;
+
+pub use crc::{FtpCrc32, ftp_crc32};
+pub use endpoint::FtpEndpoint;
+pub use jail::{Jail, JailError, Resolved};
+pub use listing::{DirEntry, ListingError};
+pub use server::{BURST_PACKETS, FtpError, FtpLimits, FtpServer};
+pub use wire::{
+    Data, HEADER_LEN, MAX_DATA, Nak, NakError, Opcode, PAYLOAD_LEN, Payload, RawHeader, WireError,
+};

@@ -1,0 +1,85 @@
+"""Shared by the interoperability tests: where the binaries are, free ports, and the SITL
+pair (hestia-vehicle routing a ground-station port to an idle hestia-firmware)."""
+
+import os
+import socket
+import subprocess
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+BIN_DIR = Path(os.environ.get("HESTIA_BIN_DIR", ROOT / "target" / "debug"))
+FIRMWARE = BIN_DIR / "hestia-firmware"
+VEHICLE = BIN_DIR / "hestia-vehicle"
+MODEL = ROOT / "models" / "hestia-default.onnx"
+
+
+def free_port(kind=socket.SOCK_DGRAM):
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def free_udp_port():
+    return free_port(socket.SOCK_DGRAM)
+
+
+class ServedPair:
+    """hestia-vehicle with a ground-station port, and hestia-firmware idle behind it
+    (no --start): a ground station reaches the companion only through the vehicle."""
+
+    def __init__(self, tmp_path, extra_config=""):
+        for b in (FIRMWARE, VEHICLE):
+            if not b.exists():
+                raise RuntimeError(f"{b} not built (cargo build --workspace; HESTIA_BIN_DIR)")
+        self.mav_port = free_udp_port()
+        self.gcs_port = free_udp_port()
+        self.state = tmp_path / "state"
+        camera = free_port(socket.SOCK_STREAM)
+        self.vehicle_log = open(tmp_path / "vehicle.log", "w")
+        self.vehicle = subprocess.Popen(
+            [str(VEHICLE), "--mavlink", f"127.0.0.1:{self.mav_port}",
+             "--gcs", f"127.0.0.1:{self.gcs_port}", "--camera", f"127.0.0.1:{camera}",
+             "--stdin-lifeline"],
+            stdin=subprocess.PIPE, stdout=self.vehicle_log, stderr=subprocess.STDOUT,
+        )
+        config = tmp_path / "firmware.toml"
+        config.write_text(f"""
+[mavlink]
+endpoint = "udpout:127.0.0.1:{self.mav_port}"
+[safety]
+safe_min = [-9.5, -9.5, 1.0]
+safe_max = [9.5, 9.5, 12.0]
+[camera]
+source = "none"
+[service]
+state_directory = "{self.state}"
+{extra_config}
+""")
+        self.firmware_log_path = tmp_path / "firmware.log"
+        self.firmware_log = open(self.firmware_log_path, "w")
+        self.firmware = subprocess.Popen(
+            [str(FIRMWARE), "--config", str(config)],
+            stdout=self.firmware_log, stderr=subprocess.STDOUT,
+        )
+        time.sleep(0.3)
+
+    @property
+    def url(self):
+        return f"udpout:127.0.0.1:{self.gcs_port}"
+
+    def log(self):
+        return self.firmware_log_path.read_text()
+
+    def close(self):
+        for p in (self.firmware, self.vehicle):
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+        self.vehicle_log.close()
+        self.firmware_log.close()

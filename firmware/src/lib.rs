@@ -5,7 +5,8 @@
 //! -> guard -> link):
 //!
 //! - [`config`]: the one TOML file, parsed into validated types at start-up;
-//! - [`link`] / [`mavparse`]: the MAVLink socket, malformed input counted;
+//! - [`link`] / [`mavparse`] / [`signing`]: the MAVLink socket, malformed input counted,
+//!   MAVLink 2 signing;
 //! - [`camera`]: depth cameras (SITL over TCP, replay, recorder);
 //! - [`telemetry`]: what the flight controller reports, as state;
 //! - [`session`]: the vehicle session (discovery, handshake, failsafes, landing, stop);
@@ -42,5 +43,6 @@ pub mod report;
 pub mod safety;
 pub mod service;
 pub mod session;
+pub mod signing;
 pub mod telemetry;
 pub mod views;

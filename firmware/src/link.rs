@@ -3,19 +3,31 @@
 //! fatal).
 //!
 //! `udpout:HOST:PORT` binds an ephemeral port and sends to HOST:PORT; `udpin:HOST:PORT`
-//! binds HOST:PORT and answers whoever last sent it a well-formed frame (noise from
-//! another address cannot take the link over). Until then nothing can be sent.
+//! binds HOST:PORT and answers whoever sent it a well-formed frame, until an autopilot's
+//! heartbeat pins the link to that sender: from then on only frames of that autopilot
+//! (system and component) can move the peer, so one foreign datagram cannot repoint the
+//! setpoint stream. Until a peer is known nothing can be sent.
+//!
+//! Keyed ([`Link::sign_with`]), every frame sent is signed (MAVLink 2 signing) and frames
+//! received are checked: a bad signature or a replayed timestamp is refused, MAVLink 1 is
+//! refused, and an unsigned frame is refused unless it is flight-controller telemetry
+//! ([`passes_unsigned`]): the companion's link to the autopilot is a wire on the vehicle,
+//! and autopilots sign per link, so their telemetry may come unsigned; whatever commands
+//! the companion (commands, FTP, anything else) must be signed. Each refusal is counted.
 
 use std::io::ErrorKind;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
 use std::time::Duration;
 
-use mavlink::MavHeader;
-use mavlink::dialects::ardupilotmega::MavMessage;
+use mavlink::dialects::ardupilotmega::{MavAutopilot, MavMessage};
+use mavlink::{MavHeader, MavlinkVersion, Message as _};
 use serde::Serialize;
 use thiserror::Error;
 
-use crate::mavparse::{MalformedCounts, Received, encode_v2, parse_datagram};
+use crate::mavparse::{
+    Auth, MalformedCounts, Received, encode_v2, encode_v2_signed, parse_authenticated,
+};
+use crate::signing::{Signer, SigningCounts, SigningKey, Verifier, timestamp_now};
 
 /// Why the link could not be opened.
 #[derive(Debug, Error)]
@@ -87,6 +99,35 @@ pub struct Link {
     malformed: MalformedCounts,
     stats: LinkStats,
     buf: Vec<u8>,
+    /// `udpin`: the autopilot the peer is pinned to, once heard.
+    pinned: Option<(u8, u8)>,
+    signing: Option<(Signer, Verifier)>,
+    refused: SigningCounts,
+}
+
+/// Whether an unsigned frame of `m` is let through on a keyed link: the flight
+/// controller's telemetry and acknowledgements, nothing that commands the companion.
+pub fn passes_unsigned(m: &MavMessage) -> bool {
+    matches!(
+        m,
+        MavMessage::HEARTBEAT(_)
+            | MavMessage::LOCAL_POSITION_NED(_)
+            | MavMessage::ATTITUDE(_)
+            | MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(_)
+            | MavMessage::EXTENDED_SYS_STATE(_)
+            | MavMessage::STATUSTEXT(_)
+            | MavMessage::COMMAND_ACK(_)
+            | MavMessage::SYS_STATUS(_)
+            | MavMessage::HOME_POSITION(_)
+            | MavMessage::RADIO_STATUS(_)
+    )
+}
+
+fn autopilot_heartbeat(r: &Received) -> bool {
+    matches!(&r.message, MavMessage::HEARTBEAT(h) if matches!(
+        h.autopilot,
+        MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA | MavAutopilot::MAV_AUTOPILOT_PX4
+    ))
 }
 
 impl Link {
@@ -114,7 +155,25 @@ impl Link {
             malformed: MalformedCounts::default(),
             stats: LinkStats::default(),
             buf: vec![0u8; 65_536],
+            pinned: None,
+            signing: None,
+            refused: SigningCounts::default(),
         })
+    }
+
+    /// Keys the link: signs everything sent as `link_id`, checks everything received.
+    pub fn sign_with(&mut self, key: SigningKey, link_id: u8) {
+        self.signing = Some((Signer::new(key.clone(), link_id), Verifier::new(key)));
+    }
+
+    /// Whether the link is keyed.
+    pub fn signed(&self) -> bool {
+        self.signing.is_some()
+    }
+
+    /// Frames refused by signing so far.
+    pub fn refused(&self) -> SigningCounts {
+        self.refused
     }
 
     /// The local address (tests connect to it).
@@ -150,7 +209,10 @@ impl Link {
             sequence: self.sequence,
         };
         self.sequence = self.sequence.wrapping_add(1);
-        let bytes = encode_v2(header, message);
+        let bytes = match &mut self.signing {
+            Some((signer, _)) => encode_v2_signed(header, message, signer, timestamp_now()),
+            None => encode_v2(header, message),
+        };
         match self.socket.send_to(&bytes, peer) {
             Ok(_) => {
                 self.stats.frames_out += 1;
@@ -188,10 +250,8 @@ impl Link {
             match r {
                 Ok((n, from)) => {
                     self.stats.datagrams_in += 1;
-                    let frames = parse_datagram(&self.buf[..n], &mut self.malformed);
-                    if !frames.is_empty() && !self.fixed_peer {
-                        self.peer = Some(from);
-                    }
+                    let frames = self.admit(n);
+                    self.learn_peer(&frames, from);
                     self.stats.frames_in += frames.len() as u64;
                     out.extend(frames);
                     if out.len() > 1000 {
@@ -211,12 +271,62 @@ impl Link {
     }
 }
 
+impl Link {
+    /// The datagram's frames this link accepts (signing rules applied when keyed).
+    fn admit(&mut self, n: usize) -> Vec<Received> {
+        let datagram = &self.buf[..n];
+        let Some((_, verifier)) = &mut self.signing else {
+            return parse_authenticated(datagram, &mut self.malformed, None)
+                .into_iter()
+                .map(|(r, _)| r)
+                .collect();
+        };
+        let refused = &mut self.refused;
+        let frames = parse_authenticated(datagram, &mut self.malformed, Some((verifier, refused)));
+        let mut out = Vec::with_capacity(frames.len());
+        for (r, auth) in frames {
+            if r.version == MavlinkVersion::V1 {
+                self.refused.mavlink1 += 1;
+            } else if auth != Auth::Verified && !passes_unsigned(&r.message) {
+                self.refused.unsigned += 1;
+                log::debug!("unsigned {} refused", r.message.message_name());
+            } else {
+                out.push(r);
+            }
+        }
+        out
+    }
+
+    /// `udpin`: answer the sender, until an autopilot pins the link to itself.
+    fn learn_peer(&mut self, frames: &[Received], from: SocketAddr) {
+        if self.fixed_peer || frames.is_empty() {
+            return;
+        }
+        match self.pinned {
+            None => {
+                self.peer = Some(from);
+                if let Some(r) = frames.iter().find(|r| autopilot_heartbeat(r)) {
+                    let ids = (r.header.system_id as u8, r.header.component_id);
+                    log::info!("link pinned to the autopilot {ids:?} at {from}");
+                    self.pinned = Some(ids);
+                }
+            }
+            Some((sys, comp)) => {
+                let ours = frames
+                    .iter()
+                    .any(|r| (r.header.system_id as u8, r.header.component_id) == (sys, comp));
+                if ours {
+                    self.peer = Some(from);
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::dialects::ardupilotmega::{
-        HEARTBEAT_DATA, MavAutopilot, MavModeFlag, MavState, MavType,
-    };
+    use mavlink::dialects::ardupilotmega::{HEARTBEAT_DATA, MavModeFlag, MavState, MavType};
 
     fn hb() -> MavMessage {
         MavMessage::HEARTBEAT(HEARTBEAT_DATA {
@@ -268,5 +378,130 @@ mod tests {
         let back = client.recv(Duration::from_millis(500));
         assert_eq!(back.len(), 1);
         assert_eq!(back[0].header.component_id, 191);
+    }
+
+    fn autopilot_hb() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_STANDBY,
+            mavlink_version: 3,
+        })
+    }
+
+    fn start_command() -> MavMessage {
+        crate::service::ground::command_long(
+            mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_MISSION_START,
+            [0.0; 7],
+            (1, 191),
+            0,
+        )
+    }
+
+    fn pair() -> (Link, Link) {
+        let server = Link::open(Endpoint::parse("udpin:127.0.0.1:0").unwrap(), 1, 191).unwrap();
+        let client = Link::open(Endpoint::UdpOut(server.local_addr().unwrap()), 255, 190).unwrap();
+        (server, client)
+    }
+
+    #[test]
+    fn a_keyed_link_takes_signed_commands_and_refuses_the_rest() {
+        let key = SigningKey::from_passphrase("hestia");
+        let (mut server, mut gcs) = pair();
+        server.sign_with(key.clone(), 0);
+        gcs.sign_with(key.clone(), 4);
+        assert!(gcs.send(&start_command()));
+        let got = server.recv(Duration::from_millis(500));
+        assert_eq!(got.len(), 1, "a signed command passes");
+        // The same command unsigned, or signed with another key: refused and counted.
+        let mut plain =
+            Link::open(Endpoint::UdpOut(server.local_addr().unwrap()), 255, 190).unwrap();
+        assert!(plain.send(&start_command()));
+        assert!(plain.send(&hb()), "heartbeats may come unsigned");
+        let got = server.recv(Duration::from_millis(500));
+        assert_eq!(got.len(), 1);
+        assert!(matches!(got[0].message, MavMessage::HEARTBEAT(_)));
+        let mut wrong =
+            Link::open(Endpoint::UdpOut(server.local_addr().unwrap()), 255, 190).unwrap();
+        wrong.sign_with(SigningKey::from_passphrase("not hestia"), 4);
+        assert!(wrong.send(&start_command()));
+        assert!(server.recv(Duration::from_millis(500)).is_empty());
+        let refused = server.refused();
+        assert_eq!((refused.unsigned, refused.bad_signature), (1, 1));
+        // What the server sends is signed: the keyed client reads it back.
+        assert!(gcs.send(&start_command()));
+        assert_eq!(server.recv(Duration::from_millis(500)).len(), 1);
+        assert!(server.send(&hb()));
+        assert_eq!(gcs.recv(Duration::from_millis(500)).len(), 1);
+    }
+
+    #[test]
+    fn a_replayed_signed_datagram_is_refused() {
+        let key = SigningKey::from_passphrase("hestia");
+        let (mut server, _) = pair();
+        server.sign_with(key.clone(), 0);
+        let mut signer = Signer::new(key, 2);
+        let frame = crate::mavparse::encode_v2_signed(
+            MavHeader {
+                system_id: 255,
+                component_id: 190,
+                sequence: 0,
+            },
+            &start_command(),
+            &mut signer,
+            timestamp_now(),
+        );
+        let raw = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let at = server.local_addr().unwrap();
+        raw.send_to(&frame, at).unwrap();
+        assert_eq!(server.recv(Duration::from_millis(500)).len(), 1);
+        raw.send_to(&frame, at).unwrap();
+        assert!(server.recv(Duration::from_millis(500)).is_empty());
+        assert_eq!(server.refused().replayed, 1);
+    }
+
+    #[test]
+    fn mavlink1_is_refused_once_keyed() {
+        let (mut server, _) = pair();
+        server.sign_with(SigningKey::from_passphrase("k"), 0);
+        let mut v1 = Vec::new();
+        mavlink::write_v1_msg(
+            &mut v1,
+            MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 0,
+            },
+            &autopilot_hb(),
+        )
+        .unwrap();
+        let raw = UdpSocket::bind("127.0.0.1:0").unwrap();
+        raw.send_to(&v1, server.local_addr().unwrap()).unwrap();
+        assert!(server.recv(Duration::from_millis(500)).is_empty());
+        assert_eq!(server.refused().mavlink1, 1);
+    }
+
+    #[test]
+    fn once_an_autopilot_is_heard_a_foreign_sender_cannot_repoint_the_link() {
+        let (mut server, mut autopilot) = pair();
+        autopilot.system_id = 1;
+        autopilot.component_id = 1;
+        assert!(autopilot.send(&autopilot_hb()));
+        server.recv(Duration::from_millis(500));
+        let ap_addr = server.peer().unwrap();
+        let mut foreign = Link::open(Endpoint::UdpOut(server.local_addr().unwrap()), 7, 1).unwrap();
+        assert!(foreign.send(&autopilot_hb()));
+        assert_eq!(
+            server.recv(Duration::from_millis(500)).len(),
+            1,
+            "still heard"
+        );
+        assert_eq!(
+            server.peer(),
+            Some(ap_addr),
+            "but the setpoints stay with the autopilot"
+        );
     }
 }

@@ -182,6 +182,7 @@ impl Program {
         }
         for mut report in self.service.take_finished() {
             report.malformed_mavlink = self.link.malformed();
+            report.signing_refused = self.link.refused();
             print_result(&report);
             self.reports.push(report);
         }
@@ -259,11 +260,12 @@ impl Program {
         }
         self.next_status += STATUS_EVERY;
         let m = self.link.malformed();
+        let refused = self.link.refused();
         let (views, setpoints, camera) = self.service.mission_report().map_or((0, 0, 0), |r| {
             (r.views_taken, r.setpoints_sent, r.malformed_camera)
         });
         log::info!(
-            "status: {}, {views} views, {setpoints} setpoints, malformed MAVLink {} (bad CRC {}, truncated {}, junk bytes {}), camera faults {camera}",
+            "status: {}, {views} views, {setpoints} setpoints, malformed MAVLink {} (bad CRC {}, truncated {}, junk bytes {}), signing refused {} (unsigned {}, MAVLink 1 {}, bad signature {}, replayed {}), camera faults {camera}",
             if self.service.flying() {
                 "flying"
             } else {
@@ -273,14 +275,23 @@ impl Program {
             m.bad_crc,
             m.truncated,
             m.junk_bytes,
+            refused.total(),
+            refused.unsigned,
+            refused.mavlink1,
+            refused.bad_signature,
+            refused.replayed,
         );
     }
 }
 
 fn start(cfg: Config, policy: StartPolicy) -> anyhow::Result<Program> {
     let m = &cfg.mavlink;
-    let link = Link::open(m.endpoint, m.system_id, m.component_id)
+    let mut link = Link::open(m.endpoint, m.system_id, m.component_id)
         .with_context(|| format!("opening {}", m.endpoint_text))?;
+    if let Some((key, link_id)) = &m.signing {
+        link.sign_with(key.clone(), *link_id);
+        log::info!("MAVLink signing on (link id {link_id}): unsigned commands and FTP refused");
+    }
     log::info!(
         "MAVLink {} (local {}), system {} component {}",
         m.endpoint_text,
@@ -351,6 +362,15 @@ fn run(cli: &Cli, config: &Path) -> anyhow::Result<bool> {
     };
     let mut program = start(cfg, policy)?;
     while !program.turn(&stop) {}
+    let (m, r) = (program.link.malformed(), program.link.refused());
+    log::info!(
+        "stopped: malformed MAVLink {}; signing refused: unsigned {}, MAVLink 1 {}, bad signature {}, replayed {}",
+        m.total(),
+        r.unsigned,
+        r.mavlink1,
+        r.bad_signature,
+        r.replayed
+    );
     if let Some(r) = program.reports.last()
         && !r.ok
         && r.reason.is_empty()

@@ -9,11 +9,13 @@ use mavlink::dialects::ardupilotmega::MavMessage;
 use mavlink::{MavHeader, MavlinkVersion, Message};
 use serde::{Deserialize, Serialize};
 
+use crate::signing::{SignatureFault, Signer, SigningCounts, Verifier};
+
 const STX_V1: u8 = 0xFE;
 const STX_V2: u8 = 0xFD;
 /// Incompatibility flag: the frame carries a 13-byte signature.
 const IFLAG_SIGNED: u8 = 0x01;
-const SIGNATURE_LEN: usize = 13;
+const SIGNATURE_LEN: usize = crate::signing::SIGNATURE_LEN;
 
 /// Malformed input seen on the MAVLink socket.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -56,15 +58,60 @@ pub struct Received {
     pub version: MavlinkVersion,
 }
 
+/// How a frame was authenticated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Auth {
+    /// Not signed (or MAVLink 1).
+    Unsigned,
+    /// Signed, not checked (no key).
+    Unchecked,
+    /// Signed, and the signature and timestamp checked out.
+    Verified,
+}
+
 /// Decodes every frame in `datagram`; malformed parts are counted in `counts`.
 pub fn parse_datagram(datagram: &[u8], counts: &mut MalformedCounts) -> Vec<Received> {
+    parse_authenticated(datagram, counts, None)
+        .into_iter()
+        .map(|(r, _)| r)
+        .collect()
+}
+
+/// Decodes every frame in `datagram`, checking signatures with `verifier` when given:
+/// a signed frame that fails is dropped and counted in its `SigningCounts`.
+pub fn parse_authenticated(
+    datagram: &[u8],
+    counts: &mut MalformedCounts,
+    mut verifier: Option<(&mut Verifier, &mut SigningCounts)>,
+) -> Vec<(Received, Auth)> {
     let mut out = Vec::new();
     let mut i = 0usize;
     while i < datagram.len() {
         match parse_at(&datagram[i..], counts) {
             Scan::Skip(n) => i += n,
             Scan::Frame(n, received) => {
-                out.extend(received);
+                if let Some(r) = received {
+                    let signed = datagram[i] == STX_V2 && datagram[i + 2] & IFLAG_SIGNED != 0;
+                    let auth = match (&mut verifier, signed) {
+                        (_, false) => Some(Auth::Unsigned),
+                        (None, true) => Some(Auth::Unchecked),
+                        (Some((v, refused)), true) => {
+                            let (sys, comp) = (r.header.system_id as u8, r.header.component_id);
+                            match v.check(&datagram[i..i + n], sys, comp) {
+                                Ok(()) => Some(Auth::Verified),
+                                Err(SignatureFault::Mismatch) => {
+                                    refused.bad_signature += 1;
+                                    None
+                                }
+                                Err(SignatureFault::Replayed) => {
+                                    refused.replayed += 1;
+                                    None
+                                }
+                            }
+                        }
+                    };
+                    out.extend(auth.map(|a| (r, a)));
+                }
                 i += n;
             }
             Scan::End => break,
@@ -170,6 +217,26 @@ pub fn encode_v2(header: MavHeader, message: &MavMessage) -> Vec<u8> {
     let mut buf = Vec::with_capacity(280);
     // Writing into a Vec cannot fail.
     let _ = mavlink::write_v2_msg(&mut buf, header, message);
+    buf
+}
+
+/// Encodes one signed MAVLink 2 frame: the "signed" flag set, the CRC over it, then the
+/// signature block (timestamp `now`, in signing units).
+pub fn encode_v2_signed(
+    header: MavHeader,
+    message: &MavMessage,
+    signer: &mut Signer,
+    now: u64,
+) -> Vec<u8> {
+    let mut buf = encode_v2(header, message);
+    if buf.len() < 12 {
+        return buf;
+    }
+    buf[2] |= IFLAG_SIGNED;
+    let crc_at = buf.len() - 2;
+    let crc = mavlink::calculate_crc(&buf[1..crc_at], MavMessage::extra_crc(message.message_id()));
+    buf[crc_at..].copy_from_slice(&crc.to_le_bytes());
+    signer.sign(&mut buf, now);
     buf
 }
 

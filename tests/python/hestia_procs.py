@@ -30,7 +30,7 @@ class ServedPair:
     """hestia-vehicle with a ground-station port, and hestia-firmware idle behind it
     (no --start): a ground station reaches the companion only through the vehicle."""
 
-    def __init__(self, tmp_path, extra_config=""):
+    def __init__(self, tmp_path, extra_config="", mavlink_config=""):
         for b in (FIRMWARE, VEHICLE):
             if not b.exists():
                 raise RuntimeError(f"{b} not built (cargo build --workspace; HESTIA_BIN_DIR)")
@@ -49,6 +49,7 @@ class ServedPair:
         config.write_text(f"""
 [mavlink]
 endpoint = "udpout:127.0.0.1:{self.mav_port}"
+{mavlink_config}
 [safety]
 safe_min = [-9.5, -9.5, 1.0]
 safe_max = [9.5, 9.5, 12.0]

@@ -8,9 +8,9 @@ router (hestia-vehicle's ground-station port, as an autopilot routes between lin
 Real processes, real UDP on loopback. Each test is bounded (< 60 s).
 """
 
-import asyncio
 import os
 import random
+import threading
 import time
 
 os.environ["MAVLINK20"] = "1"
@@ -71,31 +71,53 @@ def test_pymavlink_mavftp_round_trip(pair, tmp_path):
     assert not (pair.state / "escape.bin").exists()
 
 
+def transfer(start, timeout=60.0):
+    """Runs a MAVSDK upload/download (callback-driven) to its end; its final result."""
+    from mavsdk.plugins.ftp.ftp import FtpResult
+
+    done = threading.Event()
+    final = []
+
+    def on(result, _progress, _user):
+        if result != FtpResult.NEXT:
+            final.append(result)
+            done.set()
+
+    start(on)
+    assert done.wait(timeout), "MAVSDK transfer did not finish"
+    return final[0]
+
+
 def test_mavsdk_ftp_round_trip(pair, tmp_path):
-    mavsdk = pytest.importorskip("mavsdk")
+    from mavsdk.component_type import ComponentType
+    from mavsdk.mavsdk import Configuration, Mavsdk
+    from mavsdk.plugins.ftp import Ftp
+    from mavsdk.plugins.ftp.ftp import FtpResult
+
     data = random.Random(2).randbytes(50_000)
     local = tmp_path / "sdk.bin"
     local.write_bytes(data)
     down = tmp_path / "down"
     down.mkdir()
 
-    async def run():
-        drone = mavsdk.System()
-        await drone.connect(system_address=f"udpout://127.0.0.1:{pair.gcs_port}")
-        async for state in drone.core.connection_state():
-            if state.is_connected:
-                break
-        await drone.ftp.set_target_compid(COMPANION[1])
-        async for _ in drone.ftp.upload(str(local), "/"):
-            pass
-        entries = await drone.ftp.list_directory("/")
-        listed = getattr(entries, "files", entries)
-        assert any("sdk.bin" in str(e) for e in listed), entries
-        assert await drone.ftp.are_files_identical(str(local), "/sdk.bin")
-        async for _ in drone.ftp.download("/sdk.bin", str(down), False):
-            pass
-        await drone.ftp.remove_file("/sdk.bin")
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        sdk.add_any_connection(f"udpout://127.0.0.1:{pair.gcs_port}")
+        system = sdk.first_autopilot(15.0)
+        assert system is not None, "MAVSDK saw no autopilot through the router"
+        ftp = Ftp(system)
+        ftp.set_target_compid(COMPANION[1])
 
-    asyncio.run(asyncio.wait_for(run(), timeout=60))
-    assert (down / "sdk.bin").read_bytes() == data
-    assert not (pair.state / "models" / "sdk.bin").exists()
+        assert transfer(lambda cb: ftp.upload_async(str(local), "/", cb)) == FtpResult.SUCCESS
+        assert (pair.state / "models" / "sdk.bin").read_bytes() == data
+        listed = {e.name: e.size_bytes for e in ftp.list_directory("/").entries}
+        assert listed.get("sdk.bin") == len(data), listed
+        # MAVSDK compares its own CRC32 of the local file with our CalcFileCRC32.
+        assert ftp.are_files_identical(str(local), "/sdk.bin")
+        got = transfer(lambda cb: ftp.download_async("/sdk.bin", str(down), False, cb))
+        assert got == FtpResult.SUCCESS
+        assert (down / "sdk.bin").read_bytes() == data
+        ftp.remove_file("/sdk.bin")
+        assert not (pair.state / "models" / "sdk.bin").exists()
+    finally:
+        sdk.destroy()

@@ -36,6 +36,13 @@ pub struct MavlinkFile {
     /// Ask the autopilot to stream the telemetry the mission needs (`SET_MESSAGE_INTERVAL`).
     #[serde(default = "defaults::request_streams")]
     pub request_streams: bool,
+    /// MAVLink 2 signing key file (64 hex digits); absent = unsigned link, pinned to the
+    /// first autopilot heard. Relative to the config file when relative.
+    #[serde(default)]
+    pub signing_key_file: Option<PathBuf>,
+    /// Our signing link id.
+    #[serde(default)]
+    pub signing_link_id: u8,
 }
 
 /// `[scene]`: the box the grid covers and where it is.
@@ -343,10 +350,15 @@ impl ConfigFile {
         {
             f.planner.model = Some(dir.join(m));
         }
-        if let Some(dir) = path.parent()
-            && f.service.state_directory.is_relative()
-        {
-            f.service.state_directory = dir.join(&f.service.state_directory);
+        if let Some(dir) = path.parent() {
+            if f.service.state_directory.is_relative() {
+                f.service.state_directory = dir.join(&f.service.state_directory);
+            }
+            if let Some(k) = &f.mavlink.signing_key_file
+                && k.is_relative()
+            {
+                f.mavlink.signing_key_file = Some(dir.join(k));
+            }
         }
         Ok(f)
     }

@@ -83,6 +83,8 @@ pub struct Mavlink {
     pub setpoint_rate_hz: f64,
     /// Ask the autopilot for the telemetry streams.
     pub request_streams: bool,
+    /// The signing key (read and checked at start-up) and our link id; `None`: unsigned.
+    pub signing: Option<(crate::signing::SigningKey, u8)>,
 }
 
 /// `[scene]`, checked.

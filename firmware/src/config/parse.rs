@@ -91,6 +91,14 @@ fn mavlink(m: MavlinkFile) -> Result<Mavlink, ConfigError> {
         return Err(invalid("mavlink.component_id", "must be 1..=255"));
     }
     in_range("mavlink.setpoint_rate_hz", m.setpoint_rate_hz, 10.0, 50.0)?;
+    let signing = match &m.signing_key_file {
+        Some(path) => {
+            let key = crate::signing::SigningKey::load(path)
+                .map_err(|e| invalid("mavlink.signing_key_file", e.to_string()))?;
+            Some((key, m.signing_link_id))
+        }
+        None => None,
+    };
     Ok(Mavlink {
         endpoint,
         endpoint_text: m.endpoint,
@@ -100,6 +108,7 @@ fn mavlink(m: MavlinkFile) -> Result<Mavlink, ConfigError> {
         target_component: m.target_component,
         setpoint_rate_hz: m.setpoint_rate_hz,
         request_streams: m.request_streams,
+        signing,
     })
 }
 

@@ -158,6 +158,7 @@ impl<C: Clock> Mission<C> {
             coverage_estimate: self.coverage_estimate(),
             unsettled_captures: v.unsettled_captures,
             malformed_mavlink: MalformedCounts::default(),
+            signing_refused: Default::default(),
             malformed_camera: v.malformed_camera,
             unposed_frames: v.unposed_frames,
             refused_frames: v.refused_frames,

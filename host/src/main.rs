@@ -1,6 +1,7 @@
 //! `hestia`: the host command line.
 
 use clap::{Parser, Subcommand};
+use hestia_host::flash;
 
 mod bench;
 mod planners;
@@ -25,8 +26,12 @@ enum Command {
     Scan(scan::ScanArgs),
     /// Benchmark planners over a mesh set with the paper's evaluation protocol.
     Bench(bench::BenchArgs),
-    /// Software-in-the-loop mission: hestia-vehicle and hestia-firmware on loopback.
+    /// Software-in-the-loop mission: hestia-vehicle and hestia-firmware on loopback
+    /// (`--serve`: the pair waits for a ground station).
     Sitl(sitl::SitlArgs),
+    /// Upload a model to the companion over MAVLink FTP and activate it (or --status,
+    /// --rollback).
+    Flash(flash::FlashArgs),
     /// Train the hierarchical policy in the simulator (the candidate ranker, or PPO).
     Train(train::TrainArgs),
     /// Export a training run (or a random network) as an ONNX policy.
@@ -55,6 +60,7 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Flash(a) => flash::run(&a),
         Command::Train(a) => train::train(a),
         Command::Export(a) => train::export(a),
     }

@@ -6,9 +6,16 @@
 //! coverage, landing, safe-box audit) and the firmware's.
 //! The binaries are looked up next to this executable (`HESTIA_VEHICLE` /
 //! `HESTIA_FIRMWARE` override them).
+//!
+//! `--serve` starts the pair for a ground station instead: the firmware waits idle (no
+//! `--start`), the vehicle routes a ground-station port to it, and the command prints the
+//! `--connect` URL for `hestia flash` (or any MAVLink ground station) and runs until
+//! Ctrl-C, SIGTERM, or the firmware's exit, printing each mission's result as it ends.
 
 use std::path::PathBuf;
 use std::process::ExitStatus;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
@@ -58,6 +65,14 @@ pub struct SitlArgs {
     /// Fail unless the final face coverage reaches this.
     #[arg(long, default_value_t = 0.0)]
     pub min_coverage: f32,
+    /// Serve a ground station: the firmware waits idle for MAV_CMD_MISSION_START, model
+    /// commands and MAVLink FTP, routed through the vehicle's ground-station port; runs
+    /// until Ctrl-C, SIGTERM or the firmware's exit (`--timeout` does not apply).
+    #[arg(long)]
+    pub serve: bool,
+    /// The ground-station UDP port on 127.0.0.1 with `--serve` (0: any free port).
+    #[arg(long, default_value_t = 14551, requires = "serve")]
+    pub gcs_port: u16,
 }
 
 /// A binary next to the running one.
@@ -170,14 +185,19 @@ fn print_metrics(r: &Report, wall: f64) {
 
 /// The firmware's own account.
 fn print_firmware(fw: &FirmwareReport) {
-    println!(
-        "firmware           {} ({}), fallbacks {}, corrupt camera input {}, onboard coverage {:.1}%",
+    println!("firmware           {}", firmware_summary(fw));
+}
+
+/// The firmware's report in one line.
+fn firmware_summary(fw: &FirmwareReport) -> String {
+    format!(
+        "{} ({}), fallbacks {}, corrupt camera input {}, onboard coverage {:.1}%",
         if fw.ok { "ok" } else { "failed" },
         fw.reason,
         fw.fallbacks,
         fw.malformed_camera,
         f64::from(fw.coverage_estimate) * 100.0
-    );
+    )
 }
 
 /// Why the mission failed, if it did.
@@ -206,7 +226,66 @@ fn failures(status: Option<ExitStatus>, r: &Report, min_coverage: f32) -> Vec<St
     failures
 }
 
-/// Runs a SITL mission; `Ok(false)` when the mission failed.
+/// Serving: prints each mission's result as the firmware prints it, and the vehicle's
+/// progress, until a signal (`None`) or the firmware's exit (its status).
+fn serve(sitl: &mut Sitl, a: &SitlArgs) -> Result<Option<ExitStatus>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .context("installing signal handlers")?;
+    }
+    let mut shown = 0;
+    loop {
+        let status = sitl.wait_firmware(Duration::from_millis(250), |e| match e {
+            VehicleEvent::Capture {
+                view,
+                face_coverage,
+                ..
+            } => println!(
+                "view {view} of {}: face coverage {:.1}%",
+                a.views,
+                face_coverage * 100.0
+            ),
+            VehicleEvent::Status { text, .. } => println!("vehicle: {text}"),
+            VehicleEvent::Armed { .. } => println!("vehicle: armed"),
+            VehicleEvent::Disarmed { landed, .. } => {
+                println!(
+                    "vehicle: disarmed ({})",
+                    if *landed { "landed" } else { "in the air" }
+                )
+            }
+            _ => {}
+        })?;
+        show_results(sitl, &mut shown);
+        if let Some(s) = status {
+            println!("sitl: the firmware exited ({s})");
+            return Ok(status);
+        }
+        if stop.load(Ordering::SeqCst) {
+            println!("sitl: stopping");
+            // Asked to stop: how the firmware ended a mission in flight is in its result.
+            sitl.stop_firmware(REPORT_GRACE)?;
+            show_results(sitl, &mut shown);
+            return Ok(None);
+        }
+    }
+}
+
+/// Prints the missions' results past the first `shown`, from the firmware's log.
+fn show_results(sitl: &Sitl, shown: &mut usize) {
+    let results = sitl.firmware_results();
+    for (i, fw) in results.iter().enumerate().skip(*shown) {
+        println!(
+            "mission {}: {} views, {}",
+            i + 1,
+            fw.views_taken,
+            firmware_summary(fw)
+        );
+    }
+    *shown = (*shown).max(results.len());
+}
+
+/// Runs a SITL mission (or serves, with `--serve`); `Ok(false)` when the mission failed.
 pub fn run(a: &SitlArgs) -> Result<bool> {
     let vehicle_bin = sibling("hestia-vehicle", "HESTIA_VEHICLE")?;
     let firmware_bin = sibling("hestia-firmware", "HESTIA_FIRMWARE")?;
@@ -225,7 +304,30 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
         model,
         views: a.views,
         firmware_toml: a.firmware_toml.clone(),
+        serve: a.serve.then_some(a.gcs_port),
     })?;
+    if a.serve {
+        println!(
+            "sitl: serving {} ({}), planner {}, {} views a mission, speedup {}; logs in {}",
+            quoted(sitl.scene()),
+            a.autopilot,
+            planner,
+            a.views,
+            a.speedup,
+            dir.display()
+        );
+        let url = sitl
+            .connect()
+            .context("the vehicle gave no ground-station port")?;
+        println!("sitl: ground station: --connect {url}");
+        println!("sitl: e.g. hestia flash models/hestia-default.onnx --connect {url}");
+        let status = serve(&mut sitl, a)?;
+        let finished = sitl.finish(REPORT_GRACE)?;
+        print_metrics(&finished.vehicle, finished.vehicle.wall_time_s);
+        drop(sitl);
+        // Stopped by a signal (the firmware then ends cleanly) or a clean exit.
+        return Ok(status.is_none_or(|s| s.success()));
+    }
     println!(
         "sitl: {} ({}), planner {}, {} views, speedup {}; logs in {}",
         quoted(sitl.scene()),

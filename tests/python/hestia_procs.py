@@ -59,13 +59,24 @@ source = "none"
 state_directory = "{self.state}"
 {extra_config}
 """)
+        self.config = config
         self.firmware_log_path = tmp_path / "firmware.log"
         self.firmware_log = open(self.firmware_log_path, "w")
+        self.start_firmware()
+
+    def start_firmware(self, env=None):
+        """(Re)starts the firmware, idle; its log is appended to."""
         self.firmware = subprocess.Popen(
-            [str(FIRMWARE), "--config", str(config)],
+            [str(FIRMWARE), "--config", str(self.config)],
             stdout=self.firmware_log, stderr=subprocess.STDOUT,
+            env={**os.environ, **(env or {})},
         )
         time.sleep(0.3)
+
+    def kill_firmware(self):
+        """kill -9: no chance to clean up."""
+        self.firmware.kill()
+        self.firmware.wait()
 
     @property
     def url(self):

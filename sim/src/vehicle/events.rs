@@ -20,6 +20,9 @@ pub enum VehicleEvent {
     Ready {
         /// The MAVLink endpoint's UDP address.
         mavlink: String,
+        /// The ground-station port's UDP address (`--gcs`); absent without one.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        gcs: Option<String>,
         /// The SITL camera's TCP address.
         camera: String,
         /// The autopilot imitated.
@@ -203,6 +206,7 @@ mod tests {
     fn lines_keep_their_wire_names() {
         let ready = VehicleEvent::Ready {
             mavlink: "127.0.0.1:1".into(),
+            gcs: None,
             camera: "127.0.0.1:2".into(),
             autopilot: Flavour::ArduPilot,
             scene: "procedural:house:0".into(),

@@ -1,14 +1,22 @@
-//! The vehicle's MAVLink 2 endpoint on UDP, and the telemetry it sends.
+//! The vehicle's MAVLink 2 endpoints on UDP, the routing between them, and the telemetry
+//! it sends.
 //!
-//! Like an autopilot's UDP port, it listens on a fixed port and answers whoever spoke
-//! last (the companion). Datagrams are parsed with rust-mavlink's reader, which skips
-//! malformed frames; nothing here panics on any input.
+//! Like an autopilot's UDP port, the companion port listens on a fixed address and
+//! answers whoever spoke last (the companion). With a ground-station port as well
+//! ([`Link::bind_gcs`]), the vehicle routes between the two as ArduPilot and PX4 do
+//! between their links: every datagram from one side goes to the other's last peer as
+//! the bytes it was (so MAVLink 2 signatures and messages this dialect does not know
+//! survive), and the autopilot handles only what is addressed to it. The companion has
+//! one link, to the flight controller, so this is how a ground station reaches it.
+//!
+//! Datagrams are parsed with rust-mavlink's reader, which skips malformed frames;
+//! nothing here panics on any input.
 
 use std::io;
 use std::net::{SocketAddr, UdpSocket};
 
 use mavlink::dialects::ardupilotmega::*;
-use mavlink::{MavHeader, MavlinkReader};
+use mavlink::{MavHeader, MavlinkReader, Message};
 
 use super::autopilot::{Autopilot, Flavour};
 
@@ -18,60 +26,124 @@ pub const AUTOPILOT_COMPONENT: u8 = 1;
 /// Component id of the gimbal device (`MAV_COMP_ID_GIMBAL`).
 pub const GIMBAL_COMPONENT: u8 = 154;
 
-/// A UDP MAVLink endpoint.
+/// One UDP socket and the last address that sent to it.
 #[derive(Debug)]
-pub struct Link {
+struct Port {
     sock: UdpSocket,
     peer: Option<SocketAddr>,
+}
+
+impl Port {
+    fn bind(addr: SocketAddr) -> io::Result<Self> {
+        let sock = UdpSocket::bind(addr)?;
+        sock.set_nonblocking(true)?;
+        Ok(Self { sock, peer: None })
+    }
+
+    /// The next datagram waiting, remembering its sender as the peer.
+    fn recv<'b>(&mut self, buf: &'b mut [u8]) -> Option<&'b [u8]> {
+        match self.sock.recv_from(buf) {
+            Ok((n, from)) => {
+                self.peer = Some(from);
+                Some(&buf[..n])
+            }
+            // WouldBlock: drained. Other errors (ICMP port unreachable after the peer
+            // went away) are not ours to act on: stop for this tick.
+            Err(_) => None,
+        }
+    }
+
+    /// Sends `bytes` to the peer, if one spoke yet. A lost datagram is what UDP does.
+    fn send(&self, bytes: &[u8]) {
+        if let Some(peer) = self.peer {
+            let _ = self.sock.send_to(bytes, peer);
+        }
+    }
+}
+
+/// Whether a message is the autopilot's to handle: addressed to its system (or to all
+/// systems) and to one of the components it plays (or to all), or addressed to nobody.
+/// A command for the companion (component 191) is routed on, not acknowledged here.
+pub fn for_autopilot(msg: &MavMessage, system_id: u8) -> bool {
+    let system_ok = msg
+        .target_system_id()
+        .is_none_or(|s| s == 0 || s == system_id);
+    let component_ok = msg
+        .target_component_id()
+        .is_none_or(|c| matches!(c, 0 | AUTOPILOT_COMPONENT | GIMBAL_COMPONENT));
+    system_ok && component_ok
+}
+
+/// The vehicle's UDP MAVLink endpoints: the companion's, and optionally the ground
+/// stations'.
+#[derive(Debug)]
+pub struct Link {
+    companion: Port,
+    gcs: Option<Port>,
     seq: u8,
     system_id: u8,
-    /// Datagrams received.
+    /// Datagrams received from the companion side.
     pub datagrams: u64,
+    /// Datagrams received from the ground-station side.
+    pub gcs_datagrams: u64,
 }
 
 impl Link {
     /// Binds `addr` (use port 0 for a free port), non-blocking.
     pub fn bind(addr: SocketAddr, system_id: u8) -> io::Result<Self> {
-        let sock = UdpSocket::bind(addr)?;
-        sock.set_nonblocking(true)?;
         Ok(Self {
-            sock,
-            peer: None,
+            companion: Port::bind(addr)?,
+            gcs: None,
             seq: 0,
             system_id,
             datagrams: 0,
+            gcs_datagrams: 0,
         })
     }
 
-    /// The bound address.
-    pub fn local_addr(&self) -> io::Result<SocketAddr> {
-        self.sock.local_addr()
+    /// Binds the ground-station port at `addr` (port 0: any free port) and routes
+    /// between it and the companion port from now on.
+    pub fn bind_gcs(&mut self, addr: SocketAddr) -> io::Result<()> {
+        self.gcs = Some(Port::bind(addr)?);
+        Ok(())
     }
 
-    /// Every message waiting on the socket.
+    /// The bound (companion) address.
+    pub fn local_addr(&self) -> io::Result<SocketAddr> {
+        self.companion.sock.local_addr()
+    }
+
+    /// The ground-station port's bound address, if there is one.
+    pub fn gcs_addr(&self) -> Option<io::Result<SocketAddr>> {
+        self.gcs.as_ref().map(|g| g.sock.local_addr())
+    }
+
+    /// Every message for the autopilot waiting on either port. Each datagram is first
+    /// forwarded, unchanged, to the other side's last peer.
     pub fn recv_all(&mut self) -> Vec<(MavHeader, MavMessage)> {
         let mut out = Vec::new();
         let mut buf = [0u8; 65536];
-        loop {
-            match self.sock.recv_from(&mut buf) {
-                Ok((n, from)) => {
-                    self.datagrams += 1;
-                    self.peer = Some(from);
-                    let mut r = MavlinkReader::new(&buf[..n]);
-                    while let Ok(m) = r.read_any_message::<MavMessage>() {
-                        out.push(m);
-                    }
-                }
-                // WouldBlock: drained. Other errors (ICMP port unreachable after the
-                // companion went away) are not ours to act on: stop for this tick.
-                Err(_) => return out,
+        while let Some(bytes) = self.companion.recv(&mut buf) {
+            self.datagrams += 1;
+            if let Some(g) = &self.gcs {
+                g.send(bytes);
+            }
+            parse_for_autopilot(bytes, self.system_id, &mut out);
+        }
+        if let Some(g) = &mut self.gcs {
+            while let Some(bytes) = g.recv(&mut buf) {
+                self.gcs_datagrams += 1;
+                self.companion.send(bytes);
+                parse_for_autopilot(bytes, self.system_id, &mut out);
             }
         }
+        out
     }
 
-    /// Sends `msg` from `component` to the last peer (nothing before one spoke).
+    /// Sends `msg` from `component` to the last peer of each port (nothing to a port
+    /// before its peer spoke): both the companion and the ground station follow the
+    /// autopilot.
     pub fn send(&mut self, component: u8, msg: &MavMessage) {
-        let Some(peer) = self.peer else { return };
         let header = MavHeader {
             system_id: self.system_id.into(),
             component_id: component,
@@ -80,8 +152,20 @@ impl Link {
         self.seq = self.seq.wrapping_add(1);
         let mut buf = Vec::with_capacity(280);
         if mavlink::write_v2_msg(&mut buf, header, msg).is_ok() {
-            // A lost datagram is what UDP does; the next tick sends fresh state.
-            let _ = self.sock.send_to(&buf, peer);
+            self.companion.send(&buf);
+            if let Some(g) = &self.gcs {
+                g.send(&buf);
+            }
+        }
+    }
+}
+
+/// Appends the frames of `datagram` that are the autopilot's.
+fn parse_for_autopilot(datagram: &[u8], system_id: u8, out: &mut Vec<(MavHeader, MavMessage)>) {
+    let mut r = MavlinkReader::new(datagram);
+    while let Ok(m) = r.read_any_message::<MavMessage>() {
+        if for_autopilot(&m.1, system_id) {
+            out.push(m);
         }
     }
 }
@@ -343,6 +427,173 @@ mod tests {
         a.last_setpoint = None;
         handle(&mut a, &sp(MavFrame::MAV_FRAME_LOCAL_NED, ignored));
         assert_eq!(a.last_setpoint, None);
+    }
+
+    /// A socket on loopback that reads with a short timeout.
+    fn peer() -> UdpSocket {
+        let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+        s.set_read_timeout(Some(std::time::Duration::from_millis(20)))
+            .unwrap();
+        s
+    }
+
+    fn frame(system: u8, component: u8, msg: &MavMessage) -> Vec<u8> {
+        let header = MavHeader {
+            system_id: system.into(),
+            component_id: component,
+            sequence: 0,
+        };
+        let mut buf = Vec::new();
+        mavlink::write_v2_msg(&mut buf, header, msg).unwrap();
+        buf
+    }
+
+    /// Serves the link as the vehicle's loop does (handle what is for the autopilot,
+    /// answer on both links) until `sock` has a datagram, or half a second passed; the
+    /// datagrams it got.
+    fn serve_until(link: &mut Link, a: &mut Autopilot, sock: &UdpSocket) -> Vec<Vec<u8>> {
+        let start = std::time::Instant::now();
+        let mut got = Vec::new();
+        let mut buf = [0u8; 65536];
+        while start.elapsed() < std::time::Duration::from_millis(500) {
+            for (_, msg) in link.recv_all() {
+                for reply in handle(a, &msg) {
+                    link.send(AUTOPILOT_COMPONENT, &reply);
+                }
+            }
+            while let Ok(n) = sock.recv(&mut buf) {
+                got.push(buf[..n].to_vec());
+            }
+            if !got.is_empty() {
+                // Whatever else is in flight on loopback arrives within a moment.
+                std::thread::sleep(std::time::Duration::from_millis(30));
+                while let Ok(n) = sock.recv(&mut buf) {
+                    got.push(buf[..n].to_vec());
+                }
+                return got;
+            }
+        }
+        got
+    }
+
+    fn messages(datagrams: &[Vec<u8>]) -> Vec<(MavHeader, MavMessage)> {
+        let mut out = Vec::new();
+        for d in datagrams {
+            let mut r = MavlinkReader::new(&d[..]);
+            while let Ok(m) = r.read_any_message::<MavMessage>() {
+                out.push(m);
+            }
+        }
+        out
+    }
+
+    fn acks(datagrams: &[Vec<u8>]) -> Vec<MavCmd> {
+        messages(datagrams)
+            .into_iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::COMMAND_ACK(a) => Some(a.command),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_vehicle_routes_between_ground_station_and_companion() {
+        let mut a = ap(Flavour::ArduPilot);
+        let mut link = Link::bind("127.0.0.1:0".parse().unwrap(), 1).unwrap();
+        link.bind_gcs("127.0.0.1:0".parse().unwrap()).unwrap();
+        let (fc, gcs_port) = (
+            link.local_addr().unwrap(),
+            link.gcs_addr().unwrap().unwrap(),
+        );
+        let (companion, gcs) = (peer(), peer());
+
+        // The companion speaks first (its heartbeat): the vehicle learns its address.
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+            ..Default::default()
+        });
+        companion.send_to(&frame(1, 191, &hb), fc).unwrap();
+        let first = serve_until(&mut link, &mut a, &gcs);
+        assert!(
+            first.is_empty(),
+            "no ground station yet: nothing to forward"
+        );
+
+        // A command for the companion: forwarded byte for byte, not acknowledged.
+        let start = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_MISSION_START,
+            target_system: 1,
+            target_component: 191,
+            ..Default::default()
+        });
+        let start_bytes = frame(255, 190, &start);
+        gcs.send_to(&start_bytes, gcs_port).unwrap();
+        let at_companion = serve_until(&mut link, &mut a, &companion);
+        assert_eq!(at_companion, vec![start_bytes]);
+        let heard = serve_until(&mut link, &mut a, &gcs);
+        assert!(acks(&heard).is_empty(), "the autopilot acked {heard:?}");
+
+        // A command for the autopilot from the ground station: answered on both links,
+        // and still forwarded to the companion.
+        let servo = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_DO_SET_SERVO,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        });
+        gcs.send_to(&frame(255, 190, &servo), gcs_port).unwrap();
+        let at_gcs = serve_until(&mut link, &mut a, &gcs);
+        assert_eq!(acks(&at_gcs), vec![MavCmd::MAV_CMD_DO_SET_SERVO]);
+        let at_companion = messages(&serve_until(&mut link, &mut a, &companion));
+        assert!(
+            at_companion
+                .iter()
+                .any(|(_, m)| matches!(m, MavMessage::COMMAND_LONG(_))),
+            "{at_companion:?}"
+        );
+        assert!(
+            at_companion
+                .iter()
+                .any(|(h, m)| h.component_id == 1 && matches!(m, MavMessage::COMMAND_ACK(_))),
+            "{at_companion:?}"
+        );
+
+        // From the companion: any bytes, a signed frame's or noise, go on unchanged.
+        let mut signed = frame(1, 191, &statustext("sha256 1/2 00"));
+        signed[2] |= 0x01;
+        signed.extend_from_slice(&[0xA5; 13]);
+        companion.send_to(&signed, fc).unwrap();
+        assert_eq!(serve_until(&mut link, &mut a, &gcs), vec![signed]);
+        assert_eq!((link.datagrams, link.gcs_datagrams), (2, 2));
+
+        // The autopilot's own telemetry reaches both.
+        link.send(AUTOPILOT_COMPONENT, &heartbeat(&a));
+        for sock in [&companion, &gcs] {
+            let got = messages(&serve_until(&mut link, &mut a, sock));
+            assert!(
+                matches!(got.as_slice(), [(h, MavMessage::HEARTBEAT(_))] if h.component_id == 1),
+                "{got:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn only_messages_for_the_autopilot_are_handled() {
+        let long = |s, c| {
+            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                target_system: s,
+                target_component: c,
+                ..Default::default()
+            })
+        };
+        for (s, c) in [(1, 1), (0, 0), (1, 0), (0, 1), (1, GIMBAL_COMPONENT)] {
+            assert!(for_autopilot(&long(s, c), 1), "({s}, {c})");
+        }
+        for (s, c) in [(1, 191), (2, 1), (255, 190)] {
+            assert!(!for_autopilot(&long(s, c), 1), "({s}, {c})");
+        }
+        assert!(for_autopilot(&heartbeat(&ap(Flavour::Px4)), 1));
     }
 
     #[test]

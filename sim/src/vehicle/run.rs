@@ -62,6 +62,11 @@ pub struct VehicleArgs {
     /// UDP address the MAVLink endpoint listens on (port 0: any free port).
     #[arg(long, default_value = "127.0.0.1:14550")]
     pub mavlink: SocketAddr,
+    /// UDP address of a second MAVLink port, for ground stations (port 0: any free
+    /// port). The vehicle then routes between it and `--mavlink` as an autopilot routes
+    /// between its links, so a ground station reaches the companion through it.
+    #[arg(long)]
+    pub gcs: Option<SocketAddr>,
     /// TCP address of the SITL camera (port 0: any free port).
     #[arg(long, default_value = "127.0.0.1:5770")]
     pub camera: SocketAddr,
@@ -237,7 +242,11 @@ impl World {
         let renderer: Box<dyn DepthRenderer> = Box::new(Renderer::new(&mesh, &boxes.scene));
         let scorer = Scorer::new(truth, k);
         let ap = Autopilot::new(boxes.autopilot(a));
-        let mav = Link::bind(a.mavlink, a.system_id).context("binding the MAVLink port")?;
+        let mut mav = Link::bind(a.mavlink, a.system_id).context("binding the MAVLink port")?;
+        if let Some(gcs) = a.gcs {
+            mav.bind_gcs(gcs)
+                .context("binding the ground-station MAVLink port")?;
+        }
         let cam = CameraServer::bind(a.camera).context("binding the camera port")?;
         Ok(Self {
             scene_name,
@@ -254,6 +263,7 @@ impl World {
     fn ready(&self, a: &VehicleArgs) -> Result<VehicleEvent> {
         Ok(VehicleEvent::Ready {
             mavlink: self.mav.local_addr()?.to_string(),
+            gcs: self.mav.gcs_addr().transpose()?.map(|g| g.to_string()),
             camera: self.cam.local_addr()?.to_string(),
             autopilot: a.autopilot,
             scene: self.scene_name.clone(),
@@ -343,7 +353,8 @@ impl<'a> Vehicle<'a> {
         self.pace();
     }
 
-    /// Answers every MAVLink message received.
+    /// Answers every MAVLink message received that is for the autopilot (the link routes
+    /// the rest on).
     fn serve_link(&mut self) {
         for (_, msg) in self.w.mav.recv_all() {
             for reply in link::handle(&mut self.w.ap, &msg) {

@@ -12,6 +12,8 @@ use std::process::ExitStatus;
 use std::sync::mpsc::RecvTimeoutError;
 use std::time::{Duration, Instant};
 
+pub mod proxy;
+
 use hestia_firmware::report::Report as FirmwareReport;
 use hestia_sim::vehicle::sitl::{Sitl, SitlOptions};
 pub use hestia_sim::vehicle::sitl::{firmware_toml, vehicle_flags};
@@ -56,6 +58,9 @@ pub struct RunOpts {
     pub vehicle_args: Vec<String>,
     /// ONNX model for the `policy` planner.
     pub model: Option<PathBuf>,
+    /// Serve mode: the vehicle's ground-station port (0: a free one) and the firmware
+    /// idle until a ground station starts a mission.
+    pub serve: Option<u16>,
 }
 
 impl RunOpts {
@@ -67,6 +72,7 @@ impl RunOpts {
             planner: "frontier".into(),
             vehicle_args: Vec::new(),
             model: None,
+            serve: None,
         }
     }
 }
@@ -100,6 +106,7 @@ impl Run {
             model: o.model.clone(),
             views: o.views,
             firmware_toml: Vec::new(),
+            serve: o.serve,
         })
         .unwrap_or_else(|e| {
             let log = std::fs::read_to_string(dir.path().join("vehicle.log")).unwrap_or_default();
@@ -191,6 +198,21 @@ impl Run {
     /// Whether the firmware is still running.
     pub fn firmware_running(&mut self) -> bool {
         self.sitl.firmware_running()
+    }
+
+    /// The `--connect` URL of the vehicle's ground-station port (serve mode).
+    pub fn connect(&self) -> Option<String> {
+        self.sitl.connect()
+    }
+
+    /// The ground-station port's address (serve mode).
+    pub fn gcs(&self) -> Option<std::net::SocketAddr> {
+        self.sitl.gcs().and_then(|g| g.parse().ok())
+    }
+
+    /// Every mission report the firmware printed so far.
+    pub fn firmware_results(&self) -> Vec<FirmwareReport> {
+        self.sitl.firmware_results()
     }
 
     /// Stops the vehicle through its lifeline and returns its report.

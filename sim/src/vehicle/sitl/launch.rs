@@ -7,8 +7,12 @@
 //! lands in [`SitlOptions::dir`]:
 //! - `vehicle.log`: the vehicle's stderr; `vehicle-events.jsonl`: its stdout lines;
 //! - `vehicle-report.json`: its final [`Report`];
-//! - `firmware.toml`: the config; `firmware.log`: the firmware's stdout and stderr, whose
-//!   last `HESTIA_RESULT` line is its [`FirmwareReport`].
+//! - `firmware.toml`: the config; `firmware.log`: the firmware's stdout and stderr, with
+//!   one `HESTIA_RESULT` line ([`FirmwareReport`]) per mission flown.
+//!
+//! A scripted run starts the firmware with `--start`: it flies one mission and exits. In
+//! serve mode ([`SitlOptions::serve`]) it starts without, and waits idle for a ground
+//! station, which reaches it through the vehicle's ground-station port ([`Sitl::connect`]).
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
@@ -51,7 +55,14 @@ pub struct SitlOptions {
     pub views: usize,
     /// More lines for the firmware's config, after the `[planner]` keys.
     pub firmware_toml: Vec<String>,
+    /// Serve mode: the vehicle's ground-station UDP port on loopback (0: a free one), and
+    /// the firmware started idle, without `--start`. `None`: a scripted run.
+    pub serve: Option<u16>,
 }
+
+/// Simulated seconds a serving vehicle runs for at most: a served pair runs until it is
+/// stopped, not for the hour a scripted run may take.
+const SERVE_MAX_TIME_S: f64 = 1e9;
 
 /// A child process, killed (if still running) and reaped when dropped.
 #[derive(Debug)]
@@ -86,6 +97,7 @@ pub struct Sitl {
     events: Receiver<VehicleEvent>,
     dir: PathBuf,
     mavlink: String,
+    gcs: Option<String>,
     camera: String,
     scene: String,
 }
@@ -109,6 +121,7 @@ impl Sitl {
             .context("the vehicle did not start (see vehicle.log)")?;
         let VehicleEvent::Ready {
             mavlink,
+            gcs,
             camera,
             scene,
             ..
@@ -116,6 +129,9 @@ impl Sitl {
         else {
             bail!("unexpected first vehicle event: {ready:?}");
         };
+        if o.serve.is_some() && gcs.is_none() {
+            bail!("the vehicle bound no ground-station port (is it older than --gcs?)");
+        }
         let lifeline = vehicle.0.stdin.take();
         let firmware = spawn_firmware(o, &mavlink, &camera)?;
         Ok(Self {
@@ -125,6 +141,7 @@ impl Sitl {
             events,
             dir: o.dir.clone(),
             mavlink,
+            gcs,
             camera,
             scene,
         })
@@ -138,6 +155,17 @@ impl Sitl {
     /// The vehicle's MAVLink address.
     pub fn mavlink(&self) -> &str {
         &self.mavlink
+    }
+
+    /// The vehicle's ground-station address (serve mode).
+    pub fn gcs(&self) -> Option<&str> {
+        self.gcs.as_deref()
+    }
+
+    /// What a ground station passes as `--connect` (serve mode): `udpout:` and the
+    /// ground-station address, as the mavlink crate writes connection URLs.
+    pub fn connect(&self) -> Option<String> {
+        self.gcs.as_ref().map(|g| format!("udpout:{g}"))
     }
 
     /// The vehicle's camera address.
@@ -173,6 +201,27 @@ impl Sitl {
     /// Whether the vehicle is still running.
     pub fn vehicle_running(&mut self) -> bool {
         self.vehicle.running()
+    }
+
+    /// Asks the firmware to stop (SIGTERM: it ends a mission in flight as its shutdown
+    /// does, and prints its report), waits up to `grace`, then kills it. Its exit status,
+    /// if it exited by itself.
+    pub fn stop_firmware(&mut self, grace: Duration) -> Result<Option<ExitStatus>> {
+        if let Some(s) = self.firmware.0.try_wait()? {
+            return Ok(Some(s));
+        }
+        let pid = rustix::process::Pid::from_child(&self.firmware.0);
+        // It may have exited since: then there is nothing to signal.
+        let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+        let end = Instant::now() + grace;
+        while Instant::now() < end {
+            if let Some(s) = self.firmware.0.try_wait()? {
+                return Ok(Some(s));
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        self.firmware.kill();
+        Ok(None)
     }
 
     /// Kills the vehicle outright (it writes no report).
@@ -228,6 +277,15 @@ impl Sitl {
         hestia_firmware::report::last_result(&self.firmware_log())
     }
 
+    /// Every `HESTIA_RESULT` line of the firmware so far, one per mission (a serving
+    /// firmware flies several), read as reports; lines that do not parse are left out.
+    pub fn firmware_results(&self) -> Vec<FirmwareReport> {
+        self.firmware_log()
+            .lines()
+            .filter_map(hestia_firmware::report::parse_result_line)
+            .collect()
+    }
+
     /// A file of [`Self::dir`] as text (empty if missing).
     pub fn log(&self, name: &str) -> String {
         std::fs::read_to_string(self.dir.join(name)).unwrap_or_default()
@@ -248,8 +306,15 @@ fn spawn_vehicle(o: &SitlOptions) -> Result<(Proc, Receiver<VehicleEvent>)> {
     .arg("--report")
     .arg(o.dir.join("vehicle-report.json"))
     .args(vehicle_flags())
-    .args(o.scene.to_flags())
-    .args(&o.vehicle_args);
+    .args(o.scene.to_flags());
+    if let Some(port) = o.serve {
+        cmd.arg(format!("--gcs=127.0.0.1:{port}"));
+        // The caller's own time limit stands (clap refuses a flag given twice).
+        if !o.vehicle_args.iter().any(|a| a.starts_with("--max-time")) {
+            cmd.arg(format!("--max-time={SERVE_MAX_TIME_S}"));
+        }
+    }
+    cmd.args(&o.vehicle_args);
     let log = std::fs::File::create(o.dir.join("vehicle.log"))?;
     let mut vehicle = Proc(
         cmd.stdin(Stdio::piped())
@@ -290,11 +355,15 @@ fn spawn_firmware(o: &SitlOptions, mavlink: &str, camera: &str) -> Result<Proc> 
     );
     std::fs::write(&config, toml).with_context(|| format!("writing {}", config.display()))?;
     let log = std::fs::File::create(o.dir.join("firmware.log"))?;
+    let mut cmd = Command::new(&o.firmware_bin);
+    cmd.arg("--config").arg(&config);
+    if o.serve.is_none() {
+        // A scripted run: fly at once, exit after the mission. Serving, it waits idle
+        // for a ground station's start.
+        cmd.arg("--start");
+    }
     Ok(Proc(
-        Command::new(&o.firmware_bin)
-            .arg("--config")
-            .arg(&config)
-            .stdout(log.try_clone()?)
+        cmd.stdout(log.try_clone()?)
             .stderr(log)
             .spawn()
             .with_context(|| format!("starting {}", o.firmware_bin.display()))?,

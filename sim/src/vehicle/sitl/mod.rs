@@ -77,6 +77,9 @@ finish = "rtl"
 source = "sitl"
 address = "{camera}"
 
+[service]
+state_directory = "state"             # the run's own model store
+
 [planner]
 name = "{planner}"
 {model}

@@ -11,6 +11,7 @@ ROOT = Path(__file__).resolve().parents[2]
 BIN_DIR = Path(os.environ.get("HESTIA_BIN_DIR", ROOT / "target" / "debug"))
 FIRMWARE = BIN_DIR / "hestia-firmware"
 VEHICLE = BIN_DIR / "hestia-vehicle"
+HOST = BIN_DIR / "hestia"
 MODEL = ROOT / "models" / "hestia-default.onnx"
 
 

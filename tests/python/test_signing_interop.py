@@ -9,6 +9,7 @@ import hashlib
 import os
 import re
 import socket
+import subprocess
 import time
 
 os.environ["MAVLINK20"] = "1"
@@ -17,7 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 import pytest  # noqa: E402
 
-from hestia_procs import ServedPair  # noqa: E402
+from hestia_procs import HOST, MODEL, ServedPair  # noqa: E402
 
 COMPANION = (1, 191)
 KEY = hashlib.sha256(b"hestia interop key").digest()
@@ -80,6 +81,18 @@ def test_a_keyed_peer_flashes_and_starts(pair, tmp_path):
     ftp.cmd_put([str(local), "/m.bin"])
     assert ftp.process_ftp_reply("CreateFile", timeout=30).error_code == 0
     assert (pair.state / "models" / "m.bin").read_bytes() == local.read_bytes()
+
+    # Our own ground tool, keyed the same way: uploads, activates, reports the SHA-256.
+    # Its own link id: two senders sharing (system, component, link) would share one
+    # timestamp stream, and the slower one's frames would read as replays.
+    key_file = tmp_path / "signing.key"
+    out = subprocess.run(
+        [str(HOST), "flash", str(MODEL), "--connect", pair.url, "--key", str(key_file),
+         "--link-id", "2"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert hashlib.sha256(MODEL.read_bytes()).hexdigest() in out.stdout
 
     gcs.mav.command_long_send(*COMPANION, mav.MAV_CMD_MISSION_START, 0, *[0] * 7)
     assert ack_for(gcs, mav.MAV_CMD_MISSION_START) == mav.MAV_RESULT_ACCEPTED

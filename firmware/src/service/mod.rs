@@ -188,13 +188,14 @@ impl<C: Clock + Clone> Service<C> {
         out
     }
 
+    /// After each input: a finished mission hands back to idle; idle, our heartbeat. A
+    /// flying mission stepped itself on the input it was given.
     fn step(&mut self, now: Duration, out: &mut Vec<Output>) {
-        if let Some(m) = &mut self.mission {
-            out.extend(m.handle(Input::Tick));
-            if m.outcome().is_some() {
-                self.end_mission();
-            }
-        } else if self.ended.is_none()
+        if self.mission.as_ref().is_some_and(|m| m.outcome().is_some()) {
+            self.end_mission();
+        }
+        if self.mission.is_none()
+            && self.ended.is_none()
             && self
                 .last_heartbeat
                 .is_none_or(|t| now.saturating_sub(t) >= Duration::from_secs(1))

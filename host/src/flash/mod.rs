@@ -28,6 +28,7 @@ use hestia_firmware::link::{Endpoint, Link};
 use hestia_firmware::messages;
 use hestia_firmware::service::SHA_LINE;
 use hestia_firmware::service::ground::{MODEL_COMMAND, ModelAction, model_command};
+use hestia_firmware::signing::SigningKey;
 use mavlink::dialects::ardupilotmega::{MavMessage, MavResult, MavState};
 use sha2::{Digest, Sha256};
 
@@ -71,6 +72,14 @@ pub struct FlashArgs {
     /// The companion's MAVLink component id.
     #[arg(long, default_value_t = 191)]
     pub target_component: u8,
+    /// MAVLink 2 signing key file (64 hex digits), as the companion's
+    /// `mavlink.signing_key_file`: everything sent is signed, and only frames that verify
+    /// are read. A keyed companion ignores an unsigned `hestia flash`.
+    #[arg(long, value_name = "FILE")]
+    pub key: Option<PathBuf>,
+    /// Our signing link id.
+    #[arg(long, default_value_t = 1, requires = "key")]
+    pub link_id: u8,
 }
 
 /// What the companion answered a model command with.
@@ -100,6 +109,9 @@ pub fn run(a: &FlashArgs) -> Result<()> {
     let endpoint = Endpoint::parse(&a.connect)?;
     let mut link = Link::open(endpoint, GCS_SYSTEM, GCS_COMPONENT)
         .with_context(|| format!("opening {}", a.connect))?;
+    if let Some(path) = &a.key {
+        link.sign_with(SigningKey::load(path)?, a.link_id);
+    }
     wait_heartbeat(&mut link, target)
         .with_context(|| format!("no heartbeat from {target:?} at {}", a.connect))?;
     let (action, upload) = match (&a.model, file, a.status, a.rollback) {

@@ -141,6 +141,19 @@ def test_flash_activate_and_refusals(pair, tmp_path):
         assert any(reason in t for t in texts), (local.name, texts)
         assert active_sha(gcs) == good, local.name
 
+    # A truncated upload of a new model (the link dropped mid-file): activating the whole
+    # file's CRC32 finds no upload that matches.
+    m = onnx.load(str(MODEL))
+    m.metadata_props.add(key="hestia.note", value="never arrived whole")
+    whole = tmp_path / "whole.onnx"
+    onnx.save(m, str(whole))
+    partial = tmp_path / "partial.onnx"
+    partial.write_bytes(whole.read_bytes()[: whole.stat().st_size * 2 // 3])
+    assert upload(gcs, partial, "/partial.onnx") == 0
+    result, texts = model_command(gcs, ACTIVATE, ftp_crc32(whole.read_bytes()))
+    assert result == mav.MAV_RESULT_DENIED and any("no upload with CRC32" in t for t in texts), texts
+    assert active_sha(gcs) == good
+
     big = tmp_path / "big.bin"
     big.write_bytes(os.urandom(5 << 20))
     assert upload(gcs, big, "/big.bin") != 0, "over max_upload_mb"

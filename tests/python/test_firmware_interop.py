@@ -353,3 +353,41 @@ def test_malformed_input_is_counted_while_flying(tmp_path):
     assert total >= 60, m
     assert "interrupted by signal" in result["reason"]
     check_setpoints(v)
+
+
+class AirborneVehicle(MiniVehicle):
+    """Already armed and flying (someone else's mission): EXTENDED_SYS_STATE says in air."""
+
+    def __init__(self, conn, autopilot):
+        super().__init__(conn, autopilot)
+        self.armed = True
+        self.ned = [1.0, 2.0, -6.0]
+        self.mode = 5 if autopilot == "ardupilot" else (3 << 16)  # LOITER / POSCTL
+
+    def send_telemetry(self):
+        due = time.time() - self.last_tx >= 0.05
+        super().send_telemetry()
+        if due:
+            self.conn.mav.extended_sys_state_send(0, mav.MAV_LANDED_STATE_IN_AIR)
+
+
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_an_armed_airborne_vehicle_gets_no_mode_arm_or_takeoff(tmp_path, autopilot):
+    """The start interlock against an independent vehicle: with --start the firmware looks,
+    refuses, says why, and commands nothing."""
+    port = free_udp_port()
+    conn = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{port}", source_system=1, source_component=1, dialect="ardupilotmega"
+    )
+    fw = Firmware(write_config(tmp_path, f"udpout:127.0.0.1:{port}"))
+    v = AirborneVehicle(conn, autopilot)
+    try:
+        v.run(15.0, until=lambda _: fw.proc.poll() is not None)
+    finally:
+        result, code, _ = fw.stop(v)
+    assert code == 1 and result["ok"] is False
+    assert "start refused: vehicle already armed" in result["reason"], result["reason"]
+    commanded = {c.command for _, c in v.commands}
+    for cmd in (mav.MAV_CMD_DO_SET_MODE, mav.MAV_CMD_COMPONENT_ARM_DISARM, mav.MAV_CMD_NAV_TAKEOFF):
+        assert cmd not in commanded, f"{cmd} sent to an armed, airborne vehicle"
+    assert v.setpoints == [], "no setpoint may reach a vehicle the companion does not control"

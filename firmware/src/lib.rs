@@ -20,6 +20,7 @@
 //! - [`mission`]: the pure, clock-driven router between session and view cycle, and
 //!   [`output`], what it asks the program to do;
 //! - [`report`]: the `HESTIA_RESULT` summary, a typed contract;
+//! - [`recorder`]: the flight recorder (one MCAP file per mission, Foxglove schemas);
 //! - [`service`]: the long-lived service around missions (idle, start command, start
 //!   interlock, abort), and [`models`], the model store (activation, rollback).
 
@@ -39,6 +40,7 @@ pub mod models;
 pub mod output;
 pub mod planners;
 pub mod policy;
+pub mod recorder;
 pub mod report;
 pub mod safety;
 pub mod service;

@@ -103,6 +103,8 @@ pub struct Link {
     pinned: Option<(u8, u8)>,
     signing: Option<(Signer, Verifier)>,
     refused: SigningCounts,
+    /// Copies of every datagram in (`true`) and out, while tapped (the flight recorder).
+    tap: Option<Vec<(bool, Vec<u8>)>>,
 }
 
 /// Whether an unsigned frame of `m` is let through on a keyed link: the flight
@@ -158,6 +160,7 @@ impl Link {
             pinned: None,
             signing: None,
             refused: SigningCounts::default(),
+            tap: None,
         })
     }
 
@@ -169,6 +172,16 @@ impl Link {
     /// Whether the link is keyed.
     pub fn signed(&self) -> bool {
         self.signing.is_some()
+    }
+
+    /// Keeps copies of every datagram in and out (`true`), or stops (`false`).
+    pub fn set_tap(&mut self, on: bool) {
+        self.tap = on.then(Vec::new);
+    }
+
+    /// The datagrams tapped since the last call: (inbound, bytes).
+    pub fn take_tapped(&mut self) -> Vec<(bool, Vec<u8>)> {
+        self.tap.as_mut().map(std::mem::take).unwrap_or_default()
     }
 
     /// Frames refused by signing so far.
@@ -216,6 +229,9 @@ impl Link {
         match self.socket.send_to(&bytes, peer) {
             Ok(_) => {
                 self.stats.frames_out += 1;
+                if let Some(t) = &mut self.tap {
+                    t.push((false, bytes));
+                }
                 true
             }
             Err(e) => {
@@ -250,6 +266,9 @@ impl Link {
             match r {
                 Ok((n, from)) => {
                     self.stats.datagrams_in += 1;
+                    if let Some(t) = &mut self.tap {
+                        t.push((true, self.buf[..n].to_vec()));
+                    }
                     let frames = self.admit(n);
                     self.learn_peer(&frames, from);
                     self.stats.frames_in += frames.len() as u64;

@@ -30,6 +30,7 @@ use hestia_firmware::mission::{Input, Output};
 use hestia_firmware::models::check;
 use hestia_firmware::models::worker::ModelWorker;
 use hestia_firmware::planners::PlannerName;
+use hestia_firmware::recorder::{Record, Recorder as FlightRecorder};
 use hestia_firmware::report::Report;
 use hestia_firmware::service::{Service, StartPolicy};
 
@@ -162,6 +163,11 @@ struct Program {
     models: ModelWorker,
     /// MAVLink FTP into the store's uploads directory (`None`: the store is unavailable).
     ftp: Option<FtpEndpoint>,
+    /// The flight recorder (`None`: `recorder.enabled = false`), and what goes in each
+    /// file's metadata.
+    recorder: Option<FlightRecorder>,
+    metadata: Vec<(String, String)>,
+    recording: bool,
     /// Capture requests the camera refused: they come back as inputs, in the loop, not
     /// from inside carrying out.
     camera_faults: VecDeque<CameraError>,
@@ -180,11 +186,39 @@ impl Program {
             let outputs = self.service.handle(Input::CameraFault(&e));
             self.carry_out(outputs);
         }
+        self.record_mission_edges();
         for mut report in self.service.take_finished() {
             report.malformed_mavlink = self.link.malformed();
             report.signing_refused = self.link.refused();
+            if let Some(r) = &self.recorder {
+                report.recorder_dropped = r.dropped();
+                r.record(Record::MissionEnd {
+                    report: serde_json::to_string(&report).unwrap_or_default(),
+                });
+            }
             print_result(&report);
             self.reports.push(report);
+        }
+    }
+
+    /// Opens a recording when a mission starts; taps the link while one flies.
+    fn record_mission_edges(&mut self) {
+        let Some(rec) = &self.recorder else { return };
+        let flying = self.service.flying();
+        if flying && !self.recording {
+            let mut metadata = self.metadata.clone();
+            if let Some(m) = self.service.active_model() {
+                metadata.push(("model_sha256".into(), m.sha256.clone()));
+                metadata.push(("model_name".into(), m.name.clone()));
+            }
+            rec.record(Record::MissionStart { metadata });
+        }
+        if flying != self.recording {
+            self.link.set_tap(flying);
+            self.recording = flying;
+        }
+        for (inbound, bytes) in self.link.take_tapped() {
+            rec.record(Record::Mavlink { inbound, bytes });
         }
     }
 
@@ -200,6 +234,11 @@ impl Program {
                     }
                 }
                 Output::Model(action) => self.models.start(action),
+                Output::Record(r) => {
+                    if let Some(rec) = &self.recorder {
+                        rec.record(r);
+                    }
+                }
             }
         }
     }
@@ -284,7 +323,31 @@ impl Program {
     }
 }
 
-fn start(cfg: Config, policy: StartPolicy) -> anyhow::Result<Program> {
+/// What every recording's metadata says: the config as written, the contract, the
+/// planner and its configured model's SHA-256 (an activated model adds its own).
+fn recording_metadata(cfg: &Config, config_text: String) -> Vec<(String, String)> {
+    let mut m = vec![
+        ("config".to_string(), config_text),
+        (
+            "contract_version".to_string(),
+            hestia_core::observation::CONTRACT_VERSION.to_string(),
+        ),
+        ("planner".to_string(), cfg.planner.name.to_string()),
+        (
+            "firmware_version".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        ),
+    ];
+    if let Some(path) = &cfg.planner.model
+        && let Ok(sha) = hestia_firmware::models::store::sha256_of(path)
+    {
+        m.push(("configured_model".to_string(), path.display().to_string()));
+        m.push(("configured_model_sha256".to_string(), sha));
+    }
+    m
+}
+
+fn start(cfg: Config, policy: StartPolicy, config_text: String) -> anyhow::Result<Program> {
     let m = &cfg.mavlink;
     let mut link = Link::open(m.endpoint, m.system_id, m.component_id)
         .with_context(|| format!("opening {}", m.endpoint_text))?;
@@ -320,6 +383,8 @@ fn start(cfg: Config, policy: StartPolicy) -> anyhow::Result<Program> {
             a.contract_version
         );
     }
+    let recorder = cfg.recorder.clone().map(FlightRecorder::start);
+    let metadata = recording_metadata(&cfg, config_text);
     let planners = Box::new(|cfg: &Config, model: Option<&Path>| {
         let p = &cfg.planner;
         let planner = PlannerWithFallback::build(p.name, cfg.mission.seed, model);
@@ -338,6 +403,9 @@ fn start(cfg: Config, policy: StartPolicy) -> anyhow::Result<Program> {
         service: Service::new(cfg, SystemClock::new(), policy, active, planners),
         models,
         ftp,
+        recorder,
+        metadata,
+        recording: false,
         camera_faults: VecDeque::new(),
         reports: Vec::new(),
         signalled: false,
@@ -360,7 +428,8 @@ fn run(cli: &Cli, config: &Path) -> anyhow::Result<bool> {
     } else {
         StartPolicy::OnCommand
     };
-    let mut program = start(cfg, policy)?;
+    let config_text = std::fs::read_to_string(config).unwrap_or_default();
+    let mut program = start(cfg, policy, config_text)?;
     while !program.turn(&stop) {}
     let (m, r) = (program.link.malformed(), program.link.refused());
     log::info!(

@@ -20,4 +20,6 @@ pub enum Output {
     /// Carry out a model action (a child process and disk writes, off the loop); the
     /// result comes back as `Input::Model`.
     Model(crate::service::ground::ModelAction),
+    /// Hand this to the flight recorder (never waited on).
+    Record(crate::recorder::Record),
 }

@@ -52,6 +52,8 @@ pub struct Report {
     pub unsettled_captures: u64,
     /// Malformed MAVLink input by kind (filled in by the program around the mission).
     pub malformed_mavlink: MalformedCounts,
+    /// Flight-recorder records dropped because its writer fell behind.
+    pub recorder_dropped: u64,
     /// Frames a keyed link refused (unsigned commands, MAVLink 1, bad signatures, replays).
     pub signing_refused: crate::signing::SigningCounts,
     /// Corrupt camera data and camera connection faults.

@@ -305,6 +305,32 @@ impl Default for ServiceFile {
     }
 }
 
+/// `[recorder]`: the flight recorder (one MCAP file per mission).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecorderFile {
+    /// Record missions.
+    pub enabled: bool,
+    /// Where (relative to the config file when relative); default
+    /// `<service.state_directory>/recordings`.
+    pub directory: Option<PathBuf>,
+    /// A file stops growing past this, MiB.
+    pub max_mb: u64,
+    /// Recording stops when the disk has less free than this, MiB.
+    pub min_free_mb: u64,
+}
+
+impl Default for RecorderFile {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            directory: None,
+            max_mb: defaults::max_mb(),
+            min_free_mb: defaults::min_free_mb(),
+        }
+    }
+}
+
 /// The whole file.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -333,6 +359,9 @@ pub struct ConfigFile {
     /// `[service]`.
     #[serde(default)]
     pub service: ServiceFile,
+    /// `[recorder]`.
+    #[serde(default)]
+    pub recorder: RecorderFile,
 }
 
 impl ConfigFile {
@@ -353,6 +382,11 @@ impl ConfigFile {
         if let Some(dir) = path.parent() {
             if f.service.state_directory.is_relative() {
                 f.service.state_directory = dir.join(&f.service.state_directory);
+            }
+            if let Some(r) = &f.recorder.directory
+                && r.is_relative()
+            {
+                f.recorder.directory = Some(dir.join(r));
             }
             if let Some(k) = &f.mavlink.signing_key_file
                 && k.is_relative()
@@ -384,6 +418,12 @@ mod defaults {
     }
     pub fn check_timeout_s() -> f64 {
         60.0
+    }
+    pub fn max_mb() -> u64 {
+        2048
+    }
+    pub fn min_free_mb() -> u64 {
+        256
     }
 
     pub fn system_id() -> u8 {

@@ -26,8 +26,8 @@ mod file;
 mod parse;
 
 pub use file::{
-    CameraFile, CameraKind, ConfigFile, Finish, MavlinkFile, MissionFile, PlannerFile, SafetyFile,
-    SceneFile, ServiceFile, SettleConfig, TimeoutsConfig, ViewFile,
+    CameraFile, CameraKind, ConfigFile, Finish, MavlinkFile, MissionFile, PlannerFile,
+    RecorderFile, SafetyFile, SceneFile, ServiceFile, SettleConfig, TimeoutsConfig, ViewFile,
 };
 
 /// Why a configuration was refused.
@@ -216,6 +216,8 @@ pub struct Config {
     pub settle: SettleConfig,
     /// `[service]`.
     pub service: ServiceSettings,
+    /// `[recorder]`: `None` when off.
+    pub recorder: Option<crate::recorder::RecorderSettings>,
 }
 
 impl Config {

@@ -48,6 +48,7 @@ impl TryFrom<ConfigFile> for Config {
         let camera = camera(f.camera)?;
         let planner = planner(f.planner)?;
         let service = service(f.service, planner.time_budget_s)?;
+        let recorder = recorder(f.recorder, &service.state_directory)?;
         timeouts(&f.timeouts)?;
         settle(&f.settle)?;
         Ok(Self {
@@ -60,8 +61,22 @@ impl TryFrom<ConfigFile> for Config {
             timeouts: f.timeouts,
             settle: f.settle,
             service,
+            recorder,
         })
     }
+}
+
+fn recorder(
+    r: RecorderFile,
+    state: &Path,
+) -> Result<Option<crate::recorder::RecorderSettings>, ConfigError> {
+    in_range("recorder.max_mb", r.max_mb, 1, 1 << 20)?;
+    in_range("recorder.min_free_mb", r.min_free_mb, 0, 1 << 20)?;
+    Ok(r.enabled.then(|| crate::recorder::RecorderSettings {
+        directory: r.directory.unwrap_or_else(|| state.join("recordings")),
+        max_bytes: r.max_mb << 20,
+        min_free_bytes: r.min_free_mb << 20,
+    }))
 }
 
 fn service(s: ServiceFile, time_budget_s: f64) -> Result<ServiceSettings, ConfigError> {

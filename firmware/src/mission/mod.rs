@@ -30,6 +30,7 @@ use crate::mavparse::{MalformedCounts, Received};
 use crate::messages;
 pub use crate::output::Output;
 use crate::planners::G;
+use crate::recorder::{Level, Record};
 use crate::report::Report;
 use crate::session::{Handover, Session, State};
 use crate::telemetry::{Heard, Telemetry};
@@ -159,6 +160,7 @@ impl<C: Clock> Mission<C> {
             unsettled_captures: v.unsettled_captures,
             malformed_mavlink: MalformedCounts::default(),
             signing_refused: Default::default(),
+            recorder_dropped: 0,
             malformed_camera: v.malformed_camera,
             unposed_frames: v.unposed_frames,
             refused_frames: v.refused_frames,
@@ -311,8 +313,13 @@ impl<C: Clock> Mission<C> {
                 }
                 ViewStep::HoldHere => self.session.hold_here(&self.telemetry),
                 ViewStep::Finish { ok, reason } => {
+                    out.push(Output::Record(Record::Event {
+                        level: if ok { Level::Info } else { Level::Warning },
+                        text: format!("mission ends: {reason}"),
+                    }));
                     self.session.finish_mission(ok, reason, now, &self.cfg, out)
                 }
+                ViewStep::Record(r) => out.push(Output::Record(r)),
             }
         }
     }

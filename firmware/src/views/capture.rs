@@ -4,6 +4,7 @@ use hestia_core::fusion::DepthImage;
 
 use super::*;
 use crate::camera::{CameraError, Frame};
+use crate::recorder::Record;
 
 impl ViewCycle {
     pub(super) fn request_capture<C: Clock>(
@@ -118,6 +119,11 @@ impl ViewCycle {
                     stats.faces_newly_seen,
                     self.coverage_estimate()
                 );
+                out.push(ViewStep::Record(Record::Capture {
+                    view: self.counts.views_taken,
+                    pose,
+                    frame: f,
+                }));
                 self.after_capture(at, out);
             }
             Err(e) => {

@@ -35,6 +35,8 @@ pub(crate) enum ViewStep {
     HoldHere,
     /// The mission is over.
     Finish { ok: bool, reason: String },
+    /// Hand this to the flight recorder.
+    Record(crate::recorder::Record),
 }
 
 /// Where the cycle is.

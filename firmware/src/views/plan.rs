@@ -3,6 +3,7 @@
 use hestia_core::planner::{ImageView, PlanContext};
 
 use super::*;
+use crate::recorder::{Level, PlanRecord, Record};
 
 impl ViewCycle {
     pub(super) fn plan_next<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
@@ -26,8 +27,17 @@ impl ViewCycle {
             image,
         };
         let budget = Duration::from_secs_f64(at.cfg.planner.time_budget_s);
+        let started = at.clock.now();
         match self.planner.plan_within(&ctx, at.clock, Some(budget)) {
             Ok(planned) => {
+                out.push(ViewStep::Record(Record::Plan(PlanRecord::new(
+                    views,
+                    self.planner.flying(),
+                    &planned.viewpoint,
+                    planned.guarded,
+                    planned.fell_back.clone(),
+                    at.clock.now().saturating_sub(started).as_secs_f64(),
+                ))));
                 if planned.guarded {
                     self.counts.guarded += 1;
                     log::info!(
@@ -65,6 +75,10 @@ impl ViewCycle {
             "no viewpoint ({why}): holding position, planning again in {:.1} s",
             p.retry_s
         );
+        out.push(ViewStep::Record(Record::Event {
+            level: Level::Warning,
+            text: format!("no viewpoint ({why}): holding"),
+        }));
         out.push(ViewStep::HoldHere);
         self.state = ViewState::Hold {
             until: at.now + Duration::from_secs_f64(p.retry_s),

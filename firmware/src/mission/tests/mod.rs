@@ -162,7 +162,7 @@ impl Vehicle {
                 Output::Send(MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(g)) => {
                     self.gimbal_pitch = g.pitch
                 }
-                Output::Send(_) | Output::Model(_) => {}
+                Output::Send(_) | Output::Model(_) | Output::Record(_) => {}
                 Output::Capture { seq, .. } => captures.push(*seq),
             }
         }

@@ -1,0 +1,189 @@
+//! The recorder writes what Foxglove reads: the MCAP read back with the `mcap` crate.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use hestia_core::{CameraPose, Vec3};
+
+use super::*;
+use crate::camera::Frame;
+
+fn frame(seq: u32) -> Frame {
+    // Big enough that the views, not the file's summary, make most of the file.
+    let (w, h) = (64u32, 48u32);
+    let n = (w * h) as usize;
+    Frame {
+        seq,
+        timestamp_us: 1_000 * u64::from(seq),
+        width: w,
+        height: h,
+        depth: (0..n).map(|i| i as f32 * 0.25).collect(),
+        gray: (0..n).map(|i| i as u8).collect(),
+    }
+}
+
+fn settings(dir: &std::path::Path) -> RecorderSettings {
+    RecorderSettings {
+        directory: dir.to_path_buf(),
+        max_bytes: 1 << 30,
+        min_free_bytes: 0,
+    }
+}
+
+fn mission(r: &Recorder, views: usize) {
+    r.record(Record::MissionStart {
+        metadata: vec![("model_sha256".into(), "ab".repeat(32))],
+    });
+    for v in 1..=views {
+        let pose = CameraPose::new(Vec3::new(1.0, 2.0, 3.0), 0.5, 0.3).unwrap();
+        r.record(Record::Capture {
+            view: v,
+            pose,
+            frame: frame(v as u32),
+        });
+        let vp = hestia_core::planner::Viewpoint {
+            position: Vec3::new(0.0, -5.0, 4.0),
+            look_at: Vec3::zeros(),
+        };
+        r.record(Record::Plan(PlanRecord::new(
+            v, "frontier", &vp, false, None, 0.01,
+        )));
+        r.record(Record::Mavlink {
+            inbound: true,
+            bytes: vec![0xfd, 1, 2],
+        });
+    }
+    r.record(Record::MissionEnd {
+        report: "{\"ok\":true}".into(),
+    });
+}
+
+fn read(path: &std::path::Path) -> (BTreeMap<String, (String, usize)>, usize) {
+    let bytes = std::fs::read(path).unwrap();
+    let mut per_topic: BTreeMap<String, (String, usize)> = BTreeMap::new();
+    let mut metadata = 0;
+    for record in mcap::read::LinearReader::new(&bytes).unwrap() {
+        match record.unwrap() {
+            mcap::records::Record::Metadata(m) => {
+                assert_eq!(m.name, "hestia");
+                metadata += m.metadata.len();
+            }
+            _ => {}
+        }
+    }
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .map_or(String::new(), |s| s.name.clone());
+        per_topic
+            .entry(m.channel.topic.clone())
+            .or_insert((schema, 0))
+            .1 += 1;
+    }
+    (per_topic, metadata)
+}
+
+fn only_file(dir: &std::path::Path) -> std::path::PathBuf {
+    let files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    files[0].clone()
+}
+
+#[test]
+fn a_mission_is_one_file_in_foxgloves_schemas() {
+    let d = tempfile::tempdir().unwrap();
+    let r = Recorder::start(settings(d.path()));
+    mission(&r, 3);
+    drop(r);
+    let (topics, metadata) = read(&only_file(d.path()));
+    assert_eq!(metadata, 1);
+    assert_eq!(
+        topics["/camera/depth"],
+        ("foxglove.RawImage".to_string(), 3)
+    );
+    assert_eq!(topics["/camera/gray"], ("foxglove.RawImage".to_string(), 3));
+    assert_eq!(
+        topics["/camera/pose"],
+        ("foxglove.PoseInFrame".to_string(), 3)
+    );
+    assert_eq!(topics["/planner/plan"].1, 3);
+    assert_eq!(topics["/mavlink"].1, 3);
+    // One capture event per view and the report at the end.
+    assert_eq!(topics["/log"], ("foxglove.Log".to_string(), 4));
+}
+
+#[test]
+fn a_cut_off_file_keeps_its_whole_views() {
+    let d = tempfile::tempdir().unwrap();
+    let r = Recorder::start(settings(d.path()));
+    mission(&r, 5);
+    drop(r);
+    let path = only_file(d.path());
+    let bytes = std::fs::read(&path).unwrap();
+    // Cut inside the last views' data: the whole views before the cut survive.
+    let cut = &bytes[..bytes.len() / 2];
+    let options = mcap::read::Options::IgnoreEndMagic.into();
+    let mut depth = 0;
+    for m in mcap::MessageStream::new_with_options(cut, options).unwrap() {
+        let Ok(m) = m else { break };
+        if m.channel.topic == "/camera/depth" {
+            depth += 1;
+        }
+    }
+    assert!(
+        (1..5).contains(&depth),
+        "{depth} of 5 views in a file cut in half"
+    );
+}
+
+#[test]
+fn a_full_queue_drops_and_counts_never_blocks() {
+    let d = tempfile::tempdir().unwrap();
+    let r = Recorder::start(settings(d.path()));
+    r.record(Record::MissionStart { metadata: vec![] });
+    let t = std::time::Instant::now();
+    for v in 0..5_000 {
+        r.record(Record::Capture {
+            view: v,
+            pose: CameraPose::new(Vec3::zeros(), 0.0, 0.0).unwrap(),
+            frame: frame(1),
+        });
+    }
+    assert!(
+        t.elapsed() < Duration::from_secs(5),
+        "recording blocked the caller"
+    );
+    assert!(
+        r.dropped() > 0,
+        "5000 captures at once must overflow a {QUEUE}-deep queue"
+    );
+}
+
+#[test]
+fn past_the_size_cap_it_stops_and_says_so() {
+    let d = tempfile::tempdir().unwrap();
+    let r = Recorder::start(RecorderSettings {
+        max_bytes: 64 * 48 * 5 + 100,
+        ..settings(d.path())
+    });
+    mission(&r, 3);
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(
+        matches!(r.status(), Status::Stopped(ref why) if why.contains("size cap")),
+        "{:?}",
+        r.status()
+    );
+    drop(r);
+    let (topics, _) = read(&only_file(d.path()));
+    assert_eq!(
+        topics["/camera/depth"].1, 1,
+        "stopped after the first capture"
+    );
+}

@@ -63,12 +63,9 @@ fn read(path: &std::path::Path) -> (BTreeMap<String, (String, usize)>, usize) {
     let mut per_topic: BTreeMap<String, (String, usize)> = BTreeMap::new();
     let mut metadata = 0;
     for record in mcap::read::LinearReader::new(&bytes).unwrap() {
-        match record.unwrap() {
-            mcap::records::Record::Metadata(m) => {
-                assert_eq!(m.name, "hestia");
-                metadata += m.metadata.len();
-            }
-            _ => {}
+        if let mcap::records::Record::Metadata(m) = record.unwrap() {
+            assert_eq!(m.name, "hestia");
+            metadata += m.metadata.len();
         }
     }
     for m in mcap::MessageStream::new(&bytes).unwrap() {

@@ -277,7 +277,7 @@ fn over_limits(f: &MissionFile, settings: &RecorderSettings) -> Option<String> {
     if f.bytes > settings.max_bytes {
         return Some(format!("{} MiB size cap reached", settings.max_bytes >> 20));
     }
-    if f.records % DISK_CHECK_EVERY == 0
+    if f.records.is_multiple_of(DISK_CHECK_EVERY)
         && let Some(free) = free_bytes(&settings.directory)
         && free < settings.min_free_bytes
     {

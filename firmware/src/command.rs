@@ -4,9 +4,7 @@
 
 use std::time::Duration;
 
-use mavlink::dialects::ardupilotmega::{
-    COMMAND_ACK_DATA, COMMAND_LONG_DATA, MavCmd, MavMessage, MavResult,
-};
+use mavlink::dialects::ardupilotmega::{COMMAND_ACK_DATA, MavCmd, MavMessage, MavResult};
 
 /// A command to send.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -98,20 +96,12 @@ impl Commander {
     }
 
     fn message(&self, spec: &CommandSpec, confirmation: u32) -> MavMessage {
-        let p = spec.params;
-        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command: spec.command,
-            target_system: self.target_system,
-            target_component: self.target_component,
-            confirmation: confirmation.min(255) as u8,
-        })
+        crate::service::ground::command_long(
+            spec.command,
+            spec.params,
+            (self.target_system, self.target_component),
+            confirmation.min(255) as u8,
+        )
     }
 
     /// Starts `spec` (replacing nothing: returns `None` while another is in flight).

@@ -306,16 +306,18 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
         firmware_toml: a.firmware_toml.clone(),
         serve: a.serve.then_some(a.gcs_port),
     })?;
+    println!(
+        "sitl: {}{} ({}), planner {}, {} views{}, speedup {}; logs in {}",
+        if a.serve { "serving " } else { "" },
+        quoted(sitl.scene()),
+        a.autopilot,
+        planner,
+        a.views,
+        if a.serve { " a mission" } else { "" },
+        a.speedup,
+        dir.display()
+    );
     if a.serve {
-        println!(
-            "sitl: serving {} ({}), planner {}, {} views a mission, speedup {}; logs in {}",
-            quoted(sitl.scene()),
-            a.autopilot,
-            planner,
-            a.views,
-            a.speedup,
-            dir.display()
-        );
         let url = sitl
             .connect()
             .context("the vehicle gave no ground-station port")?;
@@ -328,15 +330,6 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
         // Stopped by a signal (the firmware then ends cleanly) or a clean exit.
         return Ok(status.is_none_or(|s| s.success()));
     }
-    println!(
-        "sitl: {} ({}), planner {}, {} views, speedup {}; logs in {}",
-        quoted(sitl.scene()),
-        a.autopilot,
-        planner,
-        a.views,
-        a.speedup,
-        dir.display()
-    );
     let start = Instant::now();
     let status = follow(&mut sitl, a)?;
     let finished = sitl.finish(REPORT_GRACE)?;

@@ -254,54 +254,56 @@ impl ModelStore {
     }
 }
 
-/// Copies `from` to `to` (fsynced), returning the copy's CRC32, SHA-256 (hex) and size.
-fn copy_synced(from: &Path, to: &Path) -> std::io::Result<(u32, String, u64)> {
-    let mut src = File::open(from)?;
-    let mut dst = File::create(to)?;
-    let mut crc = FtpCrc32::new();
-    let mut sha = Sha256::new();
+/// Feeds a file to `f` in 64 KiB pieces; its size.
+fn each_chunk(
+    path: &Path,
+    mut f: impl FnMut(&[u8]) -> std::io::Result<()>,
+) -> std::io::Result<u64> {
+    let mut src = File::open(path)?;
     let mut buf = vec![0u8; 1 << 16];
     let mut bytes = 0u64;
     loop {
         let n = src.read(&mut buf)?;
         if n == 0 {
-            break;
+            return Ok(bytes);
         }
-        crc.update(&buf[..n]);
-        sha.update(&buf[..n]);
-        dst.write_all(&buf[..n])?;
+        f(&buf[..n])?;
         bytes += n as u64;
     }
+}
+
+/// Copies `from` to `to` (fsynced), returning the copy's CRC32, SHA-256 (hex) and size.
+fn copy_synced(from: &Path, to: &Path) -> std::io::Result<(u32, String, u64)> {
+    let mut dst = File::create(to)?;
+    let mut crc = FtpCrc32::new();
+    let mut sha = Sha256::new();
+    let bytes = each_chunk(from, |piece| {
+        crc.update(piece);
+        sha.update(piece);
+        dst.write_all(piece)
+    })?;
     dst.sync_all()?;
     Ok((crc.finish(), hex(&sha.finalize()), bytes))
 }
 
 /// The CRC32 MAVLink FTP's CalcFileCRC32 answers with (see [`crate::ftp::crc`]) of a file.
 pub fn crc32_of(path: &Path) -> std::io::Result<u32> {
-    let mut f = File::open(path)?;
     let mut crc = FtpCrc32::new();
-    let mut buf = vec![0u8; 1 << 16];
-    loop {
-        let n = f.read(&mut buf)?;
-        if n == 0 {
-            return Ok(crc.finish());
-        }
-        crc.update(&buf[..n]);
-    }
+    each_chunk(path, |piece| {
+        crc.update(piece);
+        Ok(())
+    })?;
+    Ok(crc.finish())
 }
 
 /// SHA-256 (hex) of a file.
 pub fn sha256_of(path: &Path) -> std::io::Result<String> {
-    let mut f = File::open(path)?;
     let mut sha = Sha256::new();
-    let mut buf = vec![0u8; 1 << 16];
-    loop {
-        let n = f.read(&mut buf)?;
-        if n == 0 {
-            return Ok(hex(&sha.finalize()));
-        }
-        sha.update(&buf[..n]);
-    }
+    each_chunk(path, |piece| {
+        sha.update(piece);
+        Ok(())
+    })?;
+    Ok(hex(&sha.finalize()))
 }
 
 fn hex(bytes: &[u8]) -> String {

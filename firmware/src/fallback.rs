@@ -15,6 +15,9 @@ use crate::planners::{self, BoxedPlanner, G, PlannerBuildError, PlannerName};
 /// primary's random stream.
 pub const FALLBACK_SEED_MIX: u64 = 0x5eed;
 
+/// How a plan refused for overrunning its time budget is described (its reason starts so).
+pub const OVER_BUDGET: &str = "over its time budget";
+
 /// One view's plan.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Planned {
@@ -34,6 +37,8 @@ pub struct PlannerWithFallback {
     fallback: Option<Frontier<G>>,
     fallbacks: usize,
     last_error: Option<String>,
+    /// The last plan came from the fallback (whose candidates [`Planner::considered`] shows).
+    last_was_fallback: bool,
 }
 
 impl std::fmt::Debug for PlannerWithFallback {
@@ -66,6 +71,7 @@ impl PlannerWithFallback {
             fallback: needs_fallback.then(|| planners::frontier(0)),
             fallbacks: 0,
             last_error,
+            last_was_fallback: false,
         };
         s.reset(seed);
         s
@@ -118,6 +124,7 @@ impl PlannerWithFallback {
         clock: &C,
         budget: Option<Duration>,
     ) -> Result<Planned, String> {
+        self.last_was_fallback = false;
         let why = match self.primary.as_deref_mut() {
             Some(p) => {
                 let before = p.guarded();
@@ -148,6 +155,7 @@ impl PlannerWithFallback {
         }
         self.fallbacks += 1;
         self.last_error = Some(why.clone());
+        self.last_was_fallback = true;
         let viewpoint =
             timed(fallback, ctx, clock, budget).map_err(|e| format!("{why}; frontier: {e}"))?;
         Ok(Planned {
@@ -170,7 +178,7 @@ fn timed<C: Clock + ?Sized>(
     let took = clock.now().saturating_sub(t0);
     match r {
         _ if budget.is_some_and(|b| took > b) => Err(format!(
-            "over its time budget ({:.3} s > {:.3} s)",
+            "{OVER_BUDGET} ({:.3} s > {:.3} s)",
             took.as_secs_f64(),
             budget.unwrap_or_default().as_secs_f64()
         )),
@@ -202,6 +210,15 @@ impl Planner<G> for PlannerWithFallback {
 
     fn guarded(&self) -> usize {
         self.primary.as_ref().map_or(0, |p| p.guarded())
+    }
+
+    fn considered(&self) -> &[Viewpoint] {
+        match (&self.primary, &self.fallback) {
+            (Some(_), Some(f)) if self.last_was_fallback => f.considered(),
+            (Some(p), _) => p.considered(),
+            (None, Some(f)) => f.considered(),
+            (None, None) => &[],
+        }
     }
 
     fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {

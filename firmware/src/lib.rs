@@ -43,6 +43,7 @@ pub mod policy;
 pub mod recorder;
 pub mod report;
 pub mod safety;
+pub mod scan;
 pub mod service;
 pub mod session;
 pub mod signing;

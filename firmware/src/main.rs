@@ -211,7 +211,8 @@ impl Program {
                 metadata.push(("model_sha256".into(), m.sha256.clone()));
                 metadata.push(("model_name".into(), m.name.clone()));
             }
-            rec.record(Record::MissionStart { metadata });
+            let model = self.service.model_path().map(Path::to_path_buf);
+            rec.record(Record::MissionStart { metadata, model });
         }
         if flying != self.recording {
             self.link.set_tap(flying);

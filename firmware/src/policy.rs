@@ -502,6 +502,10 @@ impl<const G: usize> Planner<G> for PolicyPlanner<G> {
         self.guarded
     }
 
+    fn considered(&self) -> &[Viewpoint] {
+        &self.candidates.views
+    }
+
     fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
         let inference = self.infer(ctx)?;
         let choice = self

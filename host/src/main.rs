@@ -1,7 +1,7 @@
 //! `hestia`: the host command line.
 
 use clap::{Parser, Subcommand};
-use hestia_host::flash;
+use hestia_host::{flash, replay};
 
 mod bench;
 mod planners;
@@ -32,6 +32,9 @@ enum Command {
     /// Upload a model to the companion over MAVLink FTP and activate it (or --status,
     /// --rollback).
     Flash(flash::FlashArgs),
+    /// Re-run a recorded mission (MCAP) and check every plan is bit-identical (or, with
+    /// --planner, show what another planner would have chosen); --png draws each view.
+    Replay(replay::ReplayArgs),
     /// Train the hierarchical policy in the simulator (the candidate ranker, or PPO).
     Train(train::TrainArgs),
     /// Export a training run (or a random network) as an ONNX policy.
@@ -61,6 +64,12 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::Flash(a) => flash::run(&a),
+        Command::Replay(a) => {
+            if !replay::run(&a)? {
+                std::process::exit(1);
+            }
+            Ok(())
+        }
         Command::Train(a) => train::train(a),
         Command::Export(a) => train::export(a),
     }

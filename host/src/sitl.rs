@@ -12,7 +12,7 @@
 //! `--connect` URL for `hestia flash` (or any MAVLink ground station) and runs until
 //! Ctrl-C, SIGTERM, or the firmware's exit, printing each mission's result as it ends.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitStatus;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -55,6 +55,10 @@ pub struct SitlArgs {
     /// Keep the config, logs and reports in this folder (default: a temporary one).
     #[arg(long)]
     pub keep: Option<PathBuf>,
+    /// Keep the firmware's flight recording (MCAP) of the mission in this folder, with the
+    /// vehicle's ground truth beside it (`<name>.truth.json`), for `hestia replay`.
+    #[arg(long, conflicts_with = "serve")]
+    pub record: Option<PathBuf>,
     /// Extra flag for `hestia-vehicle` (repeatable), e.g. `--vehicle-arg=--corrupt-every=3`.
     #[arg(long, allow_hyphen_values = true)]
     pub vehicle_arg: Vec<String>,
@@ -133,8 +137,21 @@ fn quoted(s: &str) -> String {
     serde_json::Value::from(s).to_string()
 }
 
-/// Shows the mission's progress until the firmware exits; `None` on `--timeout`.
-fn follow(sitl: &mut Sitl, a: &SitlArgs) -> Result<Option<ExitStatus>> {
+/// The ground truth at one view (from the vehicle's capture event).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+struct TruthAtView {
+    view: usize,
+    face_coverage: f64,
+    voxel_coverage: f64,
+}
+
+/// Shows the mission's progress until the firmware exits (`None` on `--timeout`), keeping
+/// each view's ground truth in `truth`.
+fn follow(
+    sitl: &mut Sitl,
+    a: &SitlArgs,
+    truth: &mut Vec<TruthAtView>,
+) -> Result<Option<ExitStatus>> {
     let timeout = Duration::try_from_secs_f64(a.timeout.max(0.0)).unwrap_or(Duration::MAX);
     let status = sitl.wait_firmware(timeout, |e| match e {
         VehicleEvent::Capture {
@@ -142,12 +159,19 @@ fn follow(sitl: &mut Sitl, a: &SitlArgs) -> Result<Option<ExitStatus>> {
             face_coverage,
             voxel_coverage,
             ..
-        } => println!(
-            "view {view} of {}: face coverage {:.1}%, voxel coverage {:.1}%",
-            a.views,
-            face_coverage * 100.0,
-            voxel_coverage * 100.0
-        ),
+        } => {
+            truth.push(TruthAtView {
+                view: *view as usize,
+                face_coverage: *face_coverage,
+                voxel_coverage: *voxel_coverage,
+            });
+            println!(
+                "view {view} of {}: face coverage {:.1}%, voxel coverage {:.1}%",
+                a.views,
+                face_coverage * 100.0,
+                voxel_coverage * 100.0
+            )
+        }
         VehicleEvent::Status { text, .. } => println!("vehicle: {text}"),
         _ => {}
     })?;
@@ -285,6 +309,39 @@ fn show_results(sitl: &Sitl, shown: &mut usize) {
     *shown = (*shown).max(results.len());
 }
 
+/// Copies the run's recordings into `out`, each with the ground truth beside it.
+fn keep_recordings(dir: &Path, out: &Path, truth: &[TruthAtView], report: &Report) -> Result<()> {
+    let from = dir.join("state").join("recordings");
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let mut kept = 0;
+    for entry in std::fs::read_dir(&from).with_context(|| format!("reading {}", from.display()))? {
+        let path = entry?.path();
+        let Some(name) = path.file_name() else {
+            continue;
+        };
+        if path.extension().is_none_or(|e| e != "mcap") {
+            continue;
+        }
+        let to = out.join(name);
+        std::fs::copy(&path, &to).with_context(|| format!("copying {}", path.display()))?;
+        let json = serde_json::json!({ "views": truth, "report": report });
+        std::fs::write(
+            hestia_host::replay::png::truth_path(&to),
+            serde_json::to_string_pretty(&json)?,
+        )?;
+        println!(
+            "sitl: recording {} (replay: hestia replay {})",
+            to.display(),
+            to.display()
+        );
+        kept += 1;
+    }
+    if kept == 0 {
+        bail!("the firmware left no recording in {}", from.display());
+    }
+    Ok(())
+}
+
 /// Runs a SITL mission (or serves, with `--serve`); `Ok(false)` when the mission failed.
 pub fn run(a: &SitlArgs) -> Result<bool> {
     let vehicle_bin = sibling("hestia-vehicle", "HESTIA_VEHICLE")?;
@@ -331,8 +388,12 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
         return Ok(status.is_none_or(|s| s.success()));
     }
     let start = Instant::now();
-    let status = follow(&mut sitl, a)?;
+    let mut truth = Vec::new();
+    let status = follow(&mut sitl, a, &mut truth)?;
     let finished = sitl.finish(REPORT_GRACE)?;
+    if let Some(out) = &a.record {
+        keep_recordings(&dir, out, &truth, &finished.vehicle)?;
+    }
     print_metrics(&finished.vehicle, start.elapsed().as_secs_f64());
     if let Some(fw) = &finished.firmware {
         print_firmware(fw);

@@ -122,7 +122,7 @@ pub(crate) const FLAG_FRAME_HIT: u8 = 4;
 
 /// A fixed `G x G x G` voxel-face grid over a scene box. Storage is inline arrays
 /// (about `6 * G^3` bytes: 48 kB for G = 20), so it lives on the stack or in a static.
-#[derive(Clone)]
+#[derive(Clone, PartialEq)]
 pub struct VoxelGrid<const G: usize> {
     scene: SceneBox,
     pub(crate) logodds: [[[f32; G]; G]; G],

@@ -365,13 +365,18 @@ pub struct ConfigFile {
 }
 
 impl ConfigFile {
+    /// Parses TOML text (not yet validated; relative paths stay as written).
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        Ok(toml::from_str(text)?)
+    }
+
     /// Reads and parses a file (not yet validated: overrides may still apply).
     pub fn read(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
             path: path.to_path_buf(),
             source,
         })?;
-        let mut f: Self = toml::from_str(&text)?;
+        let mut f = Self::parse(&text)?;
         // A relative model path is relative to the config file, so a deployed config and
         // its model can move together.
         if let (Some(m), Some(dir)) = (&f.planner.model, path.parent())

@@ -228,7 +228,7 @@ impl Config {
 
     /// Parses and validates TOML text.
     pub fn parse(text: &str) -> Result<Self, ConfigError> {
-        Self::try_from(toml::from_str::<ConfigFile>(text)?)
+        Self::try_from(ConfigFile::parse(text)?)
     }
 
     /// Flight limits for view number `views_taken` (the H schedule applied).

@@ -6,7 +6,9 @@
 //! it. Past the size cap or under the free-disk floor the recorder stops, says so (log and
 //! the file's last event) and the vehicle flies on.
 
+pub mod read;
 pub mod record;
+pub mod schema;
 pub mod writer;
 
 use std::path::PathBuf;
@@ -16,7 +18,8 @@ use std::sync::mpsc::{SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
 use std::time::{SystemTime, UNIX_EPOCH};
 
-pub use record::{Level, PlanRecord, Record};
+pub use read::{ReadError, RecordedCapture, Recording, Step};
+pub use record::{CaptureRecord, ExactPose, ExactView, Level, PlanRecord, Record};
 
 /// Records queued at most (a whole view's records fit many times over).
 const QUEUE: usize = 256;

@@ -1,11 +1,15 @@
 //! What the recorder is handed: plain values, built on the flight loop's thread, encoded
 //! on the recorder's.
 
-use hestia_core::CameraPose;
-use hestia_core::planner::Viewpoint;
-use serde::Serialize;
+use std::path::PathBuf;
+
+use hestia_core::planner::{Planner, Viewpoint};
+use hestia_core::{CameraPose, Vec3, VoxelGrid};
+use serde::{Deserialize, Serialize};
 
 use crate::camera::Frame;
+use crate::fallback::{Planned, PlannerWithFallback};
+use crate::planners::G;
 
 /// Severity of an event.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -19,38 +23,64 @@ pub enum Level {
     Error,
 }
 
-/// One plan, with the exact values the planner returned (replay compares them bit for
-/// bit, so floats are kept as their bits too).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct PlanRecord {
-    /// The view the plan is for (views taken so far).
-    pub view: usize,
-    /// The planner that flies (after any start-up fallback).
-    pub planner: String,
-    /// Where to fly and what to look at.
+/// A camera pose with its floats' IEEE-754 bits: replay compares and rebuilds poses bit
+/// for bit (the bits are the authority; the floats are for people and Foxglove).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ExactPose {
+    /// ENU metres.
     pub position: [f32; 3],
-    /// The look-at point.
-    pub look_at: [f32; 3],
-    /// `position` and `look_at` as IEEE-754 bits, for a bit-exact comparison.
-    pub bits: [u32; 6],
-    /// The primary's repeated-view guard refused its first choice.
-    pub guarded: bool,
-    /// Why the primary's plan was not flown (`None`: it was).
-    pub fell_back: Option<String>,
-    /// How long planning took, seconds.
-    pub latency_s: f64,
+    /// Radians, ENU, from +x.
+    pub yaw: f32,
+    /// Radians, positive looking down.
+    pub pitch: f32,
+    /// `position`, `yaw`, `pitch` as bits.
+    pub bits: [u32; 5],
 }
 
-impl PlanRecord {
-    /// The record of `v`, planned by `planner` for view `view` in `latency_s`.
-    pub fn new(
-        view: usize,
-        planner: &str,
-        v: &Viewpoint,
-        guarded: bool,
-        fell_back: Option<String>,
-        latency_s: f64,
-    ) -> Self {
+impl ExactPose {
+    /// The exact record of `p`.
+    pub fn of(p: &CameraPose) -> Self {
+        let position = [p.position.x, p.position.y, p.position.z];
+        let mut bits = [0u32; 5];
+        for (b, x) in bits
+            .iter_mut()
+            .zip(position.iter().chain([p.yaw, p.pitch].iter()))
+        {
+            *b = x.to_bits();
+        }
+        Self {
+            position,
+            yaw: p.yaw,
+            pitch: p.pitch,
+            bits,
+        }
+    }
+
+    /// The pose, rebuilt from the bits exactly (no look-at round trip).
+    pub fn pose(&self) -> CameraPose {
+        let f = |i: usize| f32::from_bits(self.bits[i]);
+        CameraPose {
+            position: Vec3::new(f(0), f(1), f(2)),
+            yaw: f(3),
+            pitch: f(4),
+        }
+    }
+}
+
+/// A viewpoint with its floats' bits.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ExactView {
+    /// Where to fly (ENU metres).
+    pub position: [f32; 3],
+    /// What to look at.
+    pub look_at: [f32; 3],
+    /// `position` and `look_at` as bits.
+    pub bits: [u32; 6],
+}
+
+impl ExactView {
+    /// The exact record of `v`.
+    pub fn of(v: &Viewpoint) -> Self {
         let position = [v.position.x, v.position.y, v.position.z];
         let look_at = [v.look_at.x, v.look_at.y, v.look_at.z];
         let mut bits = [0u32; 6];
@@ -58,16 +88,88 @@ impl PlanRecord {
             *b = x.to_bits();
         }
         Self {
-            view,
-            planner: planner.into(),
             position,
             look_at,
             bits,
+        }
+    }
+
+    /// The viewpoint, rebuilt from the bits exactly.
+    pub fn viewpoint(&self) -> Viewpoint {
+        let f = |i: usize| f32::from_bits(self.bits[i]);
+        Viewpoint {
+            position: Vec3::new(f(0), f(1), f(2)),
+            look_at: Vec3::new(f(3), f(4), f(5)),
+        }
+    }
+}
+
+/// One planning round, with the exact values the planner returned.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanRecord {
+    /// Views fused when it was planned (the plan is for view `view + 1`).
+    pub view: usize,
+    /// The planner that flies (after any start-up fallback).
+    pub planner: String,
+    /// The pose it planned from (the last capture's).
+    pub from: ExactPose,
+    /// The viewpoint chosen (`None`: no planner gave one, see `error`).
+    pub chosen: Option<ExactView>,
+    /// The primary's repeated-view guard refused its first choice.
+    pub guarded: bool,
+    /// Why the primary's plan was not flown (`None`: it was, or nothing was).
+    pub fell_back: Option<String>,
+    /// Why no viewpoint came at all (the vehicle holds and plans again).
+    pub error: Option<String>,
+    /// The candidate viewpoints the planner scored (empty for a planner that does not say).
+    pub considered: Vec<ExactView>,
+    /// How long planning took, seconds.
+    pub latency_s: f64,
+}
+
+impl PlanRecord {
+    /// The record of one round for view `view`, planned from `from` in `latency_s`.
+    pub fn new(
+        view: usize,
+        planner: &PlannerWithFallback,
+        from: &CameraPose,
+        result: &Result<Planned, String>,
+        latency_s: f64,
+    ) -> Self {
+        let (chosen, guarded, fell_back, error) = match result {
+            Ok(p) => (
+                Some(ExactView::of(&p.viewpoint)),
+                p.guarded,
+                p.fell_back.clone(),
+                None,
+            ),
+            Err(why) => (None, false, None, Some(why.clone())),
+        };
+        Self {
+            view,
+            planner: planner.flying().into(),
+            from: ExactPose::of(from),
+            chosen,
             guarded,
             fell_back,
+            error,
+            considered: planner.considered().iter().map(ExactView::of).collect(),
             latency_s,
         }
     }
+}
+
+/// What a capture's exact inputs to fusion were, beside its images.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CaptureRecord {
+    /// Views fused, this one included.
+    pub view: usize,
+    /// The request it answered.
+    pub seq: u32,
+    /// Capture time on the flight controller's clock, microseconds.
+    pub timestamp_us: u64,
+    /// The pose it was fused at.
+    pub pose: ExactPose,
 }
 
 /// One thing to record.
@@ -79,8 +181,11 @@ pub enum Record {
     MissionStart {
         /// Key-value pairs for the file's `hestia` metadata record.
         metadata: Vec<(String, String)>,
+        /// The model the planner loaded: attached to the file, so a replay needs nothing
+        /// else (read on the writer's thread).
+        model: Option<PathBuf>,
     },
-    /// A fused capture: the frame and the pose it was fused at.
+    /// A fused capture: the frame, the pose it was fused at, the grid after it.
     Capture {
         /// Views taken, this one included.
         view: usize,
@@ -88,9 +193,22 @@ pub enum Record {
         pose: CameraPose,
         /// The frame.
         frame: Frame,
+        /// The grid with this frame fused.
+        grid: Box<VoxelGrid<G>>,
     },
-    /// A plan.
+    /// A planning round.
     Plan(PlanRecord),
+    /// A setpoint sent, and where the vehicle was (the pose stream, at the setpoint rate).
+    Setpoint {
+        /// The setpoint (ENU metres).
+        position: Vec3,
+        /// Its yaw (ENU radians).
+        yaw: f32,
+        /// The vehicle's position then.
+        vehicle: Vec3,
+        /// The vehicle's yaw then.
+        vehicle_yaw: f32,
+    },
     /// An event, failsafe or error.
     Event {
         /// Severity.

@@ -7,6 +7,8 @@ use hestia_core::{CameraPose, Vec3};
 
 use super::*;
 use crate::camera::Frame;
+use crate::fallback::{Planned, PlannerWithFallback};
+use crate::planners::{G, PlannerName};
 
 fn frame(seq: u32) -> Frame {
     // Big enough that the views, not the file's summary, make most of the file.
@@ -30,24 +32,50 @@ fn settings(dir: &std::path::Path) -> RecorderSettings {
     }
 }
 
-fn mission(r: &Recorder, views: usize) {
+fn grid(view: usize) -> Box<hestia_core::VoxelGrid<G>> {
+    let bounds =
+        hestia_core::SceneBox::new(Vec3::new(-5.0, -5.0, 0.0), Vec3::new(5.0, 5.0, 10.0)).unwrap();
+    let mut g = Box::new(hestia_core::VoxelGrid::new(bounds));
+    g.set([view, 2, 3], 0.5 + view as f32, 0b101);
+    g
+}
+
+fn plan(view: usize) -> PlanRecord {
+    let planner = PlannerWithFallback::build(PlannerName::Frontier, 1, None);
+    let planned = Planned {
+        viewpoint: hestia_core::planner::Viewpoint {
+            position: Vec3::new(0.1 * view as f32, -5.0, 4.0),
+            look_at: Vec3::zeros(),
+        },
+        guarded: false,
+        fell_back: None,
+    };
+    let from = CameraPose::new(Vec3::new(1.0, 2.0, 3.0), 0.5, 0.3).unwrap();
+    PlanRecord::new(view, &planner, &from, &Ok(planned), 0.01)
+}
+
+const MODEL: &[u8] = b"not really ONNX, but attached byte for byte";
+
+fn mission(r: &Recorder, views: usize, model: Option<&std::path::Path>) {
     r.record(Record::MissionStart {
         metadata: vec![("model_sha256".into(), "ab".repeat(32))],
+        model: model.map(std::path::Path::to_path_buf),
     });
     for v in 1..=views {
-        let pose = CameraPose::new(Vec3::new(1.0, 2.0, 3.0), 0.5, 0.3).unwrap();
+        let pose = CameraPose::new(Vec3::new(1.0, 2.0, 3.0 + v as f32 / 3.0), 0.5, 0.3).unwrap();
         r.record(Record::Capture {
             view: v,
             pose,
             frame: frame(v as u32),
+            grid: grid(v),
         });
-        let vp = hestia_core::planner::Viewpoint {
-            position: Vec3::new(0.0, -5.0, 4.0),
-            look_at: Vec3::zeros(),
-        };
-        r.record(Record::Plan(PlanRecord::new(
-            v, "frontier", &vp, false, None, 0.01,
-        )));
+        r.record(Record::Plan(plan(v)));
+        r.record(Record::Setpoint {
+            position: Vec3::new(1.0, 2.0, 3.0),
+            yaw: 0.1,
+            vehicle: Vec3::new(1.0, 2.0, 2.9),
+            vehicle_yaw: 0.12,
+        });
         r.record(Record::Mavlink {
             inbound: true,
             bytes: vec![0xfd, 1, 2],
@@ -97,7 +125,7 @@ fn only_file(dir: &std::path::Path) -> std::path::PathBuf {
 fn a_mission_is_one_file_in_foxgloves_schemas() {
     let d = tempfile::tempdir().unwrap();
     let r = Recorder::start(settings(d.path()));
-    mission(&r, 3);
+    mission(&r, 3, None);
     drop(r);
     let (topics, metadata) = read(&only_file(d.path()));
     assert_eq!(metadata, 1);
@@ -110,7 +138,18 @@ fn a_mission_is_one_file_in_foxgloves_schemas() {
         topics["/camera/pose"],
         ("foxglove.PoseInFrame".to_string(), 3)
     );
+    assert_eq!(topics["/camera/capture"].1, 3);
+    assert_eq!(topics["/grid"], ("foxglove.VoxelGrid".to_string(), 3));
     assert_eq!(topics["/planner/plan"].1, 3);
+    assert_eq!(
+        topics["/planner/scene"],
+        ("foxglove.SceneUpdate".to_string(), 3)
+    );
+    assert_eq!(topics["/setpoint"], ("foxglove.PoseInFrame".to_string(), 3));
+    assert_eq!(
+        topics["/vehicle/pose"],
+        ("foxglove.PoseInFrame".to_string(), 3)
+    );
     assert_eq!(topics["/mavlink"].1, 3);
     // One capture event per view and the report at the end.
     assert_eq!(topics["/log"], ("foxglove.Log".to_string(), 4));
@@ -120,7 +159,7 @@ fn a_mission_is_one_file_in_foxgloves_schemas() {
 fn a_cut_off_file_keeps_its_whole_views() {
     let d = tempfile::tempdir().unwrap();
     let r = Recorder::start(settings(d.path()));
-    mission(&r, 5);
+    mission(&r, 5, None);
     drop(r);
     let path = only_file(d.path());
     let bytes = std::fs::read(&path).unwrap();
@@ -144,13 +183,17 @@ fn a_cut_off_file_keeps_its_whole_views() {
 fn a_full_queue_drops_and_counts_never_blocks() {
     let d = tempfile::tempdir().unwrap();
     let r = Recorder::start(settings(d.path()));
-    r.record(Record::MissionStart { metadata: vec![] });
+    r.record(Record::MissionStart {
+        metadata: vec![],
+        model: None,
+    });
     let t = std::time::Instant::now();
     for v in 0..5_000 {
         r.record(Record::Capture {
             view: v,
             pose: CameraPose::new(Vec3::zeros(), 0.0, 0.0).unwrap(),
             frame: frame(1),
+            grid: grid(1),
         });
     }
     assert!(
@@ -170,7 +213,7 @@ fn past_the_size_cap_it_stops_and_says_so() {
         max_bytes: 64 * 48 * 5 + 100,
         ..settings(d.path())
     });
-    mission(&r, 3);
+    mission(&r, 3, None);
     std::thread::sleep(Duration::from_millis(300));
     assert!(
         matches!(r.status(), Status::Stopped(ref why) if why.contains("size cap")),
@@ -183,4 +226,74 @@ fn past_the_size_cap_it_stops_and_says_so() {
         topics["/camera/depth"].1, 1,
         "stopped after the first capture"
     );
+}
+
+fn recorded(views: usize) -> (Vec<u8>, tempfile::TempDir) {
+    let d = tempfile::tempdir().unwrap();
+    let model = d.path().join("model.onnx");
+    std::fs::write(&model, MODEL).unwrap();
+    let out = d.path().join("rec");
+    let r = Recorder::start(settings(&out));
+    mission(&r, views, Some(&model));
+    drop(r);
+    (std::fs::read(only_file(&out)).unwrap(), d)
+}
+
+#[test]
+fn the_reader_gives_back_exactly_what_was_recorded() {
+    let (bytes, _d) = recorded(3);
+    let rec = Recording::parse(&bytes).unwrap();
+    assert_eq!(rec.truncated, None);
+    assert_eq!(rec.meta("model_sha256"), Some("ab".repeat(32).as_str()));
+    assert_eq!(rec.model.as_deref(), Some(MODEL));
+    assert_eq!(rec.result.as_deref(), Some("{\"ok\":true}"));
+    let captures: Vec<_> = rec.captures().collect();
+    assert_eq!(captures.len(), 3);
+    for (i, c) in captures.iter().enumerate() {
+        let v = i + 1;
+        assert_eq!(c.frame, frame(v as u32));
+        assert_eq!(c.capture.view, v);
+        let pose = CameraPose::new(Vec3::new(1.0, 2.0, 3.0 + v as f32 / 3.0), 0.5, 0.3).unwrap();
+        assert_eq!(c.capture.pose.pose(), pose);
+        assert_eq!(c.grid, schema::grid_cells(&grid(v)));
+        assert_eq!(
+            schema::first_grid_difference(&c.grid, &schema::grid_cells(&grid(v))),
+            None
+        );
+    }
+    // The grids of views 1 and 2 differ at the voxel each set.
+    assert_eq!(
+        schema::first_grid_difference(&captures[0].grid, &captures[1].grid),
+        Some([1, 2, 3])
+    );
+    let plans: Vec<_> = rec.plans().cloned().collect();
+    assert_eq!(plans, (1..=3).map(plan).collect::<Vec<_>>());
+    // Captures and plans alternate, as recorded.
+    assert!(matches!(rec.steps[0], Step::Capture(_)));
+    assert!(matches!(rec.steps[1], Step::Plan(_)));
+}
+
+#[test]
+fn a_file_cut_anywhere_reads_as_a_prefix_and_says_it_was_cut() {
+    let (bytes, _d) = recorded(4);
+    let whole = Recording::parse(&bytes).unwrap();
+    let mut rng = hestia_core::rng::SplitMix64::new(7);
+    let mut seen_partial = false;
+    for _ in 0..60 {
+        let cut = rng.below(bytes.len() as u64) as usize;
+        match Recording::parse(&bytes[..cut]) {
+            // Cut before the metadata: nothing to replay, said clearly.
+            Err(e) => assert!(
+                matches!(e, ReadError::NotMcap(_) | ReadError::NoMetadata),
+                "cut at {cut}: {e}"
+            ),
+            Ok(r) => {
+                assert!(r.truncated.is_some(), "cut at {cut} not reported");
+                assert!(r.steps.len() <= whole.steps.len());
+                assert_eq!(r.steps[..], whole.steps[..r.steps.len()], "cut at {cut}");
+                seen_partial |= !r.steps.is_empty() && r.steps.len() < whole.steps.len();
+            }
+        }
+    }
+    assert!(seen_partial, "no cut kept some views but not all");
 }

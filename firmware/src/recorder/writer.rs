@@ -10,30 +10,16 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::mpsc::Receiver;
 
-use foxglove::bytes::Bytes;
-use foxglove::messages::{Log, PoseInFrame, RawImage, Timestamp};
+use foxglove::messages::{Log, PoseInFrame, RawImage, SceneUpdate, VoxelGrid as FoxgloveGrid};
 use foxglove::{
-    Channel, ChannelBuilder, Context, McapWriter, McapWriterHandle, PartialMetadata, RawChannel,
+    Channel, ChannelBuilder, Context, McapAttachment, McapWriter, McapWriterHandle,
+    PartialMetadata, RawChannel,
 };
-use hestia_core::CameraPose;
+use hestia_core::Vec3;
 
-use super::record::{Level, Record};
+use super::record::{CaptureRecord, ExactPose, Level, Record};
+use super::schema::{self, timestamp};
 use super::{RecorderSettings, Stamped, Status, shared};
-
-/// Topics (one per channel).
-pub const DEPTH_TOPIC: &str = "/camera/depth";
-/// The gray image of each capture.
-pub const GRAY_TOPIC: &str = "/camera/gray";
-/// The camera pose each capture was fused at.
-pub const POSE_TOPIC: &str = "/camera/pose";
-/// Each plan's exact values (JSON).
-pub const PLAN_TOPIC: &str = "/planner/plan";
-/// Every MAVLink datagram in and out (JSON: direction and hex bytes).
-pub const MAVLINK_TOPIC: &str = "/mavlink";
-/// Events, failsafes and errors.
-pub const LOG_TOPIC: &str = "/log";
-/// The scene frame every pose is in (ENU metres).
-pub const SCENE_FRAME: &str = "scene";
 
 /// Free disk is checked every this many records.
 const DISK_CHECK_EVERY: u64 = 32;
@@ -44,16 +30,27 @@ struct MissionFile {
     depth: Channel<RawImage>,
     gray: Channel<RawImage>,
     pose: Channel<PoseInFrame>,
+    grid: Channel<FoxgloveGrid>,
+    scene: Channel<SceneUpdate>,
+    setpoint: Channel<PoseInFrame>,
+    vehicle: Channel<PoseInFrame>,
     log: Channel<Log>,
+    capture: Arc<RawChannel>,
     plan: Arc<RawChannel>,
     mavlink: Arc<RawChannel>,
-    path: PathBuf,
+    /// The capture positions so far (drawn with each plan).
+    path: Vec<Vec3>,
+    file: PathBuf,
     bytes: u64,
     records: u64,
 }
 
 impl MissionFile {
-    fn create(path: &Path, metadata: &[(String, String)]) -> Result<Self, String> {
+    fn create(
+        path: &Path,
+        metadata: &[(String, String)],
+        model: Option<&Path>,
+    ) -> Result<Self, String> {
         let ctx = Context::new();
         let handle = McapWriter::new()
             .context(&ctx)
@@ -61,8 +58,27 @@ impl MissionFile {
             .map_err(|e| format!("creating {}: {e}", path.display()))?;
         let meta: BTreeMap<String, String> = metadata.iter().cloned().collect();
         handle
-            .write_metadata("hestia", meta)
+            .write_metadata(schema::METADATA_NAME, meta)
             .map_err(|e| format!("writing metadata: {e}"))?;
+        let mut bytes = 0;
+        if let Some(model) = model {
+            // A model that cannot be read is not attached; replay then needs --model.
+            match std::fs::read(model) {
+                Ok(data) => {
+                    bytes += data.len() as u64;
+                    handle
+                        .attach(&McapAttachment {
+                            log_time: 0,
+                            create_time: 0,
+                            name: schema::MODEL_ATTACHMENT.into(),
+                            media_type: "application/onnx".into(),
+                            data: data.into(),
+                        })
+                        .map_err(|e| format!("attaching the model: {e}"))?;
+                }
+                Err(e) => log::warn!("recorder: model {} not attached: {e}", model.display()),
+            }
+        }
         let raw = |topic: &str| {
             ChannelBuilder::new(topic)
                 .context(&ctx)
@@ -71,16 +87,36 @@ impl MissionFile {
                 .map_err(|e| format!("channel {topic}: {e}"))
         };
         Ok(Self {
-            depth: ChannelBuilder::new(DEPTH_TOPIC).context(&ctx).build(),
-            gray: ChannelBuilder::new(GRAY_TOPIC).context(&ctx).build(),
-            pose: ChannelBuilder::new(POSE_TOPIC).context(&ctx).build(),
-            log: ChannelBuilder::new(LOG_TOPIC).context(&ctx).build(),
-            plan: raw(PLAN_TOPIC)?,
-            mavlink: raw(MAVLINK_TOPIC)?,
+            depth: ChannelBuilder::new(schema::DEPTH_TOPIC)
+                .context(&ctx)
+                .build(),
+            gray: ChannelBuilder::new(schema::GRAY_TOPIC)
+                .context(&ctx)
+                .build(),
+            pose: ChannelBuilder::new(schema::POSE_TOPIC)
+                .context(&ctx)
+                .build(),
+            grid: ChannelBuilder::new(schema::GRID_TOPIC)
+                .context(&ctx)
+                .build(),
+            scene: ChannelBuilder::new(schema::PLAN_SCENE_TOPIC)
+                .context(&ctx)
+                .build(),
+            setpoint: ChannelBuilder::new(schema::SETPOINT_TOPIC)
+                .context(&ctx)
+                .build(),
+            vehicle: ChannelBuilder::new(schema::VEHICLE_TOPIC)
+                .context(&ctx)
+                .build(),
+            log: ChannelBuilder::new(schema::LOG_TOPIC).context(&ctx).build(),
+            capture: raw(schema::CAPTURE_TOPIC)?,
+            plan: raw(schema::PLAN_TOPIC)?,
+            mavlink: raw(schema::MAVLINK_TOPIC)?,
             handle,
             _ctx: ctx,
-            path: path.to_path_buf(),
-            bytes: 0,
+            path: Vec::new(),
+            file: path.to_path_buf(),
+            bytes,
             records: 0,
         })
     }
@@ -92,23 +128,30 @@ impl MissionFile {
         let stamp = timestamp(t_ns);
         self.records += 1;
         match record {
-            Record::Capture { view, pose, frame } => {
-                let depth: Vec<u8> = frame.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
-                self.bytes += (depth.len() + frame.gray.len()) as u64;
-                let image = |encoding: &str, step: u32, data: Vec<u8>| RawImage {
-                    timestamp: Some(stamp),
-                    frame_id: "camera".into(),
-                    width: frame.width,
-                    height: frame.height,
-                    encoding: encoding.into(),
-                    step,
-                    data: Bytes::from(data),
+            Record::Capture {
+                view,
+                pose,
+                frame,
+                grid,
+            } => {
+                let (depth, gray) = schema::images(frame, stamp);
+                let cells = schema::voxel_grid(grid, stamp);
+                let exact = CaptureRecord {
+                    view: *view,
+                    seq: frame.seq,
+                    timestamp_us: frame.timestamp_us,
+                    pose: ExactPose::of(pose),
                 };
-                self.depth
-                    .log_with_meta(&image("32FC1", frame.width * 4, depth), meta);
-                self.gray
-                    .log_with_meta(&image("mono8", frame.width, frame.gray.clone()), meta);
-                self.pose.log_with_meta(&pose_in_frame(pose, stamp), meta);
+                let json = serde_json::to_vec(&exact).unwrap_or_default();
+                self.bytes +=
+                    (depth.data.len() + gray.data.len() + cells.data.len() + json.len()) as u64;
+                self.depth.log_with_meta(&depth, meta);
+                self.gray.log_with_meta(&gray, meta);
+                self.pose
+                    .log_with_meta(&schema::camera_pose(pose, stamp), meta);
+                self.capture.log_with_meta(&json, meta);
+                self.grid.log_with_meta(&cells, meta);
+                self.path.push(pose.position);
                 self.event(
                     t_ns,
                     Level::Info,
@@ -116,13 +159,29 @@ impl MissionFile {
                 );
                 // One chunk per view: a cut-off file keeps every whole view.
                 if let Err(e) = self.handle.flush() {
-                    log::warn!("recorder: flushing {}: {e}", self.path.display());
+                    log::warn!("recorder: flushing {}: {e}", self.file.display());
                 }
             }
             Record::Plan(p) => {
                 let json = serde_json::to_vec(p).unwrap_or_default();
                 self.bytes += json.len() as u64;
                 self.plan.log_with_meta(&json, meta);
+                self.scene
+                    .log_with_meta(&schema::plan_scene(p, &self.path, stamp), meta);
+            }
+            Record::Setpoint {
+                position,
+                yaw,
+                vehicle,
+                vehicle_yaw,
+            } => {
+                self.bytes += 2 * 64;
+                self.setpoint
+                    .log_with_meta(&schema::pose_in_frame(position, *yaw, 0.0, stamp), meta);
+                self.vehicle.log_with_meta(
+                    &schema::pose_in_frame(vehicle, *vehicle_yaw, 0.0, stamp),
+                    meta,
+                );
             }
             Record::Event { level, text } => self.event(t_ns, *level, text),
             Record::Mavlink { inbound, bytes } => {
@@ -137,21 +196,8 @@ impl MissionFile {
 
     fn event(&mut self, t_ns: u64, level: Level, text: &str) {
         self.bytes += text.len() as u64;
-        let level = match level {
-            Level::Info => 2,
-            Level::Warning => 3,
-            Level::Error => 4,
-        };
-        let log = Log {
-            timestamp: Some(timestamp(t_ns)),
-            level,
-            message: text.into(),
-            name: "hestia-firmware".into(),
-            file: String::new(),
-            line: 0,
-        };
         self.log.log_with_meta(
-            &log,
+            &schema::log(t_ns, level, text),
             PartialMetadata {
                 log_time: Some(t_ns),
             },
@@ -159,39 +205,11 @@ impl MissionFile {
     }
 
     fn close(self) {
-        let path = self.path.clone();
+        let path = self.file.clone();
         match self.handle.close() {
             Ok(_) => log::info!("recording {} closed", path.display()),
             Err(e) => log::warn!("recorder: closing {}: {e}", path.display()),
         }
-    }
-}
-
-fn timestamp(t_ns: u64) -> Timestamp {
-    Timestamp::new((t_ns / 1_000_000_000) as u32, (t_ns % 1_000_000_000) as u32)
-}
-
-/// The camera body pose: yaw about z, then pitch (positive down) about y.
-fn pose_in_frame(p: &CameraPose, stamp: Timestamp) -> PoseInFrame {
-    use foxglove::messages::{Pose, Quaternion, Vector3};
-    let (sz, cz) = (f64::from(p.yaw) / 2.0).sin_cos();
-    let (sp, cp) = (f64::from(p.pitch) / 2.0).sin_cos();
-    PoseInFrame {
-        timestamp: Some(stamp),
-        frame_id: SCENE_FRAME.into(),
-        pose: Some(Pose {
-            position: Some(Vector3 {
-                x: f64::from(p.position.x),
-                y: f64::from(p.position.y),
-                z: f64::from(p.position.z),
-            }),
-            orientation: Some(Quaternion {
-                x: -sz * sp,
-                y: cz * sp,
-                z: sz * cp,
-                w: cz * cp,
-            }),
-        }),
     }
 }
 
@@ -207,16 +225,24 @@ pub(super) fn run(rx: Receiver<Stamped>, settings: RecorderSettings, status: sha
     let mut missions = 0u32;
     for Stamped { t_ns, record } in rx {
         match record {
-            Record::MissionStart { metadata } => {
+            Record::MissionStart { metadata, model } => {
                 if let Some(f) = file.take() {
                     f.close();
                 }
                 missions += 1;
-                file = open(&settings, missions, t_ns, &metadata, &status);
+                file = open(
+                    &settings,
+                    missions,
+                    t_ns,
+                    &metadata,
+                    model.as_deref(),
+                    &status,
+                );
             }
             Record::MissionEnd { report } => {
                 if let Some(mut f) = file.take() {
-                    f.event(t_ns, Level::Info, &format!("HESTIA_RESULT {report}"));
+                    let line = format!("{}{report}", crate::report::RESULT_PREFIX);
+                    f.event(t_ns, Level::Info, &line);
                     f.close();
                 }
             }
@@ -245,6 +271,7 @@ fn open(
     n: u32,
     t_ns: u64,
     metadata: &[(String, String)],
+    model: Option<&Path>,
     status: &shared::Status,
 ) -> Option<MissionFile> {
     let name = format!("mission-{}-{n}.mcap", t_ns / 1_000_000_000);
@@ -257,7 +284,7 @@ fn open(
                 free >> 20,
                 settings.min_free_bytes >> 20
             )),
-            _ => MissionFile::create(&path, metadata),
+            _ => MissionFile::create(&path, metadata, model),
         });
     match result {
         Ok(f) => {

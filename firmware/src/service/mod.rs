@@ -129,6 +129,18 @@ impl<C: Clock + Clone> Service<C> {
         self.active_model.as_ref()
     }
 
+    /// The file the next mission's planner loads: the active model, else the configured
+    /// (`None` unless the planner is `policy`).
+    pub fn model_path(&self) -> Option<&std::path::Path> {
+        if self.cfg.planner.name != crate::planners::PlannerName::Policy {
+            return None;
+        }
+        self.active_model
+            .as_ref()
+            .map(|m| m.path.as_path())
+            .or(self.cfg.planner.model.as_deref())
+    }
+
     /// The running mission's report so far.
     pub fn mission_report(&self) -> Option<Report> {
         self.mission.as_ref().map(Mission::report)
@@ -227,11 +239,8 @@ impl<C: Clock + Clone> Service<C> {
         let Some(telemetry) = self.idle.take() else {
             return;
         };
-        let model = self.active_model.as_ref().map(|m| m.path.clone());
-        let planner = (self.planners)(
-            &self.cfg,
-            model.as_deref().or(self.cfg.planner.model.as_deref()),
-        );
+        let model = self.model_path().map(std::path::Path::to_path_buf);
+        let planner = (self.planners)(&self.cfg, model.as_deref());
         log::info!("mission starting: planner {}", planner.flying());
         let now = self.clock.now();
         self.started = by.map(|(s, c)| (s, c, now));

@@ -417,6 +417,12 @@ impl Session {
                 self.setpoints_sent += 1;
                 let m = messages::setpoint(&self.frame, &sp, now, tel.fc_ids());
                 out.push(Output::Send(m));
+                out.push(Output::Record(crate::recorder::Record::Setpoint {
+                    position: sp.position(),
+                    yaw: sp.yaw(),
+                    vehicle: here.0,
+                    vehicle_yaw: here.1,
+                }));
             }
             Err(e) => log::warn!("no setpoint sent: {e}"),
         }

@@ -1,7 +1,5 @@
 //! Capturing: requesting a frame, taking it in (posed, fused) or asking again.
 
-use hestia_core::fusion::DepthImage;
-
 use super::*;
 use crate::camera::{CameraError, Frame};
 use crate::recorder::Record;
@@ -91,21 +89,9 @@ impl ViewCycle {
             self.retry_capture(attempts, at, out);
             return;
         };
-        let k = at.cfg.camera.intrinsics;
-        let image = DepthImage {
-            width: f.width,
-            height: f.height,
-            data: &f.depth,
-        };
-        match self
-            .grid
-            .fuse_depth(&k, &pose, &image, at.cfg.mission.fusion_stride)
-        {
+        match self.scan.fuse(at.cfg, &pose, &f) {
             Ok(stats) => {
-                self.counts.views_taken += 1;
-                self.last_pose = Some(pose);
-                self.image = f.image();
-                self.image_size = (f.width as usize, f.height as usize);
+                self.counts.views_taken = self.scan.views();
                 log::info!(
                     "view {}/{} fused at ({:.2}, {:.2}, {:.2}) yaw {:.1} pitch {:.1}: {} hits, {} new faces, coverage estimate {:.3}",
                     self.counts.views_taken,
@@ -123,6 +109,7 @@ impl ViewCycle {
                     view: self.counts.views_taken,
                     pose,
                     frame: f,
+                    grid: Box::new(self.scan.grid().clone()),
                 }));
                 self.after_capture(at, out);
             }

@@ -11,12 +11,13 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use hestia_core::planner::Viewpoint;
-use hestia_core::{CameraPose, Vec3, VoxelGrid, VoxelState};
+use hestia_core::{CameraPose, Vec3, VoxelGrid};
 
 use crate::clock::Clock;
 use crate::config::Config;
 use crate::fallback::PlannerWithFallback;
 use crate::planners::G;
+use crate::scan::Scan;
 use crate::telemetry::Telemetry;
 
 /// Gimbal pitch commands are repeated at this interval while flying to a view.
@@ -89,15 +90,10 @@ pub(crate) struct Now<'a, C: Clock> {
 
 /// The view cycle.
 pub(crate) struct ViewCycle {
-    grid: Box<VoxelGrid<G>>,
-    planner: PlannerWithFallback,
+    scan: Scan,
     pending: VecDeque<Viewpoint>,
     state: ViewState,
     goal: Option<Goal>,
-    last_pose: Option<CameraPose>,
-    /// The last frame's gray image in [0, 1], and its size.
-    image: Vec<f32>,
-    image_size: (usize, usize),
     next_seq: u32,
     last_gimbal_sent: Option<Duration>,
     plan_failures_in_row: u32,
@@ -118,14 +114,10 @@ impl ViewCycle {
     /// A cycle over the configured scene, planning with `planner`.
     pub fn new(cfg: &Config, planner: PlannerWithFallback) -> Self {
         Self {
-            grid: Box::new(VoxelGrid::new(cfg.scene.bounds)),
-            planner,
+            scan: Scan::new(cfg, planner),
             pending: VecDeque::new(),
             state: ViewState::Idle,
             goal: None,
-            last_pose: None,
-            image: Vec::new(),
-            image_size: (0, 0),
             next_seq: 1,
             last_gimbal_sent: None,
             plan_failures_in_row: 0,
@@ -143,18 +135,15 @@ impl ViewCycle {
     }
 
     pub fn planner(&self) -> &PlannerWithFallback {
-        &self.planner
+        self.scan.planner()
     }
 
     pub fn grid(&self) -> &VoxelGrid<G> {
-        &self.grid
+        self.scan.grid()
     }
 
-    /// Share of the grid's voxels observed: the onboard coverage estimate (no ground
-    /// truth onboard; it rises with every view and is 1 only when nothing is unknown).
     pub fn coverage_estimate(&self) -> f32 {
-        let known = self.grid.count(|s| s != VoxelState::Unknown);
-        known as f32 / (G * G * G) as f32
+        self.scan.coverage_estimate()
     }
 
     /// The vehicle is up: fly the initial views, then plan.

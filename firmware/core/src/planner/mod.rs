@@ -129,6 +129,12 @@ pub trait Planner<const G: usize> {
     fn guarded(&self) -> usize {
         0
     }
+
+    /// The candidate viewpoints the last `plan` scored (empty for a planner that does not
+    /// keep them); the flight recorder shows them beside the choice.
+    fn considered(&self) -> &[Viewpoint] {
+        &[]
+    }
 }
 
 /// Centroid of the occupied voxels at or above `floor_layers` (the object seen so far,

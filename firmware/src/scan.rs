@@ -1,0 +1,144 @@
+//! What a mission knows of the object: the fused grid, the pose and image of the last
+//! capture, and the planner that chooses the views.
+//!
+//! On the vehicle the view cycle drives a [`Scan`]; `hestia replay` drives one from a
+//! recording. Both make the same calls with the same values, so a replayed plan is bit
+//! for bit the flown one (the copper-rs way: the source is swapped, the task is not).
+
+use std::time::Duration;
+
+use hestia_core::fusion::{DepthImage, FusionError, FusionStats};
+use hestia_core::planner::{ImageView, PlanContext};
+use hestia_core::{CameraPose, VoxelGrid, VoxelState};
+
+use crate::camera::Frame;
+use crate::clock::Clock;
+use crate::config::Config;
+use crate::fallback::{Planned, PlannerWithFallback};
+use crate::planners::G;
+
+/// One planning round.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanRound {
+    /// The pose it planned from (`None`: there was none, nothing was planned).
+    pub from: Option<CameraPose>,
+    /// The plan, or why no planner gave a viewpoint.
+    pub result: Result<Planned, String>,
+}
+
+/// The grid, the last capture and the planner.
+pub struct Scan {
+    grid: Box<VoxelGrid<G>>,
+    planner: PlannerWithFallback,
+    last_pose: Option<CameraPose>,
+    /// The last frame's gray image in [0, 1], and its size.
+    image: Vec<f32>,
+    image_size: (usize, usize),
+    views: usize,
+}
+
+impl std::fmt::Debug for Scan {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Scan")
+            .field("views", &self.views)
+            .field("planner", &self.planner)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Scan {
+    /// Nothing seen yet, over the configured scene.
+    pub fn new(cfg: &Config, planner: PlannerWithFallback) -> Self {
+        Self {
+            grid: Box::new(VoxelGrid::new(cfg.scene.bounds)),
+            planner,
+            last_pose: None,
+            image: Vec::new(),
+            image_size: (0, 0),
+            views: 0,
+        }
+    }
+
+    /// Fuses `frame` taken at `pose`; on success it is view number [`Self::views`].
+    /// A refused frame changes nothing.
+    pub fn fuse(
+        &mut self,
+        cfg: &Config,
+        pose: &CameraPose,
+        frame: &Frame,
+    ) -> Result<FusionStats, FusionError> {
+        let image = DepthImage {
+            width: frame.width,
+            height: frame.height,
+            data: &frame.depth,
+        };
+        let stats = self.grid.fuse_depth(
+            &cfg.camera.intrinsics,
+            pose,
+            &image,
+            cfg.mission.fusion_stride,
+        )?;
+        self.views += 1;
+        self.last_pose = Some(*pose);
+        self.image = frame.image();
+        self.image_size = (frame.width as usize, frame.height as usize);
+        Ok(stats)
+    }
+
+    /// Plans the next view from the last capture's pose (or `current`, before any
+    /// capture), within the configured time budget timed on `clock`.
+    pub fn plan<C: Clock + ?Sized>(
+        &mut self,
+        cfg: &Config,
+        current: Option<CameraPose>,
+        clock: &C,
+    ) -> PlanRound {
+        let Some(pose) = self.last_pose.or(current) else {
+            return PlanRound {
+                from: None,
+                result: Err("no camera pose to plan from".into()),
+            };
+        };
+        let image = (!self.image.is_empty()).then(|| ImageView {
+            width: self.image_size.0,
+            height: self.image_size.1,
+            data: &self.image,
+        });
+        let ctx = PlanContext {
+            grid: &self.grid,
+            pose,
+            limits: cfg.limits_for(self.views),
+            intrinsics: cfg.camera.intrinsics,
+            views_taken: self.views,
+            budget: cfg.mission.views,
+            image,
+        };
+        let budget = Duration::from_secs_f64(cfg.planner.time_budget_s);
+        PlanRound {
+            from: Some(pose),
+            result: self.planner.plan_within(&ctx, clock, Some(budget)),
+        }
+    }
+
+    /// Views fused so far.
+    pub fn views(&self) -> usize {
+        self.views
+    }
+
+    /// The fused grid.
+    pub fn grid(&self) -> &VoxelGrid<G> {
+        &self.grid
+    }
+
+    /// The planner (with its fallback).
+    pub fn planner(&self) -> &PlannerWithFallback {
+        &self.planner
+    }
+
+    /// Share of the grid's voxels observed: the onboard coverage estimate (no ground
+    /// truth onboard; it rises with every view and is 1 only when nothing is unknown).
+    pub fn coverage_estimate(&self) -> f32 {
+        let known = self.grid.count(|s| s != VoxelState::Unknown);
+        known as f32 / (G * G * G) as f32
+    }
+}

@@ -14,6 +14,8 @@ import pytest
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from foxglove_schemas_protobuf.VoxelGrid_pb2 import VoxelGrid
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory
@@ -48,6 +50,10 @@ def test_every_message_decodes_in_foxgloves_schemas(recording):
         "/camera/depth": RawImage.DESCRIPTOR.full_name,
         "/camera/gray": RawImage.DESCRIPTOR.full_name,
         "/camera/pose": PoseInFrame.DESCRIPTOR.full_name,
+        "/grid": VoxelGrid.DESCRIPTOR.full_name,
+        "/planner/scene": SceneUpdate.DESCRIPTOR.full_name,
+        "/setpoint": PoseInFrame.DESCRIPTOR.full_name,
+        "/vehicle/pose": PoseInFrame.DESCRIPTOR.full_name,
         "/log": Log.DESCRIPTOR.full_name,
     }
     counts = {}
@@ -64,14 +70,30 @@ def test_every_message_decodes_in_foxgloves_schemas(recording):
             if channel.topic == "/camera/depth":
                 assert decoded.encoding == "32FC1" and decoded.step == decoded.width * 4
                 assert len(decoded.data) == decoded.step * decoded.height
-            if channel.topic == "/camera/pose":
+            if channel.topic in ("/camera/pose", "/setpoint", "/vehicle/pose"):
                 assert decoded.frame_id == "scene"
-    assert counts["/camera/depth"] == VIEWS and counts["/camera/pose"] == VIEWS
+            if channel.topic == "/grid":
+                # 20 x 20 x 20 cells of 10 bytes, Z-Y-X, with Foxglove's colour fields.
+                assert decoded.row_count == decoded.column_count == 20
+                assert decoded.cell_stride == 10 and len(decoded.data) == 20 * 20 * 20 * 10
+                names = {f.name for f in decoded.fields}
+                assert {"state", "faces", "logodds", "red", "green", "blue", "alpha"} <= names
+            if channel.topic == "/planner/scene":
+                assert {e.id for e in decoded.entities} == {"plan", "path"}
+            if channel.topic == "/camera/capture":
+                assert len(decoded["pose"]["bits"]) == 5
+            if channel.topic == "/planner/plan":
+                assert decoded["chosen"] is None or len(decoded["chosen"]["bits"]) == 6
+    for topic in ("/camera/depth", "/camera/pose", "/camera/capture", "/grid"):
+        assert counts[topic] == VIEWS, (topic, counts)
+    assert counts["/planner/scene"] == counts["/planner/plan"]
+    assert counts["/setpoint"] == counts["/vehicle/pose"] > 10
     assert counts["/planner/plan"] >= VIEWS - 1
     assert counts["/mavlink"] > 100, "every datagram in and out"
     hestia = meta["hestia"]
     assert "[mavlink]" in hestia["config"]
     assert int(hestia["contract_version"]) >= 1
+    assert hestia["planner"] == "frontier"
 
 
 def test_a_file_cut_at_a_random_byte_keeps_its_whole_chunks(recording, tmp_path):

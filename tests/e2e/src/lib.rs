@@ -301,3 +301,57 @@ pub fn serial() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     LOCK.lock().unwrap_or_else(|e| e.into_inner())
 }
+
+/// Rewrites the recording `from` into `to` with `alter` applied to the depths of view
+/// `view`'s frame (everything else copied as it was): a recording whose frame was
+/// tampered with, for replay to catch.
+pub fn alter_depth(
+    from: &Path,
+    to: &Path,
+    view: usize,
+    alter: impl Fn(&mut [f32]),
+) -> anyhow::Result<()> {
+    use foxglove::messages::RawImage;
+    use prost::Message as _;
+    let bytes = std::fs::read(from)?;
+    let mut out = mcap::WriteOptions::new()
+        .compression(None)
+        .create(std::io::BufWriter::new(std::fs::File::create(to)?))?;
+    for r in mcap::read::LinearReader::new(&bytes)? {
+        match r? {
+            mcap::records::Record::Metadata(m) => out.write_metadata(&m)?,
+            mcap::records::Record::Attachment { header, data, .. } => {
+                out.attach(&mcap::Attachment {
+                    log_time: header.log_time,
+                    create_time: header.create_time,
+                    name: header.name,
+                    media_type: header.media_type,
+                    data,
+                })?
+            }
+            _ => {}
+        }
+    }
+    let mut depth = 0;
+    for m in mcap::MessageStream::new(&bytes)? {
+        let mut m = m?;
+        if m.channel.topic == hestia_firmware::recorder::schema::DEPTH_TOPIC {
+            depth += 1;
+            if depth == view {
+                let mut image = RawImage::decode(m.data.as_ref())?;
+                let mut d: Vec<f32> = image
+                    .data
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect();
+                alter(&mut d);
+                image.data = d.iter().flat_map(|x| x.to_le_bytes()).collect();
+                m.data = image.encode_to_vec().into();
+            }
+        }
+        out.write(&m)?;
+    }
+    anyhow::ensure!(depth >= view, "the recording has {depth} views, not {view}");
+    out.finish()?;
+    Ok(())
+}

@@ -1,9 +1,15 @@
 //! A full mission through `hestia sitl`, for both autopilot flavours: at least 10 views,
-//! landed, coverage above the threshold, no setpoint outside the safe box.
+//! landed, coverage above the threshold, no setpoint outside the safe box; recorded, and
+//! replayed bit-identically by `hestia replay`. The ArduPilot flavour's recording is also
+//! cut at a random byte (replay reports how far it got) and tampered with (replay names
+//! the altered view).
 
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use hestia_e2e::{Report, SPEEDUP, bin, note, serial};
+use hestia_e2e::{Report, SPEEDUP, alter_depth, bin, note, serial};
+
+const VIEWS: usize = 10;
 
 /// Face coverage a 10-view frontier mission must reach on the default scene
 /// (procedural:house:0). Measured with `hestia sitl --views 10 --speedup 4`: 95.6 %
@@ -14,17 +20,50 @@ use hestia_e2e::{Report, SPEEDUP, bin, note, serial};
 /// views, which each cost far more.
 const MIN_FACE_COVERAGE: f64 = 0.80;
 
-fn mission(autopilot: &str) {
+/// `hestia replay FILE ARGS`: its success and stdout.
+fn replay(file: &Path, args: &[&str]) -> (bool, String) {
+    let out = Command::new(bin("hestia"))
+        .arg("replay")
+        .arg(file)
+        .args(args)
+        .output()
+        .expect("run hestia replay");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    (
+        out.status.success(),
+        format!("{stdout}{}", String::from_utf8_lossy(&out.stderr)),
+    )
+}
+
+/// The one recording `hestia sitl --record` left in `dir`.
+fn recording(dir: &Path) -> PathBuf {
+    let files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    assert!(
+        files[0].with_extension("truth.json").is_file(),
+        "ground truth kept beside it"
+    );
+    files[0].clone()
+}
+
+fn mission(autopilot: &str) -> (tempfile::TempDir, PathBuf) {
     let _one = serial();
     let dir = tempfile::tempdir().unwrap();
     let t0 = std::time::Instant::now();
     let out = Command::new(bin("hestia"))
-        .args(["sitl", "--views", "10", "--timeout", "150"])
+        .args(["sitl", "--views", &VIEWS.to_string(), "--timeout", "150"])
         .arg(format!("--autopilot={autopilot}"))
         .arg(format!("--speedup={SPEEDUP}"))
         .arg(format!("--min-coverage={MIN_FACE_COVERAGE}"))
         .arg("--keep")
         .arg(dir.path())
+        .arg("--record")
+        .arg(dir.path().join("rec"))
         .output()
         .expect("run hestia sitl");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -58,6 +97,23 @@ fn mission(autopilot: &str) {
         stdout.contains("view 10 of 10"),
         "progress shown:\n{stdout}"
     );
+    let rec = recording(&dir.path().join("rec"));
+    let size = std::fs::metadata(&rec).unwrap().len();
+    let (ok, shown) = replay(&rec, &[]);
+    assert!(ok, "replay diverged:\n{shown}");
+    assert!(
+        shown.contains(&format!(
+            "bit-identical: {VIEWS} grids and {} plans",
+            VIEWS - 1
+        )),
+        "{shown}"
+    );
+    note(&format!(
+        "{autopilot}: recording {:.2} MB, {:.0} kB per view; replayed bit-identically",
+        size as f64 / 1e6,
+        size as f64 / 1e3 / VIEWS as f64
+    ));
+    (dir, rec)
 }
 
 fn tail(s: &str) -> String {
@@ -66,11 +122,59 @@ fn tail(s: &str) -> String {
 }
 
 #[test]
-fn ardupilot_mission_completes_lands_and_covers() {
-    mission("ardupilot");
+fn ardupilot_mission_completes_lands_covers_and_replays() {
+    let (dir, rec) = mission("ardupilot");
+    cut_recording_replays_as_far_as_it_goes(&rec, dir.path());
+    altered_frame_is_named_by_replay(&rec, dir.path());
 }
 
 #[test]
-fn px4_mission_completes_lands_and_covers() {
+fn px4_mission_completes_lands_covers_and_replays() {
     mission("px4");
+}
+
+/// Cut at a random byte of the middle half (the seed is printed to rerun a failure).
+fn cut_recording_replays_as_far_as_it_goes(rec: &Path, dir: &Path) {
+    let bytes = std::fs::read(rec).unwrap();
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
+    let mut rng = hestia_core::rng::SplitMix64::new(seed);
+    let cut = bytes.len() / 4 + rng.below(bytes.len() as u64 / 2) as usize;
+    let part = dir.join("cut.mcap");
+    std::fs::write(&part, &bytes[..cut]).unwrap();
+    let (ok, shown) = replay(&part, &[]);
+    let context = format!("cut at {cut} of {} (seed {seed}):\n{shown}", bytes.len());
+    assert!(ok, "{context}");
+    let views: usize = shown
+        .split("cut off after view ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no 'cut off after view N': {context}"));
+    assert!((1..VIEWS).contains(&views), "{context}");
+    assert!(shown.contains("bit-identical"), "{context}");
+    note(&format!(
+        "cut at {cut} of {} bytes: {views} views replayed",
+        bytes.len()
+    ));
+}
+
+/// A wall 1 m in front of the camera painted into view 3's depth frame.
+fn altered_frame_is_named_by_replay(rec: &Path, dir: &Path) {
+    let altered = dir.join("altered.mcap");
+    alter_depth(rec, &altered, 3, |d| {
+        let n = d.len();
+        d[n / 3..2 * n / 3].fill(1.0);
+    })
+    .unwrap();
+    let (ok, shown) = replay(&altered, &[]);
+    assert!(!ok, "an altered frame replayed clean:\n{shown}");
+    assert!(
+        shown.contains("DIVERGED: view 3: the fused grid differs"),
+        "{shown}"
+    );
+    // The views before it still replay identically.
+    assert!(shown.contains("view 2: grid identical"), "{shown}");
 }

@@ -10,7 +10,9 @@
 //! - [`camera`]: depth cameras (SITL over TCP, replay, recorder);
 //! - [`telemetry`]: what the flight controller reports, as state;
 //! - [`session`]: the vehicle session (discovery, handshake, failsafes, landing, stop);
-//! - [`views`]: the view cycle (fly, settle, capture, fuse, plan);
+//! - [`views`]: the view cycle (fly, settle, capture, fuse, plan), and [`scan`], what it
+//!   fuses into and plans from (the grid, the last capture, the planner), which
+//!   `hestia replay` drives from a recording;
 //! - [`planners`] / [`fallback`]: planners by name, and the one fallback path;
 //! - [`policy`]: the learned planner (an ONNX model run by tract);
 //! - [`safety`]: the guard every setpoint passes;
@@ -20,7 +22,8 @@
 //! - [`mission`]: the pure, clock-driven router between session and view cycle, and
 //!   [`output`], what it asks the program to do;
 //! - [`report`]: the `HESTIA_RESULT` summary, a typed contract;
-//! - [`recorder`]: the flight recorder (one MCAP file per mission, Foxglove schemas);
+//! - [`recorder`]: the flight recorder (one MCAP file per mission, Foxglove schemas) and
+//!   its reader;
 //! - [`service`]: the long-lived service around missions (idle, start command, start
 //!   interlock, abort), and [`models`], the model store (activation, rollback).
 

@@ -292,3 +292,129 @@ pub fn separation(a: &Viewpoint, b: &Viewpoint) -> (f32, f32) {
     };
     ((a.position - b.position).norm(), angle)
 }
+
+#[cfg(test)]
+mod tests {
+    use hestia_core::{CameraPose, Vec3};
+    use hestia_firmware::camera::Frame;
+    use hestia_firmware::fallback::OVER_BUDGET;
+    use hestia_firmware::planners::PlannerName;
+    use hestia_firmware::recorder::CaptureRecord;
+
+    use super::*;
+
+    fn config() -> Config {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../firmware/config/sitl.toml");
+        Config::load(std::path::Path::new(path)).unwrap()
+    }
+
+    /// A flat wall 8 m ahead of a camera at the scene's edge.
+    fn capture(cfg: &Config, view: usize) -> RecordedCapture {
+        let k = cfg.camera.intrinsics;
+        let pose =
+            CameraPose::look_at(Vec3::new(-9.0, 0.5 * view as f32, 4.0), Vec3::zeros()).unwrap();
+        let frame = Frame {
+            seq: view as u32,
+            timestamp_us: 0,
+            width: k.width,
+            height: k.height,
+            depth: vec![8.0; k.pixels()],
+            gray: vec![128; k.pixels()],
+        };
+        RecordedCapture {
+            capture: CaptureRecord {
+                view,
+                seq: view as u32,
+                timestamp_us: 0,
+                pose: ExactPose::of(&pose),
+            },
+            frame,
+            grid: Vec::new(),
+        }
+    }
+
+    /// What the vehicle would have recorded: the frames through a `Scan`, the round after
+    /// view `overrun_at` over its time budget.
+    fn flown(cfg: &Config, name: PlannerName, overrun_at: Option<usize>) -> Recording {
+        let mut scan = Scan::new(cfg, build(name));
+        let mut rec = Recording::default();
+        for view in 1..=3 {
+            let mut c = capture(cfg, view);
+            scan.fuse(cfg, &c.capture.pose.pose(), &c.frame).unwrap();
+            c.grid = grid_cells(scan.grid());
+            rec.steps.push(Step::Capture(Box::new(c)));
+            // A planner that overran in flight: the budget checked against a slow clock.
+            let slow = ReplayClock {
+                overran: overrun_at == Some(view),
+                calls: Cell::new(0),
+            };
+            let PlanRound { from, result } = scan.plan(cfg, None, &slow);
+            let r = PlanRecord::new(view, scan.planner(), &from.unwrap(), &result, 0.0);
+            rec.steps.push(Step::Plan(r));
+        }
+        rec
+    }
+
+    /// The flights here and their replays both seed 3.
+    fn build(name: PlannerName) -> PlannerWithFallback {
+        PlannerWithFallback::build(name, 3, None)
+    }
+
+    #[test]
+    fn a_faithful_recording_replays_bit_identically() {
+        let cfg = config();
+        let rec = flown(&cfg, PlannerName::Random, None);
+        let r = replay(&rec, &cfg, build(PlannerName::Random), Mode::Check);
+        assert_eq!(r.divergence, None);
+        assert_eq!((r.views.len(), r.rounds), (3, 3));
+    }
+
+    #[test]
+    fn an_overrun_in_flight_falls_back_in_the_replay_too() {
+        let cfg = config();
+        let rec = flown(&cfg, PlannerName::Random, Some(2));
+        let fell_back: Vec<_> = rec.plans().map(|p| p.fell_back.clone()).collect();
+        assert!(
+            fell_back[0].is_none() && fell_back[2].is_none(),
+            "{fell_back:?}"
+        );
+        assert!(
+            fell_back[1]
+                .as_deref()
+                .is_some_and(|w| w.starts_with(OVER_BUDGET)),
+            "{fell_back:?}"
+        );
+        let r = replay(&rec, &cfg, build(PlannerName::Random), Mode::Check);
+        assert_eq!(r.divergence, None);
+    }
+
+    #[test]
+    fn another_planner_or_an_altered_pose_diverges_and_is_named() {
+        let cfg = config();
+        let rec = flown(&cfg, PlannerName::Random, None);
+        let r = replay(&rec, &cfg, build(PlannerName::Frontier), Mode::Check);
+        assert!(
+            matches!(r.divergence, Some(Divergence::Plan { view: 1, .. })),
+            "{:?}",
+            r.divergence
+        );
+        let mut moved = rec.clone();
+        if let Step::Capture(c) = &mut moved.steps[2] {
+            c.capture.pose.bits[0] = (c.capture.pose.position[0] + 0.5).to_bits();
+        }
+        let r = replay(&moved, &cfg, build(PlannerName::Random), Mode::Check);
+        assert!(
+            matches!(r.divergence, Some(Divergence::Grid { view: 2, .. })),
+            "{:?}",
+            r.divergence
+        );
+        // A counterfactual compares nothing and plans every round.
+        let r = replay(
+            &rec,
+            &cfg,
+            build(PlannerName::Frontier),
+            Mode::Counterfactual,
+        );
+        assert_eq!((r.divergence, r.rounds), (None, 3));
+    }
+}

@@ -1,6 +1,7 @@
 //! Onboard planning latency per view: fusion of a 300x300 depth frame, the candidate
 //! rows (sampling + ray bundles), the policy's inference (tract, optimised plan, one
-//! core) and the choice with its checks. Uses
+//! core) and the choice with its checks; and a whole view (the firmware's `Scan` with the
+//! SITL config) with and without the flight recorder. Uses
 //! `models/hestia-default.onnx` when it exists, else a random network of the default
 //! widths (same cost). Run: `cargo bench -p hestia-train --bench onboard`.
 //! Prints median and p99 besides criterion's report.
@@ -88,6 +89,14 @@ fn ctx<'a>(
     }
 }
 
+/// Prints and returns the median and p99 of `v` (ms).
+fn stat(name: &str, v: &mut [f64]) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    let (m, p99) = (v[v.len() / 2], v[(v.len() * 99) / 100]);
+    eprintln!("onboard {name}: median {m:.2} ms, p99 {p99:.2} ms");
+    (m, p99)
+}
+
 fn bench(c: &mut Criterion) {
     let model = PolicyModel::from_bytes(&model_bytes(), 20).expect("model loads");
     let mut planner = PolicyPlanner::<20>::new(model).expect("planner");
@@ -141,12 +150,6 @@ fn bench(c: &mut Criterion) {
         std::hint::black_box(planner.plan(&ctx).ok());
         plan.push(ms(t));
     }
-    let stat = |name: &str, v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        let (m, p99) = (v[v.len() / 2], v[(v.len() * 99) / 100]);
-        eprintln!("onboard {name}: median {m:.2} ms, p99 {p99:.2} ms");
-        (m, p99)
-    };
     let per_view =
         |f: &[f64], p: &[f64]| -> Vec<f64> { f.iter().zip(p).map(|(a, b)| a + b).collect() };
     let mut view1 = per_view(&fuse1, &plan);
@@ -162,6 +165,8 @@ fn bench(c: &mut Criterion) {
     stat("per view, stride 1 (fusion + plan)", &mut view1);
     stat("per view, stride 2 (fusion + plan)", &mut view2);
 
+    recorder_cost(&poses, &frames);
+
     let mut i = 0usize;
     c.bench_function("onboard_view_fusion_inference_snap", |b| {
         b.iter(|| {
@@ -171,6 +176,127 @@ fn bench(c: &mut Criterion) {
             planner.plan(&ctx(&grid, p, limits, k, &gray))
         })
     });
+}
+
+/// A whole view as the firmware flies it (`Scan::fuse` + `Scan::plan`, the SITL config,
+/// the shipped model) without and with the recorder: on the loop, the records built (the
+/// grid copied, the plan's record) and queued; off it, the writer's encoding and writing,
+/// timed alone (the same records queued at once, until the file is closed).
+fn recorder_cost(poses: &[CameraPose], frames: &[Vec<f32>]) {
+    use hestia_firmware::camera::Frame;
+    use hestia_firmware::clock::SystemClock;
+    use hestia_firmware::config::Config;
+    use hestia_firmware::fallback::PlannerWithFallback;
+    use hestia_firmware::planners::PlannerName;
+    use hestia_firmware::recorder::{PlanRecord, Record, Recorder, RecorderSettings};
+    use hestia_firmware::scan::Scan;
+
+    const VIEWS: usize = 120;
+    let config = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../firmware/config/sitl.toml"
+    );
+    let cfg = Config::load(std::path::Path::new(config)).expect("the SITL config");
+    let model = cfg.planner.model.clone();
+    let scan = || {
+        let p = PlannerWithFallback::build(PlannerName::Policy, 1, model.as_deref());
+        assert!(p.has_primary(), "the shipped model loads");
+        Scan::new(&cfg, p)
+    };
+    let frame = |i: usize| Frame {
+        seq: i as u32,
+        timestamp_us: i as u64,
+        width: 300,
+        height: 300,
+        depth: frames[i % frames.len()].clone(),
+        gray: (0..300 * 300).map(|j| ((i + j) % 251) as u8).collect(),
+    };
+    let clock = SystemClock::new();
+    let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+    let mut without = Vec::new();
+    let mut s = scan();
+    for i in 0..VIEWS {
+        let (p, f) = (&poses[i % poses.len()], frame(i));
+        let t = Instant::now();
+        s.fuse(&cfg, p, &f).expect("fused");
+        std::hint::black_box(s.plan(&cfg, None, &clock));
+        without.push(ms(t));
+    }
+    let dir = tempfile::tempdir().expect("temp dir");
+    let start = |records: &mut Vec<Record>| {
+        let rec = Recorder::start(RecorderSettings {
+            directory: dir.path().to_path_buf(),
+            max_bytes: u64::MAX,
+            min_free_bytes: 0,
+        });
+        rec.record(Record::MissionStart {
+            metadata: vec![("config".into(), std::fs::read_to_string(config).unwrap())],
+            model: model.clone(),
+        });
+        for r in records.drain(..) {
+            rec.record(r);
+        }
+        rec
+    };
+    let rec = start(&mut Vec::new());
+    let mut with = Vec::new();
+    let mut kept = Vec::new();
+    let mut s = scan();
+    for i in 0..VIEWS {
+        let (p, f) = (&poses[i % poses.len()], frame(i));
+        // The copies kept for the writer's own timing are left out of the loop's time.
+        let t = Instant::now();
+        s.fuse(&cfg, p, &f).expect("fused");
+        let capture = Record::Capture {
+            view: s.views(),
+            pose: *p,
+            frame: f,
+            grid: Box::new(s.grid().clone()),
+        };
+        let mut took = ms(t);
+        kept.push(capture.clone());
+        let t = Instant::now();
+        rec.record(capture);
+        let round = s.plan(&cfg, None, &clock);
+        let plan = round.from.as_ref().map(|from| {
+            Record::Plan(PlanRecord::new(
+                s.views(),
+                s.planner(),
+                from,
+                &round.result,
+                0.0,
+            ))
+        });
+        took += ms(t);
+        if let Some(r) = plan {
+            kept.push(r.clone());
+            let t = Instant::now();
+            rec.record(r);
+            took += ms(t);
+        }
+        with.push(took);
+    }
+    let dropped = rec.dropped();
+    drop(rec);
+    let bytes: u64 = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.metadata().map_or(0, |m| m.len()))
+        .sum();
+    let t = Instant::now();
+    drop(start(&mut kept));
+    let writer = ms(t) / VIEWS as f64;
+    let (m0, _) = stat(
+        "view without the recorder (fusion + plan, SITL config)",
+        &mut without,
+    );
+    let (m1, _) = stat("view with the recorder (loop thread)", &mut with);
+    eprintln!(
+        "onboard recorder: {:+.2} ms per view on the loop ({:+.1}%), writer thread {writer:.2} ms per view, {:.0} kB per view, {dropped} records dropped",
+        m1 - m0,
+        100.0 * (m1 - m0) / m0,
+        bytes as f64 / 1e3 / VIEWS as f64
+    );
 }
 
 criterion_group! {

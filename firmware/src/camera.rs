@@ -134,12 +134,15 @@ impl DepthCamera for NoCamera {
 pub struct SitlCamera {
     address: SocketAddr,
     stream: Option<TcpStream>,
+    /// Received bytes; those before `start` are consumed (compacted lazily, so junk
+    /// consumed a few bytes at a time does not move the whole buffer each time).
     buf: Vec<u8>,
+    start: usize,
     chunk: Vec<u8>,
 }
 
 /// Most bytes buffered: one largest frame and then some.
-const MAX_BUFFER: usize = wire::FRAME_HEADER_LEN + wire::MAX_PAYLOAD as usize + 65_536;
+pub const MAX_BUFFER: usize = wire::FRAME_HEADER_LEN + wire::MAX_PAYLOAD as usize + 65_536;
 
 impl SitlCamera {
     /// A camera that connects to `address` at the first request.
@@ -148,6 +151,7 @@ impl SitlCamera {
             address,
             stream: None,
             buf: Vec::new(),
+            start: 0,
             chunk: vec![0u8; 256 * 1024],
         }
     }
@@ -161,6 +165,7 @@ impl SitlCamera {
             s.set_nonblocking(true)
                 .map_err(|e| CameraError::Disconnected(e.to_string()))?;
             self.buf.clear();
+            self.start = 0;
             self.stream = Some(s);
         }
         // Just set above when it was None.
@@ -172,6 +177,7 @@ impl SitlCamera {
     fn drop_connection(&mut self, why: String) -> CameraError {
         self.stream = None;
         self.buf.clear();
+        self.start = 0;
         CameraError::Disconnected(why)
     }
 }
@@ -200,35 +206,50 @@ impl DepthCamera for SitlCamera {
     }
 
     fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+        // Compact once the consumed part is most of the buffer: amortised O(1) a byte.
+        if self.start > 0 && (self.start >= self.buf.len() / 2 || self.buf.len() >= MAX_BUFFER) {
+            self.buf.drain(..self.start);
+            self.start = 0;
+        }
         if let Some(stream) = self.stream.as_mut() {
             loop {
-                match stream.read(&mut self.chunk) {
+                // Never past the cap, however much the camera sends.
+                let room = MAX_BUFFER
+                    .saturating_sub(self.buf.len())
+                    .min(self.chunk.len());
+                if room == 0 {
+                    break;
+                }
+                match stream.read(&mut self.chunk[..room]) {
                     Ok(0) => return Err(self.drop_connection("closed by the camera".into())),
-                    Ok(n) => {
-                        self.buf.extend_from_slice(&self.chunk[..n]);
-                        if self.buf.len() > MAX_BUFFER {
-                            break;
-                        }
-                    }
+                    Ok(n) => self.buf.extend_from_slice(&self.chunk[..n]),
                     Err(e) if e.kind() == ErrorKind::WouldBlock => break,
                     Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                     Err(e) => return Err(self.drop_connection(format!("read: {e}"))),
                 }
             }
         }
-        match wire::decode_frame(&self.buf) {
+        let pending = &self.buf[self.start..];
+        match wire::decode_frame(pending) {
             Ok(Some((view, used))) => {
                 let frame = Frame::from_view(&view);
-                self.buf.drain(..used);
+                self.start += used;
                 Ok(Some(frame))
             }
             Ok(None) => Ok(None),
             Err(e) => {
-                let skip = e.discard().clamp(1, self.buf.len().max(1));
-                self.buf.drain(..skip.min(self.buf.len()));
+                let skip = e.discard().clamp(1, pending.len().max(1));
+                self.start = (self.start + skip).min(self.buf.len());
                 Err(CameraError::Corrupt(e))
             }
         }
+    }
+}
+
+impl SitlCamera {
+    /// Bytes held (consumed ones not yet compacted included): at most [`MAX_BUFFER`].
+    pub fn buffered(&self) -> usize {
+        self.buf.len()
     }
 }
 
@@ -456,6 +477,36 @@ mod tests {
             std::thread::sleep(Duration::from_millis(1));
         }
         assert!(closed);
+    }
+
+    #[test]
+    fn a_camera_streaming_junk_stays_bounded_and_a_frame_after_it_still_arrives() {
+        let server = TcpListener::bind("127.0.0.1:0").unwrap();
+        let mut cam = SitlCamera::new(server.local_addr().unwrap());
+        cam.request(1, 0).unwrap();
+        let (mut conn, _) = server.accept().unwrap();
+        // Junk twice the buffer's cap, then magic-looking junk (a header CRC fails at
+        // every 4 bytes), then a good frame.
+        let mut junk = vec![0u8; 2 * MAX_BUFFER];
+        junk.extend(wire::FRAME_MAGIC.iter().copied().cycle().take(4096));
+        let writer = std::thread::spawn(move || {
+            conn.write_all(&junk).unwrap();
+            conn.write_all(&frame(1).encode().unwrap()).unwrap();
+            conn
+        });
+        let t = std::time::Instant::now();
+        let mut got = None;
+        while got.is_none() && t.elapsed() < Duration::from_secs(60) {
+            match cam.poll() {
+                Ok(Some(f)) => got = Some(f),
+                Ok(None) => std::thread::sleep(Duration::from_micros(200)),
+                Err(CameraError::Corrupt(_)) => {}
+                Err(e) => panic!("{e}"),
+            }
+            assert!(cam.buffered() <= MAX_BUFFER, "{} buffered", cam.buffered());
+        }
+        assert_eq!(got, Some(frame(1)), "after {:?}", t.elapsed());
+        drop(writer.join().unwrap());
     }
 
     #[test]

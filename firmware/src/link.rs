@@ -85,7 +85,15 @@ pub struct LinkStats {
     pub frames_out: u64,
     /// Frames that could not be sent (no peer yet, or a socket error).
     pub send_failures: u64,
+    /// Receive calls that stopped at their budget with datagrams still queued (a flood).
+    pub recv_budget_hits: u64,
 }
+
+/// Most datagrams one [`Link::recv`] reads: the rest wait for the next loop turn, so a
+/// flood cannot hold the loop (64 worst-case junk datagrams parse in a few ms).
+pub const RECV_DATAGRAMS: usize = 64;
+/// Most bytes one [`Link::recv`] reads.
+pub const RECV_BYTES: usize = 128 * 1024;
 
 /// The MAVLink link.
 #[derive(Debug)]
@@ -242,12 +250,17 @@ impl Link {
         }
     }
 
-    /// Waits up to `wait` for a datagram, then drains whatever else is queued; returns
-    /// the well-formed frames.
+    /// Waits up to `wait` for a datagram, then reads what else is queued, up to
+    /// [`RECV_DATAGRAMS`] datagrams or [`RECV_BYTES`] bytes; returns the well-formed frames.
     pub fn recv(&mut self, wait: Duration) -> Vec<Received> {
         let mut out = Vec::new();
         let mut first = true;
+        let (mut datagrams, mut bytes) = (0usize, 0usize);
         loop {
+            if datagrams >= RECV_DATAGRAMS || bytes >= RECV_BYTES {
+                self.stats.recv_budget_hits += 1;
+                return out;
+            }
             let r = if first {
                 first = false;
                 let wait = wait.max(Duration::from_micros(100));
@@ -265,6 +278,8 @@ impl Link {
             };
             match r {
                 Ok((n, from)) => {
+                    datagrams += 1;
+                    bytes += n;
                     self.stats.datagrams_in += 1;
                     if let Some(t) = &mut self.tap {
                         t.push((true, self.buf[..n].to_vec()));
@@ -273,9 +288,6 @@ impl Link {
                     self.learn_peer(&frames, from);
                     self.stats.frames_in += frames.len() as u64;
                     out.extend(frames);
-                    if out.len() > 1000 {
-                        return out;
-                    }
                 }
                 Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut) => {
                     return out;
@@ -397,6 +409,38 @@ mod tests {
         let back = client.recv(Duration::from_millis(500));
         assert_eq!(back.len(), 1);
         assert_eq!(back[0].header.component_id, 191);
+    }
+
+    #[test]
+    fn a_junk_flood_is_read_a_budget_at_a_time_and_frames_still_come_through() {
+        let (mut server, mut client) = pair();
+        let flood = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let at = server.local_addr().unwrap();
+        assert!(client.send(&hb()));
+        // Junk that looks like frame starts all the way through: the parser's worst case.
+        // (Fewer than the kernel's receive buffer holds, so none is dropped before us.)
+        let junk: Vec<u8> = (0..512)
+            .map(|i| if i % 2 == 0 { 0xfd } else { 0x10 })
+            .collect();
+        for _ in 0..RECV_DATAGRAMS + 20 {
+            flood.send_to(&junk, at).unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(50));
+        let (mut frames, mut calls) = (0, 0);
+        loop {
+            let before = server.stats().datagrams_in;
+            frames += server.recv(Duration::from_millis(50)).len();
+            let read = (server.stats().datagrams_in - before) as usize;
+            assert!(read <= RECV_DATAGRAMS, "one call read {read} datagrams");
+            calls += 1;
+            if read == 0 || calls > 10 {
+                break;
+            }
+        }
+        assert!(calls >= 3, "the flood was read in {calls} calls");
+        assert!(server.stats().recv_budget_hits >= 1, "{:?}", server.stats());
+        assert_eq!(frames, 1, "the heartbeat before the flood");
+        assert!(server.malformed().total() > RECV_DATAGRAMS as u64);
     }
 
     fn autopilot_hb() -> MavMessage {

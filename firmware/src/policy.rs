@@ -183,6 +183,9 @@ fn panic_message(p: Box<dyn std::any::Any + Send>) -> String {
         .unwrap_or_else(|| "unknown panic".into())
 }
 
+/// The largest image side a model may declare: 4 MB of f32 (the camera sends 300 px).
+pub const MAX_IMAGE_SIZE: usize = 1024;
+
 /// The model's metadata, checked against the contract and a `grid`-resolution planner.
 fn read_info(proto: &ModelProto, grid: usize) -> Result<ModelInfo, PolicyError> {
     let contract_version = meta_usize(proto, KEY_CONTRACT_VERSION)? as u32;
@@ -200,10 +203,11 @@ fn read_info(proto: &ModelProto, grid: usize) -> Result<ModelInfo, PolicyError> 
         });
     }
     let image_size = meta_usize(proto, KEY_IMAGE_SIZE)?;
-    if image_size == 0 {
+    // Checked before anything is sized from it: its square is the image tensor's length.
+    if image_size == 0 || image_size > MAX_IMAGE_SIZE {
         return Err(PolicyError::BadMetadata {
             key: KEY_IMAGE_SIZE,
-            value: "0".into(),
+            value: format!("{image_size} (1 to {MAX_IMAGE_SIZE})"),
         });
     }
     let metadata = proto

@@ -49,6 +49,10 @@ pub struct GuardStats {
     pub step_limited: u64,
     /// Targets outside the safe box (clamped).
     pub box_clamped: u64,
+    /// Setpoints built while the vehicle was outside the safe box: each was the box's
+    /// nearest point to it (the shortest way back), not a step toward the target.
+    #[serde(default)]
+    pub outside_box: u64,
 }
 
 /// A finite, non-empty safe box and a positive step limit: what a guard needs, checked
@@ -143,13 +147,23 @@ impl SetpointGuard {
             self.stats.non_finite += 1;
             yaw = current_yaw;
         }
-        // Step from the vehicle's position seen from inside the box: the segment between
-        // two points of a box stays in it, so the result is both in the box and in reach.
-        let base = self.safe.clamp(&current);
         let clamped = self.safe.clamp(&target);
         if clamped != target {
             self.stats.box_clamped += 1;
         }
+        // Outside the box, every reachable setpoint in the box is far: the nearest box
+        // point is the least far, and the way back in, whatever the target.
+        let base = self.safe.clamp(&current);
+        if base != current {
+            self.stats.outside_box += 1;
+            self.stats.built += 1;
+            return Ok(SafeSetpoint {
+                position: base,
+                yaw: wrap_angle(yaw),
+            });
+        }
+        // Inside: the segment between two points of a box stays in it, so a step toward the
+        // clamped target is both in the box and in reach.
         let d = clamped - base;
         let len = d.norm();
         let mut position = clamped;
@@ -189,6 +203,32 @@ mod tests {
         assert_eq!(s.position(), Vec3::new(1.0, 1.0, 3.0));
         assert!((s.yaw() - 0.5).abs() < 1e-5);
         assert_eq!(g.stats().step_limited + g.stats().box_clamped, 0);
+    }
+
+    #[test]
+    fn outside_the_box_the_setpoint_is_the_nearest_way_back_in() {
+        let mut g = guard();
+        // 10 m east of the box, asked to fly to its west side.
+        let cur = Vec3::new(15.0, 0.0, 3.0);
+        let s = g
+            .setpoint(Vec3::new(-4.0, 0.0, 3.0), 0.0, cur, 0.0)
+            .unwrap();
+        assert_eq!(s.position(), Vec3::new(5.0, 0.0, 3.0));
+        assert_eq!(g.stats().outside_box, 1);
+        // Every setpoint from anywhere outside is in the box and no farther than the
+        // box's nearest point.
+        for (x, y, z) in [(20.0, 20.0, 0.0), (-9.0, 0.5, 30.0), (0.0, -6.0, 3.0)] {
+            let cur = Vec3::new(x, y, z);
+            let s = g.setpoint(Vec3::new(4.0, 4.0, 9.0), 0.0, cur, 0.0).unwrap();
+            assert!(g.safe_box().contains(&s.position()));
+            let nearest = g.safe_box().clamp(&cur);
+            assert!((s.position() - cur).norm() <= (nearest - cur).norm() + 1e-5);
+        }
+        // Back inside, stepping toward the target resumes.
+        let s = g
+            .setpoint(Vec3::new(4.0, 0.0, 3.0), 0.0, Vec3::new(0.0, 0.0, 3.0), 0.0)
+            .unwrap();
+        assert!((s.position() - Vec3::new(2.0, 0.0, 3.0)).norm() < 1e-5);
     }
 
     #[test]

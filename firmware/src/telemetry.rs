@@ -77,6 +77,13 @@ pub(crate) struct Telemetry {
     positions: History<Vec3>,
     yaws: History<Angle>,
     pitches: History<Angle>,
+    /// A position stamped far before the last one, held until the next says whether the
+    /// clock restarted (it continues from this one) or this one was stale (it does not).
+    restart_candidate: Option<u64>,
+    /// Flight-controller clock restarts (reboots) confirmed.
+    reboots: u32,
+    /// Positions dropped as stale (stamped far before the last, and not a restart).
+    pub stale_positions: u64,
 }
 
 impl Telemetry {
@@ -94,7 +101,15 @@ impl Telemetry {
             positions: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
             yaws: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
             pitches: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
+            restart_candidate: None,
+            reboots: 0,
+            stale_positions: 0,
         }
+    }
+
+    /// Flight-controller reboots seen (its clock restarted), since this was made.
+    pub fn reboots(&self) -> u32 {
+        self.reboots
     }
 
     /// The autopilot, once found.
@@ -185,10 +200,27 @@ impl Telemetry {
         if let Some(last) = self.position
             && fc_us + REBOOT_BACKSTEP_US < last.fc_us
         {
-            log::warn!("flight controller clock went back: it rebooted; pose history cleared");
-            self.positions.clear();
-            self.yaws.clear();
-            self.pitches.clear();
+            // One such sample may be a datagram delayed in the network: a restarted clock
+            // is confirmed by the next sample continuing from it.
+            match self.restart_candidate {
+                Some(c) if fc_us >= c && fc_us - c <= REBOOT_BACKSTEP_US => {
+                    log::warn!(
+                        "flight controller clock restarted: it rebooted; pose history cleared"
+                    );
+                    self.restart_candidate = None;
+                    self.reboots += 1;
+                    self.positions.clear();
+                    self.yaws.clear();
+                    self.pitches.clear();
+                }
+                _ => {
+                    self.restart_candidate = Some(fc_us);
+                    self.stale_positions += 1;
+                    return;
+                }
+            }
+        } else {
+            self.restart_candidate = None;
         }
         if !(ned.iter().all(|v| v.is_finite())) {
             return;

@@ -91,6 +91,8 @@ pub(crate) struct Session {
     airborne: bool,
     mode_accepted: bool,
     mode_confirmed: bool,
+    /// The flight controller's reboot count when supervision began.
+    reboots_at_start: Option<u32>,
     holding_since: Option<Duration>,
     stop_hold: bool,
     target: Option<(Vec3, f32)>,
@@ -119,6 +121,7 @@ impl Session {
             airborne: false,
             mode_accepted: false,
             mode_confirmed: false,
+            reboots_at_start: None,
             holding_since: None,
             stop_hold: false,
             target: None,
@@ -234,6 +237,18 @@ impl Session {
                 );
                 return;
             }
+        }
+        let reboots = *self.reboots_at_start.get_or_insert(tel.reboots());
+        if tel.reboots() > reboots {
+            // Its mode, arming and estimator restarted under us: nothing we would send
+            // still means what it meant.
+            self.commander.abandon();
+            self.streaming = false;
+            self.end(
+                false,
+                "flight controller rebooted mid-mission (its clock restarted): mission stopped, no longer commanding".into(),
+            );
+            return;
         }
         if self.in_control()
             && self.mode_confirmed

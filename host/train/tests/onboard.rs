@@ -195,6 +195,28 @@ fn wrong_shapes_and_metadata_are_refused() {
         PolicyError::ContractVersion { model: 999, .. }
     ));
 
+    // An image side whose square would allocate gigabytes (or overflow): refused before
+    // anything is sized from it.
+    for huge in ["65536", "18446744073709551615"] {
+        let mut m = good.clone();
+        m.metadata_props
+            .iter_mut()
+            .find(|e| e.key == KEY_IMAGE_SIZE)
+            .unwrap()
+            .value = huge.into();
+        let e = refused(&m.encode_to_vec());
+        assert!(
+            matches!(
+                e,
+                PolicyError::BadMetadata {
+                    key: KEY_IMAGE_SIZE,
+                    ..
+                }
+            ),
+            "{huge}: {e}"
+        );
+    }
+
     let mut m = good.clone();
     m.metadata_props.retain(|e| e.key != KEY_IMAGE_SIZE);
     assert!(matches!(

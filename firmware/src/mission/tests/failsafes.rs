@@ -68,3 +68,41 @@ fn leaving_guided_stops_commanding() {
     let (ok, reason) = rig.subject.outcome().cloned().unwrap();
     assert!(!ok && reason.contains("left GUIDED"), "{reason}");
 }
+
+#[test]
+fn a_flight_controller_reboot_ends_the_mission_and_nothing_is_sent_after() {
+    let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 10");
+    // Its clock restarts: every sample from now on is stamped from 2 s.
+    rig.vehicle.time_us = 2_000_000;
+    rig.run(1.0);
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
+    assert!(!ok && reason.contains("rebooted"), "{reason}");
+    for _ in 0..50 {
+        rig.clock.advance_secs(0.1);
+        assert!(rig.subject.handle(Input::Tick).is_empty());
+    }
+}
+
+#[test]
+fn one_delayed_position_is_dropped_not_taken_for_a_reboot() {
+    let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 3");
+    let ms = (rig.vehicle.time_us / 1000) as u32;
+    let late = rx(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+        time_boot_ms: ms - 3_000,
+        x: 40.0,
+        y: 40.0,
+        z: -30.0,
+        ..Default::default()
+    }));
+    rig.feed(Input::Mavlink(&late));
+    assert_eq!(rig.subject.telemetry().stale_positions, 1);
+    assert_eq!(rig.subject.telemetry().reboots(), 0);
+    let p = rig.subject.telemetry().position.unwrap().enu;
+    assert!(
+        p.norm() < 30.0,
+        "the stale sample was not taken as the position: {p:?}"
+    );
+    rig.run(120.0);
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
+    assert!(ok, "{reason}");
+}

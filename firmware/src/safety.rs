@@ -49,8 +49,8 @@ pub struct GuardStats {
     pub step_limited: u64,
     /// Targets outside the safe box (clamped).
     pub box_clamped: u64,
-    /// Setpoints built while the vehicle was outside the safe box: each was the box's
-    /// nearest point to it (the shortest way back), not a step toward the target.
+    /// Setpoints built while the vehicle was outside the safe box (the way back in counted
+    /// against the step).
     #[serde(default)]
     pub outside_box: u64,
 }
@@ -151,25 +151,25 @@ impl SetpointGuard {
         if clamped != target {
             self.stats.box_clamped += 1;
         }
-        // Outside the box, every reachable setpoint in the box is far: the nearest box
-        // point is the least far, and the way back in, whatever the target.
+        // From outside the box the way in (to its nearest point) counts against the step:
+        // the setpoint is never farther from the vehicle than the step, or than the box
+        // itself when that is farther.
         let base = self.safe.clamp(&current);
-        if base != current {
+        let outside = (base - current).norm();
+        if outside > 0.0 {
             self.stats.outside_box += 1;
-            self.stats.built += 1;
-            return Ok(SafeSetpoint {
-                position: base,
-                yaw: wrap_angle(yaw),
-            });
         }
-        // Inside: the segment between two points of a box stays in it, so a step toward the
-        // clamped target is both in the box and in reach.
+        let step = (self.max_step - outside).max(0.0);
         let d = clamped - base;
         let len = d.norm();
         let mut position = clamped;
-        if len > self.max_step {
+        if len > step {
             self.stats.step_limited += 1;
-            position = base + d * (self.max_step / len);
+            position = if step > 0.0 {
+                base + d * (step / len)
+            } else {
+                base
+            };
         }
         // Rounding must never leave the box.
         let position = self.safe.clamp(&position);
@@ -206,7 +206,7 @@ mod tests {
     }
 
     #[test]
-    fn outside_the_box_the_setpoint_is_the_nearest_way_back_in() {
+    fn outside_the_box_the_way_back_in_counts_against_the_step() {
         let mut g = guard();
         // 10 m east of the box, asked to fly to its west side.
         let cur = Vec3::new(15.0, 0.0, 3.0);
@@ -215,15 +215,29 @@ mod tests {
             .unwrap();
         assert_eq!(s.position(), Vec3::new(5.0, 0.0, 3.0));
         assert_eq!(g.stats().outside_box, 1);
-        // Every setpoint from anywhere outside is in the box and no farther than the
-        // box's nearest point.
-        for (x, y, z) in [(20.0, 20.0, 0.0), (-9.0, 0.5, 30.0), (0.0, -6.0, 3.0)] {
+        // Every setpoint from anywhere outside is in the box, and no farther from the
+        // vehicle than the step or, when the box is farther, than its nearest point.
+        for (x, y, z) in [
+            (20.0, 20.0, 0.0),
+            (-9.0, 0.5, 30.0),
+            (0.0, -6.0, 3.0),
+            (0.0, 0.0, 0.5),
+        ] {
             let cur = Vec3::new(x, y, z);
             let s = g.setpoint(Vec3::new(4.0, 4.0, 9.0), 0.0, cur, 0.0).unwrap();
             assert!(g.safe_box().contains(&s.position()));
-            let nearest = g.safe_box().clamp(&cur);
-            assert!((s.position() - cur).norm() <= (nearest - cur).norm() + 1e-5);
+            let nearest = (g.safe_box().clamp(&cur) - cur).norm();
+            assert!((s.position() - cur).norm() <= nearest.max(2.0) + 1e-5);
         }
+        // Just under the floor (on the ground before takeoff): it climbs into the box and
+        // on toward the target, a whole step from the vehicle.
+        let cur = Vec3::new(0.0, 0.0, 0.5);
+        let s = g.setpoint(Vec3::new(0.0, 0.0, 9.0), 0.0, cur, 0.0).unwrap();
+        assert!(
+            (s.position() - Vec3::new(0.0, 0.0, 2.5)).norm() < 1e-5,
+            "{:?}",
+            s.position()
+        );
         // Back inside, stepping toward the target resumes.
         let s = g
             .setpoint(Vec3::new(4.0, 0.0, 3.0), 0.0, Vec3::new(0.0, 0.0, 3.0), 0.0)

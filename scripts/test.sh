@@ -15,7 +15,9 @@ fi
 "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
 
 echo "== build"
-cargo build --workspace --all-targets --locked
+# Libraries and binaries; `cargo test` adds the tests and examples. Benchmarks are left
+# to `cargo bench` (and `cargo clippy --all-targets`), which keeps them compiling.
+cargo build --workspace --locked
 
 echo "== rust tests"
 cargo test --workspace --locked --no-fail-fast

@@ -170,12 +170,14 @@ fn strip(v: &Value) -> Value {
 }
 
 #[test]
-fn bench_counts_failures_pairs_planners_and_does_not_depend_on_order_or_jobs() {
+fn bench_reports_every_key_counts_failures_pairs_planners_and_does_not_depend_on_order_or_jobs() {
     let dir = tempfile::tempdir().unwrap();
     let meshes = dir.path().join("meshes");
     std::fs::create_dir(&meshes).unwrap();
     write_meshes(&meshes);
     let cache = dir.path().join("cache");
+    // One set of ceilings serves every run below (they cost most of this test's time).
+    a_30_view_bench_reports_every_key(&meshes, &dir.path().join("thirty"), &cache);
     let one = manifest(&meshes, "one.tsv", &["arch.obj", "plate.obj", "broken.obj"]);
     let two = manifest(&meshes, "two.tsv", &["broken.obj", "arch.obj", "plate.obj"]);
     let common = ["--views", "6", "--seeds", "2"];
@@ -185,7 +187,7 @@ fn bench_counts_failures_pairs_planners_and_does_not_depend_on_order_or_jobs() {
         &cache,
         &[
             &common[..],
-            &["--planners", "orbit,frontier", "--jobs", "1"],
+            &["--planners", "orbit,frontier", "--jobs", "2"],
         ]
         .concat(),
     );
@@ -234,14 +236,16 @@ fn bench_counts_failures_pairs_planners_and_does_not_depend_on_order_or_jobs() {
         a["paired"].get("frontier").is_none(),
         "the baseline is not paired with itself"
     );
+    // The arch's from the 30-view run; the plate's computed here.
+    let ceilings = a["ceilings"].as_array().unwrap();
     assert!(
-        a["ceilings"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .all(|c| c["cached"] == false)
+        ceilings.iter().any(|c| c["mesh"] == "plate"),
+        "{ceilings:?}"
     );
-    // Other order of planners and of the manifest, two jobs, ceilings from the cache:
+    for c in ceilings {
+        assert_eq!(c["cached"], c["mesh"] == "arch", "{c}");
+    }
+    // Other order of planners and of the manifest, one job, ceilings from the cache:
     // the same results.
     let b = bench(
         &two,
@@ -249,7 +253,7 @@ fn bench_counts_failures_pairs_planners_and_does_not_depend_on_order_or_jobs() {
         &cache,
         &[
             &common[..],
-            &["--planners", "frontier,orbit", "--jobs", "2"],
+            &["--planners", "frontier,orbit", "--jobs", "1"],
         ]
         .concat(),
     );
@@ -263,18 +267,12 @@ fn bench_counts_failures_pairs_planners_and_does_not_depend_on_order_or_jobs() {
     assert_eq!(strip(&a), strip(&b));
 }
 
-#[test]
-fn a_30_view_bench_reports_every_key() {
-    let dir = tempfile::tempdir().unwrap();
-    let meshes = dir.path().join("meshes");
-    std::fs::create_dir(&meshes).unwrap();
-    write_meshes(&meshes);
-    std::fs::remove_file(meshes.join("broken.obj")).unwrap();
-    std::fs::remove_file(meshes.join("plate.obj")).unwrap();
+/// A 30-view run of the arch alone reports every key (and leaves its ceilings cached).
+fn a_30_view_bench_reports_every_key(meshes: &Path, out: &Path, cache: &Path) {
     let r = bench(
-        &meshes,
-        &dir.path().join("out"),
-        &dir.path().join("cache"),
+        &manifest(meshes, "arch.tsv", &["arch.obj"]),
+        out,
+        cache,
         &["--views", "30", "--seeds", "1", "--planners", "frontier"],
     );
     let s = &r["summary"]["frontier"];
@@ -290,6 +288,13 @@ fn a_30_view_bench_reports_every_key() {
     );
     let of = s["cr_of_ceiling@30"].as_f64().unwrap();
     assert!(of > 50.0 && of <= 101.0, "{s}");
+    assert!(
+        r["ceilings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["cached"] == false)
+    );
 }
 
 #[test]

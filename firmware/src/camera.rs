@@ -10,6 +10,7 @@ use std::collections::VecDeque;
 use std::io::{ErrorKind, Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, TryRecvError};
 use std::time::Duration;
 
 use hestia_wire::{self as wire, CaptureRequest, FrameHeader, FrameView, WireError};
@@ -129,11 +130,18 @@ impl DepthCamera for NoCamera {
     }
 }
 
-/// The SITL camera: a TCP client of the vehicle's camera server.
+/// The SITL camera: a TCP client of the vehicle's camera server. Nothing it does waits:
+/// it connects on a thread of its own, requests go out as the socket takes them, and
+/// frames are read as they come, so a camera that is down, stalled or slow costs the
+/// flight loop nothing.
 #[derive(Debug)]
 pub struct SitlCamera {
     address: SocketAddr,
     stream: Option<TcpStream>,
+    /// A connection being made, off the loop.
+    connecting: Option<Receiver<std::io::Result<TcpStream>>>,
+    /// Request bytes not yet taken by the socket.
+    out: Vec<u8>,
     /// Received bytes; those before `start` are consumed (compacted lazily, so junk
     /// consumed a few bytes at a time does not move the whole buffer each time).
     buf: Vec<u8>,
@@ -143,6 +151,10 @@ pub struct SitlCamera {
 
 /// Most bytes buffered: one largest frame and then some.
 pub const MAX_BUFFER: usize = wire::FRAME_HEADER_LEN + wire::MAX_PAYLOAD as usize + 65_536;
+/// Most request bytes held for a camera that does not read them (older ones are moot).
+const MAX_PENDING_REQUESTS: usize = 16 * wire::REQUEST_LEN;
+/// How long a connection attempt may take (on its own thread).
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(1);
 
 impl SitlCamera {
     /// A camera that connects to `address` at the first request.
@@ -150,28 +162,77 @@ impl SitlCamera {
         Self {
             address,
             stream: None,
+            connecting: None,
+            out: Vec::new(),
             buf: Vec::new(),
             start: 0,
             chunk: vec![0u8; 256 * 1024],
         }
     }
 
-    fn connect(&mut self) -> Result<&mut TcpStream, CameraError> {
-        if self.stream.is_none() {
-            let s = TcpStream::connect_timeout(&self.address, Duration::from_secs(1))
-                .map_err(|e| CameraError::Disconnected(format!("{}: {e}", self.address)))?;
-            s.set_nodelay(true).ok();
-            s.set_write_timeout(Some(Duration::from_secs(1))).ok();
-            s.set_nonblocking(true)
-                .map_err(|e| CameraError::Disconnected(e.to_string()))?;
-            self.buf.clear();
-            self.start = 0;
-            self.stream = Some(s);
+    /// Bytes held (consumed ones not yet compacted included): at most [`MAX_BUFFER`].
+    pub fn buffered(&self) -> usize {
+        self.buf.len()
+    }
+
+    /// Starts connecting unless connected or connecting.
+    fn start_connecting(&mut self) {
+        if self.stream.is_some() || self.connecting.is_some() {
+            return;
         }
-        // Just set above when it was None.
-        self.stream
-            .as_mut()
-            .ok_or_else(|| CameraError::Disconnected("not connected".into()))
+        let (tx, rx) = std::sync::mpsc::channel();
+        let address = self.address;
+        let spawned = std::thread::Builder::new()
+            .name("camera-connect".into())
+            .spawn(move || {
+                let _ = tx.send(TcpStream::connect_timeout(&address, CONNECT_TIMEOUT));
+            });
+        if spawned.is_ok() {
+            self.connecting = Some(rx);
+        }
+    }
+
+    /// Takes a finished connection attempt.
+    fn finish_connecting(&mut self) -> Result<(), CameraError> {
+        let Some(rx) = &self.connecting else {
+            return Ok(());
+        };
+        let made = match rx.try_recv() {
+            Err(TryRecvError::Empty) => return Ok(()),
+            Ok(made) => made,
+            Err(TryRecvError::Disconnected) => Err(std::io::Error::other("connect thread died")),
+        };
+        self.connecting = None;
+        let s = made
+            .and_then(|s| {
+                s.set_nodelay(true)?;
+                s.set_nonblocking(true)?;
+                Ok(s)
+            })
+            .map_err(|e| CameraError::Disconnected(format!("{}: {e}", self.address)))?;
+        self.buf.clear();
+        self.start = 0;
+        self.stream = Some(s);
+        Ok(())
+    }
+
+    /// Writes what the socket takes now of the pending requests.
+    fn flush(&mut self) -> Result<(), CameraError> {
+        let Some(stream) = self.stream.as_mut() else {
+            return Ok(());
+        };
+        while !self.out.is_empty() {
+            match stream.write(&self.out) {
+                Ok(0) => return Err(self.drop_connection("write: closed".into())),
+                Ok(n) => {
+                    self.out.drain(..n);
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) => return Err(self.drop_connection(format!("write: {e}"))),
+            }
+        }
+        Ok(())
     }
 
     fn drop_connection(&mut self, why: String) -> CameraError {
@@ -184,28 +245,19 @@ impl SitlCamera {
 
 impl DepthCamera for SitlCamera {
     fn request(&mut self, seq: u32, _fc_time_us: u64) -> Result<(), CameraError> {
-        let bytes = CaptureRequest { seq }.encode();
-        let stream = self.connect()?;
-        // A 16-byte write on a fresh socket; retry the short wait a non-blocking socket may need.
-        let mut written = 0;
-        for _ in 0..100 {
-            match stream.write(&bytes[written..]) {
-                Ok(n) => {
-                    written += n;
-                    if written == bytes.len() {
-                        return Ok(());
-                    }
-                }
-                Err(e) if e.kind() == ErrorKind::WouldBlock => {
-                    std::thread::sleep(Duration::from_millis(1))
-                }
-                Err(e) => return Err(self.drop_connection(format!("write: {e}"))),
-            }
+        if self.out.len() >= MAX_PENDING_REQUESTS {
+            // The camera reads nothing: only the newest request still matters.
+            self.out.clear();
         }
-        Err(self.drop_connection("write timed out".into()))
+        self.out.extend_from_slice(&CaptureRequest { seq }.encode());
+        self.start_connecting();
+        self.finish_connecting()?;
+        self.flush()
     }
 
     fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+        self.finish_connecting()?;
+        self.flush()?;
         // Compact once the consumed part is most of the buffer: amortised O(1) a byte.
         if self.start > 0 && (self.start >= self.buf.len() / 2 || self.buf.len() >= MAX_BUFFER) {
             self.buf.drain(..self.start);
@@ -243,13 +295,6 @@ impl DepthCamera for SitlCamera {
                 Err(CameraError::Corrupt(e))
             }
         }
-    }
-}
-
-impl SitlCamera {
-    /// Bytes held (consumed ones not yet compacted included): at most [`MAX_BUFFER`].
-    pub fn buffered(&self) -> usize {
-        self.buf.len()
     }
 }
 
@@ -437,16 +482,61 @@ mod tests {
         assert_eq!(Frame::from_view(&v), f);
     }
 
+    /// Accepts the camera's connection and reads one request, polling the camera (which
+    /// connects and writes only as it is polled).
+    fn accept_request(server: &TcpListener, cam: &mut SitlCamera) -> (TcpStream, u32) {
+        server.set_nonblocking(true).unwrap();
+        let mut conn = None;
+        let mut req = Vec::new();
+        for _ in 0..5000 {
+            assert!(matches!(cam.poll(), Ok(None)));
+            if conn.is_none()
+                && let Ok((c, _)) = server.accept()
+            {
+                c.set_nonblocking(true).unwrap();
+                conn = Some(c);
+            }
+            if let Some(c) = conn.as_mut() {
+                let mut b = [0u8; wire::REQUEST_LEN];
+                if let Ok(n) = c.read(&mut b) {
+                    req.extend_from_slice(&b[..n]);
+                }
+                if req.len() >= wire::REQUEST_LEN {
+                    let seq = wire::decode_request(&req).unwrap().unwrap().0.seq;
+                    let c = conn.take().unwrap();
+                    c.set_nonblocking(false).unwrap();
+                    return (c, seq);
+                }
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        panic!("no request reached the camera server");
+    }
+
+    #[test]
+    fn a_stalled_camera_never_holds_the_caller() {
+        let server = TcpListener::bind("127.0.0.1:0").unwrap();
+        let mut cam = SitlCamera::new(server.local_addr().unwrap());
+        cam.request(1, 0).unwrap();
+        let (_conn, seq) = accept_request(&server, &mut cam);
+        assert_eq!(seq, 1);
+        // It accepts and never answers nor reads: requests and polls still return at once,
+        // and what is held for it stays bounded.
+        for s in 2..2000 {
+            cam.request(s, 0).unwrap();
+            assert!(matches!(cam.poll(), Ok(None)));
+            assert!(cam.out.len() <= MAX_PENDING_REQUESTS);
+        }
+    }
+
     #[test]
     fn sitl_camera_gets_frames_and_counts_corruption() {
         let server = TcpListener::bind("127.0.0.1:0").unwrap();
         let addr = server.local_addr().unwrap();
         let mut cam = SitlCamera::new(addr);
         cam.request(7, 0).unwrap();
-        let (mut conn, _) = server.accept().unwrap();
-        let mut req = [0u8; wire::REQUEST_LEN];
-        conn.read_exact(&mut req).unwrap();
-        assert_eq!(wire::decode_request(&req).unwrap().unwrap().0.seq, 7);
+        let (mut conn, seq) = accept_request(&server, &mut cam);
+        assert_eq!(seq, 7);
         let mut corrupt = frame(6).encode().unwrap();
         let n = corrupt.len();
         corrupt[n - 1] ^= 0xFF;
@@ -484,7 +574,7 @@ mod tests {
         let server = TcpListener::bind("127.0.0.1:0").unwrap();
         let mut cam = SitlCamera::new(server.local_addr().unwrap());
         cam.request(1, 0).unwrap();
-        let (mut conn, _) = server.accept().unwrap();
+        let (mut conn, _) = accept_request(&server, &mut cam);
         // Junk twice the buffer's cap, then magic-looking junk (a header CRC fails at
         // every 4 bytes), then a good frame.
         let mut junk = vec![0u8; 2 * MAX_BUFFER];

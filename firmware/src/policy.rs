@@ -37,6 +37,8 @@ use tract_onnx::tract_core::model::IntoRunnable as _;
 
 /// Largest model file accepted (the Pi budget is 10 MB; leave headroom).
 pub const MAX_MODEL_BYTES: usize = 64 << 20;
+/// Most elements one initializer may declare: a whole largest file of f32s.
+pub const MAX_TENSOR_ELEMENTS: u64 = (MAX_MODEL_BYTES / 4) as u64;
 
 /// Why a model was refused or a run failed.
 #[derive(Debug, Error)]
@@ -52,6 +54,17 @@ pub enum PolicyError {
     /// The file is larger than [`MAX_MODEL_BYTES`].
     #[error("model is {0} bytes, more than the {MAX_MODEL_BYTES} accepted")]
     TooLarge(usize),
+    /// An initializer declares more elements than [`MAX_TENSOR_ELEMENTS`] (or a negative
+    /// or overflowing shape): building it would allocate past any model's size.
+    #[error(
+        "initializer {name:?} declares shape {dims:?}, more than {MAX_TENSOR_ELEMENTS} elements"
+    )]
+    TensorTooLarge {
+        /// The initializer.
+        name: String,
+        /// Its declared shape.
+        dims: Vec<i64>,
+    },
     /// Not a decodable ONNX protobuf (truncated or corrupt).
     #[error("not a valid ONNX model (truncated or corrupt): {0}")]
     Decode(String),
@@ -286,6 +299,23 @@ fn check_outputs(graph: &GraphProto) -> Result<(), PolicyError> {
     Ok(())
 }
 
+/// Every initializer's declared size is sane, checked before tract allocates any (an
+/// allocation failure aborts the process; no `catch_unwind` catches it).
+fn check_initializers(graph: &GraphProto) -> Result<(), PolicyError> {
+    for t in &graph.initializer {
+        let elements = t.dims.iter().try_fold(1u64, |n, &d| {
+            u64::try_from(d).ok().and_then(|d| n.checked_mul(d))
+        });
+        if elements.is_none_or(|n| n > MAX_TENSOR_ELEMENTS) {
+            return Err(PolicyError::TensorTooLarge {
+                name: t.name.clone(),
+                dims: t.dims.clone(),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// tract's optimised plan of a checked model, inside `catch_unwind` (tract can panic on
 /// a malformed initializer).
 fn build_plan(proto: &ModelProto) -> Result<Arc<TypedRunnableModel>, PolicyError> {
@@ -329,6 +359,7 @@ impl PolicyModel {
         let info = read_info(&proto, grid)?;
         check_inputs(graph, grid, info.image_size)?;
         check_outputs(graph)?;
+        check_initializers(graph)?;
         let model = Self {
             plan: build_plan(&proto)?,
             info,

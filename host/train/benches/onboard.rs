@@ -14,7 +14,14 @@ use hestia_core::fusion::DepthImage;
 use hestia_core::planner::{CandidateSampler, CandidateSet, ImageView, PlanContext, Planner};
 use hestia_core::snap::FlightLimits;
 use hestia_core::{Grid20, SceneBox, Vec3};
+use hestia_firmware::camera::Frame;
+use hestia_firmware::clock::SystemClock;
+use hestia_firmware::config::Config;
+use hestia_firmware::fallback::PlannerWithFallback;
+use hestia_firmware::planners::PlannerName;
 use hestia_firmware::policy::{PolicyModel, PolicyPlanner};
+use hestia_firmware::recorder::{PlanRecord, Record, Recorder, RecorderSettings};
+use hestia_firmware::scan::Scan;
 use hestia_train::burn::prelude::*;
 use hestia_train::onnx::{ExportInfo, export_policy};
 use hestia_train::testing::perturb_net;
@@ -178,19 +185,54 @@ fn bench(c: &mut Criterion) {
     });
 }
 
+/// One view with the recorder, as the view cycle records it; its time on the loop (ms).
+/// The copies kept aside in `kept`, for the writer's own timing, are left out of it.
+fn recorded_view(
+    s: &mut Scan,
+    cfg: &Config,
+    pose: &CameraPose,
+    f: Frame,
+    rec: &Recorder,
+    kept: &mut Vec<Record>,
+) -> f64 {
+    let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+    let t = Instant::now();
+    s.fuse(cfg, pose, &f).expect("fused");
+    let capture = Record::Capture {
+        view: s.views(),
+        pose: *pose,
+        frame: f,
+        grid: Box::new(s.grid().clone()),
+    };
+    let mut took = ms(t);
+    kept.push(capture.clone());
+    let t = Instant::now();
+    rec.record(capture);
+    let round = s.plan(cfg, None, &SystemClock::new());
+    let plan = round.from.as_ref().map(|from| {
+        Record::Plan(PlanRecord::new(
+            s.views(),
+            s.planner(),
+            from,
+            &round.result,
+            0.0,
+        ))
+    });
+    took += ms(t);
+    if let Some(r) = plan {
+        kept.push(r.clone());
+        let t = Instant::now();
+        rec.record(r);
+        took += ms(t);
+    }
+    took
+}
+
 /// A whole view as the firmware flies it (`Scan::fuse` + `Scan::plan`, the SITL config,
 /// the shipped model) without and with the recorder: on the loop, the records built (the
 /// grid copied, the plan's record) and queued; off it, the writer's encoding and writing,
 /// timed alone (the same records queued at once, until the file is closed).
 fn recorder_cost(poses: &[CameraPose], frames: &[Vec<f32>]) {
-    use hestia_firmware::camera::Frame;
-    use hestia_firmware::clock::SystemClock;
-    use hestia_firmware::config::Config;
-    use hestia_firmware::fallback::PlannerWithFallback;
-    use hestia_firmware::planners::PlannerName;
-    use hestia_firmware::recorder::{PlanRecord, Record, Recorder, RecorderSettings};
-    use hestia_firmware::scan::Scan;
-
     const VIEWS: usize = 120;
     let config = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -244,37 +286,7 @@ fn recorder_cost(poses: &[CameraPose], frames: &[Vec<f32>]) {
     let mut s = scan();
     for i in 0..VIEWS {
         let (p, f) = (&poses[i % poses.len()], frame(i));
-        // The copies kept for the writer's own timing are left out of the loop's time.
-        let t = Instant::now();
-        s.fuse(&cfg, p, &f).expect("fused");
-        let capture = Record::Capture {
-            view: s.views(),
-            pose: *p,
-            frame: f,
-            grid: Box::new(s.grid().clone()),
-        };
-        let mut took = ms(t);
-        kept.push(capture.clone());
-        let t = Instant::now();
-        rec.record(capture);
-        let round = s.plan(&cfg, None, &clock);
-        let plan = round.from.as_ref().map(|from| {
-            Record::Plan(PlanRecord::new(
-                s.views(),
-                s.planner(),
-                from,
-                &round.result,
-                0.0,
-            ))
-        });
-        took += ms(t);
-        if let Some(r) = plan {
-            kept.push(r.clone());
-            let t = Instant::now();
-            rec.record(r);
-            took += ms(t);
-        }
-        with.push(took);
+        with.push(recorded_view(&mut s, &cfg, p, f, &rec, &mut kept));
     }
     let dropped = rec.dropped();
     drop(rec);

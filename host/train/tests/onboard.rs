@@ -217,6 +217,21 @@ fn wrong_shapes_and_metadata_are_refused() {
         );
     }
 
+    // An initializer declaring 2^34 elements (no data behind them), or a negative shape:
+    // refused before tract sizes anything.
+    for dims in [vec![1 << 17, 1 << 17], vec![-1, 4]] {
+        let mut m = good.clone();
+        let g = m.graph.as_mut().unwrap();
+        let mut t = g.initializer[0].clone();
+        t.dims = dims.clone();
+        g.initializer[0] = t;
+        let e = refused(&m.encode_to_vec());
+        assert!(
+            matches!(e, PolicyError::TensorTooLarge { .. }),
+            "{dims:?}: {e}"
+        );
+    }
+
     let mut m = good.clone();
     m.metadata_props.retain(|e| e.key != KEY_IMAGE_SIZE);
     assert!(matches!(

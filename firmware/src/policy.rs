@@ -288,6 +288,12 @@ fn check_inputs(graph: &GraphProto, grid: usize, image_size: usize) -> Result<()
 
 /// The graph's first outputs are the contract's, in its order.
 fn check_outputs(graph: &GraphProto) -> Result<(), PolicyError> {
+    if graph.output.len() != OUTPUTS.len() {
+        return Err(PolicyError::Decode(format!(
+            "model has {} outputs, expected {OUTPUTS:?}",
+            graph.output.len()
+        )));
+    }
     for (i, name) in OUTPUTS.iter().enumerate() {
         if graph.output.get(i).map(|o| o.name.as_str()) != Some(*name) {
             return Err(PolicyError::MissingTensor {

@@ -232,6 +232,29 @@ fn wrong_shapes_and_metadata_are_refused() {
         );
     }
 
+    // An extra output: not the contract's.
+    let mut m = good.clone();
+    let g = m.graph.as_mut().unwrap();
+    let mut extra = g.output[0].clone();
+    extra.name = "extra".into();
+    g.output.push(extra);
+    let e = refused(&m.encode_to_vec());
+    assert!(
+        matches!(e, PolicyError::Decode(ref w) if w.contains("outputs")),
+        "{e}"
+    );
+
+    // Weights that are all NaN: the dry run's outputs are not finite.
+    let mut m = good.clone();
+    for t in &mut m.graph.as_mut().unwrap().initializer {
+        if !t.raw_data.is_empty() {
+            t.raw_data.fill(0xff);
+        }
+        t.float_data.fill(f32::NAN);
+    }
+    let e = refused(&m.encode_to_vec());
+    assert!(matches!(e, PolicyError::NotFinite), "{e}");
+
     let mut m = good.clone();
     m.metadata_props.retain(|e| e.key != KEY_IMAGE_SIZE);
     assert!(matches!(

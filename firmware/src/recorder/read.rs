@@ -76,6 +76,11 @@ pub struct Recording {
 impl Recording {
     /// Reads `bytes` (a whole or cut-off recording).
     pub fn parse(bytes: &[u8]) -> Result<Self, ReadError> {
+        if !bytes.starts_with(mcap::MAGIC) {
+            return Err(ReadError::NotMcap(
+                "it does not start with MCAP's magic".into(),
+            ));
+        }
         let options = Options::IgnoreEndMagic.into();
         let mut out = Recording::default();
         let records = LinearReader::new_with_options(bytes, options)

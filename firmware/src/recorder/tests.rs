@@ -274,6 +274,24 @@ fn the_reader_gives_back_exactly_what_was_recorded() {
 }
 
 #[test]
+fn what_is_not_a_recording_is_said_so() {
+    assert!(matches!(
+        Recording::parse(b"{\"views\": []}"),
+        Err(ReadError::NotMcap(_))
+    ));
+    assert!(matches!(Recording::parse(b""), Err(ReadError::NotMcap(_))));
+    // An MCAP file of someone else's: no `hestia` metadata.
+    let mut other = Vec::new();
+    let mut w = mcap::Writer::new(std::io::Cursor::new(&mut other)).unwrap();
+    w.finish().unwrap();
+    drop(w);
+    assert!(matches!(
+        Recording::parse(&other),
+        Err(ReadError::NoMetadata)
+    ));
+}
+
+#[test]
 fn a_file_cut_anywhere_reads_as_a_prefix_and_says_it_was_cut() {
     let (bytes, _d) = recorded(4);
     let whole = Recording::parse(&bytes).unwrap();

@@ -97,7 +97,11 @@ pub fn run(a: &ReplayArgs) -> Result<bool> {
         None => (flown, Mode::Check),
     };
     let model = if name == PlannerName::Policy {
-        model_file(a, &rec, tmp.path())?
+        let m = model_file(a, &rec, tmp.path())?;
+        if m.is_none() {
+            bail!("--planner policy needs --model FILE: the recording has no model attached");
+        }
+        m
     } else {
         None
     };

@@ -131,6 +131,10 @@ pub struct VehicleArgs {
     /// How long the telemetry dropout lasts (simulated seconds).
     #[arg(long, default_value_t = 5.0)]
     pub telemetry_dropout_s: f64,
+    /// Reboot the flight controller, as a companion sees one (its clock restarts from
+    /// zero), once this many views were captured.
+    #[arg(long)]
+    pub reboot_at_view: Option<u32>,
     /// Write the final JSON report here.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -311,6 +315,9 @@ struct Vehicle<'a> {
     start: Instant,
     /// Simulated time (s).
     t: f64,
+    /// When the flight controller last booted (simulated s): its clock reads `t - booted`.
+    booted: f64,
+    rebooted: bool,
     /// Physics step (s).
     dt: f64,
 }
@@ -335,6 +342,8 @@ impl<'a> Vehicle<'a> {
             flight,
             start,
             t: 0.0,
+            booted: 0.0,
+            rebooted: false,
             dt: 1.0 / a.physics_hz,
         }
     }
@@ -348,8 +357,12 @@ impl<'a> Vehicle<'a> {
         self.watch_arming();
         let in_dropout = self.dropout.track(self.t, &self.w.ap);
         self.relay_status();
-        self.telemetry
-            .send_due(&mut self.w.mav, &self.w.ap, self.t, in_dropout);
+        self.telemetry.send_due(
+            &mut self.w.mav,
+            &self.w.ap,
+            (self.t, self.t - self.booted),
+            in_dropout,
+        );
         self.pace();
     }
 
@@ -380,6 +393,19 @@ impl<'a> Vehicle<'a> {
             {
                 emit(&VehicleEvent::Dropout { start, end });
             }
+            if !self.rebooted
+                && self
+                    .a
+                    .reboot_at_view
+                    .is_some_and(|v| self.w.scorer.views >= v)
+            {
+                self.rebooted = true;
+                self.booted = self.t;
+                emit(&VehicleEvent::Status {
+                    t: self.t,
+                    text: "flight controller rebooted: its clock restarts".into(),
+                });
+            }
         }
     }
 
@@ -402,7 +428,7 @@ impl<'a> Vehicle<'a> {
             });
             return false;
         }
-        let ts = (self.t * 1e6) as u64;
+        let ts = ((self.t - self.booted) * 1e6) as u64;
         let Ok(mut bytes) = camera::encode(&self.frame, seq, ts) else {
             return false;
         };

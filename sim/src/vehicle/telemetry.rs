@@ -54,19 +54,26 @@ impl Default for Telemetry {
 }
 
 impl Telemetry {
-    /// Sends every stream due at `t`; the pose streams stay silent (though still
-    /// scheduled) while `in_dropout`.
-    pub fn send_due(&mut self, mav: &mut Link, ap: &Autopilot, t: f64, in_dropout: bool) {
+    /// Sends every stream due at simulated time `t`, stamped with the flight controller's
+    /// clock `boot_t` (`t` since it last booted); the pose streams stay silent (though
+    /// still scheduled) while `in_dropout`.
+    pub fn send_due(
+        &mut self,
+        mav: &mut Link,
+        ap: &Autopilot,
+        (t, boot_t): (f64, f64),
+        in_dropout: bool,
+    ) {
         if self.heartbeat.take(t) {
             mav.send(AUTOPILOT_COMPONENT, &link::heartbeat(ap));
             mav.send(AUTOPILOT_COMPONENT, &link::extended_state(ap));
         }
         if self.position.take(t) && !in_dropout {
-            mav.send(AUTOPILOT_COMPONENT, &link::local_position(ap, t));
-            mav.send(AUTOPILOT_COMPONENT, &link::attitude(ap, t));
+            mav.send(AUTOPILOT_COMPONENT, &link::local_position(ap, boot_t));
+            mav.send(AUTOPILOT_COMPONENT, &link::attitude(ap, boot_t));
         }
         if self.gimbal.take(t) && !in_dropout {
-            mav.send(GIMBAL_COMPONENT, &link::gimbal_status(ap, t));
+            mav.send(GIMBAL_COMPONENT, &link::gimbal_status(ap, boot_t));
         }
         if self.status.take(t) {
             mav.send(AUTOPILOT_COMPONENT, &link::sys_status());

@@ -1,5 +1,5 @@
 //! Failsafes with real processes: the vehicle killed, telemetry withheld, frames
-//! corrupted, the planner failing.
+//! corrupted, the planner failing, the flight controller rebooted.
 
 use std::time::Duration;
 
@@ -125,4 +125,29 @@ fn failing_planner_falls_back_and_logs_it() {
         "the fallback is logged:\n{log}"
     );
     run.keep_if_asked();
+}
+
+/// The vehicle reboots its flight controller after view 2 (its clock restarts): the
+/// firmware ends the mission with that reason and stops; both flavours.
+#[test]
+fn flight_controller_reboot_mid_mission_ends_it_with_the_reason() {
+    for autopilot in [Flavour::ArduPilot, Flavour::Px4] {
+        let _one = serial();
+        let mut o = RunOpts::new(autopilot, 10);
+        o.vehicle_args = vec!["--reboot-at-view=2".into()];
+        let mut run = Run::start(&o);
+        let status = run.wait_firmware(Duration::from_secs(90));
+        let log = run.log("firmware.log");
+        let fw = run
+            .firmware_result()
+            .unwrap_or_else(|| panic!("no HESTIA_RESULT:\n{log}"));
+        assert!(status.is_some_and(|s| !s.success()), "{status:?}\n{log}");
+        assert!(!fw.ok && fw.reason.contains("rebooted"), "{fw:#?}");
+        assert!((2..=3).contains(&fw.views_taken), "{fw:#?}");
+        note(&format!(
+            "{autopilot}: {} after {} views",
+            fw.reason, fw.views_taken
+        ));
+        run.keep_if_asked();
+    }
 }

@@ -388,7 +388,8 @@ fn start(cfg: Config, policy: StartPolicy, config_text: String) -> anyhow::Resul
     let metadata = recording_metadata(&cfg, config_text);
     let planners = Box::new(|cfg: &Config, model: Option<&Path>| {
         let p = &cfg.planner;
-        let planner = PlannerWithFallback::build(p.name, cfg.mission.seed, model);
+        // On the vehicle the primary plans on its own thread: the loop never waits on it.
+        let planner = PlannerWithFallback::build(p.name, cfg.mission.seed, model).on_worker();
         log::info!("planner: {}", planner.flying());
         planner
     });

@@ -35,16 +35,19 @@ pub enum PlannerName {
     Policy,
     /// A planner that always errors: the fallback path, for tests (`fail`).
     Fail,
+    /// `frontier`, two seconds late: the planning deadline, for tests (`slow`).
+    Slow,
 }
 
 impl PlannerName {
     /// Every name, in the order help texts list them.
-    pub const ALL: [PlannerName; 5] = [
+    pub const ALL: [PlannerName; 6] = [
         Self::Frontier,
         Self::Orbit,
         Self::Random,
         Self::Policy,
         Self::Fail,
+        Self::Slow,
     ];
 
     /// The name as the command line spells it.
@@ -55,6 +58,7 @@ impl PlannerName {
             Self::Random => "random",
             Self::Policy => "policy",
             Self::Fail => "fail",
+            Self::Slow => "slow",
         }
     }
 }
@@ -113,6 +117,7 @@ pub fn build(
         PlannerName::Orbit => Box::new(Orbit::default()),
         PlannerName::Random => Box::new(RandomViews::new(seed)),
         PlannerName::Fail => Box::new(Failing),
+        PlannerName::Slow => Box::new(Slow(frontier(seed))),
         PlannerName::Policy => load_policy(model.ok_or(PlannerBuildError::NoModel)?)?,
     })
 }
@@ -128,6 +133,34 @@ impl Planner<G> for Failing {
 
     fn plan(&mut self, _ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
         Err(PlanError::failed("the `fail` test planner always fails"))
+    }
+}
+
+/// How long the `slow` test planner takes over each plan.
+pub const SLOW_PLAN: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// `frontier`, [`SLOW_PLAN`] late (`slow`): a planner that overruns any sane deadline,
+/// as a huge model or a wedged one would. It really sleeps: on the flight loop it would
+/// hold the setpoint stream, which is what the planner thread is for.
+#[derive(Debug, Clone)]
+pub struct Slow(pub Frontier<G>);
+
+impl Planner<G> for Slow {
+    fn name(&self) -> &'static str {
+        "slow"
+    }
+
+    fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
+        std::thread::sleep(SLOW_PLAN);
+        self.0.plan(ctx)
+    }
+
+    fn reset(&mut self, seed: u64) {
+        self.0.reset(seed);
+    }
+
+    fn considered(&self) -> &[Viewpoint] {
+        self.0.considered()
     }
 }
 

@@ -5,6 +5,7 @@
 //! recording. Both make the same calls with the same values, so a replayed plan is bit
 //! for bit the flown one (the copper-rs way: the source is swapped, the task is not).
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use hestia_core::fusion::{DepthImage, FusionError, FusionStats};
@@ -14,7 +15,7 @@ use hestia_core::{CameraPose, VoxelGrid, VoxelState};
 use crate::camera::Frame;
 use crate::clock::Clock;
 use crate::config::Config;
-use crate::fallback::{Planned, PlannerWithFallback};
+use crate::fallback::{Begun, Planned, PlannerWithFallback};
 use crate::planners::G;
 
 /// One planning round.
@@ -31,8 +32,8 @@ pub struct Scan {
     grid: Box<VoxelGrid<G>>,
     planner: PlannerWithFallback,
     last_pose: Option<CameraPose>,
-    /// The last frame's gray image in [0, 1], and its size.
-    image: Vec<f32>,
+    /// The last frame's gray image in [0, 1], and its size (shared with a planner thread).
+    image: Arc<[f32]>,
     image_size: (usize, usize),
     views: usize,
 }
@@ -53,7 +54,7 @@ impl Scan {
             grid: Box::new(VoxelGrid::new(cfg.scene.bounds)),
             planner,
             last_pose: None,
-            image: Vec::new(),
+            image: Arc::from([]),
             image_size: (0, 0),
             views: 0,
         }
@@ -80,7 +81,7 @@ impl Scan {
         )?;
         self.views += 1;
         self.last_pose = Some(*pose);
-        self.image = frame.image();
+        self.image = frame.image().into();
         self.image_size = (frame.width as usize, frame.height as usize);
         Ok(stats)
     }
@@ -93,11 +94,72 @@ impl Scan {
         current: Option<CameraPose>,
         clock: &C,
     ) -> PlanRound {
+        self.round(cfg, current, |planner, ctx, _, budget| {
+            Some(planner.plan_within(ctx, clock, budget))
+        })
+        .unwrap_or_else(no_round)
+    }
+
+    /// Plans the next view with the fallback alone, saying `why` (a replay of a round
+    /// the primary sat out).
+    pub fn plan_without_primary<C: Clock + ?Sized>(
+        &mut self,
+        cfg: &Config,
+        current: Option<CameraPose>,
+        clock: &C,
+        why: &str,
+    ) -> PlanRound {
+        self.round(cfg, current, |planner, ctx, _, budget| {
+            Some(planner.fall_back(why.to_string(), ctx, clock, budget))
+        })
+        .unwrap_or_else(no_round)
+    }
+
+    /// Begins planning the next view as [`Self::plan`] would, on the planner's thread
+    /// when it has one: `None` means ask [`Self::poll_plan`] until it answers. The grid
+    /// must not change in between (the view cycle captures nothing while it plans).
+    pub fn begin_plan<C: Clock + ?Sized>(
+        &mut self,
+        cfg: &Config,
+        current: Option<CameraPose>,
+        clock: &C,
+    ) -> Option<PlanRound> {
+        self.round(cfg, current, |planner, ctx, image, budget| {
+            match planner.begin(ctx, Some(image), clock, budget) {
+                Begun::Done(r) => Some(r),
+                Begun::Waiting => None,
+            }
+        })
+    }
+
+    /// The round [`Self::begin_plan`] began: the primary's plan once it is back, the
+    /// fallback's at the deadline, `None` until then.
+    pub fn poll_plan<C: Clock + ?Sized>(
+        &mut self,
+        cfg: &Config,
+        current: Option<CameraPose>,
+        clock: &C,
+    ) -> Option<PlanRound> {
+        self.round(cfg, current, |planner, ctx, _, budget| {
+            planner.poll(ctx, clock, budget)
+        })
+    }
+
+    /// Builds this round's context (the one place it is built) and runs `f` on it; a
+    /// round without a pose to plan from fails.
+    fn round(
+        &mut self,
+        cfg: &Config,
+        current: Option<CameraPose>,
+        f: impl FnOnce(
+            &mut PlannerWithFallback,
+            &PlanContext<'_, G>,
+            Arc<[f32]>,
+            Option<Duration>,
+        ) -> Option<Result<Planned, String>>,
+    ) -> Option<PlanRound> {
         let Some(pose) = self.last_pose.or(current) else {
-            return PlanRound {
-                from: None,
-                result: Err("no camera pose to plan from".into()),
-            };
+            return Some(no_round());
         };
         let image = (!self.image.is_empty()).then(|| ImageView {
             width: self.image_size.0,
@@ -114,10 +176,11 @@ impl Scan {
             image,
         };
         let budget = Duration::from_secs_f64(cfg.planner.time_budget_s);
-        PlanRound {
+        let result = f(&mut self.planner, &ctx, self.image.clone(), Some(budget))?;
+        Some(PlanRound {
             from: Some(pose),
-            result: self.planner.plan_within(&ctx, clock, Some(budget)),
-        }
+            result,
+        })
     }
 
     /// Views fused so far.
@@ -140,5 +203,13 @@ impl Scan {
     pub fn coverage_estimate(&self) -> f32 {
         let known = self.grid.count(|s| s != VoxelState::Unknown);
         known as f32 / (G * G * G) as f32
+    }
+}
+
+/// A round with no pose to plan from: nothing was planned.
+fn no_round() -> PlanRound {
+    PlanRound {
+        from: None,
+        result: Err("no camera pose to plan from".into()),
     }
 }

@@ -183,9 +183,8 @@ pub struct PlannerFile {
     pub name: PlannerName,
     /// The ONNX model (planner `policy`).
     pub model: Option<PathBuf>,
-    /// Longest a plan may take (seconds); a slower plan is discarded and the fallback
-    /// used. Planning runs in the main loop, so this must stay under the autopilot's
-    /// setpoint-loss timeout.
+    /// Longest a plan may take (seconds): the deadline at which the planner's thread is
+    /// abandoned and the fallback's plan flies (the loop streams setpoints meanwhile).
     pub time_budget_s: f64,
     /// After every planner failed: hold this long, then plan again.
     pub retry_s: f64,

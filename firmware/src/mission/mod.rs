@@ -151,7 +151,7 @@ impl<C: Clock> Mission<C> {
             reason,
             autopilot: self.telemetry.autopilot(),
             planner: self.views.planner().flying().into(),
-            views_taken: v.views_taken,
+            views_taken: self.views.views_taken(),
             view_budget: self.cfg.mission.views,
             fallbacks: hestia_core::planner::Planner::fallbacks(self.views.planner()) as u64,
             guarded: v.guarded,

@@ -91,10 +91,9 @@ impl ViewCycle {
         };
         match self.scan.fuse(at.cfg, &pose, &f) {
             Ok(stats) => {
-                self.counts.views_taken = self.scan.views();
                 log::info!(
                     "view {}/{} fused at ({:.2}, {:.2}, {:.2}) yaw {:.1} pitch {:.1}: {} hits, {} new faces, coverage estimate {:.3}",
-                    self.counts.views_taken,
+                    self.scan.views(),
                     at.cfg.mission.views,
                     pose.position.x,
                     pose.position.y,
@@ -106,7 +105,7 @@ impl ViewCycle {
                     self.coverage_estimate()
                 );
                 out.push(ViewStep::Record(Record::Capture {
-                    view: self.counts.views_taken,
+                    view: self.scan.views(),
                     pose,
                     frame: f,
                     grid: Box::new(self.scan.grid().clone()),
@@ -122,7 +121,7 @@ impl ViewCycle {
     }
 
     fn after_capture<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
-        let views = self.counts.views_taken;
+        let views = self.scan.views();
         let target = at.cfg.mission.target_coverage;
         if views >= at.cfg.mission.views {
             out.push(ViewStep::Finish {

@@ -56,6 +56,10 @@ pub(crate) enum ViewState {
     Hold {
         until: Duration,
     },
+    /// Waiting for the planner's thread (since `started`, on the mission's clock).
+    Plan {
+        started: Duration,
+    },
 }
 
 /// The viewpoint being flown to, as a camera pose.
@@ -69,7 +73,6 @@ struct Goal {
 /// What the cycle counted.
 #[derive(Debug, Clone, Copy, Default)]
 pub(crate) struct ViewCounts {
-    pub views_taken: usize,
     pub guarded: u64,
     pub holds: u64,
     pub unsettled_captures: u64,
@@ -138,6 +141,11 @@ impl ViewCycle {
         self.scan.planner()
     }
 
+    /// Views fused so far.
+    pub fn views_taken(&self) -> usize {
+        self.scan.views()
+    }
+
     pub fn grid(&self) -> &VoxelGrid<G> {
         self.scan.grid()
     }
@@ -170,6 +178,7 @@ impl ViewCycle {
                     self.plan_next(at, out);
                 }
             }
+            ViewState::Plan { started } => self.poll_plan(started, at, out),
         }
     }
 
@@ -193,7 +202,7 @@ impl ViewCycle {
         };
         log::info!(
             "view {}: flying to ({:.2}, {:.2}, {:.2}) yaw {:.1} pitch {:.1}",
-            self.counts.views_taken + 1,
+            self.scan.views() + 1,
             position.x,
             position.y,
             position.z,

@@ -2,12 +2,42 @@
 
 use super::*;
 use crate::recorder::{Level, PlanRecord, Record};
+use crate::scan::PlanRound;
 
 impl ViewCycle {
+    /// Begins planning the next view; on a planner thread the answer comes to
+    /// [`Self::poll_plan`] while the loop goes on.
     pub(super) fn plan_next<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
-        let views = self.counts.views_taken;
         let started = at.clock.now();
-        let round = self.scan.plan(at.cfg, at.tel.current_pose(), at.clock);
+        match self
+            .scan
+            .begin_plan(at.cfg, at.tel.current_pose(), at.clock)
+        {
+            Some(round) => self.planned(round, started, at, out),
+            None => self.state = ViewState::Plan { started },
+        }
+    }
+
+    /// The plan begun at `started`, once it has come.
+    pub(super) fn poll_plan<C: Clock>(
+        &mut self,
+        started: Duration,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
+        if let Some(round) = self.scan.poll_plan(at.cfg, at.tel.current_pose(), at.clock) {
+            self.planned(round, started, at, out);
+        }
+    }
+
+    fn planned<C: Clock>(
+        &mut self,
+        round: PlanRound,
+        started: Duration,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
+        let views = self.scan.views();
         if let Some(from) = &round.from {
             out.push(ViewStep::Record(Record::Plan(PlanRecord::new(
                 views,

@@ -265,7 +265,16 @@ fn plan(
         });
     }
     let clock = ReplayClock::for_round(p);
-    let PlanRound { from, result } = scan.plan(cfg, Some(p.from.pose()), &clock);
+    // A round the primary sat out in flight (still busy with an abandoned plan on its
+    // thread) is the fallback's alone here too: the primary's state must not move.
+    let busy = p
+        .fell_back
+        .as_deref()
+        .filter(|why| why.starts_with(hestia_firmware::fallback::PRIMARY_BUSY));
+    let PlanRound { from, result } = match busy {
+        Some(why) => scan.plan_without_primary(cfg, Some(p.from.pose()), &clock, why),
+        None => scan.plan(cfg, Some(p.from.pose()), &clock),
+    };
     let from = from.unwrap_or_else(|| p.from.pose());
     let replayed = PlanRecord::new(p.view, scan.planner(), &from, &result, 0.0);
     out.rounds += 1;

@@ -95,3 +95,40 @@ fn every_planner_failing_holds_then_returns() {
             .contains(&MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH)
     );
 }
+
+/// A planner that never answers (it waits on a channel nobody sends on).
+struct Wedged(std::sync::mpsc::Receiver<()>);
+
+impl Planner<G> for Wedged {
+    fn name(&self) -> &'static str {
+        "wedged"
+    }
+
+    fn plan(&mut self, _ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
+        let _ = self.0.recv();
+        Err(PlanError::failed("let go"))
+    }
+}
+
+#[test]
+fn a_planner_that_never_answers_on_its_thread_holds_nothing_up() {
+    let cfg = config("[mission]\nviews = 4");
+    let clock = ManualClock::new();
+    let (_keep, rx) = std::sync::mpsc::channel();
+    let planning =
+        PlannerWithFallback::new(PlannerName::Policy, Box::new(Wedged(rx)), 1).on_worker();
+    let mission = Mission::new(cfg.clone(), clock.clone(), planning);
+    let mut rig = Rig::with(cfg, clock, mission, Autopilot::Ardupilot);
+    rig.run(200.0);
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
+    assert!(ok, "{reason}");
+    let r = rig.subject.report();
+    assert_eq!(r.views_taken, 4);
+    // The first plan is abandoned at the deadline; the primary, still away, sits out the rest.
+    assert_eq!(r.fallbacks, 3);
+    assert_eq!(r.planner, "policy");
+    let times: Vec<f64> = rig.vehicle.setpoints.iter().map(|(t, ..)| *t).collect();
+    let gap = times.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max);
+    assert!(gap <= 0.1 + 1e-9, "setpoints paused {gap:.2} s");
+    assert_setpoints_safe(&rig);
+}

@@ -1,0 +1,187 @@
+//! The planner thread: same plans as the loop's, the deadline, a primary that sits out,
+//! a primary that dies.
+
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use hestia_core::planner::{PlanContext, PlanError, Planner, Viewpoint};
+use hestia_core::{CameraPose, Vec3, VoxelGrid};
+
+use super::*;
+use crate::clock::ManualClock;
+use crate::mission::tests::config;
+
+const BUDGET: Option<Duration> = Some(Duration::from_millis(500));
+
+/// A planner that plans like `frontier` once the test lets it (one message per plan),
+/// or panics when told to.
+struct Gated {
+    inner: Frontier<G>,
+    gate: mpsc::Receiver<bool>,
+}
+
+impl Planner<G> for Gated {
+    fn name(&self) -> &'static str {
+        "gated"
+    }
+
+    fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
+        match self.gate.recv() {
+            Ok(true) => self.inner.plan(ctx),
+            _ => panic!("the test told this planner to die"),
+        }
+    }
+}
+
+fn gated(seed: u64) -> (PlannerWithFallback, mpsc::Sender<bool>) {
+    let (tx, gate) = mpsc::channel();
+    let p = Gated {
+        inner: planners::frontier(seed),
+        gate,
+    };
+    let planner = PlannerWithFallback::new(PlannerName::Policy, Box::new(p), seed).on_worker();
+    (planner, tx)
+}
+
+fn with_context<T>(f: impl FnOnce(&PlanContext<'_, G>) -> T) -> T {
+    let cfg = config("");
+    let mut grid = VoxelGrid::<G>::new(cfg.scene.bounds);
+    let pose = CameraPose::look_at(Vec3::new(-6.0, 0.0, 4.0), Vec3::new(0.0, 0.0, 2.0)).unwrap();
+    // One view of a wall 6 m away: free space to plan in.
+    let k = cfg.camera.intrinsics;
+    let depth = vec![6.0f32; (k.width * k.height) as usize];
+    let frame = hestia_core::fusion::DepthImage {
+        width: k.width,
+        height: k.height,
+        data: &depth,
+    };
+    grid.fuse_depth(&k, &pose, &frame, 1).unwrap();
+    let image = [0.5f32; 4];
+    let ctx = PlanContext {
+        grid: &grid,
+        pose,
+        limits: cfg.limits_for(1),
+        intrinsics: cfg.camera.intrinsics,
+        views_taken: 1,
+        budget: cfg.mission.views,
+        image: Some(hestia_core::planner::ImageView {
+            width: 2,
+            height: 2,
+            data: &image,
+        }),
+    };
+    f(&ctx)
+}
+
+/// Polls (on a still clock) until the worker answers; real time bounds it.
+fn wait(p: &mut PlannerWithFallback, ctx: &PlanContext<'_, G>, clock: &ManualClock) -> Planned {
+    let t0 = Instant::now();
+    loop {
+        if let Some(r) = p.poll(ctx, clock, BUDGET) {
+            return r.expect("a plan");
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "no answer");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+#[test]
+fn the_snapshot_gives_back_the_context() {
+    with_context(|ctx| {
+        let image: Arc<[f32]> = ctx.image.as_ref().unwrap().data.into();
+        let snap = Snapshot::of(ctx, Some(image));
+        let back = snap.context();
+        assert!(*back.grid == *ctx.grid);
+        assert_eq!(back.pose, ctx.pose);
+        assert_eq!(back.limits, ctx.limits);
+        assert_eq!(back.views_taken, ctx.views_taken);
+        assert_eq!(back.budget, ctx.budget);
+        let (a, b) = (back.image.unwrap(), ctx.image.as_ref().unwrap());
+        assert_eq!((a.width, a.height, a.data), (b.width, b.height, b.data));
+    });
+}
+
+#[test]
+fn a_plan_on_the_worker_is_the_plan_made_here() {
+    with_context(|ctx| {
+        let clock = ManualClock::new();
+        let mut here = PlannerWithFallback::new(
+            PlannerName::Random,
+            planners::build(PlannerName::Random, 7, None).unwrap(),
+            7,
+        );
+        let mut away = PlannerWithFallback::new(
+            PlannerName::Random,
+            planners::build(PlannerName::Random, 7, None).unwrap(),
+            7,
+        )
+        .on_worker();
+        for _ in 0..3 {
+            let a = here.plan_within(ctx, &clock, BUDGET).unwrap();
+            assert_eq!(away.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+            let b = wait(&mut away, ctx, &clock);
+            assert_eq!(a, b);
+            assert_eq!(b.fell_back, None);
+        }
+    });
+}
+
+#[test]
+fn at_the_deadline_the_fallback_flies_and_the_primary_sits_out_until_it_is_back() {
+    with_context(|ctx| {
+        let clock = ManualClock::new();
+        let (mut p, gate) = gated(3);
+        assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+        clock.advance(Duration::from_millis(400));
+        assert_eq!(p.poll(ctx, &clock, BUDGET), None, "still within the budget");
+        clock.advance(Duration::from_millis(200));
+        let abandoned = p.poll(ctx, &clock, BUDGET).unwrap().unwrap();
+        let why = abandoned.fell_back.as_deref().unwrap();
+        assert!(why.starts_with(OVER_BUDGET), "{why}");
+        assert_eq!(Planner::fallbacks(&p), 1);
+
+        // The next round, with the primary still busy: the fallback's at once.
+        let Begun::Done(Ok(busy)) = p.begin(ctx, None, &clock, BUDGET) else {
+            panic!("the fallback should plan at once");
+        };
+        assert_eq!(busy.fell_back.as_deref(), Some(PRIMARY_BUSY));
+        assert_eq!(p.poll(ctx, &clock, BUDGET), None, "nothing is waited for");
+
+        // Once its stale plan is done, the primary plans again.
+        gate.send(true).unwrap();
+        let t0 = Instant::now();
+        while p.begin(ctx, None, &clock, BUDGET) != Begun::Waiting {
+            assert!(t0.elapsed() < Duration::from_secs(10), "never came back");
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        gate.send(true).unwrap();
+        let fresh = wait(&mut p, ctx, &clock);
+        assert_eq!(fresh.fell_back, None);
+        assert!(p.has_primary());
+    });
+}
+
+#[test]
+fn a_primary_that_dies_on_its_thread_leaves_frontier_flying() {
+    with_context(|ctx| {
+        let clock = ManualClock::new();
+        let (mut p, gate) = gated(5);
+        assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+        gate.send(false).unwrap();
+        let planned = wait(&mut p, ctx, &clock);
+        assert!(
+            planned
+                .fell_back
+                .as_deref()
+                .is_some_and(|w| w.contains("died")),
+            "{planned:?}"
+        );
+        assert!(!p.has_primary());
+        assert_eq!(p.flying(), "frontier");
+        // And from then on frontier plans at once, here.
+        let Begun::Done(Ok(next)) = p.begin(ctx, None, &clock, BUDGET) else {
+            panic!("frontier should plan at once");
+        };
+        assert!(next.viewpoint.pose().is_ok());
+    });
+}

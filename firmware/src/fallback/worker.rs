@@ -1,0 +1,147 @@
+//! The primary planner on a thread of its own, so a slow plan (a large model, a slow
+//! CPU, a planner bug) never holds the flight loop: the loop hands the planner and an
+//! owned copy of the planning context over, keeps streaming setpoints, and at the
+//! deadline flies the fallback's plan instead (see [`super::PlannerWithFallback`]).
+
+use std::sync::{Arc, mpsc};
+
+use hestia_core::camera::Intrinsics;
+use hestia_core::planner::{ImageView, PlanContext, PlanError, Viewpoint};
+use hestia_core::snap::FlightLimits;
+use hestia_core::{CameraPose, VoxelGrid};
+
+use crate::planners::{BoxedPlanner, G};
+
+/// A [`PlanContext`] that owns what it refers to (the grid is copied, 48 kB; the image
+/// is shared), so it can cross to the worker while the loop goes on.
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    grid: Box<VoxelGrid<G>>,
+    pose: CameraPose,
+    limits: FlightLimits,
+    intrinsics: Intrinsics,
+    views_taken: usize,
+    budget: usize,
+    image: Option<(usize, usize, Arc<[f32]>)>,
+}
+
+impl Snapshot {
+    /// `ctx` as owned values; `image`, when it is the buffer `ctx.image` views, is
+    /// shared rather than copied.
+    pub fn of(ctx: &PlanContext<'_, G>, image: Option<Arc<[f32]>>) -> Self {
+        let image = ctx.image.as_ref().map(|v| {
+            let data = image
+                .filter(|a| std::ptr::eq(a.as_ptr(), v.data.as_ptr()) && a.len() == v.data.len())
+                .unwrap_or_else(|| v.data.into());
+            (v.width, v.height, data)
+        });
+        Self {
+            grid: Box::new(ctx.grid.clone()),
+            pose: ctx.pose,
+            limits: ctx.limits,
+            intrinsics: ctx.intrinsics,
+            views_taken: ctx.views_taken,
+            budget: ctx.budget,
+            image,
+        }
+    }
+
+    /// The context again, equal field for field to the one it was taken of.
+    pub fn context(&self) -> PlanContext<'_, G> {
+        PlanContext {
+            grid: &self.grid,
+            pose: self.pose,
+            limits: self.limits,
+            intrinsics: self.intrinsics,
+            views_taken: self.views_taken,
+            budget: self.budget,
+            image: self.image.as_ref().map(|(width, height, data)| ImageView {
+                width: *width,
+                height: *height,
+                data,
+            }),
+        }
+    }
+}
+
+struct Job {
+    planner: BoxedPlanner,
+    snapshot: Snapshot,
+}
+
+/// The planner back from the worker, with its plan.
+pub(super) struct Answer {
+    pub planner: BoxedPlanner,
+    pub result: Result<Viewpoint, PlanError>,
+    /// Its repeated-view guard refused its first choice.
+    pub guarded: bool,
+}
+
+/// What the worker has for the loop.
+pub(super) enum Poll {
+    /// The plan (and the planner) are back.
+    Answer(Answer),
+    /// Still planning.
+    Waiting,
+    /// The thread is gone (a planner panicked), and the planner with it.
+    Gone,
+}
+
+/// One long-lived thread that plans whatever it is handed, one job at a time.
+pub(super) struct PlanWorker {
+    jobs: mpsc::Sender<Job>,
+    answers: mpsc::Receiver<Answer>,
+}
+
+impl PlanWorker {
+    /// Starts the thread.
+    pub fn spawn() -> std::io::Result<Self> {
+        let (jobs, job_rx) = mpsc::channel::<Job>();
+        let (answer_tx, answers) = mpsc::channel();
+        std::thread::Builder::new()
+            .name("planner".into())
+            .spawn(move || {
+                // Ends when the loop drops its sender (the mission is over).
+                for Job {
+                    mut planner,
+                    snapshot,
+                } in job_rx
+                {
+                    let before = planner.guarded();
+                    let result = planner.plan(&snapshot.context());
+                    let guarded = planner.guarded() > before;
+                    let answer = Answer {
+                        planner,
+                        result,
+                        guarded,
+                    };
+                    if answer_tx.send(answer).is_err() {
+                        break;
+                    }
+                }
+            })?;
+        Ok(Self { jobs, answers })
+    }
+
+    /// Hands `planner` a job; `Err` gives the planner back when the thread is gone.
+    pub fn send(&self, planner: BoxedPlanner, snapshot: Snapshot) -> Result<(), BoxedPlanner> {
+        self.jobs
+            .send(Job { planner, snapshot })
+            .map_err(|e| e.0.planner)
+    }
+
+    /// The answer, if it has come.
+    pub fn poll(&self) -> Poll {
+        match self.answers.try_recv() {
+            Ok(a) => Poll::Answer(a),
+            Err(mpsc::TryRecvError::Empty) => Poll::Waiting,
+            Err(mpsc::TryRecvError::Disconnected) => Poll::Gone,
+        }
+    }
+}
+
+impl std::fmt::Debug for PlanWorker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PlanWorker").finish_non_exhaustive()
+    }
+}

@@ -104,6 +104,11 @@ pub trait DepthCamera {
 
     /// A frame, when one has arrived.
     fn poll(&mut self) -> Result<Option<Frame>, CameraError>;
+
+    /// Most bytes the camera ever held in its receive buffer (0: it has none).
+    fn buffer_peak(&self) -> usize {
+        0
+    }
 }
 
 impl<C: DepthCamera + ?Sized> DepthCamera for Box<C> {
@@ -113,6 +118,10 @@ impl<C: DepthCamera + ?Sized> DepthCamera for Box<C> {
 
     fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
         (**self).poll()
+    }
+
+    fn buffer_peak(&self) -> usize {
+        (**self).buffer_peak()
     }
 }
 
@@ -147,6 +156,8 @@ pub struct SitlCamera {
     buf: Vec<u8>,
     start: usize,
     chunk: Vec<u8>,
+    /// Most bytes ever held in `buf`.
+    peak: usize,
 }
 
 /// Most bytes buffered: one largest frame and then some.
@@ -167,6 +178,7 @@ impl SitlCamera {
             buf: Vec::new(),
             start: 0,
             chunk: vec![0u8; 256 * 1024],
+            peak: 0,
         }
     }
 
@@ -255,6 +267,10 @@ impl DepthCamera for SitlCamera {
         self.flush()
     }
 
+    fn buffer_peak(&self) -> usize {
+        self.peak
+    }
+
     fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
         self.finish_connecting()?;
         self.flush()?;
@@ -274,27 +290,33 @@ impl DepthCamera for SitlCamera {
                 }
                 match stream.read(&mut self.chunk[..room]) {
                     Ok(0) => return Err(self.drop_connection("closed by the camera".into())),
-                    Ok(n) => self.buf.extend_from_slice(&self.chunk[..n]),
+                    Ok(n) => {
+                        self.buf.extend_from_slice(&self.chunk[..n]);
+                        self.peak = self.peak.max(self.buf.len());
+                    }
                     Err(e) if e.kind() == ErrorKind::WouldBlock => break,
                     Err(e) if e.kind() == ErrorKind::Interrupted => continue,
                     Err(e) => return Err(self.drop_connection(format!("read: {e}"))),
                 }
             }
         }
-        let pending = &self.buf[self.start..];
-        match wire::decode_frame(pending) {
-            Ok(Some((view, used))) => {
-                let frame = Frame::from_view(&view);
-                self.start += used;
-                Ok(Some(frame))
-            }
-            Ok(None) => Ok(None),
-            Err(e) => {
-                let skip = e.discard().clamp(1, pending.len().max(1));
-                self.start = (self.start + skip).min(self.buf.len());
-                Err(CameraError::Corrupt(e))
-            }
-        }
+        let (used, frame) = decode_next(&self.buf[self.start..]);
+        self.start = (self.start + used).min(self.buf.len());
+        frame
+    }
+}
+
+/// The next frame of a received stream, and the bytes it consumed: a frame and its
+/// length, nothing (0: wait for more bytes), or corrupt data and at least one byte to
+/// skip, so the stream resynchronises and every call makes progress.
+pub fn decode_next(pending: &[u8]) -> (usize, Result<Option<Frame>, CameraError>) {
+    match wire::decode_frame(pending) {
+        Ok(Some((view, used))) => (used, Ok(Some(Frame::from_view(&view)))),
+        Ok(None) => (0, Ok(None)),
+        Err(e) => (
+            e.discard().clamp(1, pending.len().max(1)),
+            Err(CameraError::Corrupt(e)),
+        ),
     }
 }
 
@@ -411,6 +433,10 @@ impl<C: DepthCamera> RecordingCamera<C> {
 impl<C: DepthCamera> DepthCamera for RecordingCamera<C> {
     fn request(&mut self, seq: u32, fc_time_us: u64) -> Result<(), CameraError> {
         self.inner.request(seq, fc_time_us)
+    }
+
+    fn buffer_peak(&self) -> usize {
+        self.inner.buffer_peak()
     }
 
     fn poll(&mut self) -> Result<Option<Frame>, CameraError> {

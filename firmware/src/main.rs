@@ -38,6 +38,8 @@ use hestia_firmware::service::{Service, StartPolicy};
 const CAMERA_POLLS_PER_TURN: usize = 64;
 /// How long one turn waits for MAVLink input.
 const LINK_WAIT: Duration = Duration::from_millis(5);
+/// Handling one input longer than this is logged: the setpoint stream (20 Hz) waits on it.
+const STALL_WARNING: Duration = Duration::from_millis(50);
 /// Interval of the status log line.
 const STATUS_EVERY: Duration = Duration::from_secs(10);
 
@@ -176,12 +178,26 @@ struct Program {
     signalled: bool,
     status_clock: SystemClock,
     next_status: Duration,
+    /// The longest one input held the loop since the last mission report.
+    longest_stall: Duration,
 }
 
 impl Program {
     fn feed(&mut self, input: Input<'_>) {
+        let started = self.status_clock.now();
+        let kind = input.kind();
         let outputs = self.service.handle(input);
         self.carry_out(outputs);
+        let held = self.status_clock.now().saturating_sub(started);
+        if held > self.longest_stall {
+            self.longest_stall = held;
+        }
+        if held > STALL_WARNING {
+            log::warn!(
+                "the loop was held {:.0} ms by {kind}",
+                held.as_secs_f64() * 1e3
+            );
+        }
         while let Some(e) = self.camera_faults.pop_front() {
             let outputs = self.service.handle(Input::CameraFault(&e));
             self.carry_out(outputs);
@@ -190,6 +206,9 @@ impl Program {
         for mut report in self.service.take_finished() {
             report.malformed_mavlink = self.link.malformed();
             report.signing_refused = self.link.refused();
+            report.camera_buffer_peak = self.camera.buffer_peak() as u64;
+            report.longest_stall_ms = self.longest_stall.as_secs_f64() * 1e3;
+            self.longest_stall = Duration::ZERO;
             if let Some(r) = &self.recorder {
                 report.recorder_dropped = r.dropped();
                 r.record(Record::MissionEnd {
@@ -413,6 +432,7 @@ fn start(cfg: Config, policy: StartPolicy, config_text: String) -> anyhow::Resul
         signalled: false,
         status_clock: SystemClock::new(),
         next_status: STATUS_EVERY,
+        longest_stall: Duration::ZERO,
     })
 }
 

@@ -58,6 +58,13 @@ pub struct Report {
     pub signing_refused: crate::signing::SigningCounts,
     /// Corrupt camera data and camera connection faults.
     pub malformed_camera: u64,
+    /// Most bytes the camera's receive buffer ever held (filled in by the program).
+    #[serde(default)]
+    pub camera_buffer_peak: u64,
+    /// Longest the loop was held by one input (ms): the setpoint stream waits that long
+    /// (filled in by the program).
+    #[serde(default)]
+    pub longest_stall_ms: f64,
     /// Frames whose timestamp fell outside the pose history.
     pub unposed_frames: u64,
     /// Frames the fusion refused (size mismatch).

@@ -8,7 +8,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use hestia_core::fusion::{DepthImage, FusionError, FusionStats};
+use hestia_core::fusion::{DepthImage, FrameFusion, FusionError, FusionStats};
 use hestia_core::planner::{ImageView, PlanContext};
 use hestia_core::{CameraPose, VoxelGrid, VoxelState};
 
@@ -36,6 +36,34 @@ pub struct Scan {
     image: Arc<[f32]>,
     image_size: (usize, usize),
     views: usize,
+    /// A frame being fused a slice at a time (see [`Self::begin_fuse`]).
+    fusing: Option<Fusing>,
+}
+
+/// A frame whose fusion is under way.
+struct Fusing {
+    fusion: FrameFusion,
+    pose: CameraPose,
+    frame: Frame,
+}
+
+/// A frame fused: view number [`Scan::views`].
+#[derive(Debug)]
+pub struct Fused {
+    pub pose: CameraPose,
+    pub frame: Frame,
+    pub stats: FusionStats,
+}
+
+/// Image rows walked between two looks at the clock while fusing in slices.
+const ROWS_PER_LOOK: u32 = 4;
+
+fn depth_of(frame: &Frame) -> DepthImage<'_> {
+    DepthImage {
+        width: frame.width,
+        height: frame.height,
+        data: &frame.depth,
+    }
 }
 
 impl std::fmt::Debug for Scan {
@@ -57,6 +85,7 @@ impl Scan {
             image: Arc::from([]),
             image_size: (0, 0),
             views: 0,
+            fusing: None,
         }
     }
 
@@ -68,22 +97,78 @@ impl Scan {
         pose: &CameraPose,
         frame: &Frame,
     ) -> Result<FusionStats, FusionError> {
-        let image = DepthImage {
-            width: frame.width,
-            height: frame.height,
-            data: &frame.depth,
-        };
         let stats = self.grid.fuse_depth(
             &cfg.camera.intrinsics,
             pose,
-            &image,
+            &depth_of(frame),
             cfg.mission.fusion_stride,
         )?;
+        self.took(pose, frame);
+        Ok(stats)
+    }
+
+    /// Begins fusing `frame` taken at `pose`, to be carried on by [`Self::fuse_for`]
+    /// (the grid ends bit for bit as [`Self::fuse`] leaves it). A refused frame changes
+    /// nothing; a fusion still under way is dropped.
+    pub fn begin_fuse(
+        &mut self,
+        cfg: &Config,
+        pose: CameraPose,
+        frame: Frame,
+    ) -> Result<(), FusionError> {
+        if let Some(old) = self.fusing.take() {
+            self.grid.cancel_fusion(old.fusion);
+        }
+        let fusion = self.grid.begin_fusion(
+            &cfg.camera.intrinsics,
+            &pose,
+            &depth_of(&frame),
+            cfg.mission.fusion_stride,
+        )?;
+        self.fusing = Some(Fusing {
+            fusion,
+            pose,
+            frame,
+        });
+        Ok(())
+    }
+
+    /// Carries the fusion begun by [`Self::begin_fuse`] on for about `slice` on `clock`:
+    /// the fused frame once it is done, `None` while rows are left (or nothing is under
+    /// way). A clock that does not move fuses the whole frame in one call.
+    pub fn fuse_for<C: Clock + ?Sized>(
+        &mut self,
+        cfg: &Config,
+        clock: &C,
+        slice: Duration,
+    ) -> Option<Fused> {
+        let f = self.fusing.as_mut()?;
+        let started = clock.now();
+        let k = &cfg.camera.intrinsics;
+        while !self
+            .grid
+            .fuse_rows(&mut f.fusion, k, &depth_of(&f.frame), ROWS_PER_LOOK)
+        {
+            if clock.now().saturating_sub(started) >= slice {
+                return None;
+            }
+        }
+        let Fusing {
+            fusion,
+            pose,
+            frame,
+        } = self.fusing.take()?;
+        let stats = self.grid.finish_fusion(fusion);
+        self.took(&pose, &frame);
+        Some(Fused { pose, frame, stats })
+    }
+
+    /// A frame is in the grid: it is the last capture.
+    fn took(&mut self, pose: &CameraPose, frame: &Frame) {
         self.views += 1;
         self.last_pose = Some(*pose);
         self.image = frame.image().into();
         self.image_size = (frame.width as usize, frame.height as usize);
-        Ok(stats)
     }
 
     /// Plans the next view from the last capture's pose (or `current`, before any
@@ -133,16 +218,15 @@ impl Scan {
     }
 
     /// The round [`Self::begin_plan`] began: the primary's plan once it is back, the
-    /// fallback's at the deadline, `None` until then.
+    /// fallback's after the primary's deadline, `None` until then.
     pub fn poll_plan<C: Clock + ?Sized>(
         &mut self,
-        cfg: &Config,
         current: Option<CameraPose>,
         clock: &C,
     ) -> Option<PlanRound> {
-        self.round(cfg, current, |planner, ctx, _, budget| {
-            planner.poll(ctx, clock, budget)
-        })
+        let from = self.last_pose.or(current);
+        let result = self.planner.poll(clock)?;
+        Some(PlanRound { from, result })
     }
 
     /// Builds this round's context (the one place it is built) and runs `f` on it; a

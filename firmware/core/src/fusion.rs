@@ -100,6 +100,33 @@ impl FusionStats {
     }
 }
 
+/// One frame's fusion in progress: [`VoxelGrid::begin_fusion`] checks the frame,
+/// [`VoxelGrid::fuse_rows`] walks its rays a few image rows at a time, and
+/// [`VoxelGrid::finish_fusion`] applies them. Rays only OR marks into the grid, so a
+/// frame fused in slices gives the grid bit for bit a whole fusion gives: a flight loop
+/// can fuse between its setpoints, and a replay in one call.
+#[derive(Debug, Clone)]
+pub struct FrameFusion {
+    cam: Vec3,
+    cam_grid: Vec3,
+    to_grid: nalgebra::Matrix3<f32>,
+    inv_fx: f32,
+    inv_fy: f32,
+    stride: u32,
+    /// The next image row to walk.
+    next_row: u32,
+    width: u32,
+    height: u32,
+    stats: FusionStats,
+}
+
+impl FrameFusion {
+    /// Whether every row was walked.
+    pub fn rows_done(&self) -> bool {
+        self.next_row >= self.height
+    }
+}
+
 impl<const G: usize> VoxelGrid<G> {
     /// Fuses a depth image taken from `pose` with camera `k`, visiting every `stride`-th
     /// pixel in both directions. Bad pixels are counted, never fatal; a bad frame (size
@@ -111,6 +138,19 @@ impl<const G: usize> VoxelGrid<G> {
         depth: &DepthImage<'_>,
         stride: u32,
     ) -> Result<FusionStats, FusionError> {
+        let mut f = self.begin_fusion(k, pose, depth, stride)?;
+        self.fuse_rows(&mut f, k, depth, u32::MAX);
+        Ok(self.finish_fusion(f))
+    }
+
+    /// Checks a frame and prepares its fusion (the grid is not touched yet).
+    pub fn begin_fusion(
+        &self,
+        k: &Intrinsics,
+        pose: &CameraPose,
+        depth: &DepthImage<'_>,
+        stride: u32,
+    ) -> Result<FrameFusion, FusionError> {
         k.validate()?;
         if depth.width != k.width || depth.height != k.height || depth.data.len() != k.pixels() {
             return Err(FusionError::SizeMismatch {
@@ -130,20 +170,48 @@ impl<const G: usize> VoxelGrid<G> {
         }
         let rot = pose.rotation();
         let scene = *self.scene();
-        let cam_grid = scene.to_grid::<G>(&cam);
         // Per frame, not per pixel: camera-frame offsets straight to grid units, and the
         // focal lengths inverted (divisions were a third of a ray's setup).
-        let to_grid =
-            nalgebra::Matrix3::from_diagonal(&scene.voxel_size::<G>().map(|s| 1.0 / s)) * rot;
-        let (inv_fx, inv_fy) = (1.0 / k.fx, 1.0 / k.fy);
-        let mut stats = FusionStats::default();
+        Ok(FrameFusion {
+            cam,
+            cam_grid: scene.to_grid::<G>(&cam),
+            to_grid: nalgebra::Matrix3::from_diagonal(&scene.voxel_size::<G>().map(|s| 1.0 / s))
+                * rot,
+            inv_fx: 1.0 / k.fx,
+            inv_fy: 1.0 / k.fy,
+            stride,
+            next_row: 0,
+            width: k.width,
+            height: k.height,
+            stats: FusionStats::default(),
+        })
+    }
+
+    /// Walks the rays of up to `max_rows` more of the fusion's sampled image rows;
+    /// `true` once every row is walked. `k` and `depth` must be the ones it began with
+    /// (a different size walks nothing more).
+    pub fn fuse_rows(
+        &mut self,
+        f: &mut FrameFusion,
+        k: &Intrinsics,
+        depth: &DepthImage<'_>,
+        max_rows: u32,
+    ) -> bool {
+        if (k.width, k.height) != (f.width, f.height) || depth.data.len() != k.pixels() {
+            f.next_row = f.height;
+            return true;
+        }
         // Marks are ORed, so the order rays are walked in does not matter.
         let flags = self.flags.as_flattened_mut().as_flattened_mut();
-
-        for v in (0..k.height).step_by(stride as usize) {
+        let stats = &mut f.stats;
+        let mut rows = 0;
+        while f.next_row < k.height && rows < max_rows {
+            let v = f.next_row;
+            f.next_row = f.next_row.saturating_add(f.stride);
+            rows += 1;
             // `Intrinsics::pixel_ray`, by multiplication.
-            let ray_y = (v as f32 + 0.5 - k.cy) * inv_fy;
-            for u in (0..k.width).step_by(stride as usize) {
+            let ray_y = (v as f32 + 0.5 - k.cy) * f.inv_fy;
+            for u in (0..k.width).step_by(f.stride as usize) {
                 stats.pixels_visited += 1;
                 let d = depth.data[(v * k.width + u) as usize];
                 let (range, is_hit) = if !d.is_finite() {
@@ -162,8 +230,8 @@ impl<const G: usize> VoxelGrid<G> {
                     stats.hits += 1;
                     (d, true)
                 };
-                let ray = Vec3::new((u as f32 + 0.5 - k.cx) * inv_fx, ray_y, 1.0);
-                let end = cam_grid + to_grid * (ray * range);
+                let ray = Vec3::new((u as f32 + 0.5 - k.cx) * f.inv_fx, ray_y, 1.0);
+                let end = f.cam_grid + f.to_grid * (ray * range);
                 let hit_voxel = if is_hit { grid_voxel::<G>(&end) } else { None };
                 if is_hit && hit_voxel.is_none() {
                     stats.hits_outside_grid += 1;
@@ -173,13 +241,28 @@ impl<const G: usize> VoxelGrid<G> {
                 }
                 // The walk marks the hit voxel carved too: a hit mark wins over a carve
                 // in `apply_frame`, so the hit voxel is excluded without a test per step.
-                traverse_grid::<G>(&cam_grid, &end).for_each_index(|i| {
+                traverse_grid::<G>(&f.cam_grid, &end).for_each_index(|i| {
                     flags[i] |= FLAG_FRAME_CARVED;
                 });
             }
         }
-        self.apply_frame(&cam, &mut stats);
-        Ok(stats)
+        f.rows_done()
+    }
+
+    /// Applies the rays walked so far (all of them, once [`Self::fuse_rows`] said so):
+    /// one log-odds update per touched voxel, face bits for hit voxels.
+    pub fn finish_fusion(&mut self, f: FrameFusion) -> FusionStats {
+        let mut stats = f.stats;
+        self.apply_frame(&f.cam, &mut stats);
+        stats
+    }
+
+    /// Drops a fusion begun and not finished: its marks are cleared, the grid is as
+    /// before it began.
+    pub fn cancel_fusion(&mut self, _f: FrameFusion) {
+        for f in self.flags.as_flattened_mut().as_flattened_mut() {
+            *f &= !(FLAG_FRAME_CARVED | FLAG_FRAME_HIT);
+        }
     }
 
     /// Applies the per-frame marks: one log-odds update per touched voxel, face bits for
@@ -293,5 +376,57 @@ mod tests {
         let r = fuse_tiny(&mut g, &pose, &data);
         assert!(matches!(r, Err(FusionError::SizeMismatch { .. })));
         assert_eq!(g.count(|s| s != VoxelState::Unknown), 0);
+    }
+
+    #[test]
+    fn a_frame_fused_in_slices_is_bit_for_bit_a_whole_fusion() {
+        let k = Intrinsics {
+            width: 16,
+            height: 12,
+            fx: 12.0,
+            fy: 12.0,
+            cx: 8.0,
+            cy: 6.0,
+            ..Intrinsics::default()
+        };
+        let data: [f32; 192] = core::array::from_fn(|i| 3.0 + (i % 7) as f32 * 0.8);
+        let image = DepthImage {
+            width: 16,
+            height: 12,
+            data: &data,
+        };
+        let pose = CameraPose::new(Vec3::new(-8.0, 1.0, 4.0), 0.2, -0.1).unwrap();
+        for stride in [1, 2, 5] {
+            let mut whole = VoxelGrid::<20>::new(SceneBox::default());
+            let a = whole.fuse_depth(&k, &pose, &image, stride).unwrap();
+            let mut sliced = VoxelGrid::<20>::new(SceneBox::default());
+            let mut f = sliced.begin_fusion(&k, &pose, &image, stride).unwrap();
+            let mut calls = 0;
+            while !sliced.fuse_rows(&mut f, &k, &image, 1) {
+                calls += 1;
+            }
+            let b = sliced.finish_fusion(f);
+            assert_eq!(a, b, "stride {stride}");
+            assert!(whole == sliced, "stride {stride}");
+            assert_eq!(calls + 1, 12u32.div_ceil(stride), "one row a call");
+        }
+    }
+
+    #[test]
+    fn a_cancelled_fusion_leaves_the_grid_as_it_was() {
+        let mut g = VoxelGrid::<20>::new(SceneBox::default());
+        let pose = CameraPose::new(Vec3::new(-9.5, 0.0, 5.0), 0.0, 0.0).unwrap();
+        fuse_tiny(&mut g, &pose, &flat(5.0)).unwrap();
+        let before = g.clone();
+        let data = flat(7.0);
+        let image = DepthImage {
+            width: 4,
+            height: 4,
+            data: &data,
+        };
+        let mut f = g.begin_fusion(&tiny_camera(), &pose, &image, 1).unwrap();
+        g.fuse_rows(&mut f, &tiny_camera(), &image, 2);
+        g.cancel_fusion(f);
+        assert!(g == before);
     }
 }

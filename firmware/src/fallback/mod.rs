@@ -9,7 +9,7 @@ mod worker;
 use std::sync::Arc;
 use std::time::Duration;
 
-use hestia_core::planner::{Frontier, PlanContext, PlanError, Planner, Viewpoint};
+use hestia_core::planner::{PlanContext, PlanError, Planner, Viewpoint};
 
 use crate::clock::Clock;
 use crate::planners::{self, BoxedPlanner, G, PlannerBuildError, PlannerName};
@@ -38,24 +38,47 @@ pub struct Planned {
     pub fell_back: Option<String>,
 }
 
-/// Where the primary planner is.
-enum Primary {
+/// Where a planner is.
+enum Slot {
     /// Here, ready to plan.
     Ready(BoxedPlanner),
-    /// On the worker thread, handed over at this time (the loop's clock).
+    /// On its worker thread since `sent_at` (the loop's clock); `abandoned`: its round
+    /// went on without it, and it sits rounds out until it is back.
     Away { sent_at: Duration, abandoned: bool },
     /// It could not be built, or its thread died with it (why).
     Lost(&'static str),
 }
 
+impl Slot {
+    fn take(&mut self) -> Slot {
+        std::mem::replace(self, Slot::Lost("in transit"))
+    }
+}
+
+/// The planners' threads (see [`PlannerWithFallback::on_worker`]).
+struct Workers {
+    primary: PlanWorker,
+    /// `None` when there is no fallback.
+    fallback: Option<PlanWorker>,
+}
+
+/// The round begun on the threads.
+struct Round {
+    snapshot: Snapshot,
+    budget: Option<Duration>,
+    /// Why the primary's plan is not flown, once the fallback plans the round.
+    why: Option<String>,
+}
+
 /// The primary planner with `frontier` behind it.
 pub struct PlannerWithFallback {
-    primary: Primary,
+    primary: Slot,
     primary_name: PlannerName,
     /// `None` when the primary is `frontier` itself: nothing else to ask.
-    fallback: Option<Frontier<G>>,
-    /// Plans the primary off the loop, when enabled ([`Self::on_worker`]).
-    worker: Option<PlanWorker>,
+    fallback: Option<Slot>,
+    /// Plan off the loop, when enabled ([`Self::on_worker`]).
+    workers: Option<Workers>,
+    round: Option<Round>,
     fallbacks: usize,
     /// The primary's guard count as of its last plan (it may be away).
     guarded: usize,
@@ -70,18 +93,27 @@ impl std::fmt::Debug for PlannerWithFallback {
             .field("flying", &self.flying())
             .field("fallbacks", &self.fallbacks)
             .field("last_error", &self.last_error)
-            .field("worker", &self.worker.is_some())
+            .field("on_threads", &self.workers.is_some())
             .finish_non_exhaustive()
     }
 }
 
-/// A round begun on the worker: the plan now, or later from [`PlannerWithFallback::poll`].
+/// A round begun on the threads: the plan now, or later from [`PlannerWithFallback::poll`].
 #[derive(Debug, Clone, PartialEq)]
 pub enum Begun {
-    /// Planned already (the fallback, or no worker).
+    /// Planned already (no threads), or failed at once.
     Done(Result<Planned, String>),
-    /// The primary is planning on the worker.
+    /// A planner is at work on its thread.
     Waiting,
+}
+
+impl From<Begun> for Option<Result<Planned, String>> {
+    fn from(b: Begun) -> Self {
+        match b {
+            Begun::Done(r) => Some(r),
+            Begun::Waiting => None,
+        }
+    }
 }
 
 impl PlannerWithFallback {
@@ -98,11 +130,13 @@ impl PlannerWithFallback {
         seed: u64,
     ) -> Self {
         let needs_fallback = primary.is_none() || name != PlannerName::Frontier;
+        let frontier = || Slot::Ready(Box::new(planners::frontier(0)) as BoxedPlanner);
         let mut s = Self {
-            primary: primary.map_or(Primary::Lost("did not start"), Primary::Ready),
+            primary: primary.map_or(Slot::Lost("did not start"), Slot::Ready),
             primary_name: name,
-            fallback: needs_fallback.then(|| planners::frontier(0)),
-            worker: None,
+            fallback: needs_fallback.then(frontier),
+            workers: None,
+            round: None,
             fallbacks: 0,
             guarded: 0,
             last_error,
@@ -133,12 +167,20 @@ impl PlannerWithFallback {
         Self::start(name, planners::build(name, seed, model), seed)
     }
 
-    /// From now on the primary plans on a worker thread ([`Self::begin`], [`Self::poll`]);
-    /// when the thread cannot start, planning stays on the caller's (logged).
+    /// From now on both planners plan on threads of their own ([`Self::begin`],
+    /// [`Self::poll`]), each within the budget; when a thread cannot start, planning
+    /// stays on the caller's (logged).
     pub fn on_worker(mut self) -> Self {
-        match PlanWorker::spawn() {
-            Ok(w) => self.worker = Some(w),
-            Err(e) => log::error!("no planner thread ({e}): planning in the main loop"),
+        let workers = PlanWorker::spawn("planner").and_then(|primary| {
+            let fallback = match self.fallback {
+                Some(_) => Some(PlanWorker::spawn("fallback")?),
+                None => None,
+            };
+            Ok(Workers { primary, fallback })
+        });
+        match workers {
+            Ok(w) => self.workers = Some(w),
+            Err(e) => log::error!("no planner threads ({e}): planning in the main loop"),
         }
         self
     }
@@ -146,14 +188,14 @@ impl PlannerWithFallback {
     /// The planner that flies: the primary's name, or `frontier` when it could not start.
     pub fn flying(&self) -> &'static str {
         match self.primary {
-            Primary::Lost(_) => PlannerName::Frontier.as_str(),
+            Slot::Lost(_) => PlannerName::Frontier.as_str(),
             _ => self.primary_name.as_str(),
         }
     }
 
     /// Whether the primary planner started (and its thread, if it has one, lives).
     pub fn has_primary(&self) -> bool {
-        !matches!(self.primary, Primary::Lost(_))
+        !matches!(self.primary, Slot::Lost(_))
     }
 
     /// The last reason the primary's plan was not flown.
@@ -171,7 +213,7 @@ impl PlannerWithFallback {
     ) -> Result<Planned, String> {
         self.last_was_fallback = false;
         let why = match &mut self.primary {
-            Primary::Ready(p) => {
+            Slot::Ready(p) => {
                 let before = p.guarded();
                 let r = timed(p.as_mut(), ctx, clock, budget);
                 self.guarded = p.guarded();
@@ -186,13 +228,13 @@ impl PlannerWithFallback {
                     Err(why) => why,
                 }
             }
-            Primary::Away { .. } => PRIMARY_BUSY.to_string(),
-            Primary::Lost(why) => why.to_string(),
+            Slot::Away { .. } => PRIMARY_BUSY.to_string(),
+            Slot::Lost(why) => why.to_string(),
         };
         self.fall_back(why, ctx, clock, budget)
     }
 
-    /// Plans one view with the fallback alone, saying `why` (replays use it for the
+    /// Plans one view here with the fallback alone, saying `why` (replays use it for the
     /// rounds the primary sat out).
     pub fn fall_back<C: Clock + ?Sized>(
         &mut self,
@@ -201,23 +243,14 @@ impl PlannerWithFallback {
         clock: &C,
         budget: Option<Duration>,
     ) -> Result<Planned, String> {
-        self.last_was_fallback = false;
-        let has_primary = self.has_primary();
-        let Some(fallback) = self.fallback.as_mut() else {
-            log::warn!("planner {} failed: {why}", self.primary_name);
-            return Err(why);
-        };
-        if has_primary {
-            log::warn!(
-                "planner {} failed: {why}; falling back to frontier",
-                self.primary_name
-            );
+        self.note_fallback(&why);
+        let viewpoint = match &mut self.fallback {
+            None => return Err(why),
+            Some(Slot::Ready(f)) => timed(f.as_mut(), ctx, clock, budget),
+            Some(Slot::Away { .. }) => Err(PRIMARY_BUSY.to_string()),
+            Some(Slot::Lost(w)) => Err(w.to_string()),
         }
-        self.fallbacks += 1;
-        self.last_error = Some(why.clone());
-        self.last_was_fallback = true;
-        let viewpoint =
-            timed(fallback, ctx, clock, budget).map_err(|e| format!("{why}; frontier: {e}"))?;
+        .map_err(|e| format!("{why}; frontier: {e}"))?;
         Ok(Planned {
             viewpoint,
             guarded: false,
@@ -225,10 +258,27 @@ impl PlannerWithFallback {
         })
     }
 
-    /// Begins one view's plan: on the worker when there is one and the primary is free
-    /// (then [`Self::poll`] gives it); otherwise it is planned now, as [`Self::plan_within`]
-    /// would, except that a primary still busy with an abandoned plan sits the round out.
-    /// `image` is the buffer `ctx.image` views.
+    /// The fallback takes over a round: counted, logged, kept.
+    fn note_fallback(&mut self, why: &str) {
+        self.last_was_fallback = false;
+        if self.fallback.is_none() {
+            log::warn!("planner {} failed: {why}", self.primary_name);
+            return;
+        }
+        if self.has_primary() {
+            log::warn!(
+                "planner {} failed: {why}; falling back to frontier",
+                self.primary_name
+            );
+        }
+        self.fallbacks += 1;
+        self.last_error = Some(why.to_string());
+        self.last_was_fallback = true;
+    }
+
+    /// Begins one view's plan: on the threads when there are any (then [`Self::poll`]
+    /// gives it), otherwise here, as [`Self::plan_within`]. A planner still busy with an
+    /// abandoned plan sits the round out. `image` is the buffer `ctx.image` views.
     pub fn begin<C: Clock + ?Sized>(
         &mut self,
         ctx: &PlanContext<'_, G>,
@@ -237,87 +287,181 @@ impl PlannerWithFallback {
         budget: Option<Duration>,
     ) -> Begun {
         self.collect_late();
-        let Some(worker) = &self.worker else {
+        self.last_was_fallback = false;
+        let Some(workers) = &self.workers else {
             return Begun::Done(self.plan_within(ctx, clock, budget));
         };
-        let planner = match std::mem::replace(&mut self.primary, Primary::Lost("in transit")) {
-            Primary::Ready(p) => p,
-            other => {
-                self.primary = other;
-                return Begun::Done(self.plan_within(ctx, clock, budget));
+        let snapshot = Snapshot::of(ctx, image);
+        let why = match self.primary.take() {
+            Slot::Ready(p) => match workers.primary.send(p, snapshot.clone()) {
+                Ok(()) => {
+                    self.primary = Slot::Away {
+                        sent_at: clock.now(),
+                        abandoned: false,
+                    };
+                    self.round = Some(Round {
+                        snapshot,
+                        budget,
+                        why: None,
+                    });
+                    return Begun::Waiting;
+                }
+                Err(p) => {
+                    self.primary = Slot::Ready(p);
+                    self.lose_workers();
+                    return Begun::Done(self.plan_within(ctx, clock, budget));
+                }
+            },
+            away @ Slot::Away { .. } => {
+                self.primary = away;
+                PRIMARY_BUSY.to_string()
+            }
+            Slot::Lost(why) => {
+                self.primary = Slot::Lost(why);
+                why.to_string()
             }
         };
-        match worker.send(planner, Snapshot::of(ctx, image)) {
-            Ok(()) => {
-                self.primary = Primary::Away {
-                    sent_at: clock.now(),
-                    abandoned: false,
-                };
-                Begun::Waiting
-            }
-            Err(planner) => {
-                log::error!("the planner thread is gone: planning in the main loop");
-                self.worker = None;
-                self.primary = Primary::Ready(planner);
-                Begun::Done(self.plan_within(ctx, clock, budget))
-            }
-        }
+        self.begin_fallback(why, snapshot, budget, clock)
     }
 
-    /// The plan begun on the worker: `None` while the primary plans within `budget`;
-    /// at the deadline the primary is abandoned (it comes back when it finishes) and the
-    /// fallback plans `ctx`, which must be the context the round began with.
-    pub fn poll<C: Clock + ?Sized>(
+    /// The fallback's turn at a round the primary failed (`why`).
+    fn begin_fallback<C: Clock + ?Sized>(
         &mut self,
-        ctx: &PlanContext<'_, G>,
-        clock: &C,
+        why: String,
+        snapshot: Snapshot,
         budget: Option<Duration>,
-    ) -> Option<Result<Planned, String>> {
-        let Primary::Away {
-            sent_at,
-            abandoned: false,
-        } = self.primary
-        else {
+        clock: &C,
+    ) -> Begun {
+        self.note_fallback(&why);
+        let worker = self.workers.as_ref().and_then(|w| w.fallback.as_ref());
+        let (Some(slot), Some(worker)) = (self.fallback.as_mut(), worker) else {
+            return Begun::Done(Err(why));
+        };
+        let busy = match slot.take() {
+            Slot::Ready(f) => match worker.send(f, snapshot.clone()) {
+                Ok(()) => {
+                    *slot = Slot::Away {
+                        sent_at: clock.now(),
+                        abandoned: false,
+                    };
+                    self.round = Some(Round {
+                        snapshot,
+                        budget,
+                        why: Some(why),
+                    });
+                    return Begun::Waiting;
+                }
+                Err(_) => {
+                    *slot = Slot::Lost(DIED);
+                    DIED
+                }
+            },
+            Slot::Away { sent_at, abandoned } => {
+                *slot = Slot::Away { sent_at, abandoned };
+                PRIMARY_BUSY
+            }
+            Slot::Lost(w) => {
+                *slot = Slot::Lost(w);
+                w
+            }
+        };
+        Begun::Done(Err(format!("{why}; frontier: {busy}")))
+    }
+
+    /// The round begun on the threads: `None` while a planner is at work within the
+    /// budget. At the deadline the primary is abandoned (it comes back when it finishes)
+    /// and the fallback plans; a fallback past its own deadline fails the round.
+    pub fn poll<C: Clock + ?Sized>(&mut self, clock: &C) -> Option<Result<Planned, String>> {
+        let (budget, why) = {
+            let r = self.round.as_ref()?;
+            (r.budget, r.why.clone())
+        };
+        let over = |sent_at: Duration| {
+            let waited = clock.now().saturating_sub(sent_at);
+            budget.filter(|b| waited > *b).map(|b| {
+                format!(
+                    "{OVER_BUDGET} (abandoned after {:.3} s > {:.3} s)",
+                    waited.as_secs_f64(),
+                    b.as_secs_f64()
+                )
+            })
+        };
+        let Some(why) = why else {
+            // The primary's turn.
+            let Slot::Away { sent_at, .. } = self.primary else {
+                return None;
+            };
+            let failed = match self.workers.as_ref()?.primary.poll() {
+                Poll::Answer(a) => match self.welcome_primary(a) {
+                    Ok(planned) => {
+                        self.round = None;
+                        return Some(Ok(planned));
+                    }
+                    Err(why) => why,
+                },
+                Poll::Waiting => {
+                    let why = over(sent_at)?;
+                    self.primary = Slot::Away {
+                        sent_at,
+                        abandoned: true,
+                    };
+                    why
+                }
+                Poll::Gone => {
+                    self.primary = Slot::Lost(DIED);
+                    log::error!(
+                        "planner {} {DIED}: flying frontier from now on",
+                        self.primary_name
+                    );
+                    DIED.to_string()
+                }
+            };
+            let Round {
+                snapshot, budget, ..
+            } = self.round.take()?;
+            return self.begin_fallback(failed, snapshot, budget, clock).into();
+        };
+        // The fallback's turn.
+        let Some(Slot::Away { sent_at, .. }) = self.fallback else {
             return None;
         };
-        let worker = self.worker.as_ref()?;
-        self.last_was_fallback = false;
-        let why = match worker.poll() {
-            Poll::Answer(a) => match self.welcome(a) {
-                Ok(planned) => return Some(Ok(planned)),
-                Err(why) => why,
-            },
+        let answer = self.workers.as_ref()?.fallback.as_ref()?.poll();
+        let (slot, result) = match answer {
+            Poll::Answer(a) => (Slot::Ready(a.planner), checked(a.result)),
             Poll::Waiting => {
-                let waited = clock.now().saturating_sub(sent_at);
-                match budget {
-                    Some(b) if waited > b => {
-                        self.primary = Primary::Away {
-                            sent_at,
-                            abandoned: true,
-                        };
-                        format!(
-                            "{OVER_BUDGET} (abandoned after {:.3} s > {:.3} s)",
-                            waited.as_secs_f64(),
-                            b.as_secs_f64()
-                        )
-                    }
-                    _ => return None,
-                }
+                let late = over(sent_at)?;
+                (
+                    Slot::Away {
+                        sent_at,
+                        abandoned: true,
+                    },
+                    Err(late),
+                )
             }
-            Poll::Gone => self.lose_worker(),
+            Poll::Gone => (Slot::Lost(DIED), Err(DIED.to_string())),
         };
-        Some(self.fall_back(why, ctx, clock, budget))
+        self.fallback = Some(slot);
+        self.round = None;
+        Some(
+            result
+                .map(|viewpoint| Planned {
+                    viewpoint,
+                    guarded: false,
+                    fell_back: Some(why.clone()),
+                })
+                .map_err(|e| format!("{why}; frontier: {e}")),
+        )
     }
 
     /// The primary is back: its plan, checked as [`timed`] checks one.
-    fn welcome(&mut self, a: Answer) -> Result<Planned, String> {
+    fn welcome_primary(&mut self, a: Answer) -> Result<Planned, String> {
         let Answer {
             planner,
             result,
             guarded,
         } = a;
         self.guarded = planner.guarded();
-        self.primary = Primary::Ready(planner);
+        self.primary = Slot::Ready(planner);
         checked(result).map(|viewpoint| Planned {
             viewpoint,
             guarded,
@@ -325,41 +469,47 @@ impl PlannerWithFallback {
         })
     }
 
-    /// Takes the primary back if it has finished an abandoned plan (the plan is stale).
+    /// Takes back a planner that finished an abandoned plan (the plan is stale).
     fn collect_late(&mut self) {
-        let (
-            Primary::Away {
-                abandoned: true, ..
-            },
-            Some(worker),
-        ) = (&self.primary, &self.worker)
-        else {
-            return;
+        let Some(w) = &self.workers else { return };
+        let abandoned = |s: &Slot| {
+            matches!(
+                s,
+                Slot::Away {
+                    abandoned: true,
+                    ..
+                }
+            )
         };
-        match worker.poll() {
-            Poll::Answer(a) => {
+        let primary = abandoned(&self.primary).then(|| w.primary.poll());
+        let fallback = match (&self.fallback, &w.fallback) {
+            (Some(s), Some(fw)) if abandoned(s) => Some(fw.poll()),
+            _ => None,
+        };
+        match primary {
+            Some(Poll::Answer(a)) => {
                 log::info!("planner {}: back from an abandoned plan", self.primary_name);
-                let _stale = self.welcome(a);
+                let _stale = self.welcome_primary(a);
             }
-            Poll::Waiting => {}
-            Poll::Gone => {
-                self.lose_worker();
-            }
+            Some(Poll::Gone) => self.primary = Slot::Lost(DIED),
+            _ => {}
+        }
+        match fallback {
+            Some(Poll::Answer(a)) => self.fallback = Some(Slot::Ready(a.planner)),
+            Some(Poll::Gone) => self.fallback = Some(Slot::Lost(DIED)),
+            _ => {}
         }
     }
 
-    /// The worker thread died, and the primary with it: `frontier` flies from now on.
-    fn lose_worker(&mut self) -> String {
-        const WHY: &str = "died on its thread";
-        log::error!(
-            "planner {} {WHY}: flying frontier from now on",
-            self.primary_name
-        );
-        self.worker = None;
-        self.primary = Primary::Lost(WHY);
-        WHY.to_string()
+    /// The threads are gone: plan here from now on.
+    fn lose_workers(&mut self) {
+        log::error!("the planner threads are gone: planning in the main loop");
+        self.workers = None;
     }
 }
+
+/// Why a planner that died on its thread no longer plans.
+const DIED: &str = "died on its thread";
 
 /// One planner's plan, refused when over `budget` or without a camera pose.
 fn timed<C: Clock + ?Sized>(
@@ -416,9 +566,9 @@ impl Planner<G> for PlannerWithFallback {
 
     fn considered(&self) -> &[Viewpoint] {
         match (&self.primary, &self.fallback) {
-            (Primary::Ready(p), _) if !self.last_was_fallback => p.considered(),
-            (_, Some(f)) => f.considered(),
-            (Primary::Ready(p), None) => p.considered(),
+            (Slot::Ready(p), _) if !self.last_was_fallback => p.considered(),
+            (_, Some(Slot::Ready(f))) => f.considered(),
+            (Slot::Ready(p), None) => p.considered(),
             _ => &[],
         }
     }
@@ -431,16 +581,16 @@ impl Planner<G> for PlannerWithFallback {
 
     fn reset(&mut self, seed: u64) {
         let fallback_seed = match &mut self.primary {
-            Primary::Ready(p) => {
+            Slot::Ready(p) => {
                 p.reset(seed);
                 seed ^ FALLBACK_SEED_MIX
             }
-            // A primary away on the worker keeps its state: this is a bug's only path.
-            Primary::Away { .. } => seed ^ FALLBACK_SEED_MIX,
+            // A planner away on its thread keeps its state (only built ones are reset).
+            Slot::Away { .. } => seed ^ FALLBACK_SEED_MIX,
             // Frontier flies the whole mission: it gets the mission's seed, as if chosen.
-            Primary::Lost(_) => seed,
+            Slot::Lost(_) => seed,
         };
-        if let Some(f) = self.fallback.as_mut() {
+        if let Some(Slot::Ready(f)) = self.fallback.as_mut() {
             f.reset(fallback_seed);
         }
     }

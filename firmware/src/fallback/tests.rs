@@ -4,7 +4,7 @@
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use hestia_core::planner::{PlanContext, PlanError, Planner, Viewpoint};
+use hestia_core::planner::{Frontier, PlanContext, PlanError, Planner, Viewpoint};
 use hestia_core::{CameraPose, Vec3, VoxelGrid};
 
 use super::*;
@@ -74,10 +74,10 @@ fn with_context<T>(f: impl FnOnce(&PlanContext<'_, G>) -> T) -> T {
 }
 
 /// Polls (on a still clock) until the worker answers; real time bounds it.
-fn wait(p: &mut PlannerWithFallback, ctx: &PlanContext<'_, G>, clock: &ManualClock) -> Planned {
+fn wait(p: &mut PlannerWithFallback, clock: &ManualClock) -> Planned {
     let t0 = Instant::now();
     loop {
-        if let Some(r) = p.poll(ctx, clock, BUDGET) {
+        if let Some(r) = p.poll(clock) {
             return r.expect("a plan");
         }
         assert!(t0.elapsed() < Duration::from_secs(10), "no answer");
@@ -119,7 +119,7 @@ fn a_plan_on_the_worker_is_the_plan_made_here() {
         for _ in 0..3 {
             let a = here.plan_within(ctx, &clock, BUDGET).unwrap();
             assert_eq!(away.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
-            let b = wait(&mut away, ctx, &clock);
+            let b = wait(&mut away, &clock);
             assert_eq!(a, b);
             assert_eq!(b.fell_back, None);
         }
@@ -133,31 +133,54 @@ fn at_the_deadline_the_fallback_flies_and_the_primary_sits_out_until_it_is_back(
         let (mut p, gate) = gated(3);
         assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
         clock.advance(Duration::from_millis(400));
-        assert_eq!(p.poll(ctx, &clock, BUDGET), None, "still within the budget");
+        assert_eq!(p.poll(&clock), None, "still within the budget");
         clock.advance(Duration::from_millis(200));
-        let abandoned = p.poll(ctx, &clock, BUDGET).unwrap().unwrap();
+        // Abandoned: the fallback plans on its own thread.
+        let abandoned = wait(&mut p, &clock);
         let why = abandoned.fell_back.as_deref().unwrap();
         assert!(why.starts_with(OVER_BUDGET), "{why}");
         assert_eq!(Planner::fallbacks(&p), 1);
 
-        // The next round, with the primary still busy: the fallback's at once.
-        let Begun::Done(Ok(busy)) = p.begin(ctx, None, &clock, BUDGET) else {
-            panic!("the fallback should plan at once");
-        };
+        // The next round, with the primary still busy: the fallback's.
+        assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+        let busy = wait(&mut p, &clock);
         assert_eq!(busy.fell_back.as_deref(), Some(PRIMARY_BUSY));
-        assert_eq!(p.poll(ctx, &clock, BUDGET), None, "nothing is waited for");
 
         // Once its stale plan is done, the primary plans again.
         gate.send(true).unwrap();
         let t0 = Instant::now();
-        while p.begin(ctx, None, &clock, BUDGET) != Begun::Waiting {
+        loop {
+            assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+            if wait(&mut p, &clock).fell_back.is_none() {
+                break;
+            }
             assert!(t0.elapsed() < Duration::from_secs(10), "never came back");
-            std::thread::sleep(Duration::from_millis(1));
+            gate.send(true).unwrap();
         }
-        gate.send(true).unwrap();
-        let fresh = wait(&mut p, ctx, &clock);
-        assert_eq!(fresh.fell_back, None);
         assert!(p.has_primary());
+    });
+}
+
+#[test]
+fn a_fallback_past_its_own_deadline_fails_the_round() {
+    with_context(|ctx| {
+        let clock = ManualClock::new();
+        let (mut p, _gate) = gated(4);
+        assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+        clock.advance(Duration::from_millis(600));
+        // The primary is abandoned and the fallback sent; poll before it answers with a
+        // clock past the fallback's deadline too.
+        let first = p.poll(&clock);
+        let second = first.or_else(|| {
+            clock.advance(Duration::from_millis(600));
+            p.poll(&clock)
+        });
+        // Frontier answers in microseconds: either it made it, or the round failed.
+        match second {
+            Some(Ok(planned)) => assert!(planned.fell_back.is_some()),
+            Some(Err(e)) => assert!(e.contains("frontier: over its time budget"), "{e}"),
+            None => panic!("the round should be over"),
+        }
     });
 }
 
@@ -168,7 +191,7 @@ fn a_primary_that_dies_on_its_thread_leaves_frontier_flying() {
         let (mut p, gate) = gated(5);
         assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
         gate.send(false).unwrap();
-        let planned = wait(&mut p, ctx, &clock);
+        let planned = wait(&mut p, &clock);
         assert!(
             planned
                 .fell_back
@@ -178,10 +201,8 @@ fn a_primary_that_dies_on_its_thread_leaves_frontier_flying() {
         );
         assert!(!p.has_primary());
         assert_eq!(p.flying(), "frontier");
-        // And from then on frontier plans at once, here.
-        let Begun::Done(Ok(next)) = p.begin(ctx, None, &clock, BUDGET) else {
-            panic!("frontier should plan at once");
-        };
-        assert!(next.viewpoint.pose().is_ok());
+        // And from then on frontier plans, on its thread.
+        assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+        assert!(wait(&mut p, &clock).viewpoint.pose().is_ok());
     });
 }

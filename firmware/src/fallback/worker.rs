@@ -94,12 +94,12 @@ pub(super) struct PlanWorker {
 }
 
 impl PlanWorker {
-    /// Starts the thread.
-    pub fn spawn() -> std::io::Result<Self> {
+    /// Starts the thread, called `name`.
+    pub fn spawn(name: &str) -> std::io::Result<Self> {
         let (jobs, job_rx) = mpsc::channel::<Job>();
         let (answer_tx, answers) = mpsc::channel();
         std::thread::Builder::new()
-            .name("planner".into())
+            .name(name.into())
             .spawn(move || {
                 // Ends when the loop drops its sender (the mission is over).
                 for Job {

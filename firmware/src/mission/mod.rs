@@ -53,6 +53,20 @@ pub enum Input<'a> {
     Model(&'a crate::models::ModelDone),
 }
 
+impl Input<'_> {
+    /// What kind of input this is, in a word (for logs).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Input::Mavlink(_) => "a MAVLink message",
+            Input::Frame(_) => "a depth frame",
+            Input::CameraFault(_) => "a camera fault",
+            Input::Tick => "a tick",
+            Input::Shutdown => "the shutdown",
+            Input::Model(_) => "a model action's end",
+        }
+    }
+}
+
 /// What the view cycle reads now (a macro: it borrows fields, not the whole mission).
 macro_rules! at {
     ($m:expr, $now:expr) => {
@@ -162,6 +176,8 @@ impl<C: Clock> Mission<C> {
             signing_refused: Default::default(),
             recorder_dropped: 0,
             malformed_camera: v.malformed_camera,
+            camera_buffer_peak: 0,
+            longest_stall_ms: 0.0,
             unposed_frames: v.unposed_frames,
             refused_frames: v.refused_frames,
             stale_frames: v.stale_frames,
@@ -204,6 +220,11 @@ impl<C: Clock> Mission<C> {
             (State::Views, ViewState::Capture { seq, .. }) => Some(seq),
             _ => None,
         }
+    }
+
+    /// Whether a plan is being waited for (the planners are at work on their threads).
+    pub fn planning(&self) -> bool {
+        matches!(self.views.state(), ViewState::Plan { .. })
     }
 
     /// Whether the vehicle is flying to a viewpoint.

@@ -3,6 +3,7 @@
 use super::*;
 use crate::camera::{CameraError, Frame};
 use crate::recorder::Record;
+use crate::scan::Fused;
 
 impl ViewCycle {
     pub(super) fn request_capture<C: Clock>(
@@ -89,28 +90,10 @@ impl ViewCycle {
             self.retry_capture(attempts, at, out);
             return;
         };
-        match self.scan.fuse(at.cfg, &pose, &f) {
-            Ok(stats) => {
-                log::info!(
-                    "view {}/{} fused at ({:.2}, {:.2}, {:.2}) yaw {:.1} pitch {:.1}: {} hits, {} new faces, coverage estimate {:.3}",
-                    self.scan.views(),
-                    at.cfg.mission.views,
-                    pose.position.x,
-                    pose.position.y,
-                    pose.position.z,
-                    pose.yaw.to_degrees(),
-                    pose.pitch.to_degrees(),
-                    stats.hits,
-                    stats.faces_newly_seen,
-                    self.coverage_estimate()
-                );
-                out.push(ViewStep::Record(Record::Capture {
-                    view: self.scan.views(),
-                    pose,
-                    frame: f,
-                    grid: Box::new(self.scan.grid().clone()),
-                }));
-                self.after_capture(at, out);
+        match self.scan.begin_fuse(at.cfg, pose, f) {
+            Ok(()) => {
+                self.state = ViewState::Fuse { seq };
+                self.fuse_more(at, out);
             }
             Err(e) => {
                 self.counts.refused_frames += 1;
@@ -118,6 +101,34 @@ impl ViewCycle {
                 self.retry_capture(attempts, at, out);
             }
         }
+    }
+
+    /// Fuses another slice of the frame; once it is all in, records it and moves on.
+    pub(super) fn fuse_more<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        let Some(Fused { pose, frame, stats }) = self.scan.fuse_for(at.cfg, at.clock, FUSION_SLICE)
+        else {
+            return;
+        };
+        log::info!(
+            "view {}/{} fused at ({:.2}, {:.2}, {:.2}) yaw {:.1} pitch {:.1}: {} hits, {} new faces, coverage estimate {:.3}",
+            self.scan.views(),
+            at.cfg.mission.views,
+            pose.position.x,
+            pose.position.y,
+            pose.position.z,
+            pose.yaw.to_degrees(),
+            pose.pitch.to_degrees(),
+            stats.hits,
+            stats.faces_newly_seen,
+            self.coverage_estimate()
+        );
+        out.push(ViewStep::Record(Record::Capture {
+            view: self.scan.views(),
+            pose,
+            frame,
+            grid: Box::new(self.scan.grid().clone()),
+        }));
+        self.after_capture(at, out);
     }
 
     fn after_capture<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {

@@ -22,6 +22,9 @@ use crate::telemetry::Telemetry;
 
 /// Gimbal pitch commands are repeated at this interval while flying to a view.
 const GIMBAL_INTERVAL: Duration = Duration::from_millis(500);
+/// Fusion runs in slices of about this long per call: the loop's setpoints (20 Hz) wait
+/// at most this on it, however slow the CPU.
+const FUSION_SLICE: Duration = Duration::from_millis(10);
 
 /// What the view cycle asks for; the mission carries it out.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,6 +62,10 @@ pub(crate) enum ViewState {
     /// Waiting for the planner's thread (since `started`, on the mission's clock).
     Plan {
         started: Duration,
+    },
+    /// Fusing frame `seq`, a slice per call (the loop streams setpoints in between).
+    Fuse {
+        seq: u32,
     },
 }
 
@@ -179,6 +186,7 @@ impl ViewCycle {
                 }
             }
             ViewState::Plan { started } => self.poll_plan(started, at, out),
+            ViewState::Fuse { .. } => self.fuse_more(at, out),
         }
     }
 

@@ -25,7 +25,7 @@ impl ViewCycle {
         at: &Now<'_, C>,
         out: &mut Vec<ViewStep>,
     ) {
-        if let Some(round) = self.scan.poll_plan(at.cfg, at.tel.current_pose(), at.clock) {
+        if let Some(round) = self.scan.poll_plan(at.tel.current_pose(), at.clock) {
             self.planned(round, started, at, out);
         }
     }

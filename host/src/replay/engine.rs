@@ -12,7 +12,7 @@ use std::time::Duration;
 use hestia_core::planner::Viewpoint;
 use hestia_firmware::clock::Clock;
 use hestia_firmware::config::Config;
-use hestia_firmware::fallback::PlannerWithFallback;
+use hestia_firmware::fallback::{PRIMARY_BUSY, PlannerWithFallback};
 use hestia_firmware::recorder::schema::{first_grid_difference, grid_cells};
 use hestia_firmware::recorder::{ExactPose, PlanRecord, RecordedCapture, Recording, Step};
 use hestia_firmware::scan::{PlanRound, Scan};
@@ -74,26 +74,59 @@ impl fmt::Display for Divergence {
     }
 }
 
-/// A clock for replanning: still, except that it makes the first plan timed on it look
-/// over any budget when the recorded primary overran its own (so the fallback flies in
-/// the replay as it did in flight), and never again.
+/// A clock for replanning: still, except that it makes a planner timed on it look over
+/// any budget when the recorded one overran its own (the primary, the fallback after it,
+/// or both), so the fallback flies, or the round fails, in the replay as it did in flight.
 #[derive(Debug)]
 pub struct ReplayClock {
-    overran: bool,
+    /// Per planner timed in the round, in order: whether it overran.
+    overran: [bool; 2],
     calls: Cell<u32>,
 }
 
 /// Far past any planner time budget.
 const OVERRUN: Duration = Duration::from_secs(3600);
 
+/// How a round went in flight, as its record tells.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Flown {
+    primary_overran: bool,
+    primary_sat_out: bool,
+    fallback_overran: bool,
+    fallback_sat_out: bool,
+}
+
+impl Flown {
+    fn of(r: &PlanRecord) -> Self {
+        use hestia_firmware::fallback::OVER_BUDGET;
+        // A round that failed says why in `error` ("primary's reason; frontier: its
+        // reason"); one the fallback flew, in `fell_back`.
+        let why = r.fell_back.as_deref().or(r.error.as_deref()).unwrap_or("");
+        let frontier = r
+            .error
+            .as_deref()
+            .and_then(|e| e.split_once("; frontier: "))
+            .map_or("", |(_, f)| f);
+        Self {
+            primary_overran: why.starts_with(OVER_BUDGET),
+            primary_sat_out: why.starts_with(PRIMARY_BUSY),
+            fallback_overran: frontier.starts_with(OVER_BUDGET),
+            fallback_sat_out: frontier.starts_with(PRIMARY_BUSY),
+        }
+    }
+}
+
 impl ReplayClock {
     /// The clock for replanning `recorded`.
     pub fn for_round(recorded: &PlanRecord) -> Self {
+        let f = Flown::of(recorded);
+        let overran = if f.primary_sat_out {
+            [f.fallback_overran, false]
+        } else {
+            [f.primary_overran, f.fallback_overran]
+        };
         Self {
-            overran: recorded
-                .fell_back
-                .as_deref()
-                .is_some_and(|why| why.starts_with(hestia_firmware::fallback::OVER_BUDGET)),
+            overran,
             calls: Cell::new(0),
         }
     }
@@ -103,8 +136,9 @@ impl Clock for ReplayClock {
     fn now(&self) -> Duration {
         let n = self.calls.get();
         self.calls.set(n.saturating_add(1));
-        // Calls 0 and 1 time the primary's plan.
-        if self.overran && n >= 1 {
+        // Each planner is timed by two calls, before and after its plan.
+        let planner = (n / 2) as usize;
+        if n % 2 == 1 && self.overran.get(planner).copied().unwrap_or(false) {
             OVERRUN
         } else {
             Duration::ZERO
@@ -265,15 +299,17 @@ fn plan(
         });
     }
     let clock = ReplayClock::for_round(p);
-    // A round the primary sat out in flight (still busy with an abandoned plan on its
-    // thread) is the fallback's alone here too: the primary's state must not move.
-    let busy = p
-        .fell_back
-        .as_deref()
-        .filter(|why| why.starts_with(hestia_firmware::fallback::PRIMARY_BUSY));
-    let PlanRound { from, result } = match busy {
-        Some(why) => scan.plan_without_primary(cfg, Some(p.from.pose()), &clock, why),
-        None => scan.plan(cfg, Some(p.from.pose()), &clock),
+    // A planner that sat a round out in flight (still busy with an abandoned plan on its
+    // thread) sits it out here too: its state must not move.
+    let flown = Flown::of(p);
+    let from = Some(p.from.pose());
+    let PlanRound { from, result } = match (flown.primary_sat_out, flown.fallback_sat_out) {
+        (_, true) => PlanRound {
+            from,
+            result: Err(p.error.clone().unwrap_or_default()),
+        },
+        (true, false) => scan.plan_without_primary(cfg, from, &clock, PRIMARY_BUSY),
+        (false, false) => scan.plan(cfg, from, &clock),
     };
     let from = from.unwrap_or_else(|| p.from.pose());
     let replayed = PlanRecord::new(p.view, scan.planner(), &from, &result, 0.0);
@@ -354,7 +390,7 @@ mod tests {
             rec.steps.push(Step::Capture(Box::new(c)));
             // A planner that overran in flight: the budget checked against a slow clock.
             let slow = ReplayClock {
-                overran: overrun_at == Some(view),
+                overran: [overrun_at == Some(view), false],
                 calls: Cell::new(0),
             };
             let PlanRound { from, result } = scan.plan(cfg, None, &slow);

@@ -205,6 +205,16 @@ pub struct Audit {
     pub commands_refused: u64,
     /// Times OFFBOARD fell back to hold for lack of setpoints.
     pub offboard_losses: u64,
+    /// When OFFBOARD was first lost (simulated s).
+    #[serde(default)]
+    pub offboard_lost_at: Option<f64>,
+    /// When the last position target came (simulated s).
+    #[serde(default)]
+    pub last_setpoint_at: Option<f64>,
+    /// How far the vehicle moved from where it was at the last position target to the
+    /// end (m): what it did once the companion fell silent.
+    #[serde(default)]
+    pub drift_after_last_setpoint_m: Option<f32>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -229,6 +239,8 @@ pub struct Autopilot {
     rtl: RtlPhase,
     home_ned: Vec3,
     setpoint_times: VecDeque<f64>,
+    /// Where the body was at the last position target (NED).
+    pos_at_last_setpoint: Option<Vec3>,
     now: f64,
     in_breach: bool,
     /// What happened, for the report.
@@ -259,6 +271,7 @@ impl Autopilot {
             rtl: RtlPhase::Climb,
             home_ned,
             setpoint_times: VecDeque::new(),
+            pos_at_last_setpoint: None,
             now: 0.0,
             in_breach: false,
             audit: Audit::default(),
@@ -319,6 +332,15 @@ impl Autopilot {
         }
     }
 
+    /// The audit at the end of the run (with the drift since the last position target).
+    pub fn final_audit(&self) -> Audit {
+        let mut a = self.audit.clone();
+        a.drift_after_last_setpoint_m = self
+            .pos_at_last_setpoint
+            .map(|p| (self.body.pos - p).norm());
+        a
+    }
+
     fn say(&mut self, s: impl Into<String>) {
         self.outbox.push(s.into());
     }
@@ -344,6 +366,8 @@ impl Autopilot {
             return;
         }
         self.audit.setpoints += 1;
+        self.audit.last_setpoint_at = Some(self.now);
+        self.pos_at_last_setpoint = Some(self.body.pos);
         self.setpoint_times.push_back(self.now);
         while self
             .setpoint_times
@@ -500,6 +524,7 @@ impl Autopilot {
         if self.mode == Mode::Offboard && self.setpoint_times.back().is_none_or(|&t| now - t > 1.0)
         {
             self.audit.offboard_losses += 1;
+            self.audit.offboard_lost_at.get_or_insert(now);
             self.say("Offboard lost: holding");
             self.set_mode(Mode::Hold);
         }

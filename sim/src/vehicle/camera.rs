@@ -37,6 +37,12 @@ pub struct CameraStats {
     pub frames_sent: u64,
     /// Frames deliberately corrupted before sending (`--corrupt-every`).
     pub frames_corrupted: u64,
+    /// Answers of junk (`--camera-fault junk`).
+    #[serde(default)]
+    pub junk_sent: u64,
+    /// Connections refused in a blackout (`--camera-fault blackout`).
+    #[serde(default)]
+    pub refused: u64,
 }
 
 /// The camera's TCP server.
@@ -44,6 +50,8 @@ pub struct CameraStats {
 pub struct CameraServer {
     listener: TcpListener,
     client: Option<(TcpStream, Vec<u8>)>,
+    /// Drop the client and refuse new ones (a blackout).
+    pub refuse: bool,
     /// Counters.
     pub stats: CameraStats,
 }
@@ -56,6 +64,7 @@ impl CameraServer {
         Ok(Self {
             listener,
             client: None,
+            refuse: false,
             stats: CameraStats::default(),
         })
     }
@@ -67,6 +76,13 @@ impl CameraServer {
 
     /// Accepts a new client and returns the capture requests received since last time.
     pub fn poll(&mut self) -> Vec<CaptureRequest> {
+        if self.refuse {
+            self.client = None;
+            while self.listener.accept().is_ok() {
+                self.stats.refused += 1;
+            }
+            return Vec::new();
+        }
         if let Ok((s, _)) = self.listener.accept()
             && s.set_nonblocking(true).is_ok()
         {
@@ -117,6 +133,13 @@ impl CameraServer {
 
     /// Sends an encoded frame to the client (blocking, with a timeout).
     pub fn send(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.send_raw(bytes)?;
+        self.stats.frames_sent += 1;
+        Ok(())
+    }
+
+    /// Sends bytes to the client as they are (blocking, with a timeout).
+    pub fn send_raw(&mut self, bytes: &[u8]) -> io::Result<()> {
         let Some((stream, _)) = self.client.as_mut() else {
             return Err(io::Error::new(
                 io::ErrorKind::NotConnected,
@@ -129,8 +152,6 @@ impl CameraServer {
         stream.set_nonblocking(true)?;
         if r.is_err() {
             self.client = None;
-        } else {
-            self.stats.frames_sent += 1;
         }
         r
     }

@@ -17,6 +17,7 @@ pub mod camera;
 pub mod dropout;
 pub mod dynamics;
 pub mod events;
+pub mod faults;
 pub mod frames;
 pub mod link;
 pub mod run;

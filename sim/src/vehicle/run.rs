@@ -24,6 +24,7 @@ use super::camera::{self, CameraServer, Scorer};
 use super::dropout::DropoutWatch;
 use super::dynamics::Limits;
 pub use super::events::{CoverageCounts, DropoutReport, Report, VehicleEvent};
+use super::faults::{self, CameraFault};
 use super::frames::LocalFrame;
 use super::link::{self, AUTOPILOT_COMPONENT, Link};
 use super::telemetry::Telemetry;
@@ -135,6 +136,15 @@ pub struct VehicleArgs {
     /// zero), once this many views were captured.
     #[arg(long)]
     pub reboot_at_view: Option<u32>,
+    /// Make the camera fail from this view on (see `faults`).
+    #[arg(long, value_enum)]
+    pub camera_fault: Option<CameraFault>,
+    /// The view after which the camera fault begins.
+    #[arg(long, default_value_t = 2)]
+    pub camera_fault_at_view: u32,
+    /// How long a camera blackout lasts (simulated seconds).
+    #[arg(long, default_value_t = 40.0)]
+    pub camera_fault_s: f64,
     /// Write the final JSON report here.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -320,6 +330,8 @@ struct Vehicle<'a> {
     rebooted: bool,
     /// Physics step (s).
     dt: f64,
+    /// When the camera fault began (simulated s).
+    camera_fault_since: Option<f64>,
 }
 
 impl<'a> Vehicle<'a> {
@@ -345,6 +357,7 @@ impl<'a> Vehicle<'a> {
             booted: 0.0,
             rebooted: false,
             dt: 1.0 / a.physics_hz,
+            camera_fault_since: None,
         }
     }
 
@@ -378,7 +391,20 @@ impl<'a> Vehicle<'a> {
 
     /// Answers every capture request; starts the dropout when its view is reached.
     fn serve_camera(&mut self) {
+        let fault = self.camera_fault();
+        self.w.cam.refuse = fault == Some(CameraFault::Blackout);
         for req in self.w.cam.poll() {
+            match fault {
+                Some(CameraFault::Stall) => continue,
+                Some(CameraFault::Junk) => {
+                    let junk = faults::junk(faults::JUNK_BYTES, u64::from(req.seq));
+                    if self.w.cam.send_raw(&junk).is_ok() {
+                        self.w.cam.stats.junk_sent += 1;
+                    }
+                    continue;
+                }
+                _ => {}
+            }
             if !self.capture(req.seq) {
                 continue;
             }
@@ -458,6 +484,24 @@ impl<'a> Vehicle<'a> {
             voxel_coverage: f64::from(c.voxel_ratio()),
         });
         true
+    }
+
+    /// The camera fault in force now, if any (it begins once its view was captured; a
+    /// blackout ends after its time).
+    fn camera_fault(&mut self) -> Option<CameraFault> {
+        let fault = self.a.camera_fault?;
+        if self.camera_fault_since.is_none() && self.w.scorer.views >= self.a.camera_fault_at_view {
+            self.camera_fault_since = Some(self.t);
+            emit(&VehicleEvent::Status {
+                t: self.t,
+                text: format!("camera fault: {fault:?}"),
+            });
+        }
+        let since = self.camera_fault_since?;
+        match fault {
+            CameraFault::Blackout if self.t > since + self.a.camera_fault_s => None,
+            f => Some(f),
+        }
     }
 
     /// Catches up with real time, at most a quarter simulated second per round so the
@@ -553,7 +597,7 @@ impl<'a> Vehicle<'a> {
             wall_time_s: start.elapsed().as_secs_f64(),
             distance_m: flight.distance,
             camera: w.cam.stats,
-            audit: w.ap.audit.clone(),
+            audit: w.ap.final_audit(),
             dropout,
         }
     }

@@ -13,11 +13,13 @@ use std::sync::mpsc::RecvTimeoutError;
 use std::time::{Duration, Instant};
 
 pub mod proxy;
+pub mod tap;
 
 use hestia_firmware::report::Report as FirmwareReport;
 use hestia_sim::vehicle::sitl::{Sitl, SitlOptions};
 pub use hestia_sim::vehicle::sitl::{firmware_toml, vehicle_flags};
 pub use hestia_sim::vehicle::{Flavour, Report, VehicleEvent};
+pub use proxy::{Impairment, LossyProxy};
 
 /// The path of a workspace binary, or a panic saying how to build it.
 /// `HESTIA_VEHICLE`, `HESTIA_FIRMWARE` or `HESTIA` override the path.
@@ -61,6 +63,11 @@ pub struct RunOpts {
     /// Serve mode: the vehicle's ground-station port (0: a free one) and the firmware
     /// idle until a ground station starts a mission.
     pub serve: Option<u16>,
+    /// The companion's link to the vehicle through an impairing proxy: (companion to
+    /// vehicle, vehicle to companion).
+    pub link: Option<(Impairment, Impairment)>,
+    /// More firmware config lines (after the `[planner]` keys).
+    pub firmware_toml: Vec<String>,
 }
 
 impl RunOpts {
@@ -73,6 +80,8 @@ impl RunOpts {
             vehicle_args: Vec::new(),
             model: None,
             serve: None,
+            link: None,
+            firmware_toml: Vec::new(),
         }
     }
 }
@@ -82,6 +91,8 @@ impl RunOpts {
 pub struct Run {
     /// The pair; declared before `dir` so the processes die before their folder goes.
     sitl: Sitl,
+    /// The impairing proxy between them, if asked for.
+    pub proxy: Option<LossyProxy>,
     /// Logs, config and report.
     pub dir: tempfile::TempDir,
     /// Every event seen so far.
@@ -94,7 +105,17 @@ impl Run {
     /// Starts the vehicle, waits for its ports, then starts the firmware.
     pub fn start(o: &RunOpts) -> Run {
         let dir = tempfile::tempdir().expect("temp dir");
-        let sitl = Sitl::launch(&SitlOptions {
+        let mut proxy = None;
+        let route = |vehicle: &str| -> anyhow::Result<String> {
+            let Some((up, down)) = o.link else {
+                return Ok(vehicle.to_string());
+            };
+            let p = LossyProxy::impaired("127.0.0.1:0".parse()?, vehicle.parse()?, up, down, 2026)?;
+            let via = p.local_addr().to_string();
+            proxy = Some(p);
+            Ok(via)
+        };
+        let options = SitlOptions {
             vehicle_bin: bin("hestia-vehicle"),
             firmware_bin: bin("hestia-firmware"),
             dir: dir.path().to_path_buf(),
@@ -105,16 +126,17 @@ impl Run {
             planner: o.planner.clone(),
             model: o.model.clone(),
             views: o.views,
-            firmware_toml: Vec::new(),
+            firmware_toml: o.firmware_toml.clone(),
             serve: o.serve,
-        })
-        .unwrap_or_else(|e| {
+        };
+        let sitl = Sitl::launch_via(&options, route).unwrap_or_else(|e| {
             let log = std::fs::read_to_string(dir.path().join("vehicle.log")).unwrap_or_default();
             panic!("starting the SITL pair: {e:#}\nvehicle log:\n{log}")
         });
         let mavlink = sitl.mavlink().to_string();
         Run {
             sitl,
+            proxy,
             dir,
             seen: Vec::new(),
             mavlink,
@@ -188,6 +210,11 @@ impl Run {
             .wait_firmware(timeout, |e| seen.push(e.clone()))
             .ok()
             .flatten()
+    }
+
+    /// Kills the firmware outright (SIGKILL), as a crash would.
+    pub fn kill_firmware(&mut self) {
+        self.sitl.kill_firmware();
     }
 
     /// Kills the vehicle outright (no report).
@@ -289,6 +316,33 @@ pub fn commands_heard(addr: &str, dur: Duration) -> Vec<(Duration, String)> {
 /// The last `HESTIA_RESULT {json}` line of a firmware log.
 pub fn firmware_result(log: &str) -> Option<FirmwareReport> {
     hestia_firmware::report::last_result(log)
+}
+
+/// `hestia replay FILE ARGS`: its success, and its stdout and stderr.
+pub fn replay(file: &Path, args: &[&str]) -> (bool, String) {
+    let out = std::process::Command::new(bin("hestia"))
+        .arg("replay")
+        .arg(file)
+        .args(args)
+        .output()
+        .expect("run hestia replay");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    (
+        out.status.success(),
+        format!("{stdout}{}", String::from_utf8_lossy(&out.stderr)),
+    )
+}
+
+/// The one flight recording (`.mcap`) in `dir`.
+pub fn recording_in(dir: &Path) -> PathBuf {
+    let files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    files[0].clone()
 }
 
 /// Writes `s` to stderr (test output) with a prefix; used to record measured figures.

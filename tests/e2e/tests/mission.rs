@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use hestia_e2e::{Report, SPEEDUP, alter_depth, bin, note, serial};
+use hestia_e2e::{Report, SPEEDUP, alter_depth, bin, note, recording_in, replay, serial};
 
 const VIEWS: usize = 10;
 
@@ -20,35 +20,14 @@ const VIEWS: usize = 10;
 /// views, which each cost far more.
 const MIN_FACE_COVERAGE: f64 = 0.80;
 
-/// `hestia replay FILE ARGS`: its success and stdout.
-fn replay(file: &Path, args: &[&str]) -> (bool, String) {
-    let out = Command::new(bin("hestia"))
-        .arg("replay")
-        .arg(file)
-        .args(args)
-        .output()
-        .expect("run hestia replay");
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    (
-        out.status.success(),
-        format!("{stdout}{}", String::from_utf8_lossy(&out.stderr)),
-    )
-}
-
 /// The one recording `hestia sitl --record` left in `dir`.
 fn recording(dir: &Path) -> PathBuf {
-    let files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .unwrap()
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
-        .collect();
-    assert_eq!(files.len(), 1, "{files:?}");
+    let file = recording_in(dir);
     assert!(
-        files[0].with_extension("truth.json").is_file(),
+        file.with_extension("truth.json").is_file(),
         "ground truth kept beside it"
     );
-    files[0].clone()
+    file
 }
 
 fn mission(autopilot: &str) -> (tempfile::TempDir, PathBuf) {

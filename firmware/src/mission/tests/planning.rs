@@ -119,7 +119,14 @@ fn a_planner_that_never_answers_on_its_thread_holds_nothing_up() {
         PlannerWithFallback::new(PlannerName::Policy, Box::new(Wedged(rx)), 1).on_worker();
     let mission = Mission::new(cfg.clone(), clock.clone(), planning);
     let mut rig = Rig::with(cfg, clock, mission, Autopilot::Ardupilot);
-    rig.run(200.0);
+    while rig.t < 200.0 && !rig.subject.over() {
+        rig.step();
+        if rig.subject.planning() {
+            // The fallback plans on a real thread: give it real time (25 steps to its
+            // deadline make 125 ms).
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+    }
     let (ok, reason) = rig.subject.outcome().cloned().unwrap();
     assert!(ok, "{reason}");
     let r = rig.subject.report();

@@ -115,6 +115,12 @@ impl Sitl {
     /// Starts the vehicle, waits for its ports, writes the firmware's config and starts
     /// the firmware.
     pub fn launch(o: &SitlOptions) -> Result<Self> {
+        Self::launch_via(o, |mavlink| Ok(mavlink.to_string()))
+    }
+
+    /// As [`Self::launch`], with the firmware pointed at `route(vehicle's MAVLink
+    /// address)` instead: a proxy between the two (an impaired link, in the tests).
+    pub fn launch_via(o: &SitlOptions, route: impl FnOnce(&str) -> Result<String>) -> Result<Self> {
         let (mut vehicle, events) = spawn_vehicle(o)?;
         let ready = events
             .recv_timeout(READY_TIMEOUT)
@@ -133,7 +139,7 @@ impl Sitl {
             bail!("the vehicle bound no ground-station port (is it older than --gcs?)");
         }
         let lifeline = vehicle.0.stdin.take();
-        let firmware = spawn_firmware(o, &mavlink, &camera)?;
+        let firmware = spawn_firmware(o, &route(&mavlink)?, &camera)?;
         Ok(Self {
             firmware,
             vehicle,
@@ -222,6 +228,11 @@ impl Sitl {
         }
         self.firmware.kill();
         Ok(None)
+    }
+
+    /// Kills the firmware outright (SIGKILL: no shutdown, no report), as a crash would.
+    pub fn kill_firmware(&mut self) {
+        self.firmware.kill();
     }
 
     /// Kills the vehicle outright (it writes no report).

@@ -1,0 +1,275 @@
+//! Faults injected into real processes on loopback: an impaired link, a junk flood, a
+//! camera that stalls, blacks out or streams junk, a planner that takes 2 s, the
+//! companion killed. Gaps are measured by the vehicle in real time (`Report::link`).
+
+use std::net::UdpSocket;
+use std::time::{Duration, Instant};
+
+use hestia_e2e::{Flavour, Flown, Impairment, Run, RunOpts, note, recording_in, replay, serial};
+
+/// Longest silence allowed between setpoints (the firmware streams at 20 Hz).
+const SETPOINT_GAP_S: f64 = 0.1;
+/// Longest silence allowed between the companion's heartbeats (1 Hz).
+const HEARTBEAT_GAP_S: f64 = 1.2;
+const MISSION: Duration = Duration::from_secs(240);
+
+/// The streams the companion sent, as the proxy saw them arrive.
+fn assert_streams_kept(what: &str, run: &Run) {
+    let l = run
+        .proxy
+        .as_ref()
+        .expect("a proxy timing the streams")
+        .gaps();
+    note(&format!(
+        "{what}: longest setpoint gap {:.3} s over {} setpoints, longest heartbeat gap {:.3} s",
+        l.max_setpoint_gap_s, l.setpoints, l.max_heartbeat_gap_s
+    ));
+    assert!(l.setpoints > 50, "{what}: {l:?}");
+    assert!(
+        l.max_setpoint_gap_s <= SETPOINT_GAP_S,
+        "{what}: setpoints paused: {l:?}"
+    );
+    assert!(
+        l.max_heartbeat_gap_s <= HEARTBEAT_GAP_S,
+        "{what}: heartbeats paused: {l:?}"
+    );
+}
+
+fn impaired_mission(autopilot: Flavour, up: Impairment, down: Impairment) {
+    let _one = serial();
+    let mut o = RunOpts::new(autopilot, 6);
+    o.link = Some((up, down));
+    let Flown {
+        run, report, fw, ..
+    } = Run::fly(&o, MISSION);
+    let c = run.proxy.as_ref().expect("the proxy").counts();
+    let (up_n, down_n) = (c.upstream.get(), c.downstream.get());
+    let (up_d, down_d) = (c.upstream.disorder(), c.downstream.disorder());
+    note(&format!(
+        "{autopilot} impaired: to the vehicle {} passed, {} lost, {} doubled, {} reordered; back {} passed, {} lost, {} doubled, {} reordered; {} views, {} command resends",
+        up_n.0,
+        up_n.1,
+        up_d.0,
+        up_d.1,
+        down_n.0,
+        down_n.1,
+        down_d.0,
+        down_d.1,
+        report.views_captured,
+        fw.command_resends
+    ));
+    assert!(
+        up_n.1 > 0 && up_d.0 > 0 && up_d.1 > 0,
+        "the link was impaired"
+    );
+    assert_eq!(down_n.1 > 0, down.loss > 0.0);
+    assert!(fw.ok, "{fw:#?}");
+    // `fly` checked: every view, landed, 0 setpoints outside the safe box.
+    run.keep_if_asked();
+}
+
+fn bad_link(loss: f64) -> Impairment {
+    Impairment {
+        loss,
+        duplicate: 0.05,
+        reorder: 0.05,
+        jitter: Duration::from_millis(50),
+    }
+}
+
+#[test]
+fn an_impaired_link_both_ways_ardupilot_completes_inside_the_box() {
+    impaired_mission(Flavour::ArduPilot, bad_link(0.2), bad_link(0.2));
+}
+
+#[test]
+fn an_impaired_link_with_one_way_loss_px4_completes_inside_the_box() {
+    impaired_mission(Flavour::Px4, bad_link(0.2), bad_link(0.0));
+}
+
+#[test]
+fn a_junk_flood_at_the_companion_keeps_setpoints_and_heartbeats_flowing() {
+    let _one = serial();
+    let mut o = RunOpts::new(Flavour::Px4, 6);
+    // A clean proxy: it learns the companion's address, which the flood then hits.
+    o.link = Some((Impairment::default(), Impairment::default()));
+    let mut run = Run::start(&o);
+    assert!(
+        run.wait_view(1, Duration::from_secs(60)).is_some(),
+        "{}",
+        run.log("firmware.log")
+    );
+    let target = run
+        .proxy
+        .as_ref()
+        .and_then(|p| p.client())
+        .expect("the companion's address");
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut junk = vec![0u8; 1472];
+    let mut s = 0x2545_f491_4f6c_dd1du64;
+    let (start, mut sent) = (Instant::now(), 0u64);
+    // 2,000 datagrams/s of 1,472 bytes for 5 s, paced in 10 ms batches.
+    while start.elapsed() < Duration::from_secs(5) {
+        let due = (start.elapsed().as_secs_f64() * 2000.0) as u64;
+        while sent < due {
+            for b in junk.iter_mut() {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                *b = s as u8;
+            }
+            let _ = sock.send_to(&junk, target);
+            sent += 1;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let status = run.wait_firmware(MISSION);
+    let log = run.log("firmware.log");
+    assert!(status.is_some_and(|s| s.success()), "{status:?}\n{log}");
+    let fw = run.firmware_result().expect("HESTIA_RESULT");
+    let report = run.vehicle_report();
+    note(&format!(
+        "flood: {sent} datagrams sent; malformed MAVLink counted {:?}",
+        fw.malformed_mavlink
+    ));
+    assert!(sent >= 9_000, "{sent}");
+    assert!(
+        fw.malformed_mavlink.total() > 0,
+        "{:?}",
+        fw.malformed_mavlink
+    );
+    assert_streams_kept("flood", &run);
+    assert_eq!(report.setpoint_violations, 0);
+    assert_eq!(report.audit.offboard_losses, 0, "{:?}", report.audit);
+    run.keep_if_asked();
+}
+
+#[test]
+fn a_camera_that_stalls_blacks_out_or_streams_junk_holds_then_returns_with_the_reason() {
+    for fault in ["stall", "blackout", "junk"] {
+        let _one = serial();
+        let mut o = RunOpts::new(Flavour::Px4, 10);
+        // The blackout (60 simulated s = 15 s real) outlasts the capture retries (4 x 2 s).
+        o.vehicle_args = vec![
+            format!("--camera-fault={fault}"),
+            "--camera-fault-at-view=2".into(),
+            "--camera-fault-s=60".into(),
+        ];
+        o.firmware_toml = vec!["[timeouts]".into(), "capture_s = 2.0".into()];
+        o.link = Some((Impairment::default(), Impairment::default()));
+        let mut run = Run::start(&o);
+        let status = run.wait_firmware(MISSION);
+        let log = run.log("firmware.log");
+        let fw = run
+            .firmware_result()
+            .unwrap_or_else(|| panic!("no HESTIA_RESULT:\n{log}"));
+        let report = run.vehicle_report();
+        note(&format!(
+            "camera {fault}: {} after {} views; camera faults counted {}, buffer peak {} bytes; vehicle {:?}",
+            fw.reason, fw.views_taken, fw.malformed_camera, fw.camera_buffer_peak, report.camera
+        ));
+        assert!(
+            status.is_some_and(|s| !s.success()),
+            "{fault}: {status:?}\n{log}"
+        );
+        assert!(!fw.ok && fw.reason.contains("camera"), "{fault}: {fw:#?}");
+        assert_eq!(fw.views_taken, 2, "{fault}");
+        assert!(
+            fw.camera_buffer_peak as usize <= hestia_firmware::camera::MAX_BUFFER,
+            "{fault}: {}",
+            fw.camera_buffer_peak
+        );
+        assert!(report.landed, "{fault}: returned and landed: {report:#?}");
+        assert_eq!(report.setpoint_violations, 0);
+        assert_eq!(
+            report.audit.offboard_losses, 0,
+            "{fault}: {:?}",
+            report.audit
+        );
+        assert_streams_kept(&format!("camera {fault}"), &run);
+        match fault {
+            "junk" => assert!(report.camera.junk_sent > 0 && fw.malformed_camera > 0),
+            "blackout" => assert!(report.camera.refused > 0, "{:?}", report.camera),
+            _ => {}
+        }
+        run.keep_if_asked();
+    }
+}
+
+#[test]
+fn a_planner_that_takes_2_s_is_abandoned_at_the_deadline_and_px4_keeps_offboard() {
+    let _one = serial();
+    let mut o = RunOpts::new(Flavour::Px4, 4);
+    o.planner = "slow".into();
+    o.link = Some((Impairment::default(), Impairment::default()));
+    let Flown {
+        run,
+        report,
+        fw,
+        log,
+    } = Run::fly(&o, MISSION);
+    note(&format!(
+        "slow planner: {} fallbacks over {} views, OFFBOARD losses {}",
+        fw.fallbacks, fw.views_taken, report.audit.offboard_losses
+    ));
+    assert!(fw.ok && fw.fallbacks >= 3, "every plan fell back: {fw:#?}");
+    assert_eq!(fw.planner, "slow");
+    assert!(
+        log.contains(hestia_firmware::fallback::OVER_BUDGET),
+        "{log}"
+    );
+    assert_eq!(report.audit.offboard_losses, 0, "{:?}", report.audit);
+    assert_streams_kept("slow planner", &run);
+    // The flight's recording replays bit for bit, abandoned plans included.
+    let rec = recording_in(&run.dir.path().join("state/recordings"));
+    let (ok, shown) = replay(&rec, &[]);
+    assert!(ok && shown.contains("bit-identical"), "{shown}");
+    run.keep_if_asked();
+}
+
+/// `kill -9` of the companion mid-mission: PX4 leaves OFFBOARD within its loss timeout
+/// (1 s of setpoints missing), ArduPilot stays in GUIDED holding its last target.
+#[test]
+fn the_companion_killed_mid_mission_px4_leaves_offboard_ardupilot_holds() {
+    for autopilot in [Flavour::Px4, Flavour::ArduPilot] {
+        let _one = serial();
+        let mut run = Run::start(&RunOpts::new(autopilot, 30));
+        assert!(
+            run.wait_view(2, Duration::from_secs(60)).is_some(),
+            "{}",
+            run.log("firmware.log")
+        );
+        run.kill_firmware();
+        // 16 simulated seconds with nobody commanding.
+        std::thread::sleep(Duration::from_secs(4));
+        let r = run.vehicle_report();
+        let a = &r.audit;
+        let last = a.last_setpoint_at.expect("setpoints came");
+        note(&format!(
+            "{autopilot} after kill -9: mode {}, OFFBOARD lost at {:?} (last setpoint {last:.2}), drift {:?} m, landed {}",
+            r.mode, a.offboard_lost_at, a.drift_after_last_setpoint_m, r.landed
+        ));
+        assert!(r.sim_time_s - last > 10.0, "the vehicle ran on: {r:#?}");
+        assert!(!r.landed, "still in the air");
+        match autopilot {
+            Flavour::Px4 => {
+                let lost = a.offboard_lost_at.expect("PX4 left OFFBOARD");
+                assert_eq!(a.offboard_losses, 1);
+                assert!(
+                    lost - last <= 1.05,
+                    "left OFFBOARD {:.2} s after the last setpoint",
+                    lost - last
+                );
+                assert_eq!(r.mode, "Hold");
+            }
+            Flavour::ArduPilot => {
+                assert_eq!(r.mode, "Guided");
+                assert_eq!(a.offboard_losses, 0);
+                // It finishes the step it was given, then stays there.
+                let drift = a.drift_after_last_setpoint_m.expect("a drift");
+                assert!(drift < 3.5, "{drift}");
+            }
+        }
+        run.keep_if_asked();
+    }
+}

@@ -1,0 +1,11 @@
+#![no_main]
+//! cargo-fuzz target `mesh_ply`: see `hestia_fuzz::TARGETS`.
+
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(
+    |data: &[u8]| {
+        let run = hestia_fuzz::target("mesh_ply").expect("a target").run;
+        run(data);
+    }
+);

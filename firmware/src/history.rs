@@ -70,6 +70,14 @@ impl<T: Lerp> History<T> {
         self.samples.back().copied()
     }
 
+    /// Whether `t_us` is past the newest sample by more than the tolerance: a query
+    /// there may succeed once later samples arrive.
+    pub fn ends_before(&self, t_us: u64) -> bool {
+        self.samples
+            .back()
+            .is_none_or(|&(last, _)| t_us > last.saturating_add(self.tolerance_us))
+    }
+
     /// Forgets everything (the flight controller rebooted: its clock restarted).
     pub fn clear(&mut self) {
         self.samples.clear();

@@ -297,6 +297,14 @@ impl Telemetry {
         CameraPose::new(position, yaw, pitch).ok()
     }
 
+    /// Whether telemetry has not reached `t_us` yet (a frame newer than the newest
+    /// position, yaw or gimbal sample: the link delays telemetry, not the camera's frames).
+    pub fn behind(&self, t_us: u64) -> bool {
+        self.positions.ends_before(t_us)
+            || self.yaws.ends_before(t_us)
+            || (self.pitches.latest().is_some() && self.pitches.ends_before(t_us))
+    }
+
     /// The camera pose now, from the latest samples.
     pub fn current_pose(&self) -> Option<CameraPose> {
         let p = self.position?;

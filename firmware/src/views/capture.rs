@@ -80,8 +80,27 @@ impl ViewCycle {
             self.counts.stale_frames += 1;
             return;
         }
+        self.pose_and_fuse(f, at.now, attempts, at, out);
+    }
+
+    /// Fuses `f` at the pose interpolated at its timestamp; a frame newer than the
+    /// telemetry waits for it (since `since`, up to the position timeout).
+    fn pose_and_fuse<C: Clock>(
+        &mut self,
+        f: Frame,
+        since: Duration,
+        attempts: u32,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
+        let seq = f.seq;
         let commanded_pitch = self.goal.map_or(0.0, |g| g.pitch);
         let Some(pose) = at.tel.pose_at(f.timestamp_us, commanded_pitch) else {
+            let waited = at.now.saturating_sub(since).as_secs_f64();
+            if at.tel.behind(f.timestamp_us) && waited <= at.cfg.timeouts.position_s {
+                self.awaiting_pose = Some((f, since));
+                return;
+            }
             self.counts.unposed_frames += 1;
             log::warn!(
                 "frame {seq} at t={} us is outside the pose history: captured again",
@@ -101,6 +120,21 @@ impl ViewCycle {
                 self.retry_capture(attempts, at, out);
             }
         }
+    }
+
+    /// A frame that waits for telemetry to reach its timestamp: posed and fused once it
+    /// has, or dropped (and asked for again) at the position timeout.
+    pub(super) fn pose_waiting<C: Clock>(
+        &mut self,
+        attempts: u32,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) -> bool {
+        let Some((f, since)) = self.awaiting_pose.take() else {
+            return false;
+        };
+        self.pose_and_fuse(f, since, attempts, at, out);
+        true
     }
 
     /// Fuses another slice of the frame; once it is all in, records it and moves on.

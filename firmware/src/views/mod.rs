@@ -109,6 +109,8 @@ pub(crate) struct ViewCycle {
     plan_failures_in_row: u32,
     warned_no_gimbal: bool,
     counts: ViewCounts,
+    /// A frame that arrived before the telemetry of its moment (and since when).
+    awaiting_pose: Option<(crate::camera::Frame, Duration)>,
 }
 
 impl std::fmt::Debug for ViewCycle {
@@ -133,6 +135,7 @@ impl ViewCycle {
             plan_failures_in_row: 0,
             warned_no_gimbal: false,
             counts: ViewCounts::default(),
+            awaiting_pose: None,
         }
     }
 
@@ -175,6 +178,9 @@ impl ViewCycle {
             ViewState::Capture {
                 sent_at, attempts, ..
             } => {
+                if self.pose_waiting(attempts, at, out) {
+                    return;
+                }
                 if at.now.saturating_sub(sent_at).as_secs_f64() > at.cfg.timeouts.capture_s {
                     log::warn!("no depth frame within {:.1} s", at.cfg.timeouts.capture_s);
                     self.retry_capture(attempts, at, out);

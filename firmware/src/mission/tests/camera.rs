@@ -92,3 +92,23 @@ fn corrupt_awaited_frame_is_requested_again_at_once() {
     );
     assert_eq!(rig.subject.report().malformed_camera, 2);
 }
+
+#[test]
+fn a_frame_newer_than_the_telemetry_waits_for_it_then_is_fused() {
+    let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 4");
+    rig.camera = false;
+    rig.run_until(60.0, |r| r.subject.awaited_frame().is_some());
+    let seq = rig.subject.awaited_frame().unwrap();
+    let before = rig.subject.report().views_taken;
+    // Telemetry delayed by the link: the frame is stamped 300 ms past the newest sample.
+    let mut f = rig.vehicle.render(&rig.cfg, seq);
+    f.timestamp_us += 300_000;
+    rig.feed(Input::Frame(f));
+    assert_eq!(rig.subject.report().views_taken, before, "not posed yet");
+    for _ in 0..25 {
+        rig.step();
+    }
+    let r = rig.subject.report();
+    assert_eq!(r.views_taken, before + 1, "{r:?}");
+    assert_eq!(r.unposed_frames, 0);
+}

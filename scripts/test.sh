@@ -20,7 +20,10 @@ echo "== build"
 cargo build --workspace --locked
 
 echo "== rust tests"
-cargo test --workspace --locked --no-fail-fast
+# Libraries, binaries and test targets: examples and benchmarks are left to
+# `cargo clippy --all-targets` (linking each one would cost CI a minute apiece), and the
+# crates have no doctests (their doc blocks are `text`).
+cargo test --workspace --locked --no-fail-fast --lib --bins --tests
 
 echo "== python interoperability tests"
 export HESTIA_BIN_DIR="${CARGO_TARGET_DIR:-$PWD/target}/debug"

@@ -129,6 +129,14 @@ impl Session {
                 log::warn!("stream request for message {id} not accepted ({why}): continuing");
                 self.start_setup_step(step + 1, now, tel, cfg, out);
             }
+            (CommandOutcome::Failed(_, why), SetupStep::Takeoff) if self.climbing(tel) => {
+                // The first takeoff took and its ACK was lost: a resend is refused by a
+                // vehicle already in the air (as ArduPilot does). The climb says it flew.
+                log::warn!(
+                    "takeoff resend refused ({why}), but the vehicle is climbing: continuing"
+                );
+                self.start_setup_step(step + 1, now, tel, cfg, out);
+            }
             (CommandOutcome::Failed(_, why), SetupStep::Takeoff) => {
                 self.finish_mission(false, format!("takeoff failed: {why}"), now, cfg, out);
             }
@@ -140,6 +148,20 @@ impl Session {
                 self.end(false, format!("setup failed: {why}"));
             }
         }
+    }
+
+    /// Whether the vehicle is in the air or clearly above its launch point (0.5 m).
+    fn climbing(&self, tel: &Telemetry) -> bool {
+        use mavlink::dialects::ardupilotmega::MavLandedState as L;
+        let in_air = matches!(
+            tel.landed_state,
+            Some(L::MAV_LANDED_STATE_IN_AIR | L::MAV_LANDED_STATE_TAKEOFF)
+        );
+        let above = match (tel.position, self.launch) {
+            (Some(p), Some(l)) => p.enu.z - l.z > 0.5,
+            _ => false,
+        };
+        in_air || above
     }
 
     /// The session's command acknowledgements.

@@ -167,3 +167,23 @@ fn shutdown_finishes_the_command_then_holds() {
     assert!(rig.vehicle.setpoints.len() > n);
     assert!((Vec3::new(last.x, last.y, last.z) - *at).norm() < 1e-4);
 }
+
+#[test]
+fn a_takeoff_whose_ack_was_lost_is_not_taken_for_a_refusal() {
+    let cfg = config("[mission]\nviews = 2");
+    let mut rig = Rig::frontier(cfg, Autopilot::Ardupilot);
+    rig.vehicle.lose_takeoff_ack = true;
+    rig.run(120.0);
+    let (ok, reason) = rig.subject.outcome().cloned().expect("mission ended");
+    assert!(ok, "{reason}");
+    let takeoffs = rig
+        .commands()
+        .iter()
+        .filter(|&&c| c == MavCmd::MAV_CMD_NAV_TAKEOFF)
+        .count();
+    assert_eq!(
+        takeoffs, 2,
+        "resent once, refused as already flying, and flown on"
+    );
+    assert_eq!(rig.subject.report().views_taken, 2);
+}

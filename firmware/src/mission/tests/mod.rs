@@ -66,6 +66,8 @@ pub(crate) struct Vehicle {
     pub time_us: u64,
     pub ack: bool,
     held_acks: Vec<COMMAND_ACK_DATA>,
+    /// Lose the first takeoff's ACK (the takeoff itself happens).
+    lose_takeoff_ack: bool,
     hold_acks: bool,
     pub commands: Vec<(f64, COMMAND_LONG_DATA)>,
     pub setpoints: Vec<(f64, SET_POSITION_TARGET_LOCAL_NED_DATA, Vec3)>,
@@ -98,6 +100,7 @@ impl Vehicle {
             ack: true,
             held_acks: Vec::new(),
             hold_acks: false,
+            lose_takeoff_ack: false,
             commands: Vec::new(),
             setpoints: Vec::new(),
             heartbeat: true,
@@ -124,7 +127,12 @@ impl Vehicle {
                     if !self.ack {
                         continue;
                     }
+                    let mut result = MavResult::MAV_RESULT_ACCEPTED;
                     match c.command {
+                        // As ArduPilot: no takeoff for a vehicle in the air.
+                        MavCmd::MAV_CMD_NAV_TAKEOFF if self.ned.z < -0.5 => {
+                            result = MavResult::MAV_RESULT_FAILED
+                        }
                         MavCmd::MAV_CMD_DO_SET_MODE => {
                             self.mode = (c.param2 as u32)
                                 << if self.autopilot == Autopilot::Px4 {
@@ -144,9 +152,11 @@ impl Vehicle {
                     }
                     let ack = COMMAND_ACK_DATA {
                         command: c.command,
-                        result: MavResult::MAV_RESULT_ACCEPTED,
+                        result,
                     };
-                    if self.hold_acks {
+                    if c.command == MavCmd::MAV_CMD_NAV_TAKEOFF && self.lose_takeoff_ack {
+                        self.lose_takeoff_ack = false;
+                    } else if self.hold_acks {
                         self.held_acks.push(ack);
                     } else {
                         replies.push(rx(MavMessage::COMMAND_ACK(ack)));

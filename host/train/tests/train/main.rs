@@ -1,0 +1,6 @@
+//! The trainer's and exporter's tests, one binary (each links burn and tract), one
+//! module per theme.
+
+mod golden;
+mod onboard;
+mod train_tiny;

@@ -146,6 +146,19 @@ impl PlannerWithFallback {
         s
     }
 
+    /// `primary` with `fallback` standing in for `frontier` (tests of the fallback's own
+    /// deadline).
+    #[cfg(test)]
+    pub(crate) fn with_fallback(
+        name: PlannerName,
+        primary: BoxedPlanner,
+        fallback: BoxedPlanner,
+    ) -> Self {
+        let mut s = Self::new(name, primary, 0);
+        s.fallback = Some(Slot::Ready(fallback));
+        s
+    }
+
     /// The planner start-up built, or, when building failed, `frontier` alone (the error
     /// is logged and kept as [`Self::last_error`]).
     pub fn start(

@@ -10,6 +10,7 @@ use hestia_core::{CameraPose, Vec3, VoxelGrid};
 use super::*;
 use crate::clock::ManualClock;
 use crate::mission::tests::config;
+use crate::planners::BoxedPlanner;
 
 const BUDGET: Option<Duration> = Some(Duration::from_millis(500));
 
@@ -162,25 +163,39 @@ fn at_the_deadline_the_fallback_flies_and_the_primary_sits_out_until_it_is_back(
 }
 
 #[test]
-fn a_fallback_past_its_own_deadline_fails_the_round() {
+fn a_fallback_past_its_own_deadline_fails_the_round_and_then_sits_out() {
     with_context(|ctx| {
         let clock = ManualClock::new();
-        let (mut p, _gate) = gated(4);
+        let gate = |seed| {
+            let (tx, gate) = mpsc::channel();
+            let p: BoxedPlanner = Box::new(Gated {
+                inner: planners::frontier(seed),
+                gate,
+            });
+            (p, tx)
+        };
+        let ((primary, _p), (fallback, _f)) = (gate(1), gate(2));
+        let mut p =
+            PlannerWithFallback::with_fallback(PlannerName::Policy, primary, fallback).on_worker();
         assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
         clock.advance(Duration::from_millis(600));
-        // The primary is abandoned and the fallback sent; poll before it answers with a
-        // clock past the fallback's deadline too.
-        let first = p.poll(&clock);
-        let second = first.or_else(|| {
-            clock.advance(Duration::from_millis(600));
-            p.poll(&clock)
-        });
-        // Frontier answers in microseconds: either it made it, or the round failed.
-        match second {
-            Some(Ok(planned)) => assert!(planned.fell_back.is_some()),
-            Some(Err(e)) => assert!(e.contains("frontier: over its time budget"), "{e}"),
-            None => panic!("the round should be over"),
-        }
+        assert_eq!(
+            p.poll(&clock),
+            None,
+            "the primary abandoned, the fallback sent"
+        );
+        clock.advance(Duration::from_millis(600));
+        let failed = p.poll(&clock).expect("the round is over").unwrap_err();
+        assert!(failed.starts_with(OVER_BUDGET), "{failed}");
+        assert!(
+            failed.contains("; frontier: over its time budget"),
+            "{failed}"
+        );
+        // Both still away: the next round fails at once, and says so.
+        let Begun::Done(Err(busy)) = p.begin(ctx, None, &clock, BUDGET) else {
+            panic!("both planners are busy");
+        };
+        assert_eq!(busy, format!("{PRIMARY_BUSY}; frontier: {PRIMARY_BUSY}"));
     });
 }
 

@@ -379,8 +379,14 @@ mod tests {
     }
 
     /// What the vehicle would have recorded: the frames through a `Scan`, the round after
-    /// view `overrun_at` over its time budget.
-    fn flown(cfg: &Config, name: PlannerName, overrun_at: Option<usize>) -> Recording {
+    /// view `overrun_at` over its time budget, the one after view `busy_at` sat out by
+    /// the primary.
+    fn flown(
+        cfg: &Config,
+        name: PlannerName,
+        overrun_at: Option<usize>,
+        busy_at: Option<usize>,
+    ) -> Recording {
         let mut scan = Scan::new(cfg, build(name));
         let mut rec = Recording::default();
         for view in 1..=3 {
@@ -393,7 +399,12 @@ mod tests {
                 overran: [overrun_at == Some(view), false],
                 calls: Cell::new(0),
             };
-            let PlanRound { from, result } = scan.plan(cfg, None, &slow);
+            let PlanRound { from, result } = if busy_at == Some(view) {
+                // The primary still away with the overrun plan: it sat this one out.
+                scan.plan_without_primary(cfg, None, &slow, PRIMARY_BUSY)
+            } else {
+                scan.plan(cfg, None, &slow)
+            };
             let r = PlanRecord::new(view, scan.planner(), &from.unwrap(), &result, 0.0);
             rec.steps.push(Step::Plan(r));
         }
@@ -408,7 +419,7 @@ mod tests {
     #[test]
     fn a_faithful_recording_replays_bit_identically() {
         let cfg = config();
-        let rec = flown(&cfg, PlannerName::Random, None);
+        let rec = flown(&cfg, PlannerName::Random, None, None);
         let r = replay(&rec, &cfg, build(PlannerName::Random), Mode::Check);
         assert_eq!(r.divergence, None);
         assert_eq!((r.views.len(), r.rounds), (3, 3));
@@ -417,7 +428,7 @@ mod tests {
     #[test]
     fn an_overrun_in_flight_falls_back_in_the_replay_too() {
         let cfg = config();
-        let rec = flown(&cfg, PlannerName::Random, Some(2));
+        let rec = flown(&cfg, PlannerName::Random, Some(2), None);
         let fell_back: Vec<_> = rec.plans().map(|p| p.fell_back.clone()).collect();
         assert!(
             fell_back[0].is_none() && fell_back[2].is_none(),
@@ -436,7 +447,7 @@ mod tests {
     #[test]
     fn another_planner_or_an_altered_pose_diverges_and_is_named() {
         let cfg = config();
-        let rec = flown(&cfg, PlannerName::Random, None);
+        let rec = flown(&cfg, PlannerName::Random, None, None);
         let r = replay(&rec, &cfg, build(PlannerName::Frontier), Mode::Check);
         assert!(
             matches!(r.divergence, Some(Divergence::Plan { view: 1, .. })),
@@ -461,5 +472,30 @@ mod tests {
             Mode::Counterfactual,
         );
         assert_eq!((r.divergence, r.rounds), (None, 3));
+    }
+
+    #[test]
+    fn a_round_the_primary_sat_out_in_flight_is_sat_out_in_the_replay() {
+        let cfg = config();
+        let rec = flown(&cfg, PlannerName::Random, Some(1), Some(2));
+        let fell_back: Vec<_> = rec.plans().map(|p| p.fell_back.clone()).collect();
+        assert_eq!(fell_back[1].as_deref(), Some(PRIMARY_BUSY), "{fell_back:?}");
+        let r = replay(&rec, &cfg, build(PlannerName::Random), Mode::Check);
+        assert_eq!(r.divergence, None);
+        // Had the primary planned it, its random stream would have moved: view 3 differs.
+        let mut planned = rec.clone();
+        for s in &mut planned.steps {
+            if let Step::Plan(p) = s
+                && p.view == 2
+            {
+                p.fell_back = None;
+            }
+        }
+        let r = replay(&planned, &cfg, build(PlannerName::Random), Mode::Check);
+        assert!(
+            matches!(r.divergence, Some(Divergence::Plan { view: 2, .. })),
+            "{:?}",
+            r.divergence
+        );
     }
 }

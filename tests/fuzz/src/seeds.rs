@@ -179,19 +179,17 @@ fn mesh_seeds() -> Vec<Seed> {
             .map(|q| format!("f {} {} {} {}\n", q[0] + 1, q[1] + 1, q[2] + 1, q[3] + 1))
             .collect::<String>()
     );
-    let off = format!(
-        "OFF\n8 6 0\n{}{}",
+    // OFF and ASCII PLY list the same vertex and face lines.
+    let body = format!(
+        "{}{}",
         verts(&|v| format!("{} {} {}\n", v[0], v[1], v[2])),
         Q.iter()
             .map(|q| format!("4 {} {} {} {}\n", q[0], q[1], q[2], q[3]))
             .collect::<String>()
     );
+    let off = format!("OFF\n8 6 0\n{body}");
     let ply = format!(
-        "ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\nelement face 6\nproperty list uchar int vertex_indices\nend_header\n{}{}",
-        verts(&|v| format!("{} {} {}\n", v[0], v[1], v[2])),
-        Q.iter()
-            .map(|q| format!("4 {} {} {} {}\n", q[0], q[1], q[2], q[3]))
-            .collect::<String>()
+        "ply\nformat ascii 1.0\nelement vertex 8\nproperty float x\nproperty float y\nproperty float z\nelement face 6\nproperty list uchar int vertex_indices\nend_header\n{body}"
     );
     let tris: Vec<[usize; 3]> = Q
         .iter()

@@ -27,6 +27,9 @@ echo "== seeds"
 cargo build --workspace --locked --bins
 shared=../shared/meshes
 "${CARGO_TARGET_DIR:-target}/debug/fuzz-seeds" "$fuzz_dir/corpus" $([ -d "$shared" ] && echo "$shared")
+# A tiny exported policy: a real model the loader checks and runs in milliseconds, where
+# the shipped one takes a second an execution.
+"${CARGO_TARGET_DIR:-target}/debug/hestia" export --tiny --out "$fuzz_dir/corpus/policy/tiny.onnx" >/dev/null
 
 echo "== build (nightly, address sanitizer, optimised)"
 cargo +nightly fuzz build --fuzz-dir "$fuzz_dir" -O

@@ -41,13 +41,8 @@ impl ExactPose {
     /// The exact record of `p`.
     pub fn of(p: &CameraPose) -> Self {
         let position = [p.position.x, p.position.y, p.position.z];
-        let mut bits = [0u32; 5];
-        for (b, x) in bits
-            .iter_mut()
-            .zip(position.iter().chain([p.yaw, p.pitch].iter()))
-        {
-            *b = x.to_bits();
-        }
+        let [x, y, z] = position;
+        let bits = [x, y, z, p.yaw, p.pitch].map(f32::to_bits);
         Self {
             position,
             yaw: p.yaw,
@@ -58,11 +53,11 @@ impl ExactPose {
 
     /// The pose, rebuilt from the bits exactly (no look-at round trip).
     pub fn pose(&self) -> CameraPose {
-        let f = |i: usize| f32::from_bits(self.bits[i]);
+        let [x, y, z, yaw, pitch] = self.bits.map(f32::from_bits);
         CameraPose {
-            position: Vec3::new(f(0), f(1), f(2)),
-            yaw: f(3),
-            pitch: f(4),
+            position: Vec3::new(x, y, z),
+            yaw,
+            pitch,
         }
     }
 }
@@ -83,10 +78,8 @@ impl ExactView {
     pub fn of(v: &Viewpoint) -> Self {
         let position = [v.position.x, v.position.y, v.position.z];
         let look_at = [v.look_at.x, v.look_at.y, v.look_at.z];
-        let mut bits = [0u32; 6];
-        for (b, x) in bits.iter_mut().zip(position.iter().chain(look_at.iter())) {
-            *b = x.to_bits();
-        }
+        let ([x, y, z], [a, b, c]) = (position, look_at);
+        let bits = [x, y, z, a, b, c].map(f32::to_bits);
         Self {
             position,
             look_at,
@@ -96,10 +89,10 @@ impl ExactView {
 
     /// The viewpoint, rebuilt from the bits exactly.
     pub fn viewpoint(&self) -> Viewpoint {
-        let f = |i: usize| f32::from_bits(self.bits[i]);
+        let [x, y, z, a, b, c] = self.bits.map(f32::from_bits);
         Viewpoint {
-            position: Vec3::new(f(0), f(1), f(2)),
-            look_at: Vec3::new(f(3), f(4), f(5)),
+            position: Vec3::new(x, y, z),
+            look_at: Vec3::new(a, b, c),
         }
     }
 }

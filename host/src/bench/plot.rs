@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Result, anyhow};
-use hestia_train::plot::register_font;
+use hestia_train::plot::{labelled_line, legend, register_font};
 use plotters::prelude::*;
 
 use super::report::{EpisodeRecord, Metric, Results};
@@ -91,26 +91,12 @@ pub fn write_curves(results: &Results, path: &Path) -> Result<()> {
                 colour.mix(0.2).filled(),
             )))
             .map_err(|e| anyhow!("{e}"))?;
-        chart
-            .draw_series(LineSeries::new(
-                curve
-                    .iter()
-                    .enumerate()
-                    .map(|(k, (m, _))| (at(k), *m as f32)),
-                colour.stroke_width(2),
-            ))
-            .map_err(|e| anyhow!("{e}"))?
-            .label(name.clone())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
+        let mean = curve
+            .iter()
+            .enumerate()
+            .map(|(k, (m, _))| (at(k), *m as f32));
+        labelled_line(&mut chart, mean, colour, name.clone()).map_err(|e| anyhow!("{e}"))?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
+    legend(&mut chart).map_err(|e| anyhow!("{e}"))?;
     root.present().map_err(|e| anyhow!("{e}"))
 }

@@ -9,7 +9,7 @@ use anyhow::{Context, Result, anyhow};
 use hestia_firmware::config::Config;
 use hestia_firmware::planners::G;
 use hestia_firmware::recorder::schema::GRID_CELL;
-use hestia_train::plot::register_font;
+use hestia_train::plot::{labelled_line, legend, register_font};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -238,21 +238,9 @@ fn coverage_plot(r: &Replay, recording: &Path, file: &Path) -> Result<()> {
         ));
     }
     for (name, points, colour) in series {
-        chart
-            .draw_series(LineSeries::new(points, colour.stroke_width(2)))
-            .map_err(|e| anyhow!("{e}"))?
-            .label(name)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
-            });
+        labelled_line(&mut chart, points, colour, name).map_err(|e| anyhow!("{e}"))?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerRight)
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
+    legend(&mut chart).map_err(|e| anyhow!("{e}"))?;
     root.present().map_err(|e| anyhow!("{e}"))
 }
 

@@ -84,3 +84,37 @@ pub fn plot(path: &Path, samples: &[f64], loss: &[f64], coverage: &[f64]) -> Res
     )?;
     root.present().map_err(|e| e.to_string())
 }
+
+/// A chart of `f32` against `f32` on a bitmap: what every curve plot here draws on.
+pub type Chart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf32, plotters::coord::types::RangedCoordf32>,
+>;
+
+/// Draws `points` as a 2 px line in `colour`, named `name` in the legend.
+pub fn labelled_line<C: Color + Copy + 'static>(
+    chart: &mut Chart<'_, '_>,
+    points: impl IntoIterator<Item = (f32, f32)>,
+    colour: C,
+    name: String,
+) -> Result<(), String> {
+    let style = colour.stroke_width(2);
+    chart
+        .draw_series(LineSeries::new(points, style))
+        .map_err(|e| e.to_string())?
+        .label(name)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
+    Ok(())
+}
+
+/// The legend of the named lines, lower right, on a light box.
+pub fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<(), String> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| e.to_string())
+}

@@ -6,6 +6,7 @@
 //! triangle lists, or whose positions are not plain `f32` triples (quantised, Draco), are
 //! skipped and counted in [`GltfReport`].
 
+use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::Path;
 
 use ::gltf::accessor::{DataType, Dimensions};
@@ -116,6 +117,20 @@ fn roots(doc: &Document) -> Vec<Node<'_>> {
 /// Parses glTF JSON or GLB bytes. `base` is the folder external buffer files are relative
 /// to (`None`: only embedded buffers and the GLB blob resolve).
 pub fn from_slice(bytes: &[u8], base: Option<&Path>) -> Result<(TriMesh, GltfReport), MeshError> {
+    // gltf-json 1.4 can panic on a malformed file (its validation indexes accessors
+    // before checking them: a fuzzing find, kept in tests/fuzz/regressions/mesh_gltf):
+    // a panic in the crate is this file's parse error, not the program's end.
+    catch_unwind(AssertUnwindSafe(|| parse(bytes, base))).unwrap_or_else(|panic| {
+        let what = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "the glTF reader panicked".into());
+        Err(err(format!("malformed glTF ({what})")))
+    })
+}
+
+fn parse(bytes: &[u8], base: Option<&Path>) -> Result<(TriMesh, GltfReport), MeshError> {
     let ::gltf::Gltf { document, blob } = ::gltf::Gltf::from_slice(bytes).map_err(err)?;
     let buffers = ::gltf::import_buffers(&document, base, blob).map_err(err)?;
     let mut c = Collect {

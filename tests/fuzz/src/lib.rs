@@ -162,6 +162,14 @@ fn mesh_off(data: &[u8]) {
     let _ = mesh::off::from_bytes(data);
 }
 
+/// Once per fuzzing process, before any input: the default panic hook. libFuzzer's hook
+/// would abort on every panic, even one a loader catches on purpose (tract and gltf-json
+/// can panic on malformed files; `policy` and `mesh::gltf` turn that into an error). A
+/// panic that escapes a target still aborts: libfuzzer-sys catches it at the boundary.
+pub fn init() {
+    let _ = std::panic::take_hook();
+}
+
 /// The target called `name`.
 pub fn target(name: &str) -> Option<Target> {
     TARGETS.into_iter().find(|t| t.name == name)

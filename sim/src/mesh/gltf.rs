@@ -6,7 +6,6 @@
 //! triangle lists, or whose positions are not plain `f32` triples (quantised, Draco), are
 //! skipped and counted in [`GltfReport`].
 
-use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::Path;
 
 use ::gltf::accessor::{DataType, Dimensions};
@@ -15,7 +14,7 @@ use ::gltf::{Document, Node};
 use hestia_core::Vec3;
 use nalgebra::{Matrix4, Point3};
 
-use super::{MeshError, MeshFormat, TriMesh, checked};
+use super::{MeshError, MeshFormat, TriMesh, checked, guard_panics};
 
 /// Node hierarchies deeper than this are taken as malformed (cycles).
 const MAX_DEPTH: usize = 256;
@@ -117,17 +116,7 @@ fn roots(doc: &Document) -> Vec<Node<'_>> {
 /// Parses glTF JSON or GLB bytes. `base` is the folder external buffer files are relative
 /// to (`None`: only embedded buffers and the GLB blob resolve).
 pub fn from_slice(bytes: &[u8], base: Option<&Path>) -> Result<(TriMesh, GltfReport), MeshError> {
-    // gltf-json 1.4 can panic on a malformed file (its validation indexes accessors
-    // before checking them: a fuzzing find, kept in tests/fuzz/regressions/mesh_gltf):
-    // a panic in the crate is this file's parse error, not the program's end.
-    catch_unwind(AssertUnwindSafe(|| parse(bytes, base))).unwrap_or_else(|panic| {
-        let what = panic
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| panic.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "the glTF reader panicked".into());
-        Err(err(format!("malformed glTF ({what})")))
-    })
+    guard_panics(MeshFormat::Gltf, || parse(bytes, base))
 }
 
 fn parse(bytes: &[u8], base: Option<&Path>) -> Result<(TriMesh, GltfReport), MeshError> {

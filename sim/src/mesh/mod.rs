@@ -211,6 +211,23 @@ pub fn load_mesh(path: &Path) -> Result<TriMesh, MeshError> {
     mesh.map_err(|e| e.in_file(path))
 }
 
+/// Runs a third-party reader of `format` over untrusted bytes, a panic inside it becoming
+/// the file's parse error: gltf-json 1.4 and ply-rs 0.1 both panic on some malformed
+/// files (fuzzing finds, kept in `tests/fuzz/regressions/`).
+pub(crate) fn guard_panics<T>(
+    format: MeshFormat,
+    read: impl FnOnce() -> Result<T, MeshError>,
+) -> Result<T, MeshError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(read)).unwrap_or_else(|panic| {
+        let what = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "the reader panicked".into());
+        Err(MeshError::parse(format, format!("malformed file ({what})")))
+    })
+}
+
 /// Builds a checked mesh from raw loader output: every index in range, every used vertex
 /// finite, degenerate triangles (repeated corner or zero area) dropped, at least one left.
 pub(crate) fn checked(

@@ -5,7 +5,7 @@ use hestia_core::Vec3;
 use ply_rs::parser::Parser;
 use ply_rs::ply::{DefaultElement, Property};
 
-use super::{MeshError, MeshFormat, TriMesh, checked, fan};
+use super::{MeshError, MeshFormat, TriMesh, checked, fan, guard_panics};
 
 fn err(message: impl std::fmt::Display) -> MeshError {
     MeshError::parse(MeshFormat::Ply, message)
@@ -68,9 +68,11 @@ fn index_list(p: &Property) -> Option<Vec<u64>> {
 /// Parses PLY bytes.
 pub fn from_bytes(bytes: &[u8]) -> Result<TriMesh, MeshError> {
     check_header(bytes)?;
-    let ply = Parser::<DefaultElement>::new()
-        .read_ply(&mut &bytes[..])
-        .map_err(err)?;
+    let ply = guard_panics(MeshFormat::Ply, || {
+        Parser::<DefaultElement>::new()
+            .read_ply(&mut &bytes[..])
+            .map_err(err)
+    })?;
     let vertex_elems = ply
         .payload
         .get("vertex")

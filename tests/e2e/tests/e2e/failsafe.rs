@@ -143,7 +143,9 @@ fn flight_controller_reboot_mid_mission_ends_it_with_the_reason() {
             .unwrap_or_else(|| panic!("no HESTIA_RESULT:\n{log}"));
         assert!(status.is_some_and(|s| !s.success()), "{status:?}\n{log}");
         assert!(!fw.ok && fw.reason.contains("rebooted"), "{fw:#?}");
-        assert!((2..=3).contains(&fw.views_taken), "{fw:#?}");
+        // The reboot comes with view 2's frame, which may still be fusing (in slices,
+        // between loop turns) when the restarted clock is seen: 1 view counts too.
+        assert!((1..=3).contains(&fw.views_taken), "{fw:#?}");
         note(&format!(
             "{autopilot}: {} after {} views",
             fw.reason, fw.views_taken

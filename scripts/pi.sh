@@ -21,7 +21,12 @@ cd "$(dirname "$0")/.."
 ROOT=$PWD
 
 readonly TRIPLE=aarch64-unknown-linux-gnu
-readonly SYSROOT=/usr/aarch64-linux-gnu
+# The aarch64 C library qemu runs the binaries with: Debian's multiarch libc6:arm64
+# (/lib/ld-linux-aarch64.so.1), not the cross linker's copy in /usr/aarch64-linux-gnu.
+# Under this qemu (7.2) the cross package's glibc (2.36-8cross1) spins forever in
+# pthread_create, even for a C program: every test binary (libtest spawns a thread per
+# test) and the companion's workers hung; the multiarch glibc (2.36-9+deb12u*) runs them.
+readonly LOADER=/lib/ld-linux-aarch64.so.1
 readonly DEB_RUSTC=/usr/bin/rustc
 readonly DEB_CARGO=/usr/bin/cargo
 readonly CPUS=(cortex-a72 cortex-a76)
@@ -52,13 +57,14 @@ deb_cargo() {
 }
 
 qemu_runner() {
-    printf 'qemu-aarch64 -cpu %s -L %s' "$1" "$SYSROOT"
+    printf 'qemu-aarch64 -cpu %s -L /' "$1"
 }
 
 toolchain() {
     local missing=()
     [ -x "$DEB_RUSTC" ] && [ -x "$DEB_CARGO" ] || missing+=(rustc-web cargo-web)
     [ -d /usr/lib/rustlib/$TRIPLE/lib ] || missing+=(libstd-rust-web-dev:arm64)
+    [ -e $LOADER ] || missing+=(libc6:arm64)
     command -v aarch64-linux-gnu-gcc >/dev/null || missing+=(gcc-aarch64-linux-gnu)
     command -v qemu-aarch64 >/dev/null || missing+=(qemu-user)
     command -v dpkg-deb >/dev/null || missing+=(dpkg)

@@ -112,7 +112,10 @@ impl Planner<G> for Wedged {
 
 #[test]
 fn a_planner_that_never_answers_on_its_thread_holds_nothing_up() {
-    let cfg = config("[mission]\nviews = 4");
+    // The longest deadline the config allows: the fallback plans on a real thread
+    // against the manual clock, and a slow CPU (these tests run under qemu for the Pi)
+    // needs the headroom. A fast one answers early and waits for nothing.
+    let cfg = config("[mission]\nviews = 4\n[planner]\ntime_budget_s = 0.8");
     let clock = ManualClock::new();
     let (_keep, rx) = std::sync::mpsc::channel();
     let planning =
@@ -122,8 +125,8 @@ fn a_planner_that_never_answers_on_its_thread_holds_nothing_up() {
     while rig.t < 200.0 && !rig.subject.over() {
         rig.step();
         if rig.subject.planning() {
-            // The fallback plans on a real thread: give it real time (25 steps to its
-            // deadline make 125 ms).
+            // The fallback plans on a real thread: give it real time (160 steps to its
+            // deadline make 0.8 s).
             std::thread::sleep(std::time::Duration::from_millis(5));
         }
     }

@@ -49,9 +49,11 @@ took() {
     step_start=$now
 }
 
-# Debian's cargo and rustc for the aarch64 target, linked by the cross gcc.
+# Debian's cargo and rustc for the aarch64 target, linked by the cross gcc. Without
+# the release profile's debug info: the package strips it anyway, and generating it for
+# optimised tract is build time (symbols stay, so backtraces under qemu keep names).
 deb_cargo() {
-    RUSTC=$DEB_RUSTC RUSTDOC=/usr/bin/rustdoc \
+    RUSTC=$DEB_RUSTC RUSTDOC=/usr/bin/rustdoc CARGO_PROFILE_RELEASE_DEBUG=false \
         CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_LINKER=aarch64-linux-gnu-gcc \
         "$DEB_CARGO" "$@"
 }

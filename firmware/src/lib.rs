@@ -43,6 +43,7 @@ pub mod models;
 pub mod output;
 pub mod planners;
 pub mod policy;
+pub mod priority;
 pub mod recorder;
 pub mod report;
 pub mod safety;

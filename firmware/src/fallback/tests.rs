@@ -221,3 +221,48 @@ fn a_primary_that_dies_on_its_thread_leaves_frontier_flying() {
         assert!(wait(&mut p, &clock).viewpoint.pose().is_ok());
     });
 }
+
+/// A planner that reports the priority of the thread it plans on, then plans as
+/// `frontier`.
+#[cfg(target_os = "linux")]
+struct Reporting {
+    inner: Frontier<G>,
+    tx: mpsc::Sender<i32>,
+}
+
+#[cfg(target_os = "linux")]
+impl Planner<G> for Reporting {
+    fn name(&self) -> &'static str {
+        "reporting"
+    }
+
+    fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
+        let _ = self
+            .tx
+            .send(rustix::process::getpriority_process(None).unwrap());
+        self.inner.plan(ctx)
+    }
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn plans_run_at_a_lower_priority_than_the_loop() {
+    with_context(|ctx| {
+        let loop_nice = rustix::process::getpriority_process(None).unwrap();
+        let clock = ManualClock::new();
+        let (tx, rx) = mpsc::channel();
+        let planner = Reporting {
+            inner: planners::frontier(5),
+            tx,
+        };
+        let mut p = PlannerWithFallback::new(PlannerName::Policy, Box::new(planner), 5).on_worker();
+        assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+        wait(&mut p, &clock);
+        let want = (loop_nice + crate::priority::WORKER_NICENESS).min(19);
+        assert_eq!(rx.recv().unwrap(), want);
+        assert_eq!(
+            rustix::process::getpriority_process(None).unwrap(),
+            loop_nice
+        );
+    });
+}

@@ -98,9 +98,11 @@ impl PlanWorker {
     pub fn spawn(name: &str) -> std::io::Result<Self> {
         let (jobs, job_rx) = mpsc::channel::<Job>();
         let (answer_tx, answers) = mpsc::channel();
+        let label = name.to_string();
         std::thread::Builder::new()
             .name(name.into())
             .spawn(move || {
+                crate::priority::lower_this_thread(&label);
                 // Ends when the loop drops its sender (the mission is over).
                 for Job {
                     mut planner,

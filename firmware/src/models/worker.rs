@@ -56,6 +56,8 @@ impl ModelWorker {
         let store = self.store.clone();
         let limits = self.limits;
         std::thread::spawn(move || {
+            // The check's child process inherits this thread's priority.
+            crate::priority::lower_this_thread("model");
             let result = match store {
                 Ok(store) => run_model_action(&store, action, limits),
                 Err(e) => Err(e),

@@ -108,7 +108,10 @@ impl Recorder {
         let s = status.clone();
         let thread = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || writer::run(rx, settings, s))
+            .spawn(move || {
+                crate::priority::lower_this_thread("recorder");
+                writer::run(rx, settings, s)
+            })
             .map_err(|e| log::error!("recorder thread: {e}: not recording"))
             .ok();
         Self {

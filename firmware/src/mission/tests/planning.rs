@@ -125,9 +125,11 @@ fn a_planner_that_never_answers_on_its_thread_holds_nothing_up() {
     while rig.t < 200.0 && !rig.subject.over() {
         rig.step();
         if rig.subject.planning() {
-            // The fallback plans on a real thread: give it real time (160 steps to its
-            // deadline make 0.8 s).
-            std::thread::sleep(std::time::Duration::from_millis(5));
+            // The fallback plans on a real thread: give it real time, 160 steps to its
+            // deadline make 3.2 s (frontier takes milliseconds natively; under qemu,
+            // beside a build, it missed 0.8 s). Only the wedged primary's round waits
+            // them all out.
+            std::thread::sleep(std::time::Duration::from_millis(20));
         }
     }
     let (ok, reason) = rig.subject.outcome().cloned().unwrap();

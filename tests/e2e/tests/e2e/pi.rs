@@ -1,8 +1,10 @@
 //! The Pi's build of the companion: `hestia-firmware` cross-built for aarch64 and run
 //! under qemu as a Pi 4 (Cortex-A72) flies the shipped policy against the host's
 //! `hestia-vehicle` over real UDP on loopback, both autopilots at the default speed-up.
-//! Emulated, the companion is several times slower than on the host: this is the
-//! slow-companion test (PX4 must keep OFFBOARD). Ignored in the plain test run:
+//! Emulated, the companion is several times slower than on the host (one inference takes
+//! about a second, past the plan deadline, so `frontier` flies most views): this is the
+//! slow-companion test (the deadline path; PX4 must keep OFFBOARD). `policy::golden`
+//! proves the policy's outputs on aarch64. Ignored in the plain test run:
 //! `scripts/pi.sh sitl` runs it with `HESTIA_FIRMWARE` naming its qemu wrapper.
 
 use std::path::Path;

@@ -64,6 +64,7 @@ phase "python interoperability tests"
 export HESTIA_BIN_DIR="${CARGO_TARGET_DIR:-$PWD/target}/debug"
 "$venv/bin/python" -m pytest -q tests/python || failed+=("python tests")
 phase "host tests done"
+host_done=$SECONDS
 
 if [ "$pi" != 0 ]; then
     phase "waiting for the Pi's cross build"
@@ -76,6 +77,7 @@ if [ "$pi" != 0 ]; then
         failed+=("the Pi's cross build")
     fi
     trap - EXIT
+    echo "== the Pi's build added $((SECONDS - host_done)) s after the host's tests"
 fi
 
 if [ ${#failed[@]} -gt 0 ]; then

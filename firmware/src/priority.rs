@@ -2,8 +2,6 @@
 //! and must never wait on compute; the threads that compute or write (the planners, the
 //! recorder, model checks) run at a lower priority, so on a busy CPU (a Pi fusing and
 //! planning at once, a CI machine running the simulator beside us) it is they that wait.
-//! Measured before this: setpoint gaps up to 86 ms against the 50 ms period in the
-//! end-to-end fault tests, on two cores shared with the simulated vehicle.
 
 /// How much nicer a worker is than the loop (Linux nice levels: each is a factor of
 /// about 1.25 in CPU weight; 10 gives the loop about nine times a worker's share).

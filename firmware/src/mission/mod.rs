@@ -242,6 +242,7 @@ impl<C: Clock> Mission<C> {
         if self.outcome().is_some() {
             return out;
         }
+        let tick = matches!(input, Input::Tick);
         match input {
             Input::Mavlink(r) => self.on_mavlink(r, now, &mut out),
             Input::Frame(f) => self.on_frame(f, now, &mut out),
@@ -249,7 +250,7 @@ impl<C: Clock> Mission<C> {
             Input::Shutdown => self.session.on_shutdown(&self.telemetry),
             Input::Tick | Input::Model(_) => {}
         }
-        self.step(now, &mut out);
+        self.step(now, tick, &mut out);
         out
     }
 
@@ -285,7 +286,11 @@ impl<C: Clock> Mission<C> {
     }
 
     /// The periodic step: heartbeat, failsafes, the state machines' advance, setpoints.
-    fn step(&mut self, now: Duration, out: &mut Vec<Output>) {
+    /// Fusion goes one slice further only on `tick`, the loop's once-a-turn input: every
+    /// MAVLink message and frame also steps the mission, and a slice on each held the loop
+    /// for several slices a turn (measured: a frame's input 24 ms, two slices; setpoint
+    /// gaps of 86 ms against the 50 ms period).
+    fn step(&mut self, now: Duration, tick: bool, out: &mut Vec<Output>) {
         self.session.send_heartbeat(now, out);
         if self.outcome().is_some() {
             return;
@@ -294,7 +299,11 @@ impl<C: Clock> Mission<C> {
         if self.outcome().is_some() {
             return;
         }
-        if !self.session.holding() {
+        // A setpoint that is due goes before the fusion slice, not after it (the one
+        // after the advance is for a stream the advance begins).
+        self.session
+            .stream_setpoint(now, &self.telemetry, &self.cfg, out);
+        if !self.session.holding() && (tick || !self.views.fusing()) {
             self.advance(now, out);
         }
         if self.outcome().is_some() {

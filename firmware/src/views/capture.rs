@@ -110,10 +110,8 @@ impl ViewCycle {
             return;
         };
         match self.scan.begin_fuse(at.cfg, pose, f) {
-            Ok(()) => {
-                self.state = ViewState::Fuse { seq };
-                self.fuse_more(at, out);
-            }
+            // Fused a slice at a time from the loop's next tick (`Mission::step`).
+            Ok(()) => self.state = ViewState::Fuse { seq },
             Err(e) => {
                 self.counts.refused_frames += 1;
                 log::warn!("frame {seq} refused by fusion: {e}");

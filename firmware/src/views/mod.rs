@@ -139,6 +139,11 @@ impl ViewCycle {
         }
     }
 
+    /// A frame is being fused, a slice a loop turn.
+    pub fn fusing(&self) -> bool {
+        matches!(self.state, ViewState::Fuse { .. })
+    }
+
     pub fn state(&self) -> ViewState {
         self.state
     }

@@ -12,6 +12,8 @@ use mavlink::dialects::ardupilotmega::{MavMessage, MavType};
 pub struct GapReport {
     /// Longest time between two consecutive setpoints.
     pub max_setpoint_gap_s: f64,
+    /// When that gap ended, after the first setpoint (s): where in the mission to look.
+    pub max_setpoint_gap_at_s: f64,
     /// Setpoints seen.
     pub setpoints: u64,
     /// Longest time between two consecutive heartbeats of the companion.
@@ -24,6 +26,7 @@ pub struct GapReport {
 #[derive(Debug, Clone, Default)]
 pub struct StreamGaps {
     last_setpoint: Option<Duration>,
+    first_setpoint: Option<Duration>,
     last_heartbeat: Option<Duration>,
     report: GapReport,
 }
@@ -53,7 +56,12 @@ impl StreamGaps {
     /// A setpoint at `now`.
     pub fn setpoint(&mut self, now: Duration) {
         let r = &mut self.report;
+        let before = r.max_setpoint_gap_s;
         longest(&mut r.max_setpoint_gap_s, &mut self.last_setpoint, now);
+        let first = *self.first_setpoint.get_or_insert(now);
+        if r.max_setpoint_gap_s > before {
+            r.max_setpoint_gap_at_s = now.saturating_sub(first).as_secs_f64();
+        }
         r.setpoints += 1;
     }
 
@@ -113,6 +121,7 @@ mod tests {
         g.observe(ms(1531), b"junk");
         let r = g.report();
         assert!((r.max_setpoint_gap_s - 1.35).abs() < 1e-9, "{r:?}");
+        assert!((r.max_setpoint_gap_at_s - 1.53).abs() < 1e-9, "{r:?}");
         assert!((r.max_heartbeat_gap_s - 1.5).abs() < 1e-9, "{r:?}");
         assert_eq!((r.setpoints, r.heartbeats), (4, 2));
     }

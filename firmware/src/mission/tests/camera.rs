@@ -112,3 +112,30 @@ fn a_frame_newer_than_the_telemetry_waits_for_it_then_is_fused() {
     assert_eq!(r.views_taken, before + 1, "{r:?}");
     assert_eq!(r.unposed_frames, 0);
 }
+
+#[test]
+fn a_frame_is_fused_on_the_loops_ticks_not_on_every_input() {
+    let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 4");
+    rig.camera = false;
+    rig.run_until(60.0, |r| r.subject.awaited_frame().is_some());
+    let seq = rig.subject.awaited_frame().unwrap();
+    let before = rig.subject.report().views_taken;
+    let f = rig.vehicle.render(&rig.cfg, seq);
+    rig.feed(Input::Frame(f));
+    // The manual clock stands still, so one slice would fuse the whole frame: any input
+    // that fused would count the view.
+    for r in rig.vehicle.telemetry() {
+        rig.feed(Input::Mavlink(&r));
+    }
+    assert_eq!(
+        rig.subject.report().views_taken,
+        before,
+        "fused on a frame or a MAVLink message"
+    );
+    rig.feed(Input::Tick);
+    assert_eq!(
+        rig.subject.report().views_taken,
+        before + 1,
+        "the tick fuses"
+    );
+}

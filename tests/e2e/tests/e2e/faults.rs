@@ -13,8 +13,12 @@ const SETPOINT_GAP_S: f64 = 0.1;
 const HEARTBEAT_GAP_S: f64 = 1.2;
 const MISSION: Duration = Duration::from_secs(240);
 
-/// The streams the companion sent, as the proxy saw them arrive.
-fn assert_streams_kept(what: &str, run: &Run) {
+/// The streams the companion sent, as the proxy saw them arrive; `stall_ms`, the
+/// longest one input held the companion's loop (its report), is noted beside them.
+fn assert_streams_kept(what: &str, run: &Run, stall_ms: f64) {
+    note(&format!(
+        "{what}: the companion's loop was held {stall_ms:.0} ms at most"
+    ));
     assert_streams_within(what, run, SETPOINT_GAP_S);
 }
 
@@ -26,8 +30,8 @@ pub(crate) fn assert_streams_within(what: &str, run: &Run, setpoint_gap_s: f64) 
         .expect("a proxy timing the streams")
         .gaps();
     note(&format!(
-        "{what}: longest setpoint gap {:.3} s over {} setpoints, longest heartbeat gap {:.3} s",
-        l.max_setpoint_gap_s, l.setpoints, l.max_heartbeat_gap_s
+        "{what}: longest setpoint gap {:.3} s ({:.1} s after the first) over {} setpoints, longest heartbeat gap {:.3} s",
+        l.max_setpoint_gap_s, l.max_setpoint_gap_at_s, l.setpoints, l.max_heartbeat_gap_s
     ));
     assert!(l.setpoints > 50, "{what}: {l:?}");
     assert!(
@@ -143,7 +147,7 @@ fn a_junk_flood_at_the_companion_keeps_setpoints_and_heartbeats_flowing() {
         "{:?}",
         fw.malformed_mavlink
     );
-    assert_streams_kept("flood", &run);
+    assert_streams_kept("flood", &run, fw.longest_stall_ms);
     assert_eq!(report.setpoint_violations, 0);
     assert_eq!(report.audit.offboard_losses, 0, "{:?}", report.audit);
     run.keep_if_asked();
@@ -191,7 +195,7 @@ fn a_camera_that_stalls_blacks_out_or_streams_junk_holds_then_returns_with_the_r
             "{fault}: {:?}",
             report.audit
         );
-        assert_streams_kept(&format!("camera {fault}"), &run);
+        assert_streams_kept(&format!("camera {fault}"), &run, fw.longest_stall_ms);
         match fault {
             "junk" => assert!(report.camera.junk_sent > 0 && fw.malformed_camera > 0),
             "blackout" => assert!(report.camera.refused > 0, "{:?}", report.camera),
@@ -224,7 +228,7 @@ fn a_planner_that_takes_2_s_is_abandoned_at_the_deadline_and_px4_keeps_offboard(
         "{log}"
     );
     assert_eq!(report.audit.offboard_losses, 0, "{:?}", report.audit);
-    assert_streams_kept("slow planner", &run);
+    assert_streams_kept("slow planner", &run, fw.longest_stall_ms);
     // The flight's recording replays bit for bit, abandoned plans included.
     let rec = recording_in(&run.dir.path().join("state/recordings"));
     let (ok, shown) = replay(&rec, &[]);

@@ -162,7 +162,7 @@ fn bench(c: &mut Criterion) {
     let mut view1 = per_view(&fuse1, &plan);
     let mut view2 = per_view(&fuse2, &plan);
     let (fuse1_ms, _) = stat("fusion 300x300 stride 1", &mut fuse1);
-    stat("fusion 300x300 stride 2", &mut fuse2);
+    let (fuse2_ms, _) = stat("fusion 300x300 stride 2", &mut fuse2);
     let (rows_ms, _) = stat("candidate rows (96 candidates, 8x8 rays each)", &mut rows);
     let (infer_ms, _) = stat(
         "candidate rows + observation + inference (tract)",
@@ -172,7 +172,7 @@ fn bench(c: &mut Criterion) {
     let (view1_ms, _) = stat("per view, stride 1 (fusion + plan)", &mut view1);
     stat("per view, stride 2 (fusion + plan)", &mut view2);
     let host = HostTimes {
-        fuse_ms: fuse1_ms,
+        fuse_ms: [fuse1_ms, fuse2_ms],
         rows_ms,
         infer_ms,
         plan_ms,
@@ -195,7 +195,8 @@ fn bench(c: &mut Criterion) {
 
 /// Median times on this host (ms).
 struct HostTimes {
-    fuse_ms: f64,
+    /// Fusion at stride 1 and 2.
+    fuse_ms: [f64; 2],
     rows_ms: f64,
     infer_ms: f64,
     plan_ms: f64,
@@ -247,7 +248,8 @@ fn pi_estimate(
     // The network alone: rows + observation + inference, less the rows.
     let network_ms = (host.infer_ms - host.rows_ms).max(1e-3);
     let host_eff = fmas / (network_ms * 1e-3) / (HOST_GHZ * 1e9 * HOST_FMA_PER_CYCLE);
-    let scalar_ms = host.fuse_ms + host.rows_ms + (host.plan_ms - host.infer_ms).max(0.0);
+    // Scalar planning (rows, choice, checks) and fusion at each stride.
+    let planning_ms = host.rows_ms + (host.plan_ms - host.infer_ms).max(0.0);
     eprintln!(
         "onboard work per view: {:.0} voxel steps at stride 1, {:.0} at stride 2; {:.1} M multiply-adds per inference ({:.1}% of this host's peak at {HOST_GHZ} GHz)",
         steps[0],
@@ -257,16 +259,21 @@ fn pi_estimate(
     );
     for (name, ghz, fma, (lo, hi)) in PIS {
         let infer = fmas / (host_eff * ghz * 1e9 * fma) * 1e3;
-        let scalar = |c: f64| scalar_ms * HOST_GHZ / ghz * c;
-        eprintln!(
-            "onboard estimate {name}: whole view at stride 1 {:.0} to {:.0} ms (fusion and scalar planning {:.0} to {:.0} ms, inference {infer:.0} ms); host {:.1} ms",
-            scalar(lo) + infer,
-            scalar(hi) + infer,
-            scalar(lo),
-            scalar(hi),
-            host.view_ms
-        );
+        for (stride, fuse_ms) in [1, 2].into_iter().zip(host.fuse_ms) {
+            let scalar = |c: f64| (fuse_ms + planning_ms) * HOST_GHZ / ghz * c;
+            eprintln!(
+                "onboard estimate {name}: whole view at stride {stride} {:.0} to {:.0} ms (fusion and scalar planning {:.0} to {:.0} ms, inference {infer:.0} ms)",
+                scalar(lo) + infer,
+                scalar(hi) + infer,
+                scalar(lo),
+                scalar(hi),
+            );
+        }
     }
+    eprintln!(
+        "onboard host: whole view at stride 1 {:.1} ms",
+        host.view_ms
+    );
 }
 
 /// One view with the recorder, as the view cycle records it; its time on the loop (ms).

@@ -102,7 +102,7 @@ test_under_qemu() {
         if ! CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER=$(qemu_runner "$cpu") \
             deb_cargo test --release --locked --target $TRIPLE -p hestia-core -p hestia-firmware \
             --lib --bins --tests --no-fail-fast -- --show-output 2>&1 | tee "$log" |
-            grep -E '^test result|FAILED|panicked|largest difference'; then
+            grep -E '^test result|FAILED|largest difference'; then
             die "tests failed under $cpu (log: $log)"
         fi
         took "tests on $cpu"

@@ -40,11 +40,13 @@ cargo_tests=(cargo test --workspace --locked --no-fail-fast --lib --bins --tests
 phase "rust build"
 "${cargo_tests[@]}" --no-run
 
+if [ "$pi" != 0 ] && ! wait "$toolchain"; then
+    # The host's tests still run; the failure is reported with the rest at the end.
+    cat "$pi_dir/toolchain.log"
+    failed+=("the Pi's toolchain")
+    pi=0
+fi
 if [ "$pi" != 0 ]; then
-    if ! wait "$toolchain"; then
-        cat "$pi_dir/toolchain.log"
-        exit 1
-    fi
     cat "$pi_dir/toolchain.log"
     # The Pi's cross build uses the cores the host's tests leave idle: they mostly wait on
     # simulated flight in real time (measured: 45% of two cores; the build took the other

@@ -28,8 +28,8 @@ bash "$repo/deploy/install.sh" --root "$pkg" --binary "$bin" --models "$repo/mod
 install -d -m 0755 "$pkg/usr/lib/systemd/system"
 mv "$pkg/etc/systemd/system/hestia-firmware.service" "$pkg/usr/lib/systemd/system/"
 rmdir "$pkg/etc/systemd/system" "$pkg/etc/systemd"
-# The release profile keeps line tables for a host's backtraces; the Pi gets them
-# stripped (a quarter of the size).
+# scripts/pi.sh builds without debug info already; a binary built with the release
+# profile's line tables (for a host's backtraces) gets them stripped here.
 aarch64-linux-gnu-strip --strip-debug "$pkg/usr/bin/hestia-firmware"
 cat >"$pkg/usr/share/doc/hestia/copyright" <<COPYRIGHT
 Format: https://www.debian.org/doc/packaging-manuals/copyright-format/1.0/

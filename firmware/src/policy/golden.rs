@@ -14,9 +14,9 @@ use std::path::{Path, PathBuf};
 use hestia_core::observation::{CANDIDATE_FEATURES, CANDIDATES, GRID_CHANNELS, POSE_LEN};
 use hestia_core::rng::SplitMix64;
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
 use super::PolicyModel;
+use crate::models::store::sha256_of;
 
 /// How far another build's outputs may part from the recorded ones.
 const TOLERANCE: f32 = 1e-4;
@@ -45,11 +45,9 @@ fn models() -> PathBuf {
 
 #[test]
 fn the_shipped_policy_computes_the_recorded_outputs() {
-    let bytes = std::fs::read(models().join("hestia-default.onnx")).expect("the shipped model");
-    let sha: String = Sha256::digest(&bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
+    let shipped = models().join("hestia-default.onnx");
+    let bytes = std::fs::read(&shipped).expect("the shipped model");
+    let sha = sha256_of(&shipped).expect("the shipped model");
     let model = PolicyModel::from_bytes(&bytes, crate::planners::G).expect("it loads");
     let (g, s) = (model.info().grid_size, model.info().image_size);
     let mut rng = SplitMix64::new(SEED);

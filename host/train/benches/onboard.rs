@@ -122,29 +122,30 @@ fn bench(c: &mut Criterion) {
     let gray: Vec<f32> = (0..k.pixels()).map(|i| (i % 97) as f32 / 97.0).collect();
     let limits = FlightLimits::new(SceneBox::default(), 10.0, 1.0).unwrap();
     let mut grid = Grid20::new(SceneBox::default());
-    let fuse = |grid: &mut Grid20, p: &CameraPose, f: &[f32]| {
+    // Its voxel steps: the fusion work the Pi estimate scales.
+    let fuse = |grid: &mut Grid20, p: &CameraPose, f: &[f32], stride: u32| -> f64 {
         let image = DepthImage::new(&k, f);
-        grid.fuse_depth(&k, p, &image, 1).unwrap();
+        f64::from(grid.fuse_depth(&k, p, &image, stride).unwrap().voxel_steps)
     };
     // Warm the grid with every frame once so that there is free space to snap to.
     for (p, f) in poses.iter().zip(&frames) {
-        fuse(&mut grid, p, f);
+        fuse(&mut grid, p, f, 1);
     }
     // Per stage, measured directly over many views: fusion (at stride 1 and 2), the
     // candidate rows alone, rows + the network, and a whole plan (+ choice and checks).
     let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
     let (mut fuse1, mut fuse2, mut rows, mut infer, mut plan) =
         (vec![], vec![], vec![], vec![], vec![]);
+    let mut steps = [vec![], vec![]];
     let mut sampler = CandidateSampler::<20>::new(1);
     let mut set = CandidateSet::default();
     for i in 0..300 {
         let (p, f) = (&poses[i % poses.len()], &frames[i % frames.len()]);
         let t = Instant::now();
-        fuse(&mut grid, p, f);
+        steps[0].push(fuse(&mut grid, p, f, 1));
         fuse1.push(ms(t));
         let t = Instant::now();
-        let image = DepthImage::new(&k, f);
-        grid.fuse_depth(&k, p, &image, 2).unwrap();
+        steps[1].push(fuse(&mut grid, p, f, 2));
         fuse2.push(ms(t));
         let ctx = ctx(&grid, p, limits, k, &gray);
         let t = Instant::now();
@@ -178,7 +179,11 @@ fn bench(c: &mut Criterion) {
         plan_ms,
         view_ms: view1_ms,
     };
-    pi_estimate(&poses, &frames, &planner, &host);
+    let steps = steps.map(|mut n| {
+        n.sort_by(f64::total_cmp);
+        n[n.len() / 2]
+    });
+    pi_estimate(steps, &planner, &host);
 
     recorder_cost(&poses, &frames);
 
@@ -187,7 +192,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             let (p, f) = (&poses[i % poses.len()], &frames[i % frames.len()]);
             i += 1;
-            fuse(&mut grid, p, f);
+            fuse(&mut grid, p, f, 1);
             planner.plan(&ctx(&grid, p, limits, k, &gray))
         })
     });
@@ -208,13 +213,9 @@ struct HostTimes {
 /// the network's multiply-adds (tract's cost model). Inference is taken to reach the
 /// same fraction of the CPU's peak multiply-add rate on the Pi as here; scalar code
 /// (fusion, candidate rows, choice) to take the table's factor times this host's cycles
-/// per unit of work, at the Pi's clock.
-fn pi_estimate(
-    poses: &[CameraPose],
-    frames: &[Vec<f32>],
-    planner: &PolicyPlanner<20>,
-    host: &HostTimes,
-) {
+/// per unit of work, at the Pi's clock. `steps`: the median voxel steps of the timed
+/// fusions at stride 1 and 2 (they depend on the poses alone, not on what the grid holds).
+fn pi_estimate(steps: [f64; 2], planner: &PolicyPlanner<20>, host: &HostTimes) {
     /// This host: the clock it reports (its turbo is unknown, so cycles are an upper
     /// bound) and its peak f32 multiply-adds per cycle (AVX-512: two 16-lane FMA ports).
     const HOST_GHZ: f64 = 2.0;
@@ -227,20 +228,6 @@ fn pi_estimate(
         ("Pi 4 (A72, 1.8 GHz)", 1.8, 4.0, (1.5, 2.5)),
         ("Pi 5 (A76, 2.4 GHz)", 2.4, 8.0, (1.0, 1.6)),
     ];
-    let k = Intrinsics::default();
-    let mut steps = Vec::new();
-    for stride in [1, 2] {
-        let mut g = Grid20::new(SceneBox::default());
-        let mut n = Vec::new();
-        for (p, f) in poses.iter().zip(frames) {
-            let st = g
-                .fuse_depth(&k, p, &DepthImage::new(&k, f), stride)
-                .unwrap();
-            n.push(f64::from(st.voxel_steps));
-        }
-        n.sort_by(f64::total_cmp);
-        steps.push(n[n.len() / 2]);
-    }
     let Some(fmas) = planner.model().multiply_adds().map(|n| n as f64) else {
         eprintln!("onboard estimate: tract gives no multiply-add count for this model");
         return;

@@ -93,13 +93,20 @@ fn corrupt_awaited_frame_is_requested_again_at_once() {
     assert_eq!(rig.subject.report().malformed_camera, 2);
 }
 
-#[test]
-fn a_frame_newer_than_the_telemetry_waits_for_it_then_is_fused() {
+/// Airborne at a view of a 4-view mission, the camera silent: the rig, the frame the
+/// mission awaits and the views taken so far.
+fn awaiting_a_frame() -> (Rig, u32, usize) {
     let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 4");
     rig.camera = false;
     rig.run_until(60.0, |r| r.subject.awaited_frame().is_some());
     let seq = rig.subject.awaited_frame().unwrap();
     let before = rig.subject.report().views_taken;
+    (rig, seq, before)
+}
+
+#[test]
+fn a_frame_newer_than_the_telemetry_waits_for_it_then_is_fused() {
+    let (mut rig, seq, before) = awaiting_a_frame();
     // Telemetry delayed by the link: the frame is stamped 300 ms past the newest sample.
     let mut f = rig.vehicle.render(&rig.cfg, seq);
     f.timestamp_us += 300_000;
@@ -115,11 +122,7 @@ fn a_frame_newer_than_the_telemetry_waits_for_it_then_is_fused() {
 
 #[test]
 fn a_frame_is_fused_on_the_loops_ticks_not_on_every_input() {
-    let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 4");
-    rig.camera = false;
-    rig.run_until(60.0, |r| r.subject.awaited_frame().is_some());
-    let seq = rig.subject.awaited_frame().unwrap();
-    let before = rig.subject.report().views_taken;
+    let (mut rig, seq, before) = awaiting_a_frame();
     let f = rig.vehicle.render(&rig.cfg, seq);
     rig.feed(Input::Frame(f));
     // The manual clock stands still, so one slice would fuse the whole frame: any input

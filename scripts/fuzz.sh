@@ -26,7 +26,7 @@ fi
 echo "== seeds"
 # The test command's selection: a plain `cargo build` resolves the dev-dependencies'
 # features apart and would build tract and burn a second time.
-cargo test --workspace --locked --lib --bins --tests --no-run
+cargo test --workspace --locked --tests --no-run
 shared=../shared/meshes
 "${CARGO_TARGET_DIR:-target}/debug/fuzz-seeds" "$fuzz_dir/corpus" $([ -d "$shared" ] && echo "$shared")
 # A tiny exported policy: a real model the loader checks and runs in milliseconds, where

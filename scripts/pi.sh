@@ -87,7 +87,7 @@ build() {
     # separate `cargo build` resolves the dev-dependencies' features apart and builds
     # tract (most of the time) twice.
     deb_cargo test --release --locked --target $TRIPLE -p hestia-core -p hestia-firmware \
-        --lib --bins --tests --no-run
+        --tests --no-run
     file "$OUT/hestia-firmware" 2>/dev/null || true
     took build
 }
@@ -101,7 +101,7 @@ test_under_qemu() {
         local log=$CARGO_TARGET_DIR/tests-$cpu.log
         if ! CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER=$(qemu_runner "$cpu") \
             deb_cargo test --release --locked --target $TRIPLE -p hestia-core -p hestia-firmware \
-            --lib --bins --tests --no-fail-fast -- --show-output 2>&1 | tee "$log" |
+            --tests --no-fail-fast -- --show-output 2>&1 | tee "$log" |
             grep -E '^test result|FAILED|largest difference'; then
             die "tests failed under $cpu (log: $log)"
         fi
@@ -112,7 +112,7 @@ test_under_qemu() {
 host_bins() {
     if [ ! -x "$HOST_BIN/hestia" ] || [ ! -x "$HOST_BIN/hestia-vehicle" ]; then
         say "building the host's binaries (rustup's toolchain)"
-        (unset CARGO_TARGET_DIR && cargo test --workspace --locked --lib --bins --tests --no-run)
+        (unset CARGO_TARGET_DIR && cargo test --workspace --locked --tests --no-run)
     fi
 }
 
@@ -129,7 +129,7 @@ EOF
     # The test command's own selection (a narrower one would resolve features apart
     # and rebuild dependencies), filtered down to the one ignored test.
     (unset CARGO_TARGET_DIR && HESTIA_FIRMWARE=$wrapper HESTIA_BIN_DIR=$HOST_BIN \
-        cargo test --workspace --locked --lib --bins --tests -- --ignored --exact --nocapture \
+        cargo test --workspace --locked --tests -- --ignored --exact --nocapture \
         pi::the_aarch64_companion_under_qemu_flies_the_shipped_policy_on_both_autopilots)
     took sitl
 }

@@ -3,7 +3,8 @@
 # Python interoperability checks (pymavlink, MAVSDK, onnx, onnxruntime) in a venv this
 # script creates, and the Pi's build (scripts/pi.sh: cross-built for aarch64, its tests and
 # a SITL mission under qemu, the Debian package). Exits non-zero when anything fails, after
-# running everything else.
+# running everything else. It ends with the time each part took: the host's tests, and
+# what the Pi's build added after them.
 #
 #   HESTIA_PI=0   leaves the Pi's build out (it needs root once, to install Debian's
 #                 cross toolchain; see scripts/pi.sh)
@@ -16,72 +17,94 @@ pi=${HESTIA_PI:-1}
 pi_dir=${HESTIA_PI_TARGET_DIR:-$PWD/target/pi}
 failed=()
 phase() { echo "== $1 (at $SECONDS s)"; }
+jobs_to_stop=()
+trap 'kill "${jobs_to_stop[@]}" 2>/dev/null || true' EXIT
 
 if [ "$pi" != 0 ]; then
     mkdir -p "$pi_dir"
-    # Debian's cross toolchain (apt: mostly network) installs while the host builds.
-    bash scripts/pi.sh toolchain >"$pi_dir/toolchain.log" 2>&1 &
-    toolchain=$!
+    rm -f "$pi_dir/toolchain.ok"
+    # The Pi's cross build runs beside the host's build and tests, at idle priority and in
+    # this session (so the kernel's autogroups do not undo the nice): it takes only the CPU
+    # they leave, which is a core in the host build's serial stretches and about half of
+    # both while the tests wait on simulated flight in real time (measured: the tests
+    # used 45% of two cores, the build the other 55%, and the tests' setpoint gaps stayed
+    # as without it). Debian's toolchain (apt: mostly network) installs first.
+    # SCHED_IDLE where chrt can set it (an unprivileged process may lower itself): on a
+    # wake-up the tests' processes preempt it at once, where a nice 19 task may finish
+    # its slice first (one run with the build at nice 19 saw a 119 ms setpoint gap, over
+    # the tests' 100 ms bound; the loop itself had been held 13 ms at most).
+    background=(nice -n 19)
+    if chrt --idle 0 true 2>/dev/null; then background+=(chrt --idle 0); fi
+    phase "the Pi's toolchain, then its cross build beside the host's (logs: $pi_dir/)"
+    (
+        bash scripts/pi.sh toolchain >"$pi_dir/toolchain.log" 2>&1 || exit 1
+        touch "$pi_dir/toolchain.ok"
+        exec "${background[@]}" bash scripts/pi.sh build >"$pi_dir/build.log" 2>&1
+    ) &
+    pi_build=$!
+    jobs_to_stop+=("$pi_build")
 fi
 
-phase "python venv ($venv)"
-if [ ! -x "$venv/bin/python" ]; then
-    python3 -m venv "$venv"
-fi
-"$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
+# The venv's wheels download while the host builds.
+phase "python venv ($venv), beside the build"
+venv_log=$(mktemp)
+(
+    [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
+    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
+        -r tests/requirements.txt
+) >"$venv_log" 2>&1 &
+venv_job=$!
+jobs_to_stop+=("$venv_job")
 
-# Libraries, binaries and test targets: examples and benchmarks are left to
-# `cargo clippy --all-targets` (linking each one would cost CI a minute apiece), and the
-# crates have no doctests (their doc blocks are `text`). This also builds the binaries
-# the Python tests run (every package with a binary has integration tests). The same
+# Every target with `test = true` (`--tests`): libraries, binaries and integration tests,
+# but not a target marked `test = false` (a library or binary without unit tests, whose
+# harness would be one more compile and link with tract and burn; `--lib --bins` would
+# build it anyway). Examples and benchmarks are left to `cargo clippy --all-targets`
+# (linking each one would cost CI a minute apiece), and the crates have no doctests
+# (their doc blocks are `text`). This also builds the binaries the Python tests run
+# (every package with a binary has integration tests). The same
 # selection builds and runs: another one (a plain `cargo build`, say) resolves the
 # dev-dependencies' features apart and builds tract and burn twice.
-cargo_tests=(cargo test --workspace --locked --no-fail-fast --lib --bins --tests)
+cargo_tests=(cargo test --workspace --locked --no-fail-fast --tests)
 phase "rust build"
 "${cargo_tests[@]}" --no-run
-
-if [ "$pi" != 0 ] && ! wait "$toolchain"; then
-    # The host's tests still run; the failure is reported with the rest at the end.
-    cat "$pi_dir/toolchain.log"
-    failed+=("the Pi's toolchain")
-    pi=0
-fi
-if [ "$pi" != 0 ]; then
-    cat "$pi_dir/toolchain.log"
-    # The Pi's cross build uses the cores the host's tests leave idle: they mostly wait on
-    # simulated flight in real time (measured: 45% of two cores; the build took the other
-    # 55%, and the tests' setpoint gaps stayed as without it). At nice 19 and in this
-    # session (so the kernel's autogroups do not undo the nice), it takes only what they
-    # leave.
-    phase "the Pi's cross build starts, beside the host's tests (log: $pi_dir/build.log)"
-    nice -n 19 bash scripts/pi.sh build >"$pi_dir/build.log" 2>&1 &
-    pi_build=$!
-    trap 'kill "$pi_build" 2>/dev/null || true' EXIT
-fi
 
 phase "rust tests"
 "${cargo_tests[@]}" || failed+=("rust tests")
 
-phase "python interoperability tests"
-export HESTIA_BIN_DIR="${CARGO_TARGET_DIR:-$PWD/target}/debug"
-"$venv/bin/python" -m pytest -q tests/python || failed+=("python tests")
+python_ok=1
+if ! wait "$venv_job"; then
+    cat "$venv_log"
+    failed+=("the python venv")
+    python_ok=0
+fi
+rm -f "$venv_log"
+if [ "$python_ok" = 1 ]; then
+    phase "python interoperability tests"
+    export HESTIA_BIN_DIR="${CARGO_TARGET_DIR:-$PWD/target}/debug"
+    "$venv/bin/python" -m pytest -q tests/python || failed+=("python tests")
+fi
 phase "host tests done"
 host_done=$SECONDS
 
 if [ "$pi" != 0 ]; then
     phase "waiting for the Pi's cross build"
     if wait "$pi_build"; then
+        cat "$pi_dir/toolchain.log"
         grep '^== pi' "$pi_dir/build.log"
         phase "the Pi's tests, SITL mission and package (scripts/pi.sh)"
         bash scripts/pi.sh test sitl deb || failed+=("the Pi's build")
+    elif [ ! -e "$pi_dir/toolchain.ok" ]; then
+        cat "$pi_dir/toolchain.log"
+        failed+=("the Pi's toolchain")
     else
         tail -n 40 "$pi_dir/build.log"
         failed+=("the Pi's cross build")
     fi
-    trap - EXIT
-    echo "== the Pi's build added $((SECONDS - host_done)) s after the host's tests"
 fi
 
+echo "== time: the host's build and tests $host_done s"
+[ "$pi" = 0 ] || echo "== time: the Pi's build added $((SECONDS - host_done)) s after them"
 if [ ${#failed[@]} -gt 0 ]; then
     phase "FAILED: ${failed[*]}"
     exit 1

@@ -5,7 +5,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Result, anyhow};
-use hestia_train::plot::{labelled_line, legend, register_font};
+use hestia_train::plot::{Picture, labelled_line, legend, register_font, write_png};
 use plotters::prelude::*;
 
 use super::report::{EpisodeRecord, Metric, Results};
@@ -49,9 +49,19 @@ pub fn write_curves(results: &Results, path: &Path) -> Result<()> {
         .flat_map(|c| c.iter().map(|(m, w)| m - w))
         .fold(100.0f64, f64::min);
     let y0 = ((lo / 10.0).floor() * 10.0).clamp(0.0, 90.0) as f32;
-    let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let mut chart = ChartBuilder::on(&root)
+    write_png(path, (900, 600), |root| {
+        draw_curves(root, results, &curves, y0).map_err(Into::into)
+    })
+    .map_err(|e| anyhow!(e))
+}
+
+fn draw_curves(
+    root: &Picture<'_>,
+    results: &Results,
+    curves: &BTreeMap<String, Curve>,
+    y0: f32,
+) -> Result<()> {
+    let mut chart = ChartBuilder::on(root)
         .caption(
             format!(
                 "Coverage ratio on the {} m evaluation grid (95% band over meshes)",
@@ -97,6 +107,5 @@ pub fn write_curves(results: &Results, path: &Path) -> Result<()> {
             .map(|(k, (m, _))| (at(k), *m as f32));
         labelled_line(&mut chart, mean, colour, name.clone()).map_err(|e| anyhow!("{e}"))?;
     }
-    legend(&mut chart).map_err(|e| anyhow!("{e}"))?;
-    root.present().map_err(|e| anyhow!("{e}"))
+    legend(&mut chart).map_err(|e| anyhow!("{e}"))
 }

@@ -9,8 +9,7 @@ use anyhow::{Context, Result, anyhow};
 use hestia_firmware::config::Config;
 use hestia_firmware::planners::G;
 use hestia_firmware::recorder::schema::GRID_CELL;
-use hestia_train::plot::{labelled_line, legend, register_font};
-use plotters::coord::Shift;
+use hestia_train::plot::{Picture, labelled_line, legend, register_font, write_png};
 use plotters::prelude::*;
 
 use super::engine::{Replay, ReplayedView};
@@ -68,7 +67,7 @@ const SIDE: Panel = Panel {
 };
 
 fn draw_panel(
-    area: &DrawingArea<BitMapBackend<'_>, Shift>,
+    area: &Picture<'_>,
     p: Panel,
     v: &ReplayedView,
     path: &[[f32; 3]],
@@ -145,8 +144,19 @@ fn draw_panel(
 }
 
 fn view_picture(v: &ReplayedView, path: &[[f32; 3]], cfg: &Config, file: &Path) -> Result<()> {
-    let root = BitMapBackend::new(file, (1100, 560)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    write_png(file, (1100, 560), |root| {
+        view_panels(root, v, path, cfg)?;
+        Ok(())
+    })
+    .map_err(|e| anyhow!(e))
+}
+
+fn view_panels(
+    root: &Picture<'_>,
+    v: &ReplayedView,
+    path: &[[f32; 3]],
+    cfg: &Config,
+) -> Result<()> {
     let root = root
         .titled(
             &format!(
@@ -160,8 +170,7 @@ fn view_picture(v: &ReplayedView, path: &[[f32; 3]], cfg: &Config, file: &Path) 
         .map_err(|e| anyhow!("{e}"))?;
     let (left, right) = root.split_horizontally(550);
     draw_panel(&left, TOP, v, path, cfg)?;
-    draw_panel(&right, SIDE, v, path, cfg)?;
-    root.present().map_err(|e| anyhow!("{e}"))
+    draw_panel(&right, SIDE, v, path, cfg)
 }
 
 /// Per view face coverage from the vehicle's ground truth, when present.
@@ -181,8 +190,14 @@ fn ground_truth(recording: &Path) -> Option<Vec<(usize, f32)>> {
 }
 
 fn coverage_plot(r: &Replay, recording: &Path, file: &Path) -> Result<()> {
-    let root = BitMapBackend::new(file, (800, 480)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    write_png(file, (800, 480), |root| {
+        coverage_chart(root, r, recording)?;
+        Ok(())
+    })
+    .map_err(|e| anyhow!(e))
+}
+
+fn coverage_chart(root: &Picture<'_>, r: &Replay, recording: &Path) -> Result<()> {
     let views = r.views.len().max(2);
     let max_faces = r
         .views
@@ -191,7 +206,7 @@ fn coverage_plot(r: &Replay, recording: &Path, file: &Path) -> Result<()> {
         .max()
         .unwrap_or(1)
         .max(1);
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(root)
         .caption("Coverage per view", ("sans-serif", 20))
         .margin(12)
         .x_label_area_size(36)
@@ -240,8 +255,7 @@ fn coverage_plot(r: &Replay, recording: &Path, file: &Path) -> Result<()> {
     for (name, points, colour) in series {
         labelled_line(&mut chart, points, colour, name).map_err(|e| anyhow!("{e}"))?;
     }
-    legend(&mut chart).map_err(|e| anyhow!("{e}"))?;
-    root.present().map_err(|e| anyhow!("{e}"))
+    legend(&mut chart).map_err(|e| anyhow!("{e}"))
 }
 
 /// Writes `view-NN.png` per view and `coverage.png` into `dir`.

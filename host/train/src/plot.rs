@@ -1,9 +1,11 @@
 //! The training-curve picture, and the embedded font every `hestia` picture uses (no
 //! system fonts on a Pi or a CI runner).
 
+use std::io::BufWriter;
 use std::path::Path;
 use std::sync::Once;
 
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -21,8 +23,41 @@ pub fn register_font() {
     });
 }
 
+/// The drawing area of a picture [`write_png`] draws.
+pub type Picture<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
+
+/// What drawing a picture returns: any error, as text in the end.
+pub type Drawn = Result<(), Box<dyn std::error::Error + Send + Sync>>;
+
+/// Draws a `width x height` picture on white with `draw`, then writes it to `path` as an
+/// 8-bit RGB PNG. The pixels are encoded here, not by plotters' encoder, which brings the
+/// `image` crate (and its decoders) into every build for one PNG writer.
+pub fn write_png(
+    path: &Path,
+    (width, height): (u32, u32),
+    draw: impl FnOnce(&Picture<'_>) -> Drawn,
+) -> Result<(), String> {
+    let mut rgb = vec![0u8; width as usize * height as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        draw(&root).map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    let file = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut png = png::Encoder::new(BufWriter::new(file), width, height);
+    png.set_color(png::ColorType::Rgb);
+    png.set_depth(png::BitDepth::Eight);
+    png.write_header()
+        .and_then(|mut w| {
+            w.write_image_data(&rgb)?;
+            w.finish()
+        })
+        .map_err(|e| format!("{}: {e}", path.display()))
+}
+
 fn panel(
-    area: &DrawingArea<BitMapBackend<'_>, plotters::coord::Shift>,
+    area: &Picture<'_>,
     title: &str,
     xs: &[f64],
     ys: &[f64],
@@ -71,18 +106,18 @@ fn panel(
 /// each iteration (bottom), against samples; one value of each per curve row.
 pub fn plot(path: &Path, samples: &[f64], loss: &[f64], coverage: &[f64]) -> Result<(), String> {
     register_font();
-    let root = BitMapBackend::new(path, (800, 640)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
-    let (top, bottom) = root.split_vertically(320);
-    panel(&top, "training loss", samples, loss, RED)?;
-    panel(
-        &bottom,
-        "headline CR at episode end (0.25 m grid)",
-        samples,
-        coverage,
-        BLUE,
-    )?;
-    root.present().map_err(|e| e.to_string())
+    write_png(path, (800, 640), |root| {
+        let (top, bottom) = root.split_vertically(320);
+        panel(&top, "training loss", samples, loss, RED)?;
+        panel(
+            &bottom,
+            "headline CR at episode end (0.25 m grid)",
+            samples,
+            coverage,
+            BLUE,
+        )?;
+        Ok(())
+    })
 }
 
 /// A chart of `f32` against `f32` on a bitmap: what every curve plot here draws on.

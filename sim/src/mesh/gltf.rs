@@ -33,7 +33,7 @@ fn err(message: impl std::fmt::Display) -> MeshError {
 }
 
 struct Collect<'a> {
-    buffers: &'a [::gltf::buffer::Data],
+    buffers: &'a [Vec<u8>],
     vertices: Vec<Vec3>,
     raw: Vec<[u64; 3]>,
     report: GltfReport,
@@ -63,7 +63,7 @@ impl Collect<'_> {
                     self.report.skipped_primitives += 1;
                     continue;
                 }
-                let reader = prim.reader(|b| self.buffers.get(b.index()).map(|d| &d.0[..]));
+                let reader = prim.reader(|b| self.buffers.get(b.index()).map(Vec::as_slice));
                 let Some(positions) = reader.read_positions() else {
                     return Err(err(format!(
                         "mesh {}: positions outside their buffer",
@@ -121,7 +121,7 @@ pub fn from_slice(bytes: &[u8], base: Option<&Path>) -> Result<(TriMesh, GltfRep
 
 fn parse(bytes: &[u8], base: Option<&Path>) -> Result<(TriMesh, GltfReport), MeshError> {
     let ::gltf::Gltf { document, blob } = ::gltf::Gltf::from_slice(bytes).map_err(err)?;
-    let buffers = ::gltf::import_buffers(&document, base, blob).map_err(err)?;
+    let buffers = load_buffers(&document, base, blob)?;
     let mut c = Collect {
         buffers: &buffers,
         vertices: Vec::new(),
@@ -138,6 +138,103 @@ fn parse(bytes: &[u8], base: Option<&Path>) -> Result<(TriMesh, GltfReport), Mes
         ..
     } = c;
     Ok((checked(vertices, raw)?, report))
+}
+
+/// The bytes of every buffer: the GLB blob, a `data:` URI (base64), or a file relative
+/// to `base`. gltf's own `import_buffers` would do this too, but its `import` feature
+/// brings two image decoders (a minute of every cold build) for textures never read.
+fn load_buffers(
+    doc: &Document,
+    base: Option<&Path>,
+    mut blob: Option<Vec<u8>>,
+) -> Result<Vec<Vec<u8>>, MeshError> {
+    doc.buffers()
+        .map(|b| {
+            let data = match b.source() {
+                ::gltf::buffer::Source::Bin => blob
+                    .take()
+                    .ok_or_else(|| err(format!("buffer {}: no GLB binary chunk", b.index())))?,
+                ::gltf::buffer::Source::Uri(uri) => read_uri(uri, base)
+                    .map_err(|e| err(format!("buffer {} ({}): {e}", b.index(), short(uri))))?,
+            };
+            if data.len() < b.length() {
+                return Err(err(format!(
+                    "buffer {} holds {} bytes, declares {}",
+                    b.index(),
+                    data.len(),
+                    b.length()
+                )));
+            }
+            Ok(data)
+        })
+        .collect()
+}
+
+/// A URI as an error shows it: data URIs run to megabytes.
+fn short(uri: &str) -> &str {
+    uri.get(..uri.len().min(48)).unwrap_or("data")
+}
+
+fn read_uri(uri: &str, base: Option<&Path>) -> Result<Vec<u8>, String> {
+    if let Some(rest) = uri.strip_prefix("data:") {
+        let (_, data) = rest
+            .split_once(";base64,")
+            .ok_or("a data URI that is not base64")?;
+        return decode_base64(data).ok_or_else(|| "bad base64".into());
+    }
+    let path = match uri
+        .strip_prefix("file://")
+        .or_else(|| uri.strip_prefix("file:"))
+    {
+        Some(p) => p.to_owned(),
+        None if uri.contains(':') => return Err("an unsupported URI scheme".into()),
+        None => percent_decode(uri).ok_or("a bad percent-encoding")?,
+    };
+    let base = base.ok_or("an external file, and no folder to find it in")?;
+    std::fs::read(base.join(path)).map_err(|e| e.to_string())
+}
+
+/// `%XX` escapes decoded (URIs name files with spaces as `%20`); `None` when malformed
+/// or not UTF-8.
+fn percent_decode(s: &str) -> Option<String> {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' {
+            let hex = std::str::from_utf8(b.get(i + 1..i + 3)?).ok()?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            i += 3;
+        } else {
+            out.push(b[i]);
+            i += 1;
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
+/// Standard base64 with optional `=` padding (RFC 4648); `None` on any other byte.
+fn decode_base64(s: &str) -> Option<Vec<u8>> {
+    let s = s.trim_end_matches('=').as_bytes();
+    let mut out = Vec::with_capacity(s.len() / 4 * 3 + 2);
+    let (mut acc, mut bits) = (0u32, 0u32);
+    for &c in s {
+        let v = match c {
+            b'A'..=b'Z' => c - b'A',
+            b'a'..=b'z' => c - b'a' + 26,
+            b'0'..=b'9' => c - b'0' + 52,
+            b'+' => 62,
+            b'/' => 63,
+            _ => return None,
+        };
+        acc = (acc << 6) | u32::from(v);
+        bits += 6;
+        if bits >= 8 {
+            bits -= 8;
+            out.push((acc >> bits) as u8);
+        }
+    }
+    Some(out)
 }
 
 #[cfg(test)]
@@ -239,6 +336,58 @@ mod tests {
         glb.extend(json);
         glb.extend(std::iter::repeat_n(b' ', pad));
         assert_eq!(from_slice(&glb, None).unwrap().0.len(), 1);
+    }
+
+    #[test]
+    fn buffer_uris_decode() {
+        for data in [
+            &b""[..],
+            b"a",
+            b"ab",
+            b"abc",
+            b"abcd",
+            &[0, 255, 128, 7, 64],
+        ] {
+            assert_eq!(
+                decode_base64(&base64(data)).as_deref(),
+                Some(data),
+                "{data:?}"
+            );
+        }
+        assert_eq!(decode_base64("YW*j"), None);
+        assert_eq!(
+            percent_decode("my%20mesh.bin").as_deref(),
+            Some("my mesh.bin")
+        );
+        for bad in ["%2", "%zz", "%ff"] {
+            assert_eq!(percent_decode(bad), None, "{bad}");
+        }
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("my mesh.bin"), b"xyz").unwrap();
+        assert_eq!(read_uri("my%20mesh.bin", Some(dir.path())).unwrap(), b"xyz");
+        assert!(read_uri("my%20mesh.bin", None).is_err(), "no base folder");
+        assert!(read_uri("https://example.com/a.bin", Some(dir.path())).is_err());
+        assert!(read_uri("data:application/octet-stream,abc", None).is_err());
+    }
+
+    #[test]
+    fn external_buffer_file_resolves_against_the_folder() {
+        let gltf = doc(4, true);
+        let uri_at = gltf.find("data:").unwrap();
+        let uri_end = uri_at + gltf[uri_at..].find('"').unwrap();
+        let data = decode_base64(gltf[uri_at..uri_end].split_once(",").unwrap().1).unwrap();
+        let external = format!("{}tri%20angle.bin{}", &gltf[..uri_at], &gltf[uri_end..]);
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("tri angle.bin"), data).unwrap();
+        assert_eq!(
+            from_slice(external.as_bytes(), Some(dir.path()))
+                .unwrap()
+                .0
+                .len(),
+            1
+        );
+        let e = from_slice(external.as_bytes(), None).unwrap_err();
+        assert!(e.to_string().contains("no folder"), "{e}");
     }
 
     #[test]

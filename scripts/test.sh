@@ -23,16 +23,14 @@ trap 'kill "${jobs_to_stop[@]}" 2>/dev/null || true' EXIT
 if [ "$pi" != 0 ]; then
     mkdir -p "$pi_dir"
     rm -f "$pi_dir/toolchain.ok"
-    # The Pi's cross build runs beside the host's build and tests, at idle priority and in
-    # this session (so the kernel's autogroups do not undo the nice): it takes only the CPU
-    # they leave, which is a core in the host build's serial stretches and about half of
-    # both while the tests wait on simulated flight in real time (measured: the tests
-    # used 45% of two cores, the build the other 55%, and the tests' setpoint gaps stayed
-    # as without it). Debian's toolchain (apt: mostly network) installs first.
-    # SCHED_IDLE where chrt can set it (an unprivileged process may lower itself): on a
-    # wake-up the tests' processes preempt it at once, where a nice 19 task may finish
-    # its slice first (one run with the build at nice 19 saw a 119 ms setpoint gap, over
-    # the tests' 100 ms bound; the loop itself had been held 13 ms at most).
+    # The Pi's cross build runs beside the host's build and tests, in this session, at
+    # idle priority: it takes only the CPU they leave (about half of two cores while the
+    # tests wait on simulated flight in real time). SCHED_IDLE where chrt can set it (an
+    # unprivileged process may lower itself): a waking test process preempts it at once,
+    # where a nice 19 task may finish its slice first. (Setpoint gaps over the tests'
+    # 100 ms bound were seen with the build at nice 19, 119 ms, and without it, 116 ms:
+    # the build is not their only cause.)
+    # Debian's toolchain (apt: mostly network) installs first.
     background=(nice -n 19)
     if chrt --idle 0 true 2>/dev/null; then background+=(chrt --idle 0); fi
     phase "the Pi's toolchain, then its cross build beside the host's (logs: $pi_dir/)"
@@ -72,18 +70,15 @@ phase "rust build"
 phase "rust tests"
 "${cargo_tests[@]}" || failed+=("rust tests")
 
-python_ok=1
-if ! wait "$venv_job"; then
-    cat "$venv_log"
-    failed+=("the python venv")
-    python_ok=0
-fi
-rm -f "$venv_log"
-if [ "$python_ok" = 1 ]; then
+if wait "$venv_job"; then
     phase "python interoperability tests"
     export HESTIA_BIN_DIR="${CARGO_TARGET_DIR:-$PWD/target}/debug"
     "$venv/bin/python" -m pytest -q tests/python || failed+=("python tests")
+else
+    cat "$venv_log"
+    failed+=("the python venv")
 fi
+rm -f "$venv_log"
 phase "host tests done"
 host_done=$SECONDS
 

@@ -73,6 +73,10 @@ pub struct Report {
     pub stale_frames: u64,
     /// Setpoints sent.
     pub setpoints_sent: u64,
+    /// The longest time between two setpoints sent (ms, the companion's clock): the
+    /// stream as the companion kept it, before the network and the vehicle.
+    #[serde(default)]
+    pub longest_setpoint_interval_ms: f64,
     /// What the guard changed.
     pub guard: GuardStats,
     /// Commands that failed after their retries.

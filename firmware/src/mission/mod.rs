@@ -182,6 +182,8 @@ impl<C: Clock> Mission<C> {
             refused_frames: v.refused_frames,
             stale_frames: v.stale_frames,
             setpoints_sent: self.session.setpoints_sent(),
+            longest_setpoint_interval_ms: self.session.longest_setpoint_interval().as_secs_f64()
+                * 1e3,
             guard: self.session.guard_stats(),
             commands_failed,
             command_resends,

@@ -102,6 +102,8 @@ pub(crate) struct Session {
     last_heartbeat_sent: Option<Duration>,
     last_setpoint_sent: Option<Duration>,
     setpoints_sent: u64,
+    /// The longest time between two setpoints sent, on the mission's clock.
+    longest_setpoint_interval: Duration,
     landed: bool,
     started: Duration,
 }
@@ -130,6 +132,7 @@ impl Session {
             last_heartbeat_sent: None,
             last_setpoint_sent: None,
             setpoints_sent: 0,
+            longest_setpoint_interval: Duration::ZERO,
             landed: false,
             started: now,
         }
@@ -157,6 +160,12 @@ impl Session {
 
     pub fn setpoints_sent(&self) -> u64 {
         self.setpoints_sent
+    }
+
+    /// The longest time between two setpoints the session sent: the stream as the
+    /// companion kept it, apart from the network and the vehicle's reading of it.
+    pub fn longest_setpoint_interval(&self) -> Duration {
+        self.longest_setpoint_interval
     }
 
     pub fn landed(&self) -> bool {
@@ -428,6 +437,10 @@ impl Session {
         };
         match self.guard.setpoint(target, target_yaw, here.0, here.1) {
             Ok(sp) => {
+                if let Some(last) = self.last_setpoint_sent {
+                    let interval = now.saturating_sub(last);
+                    self.longest_setpoint_interval = self.longest_setpoint_interval.max(interval);
+                }
                 self.last_setpoint_sent = Some(now);
                 self.setpoints_sent += 1;
                 let m = messages::setpoint(&self.frame, &sp, now, tel.fc_ids());

@@ -164,6 +164,10 @@ pub struct Report {
     pub sim_time_s: f64,
     /// Real seconds run.
     pub wall_time_s: f64,
+    /// Real seconds the simulated clock paused because the simulator fell behind real
+    /// time (see `MAX_LAG_S`): 0 on a machine that keeps up.
+    #[serde(default)]
+    pub slipped_s: f64,
     /// Path length flown (m).
     pub distance_m: f32,
     /// Camera link counters.

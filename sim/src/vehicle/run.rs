@@ -137,6 +137,52 @@ fn stop_flag(stdin_lifeline: bool) -> Result<Arc<AtomicBool>> {
 }
 
 /// What the flight itself left: path length and whether it armed or took off.
+/// How far (simulated s) the simulator may fall behind real time before its clock
+/// pauses: one round's catch-up, a quarter of PX4's offboard-loss timeout.
+const MAX_LAG_S: f64 = 0.25;
+
+/// The simulated clock: real time times the speed-up, less the real time it paused.
+///
+/// A simulator more than [`MAX_LAG_S`] behind (its process descheduled, a slow render)
+/// pauses its clock instead of fast-forwarding, as a lockstep SITL does: fast-forwarding
+/// would step the physics past the setpoints still queued in its socket, and its
+/// autopilot would then blame the companion for a silence that was the simulator's.
+#[derive(Debug, Clone, Copy)]
+struct SimClock {
+    speedup: f64,
+    /// Real seconds paused so far.
+    paused: f64,
+}
+
+impl SimClock {
+    fn new(speedup: f64) -> Self {
+        Self {
+            speedup,
+            paused: 0.0,
+        }
+    }
+
+    /// Simulated time at `real` seconds since the start.
+    fn sim_time(&self, real: f64) -> f64 {
+        (real - self.paused) * self.speedup
+    }
+
+    /// The simulated time to step to from `t` at `real` seconds since the start,
+    /// pausing the clock where `t` is more than [`MAX_LAG_S`] behind.
+    fn target(&mut self, real: f64, t: f64) -> f64 {
+        let behind = self.sim_time(real) - t;
+        if behind > MAX_LAG_S {
+            self.paused += (behind - MAX_LAG_S) / self.speedup;
+        }
+        self.sim_time(real)
+    }
+
+    /// Real seconds the clock has paused.
+    fn paused_s(&self) -> f64 {
+        self.paused
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Flight {
     last_pos: Vec3,
@@ -155,6 +201,8 @@ struct Vehicle<'a> {
     flight: Flight,
     /// When the clock started (real time).
     start: Instant,
+    /// Simulated time against real time since `start`.
+    clock: SimClock,
     /// Simulated time (s).
     t: f64,
     /// When the flight controller last booted (simulated s): its clock reads `t - booted`.
@@ -185,6 +233,7 @@ impl<'a> Vehicle<'a> {
             dropout: DropoutWatch::default(),
             flight,
             start,
+            clock: SimClock::new(a.speedup),
             t: 0.0,
             booted: 0.0,
             rebooted: false,
@@ -221,11 +270,13 @@ impl<'a> Vehicle<'a> {
         }
     }
 
-    /// Catches up with real time, at most a quarter simulated second per round so the
-    /// network is served in between.
+    /// Catches up with real time (see [`SimClock`]), at most a quarter simulated second
+    /// per round so the network is served in between.
     fn advance(&mut self) {
+        let target = self
+            .clock
+            .target(self.start.elapsed().as_secs_f64(), self.t);
         let (dt, ap, f) = (self.dt, &mut self.w.ap, &mut self.flight);
-        let target = self.start.elapsed().as_secs_f64() * self.a.speedup;
         let mut steps = 0;
         while self.t + dt <= target && steps < (0.25 / dt) as usize {
             self.t += dt;
@@ -265,7 +316,7 @@ impl<'a> Vehicle<'a> {
     /// Sleeps while the simulation is ahead of real time (briefly, to serve the network),
     /// else yields a moment.
     fn pace(&self) {
-        let ahead = self.t - self.start.elapsed().as_secs_f64() * self.a.speedup;
+        let ahead = self.t - self.clock.sim_time(self.start.elapsed().as_secs_f64());
         if ahead > 0.0 {
             std::thread::sleep(Duration::from_secs_f64((ahead / self.a.speedup).min(0.002)));
         } else {
@@ -281,6 +332,7 @@ impl<'a> Vehicle<'a> {
             dropout,
             flight,
             start,
+            clock,
             t,
             ..
         } = self;
@@ -312,6 +364,7 @@ impl<'a> Vehicle<'a> {
             mode: format!("{:?}", w.ap.mode()),
             sim_time_s: t,
             wall_time_s: start.elapsed().as_secs_f64(),
+            slipped_s: clock.paused_s(),
             distance_m: flight.distance,
             camera: w.cam.stats,
             audit: w.ap.final_audit(),
@@ -349,4 +402,36 @@ fn write_report(path: &Path, r: &Report) -> Result<()> {
     std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_sim_clock_runs_at_its_speed_up_while_the_simulator_keeps_up() {
+        let mut c = SimClock::new(4.0);
+        let mut t = 0.0;
+        for round in 1..=100 {
+            let real = f64::from(round) * 0.01;
+            t = c.target(real, t);
+            assert!((t - real * 4.0).abs() < 1e-9, "{round}: {t}");
+        }
+        assert_eq!(c.paused_s(), 0.0);
+    }
+
+    #[test]
+    fn a_stalled_simulator_pauses_its_clock_rather_than_fast_forward() {
+        let mut c = SimClock::new(4.0);
+        let t = c.target(1.0, 4.0);
+        assert_eq!(t, 4.0);
+        // Descheduled for 2 s real: 8 simulated s behind. It steps at most MAX_LAG_S on.
+        let after = c.target(3.0, t);
+        assert!((after - (t + MAX_LAG_S)).abs() < 1e-9, "{after}");
+        assert!((c.paused_s() - (8.0 - MAX_LAG_S) / 4.0).abs() < 1e-9);
+        // From there the clock runs at its speed-up again, from where it paused.
+        let next = c.target(3.05, after);
+        assert!((next - (after + 0.2)).abs() < 1e-9, "{next}");
+        assert!((c.sim_time(3.05) - next).abs() < 1e-9);
+    }
 }

@@ -222,6 +222,11 @@ impl Run {
         self.sitl.kill_vehicle();
     }
 
+    /// Stops the vehicle's process for `pause`, then lets it run on.
+    pub fn pause_vehicle(&mut self, pause: Duration) {
+        self.sitl.pause_vehicle(pause);
+    }
+
     /// Whether the firmware is still running.
     pub fn firmware_running(&mut self) -> bool {
         self.sitl.firmware_running()

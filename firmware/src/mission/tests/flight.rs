@@ -187,3 +187,23 @@ fn a_takeoff_whose_ack_was_lost_is_not_taken_for_a_refusal() {
     );
     assert_eq!(rig.subject.report().views_taken, 2);
 }
+
+#[test]
+fn the_report_carries_the_longest_interval_between_setpoints_sent() {
+    let cfg = config("[mission]\nviews = 3\nfinish = \"land\"");
+    let mut rig = Rig::frontier(cfg, Autopilot::Px4);
+    rig.run_until(60.0, |r| r.vehicle.setpoints.len() > 15);
+    // The loop held 0.3 s (no input, no tick): the stream pauses with it.
+    rig.clock.advance_secs(0.3);
+    rig.t += 0.3;
+    rig.run(120.0);
+    assert!(rig.subject.over());
+    let times: Vec<f64> = rig.vehicle.setpoints.iter().map(|(t, _, _)| *t).collect();
+    let longest = times.windows(2).map(|w| w[1] - w[0]).fold(0.0f64, f64::max);
+    let reported = rig.subject.report().longest_setpoint_interval_ms;
+    assert!(longest >= 0.3, "{longest}");
+    assert!(
+        (reported - longest * 1e3).abs() < 1.0,
+        "reported {reported} ms, the vehicle saw {longest} s"
+    );
+}

@@ -240,6 +240,17 @@ impl Sitl {
         self.vehicle.kill();
     }
 
+    /// Stops the vehicle's process for `pause` (SIGSTOP, then SIGCONT), as a descheduled
+    /// or swapped-out simulator would be: the fault-injection tests' stalled simulator.
+    pub fn pause_vehicle(&mut self, pause: Duration) {
+        use rustix::process::{Pid, Signal, kill_process};
+        let pid = Pid::from_child(&self.vehicle.0);
+        if kill_process(pid, Signal::STOP).is_ok() {
+            std::thread::sleep(pause);
+            let _ = kill_process(pid, Signal::CONT);
+        }
+    }
+
     /// Waits up to `timeout` for the firmware to exit, handing each vehicle event to
     /// `on_event` meanwhile; `None` when it was still running.
     pub fn wait_firmware(

@@ -1,11 +1,13 @@
 //! Faults injected into real processes on loopback: an impaired link, a junk flood, a
 //! camera that stalls, blacks out or streams junk, a planner that takes 2 s, the
-//! companion killed. Gaps are measured by the vehicle in real time (`Report::link`).
+//! companion killed, the simulator stalled. Gaps are measured in real time by the proxy
+//! between the two processes, as the setpoints arrive.
 
 use std::net::UdpSocket;
 use std::time::{Duration, Instant};
 
 use hestia_e2e::{Flavour, Flown, Impairment, Run, RunOpts, note, recording_in, replay, serial};
+use hestia_firmware::report::Report as FirmwareReport;
 
 /// Longest silence allowed between setpoints (the firmware streams at 20 Hz).
 const SETPOINT_GAP_S: f64 = 0.1;
@@ -13,11 +15,14 @@ const SETPOINT_GAP_S: f64 = 0.1;
 const HEARTBEAT_GAP_S: f64 = 1.2;
 const MISSION: Duration = Duration::from_secs(240);
 
-/// The streams the companion sent, as the proxy saw them arrive; `stall_ms`, the
-/// longest one input held the companion's loop (its report), is noted beside them.
-fn assert_streams_kept(what: &str, run: &Run, stall_ms: f64) {
+/// The streams the companion sent, as the proxy saw them arrive. Its own account is
+/// noted beside them (the longest one input held its loop, the longest it went between
+/// setpoints): a gap the proxy saw and the companion did not is the machine's scheduling
+/// of the processes, not the companion's loop.
+fn assert_streams_kept(what: &str, run: &Run, fw: &FirmwareReport) {
     note(&format!(
-        "{what}: the companion's loop was held {stall_ms:.0} ms at most"
+        "{what}: the companion's loop was held {:.0} ms at most; its longest setpoint interval {:.0} ms",
+        fw.longest_stall_ms, fw.longest_setpoint_interval_ms
     ));
     assert_streams_within(what, run, SETPOINT_GAP_S);
 }
@@ -147,7 +152,7 @@ fn a_junk_flood_at_the_companion_keeps_setpoints_and_heartbeats_flowing() {
         "{:?}",
         fw.malformed_mavlink
     );
-    assert_streams_kept("flood", &run, fw.longest_stall_ms);
+    assert_streams_kept("flood", &run, &fw);
     assert_eq!(report.setpoint_violations, 0);
     assert_eq!(report.audit.offboard_losses, 0, "{:?}", report.audit);
     run.keep_if_asked();
@@ -195,7 +200,7 @@ fn a_camera_that_stalls_blacks_out_or_streams_junk_holds_then_returns_with_the_r
             "{fault}: {:?}",
             report.audit
         );
-        assert_streams_kept(&format!("camera {fault}"), &run, fw.longest_stall_ms);
+        assert_streams_kept(&format!("camera {fault}"), &run, &fw);
         match fault {
             "junk" => assert!(report.camera.junk_sent > 0 && fw.malformed_camera > 0),
             "blackout" => assert!(report.camera.refused > 0, "{:?}", report.camera),
@@ -228,11 +233,41 @@ fn a_planner_that_takes_2_s_is_abandoned_at_the_deadline_and_px4_keeps_offboard(
         "{log}"
     );
     assert_eq!(report.audit.offboard_losses, 0, "{:?}", report.audit);
-    assert_streams_kept("slow planner", &run, fw.longest_stall_ms);
+    assert_streams_kept("slow planner", &run, &fw);
     // The flight's recording replays bit for bit, abandoned plans included.
     let rec = recording_in(&run.dir.path().join("state/recordings"));
     let (ok, shown) = replay(&rec, &[]);
     assert!(ok && shown.contains("bit-identical"), "{shown}");
+    run.keep_if_asked();
+}
+
+/// The simulator itself stalled: its process stopped for 0.6 s (2.4 simulated s), as a
+/// loaded CI machine may deschedule it. Its clock pauses rather than fast-forward, so
+/// its PX4 keeps OFFBOARD: a catch-up would step the physics past the setpoints queued
+/// in its socket and blame the companion for the silence (seen once as a flake: PX4
+/// left OFFBOARD before the first view).
+#[test]
+fn a_stalled_simulator_pauses_its_clock_and_px4_keeps_offboard() {
+    let _one = serial();
+    let mut run = Run::start(&RunOpts::new(Flavour::Px4, 3));
+    assert!(
+        run.wait_view(1, Duration::from_secs(60)).is_some(),
+        "{}",
+        run.log("firmware.log")
+    );
+    run.pause_vehicle(Duration::from_millis(600));
+    let status = run.wait_firmware(MISSION);
+    let log = run.log("firmware.log");
+    assert!(status.is_some_and(|s| s.success()), "{status:?}\n{log}");
+    let report = run.vehicle_report();
+    note(&format!(
+        "stalled simulator: its clock paused {:.2} s; OFFBOARD losses {}, {} views",
+        report.slipped_s, report.audit.offboard_losses, report.views_captured
+    ));
+    assert!(report.slipped_s >= 0.3, "{report:#?}");
+    assert_eq!(report.audit.offboard_losses, 0, "{:?}", report.audit);
+    assert!(report.landed && report.views_captured >= 3, "{report:#?}");
+    assert_eq!(report.setpoint_violations, 0);
     run.keep_if_asked();
 }
 

@@ -68,6 +68,9 @@ toolchain() {
     [ -d /usr/lib/rustlib/$TRIPLE/lib ] || missing+=(libstd-rust-web-dev:arm64)
     [ -e $LOADER ] || missing+=(libc6:arm64)
     command -v aarch64-linux-gnu-gcc >/dev/null || missing+=(gcc-aarch64-linux-gnu)
+    # The C runtime's start files (crt1.o, crti.o) the cross linker links every binary
+    # with: only a Recommends of the cross gcc, so --no-install-recommends leaves it out.
+    [ -e /usr/aarch64-linux-gnu/lib/crti.o ] || missing+=(libc6-dev-arm64-cross)
     command -v qemu-aarch64 >/dev/null || missing+=(qemu-user)
     command -v dpkg-deb >/dev/null || missing+=(dpkg)
     if [ ${#missing[@]} -gt 0 ]; then

@@ -136,7 +136,6 @@ fn stop_flag(stdin_lifeline: bool) -> Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
-/// What the flight itself left: path length and whether it armed or took off.
 /// How far (simulated s) the simulator may fall behind real time before its clock
 /// pauses: one round's catch-up, a quarter of PX4's offboard-loss timeout.
 const MAX_LAG_S: f64 = 0.25;
@@ -183,6 +182,7 @@ impl SimClock {
     }
 }
 
+/// What the flight itself left: path length and whether it armed or took off.
 #[derive(Debug, Clone, Copy)]
 struct Flight {
     last_pos: Vec3,

@@ -1,5 +1,5 @@
-//! Core hot paths: fusing a 300 x 300 frame, snapping, packing the observation and a
-//! frontier plan. `cargo bench -p hestia-core`.
+//! Core hot paths: fusing a 300 x 300 frame, snapping, packing the observation, a
+//! frontier plan and the policy's candidate rows. `cargo bench -p hestia-core`.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -8,7 +8,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hestia_core::fusion::DepthImage;
-use hestia_core::planner::{Frontier, FrontierConfig, Planner};
+use hestia_core::planner::{CandidateSampler, CandidateSet, Frontier, FrontierConfig, Planner};
 use hestia_core::snap::{FlightLimits, nearest_collision_free};
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
@@ -59,6 +59,14 @@ fn benches(c: &mut Criterion) {
     let ctx = common::first_view(&grid, pose, limits, k);
     c.bench_function("frontier plan", |b| {
         b.iter(|| black_box(frontier.plan(&ctx).unwrap()))
+    });
+    let mut sampler = Box::new(CandidateSampler::<20>::new(7));
+    let mut set = Box::new(CandidateSet::default());
+    c.bench_function("candidate rows (96 candidates)", |b| {
+        b.iter(|| {
+            sampler.sample(&ctx, &mut set).unwrap();
+            black_box(&set.rows);
+        })
     });
 }
 

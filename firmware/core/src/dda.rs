@@ -12,7 +12,7 @@ use crate::scene::{SceneBox, Vec3, Voxel};
 /// axis, the room left on each axis packed one byte each instead of bounds checks, and
 /// the boundary parameters as scalars updated by selects (indexing them by the chosen
 /// axis puts a store-to-load round trip on the critical path).
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Traversal<const G: usize> {
     index: isize,
     stride: [isize; 3],
@@ -35,21 +35,87 @@ pub fn traverse<const G: usize>(scene: &SceneBox, from: &Vec3, to: &Vec3) -> Tra
 /// [`traverse`] for a segment already in continuous grid coordinates
 /// ([`SceneBox::to_grid`]): fusion converts the camera once per frame, not per ray.
 pub fn traverse_grid<const G: usize>(a: &Vec3, b: &Vec3) -> Traversal<G> {
+    if !a.iter().all(|v| v.is_finite()) {
+        return Traversal::empty();
+    }
+    build(a, b, |start, ax, down| {
+        // Floor by truncation, exact for |x| < 2^31 (`start` is inside the grid) and far
+        // cheaper than libm's.
+        let mut v = start[ax] as i32;
+        if v as f32 > start[ax] {
+            v -= 1;
+        }
+        if down && start[ax] == v as f32 {
+            // Entering exactly on a boundary while moving down: the voxel below.
+            v -= 1;
+        }
+        v
+    })
+}
+
+/// The start of many segments, prepared once: the rays of one camera (fusion walks
+/// 90,000 a frame, the planners 64 per candidate). Its walks are [`traverse_grid`]'s,
+/// bit for bit; from a start inside the grid, without working out the start voxel again
+/// for every ray.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Origin {
+    a: Vec3,
+    /// The grid side it was prepared for.
+    g: usize,
+    /// From inside the grid: the start voxel per axis for a segment that moves up (or
+    /// not) along the axis, and for one that moves down (one lower when `a` lies on a
+    /// boundary).
+    inside: Option<([i32; 3], [i32; 3])>,
+}
+
+impl Origin {
+    /// Segments from `a`, in a `G`-grid's continuous coordinates ([`SceneBox::to_grid`]).
+    pub fn new<const G: usize>(a: &Vec3) -> Self {
+        let inside = a.iter().all(|v| (0.0..G as f32).contains(v)).then(|| {
+            let (mut up, mut down) = ([0; 3], [0; 3]);
+            for ax in 0..3 {
+                // Inside, a walk starts at `a` itself (nothing to clip), where truncation
+                // is the floor.
+                let v = a[ax] as i32;
+                up[ax] = v;
+                down[ax] = if a[ax] == v as f32 { v - 1 } else { v };
+            }
+            (up, down)
+        });
+        Self {
+            a: *a,
+            g: G,
+            inside,
+        }
+    }
+
+    /// The walk from the origin to `b` (grid coordinates).
+    #[inline]
+    pub fn to<const G: usize>(&self, b: &Vec3) -> Traversal<G> {
+        match &self.inside {
+            Some((up, down)) if self.g == G => {
+                build(&self.a, b, |_, ax, d| if d { down[ax] } else { up[ax] })
+            }
+            _ => traverse_grid(&self.a, b),
+        }
+    }
+}
+
+/// The walk `a -> b` (`a` finite), clipped to the grid. `start_voxel(start, axis, down)`
+/// is the start voxel's coordinate on `axis` (before clamping), where `start` is the
+/// clipped segment's first point and `down` whether the segment moves down that axis.
+#[inline(always)]
+fn build<const G: usize>(
+    a: &Vec3,
+    b: &Vec3,
+    start_voxel: impl Fn(&Vec3, usize, bool) -> i32,
+) -> Traversal<G> {
     const { assert!(G <= 128, "the room left per axis is packed in a byte") };
-    let (a, b) = (*a, *b);
-    let mut it = Traversal {
-        index: 0,
-        stride: [0; 3],
-        room: 0,
-        t: [f32::INFINITY; 3],
-        dt: [f32::INFINITY; 3],
-        t_end: 1.0,
-        remaining: 3 * G as u32 + 1,
-        done: true,
-    };
-    if !(a.iter().chain(b.iter()).all(|v| v.is_finite())) {
+    let mut it = Traversal::empty();
+    if !b.iter().all(|v| v.is_finite()) {
         return it;
     }
+    let (a, b) = (*a, *b);
     let d = b - a;
     // Clip the parameter range [0, 1] to the grid box [0, G]^3 (slab method).
     let (mut t0, mut t1) = (0.0f32, 1.0f32);
@@ -79,18 +145,7 @@ pub fn traverse_grid<const G: usize>(a: &Vec3, b: &Vec3) -> Traversal<G> {
     let g = G as isize;
     let unit = [g * g, g, 1];
     for ax in 0..3 {
-        // Floor by truncation, exact for |x| < 2^31 (`start` is inside the grid) and far
-        // cheaper than libm's: this runs three times per fused pixel.
-        let mut v = start[ax] as i32;
-        if v as f32 > start[ax] {
-            v -= 1;
-        }
-        let floor = v as f32;
-        if d[ax] < 0.0 && start[ax] == floor {
-            // Entering exactly on a boundary while moving down: the voxel below.
-            v -= 1;
-        }
-        let v = v.clamp(0, G as i32 - 1);
+        let v = start_voxel(&start, ax, d[ax] < 0.0).clamp(0, G as i32 - 1);
         it.index += unit[ax] * v as isize;
         let room = if d[ax] > 0.0 {
             it.stride[ax] = unit[ax];
@@ -113,6 +168,20 @@ pub fn traverse_grid<const G: usize>(a: &Vec3, b: &Vec3) -> Traversal<G> {
 }
 
 impl<const G: usize> Traversal<G> {
+    /// A walk that visits nothing.
+    fn empty() -> Self {
+        Self {
+            index: 0,
+            stride: [0; 3],
+            room: 0,
+            t: [f32::INFINITY; 3],
+            dt: [f32::INFINITY; 3],
+            t_end: 1.0,
+            remaining: 3 * G as u32 + 1,
+            done: true,
+        }
+    }
+
     /// Moves to the next voxel; `false` when there is none (the walk is over).
     #[inline(always)]
     fn advance(&mut self) -> bool {
@@ -147,17 +216,36 @@ impl<const G: usize> Traversal<G> {
 
     /// Calls `f` with the flat index `(x * G + y) * G + z` of every voxel the iterator
     /// would yield, in the same order: fusion's inner loop, with no voxel built.
-    pub fn for_each_index(mut self, mut f: impl FnMut(usize)) {
+    pub fn for_each_index(self, mut f: impl FnMut(usize)) {
+        self.find_index(|i| {
+            f(i);
+            false
+        });
+    }
+
+    /// The first flat index, in the iterator's order, for which `stop` holds (`None`:
+    /// the walk ended first). The planners' rays, which stop at the first voxel that
+    /// blocks them, with no voxel built per step.
+    pub fn find_index(mut self, mut stop: impl FnMut(usize) -> bool) -> Option<usize> {
         if self.done {
-            return;
+            return None;
         }
         for _ in 0..self.remaining {
-            f(self.index as usize);
+            let i = self.index as usize;
+            if stop(i) {
+                return Some(i);
+            }
             if !self.advance() {
-                return;
+                return None;
             }
         }
+        None
     }
+}
+
+/// The voxel of flat index `(x * G + y) * G + z`.
+pub fn voxel_of<const G: usize>(i: usize) -> Voxel {
+    [i / (G * G), i / G % G, i % G]
 }
 
 impl<const G: usize> Iterator for Traversal<G> {
@@ -168,8 +256,7 @@ impl<const G: usize> Iterator for Traversal<G> {
             return None;
         }
         self.remaining -= 1;
-        let i = self.index as usize;
-        let out = [i / (G * G), i / G % G, i % G];
+        let out = voxel_of::<G>(self.index as usize);
         if !self.advance() {
             self.done = true;
         }
@@ -226,6 +313,46 @@ mod tests {
             traverse::<20>(&s, &a, &b).for_each_index(|i| got.push(i).unwrap());
             assert_eq!(got, want, "{a:?} -> {b:?}");
         }
+    }
+
+    #[test]
+    fn walks_from_an_origin_are_traverse_grids_bit_for_bit() {
+        let mut rng = crate::rng::SplitMix64::new(11);
+        let mut p =
+            |lo: f32, hi: f32| Vec3::new(rng.range(lo, hi), rng.range(lo, hi), rng.range(lo, hi));
+        for case in 0..20_000 {
+            // Inside, outside, and on voxel boundaries (whole numbers, 0 and -0).
+            let mut a = if case % 5 == 0 {
+                p(-6.0, 26.0)
+            } else {
+                p(0.0, 20.0)
+            };
+            if case % 3 == 0 {
+                a.x = libm::floorf(a.x);
+            }
+            if case % 7 == 0 {
+                a.y = if case % 2 == 0 { 0.0 } else { -0.0 };
+            }
+            let mut b = p(-10.0, 30.0);
+            if case % 11 == 0 {
+                b.z = a.z; // parallel to a boundary
+            }
+            let origin = Origin::new::<20>(&a);
+            assert_eq!(
+                origin.to::<20>(&b),
+                traverse_grid::<20>(&a, &b),
+                "{a:?} -> {b:?}"
+            );
+        }
+        // Prepared for one grid side, asked for another: still the exact walk.
+        let (a, b) = (Vec3::new(5.5, 5.5, 5.5), Vec3::new(30.0, 1.0, 2.0));
+        assert_eq!(
+            Origin::new::<20>(&a).to::<10>(&b),
+            traverse_grid::<10>(&a, &b)
+        );
+        let nan = Vec3::new(f32::NAN, 1.0, 1.0);
+        assert_eq!(Origin::new::<20>(&nan).to::<20>(&b).count(), 0);
+        assert_eq!(Origin::new::<20>(&a).to::<20>(&nan).count(), 0);
     }
 
     #[test]

@@ -9,7 +9,7 @@
 use thiserror::Error;
 
 use crate::camera::{CameraPose, Intrinsics, IntrinsicsError};
-use crate::dda::traverse_grid;
+use crate::dda::Origin;
 use crate::grid::{
     FLAG_FRAME_CARVED, FLAG_FRAME_HIT, FLAG_OBSERVED, LOGODDS_CLAMP, LOGODDS_FREE, LOGODDS_HIT,
     LOGODDS_OCCUPIED, VoxelGrid, faces_seen_from,
@@ -112,6 +112,7 @@ impl FusionStats {
 pub struct FrameFusion {
     cam: Vec3,
     cam_grid: Vec3,
+    origin: Origin,
     to_grid: nalgebra::Matrix3<f32>,
     inv_fx: f32,
     inv_fy: f32,
@@ -178,6 +179,7 @@ impl<const G: usize> VoxelGrid<G> {
         Ok(FrameFusion {
             cam,
             cam_grid: scene.to_grid::<G>(&cam),
+            origin: Origin::new::<G>(&scene.to_grid::<G>(&cam)),
             to_grid: nalgebra::Matrix3::from_diagonal(&scene.voxel_size::<G>().map(|s| 1.0 / s))
                 * rot,
             inv_fx: 1.0 / k.fx,
@@ -245,7 +247,7 @@ impl<const G: usize> VoxelGrid<G> {
                 // The walk marks the hit voxel carved too: a hit mark wins over a carve
                 // in `apply_frame`, so the hit voxel is excluded without a test per step.
                 let mut steps = 0u32;
-                traverse_grid::<G>(&f.cam_grid, &end).for_each_index(|i| {
+                f.origin.to::<G>(&end).for_each_index(|i| {
                     flags[i] |= FLAG_FRAME_CARVED;
                     steps += 1;
                 });

@@ -181,10 +181,16 @@ impl<const G: usize> VoxelGrid<G> {
 
     /// Discrete state of voxel `v`.
     pub fn state(&self, v: Voxel) -> VoxelState {
-        let l = self.logodds(v);
+        self.state_at((v[0] * G + v[1]) * G + v[2])
+    }
+
+    /// [`Self::state`] of the voxel of flat index `(x * G + y) * G + z` (the traversal's).
+    #[inline]
+    pub fn state_at(&self, i: usize) -> VoxelState {
+        let l = self.logodds.as_flattened().as_flattened()[i];
         if l >= LOGODDS_OCCUPIED {
             VoxelState::Occupied
-        } else if !self.observed(v) {
+        } else if self.flags.as_flattened().as_flattened()[i] & FLAG_OBSERVED == 0 {
             VoxelState::Unknown
         } else if l < 0.0 {
             VoxelState::Free

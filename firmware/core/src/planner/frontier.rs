@@ -13,7 +13,7 @@ use heapless::Vec as HVec;
 
 use super::{PlanContext, PlanError, Planner, Viewpoint, check_viewpoint};
 use crate::camera::CameraPose;
-use crate::dda::traverse;
+use crate::dda::{Origin, voxel_of};
 use crate::grid::{Face, VoxelGrid, VoxelState, faces_seen_from};
 use crate::rng::SplitMix64;
 use crate::scene::{SceneBox, Vec3, Voxel, voxels};
@@ -125,33 +125,35 @@ impl<const G: usize> Frontier<G> {
         let scene = *grid.scene();
         let reach = scene.extent().norm().min(k.max_range);
         let mut gain = Gain::default();
+        let origin = Origin::new::<G>(&scene.to_grid::<G>(&pose.position));
         for j in 0..n {
             for i in 0..n {
                 let u = ((2 * i + 1) * k.width) / (2 * n);
                 let v = ((2 * j + 1) * k.height) / (2 * n);
                 let dir = (rot * k.pixel_ray(u, v)).normalize();
-                let end = pose.position + dir * reach;
-                for c in traverse::<G>(&scene, &pose.position, &end) {
-                    let state = grid.state(c);
-                    if matches!(state, VoxelState::Free | VoxelState::Uncertain) {
-                        continue;
+                let end = scene.to_grid::<G>(&(pose.position + dir * reach));
+                // Each ray stops at its first occupied or unknown voxel.
+                let Some(i) = origin.to::<G>(&end).find_index(|i| {
+                    !matches!(grid.state_at(i), VoxelState::Free | VoxelState::Uncertain)
+                }) else {
+                    continue;
+                };
+                let stamp = &mut self.stamp.as_flattened_mut().as_flattened_mut()[i];
+                let fresh = *stamp != epoch;
+                *stamp = epoch;
+                let c = voxel_of::<G>(i);
+                if fresh && c[2] >= self.config.floor_layers {
+                    if grid.state_at(i) == VoxelState::Occupied {
+                        let centre = scene.voxel_centre::<G>(c);
+                        let new = faces_seen_from(&pose.position, &centre)
+                            & !grid.faces(c)
+                            & exposed(grid, c);
+                        gain.faces += new.count_ones();
+                        gain.occupied += 1;
+                        gain.range_sum += (centre - pose.position).norm();
+                    } else if region.is_none_or(|r| r.contains(&scene.voxel_centre::<G>(c))) {
+                        gain.unknown += 1;
                     }
-                    let fresh = self.stamp[c[0]][c[1]][c[2]] != epoch;
-                    self.stamp[c[0]][c[1]][c[2]] = epoch;
-                    if fresh && c[2] >= self.config.floor_layers {
-                        if state == VoxelState::Occupied {
-                            let centre = scene.voxel_centre::<G>(c);
-                            let new = faces_seen_from(&pose.position, &centre)
-                                & !grid.faces(c)
-                                & exposed(grid, c);
-                            gain.faces += new.count_ones();
-                            gain.occupied += 1;
-                            gain.range_sum += (centre - pose.position).norm();
-                        } else if region.is_none_or(|r| r.contains(&scene.voxel_centre::<G>(c))) {
-                            gain.unknown += 1;
-                        }
-                    }
-                    break;
                 }
             }
         }

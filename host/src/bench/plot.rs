@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use anyhow::{Result, anyhow};
-use hestia_train::plot::{Picture, labelled_line, legend, register_font, write_png};
+use anyhow::Result;
+use hestia_train::plot::{Drawn, Picture, labelled_line, legend, register_font, write_png};
 use plotters::prelude::*;
 
 use super::report::{EpisodeRecord, Metric, Results};
@@ -50,9 +50,9 @@ pub fn write_curves(results: &Results, path: &Path) -> Result<()> {
         .fold(100.0f64, f64::min);
     let y0 = ((lo / 10.0).floor() * 10.0).clamp(0.0, 90.0) as f32;
     write_png(path, (900, 600), |root| {
-        draw_curves(root, results, &curves, y0).map_err(Into::into)
-    })
-    .map_err(|e| anyhow!(e))
+        draw_curves(root, results, &curves, y0)
+    })?;
+    Ok(())
 }
 
 fn draw_curves(
@@ -60,7 +60,7 @@ fn draw_curves(
     results: &Results,
     curves: &BTreeMap<String, Curve>,
     y0: f32,
-) -> Result<()> {
+) -> Drawn {
     let mut chart = ChartBuilder::on(root)
         .caption(
             format!(
@@ -72,14 +72,12 @@ fn draw_curves(
         .margin(16)
         .x_label_area_size(40)
         .y_label_area_size(50)
-        .build_cartesian_2d(1f32..results.views.max(2) as f32, y0..100f32)
-        .map_err(|e| anyhow!("{e}"))?;
+        .build_cartesian_2d(1f32..results.views.max(2) as f32, y0..100f32)?;
     chart
         .configure_mesh()
         .x_desc("view")
         .y_desc("CR (%)")
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
+        .draw()?;
     for (i, (name, curve)) in curves.iter().enumerate() {
         let colour = Palette99::pick(i).to_rgba();
         let at = |k: usize| k as f32 + 1.0;
@@ -95,17 +93,15 @@ fn draw_curves(
                     .map(|(k, (m, w))| (at(k), (m - w) as f32)),
             )
             .collect();
-        chart
-            .draw_series(std::iter::once(Polygon::new(
-                band,
-                colour.mix(0.2).filled(),
-            )))
-            .map_err(|e| anyhow!("{e}"))?;
+        chart.draw_series(std::iter::once(Polygon::new(
+            band,
+            colour.mix(0.2).filled(),
+        )))?;
         let mean = curve
             .iter()
             .enumerate()
             .map(|(k, (m, _))| (at(k), *m as f32));
-        labelled_line(&mut chart, mean, colour, name.clone()).map_err(|e| anyhow!("{e}"))?;
+        labelled_line(&mut chart, mean, colour, name.clone())?;
     }
-    legend(&mut chart).map_err(|e| anyhow!("{e}"))
+    legend(&mut chart)
 }

@@ -5,11 +5,11 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::{Context, Result};
 use hestia_firmware::config::Config;
 use hestia_firmware::planners::G;
 use hestia_firmware::recorder::schema::GRID_CELL;
-use hestia_train::plot::{Picture, labelled_line, legend, register_font, write_png};
+use hestia_train::plot::{Drawn, Picture, labelled_line, legend, register_font, write_png};
 use plotters::prelude::*;
 
 use super::engine::{Replay, ReplayedView};
@@ -72,7 +72,7 @@ fn draw_panel(
     v: &ReplayedView,
     path: &[[f32; 3]],
     cfg: &Config,
-) -> Result<()> {
+) -> Drawn {
     let b = cfg.scene.bounds;
     let (lo, hi) = ([b.min.x, b.min.y, b.min.z], [b.max.x, b.max.y, b.max.z]);
     let pad = 3.0;
@@ -84,9 +84,8 @@ fn draw_panel(
         .build_cartesian_2d(
             lo[p.across] - pad..hi[p.across] + pad,
             lo[p.up].min(0.0) - 0.5..hi[p.up] + pad,
-        )
-        .map_err(|e| anyhow!("{e}"))?;
-    chart.configure_mesh().draw().map_err(|e| anyhow!("{e}"))?;
+        )?;
+    chart.configure_mesh().draw()?;
     let size = [
         (hi[0] - lo[0]) / G as f32,
         (hi[1] - lo[1]) / G as f32,
@@ -111,14 +110,10 @@ fn draw_panel(
             ));
         }
     }
-    chart.draw_series(rects).map_err(|e| anyhow!("{e}"))?;
+    chart.draw_series(rects)?;
     let xy = |q: &[f32; 3]| (q[p.across], q[p.up]);
-    chart
-        .draw_series(LineSeries::new(path.iter().map(xy), BLACK.stroke_width(2)))
-        .map_err(|e| anyhow!("{e}"))?;
-    chart
-        .draw_series(path.iter().map(|q| Circle::new(xy(q), 3, BLACK.filled())))
-        .map_err(|e| anyhow!("{e}"))?;
+    chart.draw_series(LineSeries::new(path.iter().map(xy), BLACK.stroke_width(2)))?;
+    chart.draw_series(path.iter().map(|q| Circle::new(xy(q), 3, BLACK.filled())))?;
     let next = v
         .replayed
         .as_ref()
@@ -126,37 +121,25 @@ fn draw_panel(
         .and_then(|r| r.chosen);
     if let Some(c) = next {
         let blue = RGBColor(20, 90, 230);
-        chart
-            .draw_series(LineSeries::new(
-                [xy(&c.position), xy(&c.look_at)],
-                blue.stroke_width(1),
-            ))
-            .map_err(|e| anyhow!("{e}"))?;
-        chart
-            .draw_series(std::iter::once(TriangleMarker::new(
-                xy(&c.position),
-                7,
-                blue.filled(),
-            )))
-            .map_err(|e| anyhow!("{e}"))?;
+        chart.draw_series(LineSeries::new(
+            [xy(&c.position), xy(&c.look_at)],
+            blue.stroke_width(1),
+        ))?;
+        chart.draw_series(std::iter::once(TriangleMarker::new(
+            xy(&c.position),
+            7,
+            blue.filled(),
+        )))?;
     }
     Ok(())
 }
 
 fn view_picture(v: &ReplayedView, path: &[[f32; 3]], cfg: &Config, file: &Path) -> Result<()> {
-    write_png(file, (1100, 560), |root| {
-        view_panels(root, v, path, cfg)?;
-        Ok(())
-    })
-    .map_err(|e| anyhow!(e))
+    write_png(file, (1100, 560), |root| view_panels(root, v, path, cfg))?;
+    Ok(())
 }
 
-fn view_panels(
-    root: &Picture<'_>,
-    v: &ReplayedView,
-    path: &[[f32; 3]],
-    cfg: &Config,
-) -> Result<()> {
+fn view_panels(root: &Picture<'_>, v: &ReplayedView, path: &[[f32; 3]], cfg: &Config) -> Drawn {
     let root = root
         .titled(
             &format!(
@@ -167,7 +150,7 @@ fn view_panels(
             ),
             ("sans-serif", 18),
         )
-        .map_err(|e| anyhow!("{e}"))?;
+        ?;
     let (left, right) = root.split_horizontally(550);
     draw_panel(&left, TOP, v, path, cfg)?;
     draw_panel(&right, SIDE, v, path, cfg)
@@ -190,14 +173,11 @@ fn ground_truth(recording: &Path) -> Option<Vec<(usize, f32)>> {
 }
 
 fn coverage_plot(r: &Replay, recording: &Path, file: &Path) -> Result<()> {
-    write_png(file, (800, 480), |root| {
-        coverage_chart(root, r, recording)?;
-        Ok(())
-    })
-    .map_err(|e| anyhow!(e))
+    write_png(file, (800, 480), |root| coverage_chart(root, r, recording))?;
+    Ok(())
 }
 
-fn coverage_chart(root: &Picture<'_>, r: &Replay, recording: &Path) -> Result<()> {
+fn coverage_chart(root: &Picture<'_>, r: &Replay, recording: &Path) -> Drawn {
     let views = r.views.len().max(2);
     let max_faces = r
         .views
@@ -211,14 +191,8 @@ fn coverage_chart(root: &Picture<'_>, r: &Replay, recording: &Path) -> Result<()
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(46)
-        .build_cartesian_2d(1f32..views as f32, 0f32..100f32)
-        .map_err(|e| anyhow!("{e}"))?;
-    chart
-        .configure_mesh()
-        .x_desc("view")
-        .y_desc("%")
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
+        .build_cartesian_2d(1f32..views as f32, 0f32..100f32)?;
+    chart.configure_mesh().x_desc("view").y_desc("%").draw()?;
     let mut series = vec![
         (
             "onboard: voxels observed".to_string(),
@@ -253,9 +227,9 @@ fn coverage_chart(root: &Picture<'_>, r: &Replay, recording: &Path) -> Result<()
         ));
     }
     for (name, points, colour) in series {
-        labelled_line(&mut chart, points, colour, name).map_err(|e| anyhow!("{e}"))?;
+        labelled_line(&mut chart, points, colour, name)?;
     }
-    legend(&mut chart).map_err(|e| anyhow!("{e}"))
+    legend(&mut chart)
 }
 
 /// Writes `view-NN.png` per view and `coverage.png` into `dir`.

@@ -2,10 +2,11 @@
 //! system fonts on a Pi or a CI runner).
 
 use std::io::BufWriter;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use plotters::coord::Shift;
+use plotters::drawing::DrawingAreaErrorKind;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
 
@@ -26,8 +27,37 @@ pub fn register_font() {
 /// The drawing area of a picture [`write_png`] draws.
 pub type Picture<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
-/// What drawing a picture returns: any error, as text in the end.
-pub type Drawn = Result<(), Box<dyn std::error::Error + Send + Sync>>;
+/// Why a picture was not drawn or not written.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// plotters refused to draw (a bad range, a font it cannot lay out).
+    #[error("drawing: {0}")]
+    Draw(String),
+    /// The file could not be created.
+    #[error("{path}: {source}")]
+    Create {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The PNG could not be encoded or written.
+    #[error("{path}: {source}")]
+    Encode {
+        path: PathBuf,
+        source: png::EncodingError,
+    },
+}
+
+/// The bitmap backend's own error (plotters does not re-export its name).
+type BitMapError = <BitMapBackend<'static> as DrawingBackend>::ErrorType;
+
+impl From<DrawingAreaErrorKind<BitMapError>> for PlotError {
+    fn from(e: DrawingAreaErrorKind<BitMapError>) -> Self {
+        Self::Draw(e.to_string())
+    }
+}
+
+/// What drawing a picture returns.
+pub type Drawn = Result<(), PlotError>;
 
 /// Draws a `width x height` picture on white with `draw`, then writes it to `path` as an
 /// 8-bit RGB PNG. The pixels are encoded here, not by plotters' encoder, which brings the
@@ -36,15 +66,18 @@ pub fn write_png(
     path: &Path,
     (width, height): (u32, u32),
     draw: impl FnOnce(&Picture<'_>) -> Drawn,
-) -> Result<(), String> {
+) -> Drawn {
     let mut rgb = vec![0u8; width as usize * height as usize * 3];
     {
         let root = BitMapBackend::with_buffer(&mut rgb, (width, height)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| e.to_string())?;
-        draw(&root).map_err(|e| e.to_string())?;
-        root.present().map_err(|e| e.to_string())?;
+        root.fill(&WHITE)?;
+        draw(&root)?;
+        root.present()?;
     }
-    let file = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let file = std::fs::File::create(path).map_err(|source| PlotError::Create {
+        path: path.to_owned(),
+        source,
+    })?;
     let mut png = png::Encoder::new(BufWriter::new(file), width, height);
     png.set_color(png::ColorType::Rgb);
     png.set_depth(png::BitDepth::Eight);
@@ -53,16 +86,13 @@ pub fn write_png(
             w.write_image_data(&rgb)?;
             w.finish()
         })
-        .map_err(|e| format!("{}: {e}", path.display()))
+        .map_err(|source| PlotError::Encode {
+            path: path.to_owned(),
+            source,
+        })
 }
 
-fn panel(
-    area: &Picture<'_>,
-    title: &str,
-    xs: &[f64],
-    ys: &[f64],
-    colour: RGBColor,
-) -> Result<(), String> {
+fn panel(area: &Picture<'_>, title: &str, xs: &[f64], ys: &[f64], colour: RGBColor) -> Drawn {
     let pts: Vec<(f64, f64)> = xs
         .iter()
         .zip(ys)
@@ -88,23 +118,19 @@ fn panel(
         .margin(12)
         .x_label_area_size(36)
         .y_label_area_size(56)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| e.to_string())?;
+        .build_cartesian_2d(x0..x1, y0..y1)?;
     chart
         .configure_mesh()
         .disable_x_mesh()
         .x_desc("environment samples")
-        .draw()
-        .map_err(|e| e.to_string())?;
-    chart
-        .draw_series(LineSeries::new(pts, colour.stroke_width(2)))
-        .map_err(|e| e.to_string())?;
+        .draw()?;
+    chart.draw_series(LineSeries::new(pts, colour.stroke_width(2)))?;
     Ok(())
 }
 
 /// Writes the PNG: loss (top) and the final headline coverage of the episodes that ended in
 /// each iteration (bottom), against samples; one value of each per curve row.
-pub fn plot(path: &Path, samples: &[f64], loss: &[f64], coverage: &[f64]) -> Result<(), String> {
+pub fn plot(path: &Path, samples: &[f64], loss: &[f64], coverage: &[f64]) -> Drawn {
     register_font();
     write_png(path, (800, 640), |root| {
         let (top, bottom) = root.split_vertically(320);
@@ -133,23 +159,22 @@ pub fn labelled_line<C: Color + Copy + 'static>(
     points: impl IntoIterator<Item = (f32, f32)>,
     colour: C,
     name: String,
-) -> Result<(), String> {
+) -> Drawn {
     let style = colour.stroke_width(2);
     chart
-        .draw_series(LineSeries::new(points, style))
-        .map_err(|e| e.to_string())?
+        .draw_series(LineSeries::new(points, style))?
         .label(name)
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
     Ok(())
 }
 
 /// The legend of the named lines, lower right, on a light box.
-pub fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Result<(), String> {
+pub fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>) -> Drawn {
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::LowerRight)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
-        .draw()
-        .map_err(|e| e.to_string())
+        .draw()?;
+    Ok(())
 }

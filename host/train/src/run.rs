@@ -357,7 +357,7 @@ impl RunDir {
     }
 
     /// Draws `curves.png`: loss (top) and coverage (bottom) against samples.
-    pub fn plot_curves(&self, rows: &[CurveRow]) -> Result<(), String> {
+    pub fn plot_curves(&self, rows: &[CurveRow]) -> crate::plot::Drawn {
         let col = |f: fn(&CurveRow) -> f64| rows.iter().map(f).collect::<Vec<_>>();
         crate::plot::plot(
             &self.path("curves.png"),

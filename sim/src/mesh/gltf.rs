@@ -170,9 +170,14 @@ fn load_buffers(
         .collect()
 }
 
-/// A URI as an error shows it: data URIs run to megabytes.
+/// A URI as an error shows it: data URIs run to megabytes. Cut on a character boundary
+/// (a file name may be any UTF-8).
 fn short(uri: &str) -> &str {
-    uri.get(..uri.len().min(48)).unwrap_or("data")
+    let mut end = uri.len().min(48);
+    while !uri.is_char_boundary(end) {
+        end -= 1;
+    }
+    &uri[..end]
 }
 
 fn read_uri(uri: &str, base: Option<&Path>) -> Result<Vec<u8>, String> {
@@ -241,6 +246,16 @@ fn decode_base64(s: &str) -> Option<Vec<u8>> {
 mod tests {
     use super::*;
     use crate::mesh::MeshErrorKind;
+
+    #[test]
+    fn errors_show_the_start_of_a_uri_cut_on_a_character_boundary() {
+        assert_eq!(short("mesh.bin"), "mesh.bin");
+        let long = format!("data:application/octet-stream;base64,{}", "A".repeat(1000));
+        assert_eq!(short(&long), &long[..48]);
+        // 47 ASCII bytes, then a two-byte character across the 48-byte cut.
+        let name = format!("{}é.bin", "b".repeat(47));
+        assert_eq!(short(&name), "b".repeat(47));
+    }
 
     /// Standard base64 (the test writes its own data URI).
     fn base64(data: &[u8]) -> String {

@@ -175,11 +175,6 @@ impl SimClock {
         }
         self.sim_time(real)
     }
-
-    /// Real seconds the clock has paused.
-    fn paused_s(&self) -> f64 {
-        self.paused
-    }
 }
 
 /// What the flight itself left: path length and whether it armed or took off.
@@ -364,7 +359,7 @@ impl<'a> Vehicle<'a> {
             mode: format!("{:?}", w.ap.mode()),
             sim_time_s: t,
             wall_time_s: start.elapsed().as_secs_f64(),
-            slipped_s: clock.paused_s(),
+            slipped_s: clock.paused,
             distance_m: flight.distance,
             camera: w.cam.stats,
             audit: w.ap.final_audit(),
@@ -417,7 +412,7 @@ mod tests {
             t = c.target(real, t);
             assert!((t - real * 4.0).abs() < 1e-9, "{round}: {t}");
         }
-        assert_eq!(c.paused_s(), 0.0);
+        assert_eq!(c.paused, 0.0);
     }
 
     #[test]
@@ -428,7 +423,7 @@ mod tests {
         // Descheduled for 2 s real: 8 simulated s behind. It steps at most MAX_LAG_S on.
         let after = c.target(3.0, t);
         assert!((after - (t + MAX_LAG_S)).abs() < 1e-9, "{after}");
-        assert!((c.paused_s() - (8.0 - MAX_LAG_S) / 4.0).abs() < 1e-9);
+        assert!((c.paused - (8.0 - MAX_LAG_S) / 4.0).abs() < 1e-9);
         // From there the clock runs at its speed-up again, from where it paused.
         let next = c.target(3.05, after);
         assert!((next - (after + 0.2)).abs() < 1e-9, "{next}");

@@ -89,6 +89,11 @@ impl Origin {
         }
     }
 
+    /// The start point, in grid coordinates.
+    pub fn point(&self) -> Vec3 {
+        self.a
+    }
+
     /// The walk from the origin to `b` (grid coordinates).
     #[inline]
     pub fn to<const G: usize>(&self, b: &Vec3) -> Traversal<G> {
@@ -246,6 +251,11 @@ impl<const G: usize> Traversal<G> {
 /// The voxel of flat index `(x * G + y) * G + z`.
 pub fn voxel_of<const G: usize>(i: usize) -> Voxel {
     [i / (G * G), i / G % G, i % G]
+}
+
+/// The flat index `(x * G + y) * G + z` of voxel `v` ([`voxel_of`]'s inverse).
+pub fn index_of<const G: usize>(v: Voxel) -> usize {
+    (v[0] * G + v[1]) * G + v[2]
 }
 
 impl<const G: usize> Iterator for Traversal<G> {

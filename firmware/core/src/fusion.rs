@@ -9,7 +9,7 @@
 use thiserror::Error;
 
 use crate::camera::{CameraPose, Intrinsics, IntrinsicsError};
-use crate::dda::Origin;
+use crate::dda::{Origin, index_of};
 use crate::grid::{
     FLAG_FRAME_CARVED, FLAG_FRAME_HIT, FLAG_OBSERVED, LOGODDS_CLAMP, LOGODDS_FREE, LOGODDS_HIT,
     LOGODDS_OCCUPIED, VoxelGrid, faces_seen_from,
@@ -111,7 +111,6 @@ impl FusionStats {
 #[derive(Debug, Clone)]
 pub struct FrameFusion {
     cam: Vec3,
-    cam_grid: Vec3,
     origin: Origin,
     to_grid: nalgebra::Matrix3<f32>,
     inv_fx: f32,
@@ -178,7 +177,6 @@ impl<const G: usize> VoxelGrid<G> {
         // focal lengths inverted (divisions were a third of a ray's setup).
         Ok(FrameFusion {
             cam,
-            cam_grid: scene.to_grid::<G>(&cam),
             origin: Origin::new::<G>(&scene.to_grid::<G>(&cam)),
             to_grid: nalgebra::Matrix3::from_diagonal(&scene.voxel_size::<G>().map(|s| 1.0 / s))
                 * rot,
@@ -236,13 +234,13 @@ impl<const G: usize> VoxelGrid<G> {
                     (d, true)
                 };
                 let ray = Vec3::new((u as f32 + 0.5 - k.cx) * f.inv_fx, ray_y, 1.0);
-                let end = f.cam_grid + f.to_grid * (ray * range);
+                let end = f.origin.point() + f.to_grid * (ray * range);
                 let hit_voxel = if is_hit { grid_voxel::<G>(&end) } else { None };
                 if is_hit && hit_voxel.is_none() {
                     stats.hits_outside_grid += 1;
                 }
                 if let Some(h) = hit_voxel {
-                    flags[(h[0] * G + h[1]) * G + h[2]] |= FLAG_FRAME_HIT;
+                    flags[index_of::<G>(h)] |= FLAG_FRAME_HIT;
                 }
                 // The walk marks the hit voxel carved too: a hit mark wins over a carve
                 // in `apply_frame`, so the hit voxel is excluded without a test per step.

@@ -181,7 +181,7 @@ impl<const G: usize> VoxelGrid<G> {
 
     /// Discrete state of voxel `v`.
     pub fn state(&self, v: Voxel) -> VoxelState {
-        self.state_at((v[0] * G + v[1]) * G + v[2])
+        self.state_at(crate::dda::index_of::<G>(v))
     }
 
     /// [`Self::state`] of the voxel of flat index `(x * G + y) * G + z` (the traversal's).

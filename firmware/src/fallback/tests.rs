@@ -147,16 +147,20 @@ fn at_the_deadline_the_fallback_flies_and_the_primary_sits_out_until_it_is_back(
         let busy = wait(&mut p, &clock);
         assert_eq!(busy.fell_back.as_deref(), Some(PRIMARY_BUSY));
 
-        // Once its stale plan is done, the primary plans again.
+        // Once its stale plan is done, the primary plans again. Each round is let through
+        // before it begins: whether the stale plan is back by then is the scheduler's
+        // choice, and a primary sent a round with no message would block the test.
         gate.send(true).unwrap();
         let t0 = Instant::now();
         loop {
+            gate.send(true).unwrap();
             assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
-            if wait(&mut p, &clock).fell_back.is_none() {
+            let round = wait(&mut p, &clock);
+            if round.fell_back.is_none() {
                 break;
             }
+            assert_eq!(round.fell_back.as_deref(), Some(PRIMARY_BUSY));
             assert!(t0.elapsed() < Duration::from_secs(10), "never came back");
-            gate.send(true).unwrap();
         }
         assert!(p.has_primary());
     });

@@ -68,6 +68,8 @@ pub struct RunOpts {
     pub link: Option<(Impairment, Impairment)>,
     /// More firmware config lines (after the `[planner]` keys).
     pub firmware_toml: Vec<String>,
+    /// Simulated seconds per real second ([`SPEEDUP`] unless a test needs another).
+    pub speedup: f64,
 }
 
 impl RunOpts {
@@ -82,6 +84,7 @@ impl RunOpts {
             serve: None,
             link: None,
             firmware_toml: Vec::new(),
+            speedup: SPEEDUP,
         }
     }
 }
@@ -121,7 +124,7 @@ impl Run {
             dir: dir.path().to_path_buf(),
             scene: Default::default(),
             autopilot: o.autopilot,
-            speedup: SPEEDUP,
+            speedup: o.speedup,
             vehicle_args: o.vehicle_args.clone(),
             planner: o.planner.clone(),
             model: o.model.clone(),

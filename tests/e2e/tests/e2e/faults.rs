@@ -49,9 +49,17 @@ pub(crate) fn assert_streams_within(what: &str, run: &Run, setpoint_gap_s: f64) 
     );
 }
 
+/// The impaired missions run slower than the others. PX4 leaves OFFBOARD after 1 s
+/// (simulated) without a setpoint, which at [`hestia_e2e::SPEEDUP`] 4 is 250 ms real: 5
+/// of the companion's 20 Hz setpoints, so 4 or 5 lost in a row (20 % loss, 50 ms jitter)
+/// trip it in about one mission in five. At 2 it takes 9 in a row (about 1 in 10,000
+/// missions); a real vehicle, at 1, needs 19.
+const IMPAIRED_SPEEDUP: f64 = 2.0;
+
 fn impaired_mission(autopilot: Flavour, up: Impairment, down: Impairment) {
     let _one = serial();
     let mut o = RunOpts::new(autopilot, 6);
+    o.speedup = IMPAIRED_SPEEDUP;
     o.link = Some((up, down));
     let Flown {
         run, report, fw, ..

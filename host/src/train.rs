@@ -164,7 +164,7 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 1000)]
     pub procedural_seed: u64,
     /// Side of the label renders, pixels.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = hestia_train::sim_env::DEFAULT_LABEL_SIZE)]
     pub label_size: u32,
     /// Side of the fused camera, pixels (the vehicle fuses 300).
     #[arg(long, default_value_t = 300)]

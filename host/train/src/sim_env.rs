@@ -45,6 +45,10 @@ pub fn procedural_sources(n: usize, seed: u64) -> Vec<MeshSource> {
         .collect()
 }
 
+/// Side of the label renders, pixels, by default. The shipped model was trained so: the
+/// best candidate by a 200 px label gains 0.95 of the best by a 900 px one, by 100 px 0.89.
+pub const DEFAULT_LABEL_SIZE: u32 = 200;
+
 /// How episodes are drawn.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EpisodeMix {
@@ -64,7 +68,7 @@ impl Default for EpisodeMix {
             budget: 30,
             eval_placement: 0.5,
             eval_protocol: 0.7,
-            label_size: 100,
+            label_size: DEFAULT_LABEL_SIZE,
         }
     }
 }

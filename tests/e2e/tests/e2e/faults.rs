@@ -50,10 +50,11 @@ pub(crate) fn assert_streams_within(what: &str, run: &Run, setpoint_gap_s: f64) 
 }
 
 /// The impaired missions run slower than the others. PX4 leaves OFFBOARD after 1 s
-/// (simulated) without a setpoint, which at [`hestia_e2e::SPEEDUP`] 4 is 250 ms real: 5
-/// of the companion's 20 Hz setpoints, so 4 or 5 lost in a row (20 % loss, 50 ms jitter)
-/// trip it in about one mission in five. At 2 it takes 9 in a row (about 1 in 10,000
-/// missions); a real vehicle, at 1, needs 19.
+/// (simulated) without a setpoint: at [`hestia_e2e::SPEEDUP`] 4 that is 250 ms real, 5
+/// of the companion's 20 Hz setpoints. The proxy's seeded losses put up to 3 in a row
+/// (150 ms, and up to 50 ms of jitter and 50 ms held back for reordering on top), which
+/// leaves a loaded machine's scheduling next to nothing: stop 26's CI tripped it. At 2 the
+/// timeout is 500 ms real; a real vehicle, at 1, waits 20 setpoints.
 const IMPAIRED_SPEEDUP: f64 = 2.0;
 
 fn impaired_mission(autopilot: Flavour, up: Impairment, down: Impairment) {

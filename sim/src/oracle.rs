@@ -9,7 +9,7 @@
 
 use std::sync::Arc;
 
-use hestia_core::dda::traverse;
+use hestia_core::dda::Origin;
 use hestia_core::grid::faces_seen_from;
 use hestia_core::planner::{
     Frontier, FrontierConfig, PlanContext, PlanError, Planner, Viewpoint, check_viewpoint,
@@ -88,12 +88,14 @@ impl Oracle {
         let n = self.config.rays.max(1);
         let mut seen = [[[false; G]; G]; G];
         let mut gain = 0;
+        // Every ray starts at the camera: its start voxel is worked out once.
+        let origin = Origin::new::<G>(&scene.to_grid::<G>(&pose.position));
         for j in 0..n {
             for i in 0..n {
                 let u = ((2 * i + 1) * k.width) / (2 * n);
                 let v = ((2 * j + 1) * k.height) / (2 * n);
                 let end = pose.position + (rot * k.pixel_ray(u, v)).normalize() * reach;
-                for c in traverse::<G>(&scene, &pose.position, &end) {
+                for c in origin.to::<G>(&scene.to_grid::<G>(&end)) {
                     if !self.placed.truth().is_solid(c) {
                         continue;
                     }

@@ -23,6 +23,7 @@ pub mod grid;
 pub mod observation;
 pub mod planner;
 pub mod rng;
+pub mod route;
 pub mod scene;
 pub mod schedule;
 pub mod snap;

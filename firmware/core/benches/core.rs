@@ -1,5 +1,6 @@
-//! Core hot paths: fusing a 300 x 300 frame, snapping, packing the observation, a
-//! frontier plan and the policy's candidate rows. `cargo bench -p hestia-core`.
+//! Core hot paths: fusing a 300 x 300 frame, snapping, packing the observation, the
+//! route search (typical and worst case) and a route, a frontier plan and the policy's
+//! candidate rows. `cargo bench -p hestia-core`.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -9,6 +10,7 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use hestia_core::fusion::DepthImage;
 use hestia_core::planner::{CandidateSampler, CandidateSet, Frontier, FrontierConfig, Planner};
+use hestia_core::route::Reach;
 use hestia_core::snap::{FlightLimits, nearest_collision_free};
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
@@ -56,7 +58,26 @@ fn benches(c: &mut Criterion) {
         })
     });
     let mut frontier = Box::new(Frontier::<20>::new(FrontierConfig::default(), 7));
-    let ctx = common::first_view(&grid, pose, limits, k);
+    let mut reach = Box::new(Reach::<20>::new(SceneBox::default()));
+    c.bench_function("route search from the first view", |b| {
+        b.iter(|| reach.compute(&grid, &limits, 1, black_box(&pose.position)))
+    });
+    // The worst case of the search: everything observed free, every voxel settled.
+    let mut open = Box::new(Grid20::new(SceneBox::default()));
+    for v in hestia_core::scene::voxels::<20>() {
+        open.set(v, hestia_core::grid::LOGODDS_FREE, 0);
+    }
+    let corner = Vec3::new(-8.5, -8.5, 1.5);
+    c.bench_function("route search, all free (worst case)", |b| {
+        b.iter(|| reach.compute(&open, &limits, 1, black_box(&corner)))
+    });
+    reach.compute(&open, &limits, 1, &corner);
+    let far = Vec3::new(8.5, 8.5, 10.5);
+    c.bench_function("route to the far corner, all free", |b| {
+        b.iter(|| black_box(reach.route(black_box(&far)).unwrap()))
+    });
+    reach.compute(&grid, &limits, 1, &pose.position);
+    let ctx = common::first_view(&grid, pose, limits, k, &reach);
     c.bench_function("frontier plan", |b| {
         b.iter(|| black_box(frontier.plan(&ctx).unwrap()))
     });

@@ -15,6 +15,7 @@
 use thiserror::Error;
 
 use crate::grid::{VoxelGrid, VoxelState};
+use crate::route::Reach;
 use crate::scene::{SceneBox, Vec3, Voxel, voxels};
 
 /// Snapped points are kept this far (metres) inside their voxel so that rounding can
@@ -91,6 +92,8 @@ pub struct FlyableSet<'g, const G: usize> {
     grid: &'g VoxelGrid<G>,
     near: [[[bool; G]; G]; G],
     band: Option<SceneBox>,
+    /// When set, only voxels the vehicle can reach count.
+    reach: Option<&'g Reach<G>>,
 }
 
 impl<const G: usize> core::fmt::Debug for FlyableSet<'_, G> {
@@ -124,14 +127,28 @@ impl<'g, const G: usize> FlyableSet<'g, G> {
             grid,
             near,
             band: limits.band::<G>(grid.scene()),
+            reach: None,
         }
+    }
+
+    /// The same set cut to what `reach` says the vehicle can get to: what the planners
+    /// sample and snap into.
+    pub fn reachable(mut self, reach: &'g Reach<G>) -> Self {
+        self.reach = Some(reach);
+        self
+    }
+
+    fn voxel_flyable(&self, v: Voxel) -> bool {
+        self.grid.state(v) == VoxelState::Free
+            && !self.near[v[0]][v[1]][v[2]]
+            && self.reach.is_none_or(|r| r.reaches_voxel(v))
     }
 
     /// The part of voxel `v` a flyable point may take (inset by [`SNAP_INSET`]), or
     /// `None` when `v` is not flyable.
     pub fn region(&self, v: Voxel) -> Option<SceneBox> {
         let band = self.band.as_ref()?;
-        if self.grid.state(v) != VoxelState::Free || self.near[v[0]][v[1]][v[2]] {
+        if !self.voxel_flyable(v) {
             return None;
         }
         let mut b = self.grid.scene().voxel_bounds::<G>(v);
@@ -147,9 +164,11 @@ impl<'g, const G: usize> FlyableSet<'g, G> {
     pub fn contains(&self, p: &Vec3) -> bool {
         p.iter().all(|v| v.is_finite())
             && self.band.is_some_and(|b| b.contains(p))
-            && self.grid.scene().voxel_of::<G>(p).is_some_and(|v| {
-                self.grid.state(v) == VoxelState::Free && !self.near[v[0]][v[1]][v[2]]
-            })
+            && self
+                .grid
+                .scene()
+                .voxel_of::<G>(p)
+                .is_some_and(|v| self.voxel_flyable(v))
     }
 
     /// The flyable point nearest to `target`; see [`nearest_collision_free`].

@@ -7,6 +7,7 @@ use std::cell::Cell;
 
 use hestia_core::fusion::DepthImage;
 use hestia_core::planner::{Frontier, FrontierConfig, Orbit, Planner, RandomViews};
+use hestia_core::route::Reach;
 use hestia_core::snap::{FlightLimits, nearest_collision_free};
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
@@ -79,11 +80,25 @@ fn core_hot_paths_do_not_allocate() {
     });
     assert_eq!(n, 0, "observation packing allocated");
 
-    let ctx = common::first_view(&grid, pose, limits, k);
+    let mut reach = Box::new(Reach::<20>::new(SceneBox::default()));
+    let n = allocations_in(|| {
+        reach.compute(&grid, &limits, 1, &pose.position);
+    });
+    assert_eq!(n, 0, "the route search allocated");
+
+    let ctx = common::first_view(&grid, pose, limits, k, &reach);
+    let mut goal = None;
     let n = allocations_in(|| {
         frontier.plan(&ctx).unwrap();
         orbit.plan(&ctx).unwrap();
-        random.plan(&ctx).unwrap();
+        goal = Some(random.plan(&ctx).unwrap().position);
     });
     assert_eq!(n, 0, "planning allocated");
+
+    let goal = goal.unwrap();
+    let n = allocations_in(|| {
+        let route = reach.route(&goal).unwrap();
+        assert!(route.length() >= (goal - pose.position).norm() - 1e-4);
+    });
+    assert_eq!(n, 0, "routing allocated");
 }

@@ -188,6 +188,7 @@ mod tests {
     use super::*;
     use crate::camera::Intrinsics;
     use crate::grid::VoxelGrid;
+    use crate::route::Reach;
     use crate::scene::{SceneBox, Vec3};
     use crate::snap::FlightLimits;
 
@@ -205,29 +206,43 @@ mod tests {
         g
     }
 
-    fn ctx(g: &VoxelGrid<20>, views: usize) -> PlanContext<'_, 20> {
+    fn limits() -> FlightLimits {
+        FlightLimits::new(SceneBox::default(), 10.0, 0.0).unwrap()
+    }
+
+    fn start() -> CameraPose {
+        CameraPose::look_at(Vec3::new(0.0, -6.0, 5.0), Vec3::new(0.0, 0.0, 2.0)).unwrap()
+    }
+
+    fn reach(g: &VoxelGrid<20>) -> Reach<20> {
+        Reach::from_grid(g, &limits(), 1, &start().position)
+    }
+
+    fn ctx<'a>(g: &'a VoxelGrid<20>, reach: &'a Reach<20>, views: usize) -> PlanContext<'a, 20> {
         PlanContext {
             grid: g,
-            pose: CameraPose::look_at(Vec3::new(0.0, -6.0, 5.0), Vec3::new(0.0, 0.0, 2.0)).unwrap(),
-            limits: FlightLimits::new(SceneBox::default(), 10.0, 0.0).unwrap(),
+            pose: start(),
+            limits: limits(),
             intrinsics: Intrinsics::default(),
             views_taken: views,
             budget: 10,
             image: None,
+            reach,
         }
     }
 
     #[test]
     fn rows_describe_flyable_candidates_and_padding_is_zero() {
         let g = carved();
+        let r = reach(&g);
         let mut s = CandidateSampler::<20>::new(7);
         let mut set = CandidateSet::default();
-        s.sample(&ctx(&g, 1), &mut set).unwrap();
+        s.sample(&ctx(&g, &r, 1), &mut set).unwrap();
         assert_eq!(set.views.len(), CANDIDATES);
         for (vp, row) in set.views.iter().zip(&set.rows) {
             assert!(crate::snap::point_flyable(
                 &g,
-                &ctx(&g, 1).limits,
+                &ctx(&g, &r, 1).limits,
                 &vp.position
             ));
             assert_eq!(row[0], 1.0);
@@ -241,7 +256,7 @@ mod tests {
         // Same seed, same rows: the trainer and the vehicle see the same candidates.
         let mut again = CandidateSet::default();
         CandidateSampler::<20>::new(7)
-            .sample(&ctx(&g, 1), &mut again)
+            .sample(&ctx(&g, &r, 1), &mut again)
             .unwrap();
         assert_eq!(set.flat(), again.flat());
     }
@@ -249,16 +264,17 @@ mod tests {
     #[test]
     fn choose_skips_repeats_and_non_finite_scores() {
         let g = carved();
+        let r = reach(&g);
         let mut s = CandidateSampler::<20>::new(3);
         let mut set = CandidateSet::default();
-        s.sample(&ctx(&g, 1), &mut set).unwrap();
+        s.sample(&ctx(&g, &r, 1), &mut set).unwrap();
         let mut scores = [0.0f32; CANDIDATES];
         scores[5] = 10.0;
         scores[6] = 5.0;
         let c = s.choose(&set, &scores).unwrap();
         assert_eq!((c.index, c.guarded), (5, false));
         // Capture at candidate 5: planning again refuses it, and notes the refusal.
-        let mut c2 = ctx(&g, 2);
+        let mut c2 = ctx(&g, &r, 2);
         c2.pose = set.views[5].pose().unwrap();
         s.sample(&c2, &mut set).unwrap();
         let mut scores = [0.0f32; CANDIDATES];

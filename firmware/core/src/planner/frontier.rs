@@ -254,14 +254,20 @@ impl<const G: usize> Frontier<G> {
     pub fn candidates(&mut self, ctx: &PlanContext<'_, G>) -> Result<Candidates, PlanError> {
         let grid = ctx.grid;
         let cfg = self.config;
-        let fly = FlyableSet::new(grid, &ctx.limits);
+        let fly = FlyableSet::new(grid, &ctx.limits).reachable(ctx.reach);
         let regions: HVec<SceneBox, MAX_CANDIDATES> = reservoir(
             &mut self.rng,
             cfg.candidates,
             voxels::<G>().filter_map(|v| fly.region(v)),
         );
         if regions.is_empty() {
-            return Err(PlanError::NoFlyableViewpoint);
+            let all = FlyableSet::new(grid, &ctx.limits);
+            let flyable = voxels::<G>().any(|v| all.region(v).is_some());
+            return Err(if flyable {
+                PlanError::Unreachable
+            } else {
+                PlanError::NoFlyableViewpoint
+            });
         }
         let mut out = Candidates::default();
         for r in &regions {
@@ -319,14 +325,15 @@ impl<const G: usize> Planner<G> for Frontier<G> {
                     continue;
                 };
                 let g = self.estimate_gain(ctx.grid, &ctx.intrinsics, &pose, region.as_ref());
-                let s = self.score(g)
-                    - self.config.distance_cost * (position - ctx.pose.position).norm();
+                // The route's length, not the straight line: what will be flown.
+                let flown = ctx.reach.distance(&position).unwrap_or(f32::INFINITY);
+                let s = self.score(g) - self.config.distance_cost * flown;
                 if best.is_none_or(|(bs, _)| s > bs) {
                     best = Some((s, Viewpoint { position, look_at }));
                 }
             }
         }
-        let (_, vp) = best.ok_or(PlanError::NoFlyableViewpoint)?;
+        let (_, vp) = best.ok_or(PlanError::Unreachable)?;
         check_viewpoint(ctx, vp)
     }
 }

@@ -19,6 +19,7 @@ use thiserror::Error;
 
 use crate::camera::{CameraPose, Intrinsics, PoseError};
 use crate::grid::{VoxelGrid, VoxelState};
+use crate::route::Reach;
 use crate::scene::{Vec3, voxels};
 use crate::snap::FlightLimits;
 
@@ -47,6 +48,9 @@ pub struct PlanContext<'a, const G: usize> {
     pub budget: usize,
     /// The last grayscale image, when the platform has one (the learned policy reads it).
     pub image: Option<ImageView<'a>>,
+    /// Where the vehicle can fly from `pose` through known-free space, and how far:
+    /// a viewpoint it cannot reach is never chosen ([`check_viewpoint`]).
+    pub reach: &'a Reach<G>,
 }
 
 /// The next place to capture from.
@@ -74,6 +78,9 @@ pub enum PlanError {
     /// No observed-free point satisfies the limits (e.g. nothing seen yet).
     #[error("no flyable viewpoint: no observed-free point satisfies the limits")]
     NoFlyableViewpoint,
+    /// Flyable viewpoints exist, but no route through known-free space reaches one.
+    #[error("no reachable viewpoint: no collision-free route reaches a flyable point")]
+    Unreachable,
     /// The planner produced a non-finite value.
     #[error("planner output is not finite")]
     NotFinite,
@@ -151,7 +158,8 @@ pub fn object_centroid<const G: usize>(grid: &VoxelGrid<G>, floor_layers: usize)
     (n > 0).then(|| sum / n as f32)
 }
 
-/// Checks a viewpoint before it leaves a planner: finite, flyable, with a usable pose.
+/// Checks a viewpoint before it leaves a planner: finite, flyable, reachable from the
+/// vehicle through known-free space, with a usable pose.
 pub fn check_viewpoint<const G: usize>(
     ctx: &PlanContext<'_, G>,
     vp: Viewpoint,
@@ -166,6 +174,9 @@ pub fn check_viewpoint<const G: usize>(
     }
     if !crate::snap::point_flyable(ctx.grid, &ctx.limits, &vp.position) {
         return Err(PlanError::NoFlyableViewpoint);
+    }
+    if !ctx.reach.reaches(&vp.position) {
+        return Err(PlanError::Unreachable);
     }
     vp.pose().map_err(|_| PlanError::NotFinite)?;
     Ok(vp)

@@ -6,7 +6,7 @@ use core::f32::consts::TAU;
 
 use super::{PlanContext, PlanError, Planner, Viewpoint, check_viewpoint};
 use crate::Vec3;
-use crate::snap::nearest_collision_free;
+use crate::snap::FlyableSet;
 
 /// The orbit planner.
 #[derive(Debug, Clone)]
@@ -52,8 +52,11 @@ impl<const G: usize> Planner<G> for Orbit {
         let z = floor + (top - floor) * (ring as f32 + 1.0) / (rings as f32 + 1.0);
         let (s, co) = libm::sincosf(angle);
         let raw = Vec3::new(c.x + radius * co, c.y + radius * s, z);
-        let position = nearest_collision_free(ctx.grid, &ctx.limits, &raw)
-            .ok_or(PlanError::NoFlyableViewpoint)?;
+        // The nearest flyable point the vehicle can reach.
+        let position = FlyableSet::new(ctx.grid, &ctx.limits)
+            .reachable(ctx.reach)
+            .nearest(&raw)
+            .ok_or(PlanError::Unreachable)?;
         let look_at = Vec3::new(c.x, c.y, scene.min.z + self.look_height);
         check_viewpoint(ctx, Viewpoint { position, look_at })
     }

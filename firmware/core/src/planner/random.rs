@@ -34,7 +34,7 @@ impl<const G: usize> Planner<G> for RandomViews {
     }
 
     fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
-        let fly = FlyableSet::new(ctx.grid, &ctx.limits);
+        let fly = FlyableSet::new(ctx.grid, &ctx.limits).reachable(ctx.reach);
         // Reservoir-sample one flyable voxel, weighted by its flyable volume, so that
         // positions are uniform over the flyable set.
         let mut chosen = None;
@@ -51,7 +51,7 @@ impl<const G: usize> Planner<G> for RandomViews {
                 chosen = Some(r);
             }
         }
-        let region = chosen.ok_or(PlanError::NoFlyableViewpoint)?;
+        let region = chosen.ok_or(PlanError::Unreachable)?;
         let position = crate::Vec3::new(
             self.rng.range(region.min.x, region.max.x),
             self.rng.range(region.min.y, region.max.y),

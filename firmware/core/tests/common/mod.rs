@@ -5,6 +5,7 @@
 
 use hestia_core::observation::{ObservationBuffers, POSE_LEN, grid_tensor_len, write_observation};
 use hestia_core::planner::{ImageView, PlanContext};
+use hestia_core::route::Reach;
 use hestia_core::snap::FlightLimits;
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
@@ -89,6 +90,7 @@ pub fn first_view<'a>(
     pose: CameraPose,
     limits: FlightLimits,
     k: Intrinsics,
+    reach: &'a Reach<20>,
 ) -> PlanContext<'a, 20> {
     PlanContext {
         grid,
@@ -98,5 +100,6 @@ pub fn first_view<'a>(
         views_taken: 1,
         budget: 30,
         image: None,
+        reach,
     }
 }

@@ -71,6 +71,15 @@ pub struct Report {
     pub refused_frames: u64,
     /// Frames answering an older request.
     pub stale_frames: u64,
+    /// Length of the collision-free routes planned to the views, metres.
+    #[serde(default)]
+    pub route_m: f64,
+    /// Routes planned again because the vehicle had left its route.
+    #[serde(default)]
+    pub route_replans: u64,
+    /// Views no route reached (skipped, or planned again).
+    #[serde(default)]
+    pub unreachable_views: u64,
     /// Setpoints sent.
     pub setpoints_sent: u64,
     /// The longest time between two setpoints sent (ms, the companion's clock): the

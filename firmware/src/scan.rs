@@ -10,7 +10,8 @@ use std::time::Duration;
 
 use hestia_core::fusion::{DepthImage, FrameFusion, FusionError, FusionStats};
 use hestia_core::planner::{ImageView, PlanContext};
-use hestia_core::{CameraPose, VoxelGrid, VoxelState};
+use hestia_core::route::{Reach, Route, RouteError};
+use hestia_core::{CameraPose, Vec3, VoxelGrid, VoxelState};
 
 use crate::camera::Frame;
 use crate::clock::Clock;
@@ -30,6 +31,10 @@ pub struct PlanRound {
 /// The grid, the last capture and the planner.
 pub struct Scan {
     grid: Box<VoxelGrid<G>>,
+    /// Where the vehicle can fly, from where the last round (or route) was planned.
+    reach: Box<Reach<G>>,
+    /// `reach` was searched on the grid as it is now (no frame fused since).
+    reach_fresh: bool,
     planner: PlannerWithFallback,
     last_pose: Option<CameraPose>,
     /// The last frame's gray image in [0, 1], and its size (shared with a planner thread).
@@ -80,6 +85,8 @@ impl Scan {
     pub fn new(cfg: &Config, planner: PlannerWithFallback) -> Self {
         Self {
             grid: Box::new(VoxelGrid::new(cfg.scene.bounds)),
+            reach: Box::new(Reach::new(cfg.scene.bounds)),
+            reach_fresh: false,
             planner,
             last_pose: None,
             image: Arc::from([]),
@@ -166,6 +173,7 @@ impl Scan {
     /// A frame is in the grid: it is the last capture.
     fn took(&mut self, pose: &CameraPose, frame: &Frame) {
         self.views += 1;
+        self.reach_fresh = false;
         self.last_pose = Some(*pose);
         self.image = frame.image().into();
         self.image_size = (frame.width as usize, frame.height as usize);
@@ -250,14 +258,23 @@ impl Scan {
             height: self.image_size.1,
             data: &self.image,
         });
+        let limits = cfg.limits_for(self.views);
+        self.reach.compute(
+            &self.grid,
+            &limits,
+            cfg.safety.route_inflation,
+            &pose.position,
+        );
+        self.reach_fresh = true;
         let ctx = PlanContext {
             grid: &self.grid,
             pose,
-            limits: cfg.limits_for(self.views),
+            limits,
             intrinsics: cfg.camera.intrinsics,
             views_taken: self.views,
             budget: cfg.mission.views,
             image,
+            reach: &self.reach,
         };
         let budget = Duration::from_secs_f64(cfg.planner.time_budget_s);
         let result = f(&mut self.planner, &ctx, self.image.clone(), Some(budget))?;
@@ -265,6 +282,19 @@ impl Scan {
             from: Some(pose),
             result,
         })
+    }
+
+    /// The collision-free route from `from` to `goal` on the grid as it is now (searched
+    /// again only when `from` is not where the last search started: after a plan, the
+    /// route to its view reuses the plan's search).
+    pub fn route(&mut self, cfg: &Config, from: &Vec3, goal: &Vec3) -> Result<Route, RouteError> {
+        if !self.reach_fresh || self.reach.from() != *from {
+            let limits = cfg.limits_for(self.views);
+            self.reach
+                .compute(&self.grid, &limits, cfg.safety.route_inflation, from);
+            self.reach_fresh = true;
+        }
+        self.reach.route(goal)
     }
 
     /// Views fused so far.

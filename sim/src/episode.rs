@@ -3,15 +3,24 @@
 //!
 //! The benchmark, `hestia scan` and the trainer's evaluation all run episodes through
 //! here, so a number means the same thing wherever it is printed.
+//!
+//! Each planned view is reached by a transit: the route `Reach::route` gives from the
+//! vehicle to the chosen viewpoint, on the same `Reach` the planner was given (its first
+//! point is the previous view's position, its last the new one's). The route is recorded
+//! with its check against the ground-truth mesh ([`crate::transit`]): the legs crossing
+//! the object, the closest approach, and whether the body would touch (a crash). A
+//! viewpoint the `Reach` has no route to stops the episode ([`EpisodeError::Route`]).
 
 use std::time::Instant;
 
 use hestia_core::planner::{ImageView, PlanContext, PlanError, Planner};
+use hestia_core::route::{Reach, RouteError};
 use hestia_core::{CameraPose, DEFAULT_G};
 use serde::{Deserialize, Serialize};
 
 use crate::env::{EnvError, EvalEnv, ViewCost};
 use crate::metrics::Chamfer;
+use crate::transit::TransitCheck;
 
 /// One view of an episode.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -42,6 +51,23 @@ pub struct ViewRecord {
     pub guarded: bool,
     /// Where the view's time went.
     pub cost: ViewCost,
+    /// The route flown to this view (scene frame, metres): the previous view's position
+    /// first, this view's last. Empty for the first view (no transit).
+    #[serde(default)]
+    pub route: Vec<[f32; 3]>,
+    /// The route's length, m (0 for the first view).
+    #[serde(default)]
+    pub route_m: f32,
+    /// Legs of the route that cross the object's surface (ground-truth mesh).
+    #[serde(default)]
+    pub crossings: u32,
+    /// The route's closest approach to the object's surface, m (`None` for the first
+    /// view, which has no transit).
+    #[serde(default)]
+    pub closest_m: Option<f32>,
+    /// The closest approach is below the vehicle's body radius.
+    #[serde(default)]
+    pub crash: bool,
 }
 
 /// The view at which Chamfer distance is measured (the reference's last view).
@@ -72,6 +98,26 @@ pub enum EpisodeError {
         /// What it said.
         error: PlanError,
     },
+    /// The planner chose a viewpoint its round's `Reach` has no route to (a planner bug:
+    /// planners choose only what the `Reach` reaches).
+    #[error("planner {planner} at view {view}: no route to its viewpoint {position:?}: {error}")]
+    Route {
+        /// Planner name.
+        planner: &'static str,
+        /// The view it chose (1-based).
+        view: usize,
+        /// The viewpoint it chose (scene frame).
+        position: [f32; 3],
+        /// Why the route was refused.
+        error: RouteError,
+    },
+}
+
+/// The route flown to a view, with its check.
+#[derive(Debug, Clone, Default)]
+struct Transit {
+    route: Vec<[f32; 3]>,
+    check: TransitCheck,
 }
 
 /// What an episode produced: the views it completed (even when it stopped early) and
@@ -109,7 +155,8 @@ pub fn run_episode(
     let mut record = |env: &mut EvalEnv<DEFAULT_G>,
                       pose: &CameraPose,
                       plan_ms: f64,
-                      (fallback, guarded): (bool, bool)|
+                      (fallback, guarded): (bool, bool),
+                      transit: Transit|
      -> Result<(), EnvError> {
         let stats = env.capture(pose)?;
         let f = stats.figures;
@@ -126,6 +173,11 @@ pub fn run_episode(
             fallback,
             guarded,
             cost: stats.cost,
+            route: transit.route,
+            route_m: transit.check.length_m,
+            crossings: transit.check.crossings,
+            closest_m: transit.check.closest_m,
+            crash: transit.check.crash,
         };
         poses.push(*pose);
         if v.view == CHAMFER_VIEW {
@@ -149,7 +201,8 @@ pub fn run_episode(
         }
     };
     let mut pose = first;
-    let mut error = record(env, &pose, 0.0, (false, false))
+    let mut reach = Box::new(Reach::<DEFAULT_G>::new(*env.grid().scene()));
+    let mut error = record(env, &pose, 0.0, (false, false), Transit::default())
         .err()
         .map(EpisodeError::from);
     while error.is_none() && !env.done() {
@@ -160,6 +213,7 @@ pub fn run_episode(
                 break;
             }
         };
+        reach.compute(env.grid(), &limits, env.inflation(), &pose.position);
         let ctx = PlanContext {
             grid: env.grid(),
             pose,
@@ -172,6 +226,7 @@ pub fn run_episode(
                 height: env.frame().height as usize,
                 data: &env.frame().gray,
             }),
+            reach: &reach,
         };
         let (fallbacks, guarded) = (planner.fallbacks(), planner.guarded());
         let t = Instant::now();
@@ -179,12 +234,32 @@ pub fn run_episode(
         let plan_ms = t.elapsed().as_secs_f64() * 1e3;
         let flags = (planner.fallbacks() > fallbacks, planner.guarded() > guarded);
         match planned.and_then(|vp| vp.pose().map_err(|_| PlanError::NotFinite)) {
-            Ok(next) => {
-                pose = next;
-                error = record(env, &pose, plan_ms, flags)
-                    .err()
-                    .map(EpisodeError::from);
-            }
+            Ok(next) => match reach.route(&next.position) {
+                Ok(route) => {
+                    let points = route.points();
+                    error = env
+                        .check_transit(points)
+                        .and_then(|check| {
+                            let transit = Transit {
+                                route: points.iter().map(|p| [p.x, p.y, p.z]).collect(),
+                                check,
+                            };
+                            pose = next;
+                            record(env, &pose, plan_ms, flags, transit)
+                        })
+                        .err()
+                        .map(EpisodeError::from);
+                }
+                Err(e) => {
+                    let p = next.position;
+                    error = Some(EpisodeError::Route {
+                        planner: planner.name(),
+                        view: env.views() + 1,
+                        position: [p.x, p.y, p.z],
+                        error: e,
+                    })
+                }
+            },
             Err(e) => {
                 error = Some(EpisodeError::Planner {
                     planner: planner.name(),

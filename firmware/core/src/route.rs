@@ -5,7 +5,9 @@
 //! (Chebyshev distance, the clearance rounded up to whole voxels) are observed free:
 //! occupied, uncertain and unknown voxels all block, so a vehicle whose centre stays in
 //! passable voxels keeps at least `inflation` voxel widths from anything not seen free.
-//! Its centre must also lie in the flight band (safe box, floor margin, the layer of H).
+//! Its centre must also lie in the transit box ([`transit_box`]: the safe box above the
+//! floor margin). H bounds where views are taken, not the flight between them: H falls
+//! during the evaluation's schedule, and a vehicle above the new H must still get down.
 //!
 //! [`Reach`] is one Dijkstra search from the vehicle over passable voxel centres,
 //! 26-connected, without cutting corners: a diagonal move needs every voxel of the block
@@ -30,6 +32,12 @@ use crate::dda::{index_of, traverse, voxel_of};
 use crate::grid::{VoxelGrid, VoxelState};
 use crate::scene::{SceneBox, Vec3, Voxel};
 use crate::snap::FlightLimits;
+
+/// The body radius of the vehicle the defaults are for (a 450-class quadcopter with its
+/// props), metres: the simulator's crash sphere and the firmware's default.
+pub const DEFAULT_VEHICLE_RADIUS_M: f32 = 0.35;
+/// Room kept beyond the body (tracking error, wind, the grid's own error), metres.
+pub const DEFAULT_CLEARANCE_MARGIN_M: f32 = 0.3;
 
 /// Most points a route holds (its start, its turns and its goal).
 pub const MAX_ROUTE_POINTS: usize = 48;
@@ -204,7 +212,7 @@ impl<const G: usize> Reach<G> {
         from: &Vec3,
     ) {
         self.scene = *grid.scene();
-        self.band = limits.band::<G>(&self.scene);
+        self.band = transit_box(limits, &self.scene);
         self.from = *from;
         self.mark_passable(grid, inflation.max(1));
         self.cost = [[[f32::INFINITY; G]; G]; G];
@@ -282,12 +290,15 @@ impl<const G: usize> Reach<G> {
 
     fn search(&mut self, heap_len: &mut usize) {
         let size = self.scene.voxel_size::<G>();
-        let step: [f32; 26] =
-            core::array::from_fn(|n| {
-                let o = OFFSETS[n];
-                Vec3::new(o[0] as f32 * size.x, o[1] as f32 * size.y, o[2] as f32 * size.z)
-                    .norm()
-            });
+        let step: [f32; 26] = core::array::from_fn(|n| {
+            let o = OFFSETS[n];
+            Vec3::new(
+                o[0] as f32 * size.x,
+                o[1] as f32 * size.y,
+                o[2] as f32 * size.z,
+            )
+            .norm()
+        });
         while *heap_len > 0 {
             let i = self.pop(heap_len) as usize;
             let here = voxel_of::<G>(i);
@@ -430,7 +441,10 @@ impl<const G: usize> Reach<G> {
     /// only (but an escape's first leg, which crosses observed-free ones).
     pub fn route(&self, goal: &Vec3) -> Result<Route, RouteError> {
         self.distance(goal).ok_or(RouteError::Unreachable)?;
-        let v = self.scene.voxel_of::<G>(goal).ok_or(RouteError::Unreachable)?;
+        let v = self
+            .scene
+            .voxel_of::<G>(goal)
+            .ok_or(RouteError::Unreachable)?;
         // Pull the chain goal -> goal's centre -> parents ... taut, from the goal back:
         // the anchor keeps the farthest point it still sees straight.
         let mut rev: HVec<Vec3, MAX_ROUTE_POINTS> = HVec::new();
@@ -470,6 +484,14 @@ impl<const G: usize> Reach<G> {
         rev.reverse();
         Ok(Route { points: rev })
     }
+}
+
+/// Where routes may go: the safe box above the floor margin, inside the scene (whatever
+/// H is).
+pub fn transit_box(limits: &FlightLimits, scene: &SceneBox) -> Option<SceneBox> {
+    let mut b = limits.safe_box.intersect(scene)?;
+    b.min.z = b.min.z.max(limits.floor_margin);
+    (b.min.z <= b.max.z).then_some(b)
 }
 
 /// Whether the straight leg `from -> to` crosses only observed-free voxels, `home` (the
@@ -707,7 +729,10 @@ mod tests {
         let w = crossing.expect("a leg crosses the wall's plane");
         let t = (0.5 - w[0].y) / (w[1].y - w[0].y);
         let at = w[0] + (w[1] - w[0]) * t;
-        assert!((-5.0..-4.0).contains(&at.x) && (4.0..5.0).contains(&at.z), "{at:?}");
+        assert!(
+            (-5.0..-4.0).contains(&at.x) && (4.0..5.0).contains(&at.z),
+            "{at:?}"
+        );
         // Two voxels of inflation: the opening is too narrow.
         let reach = Reach::<20>::from_grid(&g, &limits(), 2, &from);
         assert!(!reach.reaches(&goal));

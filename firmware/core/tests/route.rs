@@ -5,7 +5,7 @@
 use std::collections::VecDeque;
 
 use hestia_core::grid::{LOGODDS_FREE, LOGODDS_HIT};
-use hestia_core::route::{Reach, RouteError};
+use hestia_core::route::{Reach, RouteError, transit_box};
 use hestia_core::scene::voxels;
 use hestia_core::snap::FlightLimits;
 use hestia_core::{SceneBox, Vec3, VoxelGrid, VoxelState};
@@ -44,10 +44,10 @@ fn limits(h: f32) -> FlightLimits {
     FlightLimits::new(SceneBox::default(), h, 1.0).unwrap()
 }
 
-/// The rule written out plainly: centre in the band, and every voxel within `k` (inside
+/// The rule written out plainly: centre in the transit box, and every voxel within `k` (inside
 /// the grid) observed free.
 fn naive_passable(g: &VoxelGrid<G>, lim: &FlightLimits, k: usize, v: [usize; 3]) -> bool {
-    let band = lim.band::<G>(g.scene());
+    let band = transit_box(lim, g.scene());
     let centre = g.scene().voxel_centre::<G>(v);
     if !band.is_some_and(|b| b.contains(&centre)) {
         return false;
@@ -122,7 +122,7 @@ proptest! {
         let s = g.scene();
         let start = s.voxel_of::<G>(&from).unwrap();
         let end = s.voxel_of::<G>(&goal).unwrap();
-        let band = lim.band::<G>(s).unwrap();
+        let band = transit_box(&lim, s).unwrap();
         if naive_passable(&g, &lim, k, start) && band.contains(&from) {
             prop_assert!(!reach.escaped());
             let connected = flood(&g, &lim, k, start)[(end[0] * G + end[1]) * G + end[2]]

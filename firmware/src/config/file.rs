@@ -84,6 +84,24 @@ pub struct SafetyFile {
     /// Takeoff height (scene z).
     #[serde(default = "defaults::takeoff_height_m")]
     pub takeoff_height_m: f32,
+    /// The vehicle's body radius (props included), metres: routes keep it, and the
+    /// margin, from anything not seen free.
+    #[serde(default = "defaults::vehicle_radius_m")]
+    pub vehicle_radius_m: f32,
+    /// Room kept beyond the body (tracking error, wind, the grid's error), metres.
+    #[serde(default = "defaults::clearance_margin_m")]
+    pub clearance_margin_m: f32,
+}
+
+/// How the vehicle flies between views.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Transit {
+    /// Routes through known-free space with clearance.
+    #[default]
+    Route,
+    /// Straight lines, whatever is in the way: a test switch.
+    Straight,
 }
 
 /// A configured view: where to capture from and what to look at.
@@ -190,6 +208,10 @@ pub struct PlannerFile {
     pub retry_s: f64,
     /// Consecutive rounds of failed planning before the mission ends.
     pub max_failures: u32,
+    /// How the vehicle flies between views: `"route"` (collision-free routes through
+    /// known-free space) or `"straight"`, a test switch that flies straight lines through
+    /// anything (the simulator's crash tests; never on a vehicle).
+    pub transit: Transit,
 }
 
 impl Default for PlannerFile {
@@ -200,6 +222,7 @@ impl Default for PlannerFile {
             time_budget_s: defaults::time_budget_s(),
             retry_s: defaults::retry_s(),
             max_failures: defaults::max_failures(),
+            transit: Transit::default(),
         }
     }
 }
@@ -405,6 +428,14 @@ impl ConfigFile {
 /// Defaults, one function per key, named after it.
 mod defaults {
     use std::path::PathBuf;
+
+    pub fn vehicle_radius_m() -> f32 {
+        hestia_core::route::DEFAULT_VEHICLE_RADIUS_M
+    }
+
+    pub fn clearance_margin_m() -> f32 {
+        hestia_core::route::DEFAULT_CLEARANCE_MARGIN_M
+    }
 
     use crate::planners::PlannerName;
 

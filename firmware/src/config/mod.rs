@@ -27,7 +27,8 @@ mod parse;
 
 pub use file::{
     CameraFile, CameraKind, ConfigFile, Finish, MavlinkFile, MissionFile, PlannerFile,
-    RecorderFile, SafetyFile, SceneFile, ServiceFile, SettleConfig, TimeoutsConfig, ViewFile,
+    RecorderFile, SafetyFile, SceneFile, ServiceFile, SettleConfig, TimeoutsConfig, Transit,
+    ViewFile,
 };
 
 /// Why a configuration was refused.
@@ -105,6 +106,13 @@ pub struct Safety {
     pub floor_margin_m: f32,
     /// Takeoff height (scene z), inside the safe box.
     pub takeoff_height_m: f32,
+    /// The vehicle's body radius, metres.
+    pub vehicle_radius_m: f32,
+    /// Room kept beyond the body, metres.
+    pub clearance_margin_m: f32,
+    /// Voxels of the planner's grid routes keep clear (the radius and the margin,
+    /// rounded up to whole voxels, at least one).
+    pub route_inflation: usize,
 }
 
 impl Safety {
@@ -180,6 +188,8 @@ pub struct PlannerSettings {
     pub retry_s: f64,
     /// Consecutive rounds of failed planning before the mission ends.
     pub max_failures: u32,
+    /// How the vehicle flies between views.
+    pub transit: Transit,
 }
 
 /// `[service]`, checked.

@@ -155,10 +155,20 @@ fn safety(s: &SafetyFile, scene: &SceneBox) -> Result<Safety, ConfigError> {
     )?;
     let limits = GuardLimits::new(safe, s.max_step_m)
         .map_err(|e| invalid("safety.max_step_m", e.to_string()))?;
+    in_range("safety.vehicle_radius_m", s.vehicle_radius_m, 0.05, 5.0)?;
+    in_range("safety.clearance_margin_m", s.clearance_margin_m, 0.0, 5.0)?;
+    let route_inflation = hestia_core::route::inflation_voxels(
+        s.vehicle_radius_m + s.clearance_margin_m,
+        &scene.voxel_size::<{ crate::planners::G }>(),
+    )
+    .map_err(|e| invalid("safety.clearance_margin_m", e.to_string()))?;
     Ok(Safety {
         limits,
         floor_margin_m: s.floor_margin_m,
         takeoff_height_m: s.takeoff_height_m,
+        vehicle_radius_m: s.vehicle_radius_m,
+        clearance_margin_m: s.clearance_margin_m,
+        route_inflation,
     })
 }
 
@@ -241,12 +251,18 @@ fn planner(p: PlannerFile) -> Result<PlannerSettings, ConfigError> {
     in_range("planner.time_budget_s", p.time_budget_s, 0.001, 0.8)?;
     in_range("planner.retry_s", p.retry_s, 0.0, 60.0)?;
     in_range("planner.max_failures", p.max_failures, 1, 1000)?;
+    if p.transit == Transit::Straight {
+        log::warn!(
+            "planner.transit = \"straight\": the vehicle flies straight lines between views, through anything in the way (a test switch, never for a vehicle)"
+        );
+    }
     Ok(PlannerSettings {
         name: p.name,
         model: p.model,
         time_budget_s: p.time_budget_s,
         retry_s: p.retry_s,
         max_failures: p.max_failures,
+        transit: p.transit,
     })
 }
 

@@ -58,6 +58,12 @@ fn with_context<T>(f: impl FnOnce(&PlanContext<'_, G>) -> T) -> T {
     };
     grid.fuse_depth(&k, &pose, &frame, 1).unwrap();
     let image = [0.5f32; 4];
+    let reach = Box::new(hestia_core::route::Reach::from_grid(
+        &grid,
+        &cfg.limits_for(1),
+        cfg.safety.route_inflation,
+        &pose.position,
+    ));
     let ctx = PlanContext {
         grid: &grid,
         pose,
@@ -70,6 +76,7 @@ fn with_context<T>(f: impl FnOnce(&PlanContext<'_, G>) -> T) -> T {
             height: 2,
             data: &image,
         }),
+        reach: &reach,
     };
     f(&ctx)
 }

@@ -7,13 +7,14 @@ use std::sync::{Arc, mpsc};
 
 use hestia_core::camera::Intrinsics;
 use hestia_core::planner::{ImageView, PlanContext, PlanError, Viewpoint};
+use hestia_core::route::Reach;
 use hestia_core::snap::FlightLimits;
 use hestia_core::{CameraPose, VoxelGrid};
 
 use crate::planners::{BoxedPlanner, G};
 
-/// A [`PlanContext`] that owns what it refers to (the grid is copied, 48 kB; the image
-/// is shared), so it can cross to the worker while the loop goes on.
+/// A [`PlanContext`] that owns what it refers to (the grid is copied, 48 kB, and the
+/// route search, 136 kB; the image is shared), so it can cross to the worker while the loop goes on.
 #[derive(Debug, Clone)]
 pub struct Snapshot {
     grid: Box<VoxelGrid<G>>,
@@ -23,6 +24,7 @@ pub struct Snapshot {
     views_taken: usize,
     budget: usize,
     image: Option<(usize, usize, Arc<[f32]>)>,
+    reach: Box<Reach<G>>,
 }
 
 impl Snapshot {
@@ -43,6 +45,7 @@ impl Snapshot {
             views_taken: ctx.views_taken,
             budget: ctx.budget,
             image,
+            reach: Box::new(ctx.reach.clone()),
         }
     }
 
@@ -60,6 +63,7 @@ impl Snapshot {
                 height: *height,
                 data,
             }),
+            reach: &self.reach,
         }
     }
 }

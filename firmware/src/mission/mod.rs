@@ -181,6 +181,9 @@ impl<C: Clock> Mission<C> {
             unposed_frames: v.unposed_frames,
             refused_frames: v.refused_frames,
             stale_frames: v.stale_frames,
+            route_m: v.route_m,
+            route_replans: v.route_replans,
+            unreachable_views: v.unreachable_views,
             setpoints_sent: self.session.setpoints_sent(),
             longest_setpoint_interval_ms: self.session.longest_setpoint_interval().as_secs_f64()
                 * 1e3,
@@ -336,6 +339,10 @@ impl<C: Clock> Mission<C> {
             }
             match s {
                 ViewStep::Target { position, yaw } => self.session.set_target(position, yaw),
+                ViewStep::Route(route) => out.push(Output::Record(Record::Event {
+                    level: Level::Info,
+                    text: describe_route(&route),
+                })),
                 ViewStep::Gimbal { pitch } => out.push(Output::Send(messages::gimbal_pitch(
                     pitch,
                     self.telemetry.fc_ids(),
@@ -355,6 +362,21 @@ impl<C: Clock> Mission<C> {
             }
         }
     }
+}
+
+/// A route as the flight recorder's event shows it: its length and its points.
+fn describe_route(route: &hestia_core::route::Route) -> String {
+    let points: Vec<String> = route
+        .points()
+        .iter()
+        .map(|p| format!("({:.2}, {:.2}, {:.2})", p.x, p.y, p.z))
+        .collect();
+    format!(
+        "route {:.2} m in {} legs: {}",
+        route.length(),
+        route.legs(),
+        points.join(" -> ")
+    )
 }
 
 #[cfg(test)]

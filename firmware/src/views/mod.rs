@@ -1,8 +1,13 @@
-//! The view cycle: fly to a viewpoint, settle, capture, fuse the frame at the pose
-//! interpolated at its timestamp, plan the next view through the one fallback path. It
-//! owns the grid and the planner; it never talks to the flight controller itself but
-//! returns `ViewStep`s (a new target, a gimbal pitch, a capture request, hold, finish)
-//! that the mission routes.
+//! The view cycle: fly to a viewpoint along a collision-free route, settle, capture,
+//! fuse the frame at the pose interpolated at its timestamp, plan the next view through
+//! the one fallback path. It owns the grid and the planner; it never talks to the flight
+//! controller itself but returns `ViewStep`s (the next point on the route, a gimbal
+//! pitch, a capture request, hold, finish) that the mission routes.
+//!
+//! Between views the vehicle flies the route `Scan::route` gives (straight legs through
+//! known-free space, [`hestia_core::route`]): each loop turn the target is a point on the
+//! current leg a little ahead of the vehicle, so the setpoints stream along the legs; a
+//! vehicle farther than [`OFF_ROUTE_M`] from its leg gets a new route from where it is.
 
 mod capture;
 mod plan;
@@ -11,10 +16,11 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use hestia_core::planner::Viewpoint;
+use hestia_core::route::{Follower, Route};
 use hestia_core::{CameraPose, Vec3, VoxelGrid};
 
 use crate::clock::Clock;
-use crate::config::Config;
+use crate::config::{Config, Transit};
 use crate::fallback::PlannerWithFallback;
 use crate::planners::G;
 use crate::scan::Scan;
@@ -25,12 +31,17 @@ const GIMBAL_INTERVAL: Duration = Duration::from_millis(500);
 /// Fusion runs in slices of about this long per call: the loop's setpoints (20 Hz) wait
 /// at most this on it, however slow the CPU.
 const FUSION_SLICE: Duration = Duration::from_millis(10);
+/// A vehicle this far from the leg it flies has left its route (well inside the clearance
+/// a route keeps: at least one voxel, 1 m on the default grid): it gets a new one.
+pub(crate) const OFF_ROUTE_M: f32 = 0.75;
 
 /// What the view cycle asks for; the mission carries it out.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum ViewStep {
-    /// Stream setpoints toward this position and yaw.
+    /// Stream setpoints toward this position and yaw (a point on the route's leg).
     Target { position: Vec3, yaw: f32 },
+    /// A route to the next view was planned (for the flight recorder and the report).
+    Route(Route),
     /// Point the camera at this pitch.
     Gimbal { pitch: f32 },
     /// Ask the camera for frame `seq`.
@@ -87,6 +98,12 @@ pub(crate) struct ViewCounts {
     pub unposed_frames: u64,
     pub refused_frames: u64,
     pub stale_frames: u64,
+    /// Routes planned again because the vehicle left its route.
+    pub route_replans: u64,
+    /// Views refused because no route reached them.
+    pub unreachable_views: u64,
+    /// Length of the routes planned to views, metres.
+    pub route_m: f64,
 }
 
 /// What one call of the cycle reads: the time, the configuration, the telemetry.
@@ -104,6 +121,10 @@ pub(crate) struct ViewCycle {
     pending: VecDeque<Viewpoint>,
     state: ViewState,
     goal: Option<Goal>,
+    /// The route to the goal and how far along it the vehicle is.
+    transit: Option<(Route, Follower)>,
+    /// The last target handed out (a new one only when it moves).
+    last_target: Option<Vec3>,
     next_seq: u32,
     last_gimbal_sent: Option<Duration>,
     plan_failures_in_row: u32,
@@ -130,6 +151,8 @@ impl ViewCycle {
             pending: VecDeque::new(),
             state: ViewState::Idle,
             goal: None,
+            transit: None,
+            last_target: None,
             next_seq: 1,
             last_gimbal_sent: None,
             plan_failures_in_row: 0,
@@ -219,30 +242,115 @@ impl ViewCycle {
             self.hold_for_replan("viewpoint gives no camera pose".into(), at, out);
             return;
         };
+        let Some(here) = at.tel.position.map(|p| p.enu) else {
+            self.hold_for_replan("no vehicle position to route from".into(), at, out);
+            return;
+        };
+        let route = match self.plan_route(&here, &position, at) {
+            Ok(r) => r,
+            Err(why) => {
+                self.counts.unreachable_views += 1;
+                log::warn!("view {}: {why}", self.scan.views() + 1);
+                // A configured view nobody can reach is skipped; a planned one is planned
+                // again (the planners choose only reachable views: the grid or the
+                // vehicle moved since).
+                if self.pending.is_empty() {
+                    self.hold_for_replan(why, at, out);
+                } else {
+                    self.next_view(at, out);
+                }
+                return;
+            }
+        };
         log::info!(
-            "view {}: flying to ({:.2}, {:.2}, {:.2}) yaw {:.1} pitch {:.1}",
+            "view {}: flying to ({:.2}, {:.2}, {:.2}) yaw {:.1} pitch {:.1}, route {:.1} m in {} legs",
             self.scan.views() + 1,
             position.x,
             position.y,
             position.z,
             pose.yaw.to_degrees(),
-            pose.pitch.to_degrees()
+            pose.pitch.to_degrees(),
+            route.length(),
+            route.legs()
         );
+        self.counts.route_m += f64::from(route.length());
         self.goal = Some(Goal {
             position,
             yaw: pose.yaw,
             pitch: pose.pitch,
         });
-        out.push(ViewStep::Target {
-            position,
-            yaw: pose.yaw,
-        });
+        self.start_route(route, &here, at, out);
         self.last_gimbal_sent = None;
         self.state = ViewState::Fly { since: at.now };
     }
 
+    /// The route from `here` to `goal`: collision-free through known-free space, or, with
+    /// the test switch `planner.transit = "straight"`, the straight line.
+    fn plan_route<C: Clock>(
+        &mut self,
+        here: &Vec3,
+        goal: &Vec3,
+        at: &Now<'_, C>,
+    ) -> Result<Route, String> {
+        match at.cfg.planner.transit {
+            Transit::Straight => Ok(Route::direct(*here, *goal)),
+            Transit::Route => self
+                .scan
+                .route(at.cfg, here, goal)
+                .map_err(|e| format!("no route to the view: {e}")),
+        }
+    }
+
+    fn start_route<C: Clock>(
+        &mut self,
+        route: Route,
+        here: &Vec3,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
+        out.push(ViewStep::Route(route.clone()));
+        self.transit = Some((route, Follower::default()));
+        self.last_target = None;
+        self.follow(here, at, out);
+    }
+
+    /// The next target on the route for a vehicle at `here`.
+    fn follow<C: Clock>(&mut self, here: &Vec3, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        let (Some((route, follower)), Some(goal)) = (self.transit.as_mut(), self.goal) else {
+            return;
+        };
+        let lookahead = at.cfg.safety.limits.max_step();
+        let target = follower.carrot(route, here, lookahead, at.cfg.settle.position_m);
+        if self.last_target != Some(target) {
+            self.last_target = Some(target);
+            out.push(ViewStep::Target {
+                position: target,
+                yaw: goal.yaw,
+            });
+        }
+    }
+
     fn fly<C: Clock>(&mut self, since: Duration, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
         let Some(goal) = self.goal else { return };
+        if let Some(here) = at.tel.position.map(|p| p.enu) {
+            let off = self
+                .transit
+                .as_ref()
+                .map_or(0.0, |(r, f)| f.off_route(r, &here));
+            if off > OFF_ROUTE_M {
+                self.counts.route_replans += 1;
+                log::warn!("{off:.2} m off the route: routing again from here");
+                match self.plan_route(&here, &goal.position, at) {
+                    Ok(route) => self.start_route(route, &here, at, out),
+                    Err(why) => {
+                        self.transit = None;
+                        return self.hold_for_replan(why, at, out);
+                    }
+                }
+            } else {
+                self.follow(&here, at, out);
+            }
+        }
         if self
             .last_gimbal_sent
             .is_none_or(|t| at.now.saturating_sub(t) >= GIMBAL_INTERVAL)

@@ -1,6 +1,7 @@
 //! Onboard planning latency per view: fusion of a 300x300 depth frame, the candidate
 //! rows (sampling + ray bundles), the policy's inference (tract, optimised plan, one
-//! core) and the choice with its checks; and a whole view (the firmware's `Scan` with the
+//! core) and the choice with its checks, the route search and the route to the chosen
+//! view; and a whole view (the firmware's `Scan` with the
 //! SITL config) with and without the flight recorder. Uses
 //! `models/hestia-default.onnx` when it exists, else a random network of the default
 //! widths (same cost). Run: `cargo bench -p hestia-train --bench onboard`.
@@ -12,6 +13,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use hestia_core::camera::{CameraPose, Intrinsics};
 use hestia_core::fusion::DepthImage;
 use hestia_core::planner::{CandidateSampler, CandidateSet, ImageView, PlanContext, Planner};
+use hestia_core::route::Reach;
 use hestia_core::snap::FlightLimits;
 use hestia_core::{Grid20, SceneBox, Vec3};
 use hestia_firmware::camera::Frame;
@@ -80,6 +82,7 @@ fn ctx<'a>(
     limits: FlightLimits,
     k: Intrinsics,
     gray: &'a [f32],
+    reach: &'a Reach<20>,
 ) -> PlanContext<'a, 20> {
     PlanContext {
         grid,
@@ -93,6 +96,7 @@ fn ctx<'a>(
             height: 300,
             data: gray,
         }),
+        reach,
     }
 }
 
@@ -136,6 +140,8 @@ fn bench(c: &mut Criterion) {
     let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
     let (mut fuse1, mut fuse2, mut rows, mut infer, mut plan) =
         (vec![], vec![], vec![], vec![], vec![]);
+    let (mut search, mut route) = (vec![], vec![]);
+    let mut reach = Box::new(Reach::<20>::new(SceneBox::default()));
     let mut steps = [vec![], vec![]];
     let mut sampler = CandidateSampler::<20>::new(1);
     let mut set = CandidateSet::default();
@@ -147,7 +153,10 @@ fn bench(c: &mut Criterion) {
         let t = Instant::now();
         steps[1].push(fuse(&mut grid, p, f, 2));
         fuse2.push(ms(t));
-        let ctx = ctx(&grid, p, limits, k, &gray);
+        let t = Instant::now();
+        reach.compute(&grid, &limits, 1, &p.position);
+        search.push(ms(t));
+        let ctx = ctx(&grid, p, limits, k, &gray, &reach);
         let t = Instant::now();
         std::hint::black_box(sampler.sample(&ctx, &mut set).ok());
         rows.push(ms(t));
@@ -155,13 +164,31 @@ fn bench(c: &mut Criterion) {
         std::hint::black_box(planner.infer(&ctx).ok());
         infer.push(ms(t));
         let t = Instant::now();
-        std::hint::black_box(planner.plan(&ctx).ok());
+        let planned = std::hint::black_box(planner.plan(&ctx).ok());
         plan.push(ms(t));
+        let t = Instant::now();
+        if let Some(vp) = planned {
+            std::hint::black_box(reach.route(&vp.position).ok());
+        }
+        route.push(ms(t));
     }
-    let per_view =
-        |f: &[f64], p: &[f64]| -> Vec<f64> { f.iter().zip(p).map(|(a, b)| a + b).collect() };
+    // A view: fusion, the route search, the plan and the route to the chosen view.
+    let per_view = |f: &[f64], p: &[f64]| -> Vec<f64> {
+        (0..f.len())
+            .map(|i| f[i] + search[i] + p[i] + route[i])
+            .collect()
+    };
     let mut view1 = per_view(&fuse1, &plan);
     let mut view2 = per_view(&fuse2, &plan);
+    let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+    eprintln!(
+        "onboard route search worst {:.3} ms, route worst {:.3} ms (of {} views)",
+        worst(&search),
+        worst(&route),
+        search.len()
+    );
+    stat("route search (from the capture pose)", &mut search);
+    stat("route to the chosen view (taut legs)", &mut route);
     let (fuse1_ms, _) = stat("fusion 300x300 stride 1", &mut fuse1);
     let (fuse2_ms, _) = stat("fusion 300x300 stride 2", &mut fuse2);
     let (rows_ms, _) = stat("candidate rows (96 candidates, 8x8 rays each)", &mut rows);
@@ -170,8 +197,14 @@ fn bench(c: &mut Criterion) {
         &mut infer,
     );
     let (plan_ms, _) = stat("plan = rows + inference + choice + checks", &mut plan);
-    let (view1_ms, _) = stat("per view, stride 1 (fusion + plan)", &mut view1);
-    stat("per view, stride 2 (fusion + plan)", &mut view2);
+    let (view1_ms, _) = stat(
+        "per view, stride 1 (fusion + route search + plan + route)",
+        &mut view1,
+    );
+    stat(
+        "per view, stride 2 (fusion + route search + plan + route)",
+        &mut view2,
+    );
     let host = HostTimes {
         fuse_ms: [fuse1_ms, fuse2_ms],
         rows_ms,
@@ -193,7 +226,9 @@ fn bench(c: &mut Criterion) {
             let (p, f) = (&poses[i % poses.len()], &frames[i % frames.len()]);
             i += 1;
             fuse(&mut grid, p, f, 1);
-            planner.plan(&ctx(&grid, p, limits, k, &gray))
+            reach.compute(&grid, &limits, 1, &p.position);
+            let vp = planner.plan(&ctx(&grid, p, limits, k, &gray, &reach));
+            vp.map(|vp| reach.route(&vp.position))
         })
     });
 }

@@ -42,14 +42,22 @@ fn main() -> anyhow::Result<()> {
         let mut set = CandidateSet::default();
         let mut frame = Frame::default();
         for _ in 0..5 {
+            let (pose, limits) = (env.pose().unwrap(), env.limits()?);
+            let reach = Box::new(hestia_core::route::Reach::from_grid(
+                env.grid(),
+                &limits,
+                env.inflation(),
+                &pose.position,
+            ));
             let ctx = PlanContext {
                 grid: env.grid(),
-                pose: env.pose().unwrap(),
-                limits: env.limits()?,
+                pose,
+                limits,
                 intrinsics: cfg.camera,
                 views_taken: env.views(),
                 budget: 30,
                 image: None,
+                reach: &reach,
             };
             sampler
                 .sample(&ctx, &mut set)

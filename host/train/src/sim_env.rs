@@ -14,6 +14,7 @@ use std::sync::Arc;
 use hestia_core::action::point_to_lookat;
 use hestia_core::observation::grid_tensor_len;
 use hestia_core::planner::{CandidateSampler, CandidateSet, PlanContext};
+use hestia_core::route::Reach;
 use hestia_core::schedule::HSchedule;
 use hestia_core::{CameraPose, DEFAULT_G, SceneBox};
 use hestia_sim::dataset::MeshSource;
@@ -77,6 +78,8 @@ struct Slot {
     env: EvalEnv<G>,
     sampler: CandidateSampler<G>,
     set: Box<CandidateSet>,
+    /// Where the vehicle can fly from its pose (its candidates are the reachable ones).
+    reach: Box<Reach<G>>,
     rng: ChaCha8Rng,
     frame: Frame,
 }
@@ -188,6 +191,8 @@ fn observe(slot: &mut Slot, cfg: &EnvConfig) -> Result<Option<Obs>, String> {
     let env = &slot.env;
     let pose = env.pose().ok_or("no capture yet")?;
     let limits = env.limits().map_err(|e| e.to_string())?;
+    slot.reach
+        .compute(env.grid(), &limits, env.inflation(), &pose.position);
     let ctx = PlanContext {
         grid: env.grid(),
         pose,
@@ -196,6 +201,7 @@ fn observe(slot: &mut Slot, cfg: &EnvConfig) -> Result<Option<Obs>, String> {
         views_taken: env.views(),
         budget: env.budget(),
         image: None,
+        reach: &slot.reach,
     };
     if slot.sampler.sample(&ctx, &mut slot.set).is_err() {
         return Ok(None);
@@ -260,6 +266,7 @@ impl VecEnv for SimTrainEnv {
                     env: EvalEnv::new(cfg, budget).map_err(|e| e.to_string())?,
                     sampler: CandidateSampler::new(0),
                     set: Box::default(),
+                    reach: Box::new(Reach::new(hestia_core::SceneBox::default())),
                     rng: ChaCha8Rng::seed_from_u64(
                         seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
                     ),

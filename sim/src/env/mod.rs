@@ -38,6 +38,7 @@ use thiserror::Error;
 
 use crate::mesh::TriMesh;
 use crate::render::{DepthRenderer as _, Frame, RenderError, Renderer};
+use crate::transit::TransitMesh;
 use crate::truth::{GroundTruth, TruthError, TruthOptions};
 
 pub use cache::{SceneCache, SceneKey};
@@ -73,24 +74,33 @@ pub enum EnvError {
     EpisodeOver,
 }
 
-/// One placed object with everything built once per placement: renderer and ground
-/// truth. Share it (`Arc`) between episodes and environments.
+/// One placed object with everything built once per placement: renderer, ground truth
+/// and the mesh transits are checked against. Share it (`Arc`) between episodes and
+/// environments.
 #[derive(Debug)]
 pub struct PlacedScene<const G: usize = DEFAULT_G> {
     scene: SceneBox,
     renderer: Renderer,
     truth: GroundTruth<G>,
+    transit: TransitMesh,
 }
 
 impl<const G: usize> PlacedScene<G> {
-    /// Builds the renderer and the ground truth of a placed (world-frame) mesh.
+    /// Builds the renderer, the ground truth and the transit mesh of a placed
+    /// (world-frame) mesh.
     pub fn new(mesh: &TriMesh, scene: &SceneBox, opts: &TruthOptions) -> Result<Self, TruthError> {
         let truth = GroundTruth::build(mesh, scene, opts)?;
         Ok(Self {
             scene: *scene,
             renderer: Renderer::new(mesh, scene),
             truth,
+            transit: TransitMesh::new(mesh, scene),
         })
+    }
+
+    /// The object's mesh for transit checks (ground left out; [`crate::transit`]).
+    pub fn transit(&self) -> &TransitMesh {
+        &self.transit
     }
 
     /// The scene box.
@@ -136,6 +146,12 @@ pub struct EnvConfig {
     pub gain_weight: f32,
     /// Penalty of a bad step.
     pub penalty: f32,
+    /// What routes keep between the vehicle's centre and anything not seen free: its
+    /// body radius and a margin (metres; rounded up to whole voxels, at least one).
+    pub clearance_m: f32,
+    /// The vehicle's body radius (m): the evaluation counts a transit whose route comes
+    /// closer than this to the object's surface as a crash.
+    pub vehicle_radius_m: f32,
 }
 
 impl Default for EnvConfig {
@@ -155,6 +171,9 @@ impl Default for EnvConfig {
             train_max_height: 10.0,
             gain_weight: 0.3,
             penalty: 0.01,
+            clearance_m: hestia_core::route::DEFAULT_VEHICLE_RADIUS_M
+                + hestia_core::route::DEFAULT_CLEARANCE_MARGIN_M,
+            vehicle_radius_m: hestia_core::route::DEFAULT_VEHICLE_RADIUS_M,
         }
     }
 }
@@ -199,6 +218,16 @@ impl EnvConfig {
         ];
         if !finite.iter().all(|v| v.is_finite()) {
             return Err(EnvError::Config("config values must be finite"));
+        }
+        if !(self.clearance_m.is_finite() && self.clearance_m >= 0.0) {
+            return Err(EnvError::Config(
+                "route clearance must be finite and at least 0 m",
+            ));
+        }
+        if !(self.vehicle_radius_m.is_finite() && self.vehicle_radius_m >= 0.0) {
+            return Err(EnvError::Config(
+                "vehicle radius must be finite and at least 0 m",
+            ));
         }
         Ok(())
     }

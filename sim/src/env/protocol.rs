@@ -15,8 +15,8 @@
 //! the same rays, so the same depths up to float rounding. Otherwise both are rendered.
 //!
 //! An episode runner drives [`EvalEnv`]: `reset_eval`, `capture(start)`, then for each
-//! view: ask the planner (with `grid()`, `limits()`), `capture(pose)`; finally
-//! `chamfer()`.
+//! view: ask the planner (with `grid()`, `limits()`), check the route flown to its choice
+//! (`check_transit`), `capture(pose)`; finally `chamfer()`.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -32,6 +32,7 @@ use super::{EnvConfig, EnvError, PlacedScene, write_observation};
 use crate::evalgrid::EXACT_VIEWS;
 use crate::metrics::{Chamfer, CoverageFigures, EpisodeMetrics};
 use crate::render::{DepthRenderer as _, Frame, subsample_factor};
+use crate::transit::TransitCheck;
 use crate::truth::GroundTruth;
 
 /// Where the first evaluation image is taken (world frame).
@@ -216,6 +217,26 @@ impl<const G: usize> EvalEnv<G> {
             self.max_height(),
             self.cfg.floor_margin,
         )?)
+    }
+
+    /// Voxels of clearance routes keep ([`EnvConfig::clearance_m`] on this grid).
+    pub fn inflation(&self) -> usize {
+        // Validated with the config: a finite clearance of at least 0.
+        hestia_core::route::inflation_voxels(
+            self.cfg.clearance_m,
+            &self.grid.scene().voxel_size::<G>(),
+        )
+        .unwrap_or(1)
+    }
+
+    /// Checks the route through `points` (start first, scene frame) against the current
+    /// object's mesh for a body of [`EnvConfig::vehicle_radius_m`]
+    /// ([`crate::transit`]).
+    pub fn check_transit(&self, points: &[Vec3]) -> Result<TransitCheck, EnvError> {
+        Ok(self
+            .placed()?
+            .transit()
+            .check(points, self.cfg.vehicle_radius_m))
     }
 
     /// Views captured so far.

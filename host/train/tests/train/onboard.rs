@@ -44,11 +44,23 @@ fn grid() -> Grid20 {
     g
 }
 
+/// Where a vehicle at `pose` can fly on `g` under H = `h`.
+fn reach(g: &Grid20, pose: &CameraPose, h: f32) -> Box<hestia_core::route::Reach<20>> {
+    let limits = FlightLimits::new(SceneBox::default(), h, 1.0).unwrap();
+    Box::new(hestia_core::route::Reach::from_grid(
+        g,
+        &limits,
+        1,
+        &pose.position,
+    ))
+}
+
 fn ctx<'a>(
     g: &'a Grid20,
     pose: CameraPose,
     h: f32,
     image: Option<hestia_core::planner::ImageView<'a>>,
+    reach: &'a hestia_core::route::Reach<20>,
 ) -> PlanContext<'a, 20> {
     PlanContext {
         grid: g,
@@ -58,6 +70,7 @@ fn ctx<'a>(
         views_taken: 1,
         budget: 30,
         image,
+        reach,
     }
 }
 
@@ -83,7 +96,8 @@ fn tiny_model_plans_collision_free_views() {
     .enumerate()
     {
         let pose = CameraPose::look_at(p, Vec3::new(0.0, 0.0, 3.0)).unwrap();
-        let c = ctx(&g, pose, h, if i % 2 == 0 { Some(view) } else { None });
+        let r = reach(&g, &pose, h);
+        let c = ctx(&g, pose, h, if i % 2 == 0 { Some(view) } else { None }, &r);
         let vp = planner.plan(&c).expect("policy plans");
         assert!(
             point_flyable(&g, &c.limits, &vp.position),
@@ -109,7 +123,8 @@ fn a_captured_view_is_never_planned_again() {
     let mut flown: Vec<CameraPose> = vec![pose];
     // The grid never changes: a deterministic policy would pick the same view each time.
     for views in 1..=12 {
-        let mut c = ctx(&g, pose, 10.0, None);
+        let r = reach(&g, &pose, 10.0);
+        let mut c = ctx(&g, pose, 10.0, None, &r);
         c.views_taken = views;
         let vp = planner.plan(&c).expect("plans");
         pose = vp.pose().unwrap();
@@ -290,7 +305,8 @@ fn refused_model_falls_back_to_frontier() {
     );
     let g = grid();
     let pose = CameraPose::look_at(Vec3::new(7.0, 0.5, 5.0), Vec3::new(0.0, 0.0, 3.0)).unwrap();
-    let c = ctx(&g, pose, 10.0, None);
+    let r = reach(&g, &pose, 10.0);
+    let c = ctx(&g, pose, 10.0, None, &r);
     let vp = p.plan(&c).expect("frontier flies");
     assert!(point_flyable(&g, &c.limits, &vp.position));
     assert_eq!(p.fallbacks(), 1);

@@ -57,6 +57,12 @@ fn plans_flyable(bytes: &[u8]) {
     }
     let pose = CameraPose::look_at(Vec3::new(7.5, 0.5, 4.5), Vec3::new(0.0, 0.0, 2.0)).unwrap();
     let limits = FlightLimits::new(SceneBox::default(), 9.0, 1.0).unwrap();
+    let reach = Box::new(hestia_core::route::Reach::from_grid(
+        &g,
+        &limits,
+        1,
+        &pose.position,
+    ));
     let ctx = PlanContext {
         grid: &g,
         pose,
@@ -65,6 +71,7 @@ fn plans_flyable(bytes: &[u8]) {
         views_taken: 1,
         budget: 30,
         image: None,
+        reach: &reach,
     };
     let vp = p.plan(&ctx).expect("plans");
     assert!(point_flyable(&g, &limits, &vp.position));

@@ -3,7 +3,8 @@
 //! Starts `hestia-vehicle` (mock flight controller + SITL camera) and `hestia-firmware`
 //! with the launcher of [`hestia_sim::vehicle::sitl`], follows the vehicle's events to
 //! show progress, and scores the run from the vehicle's final report (ground-truth
-//! coverage, landing, safe-box audit) and the firmware's.
+//! coverage, landing, safe-box audit, crashes into the scene) and the firmware's. A crash
+//! fails the run, whatever the firmware reports; the firmware is then stopped at once.
 //! The binaries are looked up next to this executable (`HESTIA_VEHICLE` /
 //! `HESTIA_FIRMWARE` override them).
 //!
@@ -21,8 +22,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hestia_sim::dataset::SceneArgs;
-use hestia_sim::vehicle::sitl::{FirmwareReport, Sitl, SitlOptions};
-use hestia_sim::vehicle::{Flavour, Report, VehicleEvent};
+use hestia_sim::vehicle::sitl::{DEFAULT_BODY_RADIUS_M, FirmwareReport, Sitl, SitlOptions};
+use hestia_sim::vehicle::{Crash, Flavour, Report, VehicleEvent};
 
 /// How long the vehicle gets to write its report once asked to stop.
 const REPORT_GRACE: Duration = Duration::from_secs(10);
@@ -145,15 +146,39 @@ struct TruthAtView {
     voxel_coverage: f64,
 }
 
+/// How long the firmware gets to end its mission and print its result once the vehicle
+/// crashed.
+const CRASH_GRACE: Duration = Duration::from_secs(5);
+
 /// Shows the mission's progress until the firmware exits (`None` on `--timeout`), keeping
-/// each view's ground truth in `truth`.
+/// each view's ground truth in `truth`. A crash ends it: the firmware is asked to stop.
 fn follow(
     sitl: &mut Sitl,
     a: &SitlArgs,
     truth: &mut Vec<TruthAtView>,
 ) -> Result<Option<ExitStatus>> {
     let timeout = Duration::try_from_secs_f64(a.timeout.max(0.0)).unwrap_or(Duration::MAX);
-    let status = sitl.wait_firmware(timeout, |e| match e {
+    let start = Instant::now();
+    loop {
+        let status =
+            sitl.wait_firmware(Duration::from_millis(250), |e| show_flight(e, a, truth))?;
+        if status.is_some() {
+            return Ok(status);
+        }
+        if sitl.crash().is_some() {
+            println!("sitl: the vehicle crashed: stopping the firmware");
+            return sitl.stop_firmware(CRASH_GRACE);
+        }
+        if start.elapsed() > timeout {
+            println!("sitl: timed out after {:.0} s", a.timeout);
+            return Ok(None);
+        }
+    }
+}
+
+/// Prints one vehicle event of a scripted run, keeping each view's ground truth.
+fn show_flight(e: &VehicleEvent, a: &SitlArgs, truth: &mut Vec<TruthAtView>) {
+    match e {
         VehicleEvent::Capture {
             view,
             face_coverage,
@@ -173,12 +198,9 @@ fn follow(
             )
         }
         VehicleEvent::Status { text, .. } => println!("vehicle: {text}"),
+        VehicleEvent::Crash(c) => println!("vehicle: CRASH: {c}"),
         _ => {}
-    })?;
-    if status.is_none() {
-        println!("sitl: timed out after {:.0} s", a.timeout);
     }
-    Ok(status)
 }
 
 /// The ground-truth metrics of the vehicle's report.
@@ -199,6 +221,13 @@ fn print_metrics(r: &Report, wall: f64) {
         r.setpoints, r.setpoint_violations
     );
     println!("fence breaches     {}", r.fence_breaches);
+    match &r.crash {
+        Some(c) => println!(
+            "crashed            yes, at t = {:.1} s ({:.2} m body)",
+            c.t_s, c.body_radius_m
+        ),
+        None => println!("crashed            no ({:.2} m body)", r.body_radius_m),
+    }
     println!("corrupt frames     {}", r.camera.frames_corrupted);
     println!("distance flown     {:.1} m", f64::from(r.distance_m));
     println!(
@@ -225,8 +254,16 @@ fn firmware_summary(fw: &FirmwareReport) -> String {
 }
 
 /// Why the mission failed, if it did.
-fn failures(status: Option<ExitStatus>, r: &Report, min_coverage: f32) -> Vec<String> {
+fn failures(
+    status: Option<ExitStatus>,
+    r: &Report,
+    crash: Option<&Crash>,
+    min_coverage: f32,
+) -> Vec<String> {
     let mut failures = Vec::new();
+    if let Some(c) = crash {
+        failures.push(format!("the vehicle {c}"));
+    }
     match status {
         Some(s) if s.success() => {}
         Some(s) => failures.push(format!(
@@ -271,6 +308,7 @@ fn serve(sitl: &mut Sitl, a: &SitlArgs) -> Result<Option<ExitStatus>> {
                 face_coverage * 100.0
             ),
             VehicleEvent::Status { text, .. } => println!("vehicle: {text}"),
+            VehicleEvent::Crash(c) => println!("vehicle: CRASH: {c}"),
             VehicleEvent::Armed { .. } => println!("vehicle: armed"),
             VehicleEvent::Disarmed { landed, .. } => {
                 println!(
@@ -357,6 +395,9 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
         autopilot: a.autopilot,
         speedup: a.speedup,
         vehicle_args: a.vehicle_arg.clone(),
+        // TODO(lead): the firmware config's `safety.vehicle_radius_m`; until then the
+        // default, or `--vehicle-arg=--body-radius=M`.
+        body_radius_m: DEFAULT_BODY_RADIUS_M,
         planner: planner.clone(),
         model,
         views: a.views,
@@ -384,8 +425,11 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
         let finished = sitl.finish(REPORT_GRACE)?;
         print_metrics(&finished.vehicle, finished.vehicle.wall_time_s);
         drop(sitl);
-        // Stopped by a signal (the firmware then ends cleanly) or a clean exit.
-        return Ok(status.is_none_or(|s| s.success()));
+        if let Some(c) = &finished.crash {
+            println!("FAILED: the vehicle {c}");
+        }
+        // Stopped by a signal (the firmware then ends cleanly) or a clean exit, no crash.
+        return Ok(status.is_none_or(|s| s.success()) && finished.crash.is_none());
     }
     let start = Instant::now();
     let mut truth = Vec::new();
@@ -398,7 +442,12 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
     if let Some(fw) = &finished.firmware {
         print_firmware(fw);
     }
-    let failures = failures(status, &finished.vehicle, a.min_coverage);
+    let failures = failures(
+        status,
+        &finished.vehicle,
+        finished.crash.as_ref(),
+        a.min_coverage,
+    );
     for f in &failures {
         println!("FAILED: {f}");
     }

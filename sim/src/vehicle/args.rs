@@ -8,6 +8,7 @@ use clap::Parser;
 use hestia_core::{SceneBox, Vec3};
 
 use super::autopilot::{AutopilotConfig, Flavour};
+use super::collision::DEFAULT_BODY_RADIUS_M;
 use super::dynamics::Limits;
 use super::faults::CameraFault;
 use super::frames::LocalFrame;
@@ -34,6 +35,16 @@ fn parse_vec3(s: &str) -> Result<Vec3, String> {
 
 fn parse_vec2(s: &str) -> Result<(f32, f32), String> {
     parse_floats::<2>(s).map(|[x, y]| (x, y))
+}
+
+/// A body radius: a finite number of metres above zero.
+fn parse_radius(s: &str) -> Result<f32, String> {
+    match s.trim().parse::<f32>() {
+        Ok(r) if r.is_finite() && r > 0.0 => Ok(r),
+        _ => Err(format!(
+            "{s:?}: expected the body radius in metres, a finite number above 0"
+        )),
+    }
 }
 
 /// `hestia-vehicle`: a mock flight controller with a SITL depth camera.
@@ -94,6 +105,11 @@ pub struct VehicleArgs {
     /// Horizontal speed limit (m/s).
     #[arg(long, default_value_t = 5.0)]
     pub max_speed: f32,
+    /// Radius of the vehicle's body (m), a sphere about its position: a step whose path
+    /// brings it within this of the scene's mesh is a crash (the ground is not). In SITL
+    /// the firmware's `safety.vehicle_radius_m` belongs here.
+    #[arg(long, value_parser = parse_radius, default_value_t = DEFAULT_BODY_RADIUS_M)]
+    pub body_radius: f32,
     /// Gimbal pitch rate (deg/s).
     #[arg(long, default_value_t = 90.0)]
     pub gimbal_rate_deg: f32,
@@ -174,6 +190,26 @@ impl Boxes {
             fence: self.fence,
             rtl_height: 5.0,
             land_speed: 1.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_body_radius_defaults_and_refuses_what_is_no_radius() {
+        let a = VehicleArgs::try_parse_from(["hestia-vehicle"]).unwrap();
+        assert_eq!(a.body_radius, DEFAULT_BODY_RADIUS_M);
+        let a = VehicleArgs::try_parse_from(["hestia-vehicle", "--body-radius=0.5"]).unwrap();
+        assert_eq!(a.body_radius, 0.5);
+        for bad in ["0", "-0.2", "nan", "inf", "x"] {
+            let flag = format!("--body-radius={bad}");
+            let e = VehicleArgs::try_parse_from(["hestia-vehicle", flag.as_str()])
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("body radius"), "{bad}: {e}");
         }
     }
 }

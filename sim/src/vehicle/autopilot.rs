@@ -9,14 +9,22 @@
 //!
 //! Both: RTL climbs to the return altitude, flies home and lands; LAND descends in place;
 //! landing disarms. A geofence breach switches to RTL.
+//!
+//! With a [`Collider`] ([`Autopilot::with_collider`]) every physics step's path is tested
+//! against the scene's mesh; a contact is a [`Crash`]: the motors stop (disarmed, the
+//! heartbeat's state `MAV_STATE_EMERGENCY`), the body stays where it first touched (the
+//! point-mass dynamics has no contact with the mesh to fall onto, so it does not fall),
+//! position targets are counted but no longer obeyed, and arming is refused.
 
 use std::collections::VecDeque;
+use std::sync::Arc;
 
 use hestia_core::{SceneBox, Vec3};
 use mavlink::dialects::ardupilotmega::{MavCmd, MavLandedState, MavResult};
 
+use super::collision::Collider;
 use super::dynamics::{Body, Control, Gimbal, Limits};
-use super::events::{Audit, Violation};
+use super::events::{Audit, Crash, Violation};
 use super::frames::{LocalFrame, yaw_enu_ned};
 pub use super::modes::{Flavour, Mode};
 
@@ -75,6 +83,10 @@ pub struct Autopilot {
     pub outbox: Vec<String>,
     /// The last finite position target received (local NED).
     pub last_setpoint: Option<Vec3>,
+    /// The scene's mesh the body is tested against each step; `None`: nothing to hit.
+    collider: Option<Arc<Collider>>,
+    /// The crash, once the body touched the mesh.
+    crash: Option<Crash>,
 }
 
 const MAX_EXAMPLES: usize = 10;
@@ -103,7 +115,25 @@ impl Autopilot {
             audit: Audit::default(),
             outbox: Vec::new(),
             last_setpoint: None,
+            collider: None,
+            crash: None,
         }
+    }
+
+    /// Tests the body against `collider` (the scene's mesh, ENU) on every step from now on.
+    pub fn with_collider(mut self, collider: Arc<Collider>) -> Self {
+        self.collider = Some(collider);
+        self
+    }
+
+    /// The collider, if the body is tested against a scene.
+    pub fn collider(&self) -> Option<&Collider> {
+        self.collider.as_deref()
+    }
+
+    /// The crash, if the body touched the scene's mesh.
+    pub fn crash(&self) -> Option<&Crash> {
+        self.crash.as_ref()
     }
 
     /// The configuration.
@@ -222,6 +252,10 @@ impl Autopilot {
             }
         }
         self.last_setpoint = Some(pos);
+        if self.crash.is_some() {
+            // Wreckage: received and audited, not flown.
+            return;
+        }
         let yaw = yaw.unwrap_or(self.target.map_or(self.body.yaw, |t| t.1));
         match (self.cfg.flavour, self.mode) {
             // ArduPilot refuses position targets until it has taken off.
@@ -302,6 +336,10 @@ impl Autopilot {
         if self.armed {
             return MavResult::MAV_RESULT_ACCEPTED;
         }
+        if self.crash.is_some() {
+            self.say("Arming denied: crashed");
+            return MavResult::MAV_RESULT_DENIED;
+        }
         let ok = match self.cfg.flavour {
             Flavour::ArduPilot => matches!(self.mode, Mode::Manual | Mode::Guided | Mode::Hold),
             Flavour::Px4 => matches!(
@@ -344,9 +382,14 @@ impl Autopilot {
         }
     }
 
-    /// Advances the simulation to `now` by `dt` seconds.
+    /// Advances the simulation to `now` by `dt` seconds; with a collider, tests the body's
+    /// path over the step against the scene (a contact is a crash: see the module's doc).
+    /// A crashed vehicle does not move.
     pub fn step(&mut self, now: f64, dt: f32) {
         self.now = now;
+        if self.crash.is_some() {
+            return;
+        }
         if self.mode == Mode::Offboard && self.setpoint_times.back().is_none_or(|&t| now - t > 1.0)
         {
             self.audit.offboard_losses += 1;
@@ -384,7 +427,11 @@ impl Autopilot {
                 },
             }
         };
+        let before = self.body.pos;
         self.body.step(dt, &control, &self.cfg.limits);
+        if self.check_contact(before) {
+            return;
+        }
         self.gimbal.step(dt);
         if self.armed && self.body.height() > 0.2 {
             self.flying = true;
@@ -400,6 +447,36 @@ impl Autopilot {
             self.say("Landed: disarming");
         }
         self.check_fence();
+    }
+
+    /// Tests the body's path from `before` to where it is now (local NED) against the
+    /// scene; on a contact, crashes there. Whether it crashed.
+    fn check_contact(&mut self, before: Vec3) -> bool {
+        let Some(c) = self.collider.as_deref() else {
+            return false;
+        };
+        let f = self.cfg.frame;
+        let Some(hit) = c.sweep(f.ned_to_enu(&before), f.ned_to_enu(&self.body.pos)) else {
+            return false;
+        };
+        let speed = self.body.vel.norm();
+        self.body.pos = f.enu_to_ned(&hit.centre);
+        self.body.vel = Vec3::zeros();
+        self.body.yaw_rate = 0.0;
+        self.armed = false;
+        self.flying = false;
+        self.target = None;
+        self.crash = Some(Crash {
+            t_s: self.now,
+            position_enu: hit.centre.into(),
+            surface_enu: hit.surface.into(),
+            clearance_m: hit.clearance,
+            body_radius_m: c.radius(),
+            speed_m_s: speed,
+            mode: format!("{:?}", self.mode),
+        });
+        self.say("Crash: Disarming");
+        true
     }
 
     fn rtl_control(&mut self) -> Control {
@@ -648,6 +725,87 @@ pub(crate) mod tests {
         assert_eq!(s.ap.audit.violations, s.ap.audit.setpoints - 10);
         s.ap.on_setpoint(false, Some(Vec3::zeros()), None);
         assert_eq!(s.ap.audit.unsupported_frames, 1);
+    }
+
+    /// A PX4 vehicle whose scene origin is off the local origin (so ENU and NED differ
+    /// by more than their axes), with a box of `min`..`max` (ENU) to hit, armed in
+    /// OFFBOARD on the ground at home (0, -9).
+    fn boxed(min: Vec3, max: Vec3) -> Sim {
+        let mut c = cfg(Flavour::Px4);
+        c.frame.origin_ned = Vec3::new(3.0, -2.0, 0.0);
+        let mesh = crate::mesh::TriMesh::cuboid(min, max);
+        let collider = Collider::new(&mesh, 0.35).unwrap();
+        let mut s = Sim {
+            ap: Autopilot::new(c).with_collider(Arc::new(collider)),
+            t: 0.0,
+        };
+        s.run(1.0, Some(Vec3::new(0.0, -9.0, 4.0)));
+        s.ap.on_set_mode(PX4_MAIN_OFFBOARD, 0);
+        s.ap.on_command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        assert!(s.ap.armed());
+        s
+    }
+
+    #[test]
+    fn flying_straight_into_a_box_is_a_crash_and_the_wreck_stays_put() {
+        // A box across the path from home (0, -9) to (0, 3), 4 m up: its near face y = -3.
+        let mut s = boxed(Vec3::new(-1.0, -3.0, 0.0), Vec3::new(1.0, -1.0, 8.0));
+        s.run(6.0, Some(Vec3::new(0.0, -9.0, 4.0)));
+        assert_eq!(s.ap.crash(), None, "climbing clear of the box");
+        s.run(10.0, Some(Vec3::new(0.0, 3.0, 4.0)));
+        let crash = s.ap.crash().cloned().expect("it flew into the box");
+        let [x, y, z] = crash.position_enu;
+        assert!((y + 3.35).abs() < 1e-3 && x.abs() < 1e-3, "{crash:?}");
+        assert!((z - 4.0).abs() < 0.1, "{crash:?}");
+        assert!((crash.surface_enu[1] + 3.0).abs() < 1e-3, "{crash:?}");
+        assert!(crash.speed_m_s > 1.0, "{crash:?}");
+        assert_eq!(crash.mode, "Offboard");
+        assert!(s.ap.outbox.iter().any(|t| t == "Crash: Disarming"));
+        // Motors off, no longer obeying, where it touched; it will not arm again.
+        assert!(!s.ap.armed());
+        assert!(
+            (s.enu() - Vec3::new(x, y, z)).norm() < 1e-5,
+            "{:?}",
+            s.enu()
+        );
+        let setpoints = s.ap.audit.setpoints;
+        s.run(5.0, Some(Vec3::new(0.0, -9.0, 4.0)));
+        assert!(s.ap.audit.setpoints > setpoints);
+        assert!(
+            (s.enu() - Vec3::new(x, y, z)).norm() < 1e-5,
+            "{:?}",
+            s.enu()
+        );
+        assert_eq!(
+            s.ap.on_command(
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            ),
+            MavResult::MAV_RESULT_DENIED
+        );
+        assert_eq!(s.ap.crash(), Some(&crash), "one crash, kept as it was");
+    }
+
+    #[test]
+    fn flying_past_a_box_by_more_than_the_radius_is_no_crash() {
+        // The same flight along x = 0, the box's face at x = 0.36: 1 cm clear.
+        let mut s = boxed(Vec3::new(0.36, -3.0, 0.0), Vec3::new(2.0, -1.0, 8.0));
+        s.run(6.0, Some(Vec3::new(0.0, -9.0, 4.0)));
+        s.run(10.0, Some(Vec3::new(0.0, 3.0, 4.0)));
+        assert_eq!(s.ap.crash(), None);
+        assert!(
+            (s.enu() - Vec3::new(0.0, 3.0, 4.0)).norm() < 0.05,
+            "{:?}",
+            s.enu()
+        );
+        // And landing there, on the ground, is no crash either.
+        s.ap.on_command(MavCmd::MAV_CMD_NAV_LAND, [0.0; 7]);
+        s.run(8.0, None);
+        assert!(s.ap.landed());
+        assert_eq!(s.ap.crash(), None);
     }
 
     #[test]

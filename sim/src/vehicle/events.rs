@@ -4,8 +4,8 @@
 //! it share one definition of every key.
 //!
 //! A line is `{"event": "<kind>", ...fields}`: `ready` first (the bound addresses), then
-//! `capture`, `status`, `armed` / `disarmed`, `dropout` and `error` as they happen, and
-//! `exit` last. Numbers the vehicle holds as `f32` are carried widened to `f64`.
+//! `capture`, `status`, `armed` / `disarmed`, `dropout`, `crash` and `error` as they
+//! happen, and `exit` last. Numbers the vehicle holds as `f32` are carried widened to `f64`.
 
 use serde::{Deserialize, Serialize};
 
@@ -71,6 +71,9 @@ pub enum VehicleEvent {
         /// On the ground.
         landed: bool,
     },
+    /// The body touched the scene's mesh: the vehicle crashed (at most once a run; see
+    /// [`Crash`] for what the vehicle does then).
+    Crash(Crash),
     /// A STATUSTEXT the autopilot sent.
     Status {
         /// Simulated time (s).
@@ -90,6 +93,9 @@ pub enum VehicleEvent {
         landed: bool,
         /// Position targets outside the safe box.
         violations: u64,
+        /// It crashed into the scene (the `crash` line and the report say where).
+        #[serde(default)]
+        crashed: bool,
     },
 }
 
@@ -97,6 +103,46 @@ impl VehicleEvent {
     /// The event on one stdout line, `None` for anything else.
     pub fn parse(line: &str) -> Option<Self> {
         serde_json::from_str(line).ok()
+    }
+}
+
+/// A crash: the vehicle's body (a sphere of `body_radius_m` about its position) touched
+/// the scene's mesh during a physics step (see `vehicle::collision`).
+///
+/// From then on the vehicle is wreckage: its motors are off (it reports itself disarmed,
+/// with `MAV_STATE_EMERGENCY` in its heartbeat), it stays where it first touched (no
+/// fall: the point-mass dynamics cannot rest on the mesh), it obeys no position target
+/// and refuses to arm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Crash {
+    /// Simulated time of the physics step that touched (s).
+    pub t_s: f64,
+    /// The body's centre at first contact (scene ENU, m).
+    pub position_enu: [f32; 3],
+    /// The nearest point of the scene's mesh: where it hit (scene ENU, m).
+    pub surface_enu: [f32; 3],
+    /// Distance from the body's centre to the mesh at first contact (m): the body radius
+    /// when the step came from clear air, less when it began inside it.
+    pub clearance_m: f32,
+    /// The body radius tested (m).
+    pub body_radius_m: f32,
+    /// Speed just before the contact (m/s).
+    pub speed_m_s: f32,
+    /// The autopilot's mode at the crash.
+    pub mode: String,
+}
+
+impl std::fmt::Display for Crash {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let [x, y, z] = self.position_enu;
+        let [sx, sy, sz] = self.surface_enu;
+        write!(
+            f,
+            "crashed into the scene at t = {:.2} s (simulated), at ({x:.2}, {y:.2}, {z:.2}) \
+             ENU m, {:.2} m/s in {}: the {:.2} m body touched the mesh at \
+             ({sx:.2}, {sy:.2}, {sz:.2})",
+            self.t_s, self.speed_m_s, self.mode, self.body_radius_m
+        )
     }
 }
 
@@ -176,6 +222,12 @@ pub struct Report {
     pub audit: Audit,
     /// The telemetry dropout, if one was asked for and happened.
     pub dropout: Option<DropoutReport>,
+    /// The body radius the crash check used (m).
+    #[serde(default)]
+    pub body_radius_m: f32,
+    /// The crash, if the vehicle crashed into the scene.
+    #[serde(default)]
+    pub crash: Option<Crash>,
 }
 
 impl Report {
@@ -284,6 +336,33 @@ mod tests {
             serde_json::json!({"event": "disarmed", "t": 1.0, "landed": true})
         );
         assert_eq!(VehicleEvent::parse("not json"), None);
+    }
+
+    #[test]
+    fn a_crash_line_is_flat_and_reads_back() {
+        let crash = Crash {
+            t_s: 12.5,
+            position_enu: [1.0, 2.0, 3.0],
+            surface_enu: [1.0, 2.5, 3.0],
+            clearance_m: 0.5,
+            body_radius_m: 0.5,
+            speed_m_s: 4.0,
+            mode: "Guided".into(),
+        };
+        let e = VehicleEvent::Crash(crash.clone());
+        let v = serde_json::to_value(&e).unwrap();
+        assert_eq!(
+            v,
+            serde_json::json!({"event": "crash", "t_s": 12.5, "position_enu": [1.0, 2.0, 3.0],
+                "surface_enu": [1.0, 2.5, 3.0], "clearance_m": 0.5, "body_radius_m": 0.5,
+                "speed_m_s": 4.0, "mode": "Guided"})
+        );
+        assert_eq!(VehicleEvent::parse(&v.to_string()), Some(e));
+        let said = crash.to_string();
+        assert!(
+            said.contains("t = 12.50 s") && said.contains("(1.00, 2.00, 3.00)"),
+            "{said}"
+        );
     }
 
     /// The widened `f32` prints as `json!` printed it.

@@ -189,7 +189,10 @@ pub fn heartbeat(ap: &Autopilot) -> MavMessage {
         mavtype: MavType::MAV_TYPE_QUADROTOR,
         autopilot,
         base_mode: base,
-        system_status: if ap.armed() {
+        // Crashed: in trouble, and saying so, as no healthy vehicle would.
+        system_status: if ap.crash().is_some() {
+            MavState::MAV_STATE_EMERGENCY
+        } else if ap.armed() {
             MavState::MAV_STATE_ACTIVE
         } else {
             MavState::MAV_STATE_STANDBY

@@ -7,7 +7,7 @@
 //! renders depth at the true pose with [`crate::render`] and scores what it handed out
 //! against [`crate::truth`], so a SITL run can be graded.
 //!
-//! The logic ([`autopilot`], [`dynamics`], [`frames`], [`dropout`]) is pure and stepped by
+//! The logic ([`autopilot`], [`dynamics`], [`collision`], [`frames`], [`dropout`]) is pure and stepped by
 //! the caller; [`link`], [`telemetry`], [`camera`] and [`run`](mod@run) add the sockets
 //! and the clock; [`args`] holds the process's flags. What the vehicle process tells its supervisor is typed in [`events`];
 //! [`sitl`] pairs it with the onboard program and launches both.
@@ -15,6 +15,7 @@
 pub mod args;
 pub mod autopilot;
 pub mod camera;
+pub mod collision;
 pub mod dropout;
 pub mod dynamics;
 pub mod events;
@@ -28,5 +29,5 @@ pub mod telemetry;
 
 pub use args::VehicleArgs;
 pub use autopilot::{Autopilot, AutopilotConfig, Flavour, Mode};
-pub use events::{DropoutReport, Report, VehicleEvent};
+pub use events::{Crash, DropoutReport, Report, VehicleEvent};
 pub use run::run;

@@ -5,8 +5,10 @@
 //! Telemetry is scheduled on simulated time, so at `--speedup 4` the companion sees
 //! 20 Hz positions four times as often in real seconds, with timestamps 50 ms apart.
 //! Events go to stdout as JSON lines ([`VehicleEvent`]: `ready`, `capture`, `status`,
-//! `exit`, ...) so a supervisor (`hestia sitl`, the end-to-end tests) can follow the
-//! mission.
+//! `crash`, `exit`, ...) so a supervisor (`hestia sitl`, the end-to-end tests) can follow
+//! the mission. Every physics step tests the body against the scene's mesh (the one the
+//! camera renders, [`Collider`]); a crash is announced on stdout and on stderr, and kept in
+//! the report.
 
 mod capture;
 
@@ -22,6 +24,7 @@ use hestia_core::{Intrinsics, Vec3};
 use super::args::{Boxes, VehicleArgs};
 use super::autopilot::Autopilot;
 use super::camera::{CameraServer, Scorer};
+use super::collision::Collider;
 use super::dropout::DropoutWatch;
 pub use super::events::{CoverageCounts, DropoutReport, Report, VehicleEvent};
 use super::link::{self, AUTOPILOT_COMPONENT, Link};
@@ -87,7 +90,9 @@ impl World {
         .map_err(|e| anyhow::anyhow!("ground truth of {scene_name}: {e}"))?;
         let renderer: Box<dyn DepthRenderer> = Box::new(Renderer::new(&mesh, &boxes.scene));
         let scorer = Scorer::new(truth, k);
-        let ap = Autopilot::new(boxes.autopilot(a));
+        let collider = Collider::new(&mesh, a.body_radius)
+            .map_err(|e| anyhow::anyhow!("--body-radius / scene {scene_name}: {e}"))?;
+        let ap = Autopilot::new(boxes.autopilot(a)).with_collider(Arc::new(collider));
         let mut mav = Link::bind(a.mavlink, a.system_id).context("binding the MAVLink port")?;
         if let Some(gcs) = a.gcs {
             mav.bind_gcs(gcs)
@@ -184,6 +189,18 @@ struct Flight {
     distance: f32,
     took_off: bool,
     was_armed: bool,
+    /// The crash was announced.
+    crash_told: bool,
+}
+
+/// The `crash` event, the first time it is asked after `ap` crashed (`told` remembers).
+fn crash_news(told: &mut bool, ap: &Autopilot) -> Option<VehicleEvent> {
+    if *told {
+        return None;
+    }
+    let crash = ap.crash()?;
+    *told = true;
+    Some(VehicleEvent::Crash(crash.clone()))
 }
 
 /// The running vehicle: the world on the simulated clock.
@@ -219,6 +236,7 @@ impl<'a> Vehicle<'a> {
             distance: 0.0,
             took_off: false,
             was_armed: false,
+            crash_told: false,
         };
         Self {
             a,
@@ -243,6 +261,7 @@ impl<'a> Vehicle<'a> {
         self.serve_link();
         self.serve_camera();
         self.advance();
+        self.watch_crash();
         self.watch_arming();
         let in_dropout = self.dropout.track(self.t, &self.w.ap);
         self.relay_status();
@@ -281,6 +300,16 @@ impl<'a> Vehicle<'a> {
             steps += 1;
         }
         f.took_off |= ap.body.height() > 0.5;
+    }
+
+    /// Announces the crash, once: on stdout as an event, on stderr in words.
+    fn watch_crash(&mut self) {
+        if let Some(e) = crash_news(&mut self.flight.crash_told, &self.w.ap) {
+            if let VehicleEvent::Crash(c) = &e {
+                eprintln!("hestia-vehicle: CRASH: the vehicle {c}");
+            }
+            emit(&e);
+        }
     }
 
     /// Announces arming and disarming.
@@ -364,6 +393,8 @@ impl<'a> Vehicle<'a> {
             camera: w.cam.stats,
             audit: w.ap.final_audit(),
             dropout,
+            body_radius_m: a.body_radius,
+            crash: w.ap.crash().cloned(),
         }
     }
 }
@@ -387,6 +418,7 @@ pub fn run(a: VehicleArgs) -> Result<Report> {
         voxel_coverage: f64::from(report.voxel_coverage),
         landed: report.landed,
         violations: report.setpoint_violations,
+        crashed: report.crash.is_some(),
     });
     Ok(report)
 }
@@ -402,6 +434,52 @@ fn write_report(path: &Path, r: &Report) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The autopilot stepped as [`Vehicle::advance`] steps it, asked for news after each
+    /// round as [`Vehicle::tick`] asks: ArduPilot takes off, is sent through a wall, and
+    /// the `crash` line comes once, where the wall is.
+    #[test]
+    fn a_flight_through_a_wall_gives_one_crash_line() {
+        use crate::mesh::TriMesh;
+        use crate::vehicle::autopilot::tests::cfg;
+        use crate::vehicle::collision::Collider;
+        use crate::vehicle::modes::copter;
+        use mavlink::dialects::ardupilotmega::MavCmd;
+
+        // A wall 1 cm thick across y = 0, x in [-5, 5], 10 m high.
+        let wall = TriMesh::cuboid(Vec3::new(-5.0, -0.005, 0.0), Vec3::new(5.0, 0.005, 10.0));
+        let collider = Arc::new(Collider::new(&wall, 0.35).unwrap());
+        let mut ap =
+            Autopilot::new(cfg(crate::vehicle::Flavour::ArduPilot)).with_collider(collider);
+        ap.on_set_mode(copter::GUIDED, 0);
+        ap.on_command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        ap.on_command(
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 5.0],
+        );
+        let (dt, mut t, mut told) = (1.0 / 200.0, 0.0, false);
+        let mut lines = Vec::new();
+        for round in 0..4000 {
+            if round == 1600 {
+                let target = ap.config().frame.enu_to_ned(&Vec3::new(0.0, 5.0, 5.0));
+                ap.on_setpoint(true, Some(target), Some(0.0));
+            }
+            t += dt;
+            ap.step(t, dt as f32);
+            lines.extend(crash_news(&mut told, &ap));
+        }
+        assert_eq!(lines.len(), 1, "{lines:?}");
+        let VehicleEvent::Crash(c) = &lines[0] else {
+            panic!("{lines:?}");
+        };
+        assert!((c.position_enu[1] + 0.355).abs() < 1e-3, "{c:?}");
+        assert!(c.t_s > 8.0, "{c:?}");
+        let line = serde_json::to_string(&lines[0]).unwrap();
+        assert!(line.starts_with(r#"{"event":"crash","t_s":"#), "{line}");
+    }
 
     #[test]
     fn the_sim_clock_runs_at_its_speed_up_while_the_simulator_keeps_up() {

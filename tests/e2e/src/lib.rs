@@ -126,6 +126,7 @@ impl Run {
             autopilot: o.autopilot,
             speedup: o.speedup,
             vehicle_args: o.vehicle_args.clone(),
+            body_radius_m: hestia_sim::vehicle::sitl::DEFAULT_BODY_RADIUS_M,
             planner: o.planner.clone(),
             model: o.model.clone(),
             views: o.views,

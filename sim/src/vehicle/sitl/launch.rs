@@ -10,6 +10,10 @@
 //! - `firmware.toml`: the config; `firmware.log`: the firmware's stdout and stderr, with
 //!   one `HESTIA_RESULT` line ([`FirmwareReport`]) per mission flown.
 //!
+//! A crash (the vehicle's body touching the scene, `hestia-vehicle --body-radius`) is
+//! kept as the vehicle's events go by, whoever reads them: [`Sitl::crash`] during the
+//! run, [`Finished::crash`] after it.
+//!
 //! A scripted run starts the firmware with `--start`: it flies one mission and exits. In
 //! serve mode ([`SitlOptions::serve`]) it starts without, and waits idle for a ground
 //! station, which reaches it through the vehicle's ground-station port ([`Sitl::connect`]).
@@ -18,6 +22,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, ExitStatus, Stdio};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
@@ -25,7 +30,7 @@ pub use hestia_firmware::report::Report as FirmwareReport;
 
 use super::{firmware_toml, vehicle_flags};
 use crate::dataset::SceneArgs;
-use crate::vehicle::{Flavour, Report, VehicleEvent};
+use crate::vehicle::{Crash, Flavour, Report, VehicleEvent};
 
 /// How long the vehicle may take to load its scene and bind its ports.
 pub const READY_TIMEOUT: Duration = Duration::from_secs(60);
@@ -47,6 +52,11 @@ pub struct SitlOptions {
     pub speedup: f64,
     /// More vehicle flags, after the pairing's ([`vehicle_flags`]) and the scene's.
     pub vehicle_args: Vec<String>,
+    /// The vehicle's body radius (m) for its crash check (`hestia-vehicle
+    /// --body-radius`); [`DEFAULT_BODY_RADIUS_M`](crate::vehicle::collision::DEFAULT_BODY_RADIUS_M)
+    /// by default. The firmware config's `safety.vehicle_radius_m` is the value meant for
+    /// it. A `--body-radius` in [`Self::vehicle_args`] wins.
+    pub body_radius_m: f32,
     /// The planner the firmware flies.
     pub planner: String,
     /// Its ONNX model (`policy`).
@@ -95,6 +105,8 @@ pub struct Sitl {
     /// The vehicle's stdin: closing it asks the vehicle to stop and write its report.
     lifeline: Option<ChildStdin>,
     events: Receiver<VehicleEvent>,
+    /// The crashes among the vehicle's events so far (it crashes at most once).
+    crashes: Crashes,
     dir: PathBuf,
     mavlink: String,
     gcs: Option<String>,
@@ -109,6 +121,9 @@ pub struct Finished {
     pub vehicle: Report,
     /// The firmware's report, if it printed one.
     pub firmware: Option<FirmwareReport>,
+    /// The vehicle's crash into the scene, if it crashed (from its report, else from its
+    /// events): a failed run, whatever the firmware says.
+    pub crash: Option<Crash>,
 }
 
 impl Sitl {
@@ -121,7 +136,7 @@ impl Sitl {
     /// As [`Self::launch`], with the firmware pointed at `route(vehicle's MAVLink
     /// address)` instead: a proxy between the two (an impaired link, in the tests).
     pub fn launch_via(o: &SitlOptions, route: impl FnOnce(&str) -> Result<String>) -> Result<Self> {
-        let (mut vehicle, events) = spawn_vehicle(o)?;
+        let (mut vehicle, events, crashes) = spawn_vehicle(o)?;
         let ready = events
             .recv_timeout(READY_TIMEOUT)
             .context("the vehicle did not start (see vehicle.log)")?;
@@ -145,6 +160,7 @@ impl Sitl {
             vehicle,
             lifeline,
             events,
+            crashes,
             dir: o.dir.clone(),
             mavlink,
             gcs,
@@ -187,6 +203,12 @@ impl Sitl {
     /// The next vehicle event, waiting at most `timeout`.
     pub fn next_event(&self, timeout: Duration) -> Result<VehicleEvent, RecvTimeoutError> {
         self.events.recv_timeout(timeout)
+    }
+
+    /// The vehicle's crash into the scene, if its events told of one so far (whether or
+    /// not they were read through [`Self::next_event`] yet).
+    pub fn crash(&self) -> Option<Crash> {
+        self.crashes.lock().ok()?.first().cloned()
     }
 
     /// A vehicle event already received, if any.
@@ -283,9 +305,12 @@ impl Sitl {
         while self.vehicle.running() && Instant::now() < end {
             std::thread::sleep(Duration::from_millis(50));
         }
+        let vehicle = Report::read(&self.dir.join("vehicle-report.json"))?;
+        let crash = vehicle.crash.clone().or_else(|| self.crash());
         Ok(Finished {
-            vehicle: Report::read(&self.dir.join("vehicle-report.json"))?,
+            vehicle,
             firmware: self.firmware_result(),
+            crash,
         })
     }
 
@@ -314,9 +339,12 @@ impl Sitl {
     }
 }
 
+/// The crashes among the vehicle's events, kept by the thread that reads them.
+type Crashes = Arc<Mutex<Vec<Crash>>>;
+
 /// Starts the vehicle with its stdin as a lifeline; its stdout lines are copied to
-/// `vehicle-events.jsonl` and sent on as events.
-fn spawn_vehicle(o: &SitlOptions) -> Result<(Proc, Receiver<VehicleEvent>)> {
+/// `vehicle-events.jsonl` and sent on as events, its crashes kept aside too.
+fn spawn_vehicle(o: &SitlOptions) -> Result<(Proc, Receiver<VehicleEvent>, Crashes)> {
     let mut cmd = Command::new(&o.vehicle_bin);
     cmd.args([
         "--mavlink=127.0.0.1:0",
@@ -336,6 +364,13 @@ fn spawn_vehicle(o: &SitlOptions) -> Result<(Proc, Receiver<VehicleEvent>)> {
             cmd.arg(format!("--max-time={SERVE_MAX_TIME_S}"));
         }
     }
+    if !o
+        .vehicle_args
+        .iter()
+        .any(|a| a.starts_with("--body-radius"))
+    {
+        cmd.arg(format!("--body-radius={}", o.body_radius_m));
+    }
     cmd.args(&o.vehicle_args);
     let log = std::fs::File::create(o.dir.join("vehicle.log"))?;
     let mut vehicle = Proc(
@@ -347,6 +382,8 @@ fn spawn_vehicle(o: &SitlOptions) -> Result<(Proc, Receiver<VehicleEvent>)> {
     );
     let out = vehicle.0.stdout.take().context("vehicle stdout")?;
     let (tx, rx) = mpsc::channel();
+    let crashes = Arc::new(Mutex::new(Vec::new()));
+    let kept = Arc::clone(&crashes);
     let events_log = o.dir.join("vehicle-events.jsonl");
     std::thread::spawn(move || {
         let mut log = std::fs::File::create(events_log).ok();
@@ -354,14 +391,19 @@ fn spawn_vehicle(o: &SitlOptions) -> Result<(Proc, Receiver<VehicleEvent>)> {
             if let Some(f) = log.as_mut() {
                 let _ = writeln!(f, "{line}");
             }
-            if let Some(e) = VehicleEvent::parse(&line)
-                && tx.send(e).is_err()
+            let Some(e) = VehicleEvent::parse(&line) else {
+                continue;
+            };
+            if let VehicleEvent::Crash(c) = &e
+                && let Ok(mut k) = kept.lock()
             {
-                break;
+                k.push(c.clone());
             }
+            // The reader may be gone: the crashes are still kept, so keep reading.
+            let _ = tx.send(e);
         }
     });
-    Ok((vehicle, rx))
+    Ok((vehicle, rx, crashes))
 }
 
 /// Writes the firmware's config for the vehicle at `mavlink` / `camera` and starts it.

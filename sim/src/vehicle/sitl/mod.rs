@@ -9,6 +9,7 @@ use std::path::Path;
 
 mod launch;
 
+pub use super::collision::DEFAULT_BODY_RADIUS_M;
 pub use launch::{Finished, FirmwareReport, READY_TIMEOUT, Sitl, SitlOptions};
 
 /// The vehicle's flags that agree with [`firmware_toml`].

@@ -395,8 +395,8 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
         autopilot: a.autopilot,
         speedup: a.speedup,
         vehicle_args: a.vehicle_arg.clone(),
-        // TODO(lead): the firmware config's `safety.vehicle_radius_m`; until then the
-        // default, or `--vehicle-arg=--body-radius=M`.
+        // The SITL firmware config keeps `safety.vehicle_radius_m`'s default, the same
+        // constant (`--vehicle-arg=--body-radius=M` tries another body).
         body_radius_m: DEFAULT_BODY_RADIUS_M,
         planner: planner.clone(),
         model,

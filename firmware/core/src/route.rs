@@ -43,7 +43,7 @@ pub const DEFAULT_CLEARANCE_MARGIN_M: f32 = 0.3;
 pub const MAX_ROUTE_POINTS: usize = 48;
 
 /// How far (voxels, Chebyshev) a vehicle outside passable space may look for a way in.
-pub const ESCAPE_RADIUS: usize = 2;
+pub const ESCAPE_RADIUS: usize = 3;
 
 const NONE: u32 = u32::MAX;
 /// Parent of a voxel entered straight from the start.
@@ -267,15 +267,17 @@ impl<const G: usize> Reach<G> {
         dilate_axis::<G>(&mut blocked, k, 0);
         dilate_axis::<G>(&mut blocked, k, 1);
         dilate_axis::<G>(&mut blocked, k, 2);
-        let band = self.band;
-        for x in 0..G {
-            for y in 0..G {
-                for z in 0..G {
-                    let c = self.scene.voxel_centre::<G>([x, y, z]);
-                    self.passable[x][y][z] =
-                        !blocked[x][y][z] && band.is_some_and(|b| b.contains(&c));
-                }
-            }
+        let (band, scene) = (self.band, self.scene);
+        let blocked = blocked.as_flattened().as_flattened();
+        for (i, p) in self
+            .passable
+            .as_flattened_mut()
+            .as_flattened_mut()
+            .iter_mut()
+            .enumerate()
+        {
+            let c = scene.voxel_centre::<G>(voxel_of::<G>(i));
+            *p = !blocked[i] && band.is_some_and(|b| b.contains(&c));
         }
     }
 

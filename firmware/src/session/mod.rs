@@ -89,6 +89,8 @@ pub(crate) struct Session {
     launch: Option<Vec3>,
     streaming: bool,
     airborne: bool,
+    /// A heartbeat has shown the vehicle armed since the climb began.
+    seen_armed: bool,
     mode_accepted: bool,
     mode_confirmed: bool,
     /// The flight controller's reboot count when supervision began.
@@ -121,6 +123,7 @@ impl Session {
             launch: None,
             streaming: false,
             airborne: false,
+            seen_armed: false,
             mode_accepted: false,
             mode_confirmed: false,
             reboots_at_start: None,
@@ -273,6 +276,26 @@ impl Session {
                     control_mode_name(tel),
                     fc.custom_mode
                 ),
+            );
+            return;
+        }
+        let flying = matches!(self.state, State::Climb { .. } | State::Views);
+        if flying && tel.fc.is_some_and(|fc| fc.armed) {
+            self.seen_armed = true;
+        }
+        if flying
+            && self.seen_armed
+            && let Some(fc) = tel.fc
+            && !fc.armed
+        {
+            // Disarmed under us in the air: a crash, a kill switch or the autopilot's own
+            // failsafe. Nothing we would send still flies.
+            self.streaming = false;
+            self.commander.abandon();
+            self.end(
+                false,
+                "flight controller disarmed in flight: mission stopped, no longer commanding"
+                    .into(),
             );
             return;
         }

@@ -19,8 +19,9 @@ use parry3d::query::PointQuery;
 use parry3d::shape::{Segment, TriMesh as ParryMesh};
 
 /// The body radius (m) when none is configured: `hestia-vehicle --body-radius`'s default,
-/// and the SITL launcher's.
-pub const DEFAULT_BODY_RADIUS_M: f32 = 0.35;
+/// and the SITL launcher's; the firmware's `safety.vehicle_radius_m` default, the one
+/// constant both read.
+pub const DEFAULT_BODY_RADIUS_M: f32 = hestia_core::route::DEFAULT_VEHICLE_RADIUS_M;
 
 /// Bisection rounds that place the first contact along a step: the step's length over
 /// 2^24, well under a micrometre for any step the vehicle takes.

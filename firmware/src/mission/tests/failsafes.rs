@@ -70,6 +70,21 @@ fn leaving_guided_stops_commanding() {
 }
 
 #[test]
+fn a_disarm_in_flight_stops_commanding() {
+    // A crash, a kill switch or the autopilot's own failsafe: the motors are off.
+    let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 10");
+    let sent = rig.vehicle.setpoints.len();
+    rig.vehicle.armed = false;
+    rig.run(2.0);
+    let (ok, reason) = rig.subject.outcome().cloned().unwrap();
+    assert!(!ok && reason.contains("disarmed in flight"), "{reason}");
+    let after = rig.vehicle.setpoints.len();
+    rig.run(2.0);
+    assert_eq!(rig.vehicle.setpoints.len(), after, "nothing streams after");
+    assert!(after >= sent);
+}
+
+#[test]
 fn a_flight_controller_reboot_ends_the_mission_and_nothing_is_sent_after() {
     let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 10");
     // Its clock restarts: every sample from now on is stamped from 2 s.

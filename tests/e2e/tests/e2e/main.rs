@@ -8,3 +8,4 @@ mod mission;
 mod pi;
 mod policy;
 mod service;
+mod transit;

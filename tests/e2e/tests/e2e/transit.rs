@@ -1,0 +1,136 @@
+//! Never through the object: missions around the default scene (procedural:house:0) with
+//! the mock flight controller checking the vehicle's body against the house on every
+//! physics step. Each planner, on both autopilot flavours, flies its views without a
+//! crash, and somewhere on the way the straight line between two consecutive views goes
+//! through the house (so the route, not luck, kept it clear). With the route switched off
+//! (`planner.transit = "straight"`, a test switch) the same kind of mission crashes, the
+//! mock says where and when, and `hestia sitl` fails.
+
+use std::process::Command;
+use std::time::Duration;
+
+use hestia_core::Vec3;
+use hestia_e2e::{Flavour, Flown, Run, RunOpts, SPEEDUP, VehicleEvent, bin, note, serial};
+use hestia_sim::dataset::default_scene;
+use hestia_sim::placement::Placement;
+use hestia_sim::vehicle::collision::Collider;
+
+const VIEWS: usize = 6;
+
+/// The capture positions of a run, in order (scene ENU).
+fn captures(seen: &[VehicleEvent]) -> Vec<Vec3> {
+    seen.iter()
+        .filter_map(|e| match e {
+            VehicleEvent::Capture { pose, .. } => {
+                Some(Vec3::new(pose[0] as f32, pose[1] as f32, pose[2] as f32))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// The house the vehicle flies around, as the vehicle places it.
+fn house() -> Collider {
+    let mesh = default_scene()
+        .load_placed(&Placement::at(0.0, 0.0))
+        .expect("the default scene");
+    // A thin body: whether the straight line itself passes through the house.
+    Collider::new(&mesh, 0.01).expect("collider")
+}
+
+/// Consecutive views whose straight line goes through the house.
+fn straight_crossings(house: &Collider, views: &[Vec3]) -> usize {
+    views
+        .windows(2)
+        .filter(|w| house.sweep(w[0], w[1]).is_some())
+        .count()
+}
+
+fn fly(autopilot: Flavour, planner: &str) -> (Flown, usize) {
+    let mut o = RunOpts::new(autopilot, VIEWS);
+    o.planner = planner.into();
+    if planner == "policy" {
+        o.model = Some(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../models/hestia-default.onnx"),
+        );
+    }
+    let flown = Run::fly(&o, Duration::from_secs(200));
+    let r = &flown.report;
+    assert!(
+        r.crash.is_none(),
+        "{planner} crashed: {:?}\n{}",
+        r.crash,
+        flown.log
+    );
+    let views = captures(&flown.run.seen);
+    assert!(views.len() >= VIEWS, "{planner}: {} views", views.len());
+    let crossings = straight_crossings(&house(), &views);
+    note(&format!(
+        "{autopilot:?} {planner}: {} views, {:.1} m of routes, {} route replans, {} straight lines between views through the house, 0 crashes",
+        views.len(),
+        flown.fw.route_m,
+        flown.fw.route_replans,
+        crossings
+    ));
+    (flown, crossings)
+}
+
+/// Every planner, both flavours: no crash, every view, and the routes mattered.
+#[test]
+fn every_planner_flies_round_the_house_without_a_crash() {
+    let _one = serial();
+    let mut crossings = 0;
+    for autopilot in [Flavour::ArduPilot, Flavour::Px4] {
+        for planner in ["frontier", "policy", "random", "orbit"] {
+            let (flown, c) = fly(autopilot, planner);
+            assert!(flown.fw.route_m > 0.0, "{:#?}", flown.fw);
+            crossings += c;
+            flown.run.keep_if_asked();
+        }
+    }
+    assert!(
+        crossings > 0,
+        "no straight line between two views went through the house: the test shows nothing"
+    );
+}
+
+/// The route switched off: the mock reports the crash and `hestia sitl` fails.
+#[test]
+fn flying_straight_through_the_house_crashes_and_sitl_fails() {
+    let _one = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let out = Command::new(bin("hestia"))
+        .args([
+            "sitl",
+            "--views",
+            "12",
+            "--timeout",
+            "150",
+            "--planner",
+            "orbit",
+        ])
+        .arg(format!("--speedup={SPEEDUP}"))
+        .args(["--firmware-toml", "transit = \"straight\""])
+        .arg("--keep")
+        .arg(dir.path())
+        .output()
+        .expect("run hestia sitl");
+    let said = format!(
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!out.status.success(), "a crash passed:\n{said}");
+    assert!(said.contains("crashed into the scene at t = "), "{said}");
+    let report = hestia_e2e::Report::read(&dir.path().join("vehicle-report.json")).unwrap();
+    let crash = report.crash.expect("the vehicle's report has the crash");
+    let at = Vec3::from(crash.position_enu);
+    let house = house();
+    let (d, _) = house.nearest(at).unwrap();
+    assert!(
+        d <= crash.body_radius_m + 1e-3,
+        "the crash is where the body touched the house: {d} m from it"
+    );
+    note(&format!("straight transits: {crash}"));
+}

@@ -88,7 +88,7 @@ pub fn run(args: &ScanArgs) -> Result<()> {
 fn print_view(v: &ViewRecord) {
     let p = v.pose;
     println!(
-        "{:>4}  {:>7.2} {:>7.2} {:>6.2} {:>6.1}  {:>7.1} {:>6} {:>7.1} {:>7.1} {:>8.1}  ({:.1} ms{})",
+        "{:>4}  {:>7.2} {:>7.2} {:>6.2} {:>6.1}  {:>7.1} {:>6} {:>7.1} {:>7.1} {:>8.1}  ({:.1} ms{}{}{})",
         v.view,
         p[0],
         p[1],
@@ -100,7 +100,13 @@ fn print_view(v: &ViewRecord) {
         v.face_cr,
         v.point_cr,
         v.plan_ms,
-        if v.repeat { ", repeat" } else { "" }
+        if v.repeat { ", repeat" } else { "" },
+        if v.crossings > 0 {
+            ", the route crosses the object"
+        } else {
+            ""
+        },
+        if v.crash { ", crash" } else { "" }
     );
 }
 

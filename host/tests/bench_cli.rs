@@ -109,6 +109,18 @@ fn keys(views: usize) -> Vec<String> {
         "plan_ms_p99",
         "episodes",
         "failures",
+        "cr@50m",
+        "cr@100m",
+        "cr@200m",
+        "flown_m",
+        "flown_m_ci95",
+        "crossing_transits",
+        "crossing_transits_pct",
+        "crossing_episodes",
+        "crash_episodes",
+        "straight_crossings",
+        "closest_m_min",
+        "closest_m_median",
     ]
     .map(String::from)
     .to_vec();
@@ -211,6 +223,48 @@ fn bench_reports_every_key_counts_failures_pairs_planners_and_does_not_depend_on
         );
     }
     assert_eq!(a["excluded"], serde_json::json!(["plate"]));
+    // Every planned view carries the route flown to it, from the view before.
+    for e in a["episodes"].as_array().unwrap() {
+        let views = e["views"].as_array().unwrap();
+        for w in views.windows(2) {
+            let route = w[1]["route"].as_array().unwrap();
+            assert!(route.len() >= 2, "{}", w[1]);
+            for (k, p) in [(0, &w[0]), (route.len() - 1, &w[1])] {
+                for i in 0..3 {
+                    assert_eq!(route[k][i], p["pose"][i], "{e}");
+                }
+            }
+        }
+        if let Some(v) = views.first() {
+            assert_eq!(v["route"], serde_json::json!([]));
+            assert!(v["closest_m"].is_null());
+        }
+    }
+    // The summary's transit counts are the views' (every episode, the plate's included).
+    for (planner, s) in summary {
+        let views: Vec<&Value> = a["episodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|e| e["planner"] == planner.as_str())
+            .flat_map(|e| e["views"].as_array().unwrap().iter().skip(1))
+            .collect();
+        let count = |k: &str| {
+            views
+                .iter()
+                .filter(|v| v[k].as_u64().map_or(v[k] == true, |n| n > 0))
+                .count() as f64
+        };
+        assert_eq!(s["crossing_transits"], count("crossings"), "{planner}");
+        assert_eq!(
+            s["straight_crossings"],
+            count("straight_crosses"),
+            "{planner}"
+        );
+        assert_eq!(s["crossing_transits"], 0.0, "{planner}: routes keep clear");
+        let flown: f64 = views.iter().map(|v| v["route_m"].as_f64().unwrap()).sum();
+        assert!(flown > 0.0, "{planner}");
+    }
     let failed: Vec<&Value> = a["episodes"]
         .as_array()
         .unwrap()

@@ -68,6 +68,10 @@ pub struct ViewRecord {
     /// The closest approach is below the vehicle's body radius.
     #[serde(default)]
     pub crash: bool,
+    /// The straight line from the previous view to this one crosses the object: a
+    /// vehicle flying straight would have flown into it (measured, never flown).
+    #[serde(default)]
+    pub straight_crosses: bool,
 }
 
 /// The view at which Chamfer distance is measured (the reference's last view).
@@ -178,6 +182,7 @@ pub fn run_episode(
             crossings: transit.check.crossings,
             closest_m: transit.check.closest_m,
             crash: transit.check.crash,
+            straight_crosses: transit.check.straight_crosses,
         };
         poses.push(*pose);
         if v.view == CHAMFER_VIEW {

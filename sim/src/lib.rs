@@ -14,5 +14,7 @@ pub mod placement;
 pub mod procedural;
 pub mod render;
 pub mod spatial;
+pub mod surface;
+pub mod transit;
 pub mod truth;
 pub mod vehicle;

@@ -60,6 +60,9 @@ pub enum TruthError {
     /// No triangle touches the scene box.
     #[error("no triangle of the mesh lies inside the scene box")]
     OutsideScene,
+    /// parry refused the mesh for collision checks ([`crate::surface::Surface`]).
+    #[error(transparent)]
+    Surface(#[from] crate::surface::SurfaceError),
     /// An option is out of range.
     #[error("bad truth option: {0}")]
     BadOption(&'static str),

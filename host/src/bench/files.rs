@@ -1,6 +1,6 @@
 //! The files a benchmark run writes from its [`Results`]: `results.json`, `results.csv`
 //! and `summary.md` (tables laid out like the paper's Tables 1 and 2, then the paired
-//! comparisons, the other metrics, the categories and the cost).
+//! comparisons, the other metrics, the transits, the categories and the cost).
 
 use std::fmt::Write as _;
 use std::path::Path;
@@ -8,8 +8,8 @@ use std::path::Path;
 use anyhow::{Context, Result};
 
 use super::report::{
-    CHECKPOINTS, EpisodeRecord, FINAL_VIEW, Metric, PlannerSummary, Results, SummaryContext,
-    summarise,
+    CHECKPOINTS, EpisodeRecord, FINAL_VIEW, FLOWN_BUDGETS_M, Metric, PlannerSummary, Results,
+    SummaryContext, summarise,
 };
 use super::stats::Paired;
 
@@ -28,7 +28,7 @@ fn opt(x: Option<f32>, digits: usize) -> String {
 /// one row).
 pub fn write_csv(results: &Results, dir: &Path) -> Result<()> {
     let mut s = String::from(
-        "mesh,category,tx,ty,planner,repetition,view,cr,cr_1m,face_cr,point_cr,plan_ms,x,y,z,yaw,pitch,repeat,fallback,guarded,cd_cm,failure\n",
+        "mesh,category,tx,ty,planner,repetition,view,cr,cr_1m,face_cr,point_cr,plan_ms,x,y,z,yaw,pitch,repeat,fallback,guarded,route_m,crossings,closest_m,crash,cd_cm,failure\n",
     );
     for e in &results.episodes {
         let head = format!(
@@ -43,13 +43,13 @@ pub fn write_csv(results: &Results, dir: &Path) -> Result<()> {
         let cd = opt(e.chamfer.map(|c| c.cd_cm), 3);
         let fail = csv_field(e.failure.as_deref().unwrap_or(""));
         if e.views.is_empty() {
-            writeln!(s, "{head},,,,,,,,,,,,,,,{cd},{fail}")?;
+            writeln!(s, "{head},,,,,,,,,,,,,,,,,,,{cd},{fail}")?;
         }
         for v in &e.views {
             let p = v.pose;
             writeln!(
                 s,
-                "{head},{},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{},{},{},{cd},{fail}",
+                "{head},{},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{},{},{},{:.3},{},{},{},{cd},{fail}",
                 v.view,
                 opt(v.cr, 4),
                 v.cr_1m,
@@ -63,7 +63,11 @@ pub fn write_csv(results: &Results, dir: &Path) -> Result<()> {
                 p[4],
                 u8::from(v.repeat),
                 u8::from(v.fallback),
-                u8::from(v.guarded)
+                u8::from(v.guarded),
+                v.route_m,
+                v.crossings,
+                opt(v.closest_m, 3),
+                u8::from(v.crash)
             )?;
         }
     }
@@ -112,6 +116,7 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
     write_table2(&mut s, results, &checkpoints, f)?;
     write_paired(&mut s, results, &checkpoints)?;
     write_other_metrics(&mut s, results, f)?;
+    write_transits(&mut s, results)?;
     write_categories(&mut s, results, &checkpoints)?;
     write_cost(&mut s, results)?;
     write_failures(&mut s, results)?;
@@ -280,6 +285,77 @@ fn write_other_metrics(s: &mut String, results: &Results, f: usize) -> std::fmt:
             m.episodes,
             m.failures
         )?;
+    }
+    Ok(())
+}
+
+/// The transits: crossings, crashes, closest approaches, metres flown, headline CR at
+/// each metres-flown budget, then its paired difference against the baseline.
+fn write_transits(s: &mut String, results: &Results) -> std::fmt::Result {
+    writeln!(
+        s,
+        "\n## Transits (routes flown between views, checked against the ground-truth mesh)\n"
+    )?;
+    write!(
+        s,
+        "| planner | transits crossing the object (n / %) | episodes with a crossing | episodes with a crash | straight lines view to view through the object (n) | closest approach min / median (m) | metres flown per episode (95% interval) |"
+    )?;
+    for b in FLOWN_BUDGETS_M {
+        write!(s, " CR at {b} m |")?;
+    }
+    writeln!(
+        s,
+        "\n|---|---|---|---|---|---|---|{}",
+        "---|".repeat(FLOWN_BUDGETS_M.len())
+    )?;
+    for (planner, m) in &results.summary {
+        let g = |k: &str| fmt(m.values.get(k));
+        let count = |k: &str| m.values.get(k).map_or("-".into(), |x| format!("{x:.0}"));
+        let metres = |k: &str| m.values.get(k).map_or("-".into(), |x| format!("{x:.2}"));
+        write!(
+            s,
+            "| {planner} | {} / {} | {} | {} | {} | {} / {} | {} ± {} |",
+            count("crossing_transits"),
+            g("crossing_transits_pct"),
+            count("crossing_episodes"),
+            count("crash_episodes"),
+            count("straight_crossings"),
+            metres("closest_m_min"),
+            metres("closest_m_median"),
+            g("flown_m"),
+            g("flown_m_ci95"),
+        )?;
+        for b in FLOWN_BUDGETS_M {
+            write!(s, " {} |", g(&format!("cr@{b}m")))?;
+        }
+        writeln!(s)?;
+    }
+    writeln!(
+        s,
+        "\nCR at B m: the headline CR of the last view reached within B metres flown (an \
+         episode that never flies B metres counts its final CR). A crash: a route closer to \
+         the surface than the vehicle's body radius.\n"
+    )?;
+    writeln!(
+        s,
+        "## Headline CR at a metres-flown budget: paired difference against `{}` (points; metres for metres flown; 95% bootstrap interval over meshes; * = excludes 0)\n",
+        results.baseline
+    )?;
+    write!(s, "| planner |")?;
+    for b in FLOWN_BUDGETS_M {
+        write!(s, " {b} m |")?;
+    }
+    writeln!(
+        s,
+        " metres flown |\n|---|{}---|",
+        "---|".repeat(FLOWN_BUDGETS_M.len())
+    )?;
+    for (planner, pairs) in &results.paired {
+        write!(s, "| {planner} |")?;
+        for b in FLOWN_BUDGETS_M {
+            write!(s, " {} |", fmt_pair(pairs.get(&format!("cr@{b}m"))))?;
+        }
+        writeln!(s, " {} |", fmt_pair(pairs.get("flown_m")))?;
     }
     Ok(())
 }

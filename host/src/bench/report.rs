@@ -4,6 +4,15 @@
 //! Values at view `n`: an episode that stopped early keeps its last view's value for the
 //! views it missed (a failure is counted, never dropped); a view beyond `--views` has no
 //! value, and its keys are absent from the summary.
+//!
+//! Values at a metres-flown budget `B` (`cr@50m`, ...): the headline CR of the last view
+//! reached within `B` metres of flight, the route lengths of the transits before it
+//! summed ([`EpisodeRecord::cr_at_flown`]); an episode that never flies `B` metres
+//! counts its final CR.
+//!
+//! Transit safety (`crossing_transits`, `crash_episodes`, `closest_m_min`, ...) counts
+//! every episode with views, those on meshes left out of the means included: a route
+//! through an object is a fault wherever it happens.
 
 use hestia_sim::ceiling::Ceiling;
 use hestia_sim::episode::ViewRecord;
@@ -17,6 +26,9 @@ pub const CHECKPOINTS: [usize; 3] = [5, 15, 30];
 
 /// The view of Chamfer distance and AUC.
 pub const FINAL_VIEW: usize = 30;
+
+/// The metres-flown budgets at which headline CR is reported (`cr@50m`, ...).
+pub const FLOWN_BUDGETS_M: [u32; 3] = [50, 100, 200];
 
 /// Chamfer distance of an episode, cm, at the view it was measured.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq)]
@@ -136,9 +148,34 @@ impl EpisodeRecord {
         Some(vals.iter().sum::<f32>() / n as f32)
     }
 
-    /// Views the planner chose (all but the first).
+    /// Views the planner chose (all but the first), each reached by a transit.
     fn planned(&self) -> &[ViewRecord] {
         self.views.get(1..).unwrap_or(&[])
+    }
+
+    /// Metres flown over the episode: its transits' route lengths summed (`None` without
+    /// any view).
+    pub fn flown_m(&self) -> Option<f32> {
+        (!self.views.is_empty())
+            .then(|| self.views.iter().map(|v| f64::from(v.route_m)).sum::<f64>() as f32)
+    }
+
+    /// Headline CR once `budget_m` metres are flown: the CR of the last view whose
+    /// cumulative route length (the routes flown to it and to every view before it) is
+    /// at most `budget_m`. The first view has flown nothing, so there always is one; an
+    /// episode that never flies `budget_m` metres gives its last view's CR. `None`
+    /// without any view or without a headline CR.
+    pub fn cr_at_flown(&self, budget_m: f32) -> Option<f32> {
+        let mut flown = 0.0f64;
+        let mut last = None;
+        for v in &self.views {
+            flown += f64::from(v.route_m);
+            if flown > f64::from(budget_m) {
+                break;
+            }
+            last = Some(v);
+        }
+        last?.cr
     }
 }
 
@@ -183,7 +220,14 @@ pub struct PlannerSummary {
     /// `cr@5`, `cr_1m@15`, `face_cr@30`, `point_cr@5`, ... (percent), `cd_cm@30`,
     /// `cd_acc_cm@30`, `cd_comp_cm@30` (cm), `auc@30`, `ceiling_cr`, `cr_of_ceiling@30`,
     /// `repeat_views`, `fallback_views`, `guarded_views` (percent of planned views), `plan_ms_median`,
-    /// `plan_ms_p99`.
+    /// `plan_ms_p99`; `cr@50m`, `cr@100m`, `cr@200m` (headline CR at a metres-flown
+    /// budget, percent), `flown_m` (metres flown per episode) and `flown_m_ci95` (the
+    /// half width of its 95% normal interval over meshes); `crossing_transits` (transits
+    /// with a leg through the object, a count) and `crossing_transits_pct` (percent of
+    /// transits), `crossing_episodes`, `crash_episodes` (counts), `straight_crossings`
+    /// (transits whose straight line from view to view would cross the object, a
+    /// count: what the routes avoided), `closest_m_min`,
+    /// `closest_m_median` (closest approach of a transit to the surface, m).
     #[serde(flatten)]
     pub values: BTreeMap<String, f64>,
     /// Episodes run.
@@ -298,17 +342,80 @@ fn keyed_values<'e>(
         "ceiling_cr".into(),
         mesh_values(eps, |e| ctx.ceiling(&e.mesh, e.position)),
     );
+    for b in FLOWN_BUDGETS_M {
+        out.insert(
+            format!("cr@{b}m"),
+            mesh_values(eps, |e| e.cr_at_flown(b as f32)),
+        );
+    }
+    out.insert("flown_m".into(), mesh_values(eps, EpisodeRecord::flown_m));
     out.retain(|_, m| !m.is_empty());
     out
+}
+
+/// Transit safety over `episodes` (every one with views; the module doc): counts,
+/// shares and closest approaches, by key.
+fn transit_values(episodes: &[&EpisodeRecord]) -> Vec<(&'static str, Option<f64>)> {
+    let eps: Vec<&EpisodeRecord> = episodes
+        .iter()
+        .copied()
+        .filter(|e| !e.views.is_empty())
+        .collect();
+    let transits: Vec<&ViewRecord> = eps.iter().flat_map(|e| e.planned()).collect();
+    let count = |n: usize| Some(n as f64);
+    let crossing = transits.iter().filter(|v| v.crossings > 0).count();
+    let straight = transits.iter().filter(|v| v.straight_crosses).count();
+    let mut closest: Vec<f64> = transits
+        .iter()
+        .filter_map(|v| v.closest_m.map(f64::from))
+        .collect();
+    vec![
+        ("crossing_transits", count(crossing)),
+        (
+            "crossing_transits_pct",
+            (!transits.is_empty()).then(|| crossing as f64 / transits.len() as f64 * 100.0),
+        ),
+        (
+            "crossing_episodes",
+            count(
+                eps.iter()
+                    .filter(|e| e.views.iter().any(|v| v.crossings > 0))
+                    .count(),
+            ),
+        ),
+        (
+            "crash_episodes",
+            count(
+                eps.iter()
+                    .filter(|e| e.views.iter().any(|v| v.crash))
+                    .count(),
+            ),
+        ),
+        ("straight_crossings", count(straight)),
+        ("closest_m_min", stats::quantile(&mut closest, 0.0)),
+        ("closest_m_median", stats::quantile(&mut closest, 0.5)),
+    ]
 }
 
 /// Summary of one planner's episodes.
 pub fn summarise(episodes: &[&EpisodeRecord], ctx: &SummaryContext<'_>) -> PlannerSummary {
     let eps = ctx.counted(episodes);
-    let mut values: BTreeMap<String, f64> = keyed_values(&eps, ctx)
+    let keyed = keyed_values(&eps, ctx);
+    let flown_band = keyed
+        .get("flown_m")
+        .and_then(|m| stats::mean_band(&m.values().copied().collect::<Vec<f64>>()));
+    let mut values: BTreeMap<String, f64> = keyed
         .into_iter()
         .filter_map(|(k, m)| stats::mean(m.into_values()).map(|x| (k, x)))
         .collect();
+    if let Some((_, half)) = flown_band {
+        values.insert("flown_m_ci95".into(), half);
+    }
+    for (k, x) in transit_values(episodes) {
+        if let Some(x) = x {
+            values.insert(k.into(), x);
+        }
+    }
     let planned: Vec<&ViewRecord> = eps.iter().flat_map(|e| e.planned()).collect();
     let share = |f: fn(&ViewRecord) -> bool| {
         stats::mean(planned.iter().map(|v| if f(v) { 100.0 } else { 0.0 }))
@@ -375,7 +482,8 @@ pub fn summarise_categories(
 }
 
 /// Paired comparisons of every planner against `baseline`, for each coverage key at
-/// each checkpoint (and CD and AUC at the final view).
+/// each checkpoint (and CD and AUC at the final view), headline CR at each metres-flown
+/// budget, and metres flown.
 pub fn pair_all(
     episodes: &[EpisodeRecord],
     ctx: &SummaryContext<'_>,
@@ -450,6 +558,12 @@ mod tests {
                     fallback: false,
                     guarded: false,
                     cost: Default::default(),
+                    route: Vec::new(),
+                    route_m: 0.0,
+                    crossings: 0,
+                    closest_m: None,
+                    crash: false,
+                    straight_crosses: false,
                 })
                 .collect(),
             chamfer: failure.is_none().then_some(ChamferRecord {
@@ -541,5 +655,98 @@ mod tests {
         assert_eq!(p["a"]["cr@30"].mean_diff, 20.0);
         assert_eq!(p["a"]["cr@30"].meshes, 1);
         assert!(!p.contains_key("b") && !p["a"].contains_key("ceiling_cr"));
+    }
+
+    /// `n` views of `planner` on `mesh`, `leg_m` metres flown to each planned view, CR
+    /// `cr(k)` at view k (1-based), every transit 2 m from the object.
+    fn flight(
+        mesh: &str,
+        planner: &str,
+        n: usize,
+        leg_m: f32,
+        cr: impl Fn(usize) -> f32,
+    ) -> EpisodeRecord {
+        let crs: Vec<f32> = (1..=n).map(cr).collect();
+        let mut e = episode(mesh, planner, &crs, None);
+        for v in &mut e.views[1..] {
+            v.route = vec![[0.0, 0.0, 5.0], [leg_m, 0.0, 5.0]];
+            v.route_m = leg_m;
+            v.closest_m = Some(2.0);
+        }
+        e
+    }
+
+    #[test]
+    fn cr_at_a_flown_budget_is_the_last_view_within_it() {
+        // 10 m a transit: 50 m flown on arrival at view 6 (within 50 m: counted).
+        let e = flight("m", "a", 30, 10.0, |k| k as f32);
+        assert_eq!(e.flown_m(), Some(290.0));
+        assert_eq!(e.cr_at_flown(50.0), Some(6.0));
+        assert_eq!(e.cr_at_flown(59.9), Some(6.0));
+        assert_eq!(e.cr_at_flown(100.0), Some(11.0));
+        // Never flies 500 m: its final CR. Nothing flown yet: the first view's.
+        assert_eq!(e.cr_at_flown(500.0), Some(30.0));
+        assert_eq!(e.cr_at_flown(5.0), Some(1.0));
+        // A stopped episode counts its last view.
+        let short = flight("m", "a", 4, 10.0, |k| k as f32);
+        assert_eq!(short.cr_at_flown(200.0), Some(4.0));
+        assert_eq!(
+            EpisodeRecord::failed("m", "c", [0.0; 2], "a", "x".into()).cr_at_flown(50.0),
+            None
+        );
+    }
+
+    #[test]
+    fn cr_at_flown_metres_is_paired_between_planners_and_transits_are_counted() {
+        // a: 10 m per transit, CR 2k. b: 30 m per transit, CR 3k (+2 on odd meshes).
+        // At 50 m: a at view 6 (12), b at view 2 (6 or 8): differences 6 and 4.
+        // At 100 m: a at view 11 (22), b at view 4 (12 or 14): 10 and 8.
+        let mut eps = Vec::new();
+        for i in 0..6 {
+            let m = format!("m{i}");
+            let odd = (i % 2) as f32 * 2.0;
+            eps.push(flight(&m, "a", 30, 10.0, |k| 2.0 * k as f32));
+            eps.push(flight(&m, "b", 30, 30.0, move |k| 3.0 * k as f32 + odd));
+        }
+        // One transit of b on m0 goes through the object.
+        let v = &mut eps[1].views[3];
+        (v.crossings, v.closest_m, v.crash) = (1, Some(0.0), true);
+        // One of a's comes within the body radius without crossing.
+        let v = &mut eps[0].views[5];
+        (v.closest_m, v.crash) = (Some(0.2), true);
+        let s = summarise_all(&eps, &ctx(30));
+        let (a, b) = (&s["a"].values, &s["b"].values);
+        assert_eq!(
+            (a["cr@50m"], a["cr@100m"], a["cr@200m"]),
+            (12.0, 22.0, 42.0)
+        );
+        assert_eq!((b["cr@50m"], b["cr@100m"]), (7.0, 13.0));
+        assert_eq!((a["flown_m"], b["flown_m"]), (290.0, 870.0));
+        assert_eq!(a["flown_m_ci95"], 0.0, "the same on every mesh");
+        assert_eq!(b["crossing_transits"], 1.0);
+        assert!((b["crossing_transits_pct"] - 100.0 / (29.0 * 6.0)).abs() < 1e-9);
+        assert_eq!((b["crossing_episodes"], b["crash_episodes"]), (1.0, 1.0));
+        assert_eq!((a["crossing_episodes"], a["crash_episodes"]), (0.0, 1.0));
+        assert_eq!(
+            (a["crossing_transits"], a["crossing_transits_pct"]),
+            (0.0, 0.0)
+        );
+        assert_eq!((a["closest_m_min"], a["closest_m_median"]), (0.2, 2.0));
+        assert_eq!(b["closest_m_min"], 0.0);
+        // Paired over meshes with the coverage comparisons' bootstrap.
+        let p = pair_all(&eps, &ctx(30), "b");
+        let at50 = &p["a"]["cr@50m"];
+        assert_eq!((at50.mean_diff, at50.meshes), (5.0, 6));
+        assert!(
+            at50.ci95[0] >= 4.0 && at50.ci95[1] <= 6.0 && at50.separates(),
+            "{at50:?}"
+        );
+        assert_eq!(p["a"]["cr@100m"].mean_diff, 9.0);
+        assert_eq!(p["a"]["flown_m"].mean_diff, -580.0);
+        // The first view has no transit: a one-view episode flies nothing.
+        let one = summarise_all(&[flight("m", "a", 1, 10.0, |_| 1.0)], &ctx(30));
+        assert_eq!(one["a"].values["flown_m"], 0.0);
+        assert!(!one["a"].values.contains_key("closest_m_min"));
+        assert!(!one["a"].values.contains_key("crossing_transits_pct"));
     }
 }

@@ -38,7 +38,7 @@ use thiserror::Error;
 
 use crate::mesh::TriMesh;
 use crate::render::{DepthRenderer as _, Frame, RenderError, Renderer};
-use crate::transit::TransitMesh;
+use crate::surface::Surface;
 use crate::truth::{GroundTruth, TruthError, TruthOptions};
 
 pub use cache::{SceneCache, SceneKey};
@@ -75,32 +75,33 @@ pub enum EnvError {
 }
 
 /// One placed object with everything built once per placement: renderer, ground truth
-/// and the mesh transits are checked against. Share it (`Arc`) between episodes and
+/// and the surface transits are checked against. Share it (`Arc`) between episodes and
 /// environments.
 #[derive(Debug)]
 pub struct PlacedScene<const G: usize = DEFAULT_G> {
     scene: SceneBox,
     renderer: Renderer,
     truth: GroundTruth<G>,
-    transit: TransitMesh,
+    surface: Surface,
 }
 
 impl<const G: usize> PlacedScene<G> {
-    /// Builds the renderer, the ground truth and the transit mesh of a placed
-    /// (world-frame) mesh.
+    /// Builds the renderer, the ground truth and the surface of a placed (world-frame)
+    /// mesh.
     pub fn new(mesh: &TriMesh, scene: &SceneBox, opts: &TruthOptions) -> Result<Self, TruthError> {
         let truth = GroundTruth::build(mesh, scene, opts)?;
         Ok(Self {
             scene: *scene,
             renderer: Renderer::new(mesh, scene),
             truth,
-            transit: TransitMesh::new(mesh, scene),
+            surface: Surface::new(mesh, scene.min.z)?,
         })
     }
 
-    /// The object's mesh for transit checks (ground left out; [`crate::transit`]).
-    pub fn transit(&self) -> &TransitMesh {
-        &self.transit
+    /// The object's surface, ground left out, that transits are checked against
+    /// ([`crate::transit`]).
+    pub fn surface(&self) -> &Surface {
+        &self.surface
     }
 
     /// The scene box.

@@ -233,10 +233,11 @@ impl<const G: usize> EvalEnv<G> {
     /// object's mesh for a body of [`EnvConfig::vehicle_radius_m`]
     /// ([`crate::transit`]).
     pub fn check_transit(&self, points: &[Vec3]) -> Result<TransitCheck, EnvError> {
-        Ok(self
-            .placed()?
-            .transit()
-            .check(points, self.cfg.vehicle_radius_m))
+        Ok(crate::transit::check(
+            self.placed()?.surface(),
+            points,
+            self.cfg.vehicle_radius_m,
+        ))
     }
 
     /// Views captured so far.

@@ -734,7 +734,7 @@ pub(crate) mod tests {
         let mut c = cfg(Flavour::Px4);
         c.frame.origin_ned = Vec3::new(3.0, -2.0, 0.0);
         let mesh = crate::mesh::TriMesh::cuboid(min, max);
-        let collider = Collider::new(&mesh, 0.35).unwrap();
+        let collider = Collider::new(&mesh, 0.0, 0.35).unwrap();
         let mut s = Sim {
             ap: Autopilot::new(c).with_collider(Arc::new(collider)),
             t: 0.0,

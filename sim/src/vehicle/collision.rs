@@ -5,7 +5,7 @@
 //! Everything here is in scene ENU (metres), the frame the placed mesh is in (see
 //! [`crate::mesh::TriMesh`]); the autopilot converts its local-NED body position with its
 //! [`LocalFrame`](super::frames::LocalFrame) before asking. The ground plane is not part
-//! of the mesh and is never a contact: the body rests on it.
+//! of the [`Surface`] and is never a contact: the body rests on it.
 //!
 //! The test is continuous, not sampled: a sphere moving in a straight line from `from` to
 //! `to` sweeps exactly the capsule of that segment and radius, so the step touches the mesh
@@ -14,9 +14,8 @@
 //! along the step is found by bisection on the same exact test.
 
 use hestia_core::Vec3;
-use parry3d::math::{Pose, Vector};
-use parry3d::query::PointQuery;
-use parry3d::shape::{Segment, TriMesh as ParryMesh};
+
+use crate::surface::{Surface, SurfaceError};
 
 /// The body radius (m) when none is configured: `hestia-vehicle --body-radius`'s default,
 /// and the SITL launcher's; the firmware's `safety.vehicle_radius_m` default, the one
@@ -27,9 +26,6 @@ pub const DEFAULT_BODY_RADIUS_M: f32 = hestia_core::route::DEFAULT_VEHICLE_RADIU
 /// 2^24, well under a micrometre for any step the vehicle takes.
 const BISECTIONS: u32 = 24;
 
-/// Steps shorter than this (m) are tested as a point (the body at rest or nearly).
-const POINT_STEP: f32 = 1e-6;
-
 /// Why a collider could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ColliderError {
@@ -37,8 +33,8 @@ pub enum ColliderError {
     #[error("the body radius must be a finite number of metres above 0, not {0}")]
     Radius(f32),
     /// parry refused the mesh.
-    #[error("the scene mesh cannot be used for collisions: {0}")]
-    Mesh(String),
+    #[error(transparent)]
+    Mesh(#[from] SurfaceError),
 }
 
 /// Where a step first touched the scene.
@@ -55,48 +51,28 @@ pub struct Contact {
     pub fraction: f32,
 }
 
-/// The scene's mesh, ready for the body's sweep tests.
+/// The scene's surface, ready for the body's sweep tests.
+#[derive(Debug)]
 pub struct Collider {
-    /// `None` when the mesh has no usable triangle: nothing to hit.
-    mesh: Option<ParryMesh>,
+    surface: Surface,
     radius: f32,
 }
 
-impl std::fmt::Debug for Collider {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Collider")
-            .field(
-                "triangles",
-                &self.mesh.as_ref().map_or(0, |m| m.indices().len()),
-            )
-            .field("radius", &self.radius)
-            .finish()
-    }
-}
-
-fn vector(v: Vec3) -> Vector {
-    Vector::new(v.x, v.y, v.z)
-}
-
-fn vec3(v: Vector) -> Vec3 {
-    Vec3::new(v.x, v.y, v.z)
-}
-
 impl Collider {
-    /// The placed scene `mesh` (scene ENU) against a body of `radius` metres. Triangles
-    /// with invalid indices or non-finite vertices are dropped, as the renderers drop them.
-    pub fn new(mesh: &crate::mesh::TriMesh, radius: f32) -> Result<Self, ColliderError> {
+    /// The placed scene `mesh` (scene ENU, its ground the plane `z = ground_z`) against a
+    /// body of `radius` metres ([`Surface::new`]: the ground is never a contact).
+    pub fn new(
+        mesh: &crate::mesh::TriMesh,
+        ground_z: f32,
+        radius: f32,
+    ) -> Result<Self, ColliderError> {
         if !(radius.is_finite() && radius > 0.0) {
             return Err(ColliderError::Radius(radius));
         }
-        let tris = mesh.drawable_triangles();
-        let mesh = if tris.is_empty() {
-            None
-        } else {
-            let verts = mesh.vertices.iter().map(|&v| vector(v)).collect();
-            Some(ParryMesh::new(verts, tris).map_err(|e| ColliderError::Mesh(format!("{e:?}")))?)
-        };
-        Ok(Self { mesh, radius })
+        Ok(Self {
+            surface: Surface::new(mesh, ground_z)?,
+            radius,
+        })
     }
 
     /// The body radius (m).
@@ -106,33 +82,20 @@ impl Collider {
 
     /// Distance (m) from `p` to the mesh and the mesh's nearest point; `None` with no mesh.
     pub fn nearest(&self, p: Vec3) -> Option<(f32, Vec3)> {
-        let m = self.mesh.as_ref()?;
-        let proj = m.project_local_point(vector(p), false);
-        let surface = vec3(proj.point);
-        Some(((surface - p).norm(), surface))
-    }
-
-    /// Distance (m) from the segment `a`-`b` to the mesh (`f32::MAX` with no mesh).
-    fn segment_distance(&self, a: Vec3, b: Vec3) -> f32 {
-        let Some(m) = self.mesh.as_ref() else {
-            return f32::MAX;
-        };
-        if (b - a).norm() < POINT_STEP {
-            return self.nearest(a).map_or(f32::MAX, |(d, _)| d);
-        }
-        let seg = Segment::new(vector(a), vector(b));
-        // TriMesh against a segment is always supported (composite against support map).
-        parry3d::query::distance(&Pose::identity(), m, &Pose::identity(), &seg)
-            .map_or(f32::MAX, |d| d.distance)
+        self.surface.nearest(p)
     }
 
     /// Whether the body, moving in a straight line from `from` to `to`, touches the mesh
     /// anywhere along the way (the whole swept capsule, ends included), and if so where
     /// it first did.
     pub fn sweep(&self, from: Vec3, to: Vec3) -> Option<Contact> {
-        self.mesh.as_ref()?;
         let r = self.radius;
-        if self.segment_distance(from, to) > r {
+        let touches = |to: Vec3| {
+            self.surface
+                .segment_distance(from, to)
+                .is_some_and(|d| d <= r)
+        };
+        if !touches(to) {
             return None;
         }
         let at = |s: f32| from + (to - from) * s;
@@ -143,7 +106,7 @@ impl Collider {
         } else {
             for _ in 0..BISECTIONS {
                 let mid = 0.5 * (lo + hi);
-                if self.segment_distance(from, at(mid)) <= r {
+                if touches(at(mid)) {
                     hi = mid;
                 } else {
                     lo = mid;
@@ -169,7 +132,7 @@ mod tests {
     /// A 2 m cube on the ground, centred on (0, 0): x, y in [-1, 1], z in [0, 2].
     fn cube() -> Collider {
         let m = TriMesh::cuboid(Vec3::new(-1.0, -1.0, 0.0), Vec3::new(1.0, 1.0, 2.0));
-        Collider::new(&m, 0.35).unwrap()
+        Collider::new(&m, 0.0, 0.35).unwrap()
     }
 
     /// A wall of no thickness: the plane y = 0, x in [-5, 5], z in [0, 10].
@@ -183,7 +146,7 @@ mod tests {
             ],
             triangles: vec![[0, 1, 2], [0, 2, 3]],
         };
-        Collider::new(&m, 0.35).unwrap()
+        Collider::new(&m, 0.0, 0.35).unwrap()
     }
 
     #[test]
@@ -252,12 +215,12 @@ mod tests {
 
     #[test]
     fn a_mesh_with_nothing_to_hit_never_touches_and_bad_radii_are_refused() {
-        let empty = Collider::new(&TriMesh::default(), 0.35).unwrap();
+        let empty = Collider::new(&TriMesh::default(), 0.0, 0.35).unwrap();
         assert_eq!(empty.sweep(Vec3::zeros(), Vec3::x()), None);
         let m = TriMesh::cuboid(Vec3::zeros(), Vec3::repeat(1.0));
         for r in [0.0, -1.0, f32::NAN, f32::INFINITY] {
             assert!(matches!(
-                Collider::new(&m, r),
+                Collider::new(&m, 0.0, r),
                 Err(ColliderError::Radius(_))
             ));
         }

@@ -90,7 +90,7 @@ impl World {
         .map_err(|e| anyhow::anyhow!("ground truth of {scene_name}: {e}"))?;
         let renderer: Box<dyn DepthRenderer> = Box::new(Renderer::new(&mesh, &boxes.scene));
         let scorer = Scorer::new(truth, k);
-        let collider = Collider::new(&mesh, a.body_radius)
+        let collider = Collider::new(&mesh, boxes.scene.min.z, a.body_radius)
             .map_err(|e| anyhow::anyhow!("--body-radius / scene {scene_name}: {e}"))?;
         let ap = Autopilot::new(boxes.autopilot(a)).with_collider(Arc::new(collider));
         let mut mav = Link::bind(a.mavlink, a.system_id).context("binding the MAVLink port")?;
@@ -448,7 +448,7 @@ mod tests {
 
         // A wall 1 cm thick across y = 0, x in [-5, 5], 10 m high.
         let wall = TriMesh::cuboid(Vec3::new(-5.0, -0.005, 0.0), Vec3::new(5.0, 0.005, 10.0));
-        let collider = Arc::new(Collider::new(&wall, 0.35).unwrap());
+        let collider = Arc::new(Collider::new(&wall, 0.0, 0.35).unwrap());
         let mut ap =
             Autopilot::new(cfg(crate::vehicle::Flavour::ArduPilot)).with_collider(collider);
         ap.on_set_mode(copter::GUIDED, 0);

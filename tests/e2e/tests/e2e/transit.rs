@@ -13,7 +13,7 @@ use hestia_core::Vec3;
 use hestia_e2e::{Flavour, Flown, Run, RunOpts, SPEEDUP, VehicleEvent, bin, note, serial};
 use hestia_sim::dataset::default_scene;
 use hestia_sim::placement::Placement;
-use hestia_sim::vehicle::collision::Collider;
+use hestia_sim::surface::Surface;
 
 const VIEWS: usize = 6;
 
@@ -30,19 +30,18 @@ fn captures(seen: &[VehicleEvent]) -> Vec<Vec3> {
 }
 
 /// The house the vehicle flies around, as the vehicle places it.
-fn house() -> Collider {
+fn house() -> Surface {
     let mesh = default_scene()
         .load_placed(&Placement::at(0.0, 0.0))
         .expect("the default scene");
-    // A thin body: whether the straight line itself passes through the house.
-    Collider::new(&mesh, 0.01).expect("collider")
+    Surface::new(&mesh, 0.0).expect("the house's surface")
 }
 
 /// Consecutive views whose straight line goes through the house.
-fn straight_crossings(house: &Collider, views: &[Vec3]) -> usize {
+fn straight_crossings(house: &Surface, views: &[Vec3]) -> usize {
     views
         .windows(2)
-        .filter(|w| house.sweep(w[0], w[1]).is_some())
+        .filter(|w| house.segment_meets(w[0], w[1]))
         .count()
 }
 

@@ -30,10 +30,12 @@ impl ViewCycle {
         out: &mut Vec<ViewStep>,
     ) {
         if attempts > at.cfg.timeouts.capture_retries {
-            out.push(ViewStep::Finish {
-                ok: false,
-                reason: format!("camera: no usable depth frame after {attempts} requests"),
-            });
+            self.end(
+                false,
+                format!("camera: no usable depth frame after {attempts} requests"),
+                at,
+                out,
+            );
         } else {
             self.request_capture(attempts, at, out);
         }
@@ -167,18 +169,22 @@ impl ViewCycle {
         let views = self.scan.views();
         let target = at.cfg.mission.target_coverage;
         if views >= at.cfg.mission.views {
-            out.push(ViewStep::Finish {
-                ok: true,
-                reason: format!("view budget reached ({views} views)"),
-            });
+            self.end(
+                true,
+                format!("view budget reached ({views} views)"),
+                at,
+                out,
+            );
         } else if target < 1.0 && self.coverage_estimate() >= target {
-            out.push(ViewStep::Finish {
-                ok: true,
-                reason: format!(
+            self.end(
+                true,
+                format!(
                     "coverage estimate {:.3} reached the target",
                     self.coverage_estimate()
                 ),
-            });
+                at,
+                out,
+            );
         } else {
             self.next_view(at, out);
         }

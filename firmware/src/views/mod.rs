@@ -20,9 +20,10 @@ use hestia_core::route::{Follower, Route};
 use hestia_core::{CameraPose, Vec3, VoxelGrid};
 
 use crate::clock::Clock;
-use crate::config::{Config, Transit};
+use crate::config::{Config, Finish, Transit};
 use crate::fallback::PlannerWithFallback;
 use crate::planners::G;
+use crate::recorder::{Level, Record};
 use crate::scan::Scan;
 use crate::telemetry::Telemetry;
 
@@ -78,6 +79,12 @@ pub(crate) enum ViewState {
     Fuse {
         seq: u32,
     },
+    /// The mission is over and the finish is a return: flying the route back over the
+    /// takeoff point before the autopilot's RTL takes over (its straight line home may
+    /// cross the object).
+    Return {
+        since: Duration,
+    },
 }
 
 /// The viewpoint being flown to, as a camera pose.
@@ -132,6 +139,10 @@ pub(crate) struct ViewCycle {
     counts: ViewCounts,
     /// A frame that arrived before the telemetry of its moment (and since when).
     awaiting_pose: Option<(crate::camera::Frame, Duration)>,
+    /// Where the vehicle was launched (the return flies back over it).
+    launch: Option<Vec3>,
+    /// The mission's end, held while the vehicle flies its route back.
+    ending: Option<(bool, String)>,
 }
 
 impl std::fmt::Debug for ViewCycle {
@@ -159,6 +170,8 @@ impl ViewCycle {
             warned_no_gimbal: false,
             counts: ViewCounts::default(),
             awaiting_pose: None,
+            launch: None,
+            ending: None,
         }
     }
 
@@ -194,6 +207,7 @@ impl ViewCycle {
 
     /// The vehicle is up: fly the initial views, then plan.
     pub fn begin<C: Clock>(&mut self, launch: Vec3, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        self.launch = Some(launch);
         self.pending = initial_views(at.cfg, launch).into();
         self.next_view(at, out);
     }
@@ -221,6 +235,121 @@ impl ViewCycle {
             }
             ViewState::Plan { started } => self.poll_plan(started, at, out),
             ViewState::Fuse { .. } => self.fuse_more(at, out),
+            ViewState::Return { since } => self.fly_home(since, at, out),
+        }
+    }
+
+    /// The mission is over. A return (`mission.finish = "rtl"`) first flies the route
+    /// back over the takeoff point, then hands over to the autopilot's RTL, which only
+    /// descends from there; with no route back (or no position, or the straight test
+    /// switch) the RTL is handed over from where the vehicle is.
+    fn end<C: Clock>(
+        &mut self,
+        ok: bool,
+        reason: String,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
+        let homing = at.cfg.mission.finish == Finish::Rtl
+            && at.cfg.planner.transit == Transit::Route
+            && self.ending.is_none();
+        let (Some(launch), Some(here), true) =
+            (self.launch, at.tel.position.map(|p| p.enu), homing)
+        else {
+            out.push(ViewStep::Finish { ok, reason });
+            return;
+        };
+        let home = at.cfg.safety.takeoff_point(launch);
+        if (here - home).norm() <= at.cfg.settle.position_m {
+            out.push(ViewStep::Finish { ok, reason });
+            return;
+        }
+        match self.scan.route(at.cfg, &here, &home) {
+            Ok(route) => {
+                log::info!(
+                    "returning over the takeoff point ({:.2}, {:.2}, {:.2}) first: route {:.1} m in {} legs",
+                    home.x,
+                    home.y,
+                    home.z,
+                    route.length(),
+                    route.legs()
+                );
+                self.counts.route_m += f64::from(route.length());
+                self.goal = Some(Goal {
+                    position: home,
+                    yaw: at.tel.yaw.unwrap_or(0.0),
+                    pitch: 0.0,
+                });
+                self.ending = Some((ok, reason));
+                self.start_route(route, &here, at, out);
+                self.state = ViewState::Return { since: at.now };
+            }
+            Err(e) => {
+                log::warn!("no route back over the takeoff point ({e}): RTL from here");
+                out.push(ViewStep::Record(Record::Event {
+                    level: Level::Warning,
+                    text: format!("no route back over the takeoff point ({e}): RTL from here"),
+                }));
+                out.push(ViewStep::Finish { ok, reason });
+            }
+        }
+    }
+
+    /// Flying the route back: replanned when the vehicle strays, finished over the
+    /// takeoff point or when the flight timeout runs out.
+    fn fly_home<C: Clock>(&mut self, since: Duration, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        let Some(goal) = self.goal else { return };
+        let arrived = at
+            .tel
+            .position
+            .is_some_and(|p| (p.enu - goal.position).norm() <= at.cfg.settle.position_m);
+        let late = at.now.saturating_sub(since).as_secs_f64() > at.cfg.timeouts.fly_s;
+        if !(arrived || late) && self.keep_on_route(&goal, at, out) {
+            return;
+        }
+        if late && !arrived {
+            log::warn!(
+                "not over the takeoff point within {:.0} s: RTL from here",
+                at.cfg.timeouts.fly_s
+            );
+        }
+        self.transit = None;
+        self.state = ViewState::Idle;
+        let (ok, reason) = self.ending.take().unwrap_or((false, String::new()));
+        out.push(ViewStep::Finish { ok, reason });
+    }
+
+    /// Follows the current route toward `goal`, routing again from where the vehicle is
+    /// when it has left it. False when no route is left.
+    fn keep_on_route<C: Clock>(
+        &mut self,
+        goal: &Goal,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) -> bool {
+        let Some(here) = at.tel.position.map(|p| p.enu) else {
+            return true;
+        };
+        let off = self
+            .transit
+            .as_ref()
+            .map_or(0.0, |(r, f)| f.off_route(r, &here));
+        if off <= OFF_ROUTE_M {
+            self.follow(&here, at, out);
+            return true;
+        }
+        self.counts.route_replans += 1;
+        log::warn!("{off:.2} m off the route: routing again from here");
+        match self.plan_route(&here, &goal.position, at) {
+            Ok(route) => {
+                self.start_route(route, &here, at, out);
+                true
+            }
+            Err(why) => {
+                log::warn!("{why}");
+                self.transit = None;
+                false
+            }
         }
     }
 
@@ -332,24 +461,8 @@ impl ViewCycle {
 
     fn fly<C: Clock>(&mut self, since: Duration, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
         let Some(goal) = self.goal else { return };
-        if let Some(here) = at.tel.position.map(|p| p.enu) {
-            let off = self
-                .transit
-                .as_ref()
-                .map_or(0.0, |(r, f)| f.off_route(r, &here));
-            if off > OFF_ROUTE_M {
-                self.counts.route_replans += 1;
-                log::warn!("{off:.2} m off the route: routing again from here");
-                match self.plan_route(&here, &goal.position, at) {
-                    Ok(route) => self.start_route(route, &here, at, out),
-                    Err(why) => {
-                        self.transit = None;
-                        return self.hold_for_replan(why, at, out);
-                    }
-                }
-            } else {
-                self.follow(&here, at, out);
-            }
+        if !self.keep_on_route(&goal, at, out) {
+            return self.hold_for_replan("no route from where the vehicle strayed".into(), at, out);
         }
         if self
             .last_gimbal_sent

@@ -72,13 +72,15 @@ impl ViewCycle {
         self.counts.holds += 1;
         let p = &at.cfg.planner;
         if self.plan_failures_in_row >= p.max_failures {
-            out.push(ViewStep::Finish {
-                ok: false,
-                reason: format!(
+            self.end(
+                false,
+                format!(
                     "no viewpoint after {} planning rounds: {why}",
                     self.plan_failures_in_row
                 ),
-            });
+                at,
+                out,
+            );
             return;
         }
         log::warn!(

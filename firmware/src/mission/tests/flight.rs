@@ -62,6 +62,50 @@ fn ardupilot_mission_completes_and_lands() {
     );
 }
 
+/// The autopilot's RTL flies a straight line home, whatever is in the way: the mission
+/// flies its own route back over the takeoff point first, and hands RTL over there.
+#[test]
+fn a_return_flies_the_route_back_over_the_takeoff_point_before_rtl() {
+    for (finish, back) in [("rtl", true), ("land", false)] {
+        let cfg = config(&format!(
+            "[mission]\nviews = 4\nfinish = \"{finish}\"\n[scene]\norigin_ned = [1.0, -2.0, 0.0]"
+        ));
+        let mut rig = Rig::frontier(cfg, Autopilot::Ardupilot);
+        let launch = LocalFrame::new(rig.cfg.scene.origin_ned).ned_to_enu(&rig.vehicle.ned);
+        rig.run(120.0);
+        let (ok, reason) = rig.subject.outcome().cloned().expect("mission ended");
+        assert!(ok, "{finish}: {reason}");
+        let end = if back {
+            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH
+        } else {
+            MavCmd::MAV_CMD_NAV_LAND
+        };
+        let (t_end, _) = rig
+            .vehicle
+            .commands
+            .iter()
+            .find(|(_, c)| c.command == end)
+            .cloned()
+            .expect("the finish was commanded");
+        let (_, last, _) = rig
+            .vehicle
+            .setpoints
+            .iter()
+            .rev()
+            .find(|(t, _, _)| *t <= t_end)
+            .cloned()
+            .expect("setpoints before the finish");
+        let over_takeoff = rig.cfg.safety.takeoff_point(launch);
+        let off = (setpoint_enu(&rig.cfg, &last) - over_takeoff).norm();
+        assert_eq!(
+            off <= rig.cfg.settle.position_m,
+            back,
+            "{finish}: the last setpoint before {end:?} is {off:.2} m from over the takeoff point"
+        );
+        assert_setpoints_safe(&rig);
+    }
+}
+
 #[test]
 fn px4_streams_setpoints_before_offboard() {
     let cfg = config("[mission]\nviews = 3\nfinish = \"land\"");

@@ -144,3 +144,21 @@ fn a_planner_that_never_answers_on_its_thread_holds_nothing_up() {
     assert!(gap <= 0.1 + 1e-9, "setpoints paused {gap:.2} s");
     assert_setpoints_safe(&rig);
 }
+
+/// Wind, a slow autopilot: the vehicle is pushed off the leg it flies. The next turn
+/// routes again from where it is, and the mission flies on.
+#[test]
+fn a_vehicle_pushed_off_its_route_is_routed_again_from_where_it_is() {
+    let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 4");
+    assert_eq!(rig.subject.report().route_replans, 0);
+    rig.vehicle.ned.z -= 1.5;
+    rig.vehicle.ned.x += 0.5;
+    rig.run(120.0);
+    let (ok, reason) = rig.subject.outcome().cloned().expect("mission ended");
+    assert!(ok, "{reason}");
+    let r = rig.subject.report();
+    assert!(r.route_replans >= 1, "{r:?}");
+    assert_eq!(r.views_taken, 4);
+    assert!(r.route_m > 0.0, "{r:?}");
+    assert_setpoints_safe(&rig);
+}

@@ -259,12 +259,11 @@ impl Scan {
             data: &self.image,
         });
         let limits = cfg.limits_for(self.views);
-        self.reach.compute(
-            &self.grid,
-            &limits,
-            cfg.safety.route_inflation,
-            &pose.position,
-        );
+        // The planner looks from the last capture, but the route starts where the
+        // vehicle is now (wind, a hold, a push may have moved it since).
+        let from = current.map_or(pose.position, |c| c.position);
+        self.reach
+            .compute(&self.grid, &limits, cfg.safety.route_inflation, &from);
         self.reach_fresh = true;
         let ctx = PlanContext {
             grid: &self.grid,
@@ -286,15 +285,26 @@ impl Scan {
 
     /// The collision-free route from `from` to `goal` on the grid as it is now (searched
     /// again only when `from` is not where the last search started: after a plan, the
-    /// route to its view reuses the plan's search).
+    /// route to its view reuses the plan's search). A goal that is not itself passable,
+    /// such as the point over the takeoff (the first capture saw little around the
+    /// camera), may still be where the vehicle came from by an escape leg: searched from
+    /// `goal`, the route to `from` is found and flown the other way.
     pub fn route(&mut self, cfg: &Config, from: &Vec3, goal: &Vec3) -> Result<Route, RouteError> {
+        self.search_from(cfg, from);
+        self.reach.route(goal).or_else(|e| {
+            self.search_from(cfg, goal);
+            self.reach.route(from).map(|r| r.reversed()).map_err(|_| e)
+        })
+    }
+
+    /// The route search from `from`, reused when it is fresh.
+    fn search_from(&mut self, cfg: &Config, from: &Vec3) {
         if !self.reach_fresh || self.reach.from() != *from {
             let limits = cfg.limits_for(self.views);
             self.reach
                 .compute(&self.grid, &limits, cfg.safety.route_inflation, from);
             self.reach_fresh = true;
         }
-        self.reach.route(goal)
     }
 
     /// Views fused so far.

@@ -550,6 +550,13 @@ pub struct Route {
 }
 
 impl Route {
+    /// The same legs flown the other way (a leg clear one way is clear the other).
+    pub fn reversed(&self) -> Self {
+        let mut points = self.points.clone();
+        points.reverse();
+        Self { points }
+    }
+
     /// A route of one leg, `from -> to` (for callers that checked it themselves).
     pub fn direct(from: Vec3, to: Vec3) -> Self {
         let mut points = HVec::new();

@@ -231,7 +231,7 @@ fn timed<C: Clock + ?Sized>(
     budget: Option<Duration>,
 ) -> Result<Viewpoint, String> {
     let t0 = clock.now();
-    let r = planner.plan(ctx);
+    let r = plan_checked(planner, ctx);
     let took = clock.now().saturating_sub(t0);
     match budget {
         Some(b) if took > b => Err(format!(
@@ -241,6 +241,18 @@ fn timed<C: Clock + ?Sized>(
         )),
         _ => checked(r),
     }
+}
+
+/// A planner's answer, refused unless it is finite, flyable and reachable by a route
+/// from where the vehicle is: whatever a planner returns (a wild model, a bug), only
+/// such a view is flown; anything else falls back.
+pub(crate) fn plan_checked(
+    planner: &mut dyn Planner<G>,
+    ctx: &PlanContext<'_, G>,
+) -> Result<Viewpoint, PlanError> {
+    planner
+        .plan(ctx)
+        .and_then(|vp| hestia_core::planner::check_viewpoint(ctx, vp))
 }
 
 /// A plan as flown: an error, or a viewpoint with a camera pose.

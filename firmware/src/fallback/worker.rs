@@ -114,7 +114,7 @@ impl PlanWorker {
                 } in job_rx
                 {
                     let before = planner.guarded();
-                    let result = planner.plan(&snapshot.context());
+                    let result = super::plan_checked(planner.as_mut(), &snapshot.context());
                     let guarded = planner.guarded() > before;
                     let answer = Answer {
                         planner,

@@ -22,6 +22,9 @@ impl Subject for Service<ManualClock> {
     fn over(&self) -> bool {
         self.ended().is_some()
     }
+    fn status(&self) -> String {
+        format!("{:?}", self.ended())
+    }
 }
 
 fn service(policy: StartPolicy, autopilot: Autopilot, views: usize) -> Rig<Service<ManualClock>> {

@@ -264,7 +264,7 @@ impl ViewCycle {
             out.push(ViewStep::Finish { ok, reason });
             return;
         }
-        match self.scan.route(at.cfg, &here, &home) {
+        match self.plan_route(&here, &home, at) {
             Ok(route) => {
                 log::info!(
                     "returning over the takeoff point ({:.2}, {:.2}, {:.2}) first: route {:.1} m in {} legs",
@@ -377,6 +377,18 @@ impl ViewCycle {
         };
         let route = match self.plan_route(&here, &position, at) {
             Ok(r) => r,
+            Err(why) if self.scan.views() == 0 && vp.position != here => {
+                // Nothing is seen yet, so nothing is reachable: the first capture is
+                // from where the vehicle is (the takeoff's own climb), looking where the
+                // view looks; the view is flown after it, if a route then reaches it.
+                log::info!("view 1: {why}; nothing seen yet, capturing from here first");
+                self.pending.push_front(vp);
+                let here_view = Viewpoint {
+                    position: here,
+                    look_at: vp.look_at,
+                };
+                return self.go_to(here_view, at, out);
+            }
             Err(why) => {
                 self.counts.unreachable_views += 1;
                 log::warn!("view {}: {why}", self.scan.views() + 1);
@@ -402,6 +414,8 @@ impl ViewCycle {
             route.length(),
             route.legs()
         );
+        // A view is flown: the planning rounds that failed in a row are over.
+        self.plan_failures_in_row = 0;
         self.counts.route_m += f64::from(route.length());
         self.goal = Some(Goal {
             position,
@@ -421,6 +435,11 @@ impl ViewCycle {
         goal: &Vec3,
         at: &Now<'_, C>,
     ) -> Result<Route, String> {
+        // A goal within the settle tolerance is a hover, not a transit: the body is
+        // already there (the first view, at the takeoff point, before anything is seen).
+        if (goal - here).norm() <= at.cfg.settle.position_m {
+            return Ok(Route::direct(*here, *goal));
+        }
         match at.cfg.planner.transit {
             Transit::Straight => Ok(Route::direct(*here, *goal)),
             Transit::Route => self

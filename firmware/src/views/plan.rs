@@ -58,7 +58,6 @@ impl ViewCycle {
                 views + 1
             );
         }
-        self.plan_failures_in_row = 0;
         self.go_to(planned.viewpoint, at, out);
     }
 

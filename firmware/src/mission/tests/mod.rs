@@ -275,6 +275,8 @@ pub(crate) trait Subject {
     fn handle(&mut self, input: Input<'_>) -> Vec<Output>;
     /// Over: the rig stops stepping.
     fn over(&self) -> bool;
+    /// What a failed wait prints: how the subject stands.
+    fn status(&self) -> String;
 }
 
 impl Subject for Mission<ManualClock> {
@@ -283,6 +285,9 @@ impl Subject for Mission<ManualClock> {
     }
     fn over(&self) -> bool {
         self.outcome().is_some()
+    }
+    fn status(&self) -> String {
+        format!("{:?}", self.report())
     }
 }
 
@@ -381,7 +386,12 @@ impl<S: Subject> Rig<S> {
         while self.t < end && !self.subject.over() && !pred(self) {
             self.step();
         }
-        assert!(pred(self), "condition not reached by t = {:.2}", self.t);
+        assert!(
+            pred(self),
+            "condition not reached by t = {:.2}: {}",
+            self.t,
+            self.subject.status()
+        );
     }
 
     pub fn commands(&self) -> Vec<MavCmd> {

@@ -62,16 +62,17 @@ fn planner_errors_and_overruns_fall_back_to_frontier() {
     }
 }
 
+/// A view a million metres out is not flown at all: it is not reachable, so the round
+/// falls back (the setpoint guard would only have clamped it to the box's corner).
 #[test]
-fn wild_planner_output_never_leaves_the_safe_box() {
+fn wild_planner_output_is_refused_and_never_leaves_the_safe_box() {
     let mut rig = bad_rig(3, "policy", "[mission]\nviews = 3");
     rig.run(200.0);
-    assert!(
-        rig.subject.outcome().is_some_and(|o| o.0),
-        "{:?}",
-        rig.subject.outcome()
-    );
-    assert!(rig.subject.report().guard.box_clamped + rig.subject.report().guard.step_limited > 0);
+    let r = rig.subject.report();
+    assert!(r.ok, "{r:?}");
+    assert_eq!(r.fallbacks, 2, "{r:?}");
+    assert_eq!(r.views_taken, 3);
+    assert_eq!(r.guard.box_clamped, 0, "{r:?}");
     assert_setpoints_safe(&rig);
 }
 
@@ -149,14 +150,22 @@ fn a_planner_that_never_answers_on_its_thread_holds_nothing_up() {
 /// routes again from where it is, and the mission flies on.
 #[test]
 fn a_vehicle_pushed_off_its_route_is_routed_again_from_where_it_is() {
-    let mut rig = airborne_at_a_view(Autopilot::Ardupilot, "[mission]\nviews = 4");
+    let mut rig = Rig::frontier(config("[mission]\nviews = 4"), Autopilot::Ardupilot);
+    let frame = LocalFrame::new(rig.cfg.scene.origin_ned);
+    let first_view = rig
+        .cfg
+        .safety
+        .takeoff_point(frame.ned_to_enu(&rig.vehicle.ned));
+    // On its way to the third view (the route from the second), it is pushed back
+    // over the first: space the first capture saw free, off the legs it was flying.
+    rig.run_until(60.0, |r| {
+        r.subject.flying_to_view() && r.subject.report().views_taken == 2
+    });
     assert_eq!(rig.subject.report().route_replans, 0);
-    rig.vehicle.ned.z -= 1.5;
-    rig.vehicle.ned.x += 0.5;
+    rig.vehicle.ned = frame.enu_to_ned(&first_view);
     rig.run(120.0);
-    let (ok, reason) = rig.subject.outcome().cloned().expect("mission ended");
-    assert!(ok, "{reason}");
     let r = rig.subject.report();
+    assert!(r.ok, "{r:?}");
     assert!(r.route_replans >= 1, "{r:?}");
     assert_eq!(r.views_taken, 4);
     assert!(r.route_m > 0.0, "{r:?}");

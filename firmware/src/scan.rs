@@ -15,7 +15,7 @@ use hestia_core::{CameraPose, Vec3, VoxelGrid, VoxelState};
 
 use crate::camera::Frame;
 use crate::clock::Clock;
-use crate::config::Config;
+use crate::config::{Config, Transit};
 use crate::fallback::{Begun, Planned, PlannerWithFallback};
 use crate::planners::G;
 
@@ -253,18 +253,17 @@ impl Scan {
         let Some(pose) = self.last_pose.or(current) else {
             return Some(no_round());
         };
+        // The planner looks from the last capture, but the route starts where the
+        // vehicle is now (wind, a hold, a push may have moved it since).
+        let from = current.map_or(pose.position, |c| c.position);
+        self.reach_fresh = false;
+        self.search_from(cfg, &from);
+        let limits = cfg.limits_for(self.views);
         let image = (!self.image.is_empty()).then(|| ImageView {
             width: self.image_size.0,
             height: self.image_size.1,
             data: &self.image,
         });
-        let limits = cfg.limits_for(self.views);
-        // The planner looks from the last capture, but the route starts where the
-        // vehicle is now (wind, a hold, a push may have moved it since).
-        let from = current.map_or(pose.position, |c| c.position);
-        self.reach
-            .compute(&self.grid, &limits, cfg.safety.route_inflation, &from);
-        self.reach_fresh = true;
         let ctx = PlanContext {
             grid: &self.grid,
             pose,
@@ -301,8 +300,13 @@ impl Scan {
     fn search_from(&mut self, cfg: &Config, from: &Vec3) {
         if !self.reach_fresh || self.reach.from() != *from {
             let limits = cfg.limits_for(self.views);
-            self.reach
-                .compute(&self.grid, &limits, cfg.safety.route_inflation, from);
+            match cfg.planner.transit {
+                Transit::Route => {
+                    self.reach
+                        .compute(&self.grid, &limits, cfg.safety.route_inflation, from)
+                }
+                Transit::Straight => self.reach.compute_straight(&self.grid, &limits, from),
+            }
             self.reach_fresh = true;
         }
     }

@@ -30,7 +30,7 @@ use thiserror::Error;
 
 use crate::dda::{index_of, traverse, voxel_of};
 use crate::grid::{VoxelGrid, VoxelState};
-use crate::scene::{SceneBox, Vec3, Voxel};
+use crate::scene::{SceneBox, Vec3, Voxel, voxels};
 use crate::snap::FlightLimits;
 
 /// The body radius of the vehicle the defaults are for (a 450-class quadcopter with its
@@ -199,6 +199,23 @@ impl<const G: usize> Reach<G> {
     /// Whether `p` can be reached.
     pub fn reaches(&self, p: &Vec3) -> bool {
         self.distance(p).is_some()
+    }
+
+    /// Everything in the band reached in a straight line, whatever is in the way: the
+    /// world of the test switch that flies straight transits (`planner.transit =
+    /// "straight"`), so that the planners choose as they would with no route at all.
+    /// Never for flight: its routes are single legs nothing has checked.
+    pub fn compute_straight(&mut self, grid: &VoxelGrid<G>, limits: &FlightLimits, from: &Vec3) {
+        self.scene = *grid.scene();
+        self.band = transit_box(limits, &self.scene);
+        self.from = *from;
+        self.escape = false;
+        for v in voxels::<G>() {
+            let c = self.scene.voxel_centre::<G>(v);
+            self.passable[v[0]][v[1]][v[2]] = true;
+            self.cost[v[0]][v[1]][v[2]] = (c - from).norm();
+            self.parent[v[0]][v[1]][v[2]] = FROM_START;
+        }
     }
 
     /// Searches from `from` over `grid` under `limits`, keeping `inflation` voxels

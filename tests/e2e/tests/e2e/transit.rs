@@ -98,6 +98,19 @@ fn every_planner_flies_round_the_house_without_a_crash() {
 #[test]
 fn flying_straight_through_the_house_crashes_and_sitl_fails() {
     let _one = serial();
+    // The first two views on opposite sides of the house, low: the straight line between
+    // them goes through it (checked here, so the test cannot pass by missing the house).
+    let (a, b) = (Vec3::new(0.0, -8.0, 2.0), Vec3::new(0.0, 8.0, 2.0));
+    assert!(
+        house().segment_meets(a, b),
+        "the views' straight line misses the house"
+    );
+    let view = |p: Vec3| {
+        format!(
+            "[[mission.initial_views]]\nposition = [{}, {}, {}]\nlook_at = [0.0, 0.0, 2.0]",
+            p.x, p.y, p.z
+        )
+    };
     let dir = tempfile::tempdir().unwrap();
     let out = Command::new(bin("hestia"))
         .args([
@@ -111,6 +124,7 @@ fn flying_straight_through_the_house_crashes_and_sitl_fails() {
         ])
         .arg(format!("--speedup={SPEEDUP}"))
         .args(["--firmware-toml", "transit = \"straight\""])
+        .args(["--firmware-toml", &view(a), "--firmware-toml", &view(b)])
         .arg("--keep")
         .arg(dir.path())
         .output()

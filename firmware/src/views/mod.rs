@@ -41,8 +41,9 @@ pub(crate) const OFF_ROUTE_M: f32 = 0.75;
 pub(crate) enum ViewStep {
     /// Stream setpoints toward this position and yaw (a point on the route's leg).
     Target { position: Vec3, yaw: f32 },
-    /// A route to the next view was planned (for the flight recorder and the report).
-    Route(Route),
+    /// A route to the next view was planned (for the flight recorder and the report;
+    /// boxed: a route holds its points inline).
+    Route(Box<Route>),
     /// Point the camera at this pitch.
     Gimbal { pitch: f32 },
     /// Ask the camera for frame `seq`.
@@ -456,7 +457,7 @@ impl ViewCycle {
         at: &Now<'_, C>,
         out: &mut Vec<ViewStep>,
     ) {
-        out.push(ViewStep::Route(route.clone()));
+        out.push(ViewStep::Route(Box::new(route.clone())));
         self.transit = Some((route, Follower::default()));
         self.last_target = None;
         self.follow(here, at, out);

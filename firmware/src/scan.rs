@@ -258,7 +258,11 @@ impl Scan {
         let from = current.map_or(pose.position, |c| c.position);
         self.reach_fresh = false;
         self.search_from(cfg, &from);
-        let limits = cfg.limits_for(self.views);
+        let limits = hestia_core::planner::reachable_limits(
+            &self.grid,
+            &cfg.limits_for(self.views),
+            &self.reach,
+        );
         let image = (!self.image.is_empty()).then(|| ImageView {
             width: self.image_size.0,
             height: self.image_size.1,

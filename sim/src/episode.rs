@@ -72,6 +72,11 @@ pub struct ViewRecord {
     /// vehicle flying straight would have flown into it (measured, never flown).
     #[serde(default)]
     pub straight_crosses: bool,
+    /// The H this view was planned under: the schedule's, or the safe box's top when
+    /// nothing under the schedule's was reachable (`planner::reachable_limits`); `None`
+    /// for the first view.
+    #[serde(default)]
+    pub max_height: Option<f32>,
 }
 
 /// The view at which Chamfer distance is measured (the reference's last view).
@@ -122,6 +127,8 @@ pub enum EpisodeError {
 struct Transit {
     route: Vec<[f32; 3]>,
     check: TransitCheck,
+    /// The H the view was planned under.
+    max_height: Option<f32>,
 }
 
 /// What an episode produced: the views it completed (even when it stopped early) and
@@ -183,6 +190,7 @@ pub fn run_episode(
             closest_m: transit.check.closest_m,
             crash: transit.check.crash,
             straight_crosses: transit.check.straight_crosses,
+            max_height: transit.max_height,
         };
         poses.push(*pose);
         if v.view == CHAMFER_VIEW {
@@ -219,6 +227,7 @@ pub fn run_episode(
             }
         };
         reach.compute(env.grid(), &limits, env.inflation(), &pose.position);
+        let limits = hestia_core::planner::reachable_limits(env.grid(), &limits, &reach);
         let ctx = PlanContext {
             grid: env.grid(),
             pose,
@@ -248,6 +257,7 @@ pub fn run_episode(
                             let transit = Transit {
                                 route: points.iter().map(|p| [p.x, p.y, p.z]).collect(),
                                 check,
+                                max_height: Some(limits.max_height),
                             };
                             pose = next;
                             record(env, &pose, plan_ms, flags, transit)

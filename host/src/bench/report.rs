@@ -564,6 +564,7 @@ mod tests {
                     closest_m: None,
                     crash: false,
                     straight_crosses: false,
+                    max_height: None,
                 })
                 .collect(),
             chamfer: failure.is_none().then_some(ChamferRecord {

@@ -193,6 +193,7 @@ fn observe(slot: &mut Slot, cfg: &EnvConfig) -> Result<Option<Obs>, String> {
     let limits = env.limits().map_err(|e| e.to_string())?;
     slot.reach
         .compute(env.grid(), &limits, env.inflation(), &pose.position);
+    let limits = hestia_core::planner::reachable_limits(env.grid(), &limits, &slot.reach);
     let ctx = PlanContext {
         grid: env.grid(),
         pose,

@@ -158,6 +158,27 @@ pub fn object_centroid<const G: usize>(grid: &VoxelGrid<G>, floor_layers: usize)
     (n > 0).then(|| sum / n as f32)
 }
 
+/// The limits a planning round runs under: `limits`, or, when no flyable point under
+/// their H is reachable, the same limits with H raised to the safe box's top. H is the
+/// schedule's preference for close views late in a scan, not a safety limit (the safe box
+/// is); a vehicle whose pocket of known-free space lies wholly above a lowered H would
+/// otherwise have nowhere to go and end the scan. Every caller (simulator, trainer,
+/// companion) uses this one rule, so the planners' inputs match everywhere.
+pub fn reachable_limits<const G: usize>(
+    grid: &VoxelGrid<G>,
+    limits: &FlightLimits,
+    reach: &Reach<G>,
+) -> FlightLimits {
+    let fly = crate::snap::FlyableSet::new(grid, limits).reachable(reach);
+    if voxels::<G>().any(|v| fly.region(v).is_some()) {
+        return *limits;
+    }
+    FlightLimits {
+        max_height: limits.max_height.max(limits.safe_box.max.z),
+        ..*limits
+    }
+}
+
 /// Checks a viewpoint before it leaves a planner: finite, flyable, reachable from the
 /// vehicle through known-free space, with a usable pose.
 pub fn check_viewpoint<const G: usize>(

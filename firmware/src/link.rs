@@ -10,10 +10,12 @@
 //!
 //! Keyed ([`Link::sign_with`]), every frame sent is signed (MAVLink 2 signing) and frames
 //! received are checked: a bad signature or a replayed timestamp is refused, MAVLink 1 is
-//! refused, and an unsigned frame is refused unless it is flight-controller telemetry
+//! refused, a timestamp from the future is refused, and an unsigned frame is refused
+//! unless it is flight-controller telemetry
 //! ([`passes_unsigned`]): the companion's link to the autopilot is a wire on the vehicle,
 //! and autopilots sign per link, so their telemetry may come unsigned; whatever commands
 //! the companion (commands, FTP, anything else) must be signed. Each refusal is counted.
+//! [`Link::sign_resuming`] starts from a persisted timestamp (see [`crate::signing::persist`]).
 
 use std::io::ErrorKind;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
@@ -27,7 +29,10 @@ use thiserror::Error;
 use crate::mavparse::{
     Auth, MalformedCounts, Received, encode_v2, encode_v2_signed, parse_authenticated,
 };
-use crate::signing::{Signer, SigningCounts, SigningKey, Verifier, timestamp_now};
+use crate::signing::{
+    Signer, SigningCounts, SigningKey, Verifier, start_floor, timestamp_now, trusted_timestamp,
+    wall_now,
+};
 
 /// Why the link could not be opened.
 #[derive(Debug, Error)]
@@ -172,9 +177,26 @@ impl Link {
         })
     }
 
-    /// Keys the link: signs everything sent as `link_id`, checks everything received.
+    /// Keys the link: signs everything sent as `link_id`, checks everything received
+    /// (no floor: a short-lived client with nothing persisted).
     pub fn sign_with(&mut self, key: SigningKey, link_id: u8) {
         self.signing = Some((Signer::new(key.clone(), link_id), Verifier::new(key)));
+    }
+
+    /// Keys the link as [`sign_with`](Self::sign_with) does, resuming from `persisted`
+    /// (the timestamp a previous run saved): every stream's floor is that or the wall
+    /// clock less a minute, whichever is higher, and our timestamps continue above it.
+    pub fn sign_resuming(&mut self, key: SigningKey, link_id: u8, persisted: Option<u64>) {
+        let floor = start_floor(persisted, wall_now());
+        self.signing = Some((
+            Signer::resume(key.clone(), link_id, floor),
+            Verifier::resume(key, floor),
+        ));
+    }
+
+    /// The timestamp to persist: the newest signed or accepted (`None` unkeyed).
+    pub fn signing_timestamp(&self) -> Option<u64> {
+        self.signing.as_ref().map(|(s, v)| s.last().max(v.newest()))
     }
 
     /// Whether the link is keyed.
@@ -231,7 +253,12 @@ impl Link {
         };
         self.sequence = self.sequence.wrapping_add(1);
         let bytes = match &mut self.signing {
-            Some((signer, _)) => encode_v2_signed(header, message, signer, timestamp_now()),
+            // At least the newest accepted: a board whose clock is not set yet still
+            // signs at the ground station's time, so its frames are not taken as old.
+            Some((signer, verifier)) => {
+                let now = timestamp_now().max(verifier.newest());
+                encode_v2_signed(header, message, signer, now)
+            }
             None => encode_v2(header, message),
         };
         match self.socket.send_to(&bytes, peer) {
@@ -256,6 +283,10 @@ impl Link {
         let mut out = Vec::new();
         let mut first = true;
         let (mut datagrams, mut bytes) = (0usize, 0usize);
+        if let Some((_, verifier)) = &mut self.signing {
+            // Read once per call: the future bound needs no finer time than this.
+            verifier.set_wall(trusted_timestamp(wall_now()));
+        }
         loop {
             if datagrams >= RECV_DATAGRAMS || bytes >= RECV_BYTES {
                 self.stats.recv_budget_hits += 1;
@@ -523,6 +554,45 @@ mod tests {
         raw.send_to(&frame, at).unwrap();
         assert!(server.recv(Duration::from_millis(500)).is_empty());
         assert_eq!(server.refused().replayed, 1);
+    }
+
+    #[test]
+    fn a_command_accepted_before_a_restart_is_refused_after_it() {
+        use crate::signing::persist::TimestampFile;
+        let key = SigningKey::from_passphrase("hestia");
+        let d = tempfile::tempdir().unwrap();
+        let file = TimestampFile::in_dir(d.path());
+        let (mut server, _) = pair();
+        server.sign_resuming(key.clone(), 0, file.load().unwrap());
+        // A ground station's start, recorded by an attacker as it went by.
+        let frame = crate::mavparse::encode_v2_signed(
+            MavHeader {
+                system_id: 255,
+                component_id: 190,
+                sequence: 0,
+            },
+            &start_command(),
+            &mut Signer::new(key.clone(), 2),
+            timestamp_now(),
+        );
+        let raw = UdpSocket::bind("127.0.0.1:0").unwrap();
+        raw.send_to(&frame, server.local_addr().unwrap()).unwrap();
+        assert_eq!(server.recv(Duration::from_millis(500)).len(), 1);
+        let saved = server.signing_timestamp().unwrap();
+        file.save(saved).unwrap();
+        drop(server);
+        // The companion restarts (seconds later: the wall clock alone would pass it).
+        let (mut server, mut gcs) = pair();
+        server.sign_resuming(key.clone(), 0, file.load().unwrap());
+        raw.send_to(&frame, server.local_addr().unwrap()).unwrap();
+        assert!(server.recv(Duration::from_millis(500)).is_empty());
+        assert_eq!(server.refused().replayed, 1);
+        // Fresh commands pass, and what the restarted side signs is newer than before.
+        gcs.sign_with(key, 4);
+        assert!(gcs.send(&start_command()));
+        assert_eq!(server.recv(Duration::from_millis(500)).len(), 1);
+        assert!(server.send(&hb()));
+        assert!(server.signing_timestamp().unwrap() > saved);
     }
 
     #[test]

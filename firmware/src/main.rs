@@ -33,6 +33,8 @@ use hestia_firmware::planners::PlannerName;
 use hestia_firmware::recorder::{Record, Recorder as FlightRecorder};
 use hestia_firmware::report::Report;
 use hestia_firmware::service::{Service, StartPolicy};
+use hestia_firmware::signing::persist::{TimestampFile, TimestampSaver};
+use hestia_firmware::signing::wall_now;
 
 /// Camera reads per loop turn, so a flood of corrupt camera bytes cannot starve the link.
 const CAMERA_POLLS_PER_TURN: usize = 64;
@@ -180,6 +182,8 @@ struct Program {
     next_status: Duration,
     /// The longest one input held the loop since the last mission report.
     longest_stall: Duration,
+    /// Keeps the signing timestamp across restarts (`None`: unkeyed).
+    stamps: Option<TimestampSaver>,
 }
 
 impl Program {
@@ -301,6 +305,9 @@ impl Program {
         if let Some(f) = &mut self.ftp {
             f.tick(now);
         }
+        if let (Some(s), Some(t)) = (&mut self.stamps, self.link.signing_timestamp()) {
+            s.tick(now, t);
+        }
         if let Some(done) = self.models.poll() {
             self.feed(Input::Model(&done));
         }
@@ -324,7 +331,7 @@ impl Program {
             (r.views_taken, r.setpoints_sent, r.malformed_camera)
         });
         log::info!(
-            "status: {}, {views} views, {setpoints} setpoints, malformed MAVLink {} (bad CRC {}, truncated {}, junk bytes {}), signing refused {} (unsigned {}, MAVLink 1 {}, bad signature {}, replayed {}), camera faults {camera}",
+            "status: {}, {views} views, {setpoints} setpoints, malformed MAVLink {} (bad CRC {}, truncated {}, junk bytes {}), signing refused {} (unsigned {}, MAVLink 1 {}, bad signature {}, replayed {}, future {}), camera faults {camera}",
             if self.service.flying() {
                 "flying"
             } else {
@@ -339,6 +346,7 @@ impl Program {
             refused.mavlink1,
             refused.bad_signature,
             refused.replayed,
+            refused.future,
         );
     }
 }
@@ -381,8 +389,12 @@ fn start(cfg: Config, policy: StartPolicy, config_text: String) -> anyhow::Resul
     let m = &cfg.mavlink;
     let mut link = Link::open(m.endpoint, m.system_id, m.component_id)
         .with_context(|| format!("opening {}", m.endpoint_text))?;
+    let mut stamps = None;
     if let Some((key, link_id)) = &m.signing {
-        link.sign_with(key.clone(), *link_id);
+        // The wall clock is read here, at the edge; the floor logic takes it as input.
+        let file = TimestampFile::in_dir(&cfg.service.state_directory);
+        link.sign_resuming(key.clone(), *link_id, file.load_logged(wall_now()));
+        stamps = Some(TimestampSaver::new(file));
         log::info!("MAVLink signing on (link id {link_id}): unsigned commands and FTP refused");
     }
     log::info!(
@@ -443,6 +455,7 @@ fn start(cfg: Config, policy: StartPolicy, config_text: String) -> anyhow::Resul
         status_clock: SystemClock::new(),
         next_status: STATUS_EVERY,
         longest_stall: Duration::ZERO,
+        stamps,
     })
 }
 
@@ -463,14 +476,21 @@ fn run(cli: &Cli, config: &Path) -> anyhow::Result<bool> {
     let config_text = std::fs::read_to_string(config).unwrap_or_default();
     let mut program = start(cfg, policy, config_text)?;
     while !program.turn(&stop) {}
+    if let (Some(s), Some(t)) = (&mut program.stamps, program.link.signing_timestamp()) {
+        match s.finish(t) {
+            Ok(()) => log::info!("signing timestamp {t} saved"),
+            Err(e) => log::error!("{e}: frames recorded before now may pass after a restart"),
+        }
+    }
     let (m, r) = (program.link.malformed(), program.link.refused());
     log::info!(
-        "stopped: malformed MAVLink {}; signing refused: unsigned {}, MAVLink 1 {}, bad signature {}, replayed {}",
+        "stopped: malformed MAVLink {}; signing refused: unsigned {}, MAVLink 1 {}, bad signature {}, replayed {}, future {}",
         m.total(),
         r.unsigned,
         r.mavlink1,
         r.bad_signature,
-        r.replayed
+        r.replayed,
+        r.future
     );
     if let Some(r) = program.reports.last()
         && !r.ok

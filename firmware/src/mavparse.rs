@@ -107,6 +107,10 @@ pub fn parse_authenticated(
                                     refused.replayed += 1;
                                     None
                                 }
+                                Err(SignatureFault::Future) => {
+                                    refused.future += 1;
+                                    None
+                                }
                             }
                         }
                     };

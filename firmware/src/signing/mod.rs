@@ -5,9 +5,18 @@
 //! timestamp is not newer than the last one of its stream (system, component, link id): a
 //! replayed frame.
 //!
+//! Across restarts ([`persist`]): the newest timestamp (ours or one accepted) is written
+//! under the state directory; on start every stream's floor is that value, or the wall
+//! clock less [`WALL_FLOOR_SLACK`] when the wall clock is trustworthy, whichever is
+//! higher, and our own timestamps continue above it. A frame more than [`FUTURE_BOUND`]
+//! ahead of the wall clock (or of the newest accepted) is refused, so one bad clock cannot
+//! lock every later stream out.
+//!
 //! rust-mavlink's own signing sits inside its connection types, which this program does
 //! not use (it frames datagrams itself to count malformed input), so signing is done here,
 //! over the frame bytes, and pymavlink is the independent peer that proves it.
+
+pub mod persist;
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -24,8 +33,22 @@ const EPOCH_2015_S: u64 = 1_420_070_400;
 /// A new stream's first timestamp may be this much older than the newest seen (the
 /// spec's one minute), in 10 us units.
 const NEW_STREAM_SLACK: u64 = 60 * 100_000;
-/// Streams remembered (oldest forgotten beyond this).
-const MAX_STREAMS: usize = 256;
+/// Streams remembered (the stalest forgotten beyond this): only frames with a good
+/// signature make streams, but a key holder (or a bug) must not grow memory without bound.
+pub const MAX_STREAMS: usize = 256;
+/// A stream silent this long (in signing time) is forgotten, 10 minutes in 10 us units.
+const STREAM_TTL: u64 = 10 * 60 * 100_000;
+/// On start the floor is the wall clock less this (when the wall clock is trustworthy):
+/// a ground station's clock may lag ours a little. 60 s, in 10 us units.
+pub const WALL_FLOOR_SLACK: u64 = 60 * 100_000;
+/// A frame further than this ahead of the wall clock (or the newest accepted) is
+/// refused: 60 s, in 10 us units.
+pub const FUTURE_BOUND: u64 = 60 * 100_000;
+/// The largest timestamp the 6-byte field holds.
+pub const MAX_TIMESTAMP: u64 = (1 << 48) - 1;
+/// A wall clock before this (2024-01-01T00:00:00Z, UNIX seconds) is not trusted: a
+/// board without a real-time clock boots near 1970 (or 2000) until NTP or GPS sets it.
+const TRUSTED_AFTER_S: u64 = 1_704_067_200;
 
 /// Why a key could not be loaded.
 #[derive(Debug, Error)]
@@ -100,18 +123,36 @@ impl SigningKey {
     }
 }
 
+/// The wall clock (UNIX time). Read only at the edges (the link, the program's start):
+/// the logic here takes the time as an argument.
+pub fn wall_now() -> Duration {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or(Duration::ZERO)
+}
+
 /// Now as a signing timestamp.
 pub fn timestamp_now() -> u64 {
-    let unix = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .unwrap_or(Duration::ZERO);
-    timestamp_at(unix)
+    timestamp_at(wall_now())
 }
 
 /// A UNIX time as a signing timestamp (0 before 2015: the counter still increases).
 pub fn timestamp_at(unix: Duration) -> u64 {
     let since = unix.saturating_sub(Duration::from_secs(EPOCH_2015_S));
-    (since.as_micros() / 10) as u64
+    ((since.as_micros() / 10) as u64).min(MAX_TIMESTAMP)
+}
+
+/// The wall clock `unix` as a signing timestamp when it can be believed (after
+/// 2024-01-01), else `None`.
+pub fn trusted_timestamp(unix: Duration) -> Option<u64> {
+    (unix.as_secs() >= TRUSTED_AFTER_S).then(|| timestamp_at(unix))
+}
+
+/// Every stream's floor at start: the persisted timestamp, or the trustworthy wall clock
+/// less [`WALL_FLOOR_SLACK`], whichever is higher (0 with neither).
+pub fn start_floor(persisted: Option<u64>, wall_unix: Duration) -> u64 {
+    let wall = trusted_timestamp(wall_unix).map_or(0, |w| w.saturating_sub(WALL_FLOOR_SLACK));
+    persisted.unwrap_or(0).max(wall).min(MAX_TIMESTAMP)
 }
 
 /// Signs outgoing frames.
@@ -125,11 +166,22 @@ pub struct Signer {
 impl Signer {
     /// Signs as `link_id` with `key`.
     pub fn new(key: SigningKey, link_id: u8) -> Self {
+        Self::resume(key, link_id, 0)
+    }
+
+    /// Signs as `link_id` with `key`, every timestamp above `after` (the persisted one):
+    /// ours never go backwards across a restart, whatever the wall clock says.
+    pub fn resume(key: SigningKey, link_id: u8, after: u64) -> Self {
         Self {
             key,
             link_id,
-            last: 0,
+            last: after.min(MAX_TIMESTAMP),
         }
+    }
+
+    /// The last timestamp signed (or the one resumed above).
+    pub fn last(&self) -> u64 {
+        self.last
     }
 
     /// Appends the signature block to `frame`, an unsigned-layout MAVLink 2 frame whose
@@ -154,14 +206,16 @@ pub struct SigningCounts {
     pub mavlink1: u64,
     /// Signatures that did not match (wrong key, altered frame).
     pub bad_signature: u64,
-    /// Timestamps not newer than their stream's: replays.
+    /// Timestamps not newer than their stream's (or the floor): replays.
     pub replayed: u64,
+    /// Timestamps too far ahead of the wall clock and of everything accepted.
+    pub future: u64,
 }
 
 impl SigningCounts {
     /// All refusals.
     pub fn total(&self) -> u64 {
-        self.unsigned + self.mavlink1 + self.bad_signature + self.replayed
+        self.unsigned + self.mavlink1 + self.bad_signature + self.replayed + self.future
     }
 }
 
@@ -170,8 +224,11 @@ impl SigningCounts {
 pub enum SignatureFault {
     /// The signature does not match (wrong key, or the frame was altered).
     Mismatch,
-    /// The timestamp is not newer than its stream's last: a replay.
+    /// The timestamp is not newer than its stream's last, or than the floor: a replay.
     Replayed,
+    /// The timestamp is more than [`FUTURE_BOUND`] ahead of the wall clock and of the
+    /// newest accepted.
+    Future,
 }
 
 /// Checks incoming signed frames.
@@ -179,17 +236,51 @@ pub enum SignatureFault {
 pub struct Verifier {
     key: SigningKey,
     streams: HashMap<(u8, u8, u8), u64>,
+    /// Every frame's timestamp must exceed this: the start floor, raised to the last
+    /// timestamp of each stream forgotten (so forgetting never reopens a replay).
+    floor: u64,
+    /// The newest timestamp accepted, at least the floor.
     newest: u64,
+    /// Whether `newest` is a frame's (not only the floor): then it is a clock reading.
+    heard: bool,
+    /// The wall clock as a signing timestamp, when trustworthy (the link sets it).
+    wall: Option<u64>,
 }
 
 impl Verifier {
-    /// Checks against `key`.
+    /// Checks against `key`, with no floor (no persisted state).
     pub fn new(key: SigningKey) -> Self {
+        Self::resume(key, 0)
+    }
+
+    /// Checks against `key`; every stream's first frame must be newer than `floor`
+    /// (see [`start_floor`]).
+    pub fn resume(key: SigningKey, floor: u64) -> Self {
         Self {
             key,
             streams: HashMap::new(),
-            newest: 0,
+            floor,
+            newest: floor,
+            heard: false,
+            wall: None,
         }
+    }
+
+    /// Tells the time: the wall clock as a signing timestamp when trustworthy (see
+    /// [`trusted_timestamp`]). Without one, the first frame accepted sets the reference
+    /// that later frames are held to (the spec's behaviour).
+    pub fn set_wall(&mut self, wall: Option<u64>) {
+        self.wall = wall;
+    }
+
+    /// The newest timestamp accepted (at least the start floor): what to persist.
+    pub fn newest(&self) -> u64 {
+        self.newest
+    }
+
+    /// Streams remembered.
+    pub fn streams(&self) -> usize {
+        self.streams.len()
     }
 
     /// Checks one whole signed frame (`frame` ends with the 13-byte block) from `system`
@@ -208,101 +299,54 @@ impl Verifier {
         ts[..6].copy_from_slice(&block[1..7]);
         let ts = u64::from_le_bytes(ts);
         let stream = (system, component, link);
+        if ts <= self.floor {
+            return Err(SignatureFault::Replayed);
+        }
         match self.streams.get(&stream) {
             Some(&last) if ts <= last => return Err(SignatureFault::Replayed),
             None if ts + NEW_STREAM_SLACK < self.newest => return Err(SignatureFault::Replayed),
             _ => {}
         }
-        if self.streams.len() >= MAX_STREAMS && !self.streams.contains_key(&stream) {
-            // Forget the stalest stream; its next frame then meets the new-stream rule.
-            if let Some(k) = self
-                .streams
-                .iter()
-                .min_by_key(|(_, t)| **t)
-                .map(|(k, _)| *k)
-            {
-                self.streams.remove(&k);
-            }
+        // Refused before it can raise `newest`: a far-future frame would otherwise
+        // make every later stream's first frame look like a replay.
+        let reference = self.wall.max(self.heard.then_some(self.newest));
+        if reference.is_some_and(|r| ts > r.saturating_add(FUTURE_BOUND)) {
+            return Err(SignatureFault::Future);
+        }
+        if !self.streams.contains_key(&stream) {
+            self.make_room(ts);
         }
         self.streams.insert(stream, ts);
         self.newest = self.newest.max(ts);
+        self.heard = true;
         Ok(())
+    }
+
+    /// Before a new stream at `ts`: forgets streams silent for [`STREAM_TTL`], and the
+    /// stalest beyond [`MAX_STREAMS`], raising the floor to what each had reached.
+    fn make_room(&mut self, ts: u64) {
+        let cutoff = self.newest.max(ts).saturating_sub(STREAM_TTL);
+        let mut floor = self.floor;
+        self.streams.retain(|_, t| {
+            let keep = *t >= cutoff;
+            if !keep {
+                floor = floor.max(*t);
+            }
+            keep
+        });
+        if self.streams.len() >= MAX_STREAMS
+            && let Some((k, t)) = self
+                .streams
+                .iter()
+                .min_by_key(|(_, t)| **t)
+                .map(|(k, t)| (*k, *t))
+        {
+            self.streams.remove(&k);
+            floor = floor.max(t);
+        }
+        self.floor = floor;
     }
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn key() -> SigningKey {
-        SigningKey::from_passphrase("hestia")
-    }
-
-    fn signed(signer: &mut Signer, body: &[u8], ts: u64) -> Vec<u8> {
-        let mut f = body.to_vec();
-        signer.sign(&mut f, ts);
-        f
-    }
-
-    #[test]
-    fn a_signed_frame_verifies_once() {
-        let mut s = Signer::new(key(), 3);
-        let body = [0xFDu8, 1, 1, 0, 7, 255, 190, 0, 0, 0, 42, 0x12, 0x34];
-        let f = signed(&mut s, &body, 1_000);
-        assert_eq!(f.len(), body.len() + SIGNATURE_LEN);
-        let mut v = Verifier::new(key());
-        assert_eq!(v.check(&f, 255, 190), Ok(()));
-        assert_eq!(v.check(&f, 255, 190), Err(SignatureFault::Replayed));
-        let next = signed(&mut s, &body, 1_000);
-        assert_eq!(
-            v.check(&next, 255, 190),
-            Ok(()),
-            "the signer's clock moved on"
-        );
-    }
-
-    #[test]
-    fn wrong_keys_and_altered_frames_are_refused() {
-        let mut s = Signer::new(SigningKey::from_passphrase("other"), 0);
-        let body = [0xFDu8, 1, 1, 0, 7, 255, 190, 0, 0, 0, 42, 0x12, 0x34];
-        let f = signed(&mut s, &body, 5);
-        let mut v = Verifier::new(key());
-        assert_eq!(v.check(&f, 255, 190), Err(SignatureFault::Mismatch));
-        let mut s = Signer::new(key(), 0);
-        let mut f = signed(&mut s, &body, 5);
-        f[10] ^= 1;
-        assert_eq!(v.check(&f, 255, 190), Err(SignatureFault::Mismatch));
-        assert_eq!(v.check(&f[..10], 255, 190), Err(SignatureFault::Mismatch));
-    }
-
-    #[test]
-    fn a_new_stream_far_in_the_past_is_a_replay() {
-        let mut v = Verifier::new(key());
-        let body = [0xFDu8, 1, 1, 0, 7, 1, 1, 0, 0, 0, 42, 0x12, 0x34];
-        let f = signed(&mut Signer::new(key(), 0), &body, 10_000_000);
-        assert_eq!(v.check(&f, 1, 1), Ok(()));
-        let old = signed(&mut Signer::new(key(), 1), &body, 10);
-        assert_eq!(v.check(&old, 1, 1), Err(SignatureFault::Replayed));
-    }
-
-    #[test]
-    fn key_files_are_hex_or_raw() {
-        let d = tempfile::tempdir().unwrap();
-        let hex = d.path().join("hex");
-        std::fs::write(&hex, format!("{}\n", "0a".repeat(32))).unwrap();
-        assert_eq!(SigningKey::load(&hex).unwrap(), SigningKey::new([0x0a; 32]));
-        let raw = d.path().join("raw");
-        std::fs::write(&raw, [7u8; 32]).unwrap();
-        assert_eq!(SigningKey::load(&raw).unwrap(), SigningKey::new([7; 32]));
-        let bad = d.path().join("bad");
-        std::fs::write(&bad, "short").unwrap();
-        assert!(matches!(SigningKey::load(&bad), Err(KeyError::Format(_))));
-        assert_eq!(format!("{:?}", key()), "SigningKey(..)");
-    }
-
-    #[test]
-    fn timestamps_count_from_2015_in_10_us() {
-        assert_eq!(timestamp_at(Duration::from_secs(EPOCH_2015_S + 1)), 100_000);
-        assert_eq!(timestamp_at(Duration::ZERO), 0);
-    }
-}
+mod tests;

@@ -12,7 +12,9 @@ use std::time::Instant;
 use criterion::{Criterion, criterion_group, criterion_main};
 use hestia_core::camera::{CameraPose, Intrinsics};
 use hestia_core::fusion::DepthImage;
-use hestia_core::planner::{CandidateSampler, CandidateSet, ImageView, PlanContext, Planner};
+use hestia_core::planner::{
+    CandidateSampler, CandidateSet, ImageView, PlanContext, Planner, reachable_limits,
+};
 use hestia_core::route::Reach;
 use hestia_core::snap::FlightLimits;
 use hestia_core::{Grid20, SceneBox, Vec3};
@@ -155,8 +157,9 @@ fn bench(c: &mut Criterion) {
         fuse2.push(ms(t));
         let t = Instant::now();
         reach.compute(&grid, &limits, 1, &p.position);
+        let round = reachable_limits(&grid, &limits, &reach);
         search.push(ms(t));
-        let ctx = ctx(&grid, p, limits, k, &gray, &reach);
+        let ctx = ctx(&grid, p, round, k, &gray, &reach);
         let t = Instant::now();
         std::hint::black_box(sampler.sample(&ctx, &mut set).ok());
         rows.push(ms(t));
@@ -187,7 +190,10 @@ fn bench(c: &mut Criterion) {
         worst(&route),
         search.len()
     );
-    stat("route search (from the capture pose)", &mut search);
+    stat(
+        "route search + the round's limits (from the capture pose)",
+        &mut search,
+    );
     stat("route to the chosen view (taut legs)", &mut route);
     let (fuse1_ms, _) = stat("fusion 300x300 stride 1", &mut fuse1);
     let (fuse2_ms, _) = stat("fusion 300x300 stride 2", &mut fuse2);
@@ -227,7 +233,8 @@ fn bench(c: &mut Criterion) {
             i += 1;
             fuse(&mut grid, p, f, 1);
             reach.compute(&grid, &limits, 1, &p.position);
-            let vp = planner.plan(&ctx(&grid, p, limits, k, &gray, &reach));
+            let round = reachable_limits(&grid, &limits, &reach);
+            let vp = planner.plan(&ctx(&grid, p, round, k, &gray, &reach));
             vp.map(|vp| reach.route(&vp.position))
         })
     });

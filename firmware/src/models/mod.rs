@@ -7,7 +7,7 @@
 //! models/            the MAVLink FTP root: uploads land here, nothing here is flown
 //! active/state.json  which model is active and which was before (written atomically)
 //! active/<sha256>.onnx  the active and previous models, copied in whole and fsynced
-signing-timestamp.json  the MAVLink signing timestamp across restarts (crate::signing::persist)
+//! signing-timestamp.json  the MAVLink signing timestamp across restarts (crate::signing::persist)
 //! ```
 //!
 //! Activation ([`store::ModelStore::activate`]) finds the upload by its CRC32, checks it

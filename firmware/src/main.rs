@@ -412,6 +412,7 @@ fn start(cfg: Config, policy: StartPolicy, config_text: String) -> anyhow::Resul
             max_sessions: cfg.service.max_ftp_sessions,
         };
         FtpServer::new(root, limits)
+            .map(|s| s.with_max_total_bytes(cfg.service.max_upload_total_bytes))
             .map_err(|e| log::error!("MAVLink FTP unavailable: {e}"))
             .ok()
             .map(|s| FtpEndpoint::new(s, (m.system_id, m.component_id)))

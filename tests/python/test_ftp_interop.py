@@ -3,12 +3,15 @@ router (hestia-vehicle's ground-station port, as an autopilot routes between lin
 
 (a) pymavlink's MAVFTP (the class MAVProxy uses): upload, list, download, CRC, remove;
 (b) MAVSDK-Python's FTP plugin (the MAVSDK C++ library in its wheel): upload, list,
-    are-files-identical (its CRC32 against ours), download, remove.
+    are-files-identical (its CRC32 against ours), download, remove;
+(c) two pymavlink clients at once with different source systems, one hostile: sessions
+    belong to their sender.
 
 Real processes, real UDP on loopback. Each test is bounded (< 60 s).
 """
 
 import os
+import queue
 import random
 import threading
 import time
@@ -121,3 +124,132 @@ def test_mavsdk_ftp_round_trip(pair, tmp_path):
         assert not (pair.state / "models" / "sdk.bin").exists()
     finally:
         sdk.destroy()
+
+
+class SharedLink:
+    """One UDP socket to the router shared by ground clients with their own source
+    systems (several ground stations behind one radio, as the router sees it): a reader
+    thread files each FILE_TRANSFER_PROTOCOL by the (system, component) it is addressed
+    to. Two sockets would not do: the router answers only the last peer of its port."""
+
+    def __init__(self, conn):
+        self.conn = conn
+        self.queues = {}
+        self.stray = []
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.run, daemon=True)
+        self.thread.start()
+
+    def client(self, system, component=190):
+        q = queue.Queue()
+        self.queues[(system, component)] = q
+        return FtpMaster(self.conn, system, component, q)
+
+    def run(self):
+        while not self.stop.is_set():
+            m = self.conn.recv_match(type="FILE_TRANSFER_PROTOCOL", blocking=True, timeout=0.05)
+            if m is None:
+                continue
+            q = self.queues.get((m.target_system, m.target_component))
+            if q is None:
+                self.stray.append(m)
+            else:
+                q.put(m)
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(timeout=5)
+
+
+class FtpMaster:
+    """What pymavlink's MAVFTP needs of its connection, for one client of a SharedLink:
+    `mav` (sending as this client), its source ids, and `recv_match` on its own queue."""
+
+    def __init__(self, conn, system, component, q):
+        self.mav = mavutil.mavlink.MAVLink(conn, srcSystem=system, srcComponent=component)
+        self.source_system = system
+        self.source_component = component
+        self.queue = q
+
+    def recv_match(self, type=None, blocking=False, timeout=None, condition=None):
+        try:
+            if timeout is None and not blocking:
+                return self.queue.get_nowait()
+            return self.queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+
+def test_a_hostile_sender_cannot_touch_another_clients_upload(pair, tmp_path):
+    """Two mavftp clients at once, systems 255 and 66: while 255 uploads (pymavlink
+    always uses session 0), 66 writes junk into session 0, terminates it and sends
+    ResetSessions. 255's file arrives intact; 66's requests on the session it never
+    opened get InvalidSession, answered to 66."""
+    link = SharedLink(ground_station(pair.url))
+    try:
+        victim_master, hostile_master = link.client(255), link.client(66)
+        victim = mavftp.MAVFTP(victim_master, *COMPANION)
+        hostile = mavftp.MAVFTP(hostile_master, *COMPANION)  # its own ResetSessions
+        data = random.Random(3).randbytes(60_000)
+        local = tmp_path / "victim.bin"
+        local.write_bytes(data)
+
+        done = threading.Event()
+        sent = {"writes": 0, "resets": 0, "terminates": 0}
+
+        def attack():
+            seq = 1000
+            n = 0
+            while not done.is_set():
+                n += 1
+                if n % 5 == 0:
+                    op = mavftp.FTP_OP(seq, 0, mavftp.OP_ResetSessions, 0, 0, 0, 0, None)
+                    sent["resets"] += 1
+                elif n % 7 == 0:
+                    op = mavftp.FTP_OP(seq, 0, mavftp.OP_TerminateSession, 0, 0, 0, 0, None)
+                    sent["terminates"] += 1
+                else:
+                    junk = bytearray(b"\xee" * 80)
+                    offset = 80 * (n % (len(data) // 80))
+                    op = mavftp.FTP_OP(seq, 0, mavftp.OP_WriteFile, 80, 0, 0, offset, junk)
+                    sent["writes"] += 1
+                payload = op.pack()
+                payload.extend(bytearray(251 - len(payload)))
+                hostile_master.mav.file_transfer_protocol_send(0, *COMPANION, payload)
+                seq = (seq + 1) % 65536
+                time.sleep(0.003)
+
+        attacker = threading.Thread(target=attack, daemon=True)
+        attacker.start()
+        try:
+            victim.cmd_put([str(local), "/victim.bin"])
+            result = victim.process_ftp_reply("CreateFile", timeout=45)
+        finally:
+            done.set()
+            attacker.join(timeout=5)
+        assert result.error_code == 0, result
+        assert (pair.state / "models" / "victim.bin").read_bytes() == data
+        assert sent["writes"] > 50 and sent["resets"] > 10, sent
+
+        # 66's answers came to 66: every WriteFile and TerminateSession on the session it
+        # never held got InvalidSession; ResetSessions (its own, none) an ACK.
+        time.sleep(0.5)
+        replies = []
+        while True:
+            m = hostile_master.recv_match(timeout=0.2)
+            if m is None:
+                break
+            replies.append(bytes(m.payload))
+        by_request = {}
+        for p in replies:
+            opcode, req_opcode = p[3], p[5]
+            by_request.setdefault(req_opcode, []).append((opcode, p[12]))
+        for req in (mavftp.OP_WriteFile, mavftp.OP_TerminateSession):
+            answers = by_request.get(req, [])
+            assert answers, (req, by_request.keys())
+            assert all(a == (mavftp.OP_Nack, 4) for a in answers), (req, set(answers))
+        assert all(a[0] == mavftp.OP_Ack for a in by_request.get(mavftp.OP_ResetSessions, []))
+        assert not link.stray, [(m.target_system, m.target_component) for m in link.stray]
+        del hostile
+    finally:
+        link.close()

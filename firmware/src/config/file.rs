@@ -307,6 +307,8 @@ pub struct ServiceFile {
     pub state_directory: PathBuf,
     /// Largest file the FTP server accepts, MiB.
     pub max_upload_mb: u64,
+    /// All the files under the FTP root together (those already there counted), MiB.
+    pub max_upload_total_mb: u64,
     /// Concurrent FTP sessions.
     pub max_ftp_sessions: usize,
     /// Address-space cap of the model check's child process, MiB.
@@ -320,6 +322,7 @@ impl Default for ServiceFile {
         Self {
             state_directory: defaults::state_directory(),
             max_upload_mb: defaults::max_upload_mb(),
+            max_upload_total_mb: defaults::max_upload_total_mb(),
             max_ftp_sessions: defaults::max_ftp_sessions(),
             check_memory_mb: defaults::check_memory_mb(),
             check_timeout_s: defaults::check_timeout_s(),
@@ -444,6 +447,9 @@ mod defaults {
     }
     pub fn max_upload_mb() -> u64 {
         64
+    }
+    pub fn max_upload_total_mb() -> u64 {
+        256
     }
     pub fn max_ftp_sessions() -> usize {
         4

@@ -199,6 +199,8 @@ pub struct ServiceSettings {
     pub state_directory: PathBuf,
     /// Largest FTP upload, bytes.
     pub max_upload_bytes: u64,
+    /// All the files under the FTP root together, bytes (at least `max_upload_bytes`).
+    pub max_upload_total_bytes: u64,
     /// Concurrent FTP sessions, 1..=16.
     pub max_ftp_sessions: usize,
     /// The model check's limits (its latency budget is the planner's time budget).
@@ -379,6 +381,18 @@ source = "none"
                 HSchedule::evaluation(c.mission.views).max_height(v),
                 "after {v} views"
             );
+        }
+    }
+
+    #[test]
+    fn the_ftp_quota_defaults_and_holds_one_capped_file() {
+        let c = with("").unwrap();
+        assert_eq!(c.service.max_upload_total_bytes, 256 << 20);
+        let c = with("[service]\nmax_upload_mb = 8\nmax_upload_total_mb = 8").unwrap();
+        assert_eq!(c.service.max_upload_total_bytes, 8 << 20);
+        match with("[service]\nmax_upload_mb = 64\nmax_upload_total_mb = 32") {
+            Err(ConfigError::Invalid { key, .. }) => assert_eq!(key, "service.max_upload_total_mb"),
+            other => panic!("{other:?}"),
         }
     }
 }

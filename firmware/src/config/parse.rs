@@ -81,12 +81,19 @@ fn recorder(
 
 fn service(s: ServiceFile, time_budget_s: f64) -> Result<ServiceSettings, ConfigError> {
     in_range("service.max_upload_mb", s.max_upload_mb, 1, 1024)?;
+    in_range(
+        "service.max_upload_total_mb",
+        s.max_upload_total_mb,
+        s.max_upload_mb,
+        1 << 20,
+    )?;
     in_range("service.max_ftp_sessions", s.max_ftp_sessions, 1, 16)?;
     in_range("service.check_memory_mb", s.check_memory_mb, 64, 65536)?;
     in_range("service.check_timeout_s", s.check_timeout_s, 1.0, 600.0)?;
     Ok(ServiceSettings {
         state_directory: s.state_directory,
         max_upload_bytes: s.max_upload_mb << 20,
+        max_upload_total_bytes: s.max_upload_total_mb << 20,
         max_ftp_sessions: s.max_ftp_sessions,
         check: crate::models::check::CheckLimits {
             memory_bytes: s.check_memory_mb << 20,

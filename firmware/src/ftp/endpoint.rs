@@ -1,16 +1,20 @@
 //! The FTP server on the MAVLink link: `FILE_TRANSFER_PROTOCOL` addressed to us in,
 //! answers addressed to the sender out. While a mission flies every request is refused
-//! (NAK `Fail`), so the flight loop never waits on the disk; a client gone quiet has its
-//! sessions closed.
+//! (NAK `Fail`), so the flight loop never waits on the disk. Each sender (system,
+//! component) holds its own sessions; one gone quiet has its sessions closed, the
+//! others' are kept.
 
+use std::collections::BTreeMap;
 use std::time::Duration;
 
 use mavlink::dialects::ardupilotmega::{FILE_TRANSFER_PROTOCOL_DATA, MavMessage};
 
+use super::server::Sender;
 use super::{FtpServer, Nak, NakError, PAYLOAD_LEN, Payload};
 use crate::mavparse::Received;
 
-/// Sessions are closed after this long without a request (ArduPilot: about 20 s).
+/// A sender's sessions are closed after this long without a request from it (ArduPilot:
+/// about 20 s).
 const IDLE_RESET: Duration = Duration::from_secs(20);
 
 /// The server with its MAVLink addressing.
@@ -18,7 +22,8 @@ const IDLE_RESET: Duration = Duration::from_secs(20);
 pub struct FtpEndpoint {
     server: FtpServer,
     us: (u8, u8),
-    last_request: Option<Duration>,
+    /// When each sender heard from in the last [`IDLE_RESET`] last sent a request.
+    last_request: BTreeMap<Sender, Duration>,
     refused: u64,
 }
 
@@ -28,7 +33,7 @@ impl FtpEndpoint {
         Self {
             server,
             us,
-            last_request: None,
+            last_request: BTreeMap::new(),
             refused: 0,
         }
     }
@@ -51,26 +56,33 @@ impl FtpEndpoint {
         if (f.target_system, f.target_component) != self.us || f.target_network != 0 {
             return None;
         }
-        self.last_request = Some(now);
+        // System ids are one byte on the wire.
+        let sender = (r.header.system_id as u8, r.header.component_id);
+        self.last_request.insert(sender, now);
         let answers = if flying {
             self.refused += 1;
             refusal(&f.payload).into_iter().collect()
         } else {
-            self.server.handle(&f.payload)
+            self.server.handle_from(sender, &f.payload)
         };
-        let to = (r.header.system_id as u8, r.header.component_id);
-        Some(answers.into_iter().map(|p| message(p, to)).collect())
+        Some(answers.into_iter().map(|p| message(p, sender)).collect())
     }
 
-    /// Closes the sessions of a client gone quiet.
+    /// Closes the sessions of each sender gone quiet.
     pub fn tick(&mut self, now: Duration) {
-        if self
-            .last_request
-            .is_some_and(|t| now.saturating_sub(t) > IDLE_RESET)
-        {
-            self.last_request = None;
-            self.server.reset();
-        }
+        let server = &mut self.server;
+        self.last_request.retain(|&sender, &mut t| {
+            let quiet = now.saturating_sub(t) > IDLE_RESET;
+            if quiet {
+                server.reset_sender(sender);
+            }
+            !quiet
+        });
+    }
+
+    /// The server.
+    pub fn server(&self) -> &FtpServer {
+        &self.server
     }
 }
 
@@ -105,11 +117,15 @@ mod tests {
     use crate::ftp::{FtpLimits, Opcode};
 
     fn request(opcode: Opcode, target: (u8, u8)) -> Received {
-        let p = Payload::request(7, 0, opcode, 0, b"/").unwrap();
+        request_from((255, 190), opcode, b"/", target)
+    }
+
+    fn request_from(sender: Sender, opcode: Opcode, data: &[u8], target: (u8, u8)) -> Received {
+        let p = Payload::request(7, 0, opcode, 0, data).unwrap();
         Received {
             header: MavHeader {
-                system_id: 255,
-                component_id: 190,
+                system_id: sender.0.into(),
+                component_id: sender.1,
                 sequence: 0,
             },
             message: MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
@@ -176,5 +192,28 @@ mod tests {
         assert_eq!(p.opcode, Opcode::Nak);
         assert_eq!(p.nak_info().unwrap().unwrap().error, NakError::Fail);
         assert_eq!(e.refused(), 1);
+    }
+
+    #[test]
+    fn a_quiet_sender_loses_its_sessions_alone() {
+        let (d, mut e) = endpoint();
+        std::fs::write(d.path().join("models/f"), b"x").unwrap();
+        let (a, b) = ((255, 190), (66, 190));
+        let at = Duration::from_secs;
+        for sender in [a, b] {
+            let open = request_from(sender, Opcode::OpenFileRO, b"f", (1, 191));
+            let out = e.on_message(&open, false, at(0)).unwrap();
+            let (p, to) = answer(&out[0]);
+            assert_eq!(p.opcode, Opcode::Ack);
+            assert_eq!(to, sender, "answered to the requester");
+        }
+        assert_eq!(e.server().open_sessions(), 2);
+        let ping = request_from(b, Opcode::None, &[], (1, 191));
+        e.on_message(&ping, false, at(15)).unwrap();
+        e.tick(at(21));
+        assert_eq!(e.server().open_sessions_of(a), 0, "quiet for 21 s");
+        assert_eq!(e.server().open_sessions_of(b), 1, "heard 6 s ago");
+        e.tick(at(36));
+        assert_eq!(e.server().open_sessions(), 0);
     }
 }

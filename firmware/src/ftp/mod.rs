@@ -2,9 +2,11 @@
 //! messages): the onboard server, and the wire format a ground client shares with it.
 //!
 //! The program hands each FILE_TRANSFER_PROTOCOL `payload` addressed to it to
-//! [`FtpServer::handle`] and sends back what it returns, in order; the server keeps
-//! every file under one root directory and never panics on what it is sent. Uploaded
-//! files are written in place; whatever activates them checks their CRC/SHA first.
+//! [`FtpServer::handle_from`], with its sender's (system, component), and sends back what
+//! it returns, in order, to that sender; the server keeps every file under one root
+//! directory, within a total quota, and never panics on what it is sent. Sessions and
+//! resends are each sender's own. Uploaded files are written in place (a refused upload
+//! is removed); whatever activates them checks their CRC/SHA first.
 //!
 //! One module per idea:
 //!
@@ -12,7 +14,8 @@
 //! - [`listing`]: ListDirectory's entry format (pure; both ends);
 //! - [`crc`]: the CRC32 CalcFileCRC32 answers with (PX4's and ArduPilot's, not zlib's);
 //! - [`jail`]: request paths resolved under the root, escapes refused;
-//! - [`server`]: sessions, resends, bursts, and the file operations;
+//! - [`server`]: sessions and resends per sender, bursts, the quota, and the file
+//!   operations;
 //! - [`endpoint`]: the server on the MAVLink link (addressing, refused while flying).
 //!
 //! The protocol is mavlink.io's; where it leaves room, [`server`] documents what was
@@ -33,7 +36,9 @@ pub use crc::{FtpCrc32, ftp_crc32};
 pub use endpoint::FtpEndpoint;
 pub use jail::{Jail, JailError, Resolved};
 pub use listing::{DirEntry, ListingError};
-pub use server::{BURST_PACKETS, FtpError, FtpLimits, FtpServer};
+pub use server::{
+    BURST_PACKETS, FtpError, FtpLimits, FtpServer, ONLY_SENDER, RESEND_SENDERS, Sender,
+};
 pub use wire::{
     Data, HEADER_LEN, MAX_DATA, Nak, NakError, Opcode, PAYLOAD_LEN, Payload, RawHeader, WireError,
 };

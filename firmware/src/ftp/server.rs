@@ -1,11 +1,13 @@
 //! The FTP server: requests in, responses out, files under one root.
 //!
-//! [`FtpServer::handle`] takes one request payload and returns its responses: one, or
-//! up to [`BURST_PACKETS`] for a BurstReadFile, or none for a stray ACK/NAK (answering
-//! those could make two FTP endpoints argue forever). It never panics on any bytes: what
-//! does not decode, or asks for what may not be done, gets a NAK with the spec's code.
-//! It keeps no clock; the program decides when idle sessions should go
-//! ([`FtpServer::reset`]).
+//! [`FtpServer::handle_from`] takes one request payload and the [`Sender`] it came from
+//! (its MAVLink system and component) and returns its responses: one, or up to
+//! [`BURST_PACKETS`] for a BurstReadFile, or none for a stray ACK/NAK (answering those
+//! could make two FTP endpoints argue forever). It never panics on any bytes: what does
+//! not decode, or asks for what may not be done, gets a NAK with the spec's code. It
+//! keeps no clock; the program decides when a quiet sender's sessions should go
+//! ([`FtpServer::reset_sender`]). [`FtpServer::handle`] is the same for a server with
+//! one client (tests, tools on a private link).
 //!
 //! Behaviour where the spec leaves room, chosen to work with the real clients:
 //!
@@ -14,14 +16,20 @@
 //!   request byte-for-byte equal to the previous one is a resend (its answer was lost):
 //!   the recorded responses go out again and nothing is executed twice, so a resent
 //!   CreateFile does not fail with FileExists and a resent WriteFile is not reapplied.
-//!   Only the previous request counts, as in ArduPilot's server; remembering more would
-//!   replay stale answers to a new client run that repeats an old request (pymavlink
-//!   starts every run with the same ResetSessions).
-//! - **Sessions.** The client picks the id: the ACK of an open carries the request's
-//!   `session`, because pymavlink discards replies for another session than the one it
-//!   sent and MAVSDK keeps using the id it sent. Opening on an id already open replaces
-//!   that session (its client has abandoned it: MAVSDK always opens with 0). Past
-//!   `max_sessions` open sessions, opens get NoSessionsAvailable.
+//!   Only each sender's previous request counts, as in ArduPilot's server; remembering
+//!   more would replay stale answers to a new client run that repeats an old request
+//!   (pymavlink starts every run with the same ResetSessions). The same bytes from
+//!   another sender are a new request. The last [`RESEND_SENDERS`] senders are
+//!   remembered.
+//! - **Sessions** belong to the sender that opened them. The client picks the id: the
+//!   ACK of an open carries the request's `session`, because pymavlink discards replies
+//!   for another session than the one it sent and MAVSDK keeps using the id it sent; so
+//!   two clients may both hold an id 0, each its own. A request naming a session its
+//!   sender does not hold gets InvalidSession and touches nothing, TerminateSession and
+//!   ResetSessions close only the sender's own. Opening on an id the sender holds
+//!   replaces that session (its client has abandoned it: MAVSDK always opens with 0).
+//!   Past `max_sessions` open sessions (all senders together), opens get
+//!   NoSessionsAvailable.
 //! - **CreateFile** fails with FileExists on an existing path (PX4's `O_EXCL`; the spec
 //!   says both this and "truncates"; ArduPilot truncates). OpenFileWO opens or creates
 //!   without truncating; TruncateFile shortens. Its ACK, like OpenFileRO's, carries the
@@ -36,6 +44,16 @@
 //!   checks CRC/SHA before using it), so a repeated offset is idempotent. A write ending
 //!   past `max_file_bytes`, or a truncation past it, gets FailErrno EFBIG. ACKs echo the
 //!   request's `offset`: pymavlink matches write ACKs to blocks by it.
+//! - **Quota.** The regular files under the root, all together, stay within the quota
+//!   ([`FtpServer::with_max_total_bytes`]; none by default): the root is walked once at
+//!   start and the total kept as files grow, shrink, are replaced or removed. A write or
+//!   truncation that would take it past the quota, or a create (CreateFile, or OpenFileWO
+//!   of a missing file) while it is reached, gets FailErrno ENOSPC. The server assumes
+//!   it is the only writer under the root (the model store only reads there).
+//! - **Failed uploads leave nothing.** When a write on a session fails (EFBIG, ENOSPC or
+//!   a file-system error) and that session created its file, the session is closed and
+//!   the partial file removed, if the path still names it; a file that existed before
+//!   its session opened it is never removed.
 //! - **Listing.** Entries are sorted by name so the `offset` (entry index) of the next
 //!   request means the same list; only regular files and directories are listed
 //!   (symbolic links, sockets and names the format cannot carry are left out); an
@@ -67,6 +85,19 @@ pub const BURST_PACKETS: usize = 32;
 const EISDIR: u8 = 21;
 /// `EFBIG`: past the size cap.
 const EFBIG: u8 = 27;
+/// `ENOSPC`: past the quota.
+const ENOSPC: u8 = 28;
+
+/// Senders whose previous request is remembered for resends; the one heard from least
+/// recently is forgotten first. Bounds the record at about 130 KiB however many senders
+/// (system ids are cheap to spoof on an unsigned link).
+pub const RESEND_SENDERS: usize = 16;
+
+/// Who sent a request: its MAVLink (system, component).
+pub type Sender = (u8, u8);
+
+/// The sender [`FtpServer::handle`] serves as.
+pub const ONLY_SENDER: Sender = (0, 0);
 
 /// What the server allows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -108,13 +139,47 @@ enum Mode {
 struct Session {
     file: File,
     mode: Mode,
+    /// The file's path when this session created it (removed if its upload fails).
+    created: Option<PathBuf>,
 }
 
-/// The previous request and what was answered.
+/// A sender's previous request and what was answered.
 #[derive(Debug)]
 struct Exchange {
+    sender: Sender,
     request: [u8; PAYLOAD_LEN],
     responses: Vec<[u8; PAYLOAD_LEN]>,
+}
+
+/// Bytes in regular files under the root, and the most there may be.
+#[derive(Debug, Clone, Copy)]
+struct Usage {
+    used: u64,
+    max: u64,
+}
+
+impl Usage {
+    /// Whether nothing more fits (a new file would be refused).
+    fn full(&self) -> bool {
+        self.used >= self.max
+    }
+
+    /// ENOSPC unless `more` bytes fit.
+    fn fits(&self, more: u64) -> Result<(), Nak> {
+        match self.used.checked_add(more) {
+            Some(total) if total <= self.max => Ok(()),
+            _ => Err(Nak::errno(ENOSPC)),
+        }
+    }
+
+    /// A file went from `before` to `after` bytes.
+    fn resized(&mut self, before: u64, after: u64) {
+        self.used = if after >= before {
+            self.used.saturating_add(after - before)
+        } else {
+            self.used.saturating_sub(before - after)
+        };
+    }
 }
 
 /// Where a request's responses go: the reply `seq`, the request's session, opcode byte
@@ -153,17 +218,23 @@ impl Reply {
     }
 }
 
+/// Sessions by sender and id.
+type Sessions = BTreeMap<(Sender, u8), Session>;
+
 /// A MAVLink FTP server over one directory.
 #[derive(Debug)]
 pub struct FtpServer {
     jail: Jail,
     limits: FtpLimits,
-    sessions: BTreeMap<u8, Session>,
-    last: Option<Exchange>,
+    sessions: Sessions,
+    /// Each recent sender's previous exchange, the least recently heard first.
+    last: Vec<Exchange>,
+    usage: Usage,
 }
 
 impl FtpServer {
-    /// Serves `root`, created if missing, canonicalised.
+    /// Serves `root`, created if missing, canonicalised, with no quota; the regular files
+    /// already under it are counted (for [`FtpServer::with_max_total_bytes`]).
     pub fn new(root: PathBuf, limits: FtpLimits) -> Result<FtpServer, FtpError> {
         if !(1..=256).contains(&limits.max_sessions) {
             return Err(FtpError::MaxSessions(limits.max_sessions));
@@ -172,12 +243,42 @@ impl FtpServer {
             path: root.clone(),
             source,
         })?;
+        let jail = Jail::new(&root)?;
+        let used = bytes_under(jail.root());
         Ok(FtpServer {
-            jail: Jail::new(&root)?,
+            jail,
             limits,
             sessions: BTreeMap::new(),
-            last: None,
+            last: Vec::new(),
+            usage: Usage {
+                used,
+                max: u64::MAX,
+            },
         })
+    }
+
+    /// The same server with the regular files under the root, all together, kept within
+    /// `max_total_bytes` (see the module documentation).
+    pub fn with_max_total_bytes(mut self, max_total_bytes: u64) -> FtpServer {
+        self.usage.max = max_total_bytes;
+        if self.usage.full() {
+            log::warn!(
+                "FTP root {} holds {} bytes, the quota is {max_total_bytes}: uploads are refused until files are removed",
+                self.root().display(),
+                self.usage.used
+            );
+        }
+        self
+    }
+
+    /// Bytes in regular files under the root, as counted.
+    pub fn used_bytes(&self) -> u64 {
+        self.usage.used
+    }
+
+    /// The quota (`u64::MAX`: none).
+    pub fn max_total_bytes(&self) -> u64 {
+        self.usage.max
     }
 
     /// The canonical root served.
@@ -190,29 +291,63 @@ impl FtpServer {
         self.limits
     }
 
-    /// Sessions open now.
+    /// Sessions open now, all senders'.
     pub fn open_sessions(&self) -> usize {
         self.sessions.len()
     }
 
-    /// Closes every session and forgets the previous request (for the program, when
-    /// the client has gone quiet).
-    pub fn reset(&mut self) {
-        self.sessions.clear();
-        self.last = None;
+    /// Sessions `sender` holds now.
+    pub fn open_sessions_of(&self, sender: Sender) -> usize {
+        self.sessions.keys().filter(|(s, _)| *s == sender).count()
     }
 
-    /// Answers one request payload (see the module documentation).
+    /// Closes every session and forgets every previous request.
+    pub fn reset(&mut self) {
+        self.sessions.clear();
+        self.last.clear();
+    }
+
+    /// Closes `sender`'s sessions and forgets its previous request (for the program,
+    /// when that client has gone quiet); the others' are kept.
+    pub fn reset_sender(&mut self, sender: Sender) {
+        self.sessions.retain(|(s, _), _| *s != sender);
+        self.last.retain(|e| e.sender != sender);
+    }
+
+    /// Answers one request payload from the one client ([`ONLY_SENDER`]).
     pub fn handle(&mut self, request: &[u8; PAYLOAD_LEN]) -> Vec<[u8; PAYLOAD_LEN]> {
-        if let Some(last) = &self.last
-            && last.request == *request
+        self.handle_from(ONLY_SENDER, request)
+    }
+
+    /// Answers one request payload from `sender` (see the module documentation).
+    pub fn handle_from(
+        &mut self,
+        sender: Sender,
+        request: &[u8; PAYLOAD_LEN],
+    ) -> Vec<[u8; PAYLOAD_LEN]> {
+        let previous = self.last.iter().position(|e| e.sender == sender);
+        if let Some(i) = previous
+            && self.last[i].request == *request
         {
-            return last.responses.clone();
+            let resent = self.last.remove(i);
+            let responses = resent.responses.clone();
+            self.last.push(resent);
+            return responses;
         }
-        let responses: Vec<_> = self.execute(request).iter().map(Payload::encode).collect();
+        let responses: Vec<_> = self
+            .execute(sender, request)
+            .iter()
+            .map(Payload::encode)
+            .collect();
         // A stray ACK/NAK (no response) leaves the record of the last real request.
         if !responses.is_empty() {
-            self.last = Some(Exchange {
+            if let Some(i) = previous {
+                self.last.remove(i);
+            } else if self.last.len() >= RESEND_SENDERS {
+                self.last.remove(0);
+            }
+            self.last.push(Exchange {
+                sender,
                 request: *request,
                 responses: responses.clone(),
             });
@@ -220,7 +355,7 @@ impl FtpServer {
         responses
     }
 
-    fn execute(&mut self, raw: &[u8; PAYLOAD_LEN]) -> Vec<Payload> {
+    fn execute(&mut self, sender: Sender, raw: &[u8; PAYLOAD_LEN]) -> Vec<Payload> {
         let header = RawHeader::read(raw);
         if header.opcode == Opcode::Ack as u8 || header.opcode == Opcode::Nak as u8 {
             return Vec::new();
@@ -233,18 +368,21 @@ impl FtpServer {
             }
             Err(_) => return vec![reply.nak(Nak::new(NakError::UnknownCommand))],
         };
+        let session = (sender, request.session);
         let outcome = match request.opcode {
-            Opcode::BurstReadFile => return self.burst(&request, reply),
+            Opcode::BurstReadFile => return self.burst(session, &request, reply),
             Opcode::Ack | Opcode::Nak => return Vec::new(),
             Opcode::None => Ok(Data::EMPTY),
-            Opcode::TerminateSession => self.terminate(request.session),
+            Opcode::TerminateSession => self.terminate(session),
             Opcode::ResetSessions => {
-                self.sessions.clear();
+                self.sessions.retain(|(s, _), _| *s != sender);
                 Ok(Data::EMPTY)
             }
-            Opcode::OpenFileRO | Opcode::CreateFile | Opcode::OpenFileWO => self.open(&request),
-            Opcode::ReadFile => self.read(&request),
-            Opcode::WriteFile => self.write(&request),
+            Opcode::OpenFileRO | Opcode::CreateFile | Opcode::OpenFileWO => {
+                self.open(session, &request)
+            }
+            Opcode::ReadFile => self.read(session, &request),
+            Opcode::WriteFile => self.write(session, &request),
             Opcode::ListDirectory => self.list(&request),
             Opcode::RemoveFile => self.remove(&request, false),
             Opcode::RemoveDirectory => self.remove(&request, true),
@@ -263,7 +401,7 @@ impl FtpServer {
             .map_err(|e| jail_nak(&e, request.opcode))
     }
 
-    fn terminate(&mut self, session: u8) -> Result<Data, Nak> {
+    fn terminate(&mut self, session: SessionKey) -> Result<Data, Nak> {
         let session = self
             .sessions
             .remove(&session)
@@ -275,63 +413,67 @@ impl FtpServer {
         Ok(Data::EMPTY)
     }
 
-    fn open(&mut self, request: &Payload) -> Result<Data, Nak> {
+    fn open(&mut self, key: SessionKey, request: &Payload) -> Result<Data, Nak> {
         // A client opening on an id it holds has abandoned the old transfer.
-        self.sessions.remove(&request.session);
+        self.sessions.remove(&key);
         if self.sessions.len() >= self.limits.max_sessions {
             return Err(Nak::new(NakError::NoSessionsAvailable));
         }
         let target = self.resolve(request)?;
-        let (file, mode) = match request.opcode {
-            Opcode::OpenFileRO => (File::open(&target.path), Mode::Read),
+        let create = || {
+            OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&target.path)
+        };
+        let (file, mode, created) = match request.opcode {
+            Opcode::OpenFileRO => (File::open(&target.path), Mode::Read, false),
             Opcode::CreateFile if target.is_root => return Err(Nak::new(NakError::FileExists)),
-            Opcode::CreateFile => (
-                OpenOptions::new()
-                    .write(true)
-                    .create_new(true)
-                    .open(&target.path),
-                Mode::Write,
-            ),
+            Opcode::CreateFile if self.usage.full() => return Err(Nak::errno(ENOSPC)),
+            Opcode::CreateFile => (create(), Mode::Write, true),
             _ if target.is_root => return Err(Nak::errno(EISDIR)),
-            _ => (
-                OpenOptions::new()
-                    .write(true)
-                    .create(true)
-                    .truncate(false)
-                    .open(&target.path),
-                Mode::Write,
-            ),
+            // OpenFileWO: the existing file, or a new one while there is room.
+            _ => {
+                let existing = || OpenOptions::new().write(true).open(&target.path);
+                if self.usage.full() {
+                    match existing() {
+                        Err(e) if e.kind() == io::ErrorKind::NotFound => {
+                            return Err(Nak::errno(ENOSPC));
+                        }
+                        opened => (opened, Mode::Write, false),
+                    }
+                } else {
+                    match create() {
+                        Err(e) if e.kind() == io::ErrorKind::AlreadyExists => {
+                            (existing(), Mode::Write, false)
+                        }
+                        made => (made, Mode::Write, true),
+                    }
+                }
+            }
         };
         let file = file.map_err(|e| io_nak(&e))?;
-        let meta = file.metadata().map_err(|e| io_nak(&e))?;
-        if !meta.is_file() {
-            return Err(Nak::errno(EISDIR));
+        let created = created.then(|| target.path.clone());
+        let opened = open_answer(&file, request.opcode);
+        if opened.is_err()
+            && let Some(path) = &created
+        {
+            // Nothing to leave behind of an open that failed after creating.
+            let _ = fs::remove_file(path);
         }
-        let size = u32::try_from(meta.len()).map_err(|_| Nak::errno(EFBIG));
-        let data = match request.opcode {
-            Opcode::CreateFile => Data::EMPTY,
-            _ => Data::truncated(&size?.to_le_bytes()),
+        let data = opened?;
+        let session = Session {
+            file,
+            mode,
+            created,
         };
-        self.sessions
-            .insert(request.session, Session { file, mode });
+        self.sessions.insert(key, session);
         Ok(data)
     }
 
-    /// The file of an open session in `mode`.
-    fn session_file(&mut self, session: u8, mode: Mode) -> Result<&mut File, Nak> {
-        let session = self
-            .sessions
-            .get_mut(&session)
-            .ok_or(Nak::new(NakError::InvalidSession))?;
-        if session.mode != mode {
-            return Err(Nak::new(NakError::Fail));
-        }
-        Ok(&mut session.file)
-    }
-
-    fn read(&mut self, request: &Payload) -> Result<Data, Nak> {
+    fn read(&mut self, key: SessionKey, request: &Payload) -> Result<Data, Nak> {
         let count = read_count(request);
-        let file = self.session_file(request.session, Mode::Read)?;
+        let file = &mut session_in(&mut self.sessions, key, Mode::Read)?.file;
         let offset = u64::from(request.offset);
         if offset >= file.metadata().map_err(|e| io_nak(&e))?.len() {
             return Err(Nak::new(NakError::Eof));
@@ -344,10 +486,10 @@ impl FtpServer {
         Ok(Data::truncated(&buf[..n]))
     }
 
-    fn burst(&mut self, request: &Payload, reply: Reply) -> Vec<Payload> {
+    fn burst(&mut self, key: SessionKey, request: &Payload, reply: Reply) -> Vec<Payload> {
         let count = read_count(request);
-        let file = match self.session_file(request.session, Mode::Read) {
-            Ok(file) => file,
+        let file = match session_in(&mut self.sessions, key, Mode::Read) {
+            Ok(session) => &mut session.file,
             Err(nak) => return vec![reply.nak(nak)],
         };
         let len = match file.metadata() {
@@ -392,18 +534,43 @@ impl FtpServer {
         out
     }
 
-    fn write(&mut self, request: &Payload) -> Result<Data, Nak> {
-        let max = self.limits.max_file_bytes;
-        let file = self.session_file(request.session, Mode::Write)?;
-        let data = request.data.as_slice();
-        let offset = u64::from(request.offset);
-        if offset + data.len() as u64 > max {
-            return Err(Nak::errno(EFBIG));
+    fn write(&mut self, key: SessionKey, request: &Payload) -> Result<Data, Nak> {
+        let max_file = self.limits.max_file_bytes;
+        let session = session_in(&mut self.sessions, key, Mode::Write)?;
+        let written = write_at(
+            &mut session.file,
+            u64::from(request.offset),
+            request.data.as_slice(),
+            max_file,
+            &mut self.usage,
+        );
+        if written.is_err() && session.created.is_some() {
+            self.abandon(key);
         }
-        file.seek(SeekFrom::Start(offset))
-            .and_then(|_| file.write_all(data))
-            .map_err(|e| io_nak(&e))?;
-        Ok(Data::EMPTY)
+        written.map(|()| Data::EMPTY)
+    }
+
+    /// Closes a session whose upload failed and removes the file it created, if its
+    /// path still names that file (a file renamed over it since is not ours to remove).
+    fn abandon(&mut self, key: SessionKey) {
+        let Some(session) = self.sessions.remove(&key) else {
+            return;
+        };
+        let Some(path) = session.created else { return };
+        let Ok(ours) = session.file.metadata() else {
+            return;
+        };
+        let named = fs::symlink_metadata(&path).is_ok_and(|m| same_file(&m, &ours));
+        if !named {
+            return;
+        }
+        match fs::remove_file(&path) {
+            Ok(()) => {
+                self.usage.resized(ours.len(), 0);
+                log::info!("FTP: failed upload {} removed", path.display());
+            }
+            Err(e) => log::warn!("FTP: cannot remove failed upload {}: {e}", path.display()),
+        }
     }
 
     fn list(&self, request: &Payload) -> Result<Data, Nak> {
@@ -423,17 +590,19 @@ impl FtpServer {
         Ok(Data::truncated(&out))
     }
 
-    fn remove(&self, request: &Payload, directory: bool) -> Result<Data, Nak> {
+    fn remove(&mut self, request: &Payload, directory: bool) -> Result<Data, Nak> {
         let target = self.resolve(request)?;
         if target.is_root {
             return Err(Nak::new(NakError::FileProtected));
         }
-        let removed = if directory {
-            fs::remove_dir(&target.path)
+        if directory {
+            // Only an empty directory goes: no bytes with it.
+            fs::remove_dir(&target.path).map_err(|e| io_nak(&e))?;
         } else {
-            fs::remove_file(&target.path)
-        };
-        removed.map_err(|e| io_nak(&e))?;
+            let bytes = regular_len(&target.path);
+            fs::remove_file(&target.path).map_err(|e| io_nak(&e))?;
+            self.usage.resized(bytes, 0);
+        }
         Ok(Data::EMPTY)
     }
 
@@ -446,7 +615,7 @@ impl FtpServer {
         Ok(Data::EMPTY)
     }
 
-    fn truncate(&self, request: &Payload) -> Result<Data, Nak> {
+    fn truncate(&mut self, request: &Payload) -> Result<Data, Nak> {
         let target = self.resolve(request)?;
         if target.is_root {
             return Err(Nak::new(NakError::FileProtected));
@@ -459,14 +628,20 @@ impl FtpServer {
             .write(true)
             .open(&target.path)
             .map_err(|e| io_nak(&e))?;
-        if !file.metadata().map_err(|e| io_nak(&e))?.is_file() {
+        let meta = file.metadata().map_err(|e| io_nak(&e))?;
+        if !meta.is_file() {
             return Err(Nak::errno(EISDIR));
         }
-        file.set_len(len).map_err(|e| io_nak(&e))?;
+        let before = meta.len();
+        self.usage.fits(len.saturating_sub(before))?;
+        let cut = file.set_len(len);
+        let after = file.metadata().map_or(len, |m| m.len());
+        self.usage.resized(before, after);
+        cut.map_err(|e| io_nak(&e))?;
         Ok(Data::EMPTY)
     }
 
-    fn rename(&self, request: &Payload) -> Result<Data, Nak> {
+    fn rename(&mut self, request: &Payload) -> Result<Data, Nak> {
         let (from, to) =
             request_paths(request.data.as_slice()).map_err(|e| jail_nak(&e, request.opcode))?;
         let resolve = |p| {
@@ -478,7 +653,15 @@ impl FtpServer {
         if from.is_root || to.is_root {
             return Err(Nak::new(NakError::FileProtected));
         }
+        // A regular file renamed over goes with its bytes (unless it is the one moved).
+        let moved = fs::symlink_metadata(&from.path).ok();
+        let replaced = fs::symlink_metadata(&to.path)
+            .ok()
+            .filter(|m| m.is_file() && !moved.as_ref().is_some_and(|f| same_file(f, m)));
         fs::rename(&from.path, &to.path).map_err(|e| io_nak(&e))?;
+        if let Some(replaced) = replaced {
+            self.usage.resized(replaced.len(), 0);
+        }
         Ok(Data::EMPTY)
     }
 
@@ -500,6 +683,125 @@ impl FtpServer {
         }
         Ok(Data::truncated(&crc.finish().to_le_bytes()))
     }
+}
+
+/// A session's key: its sender and id.
+type SessionKey = (Sender, u8);
+
+/// The sender's session `key`, open in `mode`.
+fn session_in(sessions: &mut Sessions, key: SessionKey, mode: Mode) -> Result<&mut Session, Nak> {
+    let session = sessions
+        .get_mut(&key)
+        .ok_or(Nak::new(NakError::InvalidSession))?;
+    if session.mode != mode {
+        return Err(Nak::new(NakError::Fail));
+    }
+    Ok(session)
+}
+
+/// The ACK data of an open on `file`: nothing for CreateFile, else the file's size.
+fn open_answer(file: &File, opcode: Opcode) -> Result<Data, Nak> {
+    let meta = file.metadata().map_err(|e| io_nak(&e))?;
+    if !meta.is_file() {
+        return Err(Nak::errno(EISDIR));
+    }
+    let size = u32::try_from(meta.len()).map_err(|_| Nak::errno(EFBIG));
+    Ok(match opcode {
+        Opcode::CreateFile => Data::EMPTY,
+        _ => Data::truncated(&size?.to_le_bytes()),
+    })
+}
+
+/// Writes `data` at `offset` within the per-file cap (EFBIG) and the quota (ENOSPC),
+/// counting what the file grew by.
+fn write_at(
+    file: &mut File,
+    offset: u64,
+    data: &[u8],
+    max_file: u64,
+    usage: &mut Usage,
+) -> Result<(), Nak> {
+    let end = offset + data.len() as u64;
+    if end > max_file {
+        return Err(Nak::errno(EFBIG));
+    }
+    let meta = file.metadata().map_err(|e| io_nak(&e))?;
+    if !linked(&meta) {
+        // Removed or renamed over since it was opened: bytes written now would be
+        // nobody's (and never counted back when the session closes).
+        return Err(Nak::new(NakError::FileNotFound));
+    }
+    let before = meta.len();
+    usage.fits(end.saturating_sub(before))?;
+    let written = file
+        .seek(SeekFrom::Start(offset))
+        .and_then(|_| file.write_all(data));
+    let guess = if data.is_empty() {
+        before
+    } else {
+        before.max(end)
+    };
+    let after = file.metadata().map_or(guess, |m| m.len());
+    usage.resized(before, after);
+    written.map_err(|e| io_nak(&e))
+}
+
+/// The length of `path` when it is a regular file (not a link), else 0.
+fn regular_len(path: &Path) -> u64 {
+    fs::symlink_metadata(path).map_or(0, |m| if m.is_file() { m.len() } else { 0 })
+}
+
+/// Bytes in the regular files under `root` (links not followed; what cannot be read is
+/// left out, with a warning).
+fn bytes_under(root: &Path) -> u64 {
+    let mut total = 0u64;
+    let mut dirs = vec![root.to_path_buf()];
+    while let Some(dir) = dirs.pop() {
+        let entries = match fs::read_dir(&dir) {
+            Ok(entries) => entries,
+            Err(e) => {
+                log::warn!("FTP quota: cannot read {}: {e}", dir.display());
+                continue;
+            }
+        };
+        for entry in entries.flatten() {
+            let Ok(kind) = entry.file_type() else {
+                continue;
+            };
+            if kind.is_dir() {
+                dirs.push(entry.path());
+            } else if kind.is_file() {
+                total = total.saturating_add(entry.metadata().map_or(0, |m| m.len()));
+            }
+        }
+    }
+    total
+}
+
+/// Whether two metadata are of the same file.
+#[cfg(unix)]
+fn same_file(a: &fs::Metadata, b: &fs::Metadata) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    (a.dev(), a.ino()) == (b.dev(), b.ino())
+}
+
+/// Whether two metadata are of the same file (unknown here: never assumed).
+#[cfg(not(unix))]
+fn same_file(_: &fs::Metadata, _: &fs::Metadata) -> bool {
+    false
+}
+
+/// Whether an open file still has a name.
+#[cfg(unix)]
+fn linked(meta: &fs::Metadata) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    meta.nlink() > 0
+}
+
+/// Whether an open file still has a name (unknown here: assumed).
+#[cfg(not(unix))]
+fn linked(_: &fs::Metadata) -> bool {
+    true
 }
 
 /// Bytes a read request asks for: its `size`, 0 meaning the whole data field.

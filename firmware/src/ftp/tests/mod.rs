@@ -1,9 +1,11 @@
-//! The server through `handle` only, as a client sees it: transfers (uploads,
-//! downloads, bursts, listings, resends), refusals (paths, caps, garbage), and a
-//! fixed-seed fuzz loop.
+//! The server through `handle`/`handle_from` only, as a client sees it: transfers
+//! (uploads, downloads, bursts, listings, resends), refusals (paths, caps, garbage),
+//! several senders at once, the quota, and a fixed-seed fuzz loop.
 
 mod fuzz;
+mod quota;
 mod refusals;
+mod senders;
 mod transfer;
 
 use std::fs;
@@ -60,14 +62,19 @@ impl Tree {
     }
 }
 
-/// A client that numbers its requests.
+/// A client that numbers its requests, sending as one MAVLink sender.
 struct Client {
     seq: u16,
+    sender: Sender,
 }
 
 impl Client {
     fn new() -> Client {
-        Client { seq: 0 }
+        Client::from(ONLY_SENDER)
+    }
+
+    fn from(sender: Sender) -> Client {
+        Client { seq: 0, sender }
     }
 
     /// The next request (not sent).
@@ -84,10 +91,16 @@ impl Client {
         p
     }
 
-    /// Sends one request; every response must decode, answer it and keep its session.
+    /// Sends one request as the one client; every response must decode, answer it and
+    /// keep its session.
     fn send(server: &mut FtpServer, request: &Payload) -> Vec<Payload> {
+        Client::send_from(server, ONLY_SENDER, request)
+    }
+
+    /// Sends one request as `sender` (checked as [`Client::send`]).
+    fn send_from(server: &mut FtpServer, sender: Sender, request: &Payload) -> Vec<Payload> {
         let responses: Vec<_> = server
-            .handle(&request.encode())
+            .handle_from(sender, &request.encode())
             .iter()
             .map(|raw| Payload::decode(raw).unwrap())
             .collect();
@@ -110,7 +123,7 @@ impl Client {
         data: &[u8],
     ) -> Payload {
         let request = self.request(opcode, session, offset, data);
-        let mut responses = Client::send(server, &request);
+        let mut responses = Client::send_from(server, self.sender, &request);
         assert_eq!(responses.len(), 1, "{opcode:?}");
         responses.remove(0)
     }
@@ -136,6 +149,21 @@ fn nak_error(p: &Payload) -> NakError {
 
 fn pattern(len: usize) -> Vec<u8> {
     (0..len).map(|i| (i * 31 + i / 7) as u8).collect()
+}
+
+/// Bytes in the regular files under `dir`, as the disk has them.
+fn bytes_on_disk(dir: &Path) -> u64 {
+    let mut total = 0;
+    for entry in fs::read_dir(dir).unwrap() {
+        let entry = entry.unwrap();
+        let kind = entry.file_type().unwrap();
+        if kind.is_dir() {
+            total += bytes_on_disk(&entry.path());
+        } else if kind.is_file() {
+            total += entry.metadata().unwrap().len();
+        }
+    }
+    total
 }
 
 /// Uploads `content` to `path` in `chunk`-byte writes on session `session`.

@@ -103,7 +103,10 @@ fn size_cap_refuses_writes_and_truncation_past_it() {
     };
     let mut server = tree.server(limits);
     let mut client = Client::new();
-    acked(&client.call(&mut server, Opcode::CreateFile, 0, 0, b"f"));
+    // A file that was there before (one the session creates goes when a write fails:
+    // `quota::a_refused_upload_leaves_no_partial_file`).
+    fs::write(tree.root().join("f"), b"").unwrap();
+    acked(&client.call(&mut server, Opcode::OpenFileWO, 0, 0, b"f"));
     acked(&client.call(&mut server, Opcode::WriteFile, 0, 980, &[1; 20]));
     let over = client.call(&mut server, Opcode::WriteFile, 0, 990, &[1; 20]);
     assert_eq!(nak_of(&over), Nak::errno(27), "EFBIG");

@@ -6,6 +6,10 @@ use std::time::Duration;
 
 use mavlink::dialects::ardupilotmega::{COMMAND_ACK_DATA, MavCmd, MavMessage, MavResult};
 
+/// How long `IN_PROGRESS` answers may keep one command pending, from its first send:
+/// past it the command fails, however many more arrive.
+pub const IN_PROGRESS_LIMIT: Duration = Duration::from_secs(30);
+
 /// A command to send.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CommandSpec {
@@ -34,6 +38,7 @@ pub enum CommandOutcome {
 #[derive(Debug, Clone)]
 struct InFlight {
     spec: CommandSpec,
+    first_sent: Duration,
     sent_at: Duration,
     attempts: u32,
 }
@@ -112,6 +117,7 @@ impl Commander {
         let msg = self.message(&spec, 0);
         self.in_flight = Some(InFlight {
             spec,
+            first_sent: now,
             sent_at: now,
             attempts: 1,
         });
@@ -130,10 +136,23 @@ impl Commander {
                 self.in_flight = None;
                 Some(CommandOutcome::Accepted(cmd))
             }
-            MavResult::MAV_RESULT_IN_PROGRESS => {
+            MavResult::MAV_RESULT_IN_PROGRESS
+                if now.saturating_sub(f.first_sent) < IN_PROGRESS_LIMIT =>
+            {
                 // Still working: wait another timeout without spending a try.
                 f.sent_at = now;
                 None
+            }
+            MavResult::MAV_RESULT_IN_PROGRESS => {
+                self.in_flight = None;
+                self.failures += 1;
+                Some(CommandOutcome::Failed(
+                    cmd,
+                    format!(
+                        "{cmd:?} still in progress after {} s",
+                        IN_PROGRESS_LIMIT.as_secs()
+                    ),
+                ))
             }
             MavResult::MAV_RESULT_TEMPORARILY_REJECTED if f.attempts <= self.retries => {
                 // Worth another try after the timeout; poll resends.
@@ -265,5 +284,29 @@ mod tests {
             Some(CommandOutcome::Failed(_, why)) => assert!(why.contains("DENIED"), "{why}"),
             other => panic!("{other:?}"),
         }
+    }
+
+    #[test]
+    fn in_progress_answers_cannot_keep_a_command_pending_for_ever() {
+        let mut c = Commander::new(Duration::from_secs(1), 0);
+        c.start(CommandSpec::new(ARM, [1.0; 7]), Duration::ZERO);
+        let mut t = Duration::ZERO;
+        let mut outcome = None;
+        // One IN_PROGRESS every half second, for ever: the command must still end.
+        while outcome.is_none() && t < IN_PROGRESS_LIMIT * 2 {
+            t += Duration::from_millis(500);
+            outcome = c.on_ack(&ack(ARM, MavResult::MAV_RESULT_IN_PROGRESS), t);
+            assert_eq!(c.poll(t), CommandPoll::Wait);
+        }
+        match outcome {
+            Some(CommandOutcome::Failed(cmd, why)) => {
+                assert_eq!(cmd, ARM);
+                assert!(why.contains("still in progress"), "{why}");
+            }
+            other => panic!("{other:?} after {t:?}"),
+        }
+        assert!(t >= IN_PROGRESS_LIMIT && t <= IN_PROGRESS_LIMIT + Duration::from_secs(1));
+        assert!(!c.busy());
+        assert_eq!(c.failures, 1);
     }
 }

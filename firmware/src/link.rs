@@ -8,13 +8,22 @@
 //! (system and component) can move the peer, so one foreign datagram cannot repoint the
 //! setpoint stream. Until a peer is known nothing can be sent.
 //!
+//! Each link knows which side it faces ([`Via`]): the flight controller's (the default),
+//! the ground's, or one shared by both (a legacy setup); every frame it admits carries
+//! that, so ground traffic never becomes telemetry. A ground link answers the sender of
+//! the latest frame it admitted and is never pinned to an autopilot.
+//!
 //! Keyed ([`Link::sign_with`]), every frame sent is signed (MAVLink 2 signing) and frames
 //! received are checked: a bad signature or a replayed timestamp is refused, MAVLink 1 is
 //! refused, a timestamp from the future is refused, and an unsigned frame is refused
-//! unless it is flight-controller telemetry
-//! ([`passes_unsigned`]): the companion's link to the autopilot is a wire on the vehicle,
-//! and autopilots sign per link, so their telemetry may come unsigned; whatever commands
-//! the companion (commands, FTP, anything else) must be signed. Each refusal is counted.
+//! unless it is flight-controller telemetry ([`passes_unsigned`]) on the flight
+//! controller's own link: that link is a wire on the vehicle, and autopilots sign per
+//! link, so their telemetry may come unsigned; whatever commands the companion
+//! (commands, FTP, anything else) must be signed, and on a ground or shared link every
+//! frame must. Each refusal is counted.
+//!
+//! A turn reads at most [`RECV_DATAGRAMS`] datagrams, [`RECV_BYTES`] bytes and (past the
+//! datagram that reaches it) [`RECV_FRAMES`] frames, so no flood holds the loop.
 //! [`Link::sign_resuming`] starts from a persisted timestamp (see [`crate::signing::persist`]).
 
 use std::io::ErrorKind;
@@ -26,6 +35,7 @@ use mavlink::{MavHeader, MavlinkVersion, Message as _};
 use serde::Serialize;
 use thiserror::Error;
 
+pub use crate::mavparse::Via;
 use crate::mavparse::{
     Auth, MalformedCounts, Received, encode_v2, encode_v2_signed, parse_authenticated,
 };
@@ -99,6 +109,8 @@ pub struct LinkStats {
 pub const RECV_DATAGRAMS: usize = 64;
 /// Most bytes one [`Link::recv`] reads.
 pub const RECV_BYTES: usize = 128 * 1024;
+/// Frames after which one [`Link::recv`] reads no further datagram.
+pub const RECV_FRAMES: usize = 512;
 
 /// The MAVLink link.
 #[derive(Debug)]
@@ -114,6 +126,8 @@ pub struct Link {
     buf: Vec<u8>,
     /// `udpin`: the autopilot the peer is pinned to, once heard.
     pinned: Option<(u8, u8)>,
+    /// Which side this link faces.
+    via: Via,
     signing: Option<(Signer, Verifier)>,
     refused: SigningCounts,
     /// Copies of every datagram in (`true`) and out, while tapped (the flight recorder).
@@ -171,10 +185,22 @@ impl Link {
             stats: LinkStats::default(),
             buf: vec![0u8; 65_536],
             pinned: None,
+            via: Via::FlightController,
             signing: None,
             refused: SigningCounts::default(),
             tap: None,
         })
+    }
+
+    /// Says which side the link faces (the flight controller's until set).
+    pub fn facing(mut self, via: Via) -> Self {
+        self.via = via;
+        self
+    }
+
+    /// Which side the link faces.
+    pub fn via(&self) -> Via {
+        self.via
     }
 
     /// Keys the link: signs everything sent as `link_id`, checks everything received
@@ -277,8 +303,10 @@ impl Link {
         }
     }
 
-    /// Waits up to `wait` for a datagram, then reads what else is queued, up to
-    /// [`RECV_DATAGRAMS`] datagrams or [`RECV_BYTES`] bytes; returns the well-formed frames.
+    /// Waits up to `wait` for a datagram (zero: does not wait), then reads what else is
+    /// queued, up to [`RECV_DATAGRAMS`] datagrams, [`RECV_BYTES`] bytes or
+    /// [`RECV_FRAMES`] frames; returns the well-formed frames, each marked with the
+    /// link's [`Via`].
     pub fn recv(&mut self, wait: Duration) -> Vec<Received> {
         let mut out = Vec::new();
         let mut first = true;
@@ -288,11 +316,11 @@ impl Link {
             verifier.set_wall(trusted_timestamp(wall_now()));
         }
         loop {
-            if datagrams >= RECV_DATAGRAMS || bytes >= RECV_BYTES {
+            if datagrams >= RECV_DATAGRAMS || bytes >= RECV_BYTES || out.len() >= RECV_FRAMES {
                 self.stats.recv_budget_hits += 1;
                 return out;
             }
-            let r = if first {
+            let r = if first && !wait.is_zero() {
                 first = false;
                 let wait = wait.max(Duration::from_micros(100));
                 if self.socket.set_nonblocking(false).is_err()
@@ -302,6 +330,7 @@ impl Link {
                 }
                 self.socket.recv_from(&mut self.buf)
             } else {
+                first = false;
                 if self.socket.set_nonblocking(true).is_err() {
                     return out;
                 }
@@ -337,10 +366,11 @@ impl Link {
     /// The datagram's frames this link accepts (signing rules applied when keyed).
     fn admit(&mut self, n: usize) -> Vec<Received> {
         let datagram = &self.buf[..n];
+        let via = self.via;
         let Some((_, verifier)) = &mut self.signing else {
             return parse_authenticated(datagram, &mut self.malformed, None)
                 .into_iter()
-                .map(|(r, _)| r)
+                .map(|(r, _)| Received { via, ..r })
                 .collect();
         };
         let refused = &mut self.refused;
@@ -349,11 +379,13 @@ impl Link {
         for (r, auth) in frames {
             if r.version == MavlinkVersion::V1 {
                 self.refused.mavlink1 += 1;
-            } else if auth != Auth::Verified && !passes_unsigned(&r.message) {
+            } else if auth != Auth::Verified
+                && !(via.passes_unsigned_telemetry() && passes_unsigned(&r.message))
+            {
                 self.refused.unsigned += 1;
                 log::debug!("unsigned {} refused", r.message.message_name());
             } else {
-                out.push(r);
+                out.push(Received { via, ..r });
             }
         }
         out
@@ -362,6 +394,11 @@ impl Link {
     /// `udpin`: answer the sender, until an autopilot pins the link to itself.
     fn learn_peer(&mut self, frames: &[Received], from: SocketAddr) {
         if self.fixed_peer || frames.is_empty() {
+            return;
+        }
+        if self.via == Via::Ground {
+            // No autopilot is on this side: whoever a ground station's heartbeat claims.
+            self.peer = Some(from);
             return;
         }
         match self.pinned {
@@ -382,6 +419,89 @@ impl Link {
                 }
             }
         }
+    }
+}
+
+/// The companion's links: the flight controller's, and the ground's when it has its own.
+/// Frames come in marked with the link's [`Via`]; answers go back on the link a request
+/// came in on; announcements (heartbeats) go on both.
+#[derive(Debug)]
+pub struct Links {
+    /// The flight controller's link ([`Via::FlightController`], or [`Via::Shared`] when
+    /// there is no ground link).
+    pub fc: Link,
+    /// The ground link ([`Via::Ground`]).
+    pub ground: Option<Link>,
+}
+
+impl Links {
+    /// The flight controller's link alone: it carries the ground's traffic too.
+    pub fn shared(fc: Link) -> Self {
+        Self {
+            fc: fc.facing(Via::Shared),
+            ground: None,
+        }
+    }
+
+    /// Two links, never confused.
+    pub fn separate(fc: Link, ground: Link) -> Self {
+        Self {
+            fc: fc.facing(Via::FlightController),
+            ground: Some(ground.facing(Via::Ground)),
+        }
+    }
+
+    /// Frames from both: the flight controller's link waits up to `wait`, the ground's
+    /// only takes what is queued. Each is bounded as [`Link::recv`] is.
+    pub fn recv(&mut self, wait: Duration) -> Vec<Received> {
+        let mut frames = self.fc.recv(wait);
+        if let Some(g) = &mut self.ground {
+            frames.extend(g.recv(Duration::ZERO));
+        }
+        frames
+    }
+
+    /// Sends to the flight controller.
+    pub fn send(&mut self, m: &MavMessage) -> bool {
+        self.fc.send(m)
+    }
+
+    /// Answers on the link `via` names (the flight controller's when there is no ground
+    /// link).
+    pub fn reply(&mut self, via: Via, m: &MavMessage) -> bool {
+        match (&mut self.ground, via) {
+            (Some(g), Via::Ground) => g.send(m),
+            _ => self.fc.send(m),
+        }
+    }
+
+    /// Sends on every link.
+    pub fn announce(&mut self, m: &MavMessage) {
+        self.fc.send(m);
+        if let Some(g) = &mut self.ground {
+            g.send(m);
+        }
+    }
+
+    /// Malformed input, both links together.
+    pub fn malformed(&self) -> MalformedCounts {
+        self.each(Link::malformed)
+            .fold(MalformedCounts::default(), |a, b| a + b)
+    }
+
+    /// Signing refusals, both links together.
+    pub fn refused(&self) -> SigningCounts {
+        self.each(Link::refused)
+            .fold(SigningCounts::default(), |a, b| a + b)
+    }
+
+    /// The timestamp to persist: the newest of either link (`None` unkeyed).
+    pub fn signing_timestamp(&self) -> Option<u64> {
+        self.each(Link::signing_timestamp).flatten().max()
+    }
+
+    fn each<'a, T>(&'a self, f: impl Fn(&Link) -> T + 'a) -> impl Iterator<Item = T> + 'a {
+        std::iter::once(&self.fc).chain(self.ground.as_ref()).map(f)
     }
 }
 
@@ -636,5 +756,78 @@ mod tests {
             Some(ap_addr),
             "but the setpoints stay with the autopilot"
         );
+    }
+
+    #[test]
+    fn keyed_only_the_flight_controllers_own_link_passes_unsigned_telemetry() {
+        let key = SigningKey::from_passphrase("hestia");
+        for (via, passes) in [
+            (Via::FlightController, true),
+            (Via::Shared, false),
+            (Via::Ground, false),
+        ] {
+            let (server, mut autopilot) = pair();
+            let mut server = server.facing(via);
+            server.sign_with(key.clone(), 0);
+            autopilot.system_id = 1;
+            autopilot.component_id = 1;
+            assert!(autopilot.send(&autopilot_hb()));
+            let got = server.recv(Duration::from_millis(500));
+            assert_eq!(got.len(), usize::from(passes), "{via:?}");
+            assert!(got.iter().all(|r| r.via == via), "{via:?}: frames carry the link's side");
+            assert_eq!(server.refused().unsigned, u64::from(!passes), "{via:?}");
+            // Signed, the same heartbeat passes everywhere.
+            autopilot.sign_with(key.clone(), 3);
+            assert!(autopilot.send(&autopilot_hb()));
+            assert_eq!(server.recv(Duration::from_millis(500)).len(), 1, "{via:?}");
+        }
+    }
+
+    #[test]
+    fn a_ground_link_is_never_pinned_to_an_autopilot() {
+        let (server, mut spoofer) = pair();
+        let mut server = server.facing(Via::Ground);
+        spoofer.system_id = 1;
+        spoofer.component_id = 1;
+        assert!(spoofer.send(&autopilot_hb()));
+        assert_eq!(server.recv(Duration::from_millis(500)).len(), 1);
+        let mut gcs = Link::open(Endpoint::UdpOut(server.local_addr().unwrap()), 255, 190).unwrap();
+        assert!(gcs.send(&hb()));
+        server.recv(Duration::from_millis(500));
+        let gcs_addr = SocketAddr::new("127.0.0.1".parse().unwrap(), gcs.local_addr().unwrap().port());
+        assert_eq!(server.peer(), Some(gcs_addr), "answers go to the latest ground sender");
+    }
+
+    #[test]
+    fn one_turn_reads_a_bounded_number_of_frames() {
+        let (mut server, _client) = pair();
+        let at = server.local_addr().unwrap();
+        let flood = UdpSocket::bind("127.0.0.1:0").unwrap();
+        // 40 datagrams of 50 heartbeats: 2,000 frames queued.
+        let frame = encode_v2(
+            MavHeader {
+                system_id: 9,
+                component_id: 9,
+                sequence: 0,
+            },
+            &hb(),
+        );
+        let datagram: Vec<u8> = frame.iter().copied().cycle().take(frame.len() * 50).collect();
+        for _ in 0..40 {
+            flood.send_to(&datagram, at).unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        let first = server.recv(Duration::from_millis(100)).len();
+        assert!(
+            (RECV_FRAMES..RECV_FRAMES + 50).contains(&first),
+            "{first} frames in one turn"
+        );
+        let mut total = first;
+        while total < 2000 {
+            let n = server.recv(Duration::from_millis(100)).len();
+            assert!(n > 0, "the rest comes on later turns ({total} so far)");
+            total += n;
+        }
+        assert_eq!(total, 2000);
     }
 }

@@ -25,7 +25,7 @@ use hestia_firmware::clock::{Clock, SystemClock};
 use hestia_firmware::config::{CameraSource, Config, ConfigError, ConfigFile};
 use hestia_firmware::fallback::PlannerWithFallback;
 use hestia_firmware::ftp::{FtpEndpoint, FtpLimits, FtpServer};
-use hestia_firmware::link::Link;
+use hestia_firmware::link::{Link, Links};
 use hestia_firmware::mission::{Input, Output};
 use hestia_firmware::models::check;
 use hestia_firmware::models::worker::ModelWorker;
@@ -161,7 +161,7 @@ fn open_camera(cfg: &Config) -> anyhow::Result<Box<dyn DepthCamera>> {
 /// The service with its link, camera and model store: each loop turn takes the inputs
 /// in, hands them to the service and carries out what it returns.
 struct Program {
-    link: Link,
+    links: Links,
     camera: Box<dyn DepthCamera>,
     service: Service<SystemClock>,
     models: ModelWorker,
@@ -208,8 +208,8 @@ impl Program {
         }
         self.record_mission_edges();
         for mut report in self.service.take_finished() {
-            report.malformed_mavlink = self.link.malformed();
-            report.signing_refused = self.link.refused();
+            report.malformed_mavlink = self.links.malformed();
+            report.signing_refused = self.links.refused();
             report.camera_buffer_peak = self.camera.buffer_peak() as u64;
             report.longest_stall_ms = self.longest_stall.as_secs_f64() * 1e3;
             self.longest_stall = Duration::ZERO;
@@ -238,10 +238,10 @@ impl Program {
             rec.record(Record::MissionStart { metadata, model });
         }
         if flying != self.recording {
-            self.link.set_tap(flying);
+            self.links.fc.set_tap(flying);
             self.recording = flying;
         }
-        for (inbound, bytes) in self.link.take_tapped() {
+        for (inbound, bytes) in self.links.fc.take_tapped() {
             rec.record(Record::Mavlink { inbound, bytes });
         }
     }
@@ -250,8 +250,12 @@ impl Program {
         for o in outputs {
             match o {
                 Output::Send(m) => {
-                    self.link.send(&m);
+                    self.links.send(&m);
                 }
+                Output::Reply(via, m) => {
+                    self.links.reply(via, &m);
+                }
+                Output::Announce(m) => self.links.announce(&m),
                 Output::Capture { seq, fc_time_us } => {
                     if let Err(e) = self.camera.request(seq, fc_time_us) {
                         self.camera_faults.push_back(e);
@@ -290,14 +294,14 @@ impl Program {
             self.feed(Input::Shutdown);
         }
         let now = self.status_clock.now();
-        for r in self.link.recv(LINK_WAIT) {
+        for r in self.links.recv(LINK_WAIT) {
             let served = self
                 .ftp
                 .as_mut()
                 .and_then(|f| f.on_message(&r, self.service.flying(), now));
             match served {
                 Some(answers) => answers.iter().for_each(|m| {
-                    self.link.send(m);
+                    self.links.reply(r.via, m);
                 }),
                 None => self.feed(Input::Mavlink(&r)),
             }
@@ -305,7 +309,7 @@ impl Program {
         if let Some(f) = &mut self.ftp {
             f.tick(now);
         }
-        if let (Some(s), Some(t)) = (&mut self.stamps, self.link.signing_timestamp()) {
+        if let (Some(s), Some(t)) = (&mut self.stamps, self.links.signing_timestamp()) {
             s.tick(now, t);
         }
         if let Some(done) = self.models.poll() {
@@ -325,13 +329,14 @@ impl Program {
             return;
         }
         self.next_status += STATUS_EVERY;
-        let m = self.link.malformed();
-        let refused = self.link.refused();
+        let m = self.links.malformed();
+        let refused = self.links.refused();
+        let ignored = self.service.telemetry_ignored();
         let (views, setpoints, camera) = self.service.mission_report().map_or((0, 0, 0), |r| {
             (r.views_taken, r.setpoints_sent, r.malformed_camera)
         });
         log::info!(
-            "status: {}, {views} views, {setpoints} setpoints, malformed MAVLink {} (bad CRC {}, truncated {}, junk bytes {}), signing refused {} (unsigned {}, MAVLink 1 {}, bad signature {}, replayed {}, future {}), camera faults {camera}",
+            "status: {}, {views} views, {setpoints} setpoints, malformed MAVLink {} (bad CRC {}, truncated {}, junk bytes {}), signing refused {} (unsigned {}, MAVLink 1 {}, bad signature {}, replayed {}, future {}), telemetry ignored: from the ground link {}, from other senders {}, camera faults {camera}",
             if self.service.flying() {
                 "flying"
             } else {
@@ -347,6 +352,8 @@ impl Program {
             refused.bad_signature,
             refused.replayed,
             refused.future,
+            ignored.from_ground,
+            ignored.foreign,
         );
     }
 }
@@ -387,23 +394,46 @@ fn start(cfg: Config, policy: StartPolicy, config_text: String) -> anyhow::Resul
         std::thread::available_parallelism().map_or(0, usize::from)
     );
     let m = &cfg.mavlink;
-    let mut link = Link::open(m.endpoint, m.system_id, m.component_id)
-        .with_context(|| format!("opening {}", m.endpoint_text))?;
+    let open = |endpoint, text: &str| {
+        Link::open(endpoint, m.system_id, m.component_id).with_context(|| format!("opening {text}"))
+    };
+    let fc = open(m.endpoint, &m.endpoint_text)?;
+    let mut links = match &m.ground {
+        Some((endpoint, text)) => Links::separate(fc, open(*endpoint, text)?),
+        None => Links::shared(fc),
+    };
     let mut stamps = None;
     if let Some((key, link_id)) = &m.signing {
         // The wall clock is read here, at the edge; the floor logic takes it as input.
         let file = TimestampFile::in_dir(&cfg.service.state_directory);
-        link.sign_resuming(key.clone(), *link_id, file.load_logged(wall_now()));
+        let persisted = file.load_logged(wall_now());
+        links.fc.sign_resuming(key.clone(), *link_id, persisted);
+        if let Some(g) = &mut links.ground {
+            g.sign_resuming(key.clone(), *link_id, persisted);
+        }
         stamps = Some(TimestampSaver::new(file));
         log::info!("MAVLink signing on (link id {link_id}): unsigned commands and FTP refused");
     }
+    let local = |l: &Link| l.local_addr().map_or("?".into(), |a| a.to_string());
     log::info!(
-        "MAVLink {} (local {}), system {} component {}",
+        "MAVLink to the flight controller {} (local {}), system {} component {}",
         m.endpoint_text,
-        link.local_addr().map_or("?".into(), |a| a.to_string()),
+        local(&links.fc),
         m.system_id,
         m.component_id
     );
+    match (&links.ground, &m.ground) {
+        (Some(g), Some((_, text))) => log::info!(
+            "ground link {text} (local {}): commands and FTP; never telemetry",
+            local(g)
+        ),
+        _ if m.signing.is_some() => log::warn!(
+            "one link for the flight controller and the ground (no mavlink.ground_endpoint): every frame must be signed, the autopilot's telemetry too"
+        ),
+        _ => log::warn!(
+            "one link for the flight controller and the ground (no mavlink.ground_endpoint), unsigned: a ground station's frames claiming the autopilot's ids cannot be told from the autopilot's"
+        ),
+    }
     let camera = open_camera(&cfg)?;
     let models = ModelWorker::open(&cfg);
     let ftp = models.uploads().and_then(|root| {
@@ -442,7 +472,7 @@ fn start(cfg: Config, policy: StartPolicy, config_text: String) -> anyhow::Resul
         );
     }
     Ok(Program {
-        link,
+        links,
         camera,
         service: Service::new(cfg, SystemClock::new(), policy, active, planners),
         models,
@@ -477,21 +507,24 @@ fn run(cli: &Cli, config: &Path) -> anyhow::Result<bool> {
     let config_text = std::fs::read_to_string(config).unwrap_or_default();
     let mut program = start(cfg, policy, config_text)?;
     while !program.turn(&stop) {}
-    if let (Some(s), Some(t)) = (&mut program.stamps, program.link.signing_timestamp()) {
+    if let (Some(s), Some(t)) = (&mut program.stamps, program.links.signing_timestamp()) {
         match s.finish(t) {
             Ok(()) => log::info!("signing timestamp {t} saved"),
             Err(e) => log::error!("{e}: frames recorded before now may pass after a restart"),
         }
     }
-    let (m, r) = (program.link.malformed(), program.link.refused());
+    let (m, r) = (program.links.malformed(), program.links.refused());
+    let ignored = program.service.telemetry_ignored();
     log::info!(
-        "stopped: malformed MAVLink {}; signing refused: unsigned {}, MAVLink 1 {}, bad signature {}, replayed {}, future {}",
+        "stopped: malformed MAVLink {}; signing refused: unsigned {}, MAVLink 1 {}, bad signature {}, replayed {}, future {}; telemetry ignored: from the ground link {}, from other senders {}",
         m.total(),
         r.unsigned,
         r.mavlink1,
         r.bad_signature,
         r.replayed,
-        r.future
+        r.future,
+        ignored.from_ground,
+        ignored.foreign
     );
     if let Some(r) = program.reports.last()
         && !r.ok

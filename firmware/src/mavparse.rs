@@ -34,6 +34,20 @@ pub struct MalformedCounts {
     pub parse_errors: u64,
 }
 
+impl std::ops::Add for MalformedCounts {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        Self {
+            junk_bytes: self.junk_bytes + o.junk_bytes,
+            bad_crc: self.bad_crc + o.bad_crc,
+            truncated: self.truncated + o.truncated,
+            bad_header: self.bad_header + o.bad_header,
+            unknown_message: self.unknown_message + o.unknown_message,
+            parse_errors: self.parse_errors + o.parse_errors,
+        }
+    }
+}
+
 impl MalformedCounts {
     /// Malformed events of all kinds (junk counted once per run of bytes would hide
     /// volume, so bytes count individually).
@@ -56,6 +70,37 @@ pub struct Received {
     pub message: MavMessage,
     /// Protocol version of the frame.
     pub version: MavlinkVersion,
+    /// The link it came in on ([`Via::FlightController`] until a link says otherwise).
+    pub via: Via,
+}
+
+/// Which link a frame came in on, and so what it may be believed about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Via {
+    /// The flight controller's link, a wire on the vehicle: telemetry comes from here
+    /// (from the pinned autopilot only); keyed, its telemetry may come unsigned.
+    #[default]
+    FlightController,
+    /// The ground link (radio, Wi-Fi: strangers on it): commands and FTP, never
+    /// telemetry, whatever ids a frame claims; keyed, every frame must verify.
+    Ground,
+    /// One link for both (a legacy setup): telemetry comes from here, but a ground
+    /// station's frames routed onto it cannot be told from the autopilot's; keyed,
+    /// every frame must verify, telemetry included.
+    Shared,
+}
+
+impl Via {
+    /// Whether telemetry (positions, modes, acks) is taken from this link.
+    pub fn carries_telemetry(self) -> bool {
+        self != Via::Ground
+    }
+
+    /// Whether, keyed, an unsigned frame of flight-controller telemetry passes.
+    pub fn passes_unsigned_telemetry(self) -> bool {
+        self == Via::FlightController
+    }
 }
 
 /// How a frame was authenticated.
@@ -205,6 +250,7 @@ fn parse_at(rest: &[u8], counts: &mut MalformedCounts) -> Scan {
                     sequence: seq,
                 },
                 message,
+                via: Via::FlightController,
                 version,
             }),
         ),

@@ -56,6 +56,10 @@ pub struct Report {
     pub recorder_dropped: u64,
     /// Frames a keyed link refused (unsigned commands, MAVLink 1, bad signatures, replays).
     pub signing_refused: crate::signing::SigningCounts,
+    /// Telemetry not believed: off the ground link, or from another sender than the
+    /// pinned autopilot (spoofing, or a second vehicle on the network).
+    #[serde(default)]
+    pub telemetry_ignored: crate::telemetry::IgnoredTelemetry,
     /// Corrupt camera data and camera connection faults.
     pub malformed_camera: u64,
     /// Most bytes the camera's receive buffer ever held (filled in by the program).

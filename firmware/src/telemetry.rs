@@ -2,6 +2,13 @@
 //! position, attitude, gimbal pitch and landed state, and the pose histories that pose a
 //! depth frame at its timestamp. It decides nothing; the session and the view cycle read
 //! it.
+//!
+//! Only the flight controller's link carries telemetry ([`crate::mavparse::Via::carries_telemetry`]):
+//! frames off the ground link are never believed, whatever ids they claim. From that link
+//! only the pinned autopilot (its system and component) reports position, attitude,
+//! state and acknowledgements; the gimbal may be another component of its system.
+//! Autopilots not heard for [`AUTOPILOT_FORGOTTEN`] are forgotten, so one stray heartbeat
+//! does not block every later start.
 
 use std::time::Duration;
 
@@ -24,6 +31,9 @@ const HISTORY_LEN: usize = 256;
 const REBOOT_BACKSTEP_US: u64 = 1_000_000;
 /// Distinct autopilots remembered (more than one is enough to refuse a start).
 const AUTOPILOTS_KEPT: usize = 8;
+/// An autopilot that has not sent a heartbeat for this long is no longer counted
+/// (autopilots send one a second).
+pub(crate) const AUTOPILOT_FORGOTTEN: Duration = Duration::from_secs(5);
 
 /// The autopilot we talk to.
 #[derive(Debug, Clone, Copy)]
@@ -72,8 +82,11 @@ pub(crate) struct Telemetry {
     /// When the gimbal last reported, and its camera pitch.
     pub gimbal: Option<(Duration, f32)>,
     pub landed_state: Option<MavLandedState>,
-    /// Every autopilot (system, component) that sent a heartbeat, first first.
-    autopilots: Vec<(u8, u8)>,
+    /// Every autopilot (system, component) heard lately, first first, with when.
+    autopilots: Vec<(u8, u8, Duration)>,
+    /// Telemetry that came over the ground link or from another sender than the pinned
+    /// autopilot, and was not believed.
+    pub ignored: IgnoredTelemetry,
     positions: History<Vec3>,
     yaws: History<Angle>,
     pitches: History<Angle>,
@@ -98,6 +111,7 @@ impl Telemetry {
             gimbal: None,
             landed_state: None,
             autopilots: Vec::new(),
+            ignored: IgnoredTelemetry::default(),
             positions: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
             yaws: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
             pitches: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
@@ -117,9 +131,10 @@ impl Telemetry {
         self.fc.map(|f| f.autopilot)
     }
 
-    /// Every autopilot heard (system, component), the one we talk to first.
-    pub fn autopilots_heard(&self) -> &[(u8, u8)] {
-        &self.autopilots
+    /// Every autopilot (system, component) heard within [`AUTOPILOT_FORGOTTEN`] of the
+    /// latest heartbeat, the one we talk to first.
+    pub fn autopilots_heard(&self) -> impl Iterator<Item = (u8, u8)> + '_ {
+        self.autopilots.iter().map(|&(s, c, _)| (s, c))
     }
 
     /// Whether a flight controller to talk to was configured (not "the first heard").
@@ -147,10 +162,25 @@ impl Telemetry {
     pub fn on_mavlink<'a>(&mut self, r: &'a Received, now: Duration) -> Heard<'a> {
         let sys = r.header.system_id as u8;
         let comp = r.header.component_id;
+        if !r.via.carries_telemetry() {
+            if is_telemetry(&r.message) {
+                self.ignored.from_ground += 1;
+            }
+            return Heard::Nothing;
+        }
         if let MavMessage::HEARTBEAT(hb) = &r.message {
             return self.on_heartbeat(hb, sys, comp, now);
         }
-        if self.fc.is_none_or(|fc| sys != fc.system) {
+        let Some(fc) = self.fc else {
+            return Heard::Nothing;
+        };
+        let from_fc = (sys, comp) == (fc.system, fc.component);
+        // A gimbal device is another component of the autopilot's system.
+        let gimbal = sys == fc.system && matches!(r.message, MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(_));
+        if !from_fc && !gimbal {
+            if is_telemetry(&r.message) {
+                self.ignored.foreign += 1;
+            }
             return Heard::Nothing;
         }
         match &r.message {
@@ -173,12 +203,9 @@ impl Telemetry {
                     self.gimbal = Some((now, pitch));
                 }
             }
-            // Only the autopilot itself completes our commands: an ack from another
-            // component of its system (or a foreign sender reusing its system id) is not
-            // an answer.
-            MavMessage::COMMAND_ACK(ack) if self.fc.is_some_and(|fc| comp == fc.component) => {
-                return Heard::Ack(ack);
-            }
+            // Only the autopilot itself completes our commands (checked above); an ack
+            // addressed to someone else is not an answer to us.
+            MavMessage::COMMAND_ACK(ack) => return Heard::Ack(ack),
             MavMessage::STATUSTEXT(t) => {
                 let text = t.text.to_str().unwrap_or("<non-UTF-8 text>");
                 match t.severity {
@@ -248,8 +275,13 @@ impl Telemetry {
             // Ground stations, gimbals, other companions: not a flight controller.
             _ => return Heard::Nothing,
         };
-        if !self.autopilots.contains(&(sys, comp)) && self.autopilots.len() < AUTOPILOTS_KEPT {
-            self.autopilots.push((sys, comp));
+        self.autopilots
+            .retain(|&(s, c, t)| (s, c) == (sys, comp) || now.saturating_sub(t) < AUTOPILOT_FORGOTTEN);
+        let kept = self.autopilots.len();
+        match self.autopilots.iter_mut().find(|(s, c, _)| (*s, *c) == (sys, comp)) {
+            Some(a) => a.2 = now,
+            None if kept < AUTOPILOTS_KEPT => self.autopilots.push((sys, comp, now)),
+            None => {}
         }
         let (want_sys, want_comp) = self.target;
         if (want_sys != 0 && sys != want_sys) || (want_comp != 0 && comp != want_comp) {
@@ -311,4 +343,28 @@ impl Telemetry {
         let pitch = self.gimbal.map_or(0.0, |g| g.1);
         CameraPose::new(p.enu, self.yaw?, pitch).ok()
     }
+}
+
+/// Telemetry refused as telemetry, by why.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct IgnoredTelemetry {
+    /// Off the ground link (whatever ids it claimed).
+    pub from_ground: u64,
+    /// On the flight controller's link, from another sender than the pinned autopilot.
+    pub foreign: u64,
+}
+
+/// Messages that would change what the companion believes about the vehicle.
+fn is_telemetry(m: &MavMessage) -> bool {
+    matches!(
+        m,
+        MavMessage::LOCAL_POSITION_NED(_)
+            | MavMessage::ATTITUDE(_)
+            | MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(_)
+            | MavMessage::EXTENDED_SYS_STATE(_)
+            | MavMessage::COMMAND_ACK(_)
+    ) || matches!(m, MavMessage::HEARTBEAT(h) if matches!(
+        h.autopilot,
+        MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA | MavAutopilot::MAV_AUTOPILOT_PX4
+    ))
 }

@@ -63,8 +63,9 @@ pub struct SitlArgs {
     /// Extra flag for `hestia-vehicle` (repeatable), e.g. `--vehicle-arg=--corrupt-every=3`.
     #[arg(long, allow_hyphen_values = true)]
     pub vehicle_arg: Vec<String>,
-    /// Extra line for the firmware's TOML config, appended after `[planner]` keys are
-    /// written (repeatable), e.g. `--firmware-toml='[timeouts]' --firmware-toml='fly_s = 30'`.
+    /// Extra line for the firmware's TOML config (repeatable), merged into the written
+    /// one: a line before any header is a `[planner]` key, and any section may be given,
+    /// e.g. `--firmware-toml='[timeouts]' --firmware-toml='fly_s = 30'`.
     #[arg(long, allow_hyphen_values = true)]
     pub firmware_toml: Vec<String>,
     /// Fail unless the final face coverage reaches this.
@@ -78,6 +79,12 @@ pub struct SitlArgs {
     /// The ground-station UDP port on 127.0.0.1 with `--serve` (0: any free port).
     #[arg(long, default_value_t = 14551, requires = "serve")]
     pub gcs_port: u16,
+    /// A MAVLink 2 signing key file (64 hex digits): the firmware is keyed with it and
+    /// gets its own ground link (`mavlink.ground_endpoint`) on a free loopback port; with
+    /// `--serve`, the printed `--connect` URL is that link (pass the same `--key` to
+    /// `hestia flash`).
+    #[arg(long, value_name = "FILE")]
+    pub key: Option<PathBuf>,
 }
 
 /// A binary next to the running one.
@@ -403,6 +410,7 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
         views: a.views,
         firmware_toml: a.firmware_toml.clone(),
         serve: a.serve.then_some(a.gcs_port),
+        key: a.key.clone(),
     })?;
     println!(
         "sitl: {}{} ({}), planner {}, {} views{}, speedup {}; logs in {}",

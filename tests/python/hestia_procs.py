@@ -29,14 +29,20 @@ def free_udp_port():
 
 class ServedPair:
     """hestia-vehicle with a ground-station port, and hestia-firmware idle behind it
-    (no --start): a ground station reaches the companion only through the vehicle."""
+    (no --start). A ground station reaches the companion through the vehicle's routing
+    (one shared link), or with `ground=True` at the companion's own ground link
+    (`mavlink.ground_endpoint`, as mavlink-router gives it on a vehicle): `url` and
+    `port` are where a ground station talks, either way."""
 
-    def __init__(self, tmp_path, extra_config="", mavlink_config=""):
+    def __init__(self, tmp_path, extra_config="", mavlink_config="", ground=False):
         for b in (FIRMWARE, VEHICLE):
             if not b.exists():
                 raise RuntimeError(f"{b} not built (cargo build --workspace; HESTIA_BIN_DIR)")
         self.mav_port = free_udp_port()
         self.gcs_port = free_udp_port()
+        self.ground_port = free_udp_port() if ground else None
+        self.port = self.ground_port or self.gcs_port
+        ground_endpoint = f'ground_endpoint = "udpin:127.0.0.1:{self.ground_port}"' if ground else ""
         self.state = tmp_path / "state"
         camera = free_port(socket.SOCK_STREAM)
         self.vehicle_log = open(tmp_path / "vehicle.log", "w")
@@ -50,6 +56,7 @@ class ServedPair:
         config.write_text(f"""
 [mavlink]
 endpoint = "udpout:127.0.0.1:{self.mav_port}"
+{ground_endpoint}
 {mavlink_config}
 [safety]
 safe_min = [-9.5, -9.5, 1.0]
@@ -81,7 +88,7 @@ state_directory = "{self.state}"
 
     @property
     def url(self):
-        return f"udpout:127.0.0.1:{self.gcs_port}"
+        return f"udpout:127.0.0.1:{self.port}"
 
     def log(self):
         return self.firmware_log_path.read_text()

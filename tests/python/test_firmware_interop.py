@@ -2,7 +2,7 @@
 
 (a) pymavlink listens as a ground station: heartbeat fields, component id, MAVLink 2;
 (b) pymavlink plays a minimal ArduPilot / PX4 vehicle that hestia-firmware detects, sets
-    the mode of, arms, and streams decodable setpoints to;
+    the mode of, arms, takes off and holds for its first capture with decodable setpoints;
 (c) random bytes, truncated and wrong-CRC frames at the firmware's MAVLink port are
     counted and the mission keeps going.
 
@@ -219,18 +219,28 @@ class MiniVehicle:
         return False
 
 
-def at_view(v):
-    # The teleporting vehicle sits at the initial view (ENU (x, y, z) = NED (y, x, -z)).
+TAKEOFF_M = 4.0
+
+
+def enu(s):
+    """A setpoint's position in ENU (x, y, z) from its NED (north, east, down)."""
+    return (s.y, s.x, -s.z)
+
+
+def at_first_capture(v):
+    """The first capture is from where the takeoff left the vehicle (before it nothing is
+    seen, so no route reaches the configured view): the teleporting vehicle holds there,
+    at the takeoff height, looking at the view's target."""
     return (
         len(v.setpoints) > 0
-        and abs(v.ned[0] - VIEW[1]) < 1e-3
-        and abs(v.ned[1] - VIEW[0]) < 1e-3
-        and abs(v.ned[2] + VIEW[2]) < 1e-3
+        and len(v.gimbal) > 0
+        and abs(v.ned[2] + TAKEOFF_M) < 0.3
+        and abs(enu(v.setpoints[-1][1])[2] - TAKEOFF_M) < 0.3
     )
 
 
-def expected_yaw_ned():
-    yaw_enu = math.atan2(LOOK_AT[1] - VIEW[1], LOOK_AT[0] - VIEW[0])
+def expected_yaw_ned(frm):
+    yaw_enu = math.atan2(LOOK_AT[1] - frm[1], LOOK_AT[0] - frm[0])
     y = math.pi / 2 - yaw_enu
     return math.atan2(math.sin(y), math.cos(y))
 
@@ -248,17 +258,23 @@ def check_setpoints(v):
         for val, lo, hi in ((east, SAFE_MIN[0], SAFE_MAX[0]), (north, SAFE_MIN[1], SAFE_MAX[1]), (up, SAFE_MIN[2], SAFE_MAX[2])):
             assert lo - 1e-4 <= val <= hi + 1e-4, f"setpoint ({s.x}, {s.y}, {s.z}) outside the safe box"
     last = v.setpoints[-1][1]
-    assert abs(last.x - VIEW[1]) < 1e-4 and abs(last.y - VIEW[0]) < 1e-4 and abs(last.z + VIEW[2]) < 1e-4
-    assert abs(math.remainder(last.yaw - expected_yaw_ned(), 2 * math.pi)) < 1e-4
+    here = enu(last)
+    # Holding still for the first capture: the last second's setpoints are one point.
+    t_end = v.setpoints[-1][0]
+    for t, s in v.setpoints:
+        if t >= t_end - 1.0:
+            assert max(abs(a - b) for a, b in zip(enu(s), here)) < 1e-4, "not holding for the capture"
+    assert abs(here[2] - TAKEOFF_M) < 0.3, f"first capture at {here}, not at the takeoff height"
+    assert abs(math.remainder(last.yaw - expected_yaw_ned(here), 2 * math.pi)) < 1e-3
     # Streamed at >= 10 Hz: over the last 2 s at least 18 setpoints.
     t_end = v.setpoints[-1][0]
     recent = [t for t, _ in v.setpoints if t >= t_end - 2.0]
     assert len(recent) >= 18, f"{len(recent)} setpoints in 2 s"
     # Camera pitch through the gimbal manager, positive up: looking down at the target.
     assert v.gimbal, "no GIMBAL_MANAGER_SET_PITCHYAW"
-    dz = LOOK_AT[2] - VIEW[2]
-    horiz = math.hypot(LOOK_AT[0] - VIEW[0], LOOK_AT[1] - VIEW[1])
-    assert abs(v.gimbal[-1].pitch - math.atan2(dz, horiz)) < 1e-4
+    dz = LOOK_AT[2] - here[2]
+    horiz = math.hypot(LOOK_AT[0] - here[0], LOOK_AT[1] - here[1])
+    assert abs(v.gimbal[-1].pitch - math.atan2(dz, horiz)) < 1e-3
 
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
@@ -270,8 +286,8 @@ def test_minimal_vehicle_is_detected_set_to_mode_armed_and_flown(tmp_path, autop
     fw = Firmware(write_config(tmp_path, f"udpout:127.0.0.1:{port}"))
     v = MiniVehicle(conn, autopilot)
     try:
-        reached = v.run(20.0, until=lambda v: at_view(v) and len(v.setpoints) >= 60)
-        assert reached, f"vehicle never flown to the first view; commands: {[c.command for _, c in v.commands]}"
+        reached = v.run(20.0, until=lambda v: at_first_capture(v) and len(v.setpoints) >= 60)
+        assert reached, f"vehicle never held for its first capture; commands: {[c.command for _, c in v.commands]}"
     finally:
         result, code, err = fw.stop(v)
     cmds = [c for _, c in v.commands]
@@ -338,7 +354,7 @@ def test_malformed_input_is_counted_while_flying(tmp_path):
                 sent += 1
                 v.run(0.01)
         v.run(1.5)
-        assert at_view(v), "the vehicle is not at the first view"
+        assert at_first_capture(v), "the vehicle is not holding for its first capture"
         assert len(v.setpoints) - n_before >= 30, "setpoints stopped under malformed input"
         hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3.0)
         assert hb is not None and hb.get_srcComponent() == 191, "no heartbeat after the noise"

@@ -29,7 +29,9 @@ MODEL_STATUS = [3, 0, 0, 0, 0, 0, 0]  # MAV_CMD_USER_1, action 3: report the act
 def pair(tmp_path):
     key_file = tmp_path / "signing.key"
     key_file.write_text(KEY.hex() + "\n")
-    p = ServedPair(tmp_path, mavlink_config=f'signing_key_file = "{key_file}"')
+    # Keyed, the companion believes only signed frames on a shared link, the autopilot's
+    # too, and the simulated autopilot does not sign: the ground has its own link.
+    p = ServedPair(tmp_path, mavlink_config=f'signing_key_file = "{key_file}"', ground=True)
     yield p
     p.close()
 
@@ -116,9 +118,9 @@ def test_no_key_a_wrong_key_and_a_replay_are_refused_and_counted(pair):
     assert companion_heartbeat(keyed) is not None
     frame = keyed.mav.command_long_encode(*COMPANION, mav.MAV_CMD_USER_1, 0, *MODEL_STATUS).pack(keyed.mav)
     raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    raw.sendto(frame, ("127.0.0.1", pair.gcs_port))
+    raw.sendto(frame, ("127.0.0.1", pair.port))
     time.sleep(0.5)
-    raw.sendto(frame, ("127.0.0.1", pair.gcs_port))
+    raw.sendto(frame, ("127.0.0.1", pair.port))
     time.sleep(0.5)
 
     counts = refused(pair)

@@ -12,12 +12,17 @@ use serde::Deserialize;
 use super::ConfigError;
 use crate::planners::PlannerName;
 
-/// `[mavlink]`: the link to the flight controller.
+/// `[mavlink]`: the link to the flight controller (and, optionally, the ground link).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MavlinkFile {
     /// `udpout:HOST:PORT` (send to the flight controller) or `udpin:HOST:PORT` (listen).
     pub endpoint: String,
+    /// The ground link's endpoint (mavlink-router's second endpoint for the companion):
+    /// ground stations' commands and FTP come here and are never taken as telemetry.
+    /// Absent: one link for both (a legacy setup; see the README).
+    #[serde(default)]
+    pub ground_endpoint: Option<String>,
     /// Our MAVLink system id (usually the vehicle's).
     #[serde(default = "defaults::system_id")]
     pub system_id: u8,

@@ -72,6 +72,8 @@ pub struct Mavlink {
     pub endpoint: Endpoint,
     /// The endpoint as configured (for logs).
     pub endpoint_text: String,
+    /// The ground link's endpoint and its text, when it has its own.
+    pub ground: Option<(Endpoint, String)>,
     /// Our system id, 1..=255.
     pub system_id: u8,
     /// Our component id, 1..=255.
@@ -86,6 +88,17 @@ pub struct Mavlink {
     pub request_streams: bool,
     /// The signing key (read and checked at start-up) and our link id; `None`: unsigned.
     pub signing: Option<(crate::signing::SigningKey, u8)>,
+}
+
+impl Mavlink {
+    /// What the flight controller's link carries: only the flight controller's traffic
+    /// when the ground has its own link, else both.
+    pub fn flight_controller_via(&self) -> crate::mavparse::Via {
+        match self.ground {
+            Some(_) => crate::mavparse::Via::FlightController,
+            None => crate::mavparse::Via::Shared,
+        }
+    }
 }
 
 /// `[scene]`, checked.
@@ -393,6 +406,37 @@ source = "none"
         match with("[service]\nmax_upload_mb = 64\nmax_upload_total_mb = 32") {
             Err(ConfigError::Invalid { key, .. }) => assert_eq!(key, "service.max_upload_total_mb"),
             other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_ground_endpoint_separates_the_links() {
+        use crate::mavparse::Via;
+        let shared = with("").unwrap();
+        assert!(shared.mavlink.ground.is_none());
+        assert_eq!(shared.mavlink.flight_controller_via(), Via::Shared);
+        let with_ground = |line: &str| {
+            Config::parse(&MINIMAL.replace(
+                "endpoint = \"udpout:127.0.0.1:14550\"",
+                &format!("endpoint = \"udpout:127.0.0.1:14550\"\n{line}"),
+            ))
+        };
+        let two = with_ground("ground_endpoint = \"udpin:127.0.0.1:14560\"").unwrap();
+        assert_eq!(two.mavlink.flight_controller_via(), Via::FlightController);
+        assert_eq!(
+            two.mavlink.ground.as_ref().map(|g| g.1.as_str()),
+            Some("udpin:127.0.0.1:14560")
+        );
+        for bad in [
+            "ground_endpoint = \"tcp:127.0.0.1:1\"",
+            "ground_endpoint = \"udpout:127.0.0.1:14550\"",
+        ] {
+            match with_ground(bad) {
+                Err(ConfigError::Invalid { key, .. }) => {
+                    assert_eq!(key, "mavlink.ground_endpoint", "{bad}")
+                }
+                other => panic!("{bad}: {other:?}"),
+            }
         }
     }
 }

@@ -106,6 +106,20 @@ fn service(s: ServiceFile, time_budget_s: f64) -> Result<ServiceSettings, Config
 fn mavlink(m: MavlinkFile) -> Result<Mavlink, ConfigError> {
     let endpoint =
         Endpoint::parse(&m.endpoint).map_err(|e| invalid("mavlink.endpoint", e.to_string()))?;
+    let ground = match &m.ground_endpoint {
+        Some(text) => {
+            let e = Endpoint::parse(text)
+                .map_err(|e| invalid("mavlink.ground_endpoint", e.to_string()))?;
+            if e == endpoint {
+                return Err(invalid(
+                    "mavlink.ground_endpoint",
+                    "must differ from mavlink.endpoint (leave it out for one shared link)",
+                ));
+            }
+            Some((e, text.clone()))
+        }
+        None => None,
+    };
     if m.system_id == 0 {
         return Err(invalid("mavlink.system_id", "must be 1..=255"));
     }
@@ -124,6 +138,7 @@ fn mavlink(m: MavlinkFile) -> Result<Mavlink, ConfigError> {
     Ok(Mavlink {
         endpoint,
         endpoint_text: m.endpoint,
+        ground,
         system_id: m.system_id,
         component_id: m.component_id,
         target_system: m.target_system,

@@ -135,6 +135,7 @@ mod tests {
                 payload: p.encode(),
             }),
             version: MavlinkVersion::V2,
+            via: crate::mavparse::Via::Ground,
         }
     }
 

@@ -174,6 +174,7 @@ impl<C: Clock> Mission<C> {
             unsettled_captures: v.unsettled_captures,
             malformed_mavlink: MalformedCounts::default(),
             signing_refused: Default::default(),
+            telemetry_ignored: self.telemetry.ignored,
             recorder_dropped: 0,
             malformed_camera: v.malformed_camera,
             camera_buffer_peak: 0,

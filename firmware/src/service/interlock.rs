@@ -40,7 +40,7 @@ pub enum Refusal {
 
 /// Whether the companion may take the vehicle now.
 pub(crate) fn check(tel: &Telemetry) -> Result<(), Refusal> {
-    let heard = tel.autopilots_heard().len();
+    let heard = tel.autopilots_heard().count();
     if heard > 1 && !tel.target_configured() {
         return Err(Refusal::SeveralAutopilots(heard));
     }
@@ -88,7 +88,7 @@ mod tests {
 
     use super::*;
     use crate::frames::LocalFrame;
-    use crate::mavparse::Received;
+    use crate::mavparse::{Received, Via};
 
     fn heartbeat(sys: u8, autopilot: MavAutopilot, mode: u32, armed: bool) -> Received {
         let base_mode = if armed {
@@ -118,6 +118,7 @@ mod tests {
             },
             message,
             version: MavlinkVersion::V2,
+            via: Via::FlightController,
         }
     }
 
@@ -206,5 +207,70 @@ mod tests {
         ] {
             assert!(r.to_string().len() <= 50, "{r}");
         }
+    }
+
+    fn on_ground(r: Received) -> Received {
+        Received {
+            via: Via::Ground,
+            ..r
+        }
+    }
+
+    #[test]
+    fn a_spoofed_disarmed_flood_on_the_ground_link_does_not_unlock_an_armed_vehicle() {
+        let mut t = Telemetry::new(LocalFrame::new(Default::default()), 0, 1);
+        t.on_mavlink(&heartbeat(1, ARDU, 0, true), Duration::ZERO);
+        for i in 0..100 {
+            // 100 Hz of "disarmed, STABILIZE" claiming to be the autopilot itself.
+            let at = Duration::from_millis(10 * i);
+            t.on_mavlink(&on_ground(heartbeat(1, ARDU, 0, false)), at);
+        }
+        assert_eq!(check(&t), Err(Refusal::Armed));
+        assert_eq!(t.ignored.from_ground, 100);
+        // The same frames on the flight controller's link would have been believed: the
+        // test can fail.
+        t.on_mavlink(&heartbeat(1, ARDU, 0, false), Duration::from_secs(1));
+        assert_eq!(check(&t), Ok(()));
+    }
+
+    #[test]
+    fn a_stray_autopilot_is_forgotten_after_a_while() {
+        let mut t = Telemetry::new(LocalFrame::new(Default::default()), 0, 1);
+        t.on_mavlink(&heartbeat(1, ARDU, 0, false), Duration::ZERO);
+        t.on_mavlink(&heartbeat(7, ARDU, 0, false), Duration::from_millis(100));
+        assert_eq!(check(&t), Err(Refusal::SeveralAutopilots(2)));
+        // The real one keeps beating; the stray one said one word.
+        for s in 1..=6 {
+            t.on_mavlink(&heartbeat(1, ARDU, 0, false), Duration::from_secs(s));
+        }
+        assert_eq!(check(&t), Ok(()));
+    }
+
+    #[test]
+    fn telemetry_comes_only_from_the_pinned_autopilot() {
+        use mavlink::dialects::ardupilotmega::LOCAL_POSITION_NED_DATA;
+        let position = |x: f32| {
+            MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                time_boot_ms: 1000,
+                x,
+                y: 0.0,
+                z: -5.0,
+                vx: 0.0,
+                vy: 0.0,
+                vz: 0.0,
+            })
+        };
+        let mut t = Telemetry::new(LocalFrame::new(Default::default()), 0, 1);
+        t.on_mavlink(&heartbeat(1, ARDU, 0, false), Duration::ZERO);
+        // Another component of the autopilot's system, then the ground link.
+        let mut other = frame(1, position(50.0));
+        other.header.component_id = 2;
+        t.on_mavlink(&other, Duration::ZERO);
+        t.on_mavlink(&on_ground(frame(1, position(60.0))), Duration::ZERO);
+        assert!(t.position.is_none(), "{:?}", t.position);
+        assert_eq!((t.ignored.foreign, t.ignored.from_ground), (1, 1));
+        t.on_mavlink(&frame(1, position(3.0)), Duration::ZERO);
+        // NED north 3 is ENU y 3.
+        assert_eq!(t.position.map(|p| p.enu.y), Some(3.0));
     }
 }

@@ -11,6 +11,7 @@
 
 pub mod ground;
 pub mod interlock;
+pub mod refusals;
 
 use std::time::Duration;
 
@@ -20,6 +21,7 @@ use crate::clock::Clock;
 use crate::config::Config;
 use crate::fallback::PlannerWithFallback;
 use crate::frames::LocalFrame;
+use crate::mavparse::Via;
 use crate::messages;
 use crate::mission::{Input, Mission};
 use crate::models::{ActiveModel, ModelDone};
@@ -28,6 +30,7 @@ use crate::report::Report;
 use crate::telemetry::Telemetry;
 use ground::{Addressed, GroundCommand, ModelAction};
 use interlock::Refusal;
+use refusals::Refusals;
 
 /// A resent start within this long of the one that started the mission is the same
 /// request (its ack was lost): accepted again, not refused as busy.
@@ -57,8 +60,10 @@ pub struct Service<C: Clock + Clone> {
     /// Who started the mission in flight, and when.
     started: Option<(u8, u8, Duration)>,
     active_model: Option<ActiveModel>,
-    /// A model action handed to the program and not yet done: (action, asked by).
-    model_busy: Option<(ModelAction, (u8, u8))>,
+    /// A model action handed to the program and not yet done: (action, asked by, on).
+    model_busy: Option<(ModelAction, (u8, u8), Via)>,
+    /// Refused commands answered at a bounded rate.
+    refusals: Refusals,
     finished: Vec<Report>,
     /// `Some(ok)` once the service is over.
     ended: Option<bool>,
@@ -102,6 +107,7 @@ impl<C: Clock + Clone> Service<C> {
             started: None,
             active_model,
             model_busy: None,
+            refusals: Refusals::default(),
             finished: Vec::new(),
             ended: None,
             stopping: false,
@@ -151,6 +157,11 @@ impl<C: Clock + Clone> Service<C> {
         std::mem::take(&mut self.finished)
     }
 
+    /// Telemetry not believed since the service started (ground link, foreign senders).
+    pub fn telemetry_ignored(&self) -> crate::telemetry::IgnoredTelemetry {
+        self.telemetry().ignored
+    }
+
     /// The telemetry, idle or flying.
     fn telemetry(&self) -> &Telemetry {
         match (&self.mission, &self.idle) {
@@ -172,7 +183,7 @@ impl<C: Clock + Clone> Service<C> {
                 let us = (self.cfg.mavlink.system_id, self.cfg.mavlink.component_id);
                 if let Some(cmd) = ground::addressed_to(&r.message, us) {
                     let from = (r.header.system_id as u8, r.header.component_id);
-                    self.on_command(cmd, from, now, &mut out);
+                    self.on_command(cmd, from, r.via, now, &mut out);
                 } else if let Some(m) = &mut self.mission {
                     out.extend(m.handle(Input::Mavlink(r)));
                 } else if let Some(t) = &mut self.idle {
@@ -185,6 +196,9 @@ impl<C: Clock + Clone> Service<C> {
                 match &mut self.mission {
                     Some(m) => out.extend(m.handle(Input::Shutdown)),
                     None => {
+                        if let Some(line) = self.refusals.summary_now() {
+                            log::warn!("{line}");
+                        }
                         log::info!("shutdown while idle");
                         self.ended = Some(true);
                     }
@@ -213,9 +227,12 @@ impl<C: Clock + Clone> Service<C> {
                 .is_none_or(|t| now.saturating_sub(t) >= Duration::from_secs(1))
         {
             self.last_heartbeat = Some(now);
-            out.push(Output::Send(messages::heartbeat(
+            out.push(Output::Announce(messages::heartbeat(
                 MavState::MAV_STATE_STANDBY,
             )));
+        }
+        if let Some(line) = self.refusals.summary(now) {
+            log::warn!("{line}");
         }
     }
 
@@ -223,6 +240,9 @@ impl<C: Clock + Clone> Service<C> {
         let Some(m) = self.mission.take() else {
             return;
         };
+        if let Some(line) = self.refusals.summary_now() {
+            log::warn!("{line}");
+        }
         let report = m.report();
         let ok = report.ok;
         self.idle = Some(m.into_telemetry());
@@ -252,7 +272,14 @@ impl<C: Clock + Clone> Service<C> {
         ));
     }
 
-    fn on_command(&mut self, cmd: Addressed, from: (u8, u8), now: Duration, out: &mut Vec<Output>) {
+    fn on_command(
+        &mut self,
+        cmd: Addressed,
+        from: (u8, u8),
+        via: Via,
+        now: Duration,
+        out: &mut Vec<Output>,
+    ) {
         let verdict = match cmd.command {
             GroundCommand::Start => self.on_start(cmd, from, now),
             GroundCommand::Abort => match &mut self.mission {
@@ -265,35 +292,39 @@ impl<C: Clock + Clone> Service<C> {
             },
             GroundCommand::Model(action) => self.on_model_command(action, from),
             GroundCommand::Unsupported(c) => {
-                out.push(Output::Send(messages::command_ack(
-                    c,
-                    MavResult::MAV_RESULT_UNSUPPORTED,
-                )));
+                if self.refusals.answer(from, c, now) {
+                    out.push(Output::Reply(
+                        via,
+                        messages::command_ack(c, MavResult::MAV_RESULT_UNSUPPORTED),
+                    ));
+                }
                 return;
             }
         };
         match verdict {
             Ok(result) => {
-                out.push(Output::Send(messages::command_ack(cmd.id, result)));
+                out.push(Output::Reply(via, messages::command_ack(cmd.id, result)));
                 if let (GroundCommand::Model(action), MavResult::MAV_RESULT_IN_PROGRESS) =
                     (cmd.command, result)
                     && self.model_busy.is_none()
                 {
-                    self.model_busy = Some((action, from));
+                    self.model_busy = Some((action, from, via));
                     out.push(Output::Model(action));
                 }
             }
-            Err(reason) => {
+            // A flood of refused commands gets a bounded number of answers and log lines.
+            Err(reason) if self.refusals.answer(from, cmd.id, now) => {
                 log::warn!("{:?} from {from:?} refused: {reason}", cmd.id);
-                out.push(Output::Send(messages::command_ack(
-                    cmd.id,
-                    MavResult::MAV_RESULT_DENIED,
-                )));
-                out.push(Output::Send(messages::status_text(
-                    MavSeverity::MAV_SEVERITY_WARNING,
-                    &reason,
-                )));
+                out.push(Output::Reply(
+                    via,
+                    messages::command_ack(cmd.id, MavResult::MAV_RESULT_DENIED),
+                ));
+                out.push(Output::Reply(
+                    via,
+                    messages::status_text(MavSeverity::MAV_SEVERITY_WARNING, &reason),
+                ));
             }
+            Err(_) => {}
         }
     }
 
@@ -327,7 +358,7 @@ impl<C: Clock + Clone> Service<C> {
         action: ModelAction,
         from: (u8, u8),
     ) -> Result<MavResult, String> {
-        if let Some((busy, by)) = self.model_busy {
+        if let Some((busy, by, _)) = self.model_busy {
             // A resend of the request in progress gets "in progress" again.
             return if busy == action && by == from {
                 Ok(MavResult::MAV_RESULT_IN_PROGRESS)
@@ -347,19 +378,19 @@ impl<C: Clock + Clone> Service<C> {
     }
 
     fn on_model_done(&mut self, done: &ModelDone, out: &mut Vec<Output>) {
-        let Some((action, _)) = self.model_busy.take() else {
+        let Some((action, _, via)) = self.model_busy.take() else {
             return;
         };
         match &done.result {
             Ok(m) => {
                 log::info!("{action:?}: active model {} sha256 {}", m.name, m.sha256);
                 self.active_model = Some(m.clone());
-                out.push(Output::Send(messages::command_ack(
-                    ground::MODEL_COMMAND,
-                    MavResult::MAV_RESULT_ACCEPTED,
-                )));
+                out.push(Output::Reply(
+                    via,
+                    messages::command_ack(ground::MODEL_COMMAND, MavResult::MAV_RESULT_ACCEPTED),
+                ));
                 for line in model_status_lines(m) {
-                    out.push(Output::Send(messages::status_text(
+                    out.push(Output::Reply(via, messages::status_text(
                         MavSeverity::MAV_SEVERITY_INFO,
                         &line,
                     )));
@@ -367,11 +398,11 @@ impl<C: Clock + Clone> Service<C> {
             }
             Err(why) => {
                 log::warn!("{action:?} refused: {why}");
-                out.push(Output::Send(messages::command_ack(
-                    ground::MODEL_COMMAND,
-                    MavResult::MAV_RESULT_DENIED,
-                )));
-                out.push(Output::Send(messages::status_text(
+                out.push(Output::Reply(
+                    via,
+                    messages::command_ack(ground::MODEL_COMMAND, MavResult::MAV_RESULT_DENIED),
+                ));
+                out.push(Output::Reply(via, messages::status_text(
                     MavSeverity::MAV_SEVERITY_WARNING,
                     why,
                 )));

@@ -1,6 +1,11 @@
 //! Service tests: the mission tests' simulated vehicle, driven through the service, plus
 //! a ground station's commands.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Instant;
+
+use hestia_core::planner::{Frontier, PlanContext, PlanError, Planner, Viewpoint};
 use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, MavResult};
 use mavlink::{MavHeader, MavlinkVersion};
 
@@ -9,7 +14,7 @@ use super::*;
 use crate::clock::ManualClock;
 use crate::mavparse::Received;
 use crate::mission::tests::{Rig, Subject, config};
-use crate::planners::PlannerName;
+use crate::planners::{BoxedPlanner, G, PlannerName};
 use crate::report::Autopilot;
 
 const GCS: (u8, u8) = (255, 190);
@@ -50,6 +55,7 @@ fn from_gcs(message: MavMessage) -> Received {
         },
         message,
         version: MavlinkVersion::V2,
+        via: crate::mavparse::Via::Shared,
     }
 }
 
@@ -243,4 +249,111 @@ fn activation_is_refused_while_armed_or_flying() {
     let (acks, texts) = command(&mut rig, activate);
     assert_eq!(acks, [MavResult::MAV_RESULT_DENIED]);
     assert_eq!(texts, ["refused during a mission"]);
+}
+
+/// Plans as `frontier` and counts its plans.
+struct Counted(Frontier<G>, Arc<AtomicUsize>);
+
+impl Planner<G> for Counted {
+    fn name(&self) -> &'static str {
+        "counted"
+    }
+
+    fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
+        self.1.fetch_add(1, Ordering::SeqCst);
+        self.0.plan(ctx)
+    }
+
+    fn reset(&mut self, seed: u64) {
+        self.0.reset(seed);
+    }
+
+    fn considered(&self) -> &[Viewpoint] {
+        self.0.considered()
+    }
+}
+
+/// Issue 29: the planner (a model loaded and optimised by tract) was built on the loop
+/// as the start command was handled, and the setpoint stream waited on it. Built on its
+/// thread, the start is answered at once and the mission plans with it once it is built.
+#[test]
+fn a_start_is_answered_while_the_planner_builds_and_the_mission_flies_it() {
+    const BUILD: Duration = Duration::from_millis(500);
+    // The longest deadline the config allows: the rounds wait on real threads against
+    // the manual clock (see the mission test of a wedged planner).
+    let cfg = config("[mission]\nviews = 3\n[planner]\ntime_budget_s = 0.8");
+    let clock = ManualClock::new();
+    let plans = Arc::new(AtomicUsize::new(0));
+    let built = Arc::new(AtomicBool::new(false));
+    let (counter, done) = (Arc::clone(&plans), Arc::clone(&built));
+    let planners: PlannerFactory = Box::new(move |cfg: &Config, _| {
+        let (counter, done) = (Arc::clone(&counter), Arc::clone(&done));
+        PlannerWithFallback::building(PlannerName::Policy, cfg.mission.seed, move || {
+            std::thread::sleep(BUILD);
+            done.store(true, Ordering::SeqCst);
+            let p = Counted(crate::planners::frontier(1), counter);
+            Ok(Box::new(p) as BoxedPlanner)
+        })
+    });
+    let s = Service::new(
+        cfg.clone(),
+        clock.clone(),
+        StartPolicy::OnCommand,
+        None,
+        planners,
+    );
+    let mut rig = Rig::with(cfg, clock, s, Autopilot::Px4);
+    rig.run(2.0);
+    let t0 = Instant::now();
+    let (acks, _) = command(&mut rig, start());
+    let took = t0.elapsed();
+    assert_eq!(acks, [MavResult::MAV_RESULT_ACCEPTED]);
+    assert!(rig.subject.flying());
+    assert!(
+        took < Duration::from_millis(100),
+        "the start held the loop {took:?}: the planner was built on it"
+    );
+    assert!(!built.load(Ordering::SeqCst), "built meanwhile, elsewhere");
+    while rig.t < 300.0 && rig.subject.flying() {
+        rig.step();
+        let planning = rig.subject.mission.as_ref().is_some_and(Mission::planning);
+        if planning {
+            // Real time for the threads: the build, then the plan.
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    let r = rig.subject.take_finished().remove(0);
+    assert!(r.ok, "{}", r.reason);
+    assert_eq!(r.views_taken, 3);
+    assert_eq!(r.planner, "policy");
+    assert!(built.load(Ordering::SeqCst));
+    let planned = plans.load(Ordering::SeqCst);
+    assert!(planned >= 1, "the built planner planned no view");
+    // Two rounds after the first capture: at least one flew the built planner's view.
+    assert!(r.fallbacks < 2, "{r:?}");
+}
+
+#[test]
+fn a_flood_of_refused_commands_gets_one_answer_per_sender_a_second() {
+    let mut rig = service(StartPolicy::OnCommand, Autopilot::Ardupilot, 2);
+    rig.vehicle.armed = true;
+    rig.run(2.0);
+    let before = rig.sent.len();
+    for _ in 0..1000 {
+        rig.feed(Input::Mavlink(&from_gcs(start())));
+    }
+    let (acks, texts) = answers(&rig, before);
+    assert_eq!(
+        acks,
+        [MavResult::MAV_RESULT_DENIED],
+        "1000 refusals, one answer"
+    );
+    assert_eq!(texts, ["vehicle already armed"]);
+    rig.run(1.5);
+    assert_eq!(
+        command(&mut rig, start()).0,
+        [MavResult::MAV_RESULT_DENIED],
+        "a second later the sender is answered again"
+    );
+    assert!(!rig.subject.flying());
 }

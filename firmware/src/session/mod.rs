@@ -223,7 +223,7 @@ impl Session {
             (_, State::Connecting) => MavState::MAV_STATE_STANDBY,
             _ => MavState::MAV_STATE_ACTIVE,
         };
-        out.push(Output::Send(messages::heartbeat(status)));
+        out.push(Output::Announce(messages::heartbeat(status)));
     }
 
     /// The failsafes that end or pause the session: heartbeat loss, the autopilot

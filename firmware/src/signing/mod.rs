@@ -212,6 +212,19 @@ pub struct SigningCounts {
     pub future: u64,
 }
 
+impl std::ops::Add for SigningCounts {
+    type Output = Self;
+    fn add(self, o: Self) -> Self {
+        Self {
+            unsigned: self.unsigned + o.unsigned,
+            mavlink1: self.mavlink1 + o.mavlink1,
+            bad_signature: self.bad_signature + o.bad_signature,
+            replayed: self.replayed + o.replayed,
+            future: self.future + o.future,
+        }
+    }
+}
+
 impl SigningCounts {
     /// All refusals.
     pub fn total(&self) -> u64 {

@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hestia_firmware::ftp::ftp_crc32;
-use hestia_firmware::link::{Endpoint, Link};
+use hestia_firmware::link::{Endpoint, Link, Via};
 use hestia_firmware::messages;
 use hestia_firmware::service::SHA_LINE;
 use hestia_firmware::service::ground::{MODEL_COMMAND, ModelAction, model_command};
@@ -74,7 +74,8 @@ pub struct FlashArgs {
     pub target_component: u8,
     /// MAVLink 2 signing key file (64 hex digits), as the companion's
     /// `mavlink.signing_key_file`: everything sent is signed, and only frames that verify
-    /// are read. A keyed companion ignores an unsigned `hestia flash`.
+    /// are read (an unsigned or wrongly signed answer is refused, counted and named in
+    /// the error). A keyed companion ignores an unsigned `hestia flash`.
     #[arg(long, value_name = "FILE")]
     pub key: Option<PathBuf>,
     /// Our signing link id.
@@ -107,13 +108,21 @@ pub fn run(a: &FlashArgs) -> Result<()> {
         _ => None,
     };
     let endpoint = Endpoint::parse(&a.connect)?;
+    // The companion is reached over the ground network: keyed, nothing unsigned passes,
+    // not even what looks like telemetry.
     let mut link = Link::open(endpoint, GCS_SYSTEM, GCS_COMPONENT)
-        .with_context(|| format!("opening {}", a.connect))?;
+        .with_context(|| format!("opening {}", a.connect))?
+        .facing(Via::Ground);
     if let Some(path) = &a.key {
         link.sign_with(SigningKey::load(path)?, a.link_id);
     }
-    wait_heartbeat(&mut link, target)
-        .with_context(|| format!("no heartbeat from {target:?} at {}", a.connect))?;
+    wait_heartbeat(&mut link, target).with_context(|| {
+        format!(
+            "no heartbeat from {target:?} at {}{}",
+            a.connect,
+            refused_note(&link)
+        )
+    })?;
     let (action, upload) = match (&a.model, file, a.status, a.rollback) {
         (.., true, _) => (ModelAction::Status, None),
         (.., true) => (ModelAction::Rollback, None),
@@ -124,7 +133,13 @@ pub fn run(a: &FlashArgs) -> Result<()> {
         }
         _ => bail!("a model to flash, --status or --rollback"),
     };
-    match model_action(&mut link, target, action)? {
+    let answer = model_action(&mut link, target, action).map_err(|e| {
+        match refused_note(&link).strip_prefix("; ") {
+            Some(note) => e.context(note.to_string()),
+            None => e,
+        }
+    })?;
+    match answer {
         ModelAnswer::Accepted { model, sha256 } => {
             println!("active: {model}");
             println!("sha256 {sha256}");
@@ -210,6 +225,23 @@ fn wait_heartbeat(link: &mut Link, target: (u8, u8)) -> Result<()> {
         }
     }
     bail!("timed out after {} s", HEARTBEAT_TIMEOUT.as_secs())
+}
+
+/// What a keyed link refused so far, for an error message ("" when nothing was).
+fn refused_note(link: &Link) -> String {
+    let r = link.refused();
+    if r.total() == 0 {
+        return String::new();
+    }
+    format!(
+        "; refused {} frames (unsigned {}, bad signature {}, replayed {}, future {}, MAVLink 1 {}): the companion is not keyed with this key, or someone else is answering",
+        r.total(),
+        r.unsigned,
+        r.bad_signature,
+        r.replayed,
+        r.future,
+        r.mavlink1
+    )
 }
 
 /// A ground control station's heartbeat.

@@ -63,6 +63,8 @@ pub struct RunOpts {
     /// Serve mode: the vehicle's ground-station port (0: a free one) and the firmware
     /// idle until a ground station starts a mission.
     pub serve: Option<u16>,
+    /// A signing key file: the firmware keyed, with its own ground link.
+    pub key: Option<std::path::PathBuf>,
     /// The companion's link to the vehicle through an impairing proxy: (companion to
     /// vehicle, vehicle to companion).
     pub link: Option<(Impairment, Impairment)>,
@@ -82,6 +84,7 @@ impl RunOpts {
             vehicle_args: Vec::new(),
             model: None,
             serve: None,
+            key: None,
             link: None,
             firmware_toml: Vec::new(),
             speedup: SPEEDUP,
@@ -132,6 +135,7 @@ impl Run {
             views: o.views,
             firmware_toml: o.firmware_toml.clone(),
             serve: o.serve,
+            key: o.key.clone(),
         };
         let sitl = Sitl::launch_via(&options, route).unwrap_or_else(|e| {
             let log = std::fs::read_to_string(dir.path().join("vehicle.log")).unwrap_or_default();

@@ -84,6 +84,7 @@ pub(crate) fn rx(message: MavMessage) -> Received {
         },
         message,
         version: MavlinkVersion::V2,
+        via: crate::mavparse::Via::FlightController,
     }
 }
 
@@ -172,7 +173,11 @@ impl Vehicle {
                 Output::Send(MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(g)) => {
                     self.gimbal_pitch = g.pitch
                 }
-                Output::Send(_) | Output::Model(_) | Output::Record(_) => {}
+                Output::Send(_)
+                | Output::Reply(..)
+                | Output::Announce(_)
+                | Output::Model(_)
+                | Output::Record(_) => {}
                 Output::Capture { seq, .. } => captures.push(*seq),
             }
         }
@@ -345,7 +350,7 @@ impl<S: Subject> Rig<S> {
 
     pub fn deliver(&mut self, outs: Vec<Output>) {
         for o in &outs {
-            if let Output::Send(m) = o {
+            if let Output::Send(m) | Output::Reply(_, m) | Output::Announce(m) = o {
                 self.sent.push((self.t, m.clone()));
             }
         }

@@ -28,7 +28,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 pub use hestia_firmware::report::Report as FirmwareReport;
 
-use super::{firmware_toml, vehicle_flags};
+use super::{firmware_toml, vehicle_flags, with_lines};
 use crate::dataset::SceneArgs;
 use crate::vehicle::{Crash, Flavour, Report, VehicleEvent};
 
@@ -68,6 +68,11 @@ pub struct SitlOptions {
     /// Serve mode: the vehicle's ground-station UDP port on loopback (0: a free one), and
     /// the firmware started idle, without `--start`. `None`: a scripted run.
     pub serve: Option<u16>,
+    /// A MAVLink 2 signing key file: the firmware is keyed with it and given its own
+    /// ground link on a free loopback port (keyed, a shared link would need the
+    /// autopilot's telemetry signed, and the mock's is not), which [`Sitl::connect`]
+    /// then names.
+    pub key: Option<PathBuf>,
 }
 
 /// Simulated seconds a serving vehicle runs for at most: a served pair runs until it is
@@ -110,6 +115,8 @@ pub struct Sitl {
     dir: PathBuf,
     mavlink: String,
     gcs: Option<String>,
+    /// The firmware's own ground link (keyed runs).
+    ground: Option<String>,
     camera: String,
     scene: String,
 }
@@ -154,7 +161,11 @@ impl Sitl {
             bail!("the vehicle bound no ground-station port (is it older than --gcs?)");
         }
         let lifeline = vehicle.0.stdin.take();
-        let firmware = spawn_firmware(o, &route(&mavlink)?, &camera)?;
+        let ground = match &o.key {
+            Some(_) => Some(free_udp_address()?),
+            None => None,
+        };
+        let firmware = spawn_firmware(o, &route(&mavlink)?, &camera, ground.as_deref())?;
         Ok(Self {
             firmware,
             vehicle,
@@ -164,6 +175,7 @@ impl Sitl {
             dir: o.dir.clone(),
             mavlink,
             gcs,
+            ground,
             camera,
             scene,
         })
@@ -185,9 +197,11 @@ impl Sitl {
     }
 
     /// What a ground station passes as `--connect` (serve mode): `udpout:` and the
+    /// firmware's own ground link when it has one (keyed), else the vehicle's
     /// ground-station address, as the mavlink crate writes connection URLs.
     pub fn connect(&self) -> Option<String> {
-        self.gcs.as_ref().map(|g| format!("udpout:{g}"))
+        let to = self.ground.as_ref().or(self.gcs.as_ref());
+        to.map(|g| format!("udpout:{g}"))
     }
 
     /// The vehicle's camera address.
@@ -406,9 +420,31 @@ fn spawn_vehicle(o: &SitlOptions) -> Result<(Proc, Receiver<VehicleEvent>, Crash
     Ok((vehicle, rx, crashes))
 }
 
-/// Writes the firmware's config for the vehicle at `mavlink` / `camera` and starts it.
-fn spawn_firmware(o: &SitlOptions, mavlink: &str, camera: &str) -> Result<Proc> {
+/// A loopback UDP address free a moment ago (the firmware binds it next).
+fn free_udp_address() -> Result<String> {
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").context("finding a free UDP port")?;
+    Ok(s.local_addr()?.to_string())
+}
+
+/// Writes the firmware's config for the vehicle at `mavlink` / `camera` (keyed, with its
+/// ground link at `ground`) and starts it.
+fn spawn_firmware(
+    o: &SitlOptions,
+    mavlink: &str,
+    camera: &str,
+    ground: Option<&str>,
+) -> Result<Proc> {
     let config = o.dir.join("firmware.toml");
+    let mut keyed = Vec::new();
+    if let (Some(key), Some(ground)) = (&o.key, ground) {
+        let key = std::path::absolute(key).unwrap_or_else(|_| key.clone());
+        keyed.push("[mavlink]".to_string());
+        keyed.push(format!(
+            "signing_key_file = {}",
+            toml::Value::from(key.display().to_string())
+        ));
+        keyed.push(format!("ground_endpoint = \"udpin:{ground}\""));
+    }
     let toml = firmware_toml(
         mavlink,
         camera,
@@ -416,7 +452,8 @@ fn spawn_firmware(o: &SitlOptions, mavlink: &str, camera: &str) -> Result<Proc> 
         o.model.as_deref(),
         o.views,
         &o.firmware_toml,
-    );
+    )?;
+    let toml = with_lines(&toml, &keyed)?;
     std::fs::write(&config, toml).with_context(|| format!("writing {}", config.display()))?;
     let log = std::fs::File::create(o.dir.join("firmware.log"))?;
     let mut cmd = Command::new(&o.firmware_bin);

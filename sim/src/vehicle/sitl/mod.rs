@@ -44,7 +44,9 @@ fn toml_string(s: &str) -> String {
 
 /// The onboard program's config for a SITL run against a vehicle listening on
 /// `mavlink` (MAVLink) and `camera` (frames); keys as in `firmware/config/sitl.toml`.
-/// `extra` lines are appended after the `[planner]` keys.
+/// `extra` lines are TOML read as if they followed the `[planner]` keys (a line before
+/// any header is a `[planner]` key) and merged into the config: a key they give wins, in
+/// any section (`[mavlink]` included), and sections they add are added.
 pub fn firmware_toml(
     mavlink: &str,
     camera: &str,
@@ -52,11 +54,11 @@ pub fn firmware_toml(
     model: Option<&Path>,
     views: usize,
     extra: &[String],
-) -> String {
+) -> anyhow::Result<String> {
     let model = model.map_or(String::new(), |m| {
         format!("model = {}", toml_string(&m.display().to_string()))
     });
-    format!(
+    let base = format!(
         r#"# Written for a SITL run.
 [mavlink]
 endpoint = "udpout:{mavlink}"
@@ -84,10 +86,34 @@ state_directory = "state"             # the run's own model store
 [planner]
 name = "{planner}"
 {model}
-{}
-"#,
-        extra.join("\n")
-    )
+"#
+    );
+    with_lines(&base, extra)
+}
+
+/// `config` with `lines` merged in, read as if they followed a `[planner]` header (see
+/// [`firmware_toml`]).
+pub fn with_lines(config: &str, lines: &[String]) -> anyhow::Result<String> {
+    if lines.is_empty() {
+        return Ok(config.to_string());
+    }
+    let mut table: toml::Table = toml::from_str(config)?;
+    let extra: toml::Table = toml::from_str(&format!("[planner]\n{}", lines.join("\n")))
+        .map_err(|e| anyhow::anyhow!("the extra firmware config lines: {e}"))?;
+    merge(&mut table, extra);
+    Ok(format!("# Written for a SITL run.\n{}", toml::to_string(&table)?))
+}
+
+/// `extra`'s keys into `base`, tables merged key by key.
+fn merge(base: &mut toml::Table, extra: toml::Table) {
+    for (k, v) in extra {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(e)) => merge(b, e),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -103,7 +129,36 @@ mod tests {
             Some(Path::new("C:\\a \"b\"\u{1}.onnx")),
             3,
             &[],
-        );
+        )
+        .unwrap();
         assert!(t.contains(r#"model = "C:\\a \"b\"\u0001.onnx""#), "{t}");
+    }
+
+    #[test]
+    fn extra_lines_reach_any_section_and_win() {
+        let extra = [
+            "transit = \"straight\"",
+            "[mavlink]",
+            "signing_key_file = \"k.key\"",
+            "[mission]",
+            "views = 5",
+            "[[mission.initial_views]]",
+            "position = [0.0, -8.0, 2.0]",
+            "look_at = [0.0, 0.0, 2.0]",
+        ]
+        .map(String::from);
+        let t = firmware_toml("127.0.0.1:1", "127.0.0.1:2", "orbit", None, 3, &extra).unwrap();
+        let v: toml::Table = toml::from_str(&t).unwrap();
+        assert_eq!(v["planner"]["transit"].as_str(), Some("straight"));
+        assert_eq!(v["planner"]["name"].as_str(), Some("orbit"));
+        assert_eq!(v["mavlink"]["signing_key_file"].as_str(), Some("k.key"));
+        assert_eq!(v["mavlink"]["endpoint"].as_str(), Some("udpout:127.0.0.1:1"));
+        assert_eq!(v["mission"]["views"].as_integer(), Some(5));
+        assert_eq!(v["mission"]["finish"].as_str(), Some("rtl"));
+        assert_eq!(v["mission"]["initial_views"].as_array().map(Vec::len), Some(1));
+        assert!(
+            firmware_toml("a", "b", "orbit", None, 3, &["[mavlink".into()]).is_err(),
+            "a broken line is an error, not a config"
+        );
     }
 }

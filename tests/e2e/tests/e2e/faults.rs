@@ -10,7 +10,7 @@ use hestia_e2e::{Flavour, Flown, Impairment, Run, RunOpts, note, recording_in, r
 use hestia_firmware::report::Report as FirmwareReport;
 
 /// Longest silence allowed between setpoints (the firmware streams at 20 Hz).
-const SETPOINT_GAP_S: f64 = 0.1;
+pub(crate) const SETPOINT_GAP_S: f64 = 0.1;
 /// Longest silence allowed between the companion's heartbeats (1 Hz).
 const HEARTBEAT_GAP_S: f64 = 1.2;
 const MISSION: Duration = Duration::from_secs(240);
@@ -162,6 +162,73 @@ fn a_junk_flood_at_the_companion_keeps_setpoints_and_heartbeats_flowing() {
         fw.malformed_mavlink
     );
     assert_streams_kept("flood", &run, &fw);
+    assert_eq!(report.setpoint_violations, 0);
+    assert_eq!(report.audit.offboard_losses, 0, "{:?}", report.audit);
+    run.keep_if_asked();
+}
+
+#[test]
+fn a_flood_of_well_formed_commands_keeps_setpoints_and_heartbeats_flowing() {
+    use hestia_firmware::mavparse::encode_v2;
+    use hestia_firmware::service::ground::command_long;
+    use mavlink::MavHeader;
+    use mavlink::dialects::ardupilotmega::MavCmd;
+    let _one = serial();
+    let mut o = RunOpts::new(Flavour::Px4, 6);
+    o.link = Some((Impairment::default(), Impairment::default()));
+    let mut run = Run::start(&o);
+    assert!(
+        run.wait_view(1, Duration::from_secs(60)).is_some(),
+        "{}",
+        run.log("firmware.log")
+    );
+    let target = run
+        .proxy
+        .as_ref()
+        .and_then(|p| p.client())
+        .expect("the companion's address");
+    // Valid MISSION_START frames to the companion, each refused (a mission is flying):
+    // 87 to a datagram, 200 datagrams a second for 5 s, as the attack that held the loop
+    // 350 ms did.
+    let start = command_long(MavCmd::MAV_CMD_MISSION_START, [0.0; 7], (1, 191), 0);
+    let datagram: Vec<u8> = (0..87u8)
+        .flat_map(|seq| {
+            encode_v2(
+                MavHeader {
+                    system_id: 255,
+                    component_id: 190,
+                    sequence: seq,
+                },
+                &start,
+            )
+        })
+        .collect();
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (begun, mut sent) = (Instant::now(), 0u64);
+    while begun.elapsed() < Duration::from_secs(5) {
+        let due = (begun.elapsed().as_secs_f64() * 200.0) as u64;
+        while sent < due {
+            let _ = sock.send_to(&datagram, target);
+            sent += 1;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let status = run.wait_firmware(MISSION);
+    let log = run.log("firmware.log");
+    assert!(status.is_some_and(|s| s.success()), "{status:?}\n{log}");
+    let fw = run.firmware_result().expect("HESTIA_RESULT");
+    let report = run.vehicle_report();
+    let refusal_lines = log.matches("MAV_CMD_MISSION_START from").count();
+    note(&format!(
+        "command flood: {sent} datagrams of 87 starts sent; {refusal_lines} refusal lines logged"
+    ));
+    assert!(sent >= 900, "{sent}");
+    assert!(
+        log.contains("more refused commands"),
+        "the unanswered refusals are summed up:\n{log}"
+    );
+    assert!(refusal_lines <= 20, "{refusal_lines} refusal lines:\n{log}");
+    assert_streams_kept("command flood", &run, &fw);
     assert_eq!(report.setpoint_violations, 0);
     assert_eq!(report.audit.offboard_losses, 0, "{:?}", report.audit);
     run.keep_if_asked();

@@ -327,3 +327,48 @@ fn a_5_mb_upload_survives_20_percent_loss_each_way() {
     }
     run.keep_if_asked();
 }
+
+#[test]
+fn a_keyed_served_pair_takes_a_keyed_flash_and_ignores_an_unkeyed_one() {
+    let _one = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let key = dir.path().join("signing.key");
+    std::fs::write(&key, format!("{}\n", "5a".repeat(32))).unwrap();
+    let mut o = RunOpts::new(Flavour::ArduPilot, 2);
+    o.serve = Some(0);
+    o.key = Some(key.clone());
+    let run = Run::start(&o);
+    let url = run.connect().unwrap();
+    assert_ne!(
+        url.trim_start_matches("udpout:").parse().ok(),
+        run.gcs(),
+        "keyed, the ground station talks to the firmware's own ground link"
+    );
+    let flash = |args: &[&str]| {
+        Command::new(bin("hestia"))
+            .arg("flash")
+            .args(args)
+            .args(["--connect", &url])
+            .output()
+            .expect("run hestia flash")
+    };
+    let model = default_model();
+    let sha = sha256_hex(&std::fs::read(&model).unwrap());
+    let keyed = flash(&[model.to_str().unwrap(), "--key", key.to_str().unwrap()]);
+    let stdout = String::from_utf8_lossy(&keyed.stdout);
+    assert!(
+        keyed.status.success() && stdout.contains(&format!("sha256 {sha}")),
+        "{stdout}\n{}\nfirmware log:\n{}",
+        String::from_utf8_lossy(&keyed.stderr),
+        run.log("firmware.log")
+    );
+    let unkeyed = flash(&["--status"]);
+    assert!(
+        !unkeyed.status.success(),
+        "an unsigned flash must get no answer: {}",
+        String::from_utf8_lossy(&unkeyed.stdout)
+    );
+    let log = run.log("firmware.log");
+    assert!(log.contains("ground link"), "{log}");
+    run.keep_if_asked();
+}

@@ -169,24 +169,47 @@ fn a_junk_flood_at_the_companion_keeps_setpoints_and_heartbeats_flowing() {
 
 #[test]
 fn a_flood_of_well_formed_commands_keeps_setpoints_and_heartbeats_flowing() {
+    command_flood(false);
+}
+
+#[test]
+fn a_flood_of_unsigned_commands_at_a_keyed_ground_link_keeps_setpoints_flowing() {
+    command_flood(true);
+}
+
+/// 200 datagrams a second of 87 valid MISSION_STARTs each, mid-mission, at the
+/// companion's one shared link (unkeyed) or at its own ground link (keyed: each frame
+/// refused unsigned). The mission completes, the streams keep their bounds.
+fn command_flood(keyed: bool) {
     use hestia_firmware::mavparse::encode_v2;
     use hestia_firmware::service::ground::command_long;
     use mavlink::MavHeader;
     use mavlink::dialects::ardupilotmega::MavCmd;
     let _one = serial();
+    let what = if keyed { "keyed command flood" } else { "command flood" };
+    let keys = tempfile::tempdir().unwrap();
     let mut o = RunOpts::new(Flavour::Px4, 6);
     o.link = Some((Impairment::default(), Impairment::default()));
+    if keyed {
+        let key = keys.path().join("signing.key");
+        std::fs::write(&key, format!("{}\n", "c3".repeat(32))).unwrap();
+        o.key = Some(key);
+    }
     let mut run = Run::start(&o);
     assert!(
         run.wait_view(1, Duration::from_secs(60)).is_some(),
         "{}",
         run.log("firmware.log")
     );
-    let target = run
-        .proxy
-        .as_ref()
-        .and_then(|p| p.client())
-        .expect("the companion's address");
+    let target: std::net::SocketAddr = if keyed {
+        let url = run.connect().expect("a keyed pair has its ground link");
+        url.trim_start_matches("udpout:").parse().unwrap()
+    } else {
+        run.proxy
+            .as_ref()
+            .and_then(|p| p.client())
+            .expect("the companion's address")
+    };
     // Valid MISSION_START frames to the companion, each refused (a mission is flying):
     // 87 to a datagram, 200 datagrams a second for 5 s, as the attack that held the loop
     // 350 ms did.
@@ -220,15 +243,21 @@ fn a_flood_of_well_formed_commands_keeps_setpoints_and_heartbeats_flowing() {
     let report = run.vehicle_report();
     let refusal_lines = log.matches("MAV_CMD_MISSION_START from").count();
     note(&format!(
-        "command flood: {sent} datagrams of 87 starts sent; {refusal_lines} refusal lines logged"
+        "{what}: {sent} datagrams of 87 starts sent; {refusal_lines} refusal lines logged; signing refused {:?}",
+        fw.signing_refused
     ));
     assert!(sent >= 900, "{sent}");
-    assert!(
-        log.contains("more refused commands"),
-        "the unanswered refusals are summed up:\n{log}"
-    );
-    assert!(refusal_lines <= 20, "{refusal_lines} refusal lines:\n{log}");
-    assert_streams_kept("command flood", &run, &fw);
+    if keyed {
+        assert!(fw.signing_refused.unsigned >= 87 * 900, "{:?}", fw.signing_refused);
+        assert_eq!(refusal_lines, 0, "unsigned commands never reach the service");
+    } else {
+        assert!(
+            log.contains("more refused commands"),
+            "the unanswered refusals are summed up:\n{log}"
+        );
+        assert!(refusal_lines <= 20, "{refusal_lines} refusal lines:\n{log}");
+    }
+    assert_streams_kept(what, &run, &fw);
     assert_eq!(report.setpoint_violations, 0);
     assert_eq!(report.audit.offboard_losses, 0, "{:?}", report.audit);
     run.keep_if_asked();

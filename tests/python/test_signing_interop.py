@@ -129,3 +129,42 @@ def test_no_key_a_wrong_key_and_a_replay_are_refused_and_counted(pair):
     assert counts["replayed"] == 1, counts
     # No mission was started by any of it.
     assert "start commanded" not in pair.log()
+
+
+def signing_timestamp(seconds_ago=0.0):
+    """A MAVLink signing timestamp (10 us units since 2015-01-01 UTC) `seconds_ago`."""
+    return int((time.time() - 1420070400 - seconds_ago) * 1e5)
+
+
+def test_a_signed_command_recorded_before_a_restart_is_refused_after_it(pair):
+    keyed = connect(pair.url, KEY)
+    assert companion_heartbeat(keyed) is not None
+    # Recorded off the air as it was sent: answered once.
+    frame = keyed.mav.command_long_encode(*COMPANION, mav.MAV_CMD_USER_1, 0, *MODEL_STATUS).pack(keyed.mav)
+    # (Sent from the station's own socket: the ground link answers its latest sender.)
+    keyed.write(frame)
+    assert ack_for(keyed, mav.MAV_CMD_USER_1) is not None, "the fresh command is answered"
+
+    # A clean restart (the floor is saved at shutdown), then the recording played back,
+    # and a frame signed 30 days ago with the key.
+    pair.firmware.terminate()
+    pair.firmware.wait(timeout=10)
+    pair.start_firmware()
+    listener = connect(pair.url, KEY)
+    assert companion_heartbeat(listener) is not None, "the companion is back"
+    listener.write(frame)
+    assert ack_for(listener, mav.MAV_CMD_USER_1) is None, "a replay after a restart is refused"
+    old = connect(pair.url)
+    old.setup_signing(KEY, sign_outgoing=True, link_id=3, initial_timestamp=signing_timestamp(30 * 86400))
+    old.mav.command_long_send(*COMPANION, mav.MAV_CMD_USER_1, 0, *MODEL_STATUS)
+    assert ack_for(old, mav.MAV_CMD_USER_1) is None, "a frame signed 30 days ago is refused"
+
+    # The same key and a timestamp of now still commands it: the refusals were the
+    # timestamps', not the key's.
+    fresh = connect(pair.url)
+    fresh.setup_signing(KEY, sign_outgoing=True, link_id=4, initial_timestamp=signing_timestamp())
+    fresh.mav.command_long_send(*COMPANION, mav.MAV_CMD_USER_1, 0, *MODEL_STATUS)
+    assert ack_for(fresh, mav.MAV_CMD_USER_1) is not None
+    counts = refused(pair)
+    assert counts["replayed"] >= 2, counts
+    assert "signing timestamp" in pair.log() and "saved" in pair.log()

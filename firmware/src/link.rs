@@ -774,7 +774,10 @@ mod tests {
             assert!(autopilot.send(&autopilot_hb()));
             let got = server.recv(Duration::from_millis(500));
             assert_eq!(got.len(), usize::from(passes), "{via:?}");
-            assert!(got.iter().all(|r| r.via == via), "{via:?}: frames carry the link's side");
+            assert!(
+                got.iter().all(|r| r.via == via),
+                "{via:?}: frames carry the link's side"
+            );
             assert_eq!(server.refused().unsigned, u64::from(!passes), "{via:?}");
             // Signed, the same heartbeat passes everywhere.
             autopilot.sign_with(key.clone(), 3);
@@ -794,8 +797,15 @@ mod tests {
         let mut gcs = Link::open(Endpoint::UdpOut(server.local_addr().unwrap()), 255, 190).unwrap();
         assert!(gcs.send(&hb()));
         server.recv(Duration::from_millis(500));
-        let gcs_addr = SocketAddr::new("127.0.0.1".parse().unwrap(), gcs.local_addr().unwrap().port());
-        assert_eq!(server.peer(), Some(gcs_addr), "answers go to the latest ground sender");
+        let gcs_addr = SocketAddr::new(
+            "127.0.0.1".parse().unwrap(),
+            gcs.local_addr().unwrap().port(),
+        );
+        assert_eq!(
+            server.peer(),
+            Some(gcs_addr),
+            "answers go to the latest ground sender"
+        );
     }
 
     #[test]
@@ -812,7 +822,12 @@ mod tests {
             },
             &hb(),
         );
-        let datagram: Vec<u8> = frame.iter().copied().cycle().take(frame.len() * 50).collect();
+        let datagram: Vec<u8> = frame
+            .iter()
+            .copied()
+            .cycle()
+            .take(frame.len() * 50)
+            .collect();
         for _ in 0..40 {
             flood.send_to(&datagram, at).unwrap();
         }

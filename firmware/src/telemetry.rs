@@ -176,7 +176,8 @@ impl Telemetry {
         };
         let from_fc = (sys, comp) == (fc.system, fc.component);
         // A gimbal device is another component of the autopilot's system.
-        let gimbal = sys == fc.system && matches!(r.message, MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(_));
+        let gimbal =
+            sys == fc.system && matches!(r.message, MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(_));
         if !from_fc && !gimbal {
             if is_telemetry(&r.message) {
                 self.ignored.foreign += 1;
@@ -275,10 +276,15 @@ impl Telemetry {
             // Ground stations, gimbals, other companions: not a flight controller.
             _ => return Heard::Nothing,
         };
-        self.autopilots
-            .retain(|&(s, c, t)| (s, c) == (sys, comp) || now.saturating_sub(t) < AUTOPILOT_FORGOTTEN);
+        self.autopilots.retain(|&(s, c, t)| {
+            (s, c) == (sys, comp) || now.saturating_sub(t) < AUTOPILOT_FORGOTTEN
+        });
         let kept = self.autopilots.len();
-        match self.autopilots.iter_mut().find(|(s, c, _)| (*s, *c) == (sys, comp)) {
+        match self
+            .autopilots
+            .iter_mut()
+            .find(|(s, c, _)| (*s, *c) == (sys, comp))
+        {
             Some(a) => a.2 = now,
             None if kept < AUTOPILOTS_KEPT => self.autopilots.push((sys, comp, now)),
             None => {}

@@ -390,10 +390,10 @@ impl<C: Clock + Clone> Service<C> {
                     messages::command_ack(ground::MODEL_COMMAND, MavResult::MAV_RESULT_ACCEPTED),
                 ));
                 for line in model_status_lines(m) {
-                    out.push(Output::Reply(via, messages::status_text(
-                        MavSeverity::MAV_SEVERITY_INFO,
-                        &line,
-                    )));
+                    out.push(Output::Reply(
+                        via,
+                        messages::status_text(MavSeverity::MAV_SEVERITY_INFO, &line),
+                    ));
                 }
             }
             Err(why) => {
@@ -402,10 +402,10 @@ impl<C: Clock + Clone> Service<C> {
                     via,
                     messages::command_ack(ground::MODEL_COMMAND, MavResult::MAV_RESULT_DENIED),
                 ));
-                out.push(Output::Reply(via, messages::status_text(
-                    MavSeverity::MAV_SEVERITY_WARNING,
-                    why,
-                )));
+                out.push(Output::Reply(
+                    via,
+                    messages::status_text(MavSeverity::MAV_SEVERITY_WARNING, why),
+                ));
             }
         }
     }

@@ -102,9 +102,14 @@ mod tests {
     fn one_answer_per_sender_and_command_a_second() {
         let mut r = Refusals::default();
         let gcs = (255, 190);
-        let answered = (0..100).filter(|i| r.answer(gcs, START, ms(i * 10))).count();
+        let answered = (0..100)
+            .filter(|i| r.answer(gcs, START, ms(i * 10)))
+            .count();
         assert_eq!(answered, 1, "100 starts in a second get one answer");
-        assert!(r.answer(gcs, MavCmd::MAV_CMD_USER_1, ms(995)), "another command is answered");
+        assert!(
+            r.answer(gcs, MavCmd::MAV_CMD_USER_1, ms(995)),
+            "another command is answered"
+        );
         assert!(r.answer(gcs, START, ms(1000)), "a second later, again");
         assert_eq!(r.unanswered, 99);
     }
@@ -131,7 +136,10 @@ mod tests {
         }
         assert!(r.summary(ms(5_000)).is_none(), "not yet due");
         let line = r.summary(ms(10_001)).expect("due");
-        assert!(line.starts_with("49 more refused commands from 1 senders"), "{line}");
+        assert!(
+            line.starts_with("49 more refused commands from 1 senders"),
+            "{line}"
+        );
         assert!(r.summary(ms(20_000)).is_none(), "nothing new to say");
     }
 }

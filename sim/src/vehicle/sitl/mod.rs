@@ -101,7 +101,10 @@ pub fn with_lines(config: &str, lines: &[String]) -> anyhow::Result<String> {
     let extra: toml::Table = toml::from_str(&format!("[planner]\n{}", lines.join("\n")))
         .map_err(|e| anyhow::anyhow!("the extra firmware config lines: {e}"))?;
     merge(&mut table, extra);
-    Ok(format!("# Written for a SITL run.\n{}", toml::to_string(&table)?))
+    Ok(format!(
+        "# Written for a SITL run.\n{}",
+        toml::to_string(&table)?
+    ))
 }
 
 /// `extra`'s keys into `base`, tables merged key by key.
@@ -152,10 +155,16 @@ mod tests {
         assert_eq!(v["planner"]["transit"].as_str(), Some("straight"));
         assert_eq!(v["planner"]["name"].as_str(), Some("orbit"));
         assert_eq!(v["mavlink"]["signing_key_file"].as_str(), Some("k.key"));
-        assert_eq!(v["mavlink"]["endpoint"].as_str(), Some("udpout:127.0.0.1:1"));
+        assert_eq!(
+            v["mavlink"]["endpoint"].as_str(),
+            Some("udpout:127.0.0.1:1")
+        );
         assert_eq!(v["mission"]["views"].as_integer(), Some(5));
         assert_eq!(v["mission"]["finish"].as_str(), Some("rtl"));
-        assert_eq!(v["mission"]["initial_views"].as_array().map(Vec::len), Some(1));
+        assert_eq!(
+            v["mission"]["initial_views"].as_array().map(Vec::len),
+            Some(1)
+        );
         assert!(
             firmware_toml("a", "b", "orbit", None, 3, &["[mavlink".into()]).is_err(),
             "a broken line is an error, not a config"

@@ -186,7 +186,11 @@ fn command_flood(keyed: bool) {
     use mavlink::MavHeader;
     use mavlink::dialects::ardupilotmega::MavCmd;
     let _one = serial();
-    let what = if keyed { "keyed command flood" } else { "command flood" };
+    let what = if keyed {
+        "keyed command flood"
+    } else {
+        "command flood"
+    };
     let keys = tempfile::tempdir().unwrap();
     let mut o = RunOpts::new(Flavour::Px4, 6);
     o.link = Some((Impairment::default(), Impairment::default()));
@@ -248,8 +252,15 @@ fn command_flood(keyed: bool) {
     ));
     assert!(sent >= 900, "{sent}");
     if keyed {
-        assert!(fw.signing_refused.unsigned >= 87 * 900, "{:?}", fw.signing_refused);
-        assert_eq!(refusal_lines, 0, "unsigned commands never reach the service");
+        assert!(
+            fw.signing_refused.unsigned >= 87 * 900,
+            "{:?}",
+            fw.signing_refused
+        );
+        assert_eq!(
+            refusal_lines, 0,
+            "unsigned commands never reach the service"
+        );
     } else {
         assert!(
             log.contains("more refused commands"),

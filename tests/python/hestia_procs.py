@@ -15,6 +15,19 @@ HOST = BIN_DIR / "hestia"
 MODEL = ROOT / "models" / "hestia-default.onnx"
 
 
+COMPANION = (1, 191)
+
+
+def ack_for(conn, command, timeout=3.0):
+    """The result of the companion's COMMAND_ACK for `command` on `conn`, or None."""
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3)
+        if m is not None and m.command == command and m.get_srcComponent() == COMPANION[1]:
+            return m.result
+    return None
+
+
 def free_port(kind=socket.SOCK_DGRAM):
     s = socket.socket(socket.AF_INET, kind)
     s.bind(("127.0.0.1", 0))

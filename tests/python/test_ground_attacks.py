@@ -21,9 +21,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 import pytest  # noqa: E402
 
-from hestia_procs import HOST, ServedPair, free_udp_port  # noqa: E402
+from hestia_procs import COMPANION, HOST, ServedPair, ack_for, free_udp_port  # noqa: E402
 
-COMPANION = (1, 191)
 AUTOPILOT = (1, 1)
 STABILIZE = 0
 
@@ -45,15 +44,6 @@ def vehicle_heartbeat(conn, timeout=10.0, until=lambda hb: True):
 
 def armed(hb):
     return bool(hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-
-
-def ack_for(conn, command, timeout=3.0):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3)
-        if m is not None and m.command == command and m.get_srcComponent() == COMPANION[1]:
-            return m.result
-    return None
 
 
 def spoof_disarmed_autopilot(conn, seconds, rate_hz=100):

@@ -18,9 +18,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 import pytest  # noqa: E402
 
-from hestia_procs import HOST, MODEL, ServedPair  # noqa: E402
+from hestia_procs import COMPANION, HOST, MODEL, ServedPair, ack_for  # noqa: E402
 
-COMPANION = (1, 191)
 KEY = hashlib.sha256(b"hestia interop key").digest()
 MODEL_STATUS = [3, 0, 0, 0, 0, 0, 0]  # MAV_CMD_USER_1, action 3: report the active model
 
@@ -52,15 +51,6 @@ def companion_heartbeat(gcs, timeout=10.0):
         m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
         if m is not None and m.get_srcComponent() == COMPANION[1]:
             return m
-    return None
-
-
-def ack_for(gcs, command, timeout=3.0):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        m = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3)
-        if m is not None and m.command == command and m.get_srcComponent() == COMPANION[1]:
-            return m.result
     return None
 
 

@@ -110,6 +110,36 @@ fn an_impaired_link_with_one_way_loss_px4_completes_inside_the_box() {
     impaired_mission(Flavour::Px4, bad_link(0.2), bad_link(0.0));
 }
 
+/// Sends `datagram()`s to `target` at `per_second` for 5 s, paced in 10 ms batches;
+/// how many were sent.
+fn send_paced(
+    target: std::net::SocketAddr,
+    per_second: f64,
+    mut datagram: impl FnMut() -> Vec<u8>,
+) -> u64 {
+    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (begun, mut sent) = (Instant::now(), 0u64);
+    while begun.elapsed() < Duration::from_secs(5) {
+        let due = (begun.elapsed().as_secs_f64() * per_second) as u64;
+        while sent < due {
+            let _ = sock.send_to(&datagram(), target);
+            sent += 1;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    sent
+}
+
+/// Waits for the mission, which must complete: the firmware's log and report, and the
+/// vehicle's.
+fn completed(run: &mut Run) -> (String, FirmwareReport, hestia_sim::vehicle::Report) {
+    let status = run.wait_firmware(MISSION);
+    let log = run.log("firmware.log");
+    assert!(status.is_some_and(|s| s.success()), "{status:?}\n{log}");
+    let fw = run.firmware_result().expect("HESTIA_RESULT");
+    (log, fw, run.vehicle_report())
+}
+
 #[test]
 fn a_junk_flood_at_the_companion_keeps_setpoints_and_heartbeats_flowing() {
     let _one = serial();
@@ -127,30 +157,19 @@ fn a_junk_flood_at_the_companion_keeps_setpoints_and_heartbeats_flowing() {
         .as_ref()
         .and_then(|p| p.client())
         .expect("the companion's address");
-    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
     let mut junk = vec![0u8; 1472];
     let mut s = 0x2545_f491_4f6c_dd1du64;
-    let (start, mut sent) = (Instant::now(), 0u64);
-    // 2,000 datagrams/s of 1,472 bytes for 5 s, paced in 10 ms batches.
-    while start.elapsed() < Duration::from_secs(5) {
-        let due = (start.elapsed().as_secs_f64() * 2000.0) as u64;
-        while sent < due {
-            for b in junk.iter_mut() {
-                s ^= s << 13;
-                s ^= s >> 7;
-                s ^= s << 17;
-                *b = s as u8;
-            }
-            let _ = sock.send_to(&junk, target);
-            sent += 1;
+    // 2,000 datagrams/s of 1,472 bytes for 5 s.
+    let sent = send_paced(target, 2000.0, || {
+        for b in junk.iter_mut() {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            *b = s as u8;
         }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let status = run.wait_firmware(MISSION);
-    let log = run.log("firmware.log");
-    assert!(status.is_some_and(|s| s.success()), "{status:?}\n{log}");
-    let fw = run.firmware_result().expect("HESTIA_RESULT");
-    let report = run.vehicle_report();
+        junk.clone()
+    });
+    let (_, fw, report) = completed(&mut run);
     note(&format!(
         "flood: {sent} datagrams sent; malformed MAVLink counted {:?}",
         fw.malformed_mavlink
@@ -230,21 +249,8 @@ fn command_flood(keyed: bool) {
             )
         })
         .collect();
-    let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let (begun, mut sent) = (Instant::now(), 0u64);
-    while begun.elapsed() < Duration::from_secs(5) {
-        let due = (begun.elapsed().as_secs_f64() * 200.0) as u64;
-        while sent < due {
-            let _ = sock.send_to(&datagram, target);
-            sent += 1;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let status = run.wait_firmware(MISSION);
-    let log = run.log("firmware.log");
-    assert!(status.is_some_and(|s| s.success()), "{status:?}\n{log}");
-    let fw = run.firmware_result().expect("HESTIA_RESULT");
-    let report = run.vehicle_report();
+    let sent = send_paced(target, 200.0, || datagram.clone());
+    let (log, fw, report) = completed(&mut run);
     let refusal_lines = log.matches("MAV_CMD_MISSION_START from").count();
     note(&format!(
         "{what}: {sent} datagrams of 87 starts sent; {refusal_lines} refusal lines logged; signing refused {:?}",

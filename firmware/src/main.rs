@@ -460,8 +460,9 @@ fn start(cfg: Config, policy: StartPolicy, config_text: String) -> anyhow::Resul
     let metadata = recording_metadata(&cfg, config_text);
     let planners = Box::new(|cfg: &Config, model: Option<&Path>| {
         let p = &cfg.planner;
-        // On the vehicle the primary plans on its own thread: the loop never waits on it.
-        let planner = PlannerWithFallback::build(p.name, cfg.mission.seed, model).on_worker();
+        // On the vehicle the primary is built (a model loaded and optimised) and plans on
+        // its own thread: the loop never waits on it.
+        let planner = PlannerWithFallback::build_on_worker(p.name, cfg.mission.seed, model);
         log::info!("planner: {}", planner.flying());
         planner
     });

@@ -1,8 +1,11 @@
 //! The one fallback path. Whatever planner flies, a plan that errors, overruns its time
 //! budget or returns a viewpoint without a camera pose is replaced by `frontier`'s plan
 //! of the same view; a planner that could not be built at start-up leaves `frontier`
-//! flying alone. The firmware's mission, `hestia bench`, `hestia scan` and the tests all
-//! plan through [`PlannerWithFallback`], so what the benchmark measures is what flies.
+//! flying alone. On the vehicle the primary is built on its own thread while the mission
+//! takes off ([`PlannerWithFallback::build_on_worker`]); benchmarks, replays and most
+//! tests build it here ([`PlannerWithFallback::build`]). The firmware's mission, `hestia
+//! bench`, `hestia scan` and the tests all plan through [`PlannerWithFallback`], so what
+//! the benchmark measures is what flies.
 
 mod rounds;
 mod worker;
@@ -27,6 +30,13 @@ pub const OVER_BUDGET: &str = "over its time budget";
 /// How a round is described whose primary was still busy with an abandoned plan (its
 /// reason starts so): the primary did not plan it at all.
 pub const PRIMARY_BUSY: &str = "still busy with an abandoned plan";
+
+/// How a round is described whose primary was still being built on its thread when the
+/// round's budget ran out (its reason starts so).
+pub const BUILDING: &str = "still being built";
+
+/// Why a primary that could not be built plans no round.
+const DID_NOT_START: &str = "did not start";
 
 /// One view's plan.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,6 +70,7 @@ impl std::fmt::Debug for PlannerWithFallback {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("PlannerWithFallback")
             .field("flying", &self.flying())
+            .field("building", &self.building_primary())
             .field("fallbacks", &self.fallbacks)
             .field("last_error", &self.last_error)
             .field("on_threads", &self.workers.is_some())
@@ -83,7 +94,7 @@ impl PlannerWithFallback {
         let needs_fallback = primary.is_none() || name != PlannerName::Frontier;
         let frontier = || Slot::Ready(Box::new(planners::frontier(0)) as BoxedPlanner);
         let mut s = Self {
-            primary: primary.map_or(Slot::Lost("did not start"), Slot::Ready),
+            primary: primary.map_or(Slot::Lost(DID_NOT_START), Slot::Ready),
             primary_name: name,
             fallback: needs_fallback.then(frontier),
             workers: None,
@@ -139,7 +150,8 @@ impl PlannerWithFallback {
         }
     }
 
-    /// Whether the primary planner started (and its thread, if it has one, lives).
+    /// Whether the primary planner started (and its thread, if it has one, lives); one
+    /// still being built on its thread counts (see [`Self::building_primary`]).
     pub fn has_primary(&self) -> bool {
         !matches!(self.primary, Slot::Lost(_))
     }
@@ -175,6 +187,7 @@ impl PlannerWithFallback {
                 }
             }
             Slot::Away { .. } => PRIMARY_BUSY.to_string(),
+            Slot::Building { .. } => BUILDING.to_string(),
             Slot::Lost(why) => why.to_string(),
         };
         self.fall_back(why, ctx, clock, budget)
@@ -194,6 +207,7 @@ impl PlannerWithFallback {
             None => return Err(why),
             Some(Slot::Ready(f)) => timed(f.as_mut(), ctx, clock, budget),
             Some(Slot::Away { .. }) => Err(PRIMARY_BUSY.to_string()),
+            Some(Slot::Building { .. }) => Err(BUILDING.to_string()),
             Some(Slot::Lost(w)) => Err(w.to_string()),
         }
         .map_err(|e| format!("{why}; frontier: {e}"))?;
@@ -311,6 +325,11 @@ impl Planner<G> for PlannerWithFallback {
             }
             // A planner away on its thread keeps its state (only built ones are reset).
             Slot::Away { .. } => seed ^ FALLBACK_SEED_MIX,
+            // One being built is reset to the seed once it is here.
+            Slot::Building { seed: s } => {
+                *s = seed;
+                seed ^ FALLBACK_SEED_MIX
+            }
             // Frontier flies the whole mission: it gets the mission's seed, as if chosen.
             Slot::Lost(_) => seed,
         };

@@ -1,16 +1,25 @@
 //! Rounds on the planners' threads: a round begins with the primary on its thread, the
 //! loop polls it every turn, and at the deadline the primary is abandoned (it sits
 //! rounds out until it is back) and the fallback gets the round on its own thread.
+//!
+//! A primary still being built on its thread ([`PlannerWithFallback::building`]: a
+//! model loaded and optimised while the mission takes off) is waited for as a plan is,
+//! within the round's budget from the round's start: built in time, it plans the round
+//! (the rest of the budget is its deadline); not built by then, the fallback plans the
+//! round and the primary joins the first round that begins once it is built. A build
+//! that fails leaves `frontier` flying, as a failed build at start-up does.
 
 use std::sync::Arc;
 use std::time::Duration;
 
-use hestia_core::planner::PlanContext;
+use hestia_core::planner::{PlanContext, Planner};
 
-use super::worker::{Answer, PlanWorker, Poll, Snapshot};
-use super::{OVER_BUDGET, PRIMARY_BUSY, Planned, PlannerWithFallback, checked};
+use super::worker::{Answer, Build, BuildFn, PlanWorker, Poll, Snapshot};
+use super::{
+    BUILDING, DID_NOT_START, OVER_BUDGET, PRIMARY_BUSY, Planned, PlannerWithFallback, checked,
+};
 use crate::clock::Clock;
-use crate::planners::{BoxedPlanner, G};
+use crate::planners::{self, BoxedPlanner, G, PlannerBuildError, PlannerName};
 
 /// Why a planner that died on its thread no longer plans.
 pub(super) const DIED: &str = "died on its thread";
@@ -22,6 +31,9 @@ pub(super) enum Slot {
     /// On its worker thread since `sent_at` (the loop's clock); `abandoned`: its round
     /// went on without it, and it sits rounds out until it is back.
     Away { sent_at: Duration, abandoned: bool },
+    /// Being built on its worker thread (the primary only); `seed` is what it is reset
+    /// to once it is here, as [`PlannerWithFallback::new`] resets the one it is given.
+    Building { seed: u64 },
     /// It could not be built, or its thread died with it (why).
     Lost(&'static str),
 }
@@ -43,6 +55,9 @@ pub(super) struct Workers {
 pub(super) struct Round {
     snapshot: Snapshot,
     budget: Option<Duration>,
+    /// When it began (the loop's clock): a primary still being built is waited for
+    /// from then, within `budget`.
+    begun_at: Duration,
     /// Why the primary's plan is not flown, once the fallback plans the round.
     why: Option<String>,
 }
@@ -66,6 +81,99 @@ impl From<Begun> for Option<Result<Planned, String>> {
 }
 
 impl PlannerWithFallback {
+    /// `name`, built by `build` on the primary's thread, with a `frontier` fallback on
+    /// its own, both seeded from `seed` as [`Self::new`] seeds them: returns at once, and
+    /// the rounds plan as [`Self::on_worker`]'s do, the first ones waiting for the build
+    /// within their budget. A failed build leaves `frontier` flying (logged, kept as
+    /// [`Self::last_error`]), as [`Self::start`] does. `frontier` itself, and everything
+    /// when the threads cannot start, is built here.
+    pub fn building(
+        name: PlannerName,
+        seed: u64,
+        build: impl FnOnce() -> Result<BoxedPlanner, PlannerBuildError> + Send + 'static,
+    ) -> Self {
+        if name == PlannerName::Frontier {
+            return Self::start(name, build(), seed).on_worker();
+        }
+        let mut s = Self::assemble(name, None, None, seed);
+        s.primary = Slot::Building { seed };
+        // Seeded as if the primary were here (`reset` with a primary building).
+        s.reset(seed);
+        let s = s.on_worker();
+        let build: BuildFn = Box::new(build);
+        let unsent = match &s.workers {
+            Some(w) => match w.primary.build(build) {
+                Ok(()) => return s,
+                Err(build) => {
+                    log::error!("the planner thread is gone: building the planner here");
+                    build
+                }
+            },
+            None => build,
+        };
+        Self::start(name, unsent(), seed)
+    }
+
+    /// [`planners::build`] on the primary's thread ([`Self::building`]): what the
+    /// vehicle flies, so a model's load and optimisation never holds the flight loop.
+    pub fn build_on_worker(name: PlannerName, seed: u64, model: Option<&std::path::Path>) -> Self {
+        let model = model.map(std::path::Path::to_path_buf);
+        Self::building(name, seed, move || {
+            planners::build(name, seed, model.as_deref())
+        })
+    }
+
+    /// Whether the primary is still being built on its thread.
+    pub fn building_primary(&self) -> bool {
+        matches!(self.primary, Slot::Building { .. })
+    }
+
+    /// Takes the primary in once it is built: `Some(Err(why))` when the build failed
+    /// (`frontier` flies from now on), `None` while it is still building (or was not).
+    fn built(&mut self) -> Option<Result<(), String>> {
+        let Slot::Building { seed } = self.primary else {
+            return None;
+        };
+        let w = self.workers.as_ref()?;
+        match w.primary.poll_built() {
+            Build::Building => None,
+            Build::Done(Ok(mut p)) => {
+                p.reset(seed);
+                log::info!("planner {}: built on its thread", self.primary_name);
+                self.primary = Slot::Ready(p);
+                Some(Ok(()))
+            }
+            Build::Done(Err(e)) => {
+                log::error!(
+                    "planner {}: {e}; flying frontier instead",
+                    self.primary_name
+                );
+                Some(Err(self.lose_primary(DID_NOT_START, e.to_string(), seed)))
+            }
+            Build::Gone => {
+                log::error!(
+                    "planner {}: its build {DIED}; flying frontier instead",
+                    self.primary_name
+                );
+                Some(Err(self.lose_primary(DIED, DIED.to_string(), seed)))
+            }
+        }
+    }
+
+    /// The primary will not be here (`lost`, for the rounds to come; `why`, kept): as
+    /// [`Self::start`] leaves a planner that could not be built, `frontier` flies the
+    /// mission with the mission's seed, unless it has planned already.
+    fn lose_primary(&mut self, lost: &'static str, why: String, seed: u64) -> String {
+        self.primary = Slot::Lost(lost);
+        self.last_error = Some(why.clone());
+        if self.fallbacks == 0
+            && let Some(Slot::Ready(f)) = self.fallback.as_mut()
+        {
+            f.reset(seed);
+        }
+        why
+    }
+
     /// From now on both planners plan on threads of their own ([`Self::begin`],
     /// [`Self::poll`]), each within the budget; when a thread cannot start, planning
     /// stays on the caller's (logged).
@@ -100,16 +208,18 @@ impl PlannerWithFallback {
             return Begun::Done(self.plan_within(ctx, clock, budget));
         };
         let snapshot = Snapshot::of(ctx, image);
+        let begun_at = clock.now();
         let why = match self.primary.take() {
             Slot::Ready(p) => match workers.primary.send(p, snapshot.clone()) {
                 Ok(()) => {
                     self.primary = Slot::Away {
-                        sent_at: clock.now(),
+                        sent_at: begun_at,
                         abandoned: false,
                     };
                     self.round = Some(Round {
                         snapshot,
                         budget,
+                        begun_at,
                         why: None,
                     });
                     return Begun::Waiting;
@@ -123,6 +233,17 @@ impl PlannerWithFallback {
             away @ Slot::Away { .. } => {
                 self.primary = away;
                 PRIMARY_BUSY.to_string()
+            }
+            // Waited for, as a plan is (`poll`).
+            building @ Slot::Building { .. } => {
+                self.primary = building;
+                self.round = Some(Round {
+                    snapshot,
+                    budget,
+                    begun_at,
+                    why: None,
+                });
+                return Begun::Waiting;
             }
             Slot::Lost(why) => {
                 self.primary = Slot::Lost(why);
@@ -155,6 +276,7 @@ impl PlannerWithFallback {
                     self.round = Some(Round {
                         snapshot,
                         budget,
+                        begun_at: clock.now(),
                         why: Some(why),
                     });
                     return Begun::Waiting;
@@ -172,6 +294,7 @@ impl PlannerWithFallback {
                 *slot = Slot::Lost(w);
                 w
             }
+            Slot::Building { .. } => unreachable!("only the primary is built on its thread"),
         };
         Begun::Done(Err(format!("{why}; frontier: {busy}")))
     }
@@ -196,6 +319,9 @@ impl PlannerWithFallback {
         };
         let Some(why) = why else {
             // The primary's turn.
+            if self.building_primary() {
+                return self.poll_building(clock);
+            }
             let Slot::Away { sent_at, .. } = self.primary else {
                 return None;
             };
@@ -261,6 +387,60 @@ impl PlannerWithFallback {
         )
     }
 
+    /// The round's primary is still being built: once it is, it is sent the round (its
+    /// deadline the round's); past the round's budget, or when the build failed, the
+    /// fallback plans it.
+    fn poll_building<C: Clock + ?Sized>(&mut self, clock: &C) -> Option<Result<Planned, String>> {
+        let (budget, begun_at) = {
+            let r = self.round.as_ref()?;
+            (r.budget, r.begun_at)
+        };
+        let failed = match self.built() {
+            Some(Ok(())) => return self.send_round(clock),
+            Some(Err(why)) => why,
+            None => {
+                let waited = clock.now().saturating_sub(begun_at);
+                let b = budget.filter(|b| waited > *b)?;
+                format!(
+                    "{BUILDING} (waited {:.3} s > {:.3} s)",
+                    waited.as_secs_f64(),
+                    b.as_secs_f64()
+                )
+            }
+        };
+        let Round {
+            snapshot, budget, ..
+        } = self.round.take()?;
+        self.begin_fallback(failed, snapshot, budget, clock).into()
+    }
+
+    /// The primary, built while its round waited, is sent the round.
+    fn send_round<C: Clock + ?Sized>(&mut self, clock: &C) -> Option<Result<Planned, String>> {
+        let (Some(round), Some(workers)) = (&self.round, &self.workers) else {
+            return None;
+        };
+        let Slot::Ready(p) = self.primary.take() else {
+            unreachable!("the primary was just built");
+        };
+        match workers.primary.send(p, round.snapshot.clone()) {
+            Ok(()) => {
+                self.primary = Slot::Away {
+                    sent_at: round.begun_at,
+                    abandoned: false,
+                };
+                None
+            }
+            Err(p) => {
+                self.primary = Slot::Ready(p);
+                self.lose_workers();
+                let Round {
+                    snapshot, budget, ..
+                } = self.round.take()?;
+                Some(self.plan_within(&snapshot.context(), clock, budget))
+            }
+        }
+    }
+
     /// The primary is back: its plan, checked as [`timed`] checks one.
     fn welcome_primary(&mut self, a: Answer) -> Result<Planned, String> {
         let Answer {
@@ -279,6 +459,8 @@ impl PlannerWithFallback {
 
     /// Takes back a planner that finished an abandoned plan (the plan is stale).
     fn collect_late(&mut self) {
+        // A build that is done (or failed: logged) is taken in now.
+        let _ = self.built();
         let Some(w) = &self.workers else { return };
         let abandoned = |s: &Slot| {
             matches!(

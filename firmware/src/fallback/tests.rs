@@ -277,3 +277,118 @@ fn plans_run_at_a_lower_priority_than_the_loop() {
         );
     });
 }
+
+/// A builder the test lets finish (with the planner, or an error when told `false`, or
+/// after 10 s: built on the caller's thread, it fails the test rather than hangs it).
+fn gated_build(name: PlannerName, seed: u64) -> (PlannerWithFallback, mpsc::Sender<bool>) {
+    let (tx, gate) = mpsc::channel::<bool>();
+    let p = PlannerWithFallback::building(name, seed, move || {
+        match gate.recv_timeout(Duration::from_secs(10)) {
+            Ok(true) => planners::build(PlannerName::Random, seed, None),
+            _ => Err(planners::PlannerBuildError::NoModel),
+        }
+    });
+    (p, tx)
+}
+
+#[test]
+fn a_planner_built_on_its_thread_plans_as_one_built_here() {
+    with_context(|ctx| {
+        let clock = ManualClock::new();
+        let mut here = PlannerWithFallback::new(
+            PlannerName::Random,
+            planners::build(PlannerName::Random, 7, None).unwrap(),
+            7,
+        );
+        let mut away = PlannerWithFallback::build_on_worker(PlannerName::Random, 7, None);
+        for _ in 0..3 {
+            let a = here.plan_within(ctx, &clock, BUDGET).unwrap();
+            assert_eq!(away.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+            let b = wait(&mut away, &clock);
+            assert_eq!(a, b);
+        }
+        assert!(!away.building_primary());
+        assert_eq!(Planner::fallbacks(&away), 0);
+    });
+}
+
+#[test]
+fn a_round_waits_for_the_build_within_its_budget() {
+    with_context(|ctx| {
+        let clock = ManualClock::new();
+        let (mut p, gate) = gated_build(PlannerName::Random, 7);
+        assert!(p.building_primary() && p.has_primary());
+        assert_eq!(p.flying(), "random");
+        assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+        clock.advance(Duration::from_millis(300));
+        assert_eq!(p.poll(&clock), None, "still building, within the budget");
+        gate.send(true).unwrap();
+        let planned = wait(&mut p, &clock);
+        assert_eq!(
+            planned.fell_back, None,
+            "the primary planned its first round"
+        );
+        assert!(!p.building_primary());
+        // Planned as one built before the round would have.
+        let mut here = PlannerWithFallback::new(
+            PlannerName::Random,
+            planners::build(PlannerName::Random, 7, None).unwrap(),
+            7,
+        );
+        assert_eq!(here.plan_within(ctx, &clock, BUDGET).unwrap(), planned);
+    });
+}
+
+#[test]
+fn a_build_past_the_budget_leaves_the_round_to_the_fallback_then_flies() {
+    with_context(|ctx| {
+        let clock = ManualClock::new();
+        let (mut p, gate) = gated_build(PlannerName::Random, 7);
+        assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+        clock.advance(Duration::from_millis(600));
+        let round = wait(&mut p, &clock);
+        let why = round.fell_back.as_deref().unwrap();
+        assert!(why.starts_with(BUILDING), "{why}");
+        assert_eq!(Planner::fallbacks(&p), 1);
+        assert!(p.building_primary(), "still building");
+        // Built now: the next round is the primary's.
+        gate.send(true).unwrap();
+        let t0 = Instant::now();
+        loop {
+            assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+            let round = wait(&mut p, &clock);
+            if round.fell_back.is_none() {
+                break;
+            }
+            clock.advance(Duration::from_millis(600));
+            assert!(t0.elapsed() < Duration::from_secs(10), "never built");
+        }
+        assert!(p.has_primary() && !p.building_primary());
+        assert_eq!(p.flying(), "random");
+    });
+}
+
+#[test]
+fn a_planner_that_fails_to_build_on_its_thread_leaves_frontier_flying() {
+    with_context(|ctx| {
+        let clock = ManualClock::new();
+        let (mut p, gate) = gated_build(PlannerName::Policy, 3);
+        assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+        gate.send(false).unwrap();
+        let planned = wait(&mut p, &clock);
+        let why = planned.fell_back.as_deref().unwrap();
+        assert!(why.contains("needs a model"), "{why}");
+        assert!(!p.has_primary() && !p.building_primary());
+        assert_eq!(p.flying(), "frontier");
+        // Frontier flies the mission with the mission's seed, as after a failed build here.
+        let mut here = PlannerWithFallback::build(PlannerName::Policy, 3, None);
+        let failed_here = here.plan_within(ctx, &clock, BUDGET).unwrap();
+        assert_eq!(planned.viewpoint, failed_here.viewpoint);
+        // And from then on, on its thread.
+        assert_eq!(p.begin(ctx, None, &clock, BUDGET), Begun::Waiting);
+        let next = wait(&mut p, &clock);
+        assert_eq!(next, here.plan_within(ctx, &clock, BUDGET).unwrap());
+        assert_eq!(p.last_error(), here.last_error());
+        assert_eq!(Planner::fallbacks(&p), Planner::fallbacks(&here));
+    });
+}

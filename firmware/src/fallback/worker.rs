@@ -2,6 +2,8 @@
 //! CPU, a planner bug) never holds the flight loop: the loop hands the planner and an
 //! owned copy of the planning context over, keeps streaming setpoints, and at the
 //! deadline flies the fallback's plan instead (see [`super::PlannerWithFallback`]).
+//! The same thread can first build the planner (load and optimise a model), so a mission
+//! starts without waiting for it ([`super::PlannerWithFallback::building`]).
 
 use std::sync::{Arc, mpsc};
 
@@ -11,7 +13,10 @@ use hestia_core::route::Reach;
 use hestia_core::snap::FlightLimits;
 use hestia_core::{CameraPose, VoxelGrid};
 
-use crate::planners::{BoxedPlanner, G};
+use crate::planners::{BoxedPlanner, G, PlannerBuildError};
+
+/// What builds a planner, on its thread.
+pub(super) type BuildFn = Box<dyn FnOnce() -> Result<BoxedPlanner, PlannerBuildError> + Send>;
 
 /// A [`PlanContext`] that owns what it refers to (the grid is copied, 48 kB, and the
 /// route search, 136 kB; the image is shared), so it can cross to the worker while the loop goes on.
@@ -73,6 +78,14 @@ struct Job {
     snapshot: Snapshot,
 }
 
+/// What the thread is handed.
+enum Work {
+    /// Build the planner (its answer comes to [`PlanWorker::poll_built`]).
+    Build(BuildFn),
+    /// Plan with it (its answer comes to [`PlanWorker::poll`]).
+    Plan(Job),
+}
+
 /// The planner back from the worker, with its plan.
 pub(super) struct Answer {
     pub planner: BoxedPlanner,
@@ -91,28 +104,45 @@ pub(super) enum Poll {
     Gone,
 }
 
+/// What the worker has for the loop of a build it was handed.
+pub(super) enum Build {
+    /// Built, or why not.
+    Done(Result<BoxedPlanner, PlannerBuildError>),
+    /// Still building.
+    Building,
+    /// The thread is gone (the build panicked).
+    Gone,
+}
+
 /// One long-lived thread that plans whatever it is handed, one job at a time.
 pub(super) struct PlanWorker {
-    jobs: mpsc::Sender<Job>,
+    jobs: mpsc::Sender<Work>,
     answers: mpsc::Receiver<Answer>,
+    built: mpsc::Receiver<Result<BoxedPlanner, PlannerBuildError>>,
 }
 
 impl PlanWorker {
     /// Starts the thread, called `name`.
     pub fn spawn(name: &str) -> std::io::Result<Self> {
-        let (jobs, job_rx) = mpsc::channel::<Job>();
+        let (jobs, job_rx) = mpsc::channel::<Work>();
         let (answer_tx, answers) = mpsc::channel();
+        let (built_tx, built) = mpsc::channel();
         let label = name.to_string();
         std::thread::Builder::new()
             .name(name.into())
             .spawn(move || {
                 crate::priority::lower_this_thread(&label);
                 // Ends when the loop drops its sender (the mission is over).
-                for Job {
-                    mut planner,
-                    snapshot,
-                } in job_rx
-                {
+                for work in job_rx {
+                    let (mut planner, snapshot) = match work {
+                        Work::Build(build) => {
+                            if built_tx.send(build()).is_err() {
+                                break;
+                            }
+                            continue;
+                        }
+                        Work::Plan(Job { planner, snapshot }) => (planner, snapshot),
+                    };
                     let before = planner.guarded();
                     let result = super::plan_checked(planner.as_mut(), &snapshot.context());
                     let guarded = planner.guarded() > before;
@@ -126,14 +156,39 @@ impl PlanWorker {
                     }
                 }
             })?;
-        Ok(Self { jobs, answers })
+        Ok(Self {
+            jobs,
+            answers,
+            built,
+        })
     }
 
     /// Hands `planner` a job; `Err` gives the planner back when the thread is gone.
     pub fn send(&self, planner: BoxedPlanner, snapshot: Snapshot) -> Result<(), BoxedPlanner> {
         self.jobs
-            .send(Job { planner, snapshot })
-            .map_err(|e| e.0.planner)
+            .send(Work::Plan(Job { planner, snapshot }))
+            .map_err(|e| match e.0 {
+                Work::Plan(job) => job.planner,
+                Work::Build(_) => unreachable!("a plan was sent"),
+            })
+    }
+
+    /// Hands the thread a planner to build; `Err` gives the builder back when the thread
+    /// is gone.
+    pub fn build(&self, build: BuildFn) -> Result<(), BuildFn> {
+        self.jobs.send(Work::Build(build)).map_err(|e| match e.0 {
+            Work::Build(build) => build,
+            Work::Plan(_) => unreachable!("a build was sent"),
+        })
+    }
+
+    /// The planner handed to [`Self::build`], if it is built.
+    pub fn poll_built(&self) -> Build {
+        match self.built.try_recv() {
+            Ok(r) => Build::Done(r),
+            Err(mpsc::TryRecvError::Empty) => Build::Building,
+            Err(mpsc::TryRecvError::Disconnected) => Build::Gone,
+        }
     }
 
     /// The answer, if it has come.

@@ -45,7 +45,10 @@ pub enum StartPolicy {
     AtOnce,
 }
 
-/// Builds the planner for each mission from the active model.
+/// Builds the planner for each mission from the active model. It is called on the loop
+/// as the mission starts, so it must return at once: the program's factory hands the
+/// build (a model loaded and optimised) to the planner's thread
+/// ([`PlannerWithFallback::build_on_worker`]).
 pub type PlannerFactory = Box<dyn FnMut(&Config, Option<&std::path::Path>) -> PlannerWithFallback>;
 
 /// The service.

@@ -732,7 +732,9 @@ mod tests {
             (a["crossing_transits"], a["crossing_transits_pct"]),
             (0.0, 0.0)
         );
-        assert_eq!((a["closest_m_min"], a["closest_m_median"]), (0.2, 2.0));
+        // Distances are f32 in the episode: 0.2 widens to 0.2000000029...
+        assert!((a["closest_m_min"] - 0.2).abs() < 1e-6, "{}", a["closest_m_min"]);
+        assert_eq!(a["closest_m_median"], 2.0);
         assert_eq!(b["closest_m_min"], 0.0);
         // Paired over meshes with the coverage comparisons' bootstrap.
         let p = pair_all(&eps, &ctx(30), "b");

@@ -733,7 +733,11 @@ mod tests {
             (0.0, 0.0)
         );
         // Distances are f32 in the episode: 0.2 widens to 0.2000000029...
-        assert!((a["closest_m_min"] - 0.2).abs() < 1e-6, "{}", a["closest_m_min"]);
+        assert!(
+            (a["closest_m_min"] - 0.2).abs() < 1e-6,
+            "{}",
+            a["closest_m_min"]
+        );
         assert_eq!(a["closest_m_median"], 2.0);
         assert_eq!(b["closest_m_min"], 0.0);
         // Paired over meshes with the coverage comparisons' bootstrap.

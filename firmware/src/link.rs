@@ -35,10 +35,10 @@ use mavlink::{MavHeader, MavlinkVersion, Message as _};
 use serde::Serialize;
 use thiserror::Error;
 
-pub use crate::mavparse::Via;
 use crate::mavparse::{
     Auth, MalformedCounts, Received, encode_v2, encode_v2_signed, parse_authenticated,
 };
+pub use crate::mavparse::{ReplyTo, Via};
 use crate::signing::{
     Signer, SigningCounts, SigningKey, Verifier, start_floor, timestamp_now, trusted_timestamp,
     wall_now,
@@ -268,7 +268,12 @@ impl Link {
     /// Sends one message as a MAVLink 2 frame; `false` when it could not go out (no
     /// peer yet, or a socket error: counted and logged, never fatal).
     pub fn send(&mut self, message: &MavMessage) -> bool {
-        let Some(peer) = self.peer else {
+        self.send_to(self.peer, message)
+    }
+
+    /// Sends one message to `to` (the peer when `None`), as [`Self::send`] does.
+    pub fn send_to(&mut self, to: Option<SocketAddr>, message: &MavMessage) -> bool {
+        let Some(peer) = to.or(self.peer) else {
             self.stats.send_failures += 1;
             return false;
         };
@@ -344,7 +349,7 @@ impl Link {
                     if let Some(t) = &mut self.tap {
                         t.push((true, self.buf[..n].to_vec()));
                     }
-                    let frames = self.admit(n);
+                    let frames = self.admit(n, from);
                     self.learn_peer(&frames, from);
                     self.stats.frames_in += frames.len() as u64;
                     out.extend(frames);
@@ -364,13 +369,13 @@ impl Link {
 
 impl Link {
     /// The datagram's frames this link accepts (signing rules applied when keyed).
-    fn admit(&mut self, n: usize) -> Vec<Received> {
+    fn admit(&mut self, n: usize, from: SocketAddr) -> Vec<Received> {
         let datagram = &self.buf[..n];
-        let via = self.via;
+        let (via, from) = (self.via, Some(from));
         let Some((_, verifier)) = &mut self.signing else {
             return parse_authenticated(datagram, &mut self.malformed, None)
                 .into_iter()
-                .map(|(r, _)| Received { via, ..r })
+                .map(|(r, _)| Received { via, from, ..r })
                 .collect();
         };
         let refused = &mut self.refused;
@@ -385,7 +390,7 @@ impl Link {
                 self.refused.unsigned += 1;
                 log::debug!("unsigned {} refused", r.message.message_name());
             } else {
-                out.push(Received { via, ..r });
+                out.push(Received { via, from, ..r });
             }
         }
         out
@@ -466,11 +471,12 @@ impl Links {
         self.fc.send(m)
     }
 
-    /// Answers on the link `via` names (the flight controller's when there is no ground
-    /// link).
-    pub fn reply(&mut self, via: Via, m: &MavMessage) -> bool {
-        match (&mut self.ground, via) {
-            (Some(g), Via::Ground) => g.send(m),
+    /// Answers a request: on the ground link, to the address it came from (two stations
+    /// there each get their own answers); else on the flight controller's link, to its
+    /// peer.
+    pub fn reply(&mut self, to: ReplyTo, m: &MavMessage) -> bool {
+        match (&mut self.ground, to.via) {
+            (Some(g), Via::Ground) => g.send_to(to.addr, m),
             _ => self.fc.send(m),
         }
     }
@@ -844,5 +850,32 @@ mod tests {
             total += n;
         }
         assert_eq!(total, 2000);
+    }
+
+    #[test]
+    fn on_the_ground_link_each_answer_goes_to_its_requester() {
+        let open = || Link::open(Endpoint::parse("udpin:127.0.0.1:0").unwrap(), 1, 191).unwrap();
+        let ground = open();
+        let at = ground.local_addr().unwrap();
+        let mut links = Links::separate(open(), ground);
+        let mut a = Link::open(Endpoint::UdpOut(at), 255, 190).unwrap();
+        let mut b = Link::open(Endpoint::UdpOut(at), 254, 190).unwrap();
+        let mut heard = |from: &mut Link| {
+            assert!(from.send(&start_command()));
+            std::thread::sleep(Duration::from_millis(50));
+            let got = links.recv(Duration::from_millis(10));
+            assert_eq!(got.len(), 1);
+            assert_eq!(got[0].via, Via::Ground);
+            got[0].reply_to()
+        };
+        let to_a = heard(&mut a);
+        let to_b = heard(&mut b);
+        assert_ne!(to_a, to_b);
+        // b spoke last, so b is the link's peer; a's answer still goes to a.
+        assert!(links.reply(to_a, &hb()));
+        assert_eq!(a.recv(Duration::from_millis(300)).len(), 1);
+        assert!(b.recv(Duration::from_millis(100)).is_empty());
+        assert!(links.reply(to_b, &hb()));
+        assert_eq!(b.recv(Duration::from_millis(300)).len(), 1);
     }
 }

@@ -252,8 +252,8 @@ impl Program {
                 Output::Send(m) => {
                     self.links.send(&m);
                 }
-                Output::Reply(via, m) => {
-                    self.links.reply(via, &m);
+                Output::Reply(to, m) => {
+                    self.links.reply(to, &m);
                 }
                 Output::Announce(m) => self.links.announce(&m),
                 Output::Capture { seq, fc_time_us } => {
@@ -301,7 +301,7 @@ impl Program {
                 .and_then(|f| f.on_message(&r, self.service.flying(), now));
             match served {
                 Some(answers) => answers.iter().for_each(|m| {
-                    self.links.reply(r.via, m);
+                    self.links.reply(r.reply_to(), m);
                 }),
                 None => self.feed(Input::Mavlink(&r)),
             }

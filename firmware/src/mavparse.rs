@@ -72,6 +72,27 @@ pub struct Received {
     pub version: MavlinkVersion,
     /// The link it came in on ([`Via::FlightController`] until a link says otherwise).
     pub via: Via,
+    /// The address it came from (`None` until a link says).
+    pub from: Option<std::net::SocketAddr>,
+}
+
+impl Received {
+    /// Where an answer to it goes.
+    pub fn reply_to(&self) -> ReplyTo {
+        ReplyTo {
+            via: self.via,
+            addr: self.from,
+        }
+    }
+}
+
+/// Where an answer goes: the link a request came in on, and the address it came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReplyTo {
+    /// The link.
+    pub via: Via,
+    /// The requester's address on it (`None`: the link's peer).
+    pub addr: Option<std::net::SocketAddr>,
 }
 
 /// Which link a frame came in on, and so what it may be believed about.
@@ -251,6 +272,7 @@ fn parse_at(rest: &[u8], counts: &mut MalformedCounts) -> Scan {
                 },
                 message,
                 via: Via::FlightController,
+                from: None,
                 version,
             }),
         ),

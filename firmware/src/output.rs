@@ -10,9 +10,9 @@ use mavlink::dialects::ardupilotmega::MavMessage;
 pub enum Output {
     /// Send this message to the flight controller.
     Send(MavMessage),
-    /// Answer on the link the request came in on (the flight controller's link when
-    /// there is no such link).
-    Reply(crate::mavparse::Via, MavMessage),
+    /// Answer a request: on the link it came in on (the flight controller's link when
+    /// there is no such link), to its sender.
+    Reply(crate::mavparse::ReplyTo, MavMessage),
     /// Send on every link: heartbeats and status for whoever watches.
     Announce(MavMessage),
     /// Ask the camera for a frame.

@@ -136,6 +136,7 @@ mod tests {
             }),
             version: MavlinkVersion::V2,
             via: crate::mavparse::Via::Ground,
+            from: None,
         }
     }
 

@@ -119,6 +119,7 @@ mod tests {
             message,
             version: MavlinkVersion::V2,
             via: Via::FlightController,
+            from: None,
         }
     }
 

@@ -21,7 +21,7 @@ use crate::clock::Clock;
 use crate::config::Config;
 use crate::fallback::PlannerWithFallback;
 use crate::frames::LocalFrame;
-use crate::mavparse::Via;
+use crate::mavparse::ReplyTo;
 use crate::messages;
 use crate::mission::{Input, Mission};
 use crate::models::{ActiveModel, ModelDone};
@@ -63,8 +63,9 @@ pub struct Service<C: Clock + Clone> {
     /// Who started the mission in flight, and when.
     started: Option<(u8, u8, Duration)>,
     active_model: Option<ActiveModel>,
-    /// A model action handed to the program and not yet done: (action, asked by, on).
-    model_busy: Option<(ModelAction, (u8, u8), Via)>,
+    /// A model action handed to the program and not yet done: (action, asked by, where
+    /// its answer goes).
+    model_busy: Option<(ModelAction, (u8, u8), ReplyTo)>,
     /// Refused commands answered at a bounded rate.
     refusals: Refusals,
     finished: Vec<Report>,
@@ -186,7 +187,7 @@ impl<C: Clock + Clone> Service<C> {
                 let us = (self.cfg.mavlink.system_id, self.cfg.mavlink.component_id);
                 if let Some(cmd) = ground::addressed_to(&r.message, us) {
                     let from = (r.header.system_id as u8, r.header.component_id);
-                    self.on_command(cmd, from, r.via, now, &mut out);
+                    self.on_command(cmd, from, r.reply_to(), now, &mut out);
                 } else if let Some(m) = &mut self.mission {
                     out.extend(m.handle(Input::Mavlink(r)));
                 } else if let Some(t) = &mut self.idle {
@@ -279,7 +280,7 @@ impl<C: Clock + Clone> Service<C> {
         &mut self,
         cmd: Addressed,
         from: (u8, u8),
-        via: Via,
+        reply: ReplyTo,
         now: Duration,
         out: &mut Vec<Output>,
     ) {
@@ -297,7 +298,7 @@ impl<C: Clock + Clone> Service<C> {
             GroundCommand::Unsupported(c) => {
                 if self.refusals.answer(from, c, now) {
                     out.push(Output::Reply(
-                        via,
+                        reply,
                         messages::command_ack(c, MavResult::MAV_RESULT_UNSUPPORTED),
                     ));
                 }
@@ -306,12 +307,12 @@ impl<C: Clock + Clone> Service<C> {
         };
         match verdict {
             Ok(result) => {
-                out.push(Output::Reply(via, messages::command_ack(cmd.id, result)));
+                out.push(Output::Reply(reply, messages::command_ack(cmd.id, result)));
                 if let (GroundCommand::Model(action), MavResult::MAV_RESULT_IN_PROGRESS) =
                     (cmd.command, result)
                     && self.model_busy.is_none()
                 {
-                    self.model_busy = Some((action, from, via));
+                    self.model_busy = Some((action, from, reply));
                     out.push(Output::Model(action));
                 }
             }
@@ -319,11 +320,11 @@ impl<C: Clock + Clone> Service<C> {
             Err(reason) if self.refusals.answer(from, cmd.id, now) => {
                 log::warn!("{:?} from {from:?} refused: {reason}", cmd.id);
                 out.push(Output::Reply(
-                    via,
+                    reply,
                     messages::command_ack(cmd.id, MavResult::MAV_RESULT_DENIED),
                 ));
                 out.push(Output::Reply(
-                    via,
+                    reply,
                     messages::status_text(MavSeverity::MAV_SEVERITY_WARNING, &reason),
                 ));
             }
@@ -381,7 +382,7 @@ impl<C: Clock + Clone> Service<C> {
     }
 
     fn on_model_done(&mut self, done: &ModelDone, out: &mut Vec<Output>) {
-        let Some((action, _, via)) = self.model_busy.take() else {
+        let Some((action, _, reply)) = self.model_busy.take() else {
             return;
         };
         match &done.result {
@@ -389,12 +390,12 @@ impl<C: Clock + Clone> Service<C> {
                 log::info!("{action:?}: active model {} sha256 {}", m.name, m.sha256);
                 self.active_model = Some(m.clone());
                 out.push(Output::Reply(
-                    via,
+                    reply,
                     messages::command_ack(ground::MODEL_COMMAND, MavResult::MAV_RESULT_ACCEPTED),
                 ));
                 for line in model_status_lines(m) {
                     out.push(Output::Reply(
-                        via,
+                        reply,
                         messages::status_text(MavSeverity::MAV_SEVERITY_INFO, &line),
                     ));
                 }
@@ -402,11 +403,11 @@ impl<C: Clock + Clone> Service<C> {
             Err(why) => {
                 log::warn!("{action:?} refused: {why}");
                 out.push(Output::Reply(
-                    via,
+                    reply,
                     messages::command_ack(ground::MODEL_COMMAND, MavResult::MAV_RESULT_DENIED),
                 ));
                 out.push(Output::Reply(
-                    via,
+                    reply,
                     messages::status_text(MavSeverity::MAV_SEVERITY_WARNING, why),
                 ));
             }

@@ -56,6 +56,7 @@ fn from_gcs(message: MavMessage) -> Received {
         message,
         version: MavlinkVersion::V2,
         via: crate::mavparse::Via::Shared,
+        from: None,
     }
 }
 

@@ -85,6 +85,7 @@ pub(crate) fn rx(message: MavMessage) -> Received {
         message,
         version: MavlinkVersion::V2,
         via: crate::mavparse::Via::FlightController,
+        from: None,
     }
 }
 

@@ -192,6 +192,17 @@ impl PlannerWithFallback {
         self
     }
 
+    /// The round waits on the primary (its plan, or its build), as `poll` then says.
+    fn wait(&mut self, snapshot: Snapshot, budget: Option<Duration>, begun_at: Duration) -> Begun {
+        self.round = Some(Round {
+            snapshot,
+            budget,
+            begun_at,
+            why: None,
+        });
+        Begun::Waiting
+    }
+
     /// Begins one view's plan: on the threads when there are any (then [`Self::poll`]
     /// gives it), otherwise here, as [`Self::plan_within`]. A planner still busy with an
     /// abandoned plan sits the round out. `image` is the buffer `ctx.image` views.
@@ -216,13 +227,7 @@ impl PlannerWithFallback {
                         sent_at: begun_at,
                         abandoned: false,
                     };
-                    self.round = Some(Round {
-                        snapshot,
-                        budget,
-                        begun_at,
-                        why: None,
-                    });
-                    return Begun::Waiting;
+                    return self.wait(snapshot, budget, begun_at);
                 }
                 Err(p) => {
                     self.primary = Slot::Ready(p);
@@ -237,13 +242,7 @@ impl PlannerWithFallback {
             // Waited for, as a plan is (`poll`).
             building @ Slot::Building { .. } => {
                 self.primary = building;
-                self.round = Some(Round {
-                    snapshot,
-                    budget,
-                    begun_at,
-                    why: None,
-                });
-                return Begun::Waiting;
+                return self.wait(snapshot, budget, begun_at);
             }
             Slot::Lost(why) => {
                 self.primary = Slot::Lost(why);

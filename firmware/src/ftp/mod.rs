@@ -23,6 +23,7 @@
 //! and MAVSDK.
 
 pub mod crc;
+mod disk;
 pub mod endpoint;
 pub mod jail;
 pub mod listing;

@@ -65,14 +65,17 @@
 
 use std::collections::BTreeMap;
 use std::fs::{self, File, OpenOptions};
-use std::io::{self, Read, Seek, SeekFrom, Write};
+use std::io;
 use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use super::crc::FtpCrc32;
-use super::jail::{Jail, JailError, Resolved, request_paths};
-use super::listing::DirEntry;
+mod paths;
+
+use super::disk::{
+    EISDIR, ENOSPC, Usage, bytes_under, io_nak, jail_nak, open_answer, read_at, same_file, write_at,
+};
+use super::jail::{Jail, JailError, Resolved};
 use super::wire::{
     Data, MAX_DATA, Nak, NakError, Opcode, PAYLOAD_LEN, Payload, RawHeader, WireError,
 };
@@ -80,13 +83,6 @@ use super::wire::{
 /// Packets in one burst at most: about 7.6 KiB at full size, well under a second on a
 /// 57600-baud radio. The client asks for the next burst as this one completes.
 pub const BURST_PACKETS: usize = 32;
-
-/// `EISDIR`: a directory where a file is needed.
-const EISDIR: u8 = 21;
-/// `EFBIG`: past the size cap.
-const EFBIG: u8 = 27;
-/// `ENOSPC`: past the quota.
-const ENOSPC: u8 = 28;
 
 /// Senders whose previous request is remembered for resends; the one heard from least
 /// recently is forgotten first. Bounds the record at about 130 KiB however many senders
@@ -149,37 +145,6 @@ struct Exchange {
     sender: Sender,
     request: [u8; PAYLOAD_LEN],
     responses: Vec<[u8; PAYLOAD_LEN]>,
-}
-
-/// Bytes in regular files under the root, and the most there may be.
-#[derive(Debug, Clone, Copy)]
-struct Usage {
-    used: u64,
-    max: u64,
-}
-
-impl Usage {
-    /// Whether nothing more fits (a new file would be refused).
-    fn full(&self) -> bool {
-        self.used >= self.max
-    }
-
-    /// ENOSPC unless `more` bytes fit.
-    fn fits(&self, more: u64) -> Result<(), Nak> {
-        match self.used.checked_add(more) {
-            Some(total) if total <= self.max => Ok(()),
-            _ => Err(Nak::errno(ENOSPC)),
-        }
-    }
-
-    /// A file went from `before` to `after` bytes.
-    fn resized(&mut self, before: u64, after: u64) {
-        self.used = if after >= before {
-            self.used.saturating_add(after - before)
-        } else {
-            self.used.saturating_sub(before - after)
-        };
-    }
 }
 
 /// Where a request's responses go: the reply `seq`, the request's session, opcode byte
@@ -572,117 +537,6 @@ impl FtpServer {
             Err(e) => log::warn!("FTP: cannot remove failed upload {}: {e}", path.display()),
         }
     }
-
-    fn list(&self, request: &Payload) -> Result<Data, Nak> {
-        let dir = self.resolve(request)?;
-        let entries = listable_entries(&dir.path).map_err(|e| io_nak(&e))?;
-        let first = usize::try_from(request.offset).unwrap_or(usize::MAX);
-        let rest = entries.get(first..).filter(|rest| !rest.is_empty());
-        let rest = rest.ok_or(Nak::new(NakError::Eof))?;
-        let mut out = Vec::with_capacity(MAX_DATA);
-        for entry in rest {
-            let bytes = entry.encode();
-            if out.len() + bytes.len() > MAX_DATA {
-                break;
-            }
-            out.extend_from_slice(&bytes);
-        }
-        Ok(Data::truncated(&out))
-    }
-
-    fn remove(&mut self, request: &Payload, directory: bool) -> Result<Data, Nak> {
-        let target = self.resolve(request)?;
-        if target.is_root {
-            return Err(Nak::new(NakError::FileProtected));
-        }
-        if directory {
-            // Only an empty directory goes: no bytes with it.
-            fs::remove_dir(&target.path).map_err(|e| io_nak(&e))?;
-        } else {
-            let bytes = regular_len(&target.path);
-            fs::remove_file(&target.path).map_err(|e| io_nak(&e))?;
-            self.usage.resized(bytes, 0);
-        }
-        Ok(Data::EMPTY)
-    }
-
-    fn create_directory(&self, request: &Payload) -> Result<Data, Nak> {
-        let target = self.resolve(request)?;
-        if target.is_root {
-            return Err(Nak::new(NakError::FileExists));
-        }
-        fs::create_dir(&target.path).map_err(|e| io_nak(&e))?;
-        Ok(Data::EMPTY)
-    }
-
-    fn truncate(&mut self, request: &Payload) -> Result<Data, Nak> {
-        let target = self.resolve(request)?;
-        if target.is_root {
-            return Err(Nak::new(NakError::FileProtected));
-        }
-        let len = u64::from(request.offset);
-        if len > self.limits.max_file_bytes {
-            return Err(Nak::errno(EFBIG));
-        }
-        let file = OpenOptions::new()
-            .write(true)
-            .open(&target.path)
-            .map_err(|e| io_nak(&e))?;
-        let meta = file.metadata().map_err(|e| io_nak(&e))?;
-        if !meta.is_file() {
-            return Err(Nak::errno(EISDIR));
-        }
-        let before = meta.len();
-        self.usage.fits(len.saturating_sub(before))?;
-        let cut = file.set_len(len);
-        let after = file.metadata().map_or(len, |m| m.len());
-        self.usage.resized(before, after);
-        cut.map_err(|e| io_nak(&e))?;
-        Ok(Data::EMPTY)
-    }
-
-    fn rename(&mut self, request: &Payload) -> Result<Data, Nak> {
-        let (from, to) =
-            request_paths(request.data.as_slice()).map_err(|e| jail_nak(&e, request.opcode))?;
-        let resolve = |p| {
-            self.jail
-                .resolve(p)
-                .map_err(|e| jail_nak(&e, request.opcode))
-        };
-        let (from, to) = (resolve(from)?, resolve(to)?);
-        if from.is_root || to.is_root {
-            return Err(Nak::new(NakError::FileProtected));
-        }
-        // A regular file renamed over goes with its bytes (unless it is the one moved).
-        let moved = fs::symlink_metadata(&from.path).ok();
-        let replaced = fs::symlink_metadata(&to.path)
-            .ok()
-            .filter(|m| m.is_file() && !moved.as_ref().is_some_and(|f| same_file(f, m)));
-        fs::rename(&from.path, &to.path).map_err(|e| io_nak(&e))?;
-        if let Some(replaced) = replaced {
-            self.usage.resized(replaced.len(), 0);
-        }
-        Ok(Data::EMPTY)
-    }
-
-    fn crc32(&self, request: &Payload) -> Result<Data, Nak> {
-        let target = self.resolve(request)?;
-        let mut file = File::open(&target.path).map_err(|e| io_nak(&e))?;
-        if !file.metadata().map_err(|e| io_nak(&e))?.is_file() {
-            return Err(Nak::errno(EISDIR));
-        }
-        let mut crc = FtpCrc32::new();
-        let mut buf = vec![0u8; 64 * 1024];
-        loop {
-            match file.read(&mut buf) {
-                Ok(0) => break,
-                Ok(n) => crc.update(&buf[..n]),
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(io_nak(&e)),
-            }
-        }
-        Ok(Data::truncated(&crc.finish().to_le_bytes()))
-    }
 }
 
 /// A session's key: its sender and id.
@@ -699,193 +553,10 @@ fn session_in(sessions: &mut Sessions, key: SessionKey, mode: Mode) -> Result<&m
     Ok(session)
 }
 
-/// The ACK data of an open on `file`: nothing for CreateFile, else the file's size.
-fn open_answer(file: &File, opcode: Opcode) -> Result<Data, Nak> {
-    let meta = file.metadata().map_err(|e| io_nak(&e))?;
-    if !meta.is_file() {
-        return Err(Nak::errno(EISDIR));
-    }
-    let size = u32::try_from(meta.len()).map_err(|_| Nak::errno(EFBIG));
-    Ok(match opcode {
-        Opcode::CreateFile => Data::EMPTY,
-        _ => Data::truncated(&size?.to_le_bytes()),
-    })
-}
-
-/// Writes `data` at `offset` within the per-file cap (EFBIG) and the quota (ENOSPC),
-/// counting what the file grew by.
-fn write_at(
-    file: &mut File,
-    offset: u64,
-    data: &[u8],
-    max_file: u64,
-    usage: &mut Usage,
-) -> Result<(), Nak> {
-    let end = offset + data.len() as u64;
-    if end > max_file {
-        return Err(Nak::errno(EFBIG));
-    }
-    let meta = file.metadata().map_err(|e| io_nak(&e))?;
-    if !linked(&meta) {
-        // Removed or renamed over since it was opened: bytes written now would be
-        // nobody's (and never counted back when the session closes).
-        return Err(Nak::new(NakError::FileNotFound));
-    }
-    let before = meta.len();
-    usage.fits(end.saturating_sub(before))?;
-    let written = file
-        .seek(SeekFrom::Start(offset))
-        .and_then(|_| file.write_all(data));
-    let guess = if data.is_empty() {
-        before
-    } else {
-        before.max(end)
-    };
-    let after = file.metadata().map_or(guess, |m| m.len());
-    usage.resized(before, after);
-    written.map_err(|e| io_nak(&e))
-}
-
-/// The length of `path` when it is a regular file (not a link), else 0.
-fn regular_len(path: &Path) -> u64 {
-    fs::symlink_metadata(path).map_or(0, |m| if m.is_file() { m.len() } else { 0 })
-}
-
-/// Bytes in the regular files under `root` (links not followed; what cannot be read is
-/// left out, with a warning).
-fn bytes_under(root: &Path) -> u64 {
-    let mut total = 0u64;
-    let mut dirs = vec![root.to_path_buf()];
-    while let Some(dir) = dirs.pop() {
-        let entries = match fs::read_dir(&dir) {
-            Ok(entries) => entries,
-            Err(e) => {
-                log::warn!("FTP quota: cannot read {}: {e}", dir.display());
-                continue;
-            }
-        };
-        for entry in entries.flatten() {
-            let Ok(kind) = entry.file_type() else {
-                continue;
-            };
-            if kind.is_dir() {
-                dirs.push(entry.path());
-            } else if kind.is_file() {
-                total = total.saturating_add(entry.metadata().map_or(0, |m| m.len()));
-            }
-        }
-    }
-    total
-}
-
-/// Whether two metadata are of the same file.
-#[cfg(unix)]
-fn same_file(a: &fs::Metadata, b: &fs::Metadata) -> bool {
-    use std::os::unix::fs::MetadataExt;
-    (a.dev(), a.ino()) == (b.dev(), b.ino())
-}
-
-/// Whether two metadata are of the same file (unknown here: never assumed).
-#[cfg(not(unix))]
-fn same_file(_: &fs::Metadata, _: &fs::Metadata) -> bool {
-    false
-}
-
-/// Whether an open file still has a name.
-#[cfg(unix)]
-fn linked(meta: &fs::Metadata) -> bool {
-    use std::os::unix::fs::MetadataExt;
-    meta.nlink() > 0
-}
-
-/// Whether an open file still has a name (unknown here: assumed).
-#[cfg(not(unix))]
-fn linked(_: &fs::Metadata) -> bool {
-    true
-}
-
 /// Bytes a read request asks for: its `size`, 0 meaning the whole data field.
 fn read_count(request: &Payload) -> usize {
     match usize::from(request.data.len()) {
         0 => MAX_DATA,
         n => n.min(MAX_DATA),
-    }
-}
-
-/// Reads from `offset` until `buf` is full or the file ends.
-fn read_at(file: &mut File, offset: u64, buf: &mut [u8]) -> io::Result<usize> {
-    file.seek(SeekFrom::Start(offset))?;
-    let mut filled = 0;
-    while filled < buf.len() {
-        match file.read(&mut buf[filled..]) {
-            Ok(0) => break,
-            Ok(n) => filled += n,
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(filled)
-}
-
-/// The entries of `dir` a listing shows, sorted by name: regular files and directories
-/// whose names the format can carry and whose entry fits one packet.
-fn listable_entries(dir: &Path) -> io::Result<Vec<DirEntry>> {
-    let mut named = Vec::new();
-    for entry in fs::read_dir(dir)? {
-        // An entry that vanished or cannot be read is left out, not fatal.
-        let Ok(entry) = entry else { continue };
-        let Ok(name) = entry.file_name().into_string() else {
-            continue;
-        };
-        let Ok(kind) = entry.file_type() else {
-            continue;
-        };
-        if !DirEntry::sendable_name(&name) {
-            continue;
-        }
-        let listed = if kind.is_file() {
-            let Ok(meta) = entry.metadata() else { continue };
-            DirEntry::File {
-                name: name.clone(),
-                size: meta.len(),
-            }
-        } else if kind.is_dir() {
-            DirEntry::Directory { name: name.clone() }
-        } else {
-            // Symbolic links (which could point anywhere) and special files.
-            continue;
-        };
-        if listed.encode().len() <= MAX_DATA {
-            named.push((name, listed));
-        }
-    }
-    named.sort_by(|a, b| a.0.cmp(&b.0));
-    Ok(named.into_iter().map(|(_, entry)| entry).collect())
-}
-
-/// The NAK for a file-system error.
-fn io_nak(e: &io::Error) -> Nak {
-    match e.kind() {
-        io::ErrorKind::NotFound => Nak::new(NakError::FileNotFound),
-        io::ErrorKind::AlreadyExists => Nak::new(NakError::FileExists),
-        _ => match e.raw_os_error().and_then(|n| u8::try_from(n).ok()) {
-            Some(errno) => Nak::errno(errno),
-            None => Nak::new(NakError::Fail),
-        },
-    }
-}
-
-/// The NAK for a refused or unreadable request path.
-fn jail_nak(e: &JailError, opcode: Opcode) -> Nak {
-    match e {
-        JailError::InteriorNul | JailError::MissingSecondPath => {
-            Nak::new(NakError::InvalidDataSize)
-        }
-        JailError::NotUtf8 => Nak::new(NakError::Fail),
-        JailError::ParentComponent | JailError::Escapes(_) | JailError::DanglingLink(_) => {
-            log::warn!("FTP {opcode:?} refused: {e}");
-            Nak::new(NakError::FileProtected)
-        }
-        JailError::Io { source, .. } => io_nak(source),
     }
 }

@@ -84,6 +84,10 @@ pub struct Report {
     /// Views no route reached (skipped, or planned again).
     #[serde(default)]
     pub unreachable_views: u64,
+    /// Captures turned in place from where the vehicle was, because no planner gave a
+    /// view (the neighbourhood was unseen: nothing was reachable).
+    #[serde(default)]
+    pub look_arounds: u64,
     /// Setpoints sent.
     pub setpoints_sent: u64,
     /// The longest time between two setpoints sent (ms, the companion's clock): the

@@ -13,7 +13,9 @@
 
 use std::time::Instant;
 
-use hestia_core::planner::{ImageView, PlanContext, PlanError, Planner};
+use hestia_core::planner::{
+    ImageView, LOOK_AROUNDS_IN_ROW, PlanContext, PlanError, Planner, look_around,
+};
 use hestia_core::route::{Reach, RouteError};
 use hestia_core::{CameraPose, DEFAULT_G};
 use serde::{Deserialize, Serialize};
@@ -77,6 +79,10 @@ pub struct ViewRecord {
     /// for the first view.
     #[serde(default)]
     pub max_height: Option<f32>,
+    /// No planner gave a view, so this one was taken from where the vehicle was, looking
+    /// where the most unknown space near it could be seen (`planner::look_around`).
+    #[serde(default)]
+    pub look_around: bool,
 }
 
 /// The view at which Chamfer distance is measured (the reference's last view).
@@ -129,6 +135,8 @@ struct Transit {
     check: TransitCheck,
     /// The H the view was planned under.
     max_height: Option<f32>,
+    /// A turn in place, not a planned view.
+    look_around: bool,
 }
 
 /// What an episode produced: the views it completed (even when it stopped early) and
@@ -191,6 +199,7 @@ pub fn run_episode(
             crash: transit.check.crash,
             straight_crosses: transit.check.straight_crosses,
             max_height: transit.max_height,
+            look_around: transit.look_around,
         };
         poses.push(*pose);
         if v.view == CHAMFER_VIEW {
@@ -214,6 +223,7 @@ pub fn run_episode(
         }
     };
     let mut pose = first;
+    let mut look_arounds = 0;
     let mut reach = Box::new(Reach::<DEFAULT_G>::new(*env.grid().scene()));
     let mut error = record(env, &pose, 0.0, (false, false), Transit::default())
         .err()
@@ -258,7 +268,9 @@ pub fn run_episode(
                                 route: points.iter().map(|p| [p.x, p.y, p.z]).collect(),
                                 check,
                                 max_height: Some(limits.max_height),
+                                look_around: false,
                             };
+                            look_arounds = 0;
                             pose = next;
                             record(env, &pose, plan_ms, flags, transit)
                         })
@@ -276,11 +288,39 @@ pub fn run_episode(
                 }
             },
             Err(e) => {
-                error = Some(EpisodeError::Planner {
-                    planner: planner.name(),
-                    view: env.views() + 1,
-                    error: e,
-                })
+                // No view: turn in place toward the unseen space nearby, as the vehicle
+                // does, before giving up.
+                let turned = (look_arounds < LOOK_AROUNDS_IN_ROW)
+                    .then(|| look_around(env.grid(), &pose.position, &env.config().camera))
+                    .flatten()
+                    .and_then(|vp| vp.pose().ok());
+                match turned {
+                    Some(turned) => {
+                        look_arounds += 1;
+                        let here = [turned.position; 2];
+                        error = env
+                            .check_transit(&here)
+                            .and_then(|check| {
+                                let transit = Transit {
+                                    route: here.iter().map(|p| [p.x, p.y, p.z]).collect(),
+                                    check,
+                                    max_height: Some(limits.max_height),
+                                    look_around: true,
+                                };
+                                pose = turned;
+                                record(env, &pose, plan_ms, flags, transit)
+                            })
+                            .err()
+                            .map(EpisodeError::from);
+                    }
+                    None => {
+                        error = Some(EpisodeError::Planner {
+                            planner: planner.name(),
+                            view: env.views() + 1,
+                            error: e,
+                        })
+                    }
+                }
             }
         }
     }

@@ -138,3 +138,46 @@ fn oracle_beats_frontier_beats_orbit() {
         "mean over 15 views: oracle {oracle:?} vs frontier {frontier:?}"
     );
 }
+
+/// A building right beside the first viewpoint, which looks down past it: after the
+/// first capture the space around the vehicle is unseen, so nothing is reachable. Every
+/// planner's episode goes on by looking around from where the vehicle is (as on the
+/// vehicle), and never leaves that spot until a route exists.
+#[test]
+fn a_first_view_against_a_wall_looks_around_and_goes_on() {
+    use hestia_sim::mesh::TriMesh;
+    // The first view is at (0, -9, 6), looking at (-4, -4, 0): the block's corner is
+    // 0.5 m from it in x and 1 m in y.
+    let block = TriMesh::cuboid(
+        hestia_core::Vec3::new(-7.0, -8.0, 0.0),
+        hestia_core::Vec3::new(-0.5, 0.0, 5.0),
+    );
+    let opts = TruthOptions {
+        points: 20_000,
+        ..TruthOptions::default()
+    };
+    let scene = Arc::new(PlacedScene::new(&block, &SceneBox::default(), &opts).unwrap());
+    for mut p in planners(&scene) {
+        let out = episode(&scene, p.as_mut());
+        assert!(out.error.is_none(), "{}: {:?}", p.name(), out.error);
+        assert_eq!(out.views.len(), VIEWS, "{}", p.name());
+        let turns: Vec<_> = out.views.iter().filter(|v| v.look_around).collect();
+        assert!(!turns.is_empty(), "{}: no look-around", p.name());
+        assert!(turns.len() <= hestia_core::planner::LOOK_AROUNDS_IN_ROW * VIEWS);
+        for v in &turns {
+            assert_eq!(
+                v.route_m,
+                0.0,
+                "{}: a look-around is a turn in place",
+                p.name()
+            );
+            assert!(!v.crash, "{}", p.name());
+        }
+        assert_eq!(
+            out.views[1].pose[..3],
+            out.views[0].pose[..3],
+            "{}",
+            p.name()
+        );
+    }
+}

@@ -110,6 +110,8 @@ pub(crate) struct ViewCounts {
     pub route_replans: u64,
     /// Views refused because no route reached them.
     pub unreachable_views: u64,
+    /// Captures turned in place because no planner gave a view.
+    pub look_arounds: u64,
     /// Length of the routes planned to views, metres.
     pub route_m: f64,
 }
@@ -136,6 +138,8 @@ pub(crate) struct ViewCycle {
     next_seq: u32,
     last_gimbal_sent: Option<Duration>,
     plan_failures_in_row: u32,
+    /// Look-arounds since a planner last gave a view.
+    look_arounds_in_row: usize,
     warned_no_gimbal: bool,
     counts: ViewCounts,
     /// A frame that arrived before the telemetry of its moment (and since when).
@@ -168,6 +172,7 @@ impl ViewCycle {
             next_seq: 1,
             last_gimbal_sent: None,
             plan_failures_in_row: 0,
+            look_arounds_in_row: 0,
             warned_no_gimbal: false,
             counts: ViewCounts::default(),
             awaiting_pose: None,

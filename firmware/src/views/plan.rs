@@ -1,5 +1,7 @@
 //! Planning the next view through the one fallback path, and holding when none comes.
 
+use hestia_core::planner::{LOOK_AROUNDS_IN_ROW, look_around};
+
 use super::*;
 use crate::recorder::{Level, PlanRecord, Record};
 use crate::scan::PlanRound;
@@ -49,8 +51,9 @@ impl ViewCycle {
         }
         let planned = match round.result {
             Ok(p) => p,
-            Err(why) => return self.hold_for_replan(why, at, out),
+            Err(why) => return self.look_around_or_hold(why, at, out),
         };
+        self.look_arounds_in_row = 0;
         if planned.guarded {
             self.counts.guarded += 1;
             log::info!(
@@ -59,6 +62,37 @@ impl ViewCycle {
             );
         }
         self.go_to(planned.viewpoint, at, out);
+    }
+
+    /// No planner gave a view: before holding, turn in place toward the unseen space
+    /// near the vehicle and capture (`planner::look_around`, the simulator's rule too),
+    /// at most `LOOK_AROUNDS_IN_ROW` times before a view is flown. Turning in place is
+    /// safe; what it sees may make somewhere reachable.
+    fn look_around_or_hold<C: Clock>(
+        &mut self,
+        why: String,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
+        let here = at.tel.position.map(|p| p.enu);
+        let turn = here
+            .filter(|_| self.look_arounds_in_row < LOOK_AROUNDS_IN_ROW)
+            .and_then(|h| look_around(self.scan.grid(), &h, &at.cfg.camera.intrinsics));
+        let Some(vp) = turn else {
+            return self.hold_for_replan(why, at, out);
+        };
+        self.look_arounds_in_row += 1;
+        self.counts.look_arounds += 1;
+        let text = format!(
+            "no viewpoint ({why}): looking around from here first ({} of {LOOK_AROUNDS_IN_ROW})",
+            self.look_arounds_in_row
+        );
+        log::warn!("{text}");
+        out.push(ViewStep::Record(Record::Event {
+            level: Level::Warning,
+            text,
+        }));
+        self.go_to(vp, at, out);
     }
 
     pub(super) fn hold_for_replan<C: Clock>(

@@ -425,6 +425,7 @@ pub fn summarise(episodes: &[&EpisodeRecord], ctx: &SummaryContext<'_>) -> Plann
         ("repeat_views", share(|v| v.repeat)),
         ("fallback_views", share(|v| v.fallback)),
         ("guarded_views", share(|v| v.guarded)),
+        ("look_around_views", share(|v| v.look_around)),
         ("plan_ms_median", stats::quantile(&mut plan, 0.5)),
         ("plan_ms_p99", stats::quantile(&mut plan, 0.99)),
     ] {
@@ -565,6 +566,7 @@ mod tests {
                     crash: false,
                     straight_crosses: false,
                     max_height: None,
+                    look_around: false,
                 })
                 .collect(),
             chamfer: failure.is_none().then_some(ChamferRecord {

@@ -10,6 +10,7 @@
 pub mod candidates;
 pub mod frontier;
 pub mod history;
+pub mod look_around;
 pub mod orbit;
 pub mod random;
 
@@ -28,6 +29,7 @@ pub use crate::camera::ImageView;
 pub use candidates::{CandidateSampler, CandidateSet, Choice};
 pub use frontier::{Candidates, Frontier, FrontierConfig};
 pub use history::{ViewHistory, same_view};
+pub use look_around::{LOOK_AROUNDS_IN_ROW, look_around};
 pub use orbit::Orbit;
 pub use random::RandomViews;
 

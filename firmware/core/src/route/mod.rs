@@ -31,7 +31,7 @@ use heapless::Vec as HVec;
 use thiserror::Error;
 
 use crate::dda::{index_of, traverse, voxel_of};
-use crate::grid::{VoxelGrid, VoxelState};
+use crate::grid::VoxelGrid;
 use crate::scene::{SceneBox, Vec3, Voxel, voxels};
 use crate::snap::FlightLimits;
 
@@ -646,7 +646,7 @@ mod tests {
             fuse(&mut g, 19.0);
         }
         let hit = [15, 10, 5];
-        assert_eq!(g.state(hit), VoxelState::Free, "carved free");
+        assert_eq!(g.state(hit), crate::VoxelState::Free, "carved free");
         let reach = Reach::<20>::from_grid(&g, &limits(), 1, &Vec3::new(0.5, -4.5, 4.5));
         assert!(!reach.passable(hit));
         assert!(!reach.passable([14, 11, 4]), "within the inflation");

@@ -77,12 +77,13 @@ fn wild_planner_output_is_refused_and_never_leaves_the_safe_box() {
 }
 
 #[test]
-fn every_planner_failing_holds_then_returns() {
-    // The failing planner is the fallback itself: nothing to fall back to but holding.
+fn every_planner_failing_looks_around_then_holds_then_returns() {
+    // The failing planner is the fallback itself: nothing to fall back to but turning in
+    // place to look (at most LOOK_AROUNDS_IN_ROW captures), then holding.
     let mut rig = bad_rig(
         0,
         "frontier",
-        "[mission]\nviews = 5\n[planner]\nmax_failures = 3\nretry_s = 1.0",
+        "[mission]\nviews = 10\n[planner]\nmax_failures = 3\nretry_s = 1.0",
     );
     rig.run(200.0);
     let (ok, reason) = rig.subject.outcome().cloned().unwrap();
@@ -90,7 +91,12 @@ fn every_planner_failing_holds_then_returns() {
         !ok && reason.contains("no viewpoint after 3 planning rounds") && reason.contains("landed"),
         "{reason}"
     );
-    assert_eq!(rig.subject.report().holds, 3);
+    let r = rig.subject.report();
+    assert_eq!(r.holds, 3);
+    let most = hestia_core::planner::LOOK_AROUNDS_IN_ROW as u64;
+    assert!((1..=most).contains(&r.look_arounds), "{r:?}");
+    assert_eq!(r.views_taken as u64, 1 + r.look_arounds, "{r:?}");
+    assert_setpoints_safe(&rig);
     assert!(
         rig.commands()
             .contains(&MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH)

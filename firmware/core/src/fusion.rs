@@ -11,8 +11,8 @@ use thiserror::Error;
 use crate::camera::{CameraPose, Intrinsics, IntrinsicsError};
 use crate::dda::{Origin, index_of};
 use crate::grid::{
-    FLAG_EVER_HIT, FLAG_FRAME_CARVED, FLAG_FRAME_HIT, FLAG_OBSERVED, LOGODDS_CLAMP, LOGODDS_FREE,
-    LOGODDS_HIT, LOGODDS_OCCUPIED, VoxelGrid, faces_seen_from,
+    FLAG_FRAME_CARVED, FLAG_FRAME_HIT, FLAG_OBSERVED, LOGODDS_CLAMP, LOGODDS_FREE, LOGODDS_HIT,
+    LOGODDS_OCCUPIED, VoxelGrid, faces_seen_from,
 };
 use crate::scene::{Vec3, grid_voxel};
 
@@ -299,13 +299,7 @@ impl<const G: usize> VoxelGrid<G> {
             if !was_occupied && l >= LOGODDS_OCCUPIED {
                 stats.voxels_newly_occupied += 1;
             }
-            let hit = if flags & FLAG_FRAME_HIT != 0 {
-                FLAG_EVER_HIT
-            } else {
-                0
-            };
-            self.flags[x][y][z] =
-                (flags & !(FLAG_FRAME_CARVED | FLAG_FRAME_HIT)) | FLAG_OBSERVED | hit;
+            self.flags[x][y][z] = (flags & !(FLAG_FRAME_CARVED | FLAG_FRAME_HIT)) | FLAG_OBSERVED;
         }
     }
 }
@@ -360,25 +354,6 @@ mod tests {
             g.faces([5, 10, 5]) & crate::Face::NegX.bit(),
             crate::Face::NegX.bit()
         );
-    }
-
-    #[test]
-    fn a_voxel_hit_once_and_carved_later_is_free_but_remembered_as_hit() {
-        let mut g = VoxelGrid::<20>::new(SceneBox::default());
-        let pose = CameraPose::new(Vec3::new(-9.5, 0.0, 5.0), 0.0, 0.0).unwrap();
-        fuse_tiny(&mut g, &pose, &flat(5.0)).unwrap();
-        assert!(g.ever_hit([5, 10, 5]));
-        assert!(!g.ever_hit([2, 10, 5]), "carved only");
-        // Rays that pass through it (a thin part they miss) carve it free: one hit
-        // outweighs a hundred carves.
-        for _ in 0..120 {
-            fuse_tiny(&mut g, &pose, &flat(12.0)).unwrap();
-        }
-        assert_eq!(g.state([5, 10, 5]), VoxelState::Free);
-        assert!(g.ever_hit([5, 10, 5]));
-        let i = crate::dda::index_of::<20>([5, 10, 5]);
-        assert!(!g.empty_at(i));
-        assert!(g.empty_at(crate::dda::index_of::<20>([2, 10, 5])));
     }
 
     #[test]

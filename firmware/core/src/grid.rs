@@ -119,9 +119,6 @@ pub enum VoxelState {
 pub(crate) const FLAG_OBSERVED: u8 = 1;
 pub(crate) const FLAG_FRAME_CARVED: u8 = 2;
 pub(crate) const FLAG_FRAME_HIT: u8 = 4;
-/// A ray has ended in the voxel at least once: a surface was there, whatever later rays
-/// carved through it (a thin part fills a voxel that rays mostly pass through).
-pub(crate) const FLAG_EVER_HIT: u8 = 8;
 
 /// A fixed `G x G x G` voxel-face grid over a scene box. Storage is inline arrays
 /// (about `6 * G^3` bytes: 48 kB for G = 20), so it lives on the stack or in a static.
@@ -180,25 +177,6 @@ impl<const G: usize> VoxelGrid<G> {
     /// Whether any ray has touched voxel `v`.
     pub fn observed(&self, v: Voxel) -> bool {
         self.flags[v[0]][v[1]][v[2]] & FLAG_OBSERVED != 0
-    }
-
-    /// Whether any ray has ever ended in voxel `v` (a surface was seen there, even if the
-    /// voxel's log-odds later fell below free).
-    pub fn ever_hit(&self, v: Voxel) -> bool {
-        self.ever_hit_at(crate::dda::index_of::<G>(v))
-    }
-
-    /// [`Self::ever_hit`] of the voxel of flat index `i`.
-    #[inline]
-    pub fn ever_hit_at(&self, i: usize) -> bool {
-        self.flags.as_flattened().as_flattened()[i] & FLAG_EVER_HIT != 0
-    }
-
-    /// Whether the vehicle may count on voxel `i` (flat index) being empty: observed
-    /// free and never hit.
-    #[inline]
-    pub fn empty_at(&self, i: usize) -> bool {
-        self.state_at(i) == VoxelState::Free && !self.ever_hit_at(i)
     }
 
     /// Discrete state of voxel `v`.

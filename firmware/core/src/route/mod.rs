@@ -2,11 +2,9 @@
 //! and the straight legs it flies on the way.
 //!
 //! A voxel is *passable* when it and every voxel within `inflation` voxels of it
-//! (Chebyshev distance, the clearance rounded up to whole voxels) are *empty*: observed
-//! free and never hit by a ray ([`VoxelGrid::empty_at`]). Occupied, uncertain and unknown
-//! voxels all block, and so does a voxel once hit and later carved free (a thin part that
-//! most rays pass by: it is still there), so a vehicle whose centre stays in passable
-//! voxels keeps at least `inflation` voxel widths from anything not seen empty.
+//! (Chebyshev distance, the clearance rounded up to whole voxels) are observed free:
+//! occupied, uncertain and unknown voxels all block, so a vehicle whose centre stays in
+//! passable voxels keeps at least `inflation` voxel widths from anything not seen free.
 //! Its centre must also lie in the transit box ([`transit_box`]: the safe box above the
 //! floor margin). H bounds where views are taken, not the flight between them: H falls
 //! during the evaluation's schedule, and a vehicle above the new H must still get down.
@@ -20,7 +18,7 @@
 //! on the grid (every voxel the leg crosses passable, [`crate::dda`]).
 //!
 //! A vehicle that is not in a passable voxel (just after takeoff, with unseen space behind
-//! it) leaves by one straight leg through empty voxels (its own voxel excepted: it
+//! it) leaves by one straight leg through observed-free voxels (its own voxel excepted: it
 //! is in it) to a passable voxel at most [`ESCAPE_RADIUS`] voxels away.
 //!
 //! Fixed storage, no allocation: about `17 * G^3` bytes (136 kB for G = 20). Work is
@@ -31,7 +29,7 @@ use heapless::Vec as HVec;
 use thiserror::Error;
 
 use crate::dda::{index_of, traverse, voxel_of};
-use crate::grid::VoxelGrid;
+use crate::grid::{VoxelGrid, VoxelState};
 use crate::scene::{SceneBox, Vec3, Voxel, voxels};
 use crate::snap::FlightLimits;
 
@@ -250,7 +248,7 @@ impl<const G: usize> Reach<G> {
             let d = (self.scene.voxel_centre::<G>(v) - from).norm();
             self.seed(v, d, &mut heap_len);
         } else if let Some(home) = self.scene.voxel_of::<G>(from) {
-            // Out by one straight leg through empty voxels, to a voxel near by.
+            // Out by one straight leg through observed-free voxels, to a voxel near by.
             let r = ESCAPE_RADIUS;
             let lo = |c: usize| c.saturating_sub(r);
             let hi = |c: usize| (c + r).min(G - 1);
@@ -273,9 +271,9 @@ impl<const G: usize> Reach<G> {
     }
 
     /// Marks the passable voxels: centre in the band, and everything within `k` voxels
-    /// (inside the grid) empty. Two passes of a running count per axis.
+    /// (inside the grid) observed free. Two passes of a running count per axis.
     fn mark_passable(&mut self, grid: &VoxelGrid<G>, k: usize) {
-        // blocked[x][y][z]: whether a voxel within k along x is not empty, then along x, y,
+        // blocked[x][y][z]: whether a voxel within k along x is not free, then along x, y,
         // then x, y, z (a separable box dilation).
         let mut blocked = [[[false; G]; G]; G];
         for (i, b) in blocked
@@ -284,9 +282,7 @@ impl<const G: usize> Reach<G> {
             .iter_mut()
             .enumerate()
         {
-            // A voxel any ray ended in held a surface: never passable, even once carved
-            // free (a thin part that most rays pass by).
-            *b = !grid.empty_at(i);
+            *b = grid.state_at(i) != VoxelState::Free;
         }
         dilate_axis::<G>(&mut blocked, k, 0);
         dilate_axis::<G>(&mut blocked, k, 1);
@@ -464,7 +460,7 @@ impl<const G: usize> Reach<G> {
     }
 
     /// The route from the vehicle to `goal`: straight legs, each crossing passable voxels
-    /// only (but an escape's first leg, which crosses empty ones).
+    /// only (but an escape's first leg, which crosses observed-free ones).
     pub fn route(&self, goal: &Vec3) -> Result<Route, RouteError> {
         self.distance(goal).ok_or(RouteError::Unreachable)?;
         let v = self
@@ -520,12 +516,12 @@ pub fn transit_box(limits: &FlightLimits, scene: &SceneBox) -> Option<SceneBox> 
     (b.min.z <= b.max.z).then_some(b)
 }
 
-/// Whether the straight leg `from -> to` crosses only empty voxels (observed free, never
-/// hit), `home` (the voxel the vehicle is in) excepted.
+/// Whether the straight leg `from -> to` crosses only observed-free voxels, `home` (the
+/// voxel the vehicle is in) excepted.
 fn leg_free<const G: usize>(grid: &VoxelGrid<G>, from: &Vec3, to: &Vec3, home: Voxel) -> bool {
     let home = index_of::<G>(home);
     traverse::<G>(grid.scene(), from, to)
-        .find_index(|i| i != home && !grid.empty_at(i))
+        .find_index(|i| i != home && grid.state_at(i) != VoxelState::Free)
         .is_none()
 }
 
@@ -616,41 +612,6 @@ mod tests {
         // Round the wall (over it, or past its ends), so longer than the straight line.
         assert!(r.length() > (goal - from).norm() + 1.0);
         assert!(r.length() <= reach.distance(&goal).unwrap() + 1e-4);
-    }
-
-    #[test]
-    fn a_surface_once_hit_blocks_even_when_carved_free_later() {
-        use crate::camera::{CameraPose, Intrinsics};
-        use crate::fusion::DepthImage;
-        let mut g = VoxelGrid::<20>::new(SceneBox::default());
-        for v in voxels::<20>() {
-            g.set(v, LOGODDS_FREE, 0);
-        }
-        let k = Intrinsics {
-            width: 1,
-            height: 1,
-            fx: 1.0,
-            fy: 1.0,
-            cx: 0.5,
-            cy: 0.5,
-            ..Intrinsics::default()
-        };
-        let pose = CameraPose::new(Vec3::new(-9.5, 0.5, 5.5), 0.0, 0.0).unwrap();
-        let fuse = |g: &mut VoxelGrid<20>, d: f32| {
-            g.fuse_depth(&k, &pose, &DepthImage::new(&k, &[d]), 1)
-                .unwrap();
-        };
-        // One ray ends at x = 5.5 (voxel 15), then more than a hundred pass through it.
-        fuse(&mut g, 15.0);
-        for _ in 0..120 {
-            fuse(&mut g, 19.0);
-        }
-        let hit = [15, 10, 5];
-        assert_eq!(g.state(hit), crate::VoxelState::Free, "carved free");
-        let reach = Reach::<20>::from_grid(&g, &limits(), 1, &Vec3::new(0.5, -4.5, 4.5));
-        assert!(!reach.passable(hit));
-        assert!(!reach.passable([14, 11, 4]), "within the inflation");
-        assert!(reach.passable([12, 10, 5]));
     }
 
     #[test]

@@ -205,7 +205,11 @@ mod tests {
     use super::*;
 
     fn ack(command: MavCmd, result: MavResult) -> COMMAND_ACK_DATA {
-        COMMAND_ACK_DATA { command, result }
+        COMMAND_ACK_DATA {
+            command,
+            result,
+            ..Default::default()
+        }
     }
 
     const ARM: MavCmd = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM;

@@ -192,6 +192,11 @@ impl Link {
         })
     }
 
+    /// Who this end sends as: (system, component).
+    pub fn ids(&self) -> (u8, u8) {
+        (self.system_id, self.component_id)
+    }
+
     /// Says which side the link faces (the flight controller's until set).
     pub fn facing(mut self, via: Via) -> Self {
         self.via = via;

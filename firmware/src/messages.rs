@@ -113,9 +113,25 @@ pub fn finish(cmd: MavCmd) -> CommandSpec {
     CommandSpec::new(cmd, params)
 }
 
-/// `COMMAND_ACK` answering a ground station's command to us.
-pub fn command_ack(command: MavCmd, result: MavResult) -> MavMessage {
-    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result })
+/// `COMMAND_ACK` answering the command that `to` (system, component) sent us. The
+/// target is MAVLink 2's extension: two stations behind one router share its address,
+/// and each takes only the answers addressed to it.
+pub fn command_ack(command: MavCmd, result: MavResult, to: (u8, u8)) -> MavMessage {
+    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command,
+        result,
+        target_system: to.0,
+        target_component: to.1,
+        ..Default::default()
+    })
+}
+
+/// Whether `ack` answers a command sent as `us` (system, component): its MAVLink 2 target
+/// names us, or names nobody (a sender without the extension fields, ArduPilot 4.0's
+/// autopilot among them). An autopilot passes its answers to other stations' commands to
+/// every link, and stations behind one router share its address: their answers name them.
+pub fn ack_is_for(ack: &COMMAND_ACK_DATA, us: (u8, u8)) -> bool {
+    ack.target_system == 0 || (ack.target_system, ack.target_component) == us
 }
 
 /// `STATUSTEXT`, cut to the 50 bytes MAVLink carries (at a character boundary).
@@ -127,5 +143,33 @@ pub fn status_text(severity: MavSeverity, text: &str) -> MavMessage {
     MavMessage::STATUSTEXT(STATUSTEXT_DATA {
         severity,
         text: text[..end].into(),
+        ..Default::default()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_answer_is_ours_when_it_names_us_or_nobody() {
+        let ack = |to| match command_ack(
+            MavCmd::MAV_CMD_MISSION_START,
+            MavResult::MAV_RESULT_ACCEPTED,
+            to,
+        ) {
+            MavMessage::COMMAND_ACK(a) => a,
+            _ => unreachable!(),
+        };
+        assert!(ack_is_for(&ack((255, 190)), (255, 190)));
+        assert!(!ack_is_for(&ack((254, 190)), (255, 190)), "another station");
+        assert!(
+            !ack_is_for(&ack((255, 191)), (255, 190)),
+            "another component"
+        );
+        assert!(
+            ack_is_for(&ack((0, 0)), (255, 190)),
+            "a sender without the fields"
+        );
+    }
 }

@@ -176,3 +176,23 @@ def test_hestia_flash_with_a_key_refuses_unsigned_answers(tmp_path):
     assert "active:" not in out.stdout, text
     assert "refused" in text and "unsigned" in text, text
     assert plain.returncode == 0 and "EVIL" in plain.stdout, plain.stdout + plain.stderr
+
+
+def test_two_stations_behind_one_router_each_get_their_own_answers(pair):
+    """Two stations sharing one address (one socket, as behind mavlink-router): every
+    COMMAND_ACK names the station whose command it answers (MAVLink 2's target fields),
+    so neither takes the other's answer for its own."""
+    router = connect(pair.url, 255, 190)
+    ours = {}
+    for station, command in (((255, 190), mav.MAV_CMD_MISSION_START),
+                             ((254, 191), mav.MAV_CMD_DO_DIGICAM_CONTROL)):
+        router.mav.srcSystem, router.mav.srcComponent = station
+        router.mav.command_long_send(*COMPANION, command, 0, *[0] * 7)
+        ours[command] = station
+    seen = {}
+    deadline = time.time() + 5.0
+    while time.time() < deadline and len(seen) < len(ours):
+        m = router.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3)
+        if m is not None and m.command in ours and m.get_srcComponent() == COMPANION[1]:
+            seen[m.command] = (m.target_system, m.target_component)
+    assert seen == ours, f"answers {seen}, commands sent by {ours}"

@@ -268,6 +268,13 @@ impl<C: Clock> Mission<C> {
             Heard::Heartbeat { custom_mode } => {
                 self.session.on_heartbeat(custom_mode, &self.telemetry)
             }
+            // An answer to another station's command (the autopilot passes those to every
+            // link) is not ours, even for the same command.
+            Heard::Ack(ack)
+                if !crate::messages::ack_is_for(
+                    ack,
+                    (self.cfg.mavlink.system_id, self.cfg.mavlink.component_id),
+                ) => {}
             Heard::Ack(ack) => self
                 .session
                 .on_ack(ack, now, &self.telemetry, &self.cfg, out),

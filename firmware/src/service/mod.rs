@@ -299,7 +299,7 @@ impl<C: Clock + Clone> Service<C> {
                 if self.refusals.answer(from, c, now) {
                     out.push(Output::Reply(
                         reply,
-                        messages::command_ack(c, MavResult::MAV_RESULT_UNSUPPORTED),
+                        messages::command_ack(c, MavResult::MAV_RESULT_UNSUPPORTED, from),
                     ));
                 }
                 return;
@@ -307,7 +307,10 @@ impl<C: Clock + Clone> Service<C> {
         };
         match verdict {
             Ok(result) => {
-                out.push(Output::Reply(reply, messages::command_ack(cmd.id, result)));
+                out.push(Output::Reply(
+                    reply,
+                    messages::command_ack(cmd.id, result, from),
+                ));
                 if let (GroundCommand::Model(action), MavResult::MAV_RESULT_IN_PROGRESS) =
                     (cmd.command, result)
                     && self.model_busy.is_none()
@@ -321,7 +324,7 @@ impl<C: Clock + Clone> Service<C> {
                 log::warn!("{:?} from {from:?} refused: {reason}", cmd.id);
                 out.push(Output::Reply(
                     reply,
-                    messages::command_ack(cmd.id, MavResult::MAV_RESULT_DENIED),
+                    messages::command_ack(cmd.id, MavResult::MAV_RESULT_DENIED, from),
                 ));
                 out.push(Output::Reply(
                     reply,
@@ -382,7 +385,7 @@ impl<C: Clock + Clone> Service<C> {
     }
 
     fn on_model_done(&mut self, done: &ModelDone, out: &mut Vec<Output>) {
-        let Some((action, _, reply)) = self.model_busy.take() else {
+        let Some((action, by, reply)) = self.model_busy.take() else {
             return;
         };
         match &done.result {
@@ -391,7 +394,11 @@ impl<C: Clock + Clone> Service<C> {
                 self.active_model = Some(m.clone());
                 out.push(Output::Reply(
                     reply,
-                    messages::command_ack(ground::MODEL_COMMAND, MavResult::MAV_RESULT_ACCEPTED),
+                    messages::command_ack(
+                        ground::MODEL_COMMAND,
+                        MavResult::MAV_RESULT_ACCEPTED,
+                        by,
+                    ),
                 ));
                 for line in model_status_lines(m) {
                     out.push(Output::Reply(
@@ -404,7 +411,7 @@ impl<C: Clock + Clone> Service<C> {
                 log::warn!("{action:?} refused: {why}");
                 out.push(Output::Reply(
                     reply,
-                    messages::command_ack(ground::MODEL_COMMAND, MavResult::MAV_RESULT_DENIED),
+                    messages::command_ack(ground::MODEL_COMMAND, MavResult::MAV_RESULT_DENIED, by),
                 ));
                 out.push(Output::Reply(
                     reply,

@@ -315,7 +315,7 @@ pub fn model_action(link: &mut Link, target: (u8, u8), action: ModelAction) -> R
             }
             match (&r.message, stage) {
                 (MavMessage::COMMAND_ACK(ack), Stage::Unanswered | Stage::InProgress)
-                    if ack.command == MODEL_COMMAND =>
+                    if ack.command == MODEL_COMMAND && messages::ack_is_for(ack, link.ids()) =>
                 {
                     if ack.result == MavResult::MAV_RESULT_IN_PROGRESS {
                         stage = Stage::InProgress;

@@ -286,6 +286,7 @@ pub fn statustext(text: &str) -> MavMessage {
     MavMessage::STATUSTEXT(STATUSTEXT_DATA {
         severity: MavSeverity::MAV_SEVERITY_INFO,
         text: text[..end].into(),
+        ..Default::default()
     })
 }
 
@@ -297,9 +298,11 @@ pub fn handle(ap: &mut Autopilot, msg: &MavMessage) -> Vec<MavMessage> {
                 c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
             ];
             let result = ap.on_command(c.command, p);
+            // No target in the answer, as ArduPilot 4.0 answers (it names nobody).
             let mut out = vec![MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                 command: c.command,
                 result,
+                ..Default::default()
             })];
             if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE && c.param1 as u32 == 242 {
                 out.push(home_position(ap));
@@ -314,6 +317,7 @@ pub fn handle(ap: &mut Autopilot, msg: &MavMessage) -> Vec<MavMessage> {
             vec![MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                 command: c.command,
                 result,
+                ..Default::default()
             })]
         }
         // Deprecated in favour of DO_SET_MODE, but autopilots still honour it.

@@ -83,6 +83,7 @@ fn mavlink_seeds() -> Vec<Seed> {
     let ack = MavMessage::COMMAND_ACK(apm::COMMAND_ACK_DATA {
         command: apm::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
         result: apm::MavResult::MAV_RESULT_ACCEPTED,
+        ..Default::default()
     });
     let mut signer = Signer::new(SigningKey::new(crate::FUZZ_KEY), 0);
     let hb = encode_v2(header(0), &heartbeat);

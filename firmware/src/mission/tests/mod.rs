@@ -155,6 +155,7 @@ impl Vehicle {
                     let ack = COMMAND_ACK_DATA {
                         command: c.command,
                         result,
+                        ..Default::default()
                     };
                     if c.command == MavCmd::MAV_CMD_NAV_TAKEOFF && self.lose_takeoff_ack {
                         self.lose_takeoff_ack = false;

@@ -20,7 +20,7 @@ pub struct MavlinkFile {
     pub endpoint: String,
     /// The ground link's endpoint (mavlink-router's second endpoint for the companion):
     /// ground stations' commands and FTP come here and are never taken as telemetry.
-    /// Absent: one link for both (a legacy setup; see the README).
+    /// Absent: one link for both (a legacy setup; see docs/ground-station.md).
     #[serde(default)]
     pub ground_endpoint: Option<String>,
     /// Our MAVLink system id (usually the vehicle's).

@@ -251,7 +251,7 @@ struct HostTimes {
 }
 
 /// What a Raspberry Pi would take per view, from the work counted here and this host's
-/// times (README, "Latency on a Pi"). Work: the voxels the rays walk (`voxel_steps`) and
+/// times (docs/pi.md, "Latency on a Pi"). Work: the voxels the rays walk (`voxel_steps`) and
 /// the network's multiply-adds (tract's cost model). Inference is taken to reach the
 /// same fraction of the CPU's peak multiply-add rate on the Pi as here; scalar code
 /// (fusion, candidate rows, choice) to take the table's factor times this host's cycles

@@ -114,7 +114,7 @@ fn reward_signs() {
     };
     let s3 = e.step(&hi).unwrap();
     assert!(s3.info.above_height);
-    // H bounds the voxel layer (README "Where we differ"): with H = 10 the band's top is
+    // H bounds the voxel layer (docs/decisions.md): with H = 10 the band's top is
     // the top of layer 10, z = 11.
     assert!(s3.info.position.z <= 11.0 + 1e-3, "{}", s3.info.position.z);
     assert!((s3.reward - (0.3 * s3.info.face_gain - 0.01)).abs() < 1e-6);

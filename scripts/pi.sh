@@ -89,8 +89,8 @@ build() {
     # One invocation builds the binary the package ships and the test binaries: a
     # separate `cargo build` resolves the dev-dependencies' features apart and builds
     # tract (most of the time) twice.
-    deb_cargo test --release --locked --target $TRIPLE -p hestia-core -p hestia-firmware \
-        --tests --no-run
+    deb_cargo test --release --locked --target $TRIPLE \
+        -p hestia-core -p hestia-report -p hestia-firmware --tests --no-run
     file "$OUT/hestia-firmware" 2>/dev/null || true
     took build
 }
@@ -103,7 +103,8 @@ test_under_qemu() {
         # the golden test's figure is read back from its log.
         local log=$CARGO_TARGET_DIR/tests-$cpu.log
         if ! CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER=$(qemu_runner "$cpu") \
-            deb_cargo test --release --locked --target $TRIPLE -p hestia-core -p hestia-firmware \
+            deb_cargo test --release --locked --target $TRIPLE \
+            -p hestia-core -p hestia-report -p hestia-firmware \
             --tests --no-fail-fast -- --show-output 2>&1 | tee "$log" |
             grep -E '^test result|FAILED|largest difference'; then
             die "tests failed under $cpu (log: $log)"

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The one command that runs every test: Rust unit, integration and end-to-end tests, the
-# Python interoperability checks (pymavlink, MAVSDK, onnx, onnxruntime) in a venv this
-# script creates, and the Pi's build (scripts/pi.sh: cross-built for aarch64, its tests and
-# a SITL mission under qemu, the Debian package). Exits non-zero when anything fails, after
-# running everything else. It ends with the time each part took: the host's tests, and
-# what the Pi's build added after them.
+# dependency arrows (scripts/deps.sh), the Python interoperability checks (pymavlink,
+# MAVSDK, onnx, onnxruntime) in a venv this script creates, and the Pi's build
+# (scripts/pi.sh: cross-built for aarch64, its tests and a SITL mission under qemu, the
+# Debian package). Exits non-zero when anything fails, after running everything else. It
+# ends with the time each part took: the host's tests, and what the Pi's build added
+# after them.
 #
 #   HESTIA_PI=0   leaves the Pi's build out (it needs root once, to install Debian's
 #                 cross toolchain; see scripts/pi.sh)
@@ -66,6 +67,11 @@ jobs_to_stop+=("$venv_job")
 cargo_tests=(cargo test --workspace --locked --no-fail-fast --tests)
 phase "rust build"
 "${cargo_tests[@]}" --no-run
+
+# Seconds, from the lock file (offline: the build fetched every crate): the simulator
+# does not link the firmware or tract.
+phase "dependency arrows (scripts/deps.sh)"
+bash scripts/deps.sh || failed+=("dependency arrows")
 
 phase "rust tests"
 "${cargo_tests[@]}" || failed+=("rust tests")

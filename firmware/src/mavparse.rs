@@ -17,49 +17,8 @@ const STX_V2: u8 = 0xFD;
 const IFLAG_SIGNED: u8 = 0x01;
 const SIGNATURE_LEN: usize = crate::signing::SIGNATURE_LEN;
 
-/// Malformed input seen on the MAVLink socket.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct MalformedCounts {
-    /// Bytes that start no frame (noise between or instead of frames).
-    pub junk_bytes: u64,
-    /// Frames whose checksum does not match.
-    pub bad_crc: u64,
-    /// Frames cut off by the end of the datagram.
-    pub truncated: u64,
-    /// Frames with incompatibility flags this program does not support.
-    pub bad_header: u64,
-    /// Frames of a message id the dialect does not know (their CRC cannot be checked).
-    pub unknown_message: u64,
-    /// Frames whose checksum is good but whose payload rust-mavlink refused.
-    pub parse_errors: u64,
-}
-
-impl std::ops::Add for MalformedCounts {
-    type Output = Self;
-    fn add(self, o: Self) -> Self {
-        Self {
-            junk_bytes: self.junk_bytes + o.junk_bytes,
-            bad_crc: self.bad_crc + o.bad_crc,
-            truncated: self.truncated + o.truncated,
-            bad_header: self.bad_header + o.bad_header,
-            unknown_message: self.unknown_message + o.unknown_message,
-            parse_errors: self.parse_errors + o.parse_errors,
-        }
-    }
-}
-
-impl MalformedCounts {
-    /// Malformed events of all kinds (junk counted once per run of bytes would hide
-    /// volume, so bytes count individually).
-    pub fn total(&self) -> u64 {
-        self.junk_bytes
-            + self.bad_crc
-            + self.truncated
-            + self.bad_header
-            + self.unknown_message
-            + self.parse_errors
-    }
-}
+/// Counted here, reported in the `HESTIA_RESULT` line: the report crate owns the type.
+pub use hestia_report::MalformedCounts;
 
 /// A well-formed frame.
 #[derive(Debug, Clone)]

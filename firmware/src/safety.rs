@@ -4,7 +4,6 @@
 
 use hestia_core::camera::wrap_angle;
 use hestia_core::{SceneBox, Vec3};
-use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// A position and yaw (scene ENU frame) that passed the guard. Fields are private: no
@@ -38,22 +37,8 @@ pub enum GuardError {
     BadLimits,
 }
 
-/// What the guard had to change, counted over the mission.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct GuardStats {
-    /// Setpoints built.
-    pub built: u64,
-    /// Targets that were not finite (replaced by the vehicle's position / yaw).
-    pub non_finite: u64,
-    /// Targets farther than the step limit (shortened).
-    pub step_limited: u64,
-    /// Targets outside the safe box (clamped).
-    pub box_clamped: u64,
-    /// Setpoints built while the vehicle was outside the safe box (the way back in counted
-    /// against the step).
-    #[serde(default)]
-    pub outside_box: u64,
-}
+/// Counted here, reported in the `HESTIA_RESULT` line: the report crate owns the type.
+pub use hestia_report::GuardStats;
 
 /// A finite, non-empty safe box and a positive step limit: what a guard needs, checked
 /// once (by the configuration) so the guard itself cannot fail to build.

@@ -351,14 +351,8 @@ impl Telemetry {
     }
 }
 
-/// Telemetry refused as telemetry, by why.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct IgnoredTelemetry {
-    /// Off the ground link (whatever ids it claimed).
-    pub from_ground: u64,
-    /// On the flight controller's link, from another sender than the pinned autopilot.
-    pub foreign: u64,
-}
+/// Counted here, reported in the `HESTIA_RESULT` line: the report crate owns the type.
+pub use hestia_report::IgnoredTelemetry;
 
 /// Messages that would change what the companion believes about the vehicle.
 fn is_telemetry(m: &MavMessage) -> bool {

@@ -22,7 +22,6 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 use thiserror::Error;
 
@@ -196,41 +195,8 @@ impl Signer {
     }
 }
 
-/// Frames a keyed link refused, by why.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct SigningCounts {
-    /// Unsigned frames of a message that must be signed (commands, FTP).
-    pub unsigned: u64,
-    /// MAVLink 1 frames (they cannot be signed).
-    pub mavlink1: u64,
-    /// Signatures that did not match (wrong key, altered frame).
-    pub bad_signature: u64,
-    /// Timestamps not newer than their stream's (or the floor): replays.
-    pub replayed: u64,
-    /// Timestamps too far ahead of the wall clock and of everything accepted.
-    pub future: u64,
-}
-
-impl std::ops::Add for SigningCounts {
-    type Output = Self;
-    fn add(self, o: Self) -> Self {
-        Self {
-            unsigned: self.unsigned + o.unsigned,
-            mavlink1: self.mavlink1 + o.mavlink1,
-            bad_signature: self.bad_signature + o.bad_signature,
-            replayed: self.replayed + o.replayed,
-            future: self.future + o.future,
-        }
-    }
-}
-
-impl SigningCounts {
-    /// All refusals.
-    pub fn total(&self) -> u64 {
-        self.unsigned + self.mavlink1 + self.bad_signature + self.replayed + self.future
-    }
-}
+/// Counted here, reported in the `HESTIA_RESULT` line: the report crate owns the type.
+pub use hestia_report::SigningCounts;
 
 /// Why a signed frame was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

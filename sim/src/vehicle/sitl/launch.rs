@@ -26,7 +26,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-pub use hestia_firmware::report::Report as FirmwareReport;
+pub use hestia_report::Report as FirmwareReport;
 
 use super::{firmware_toml, vehicle_flags, with_lines};
 use crate::dataset::SceneArgs;
@@ -335,7 +335,7 @@ impl Sitl {
 
     /// The firmware's last `HESTIA_RESULT` line, read as its report.
     pub fn firmware_result(&self) -> Option<FirmwareReport> {
-        hestia_firmware::report::last_result(&self.firmware_log())
+        hestia_report::last_result(&self.firmware_log())
     }
 
     /// Every `HESTIA_RESULT` line of the firmware so far, one per mission (a serving
@@ -343,7 +343,7 @@ impl Sitl {
     pub fn firmware_results(&self) -> Vec<FirmwareReport> {
         self.firmware_log()
             .lines()
-            .filter_map(hestia_firmware::report::parse_result_line)
+            .filter_map(hestia_report::parse_result_line)
             .collect()
     }
 

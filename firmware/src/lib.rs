@@ -51,5 +51,6 @@ pub mod scan;
 pub mod service;
 pub mod session;
 pub mod signing;
+pub mod streams;
 pub mod telemetry;
 pub mod views;

@@ -22,6 +22,7 @@ use crate::frames::{self, LocalFrame};
 use crate::history::{Angle, History};
 use crate::mavparse::Received;
 use crate::report::Autopilot;
+use crate::streams::{LastHeard, Streams};
 
 /// Frames may be stamped this far outside the pose history and still be posed.
 const POSE_TOLERANCE_US: u64 = 200_000;
@@ -79,6 +80,11 @@ pub(crate) struct Telemetry {
     pub fc: Option<FlightController>,
     pub position: Option<Position>,
     pub yaw: Option<f32>,
+    /// When ATTITUDE last came.
+    attitude_at: Option<Duration>,
+    /// The stream requests (carried between the idle service and the mission with the
+    /// state they watch).
+    streams: Streams,
     /// When the gimbal last reported, and its camera pitch.
     pub gimbal: Option<(Duration, f32)>,
     pub landed_state: Option<MavLandedState>,
@@ -108,6 +114,8 @@ impl Telemetry {
             fc: None,
             position: None,
             yaw: None,
+            attitude_at: None,
+            streams: Streams::default(),
             gimbal: None,
             landed_state: None,
             autopilots: Vec::new(),
@@ -145,6 +153,21 @@ impl Telemetry {
     /// System and component to address (the autopilot's defaults before it is found).
     pub fn fc_ids(&self) -> (u8, u8) {
         self.fc.map_or((1, 1), |f| (f.system, f.component))
+    }
+
+    /// The stream requests due at `now` ([`crate::streams`]): none before a flight
+    /// controller is heard.
+    pub fn stream_requests(&mut self, now: Duration) -> Vec<MavMessage> {
+        let Some(fc) = self.fc else {
+            return Vec::new();
+        };
+        let last = LastHeard {
+            position: self.position.map(|p| p.received),
+            attitude: self.attitude_at,
+            gimbal: self.gimbal.map(|(t, _)| t),
+        };
+        self.streams
+            .due(now, (fc.system, fc.component), fc.autopilot, last)
     }
 
     /// How old the latest position is (`Duration::MAX` when there is none).
@@ -195,6 +218,7 @@ impl Telemetry {
                 let yaw = frames::yaw_ned_to_enu(a.yaw);
                 self.yaws.push(u64::from(a.time_boot_ms) * 1000, Angle(yaw));
                 self.yaw = Some(yaw);
+                self.attitude_at = Some(now);
             }
             MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(g) => {
                 if let Some(p) = frames::quaternion_pitch(g.q) {

@@ -309,6 +309,14 @@ impl<C: Clock> Mission<C> {
         if self.outcome().is_some() {
             return;
         }
+        if self.cfg.mavlink.request_streams {
+            out.extend(
+                self.telemetry
+                    .stream_requests(now)
+                    .into_iter()
+                    .map(Output::Send),
+            );
+        }
         self.session.supervise(now, &self.telemetry, &self.cfg, out);
         if self.outcome().is_some() {
             return;

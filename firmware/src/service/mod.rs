@@ -1,5 +1,6 @@
 //! The long-lived companion service. It starts **idle**: heartbeating as an onboard
-//! controller, reading telemetry, touching nothing. A mission starts only on a ground
+//! controller, reading telemetry (and asking for the streams it needs,
+//! [`crate::streams`]), commanding nothing. A mission starts only on a ground
 //! station's `MAV_CMD_MISSION_START` addressed to us (or at once with `--start`), after
 //! the start [`interlock`]; when the mission is over the service is idle again. A restart
 //! never resumes or starts a mission by itself.
@@ -237,6 +238,13 @@ impl<C: Clock + Clone> Service<C> {
         }
         if let Some(line) = self.refusals.summary(now) {
             log::warn!("{line}");
+        }
+        // Idle too: an autopilot that streams nothing until asked gives no position,
+        // and a start waits for one. Flying, the mission asks.
+        if self.cfg.mavlink.request_streams
+            && let Some(t) = &mut self.idle
+        {
+            out.extend(t.stream_requests(now).into_iter().map(Output::Send));
         }
     }
 

@@ -89,7 +89,12 @@ fn an_idle_service_heartbeats_and_commands_nothing() {
     for autopilot in [Autopilot::Ardupilot, Autopilot::Px4] {
         let mut rig = service(StartPolicy::OnCommand, autopilot, 2);
         rig.run(30.0);
-        assert!(rig.commands().is_empty(), "{:?}", rig.commands());
+        assert!(rig.flight_commands().is_empty(), "{:?}", rig.commands());
+        // Idle, it asks for the telemetry it needs, and nothing else.
+        assert!(
+            rig.commands()
+                .contains(&MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
+        );
         assert!(rig.vehicle.setpoints.is_empty());
         let beats = rig
             .sent
@@ -121,9 +126,9 @@ fn a_start_command_flies_one_mission_then_idles_again() {
     assert_eq!(reports[0].views_taken, 2);
     assert!(rig.subject.ended().is_none(), "the service stays up");
     // Idle again: nothing more is commanded until the next start.
-    let n = rig.commands().len();
+    let n = rig.flight_commands().len();
     rig.run(10.0);
-    assert_eq!(rig.commands().len(), n);
+    assert_eq!(rig.flight_commands().len(), n);
     assert_eq!(
         command(&mut rig, start()).0,
         [MavResult::MAV_RESULT_ACCEPTED]
@@ -141,7 +146,7 @@ fn an_armed_airborne_vehicle_gets_no_mode_arm_or_takeoff() {
     assert_eq!(acks, [MavResult::MAV_RESULT_DENIED]);
     assert_eq!(texts, ["vehicle already armed"]);
     rig.run(10.0);
-    assert!(rig.commands().is_empty(), "{:?}", rig.commands());
+    assert!(rig.flight_commands().is_empty(), "{:?}", rig.commands());
     assert!(rig.vehicle.setpoints.is_empty());
     assert!(!rig.subject.flying());
 }
@@ -160,7 +165,7 @@ fn a_scripted_start_checks_the_interlock_too() {
         "{}",
         reports[0].reason
     );
-    assert!(rig.commands().is_empty(), "{:?}", rig.commands());
+    assert!(rig.flight_commands().is_empty(), "{:?}", rig.commands());
 }
 
 #[test]

@@ -414,7 +414,7 @@ impl Session {
                 launch.y,
                 launch.z
             );
-            self.setup = setup::steps(fc.autopilot, cfg.mavlink.request_streams);
+            self.setup = setup::steps(fc.autopilot);
             self.start_setup_step(0, now, tel, cfg, out);
         } else if cfg.timeouts.connect_s > 0.0
             && now.saturating_sub(self.started).as_secs_f64() > cfg.timeouts.connect_s

@@ -4,11 +4,10 @@
 use super::*;
 use crate::command::CommandOutcome;
 
-/// One step of the handshake.
+/// One step of the handshake. (Telemetry streams are asked for apart from it, from the
+/// moment the autopilot is heard: `crate::streams`.)
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum SetupStep {
-    /// `MAV_CMD_SET_MESSAGE_INTERVAL` for a message id at an interval (us); best effort.
-    Stream(u32, f32),
     /// PX4: stream setpoints for a while before OFFBOARD.
     Prestream,
     SetMode,
@@ -17,21 +16,11 @@ pub(crate) enum SetupStep {
 }
 
 /// The handshake for `autopilot`.
-pub(super) fn steps(autopilot: Autopilot, request_streams: bool) -> Vec<SetupStep> {
-    let mut steps = Vec::new();
-    if request_streams {
-        // LOCAL_POSITION_NED and ATTITUDE at 20 Hz, the gimbal's attitude at 10 Hz.
-        steps.push(SetupStep::Stream(32, 50_000.0));
-        steps.push(SetupStep::Stream(30, 50_000.0));
-        steps.push(SetupStep::Stream(285, 100_000.0));
-    }
+pub(super) fn steps(autopilot: Autopilot) -> Vec<SetupStep> {
     match autopilot {
-        Autopilot::Ardupilot => {
-            steps.extend([SetupStep::SetMode, SetupStep::Arm, SetupStep::Takeoff])
-        }
-        Autopilot::Px4 => steps.extend([SetupStep::Prestream, SetupStep::SetMode, SetupStep::Arm]),
+        Autopilot::Ardupilot => vec![SetupStep::SetMode, SetupStep::Arm, SetupStep::Takeoff],
+        Autopilot::Px4 => vec![SetupStep::Prestream, SetupStep::SetMode, SetupStep::Arm],
     }
-    steps
 }
 
 impl Session {
@@ -54,7 +43,6 @@ impl Session {
         self.state = State::Setup { step, since: now };
         let autopilot = tel.autopilot().unwrap_or(Autopilot::Ardupilot);
         let spec = match s {
-            SetupStep::Stream(id, us) => messages::message_interval(id, us),
             SetupStep::Prestream => {
                 log::info!("PX4: streaming setpoints before OFFBOARD");
                 let here = tel.position.map(|p| p.enu).unwrap_or_default();
@@ -125,10 +113,6 @@ impl Session {
                 self.start_setup_step(step + 1, now, tel, cfg, out);
             }
             (CommandOutcome::Accepted(_), _) => self.start_setup_step(step + 1, now, tel, cfg, out),
-            (CommandOutcome::Failed(_, why), SetupStep::Stream(id, _)) => {
-                log::warn!("stream request for message {id} not accepted ({why}): continuing");
-                self.start_setup_step(step + 1, now, tel, cfg, out);
-            }
             (CommandOutcome::Failed(_, why), SetupStep::Takeoff) if self.climbing(tel) => {
                 // The first takeoff took and its ACK was lost: a resend is refused by a
                 // vehicle already in the air (as ArduPilot does). The climb says it flew.

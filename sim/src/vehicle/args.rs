@@ -7,7 +7,7 @@ use anyhow::Result;
 use clap::Parser;
 use hestia_core::{SceneBox, Vec3};
 
-use super::autopilot::{AutopilotConfig, Flavour};
+use super::autopilot::{AutopilotConfig, Flavour, Profile};
 use super::collision::DEFAULT_BODY_RADIUS_M;
 use super::dynamics::Limits;
 use super::faults::CameraFault;
@@ -65,6 +65,9 @@ pub struct VehicleArgs {
     /// Which autopilot to imitate: ardupilot or px4.
     #[arg(long, value_enum, default_value_t = Flavour::ArduPilot)]
     pub autopilot: Flavour,
+    /// Behaviours of a particular autopilot build to reproduce (`default`: none).
+    #[arg(long, value_enum, default_value_t = Profile::Default)]
+    pub profile: Profile,
     /// MAVLink system id.
     #[arg(long, default_value_t = 1)]
     pub system_id: u8,
@@ -190,6 +193,7 @@ impl Boxes {
             fence: self.fence,
             rtl_height: 5.0,
             land_speed: 1.0,
+            profile: a.profile,
         }
     }
 }

@@ -49,6 +49,33 @@ pub struct AutopilotConfig {
     pub rtl_height: f32,
     /// LAND descent speed (m/s).
     pub land_speed: f32,
+    /// What this autopilot's build does beyond its flavour ([`Profile`]).
+    pub profile: Profile,
+}
+
+/// Behaviours of particular autopilot builds, reproduced (`hestia-vehicle --profile`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Profile {
+    /// Streams its telemetry unasked, takes every message interval (the mock as it was).
+    #[default]
+    Default,
+    /// ArduCopter 4.0 with stock parameters on a companion port (SERIAL2): stream rates
+    /// 0, so only HEARTBEAT (and HOME_POSITION, SYS_STATUS) arrive until the companion
+    /// asks for LOCAL_POSITION_NED and ATTITUDE (`SET_MESSAGE_INTERVAL` or
+    /// `REQUEST_DATA_STREAM`); `SET_MESSAGE_INTERVAL` for GIMBAL_DEVICE_ATTITUDE_STATUS
+    /// (285) fails ("No ap_message for mavlink id (285)"). Observed on ArduCopter 4.0.7
+    /// SITL (issue 30); the gimbal device on the bus still streams its own status.
+    #[value(name = "ardupilot-4.0-stock")]
+    Ardupilot40Stock,
+}
+
+/// Which of the pose streams the autopilot sends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Streams {
+    /// LOCAL_POSITION_NED.
+    pub position: bool,
+    /// ATTITUDE.
+    pub attitude: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -87,6 +114,8 @@ pub struct Autopilot {
     collider: Option<Arc<Collider>>,
     /// The crash, once the body touched the mesh.
     crash: Option<Crash>,
+    /// The pose streams being sent.
+    streams: Streams,
 }
 
 const MAX_EXAMPLES: usize = 10;
@@ -117,7 +146,46 @@ impl Autopilot {
             last_setpoint: None,
             collider: None,
             crash: None,
+            streams: {
+                let on = cfg.profile != Profile::Ardupilot40Stock;
+                Streams {
+                    position: on,
+                    attitude: on,
+                }
+            },
         }
+    }
+
+    /// The pose streams being sent.
+    pub fn streams(&self) -> Streams {
+        self.streams
+    }
+
+    /// `REQUEST_DATA_STREAM` (ArduPilot's stream groups): `id` 0 is all, 6 POSITION
+    /// (LOCAL_POSITION_NED among it), 10 EXTRA1 (ATTITUDE among it).
+    pub fn on_request_data_stream(&mut self, id: u8, rate_hz: u16, start: bool) {
+        let on = start && rate_hz > 0;
+        if matches!(id, 0 | 6) {
+            self.streams.position = on;
+        }
+        if matches!(id, 0 | 10) {
+            self.streams.attitude = on;
+        }
+    }
+
+    /// `MAV_CMD_SET_MESSAGE_INTERVAL` for message `id` every `interval_us` (-1: stop).
+    fn on_message_interval(&mut self, id: f32, interval_us: f32) -> MavResult {
+        let on = interval_us >= 0.0;
+        match id as u32 {
+            32 => self.streams.position = on,
+            30 => self.streams.attitude = on,
+            285 if self.cfg.profile == Profile::Ardupilot40Stock => {
+                self.say("No ap_message for mavlink id (285)");
+                return MavResult::MAV_RESULT_FAILED;
+            }
+            _ => {}
+        }
+        MavResult::MAV_RESULT_ACCEPTED
     }
 
     /// Tests the body against `collider` (the scene's mesh, ENU) on every step from now on.
@@ -325,9 +393,8 @@ impl Autopilot {
                 self.on_gimbal_pitch(p[0].to_radians());
                 MavResult::MAV_RESULT_ACCEPTED
             }
-            MAV_CMD_SET_MESSAGE_INTERVAL | MAV_CMD_REQUEST_MESSAGE => {
-                MavResult::MAV_RESULT_ACCEPTED
-            }
+            MAV_CMD_SET_MESSAGE_INTERVAL => self.on_message_interval(p[0], p[1]),
+            MAV_CMD_REQUEST_MESSAGE => MavResult::MAV_RESULT_ACCEPTED,
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
         }
     }
@@ -547,6 +614,7 @@ pub(crate) mod tests {
             .unwrap(),
             rtl_height: 5.0,
             land_speed: 1.0,
+            profile: Profile::Default,
         }
     }
 

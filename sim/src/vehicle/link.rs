@@ -320,6 +320,12 @@ pub fn handle(ap: &mut Autopilot, msg: &MavMessage) -> Vec<MavMessage> {
                 ..Default::default()
             })]
         }
+        // Deprecated in favour of SET_MESSAGE_INTERVAL; ArduPilot still honours it.
+        #[allow(deprecated)]
+        MavMessage::REQUEST_DATA_STREAM(r) => {
+            ap.on_request_data_stream(r.req_stream_id as u8, r.req_message_rate, r.start_stop == 1);
+            Vec::new()
+        }
         // Deprecated in favour of DO_SET_MODE, but autopilots still honour it.
         #[allow(deprecated)]
         MavMessage::SET_MODE(m) => {

@@ -69,8 +69,13 @@ impl Telemetry {
             mav.send(AUTOPILOT_COMPONENT, &link::extended_state(ap));
         }
         if self.position.take(t) && !in_dropout {
-            mav.send(AUTOPILOT_COMPONENT, &link::local_position(ap, boot_t));
-            mav.send(AUTOPILOT_COMPONENT, &link::attitude(ap, boot_t));
+            let on = ap.streams();
+            if on.position {
+                mav.send(AUTOPILOT_COMPONENT, &link::local_position(ap, boot_t));
+            }
+            if on.attitude {
+                mav.send(AUTOPILOT_COMPONENT, &link::attitude(ap, boot_t));
+            }
         }
         if self.gimbal.take(t) && !in_dropout {
             mav.send(GIMBAL_COMPONENT, &link::gimbal_status(ap, boot_t));

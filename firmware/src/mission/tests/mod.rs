@@ -408,6 +408,14 @@ impl<S: Subject> Rig<S> {
             .map(|(_, c)| c.command)
             .collect()
     }
+
+    /// The commands that fly or switch the vehicle: all but the telemetry stream requests.
+    pub fn flight_commands(&self) -> Vec<MavCmd> {
+        self.commands()
+            .into_iter()
+            .filter(|&c| c != MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
+            .collect()
+    }
 }
 
 fn setpoint_enu(cfg: &Config, s: &SET_POSITION_TARGET_LOCAL_NED_DATA) -> Vec3 {

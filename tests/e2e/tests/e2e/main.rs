@@ -2,6 +2,7 @@
 //! on loopback. One test binary (linking it is most of its build), one module per theme;
 //! the runs take the `serial()` lock, one at a time.
 
+mod autopilots;
 mod failsafe;
 mod faults;
 mod mission;

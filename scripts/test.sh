@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The one command that runs every test: Rust unit, integration and end-to-end tests, the
-# dependency arrows (scripts/deps.sh), the Python interoperability checks (pymavlink,
+# The one command that runs every test: style (cargo fmt --check, cargo clippy -D
+# warnings), Rust unit, integration and end-to-end tests, the dependency arrows
+# (scripts/deps.sh), the Python interoperability checks (pymavlink,
 # MAVSDK, onnx, onnxruntime) in a venv this script creates, and the Pi's build
 # (scripts/pi.sh: cross-built for aarch64, its tests and a SITL mission under qemu, the
 # Debian package). Exits non-zero when anything fails, after running everything else. It
@@ -20,6 +21,10 @@ failed=()
 phase() { echo "== $1 (at $SECONDS s)"; }
 jobs_to_stop=()
 trap 'kill "${jobs_to_stop[@]}" 2>/dev/null || true' EXIT
+
+# Style first (seconds): the tree is formatted.
+phase "cargo fmt --check"
+cargo fmt --all --check || failed+=("cargo fmt --check")
 
 if [ "$pi" != 0 ]; then
     mkdir -p "$pi_dir"
@@ -76,6 +81,14 @@ bash scripts/deps.sh || failed+=("dependency arrows")
 phase "rust tests"
 "${cargo_tests[@]}" || failed+=("rust tests")
 
+# Clippy (a check build of its own, examples and benchmarks included) beside the Python
+# tests, below them in priority: they mostly wait on sockets and simulated flight.
+phase "cargo clippy, beside the python tests"
+clippy_log=$(mktemp)
+nice -n 10 cargo clippy --workspace --all-targets --locked -- -D warnings >"$clippy_log" 2>&1 &
+clippy_job=$!
+jobs_to_stop+=("$clippy_job")
+
 if wait "$venv_job"; then
     phase "python interoperability tests"
     export HESTIA_BIN_DIR="${CARGO_TARGET_DIR:-$PWD/target}/debug"
@@ -85,6 +98,11 @@ else
     failed+=("the python venv")
 fi
 rm -f "$venv_log"
+if ! wait "$clippy_job"; then
+    tail -n 60 "$clippy_log"
+    failed+=("cargo clippy")
+fi
+rm -f "$clippy_log"
 phase "host tests done"
 host_done=$SECONDS
 

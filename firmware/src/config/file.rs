@@ -123,10 +123,17 @@ pub struct ViewFile {
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Finish {
-    /// `MAV_CMD_NAV_RETURN_TO_LAUNCH`.
+    /// The companion's own return: the collision-free route back over the takeoff
+    /// point, inside the safe box, then `MAV_CMD_NAV_LAND` there. With no route back
+    /// (or not there when the return's time runs out), `MAV_CMD_NAV_RETURN_TO_LAUNCH`
+    /// from where the vehicle is.
     #[default]
+    Home,
+    /// The same route back, then the autopilot's `MAV_CMD_NAV_RETURN_TO_LAUNCH`, which
+    /// flies its own path at its own height: ArduCopter climbs to `RTL_ALT` (15 m by
+    /// default), PX4 to `RTL_RETURN_ALT` (30 m seen), whatever the safe box's top.
     Rtl,
-    /// `MAV_CMD_NAV_LAND` where the vehicle is.
+    /// `MAV_CMD_NAV_LAND` where the vehicle is (straight down: over the object, onto it).
     Land,
 }
 

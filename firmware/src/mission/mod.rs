@@ -143,7 +143,24 @@ impl<C: Clock> Mission<C> {
     pub fn abort(&mut self) -> Vec<Output> {
         let now = self.clock.now();
         let mut out = Vec::new();
-        if self.outcome().is_none() {
+        if self.outcome().is_some() {
+            return out;
+        }
+        if self.session.state() == State::Views {
+            // Among the views: the mission's own end, so the return is the route back
+            // (inside the box), not the autopilot's RTL from wherever the vehicle is.
+            if matches!(self.views.state(), ViewState::Return { .. }) {
+                log::warn!("abort commanded while returning: the return goes on");
+                return out;
+            }
+            let mut steps = Vec::new();
+            self.views.end_early(
+                "aborted by ground station".into(),
+                &at!(self, now),
+                &mut steps,
+            );
+            self.route(steps, now, &mut out);
+        } else {
             self.session
                 .abort(now, &self.telemetry, &self.cfg, &mut out);
         }
@@ -373,7 +390,8 @@ impl<C: Clock> Mission<C> {
                         level: if ok { Level::Info } else { Level::Warning },
                         text: format!("mission ends: {reason}"),
                     }));
-                    self.session.finish_mission(ok, reason, now, &self.cfg, out)
+                    self.session
+                        .finish_mission(ok, reason, now, &self.telemetry, &self.cfg, out)
                 }
                 ViewStep::Record(r) => out.push(Output::Record(r)),
             }

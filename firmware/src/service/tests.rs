@@ -179,7 +179,7 @@ fn a_foreign_guided_mode_refuses_the_start() {
 }
 
 #[test]
-fn abort_holds_then_returns_and_the_service_idles() {
+fn abort_flies_the_route_back_lands_and_the_service_idles() {
     let mut rig = service(StartPolicy::OnCommand, Autopilot::Ardupilot, 30);
     rig.run(2.0);
     command(&mut rig, start());
@@ -191,9 +191,13 @@ fn abort_holds_then_returns_and_the_service_idles() {
     let abort = command_long(MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, [0.0; 7], US, 0);
     assert_eq!(command(&mut rig, abort).0, [MavResult::MAV_RESULT_ACCEPTED]);
     rig.run_until(120.0, |r| !r.subject.flying());
+    // The default finish: the route back over the takeoff point and a landing there,
+    // never the autopilot's RTL (which climbs to its own height, over the box's top).
+    let cmds = rig.commands();
+    assert!(cmds.contains(&MavCmd::MAV_CMD_NAV_LAND), "{cmds:?}");
     assert!(
-        rig.commands()
-            .contains(&MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH)
+        !cmds.contains(&MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH),
+        "{cmds:?}"
     );
     let r = rig.subject.take_finished().remove(0);
     assert!(!r.ok);

@@ -17,6 +17,7 @@ impl Session {
         ok: bool,
         reason: String,
         now: Duration,
+        tel: &Telemetry,
         cfg: &Config,
         out: &mut Vec<Output>,
     ) {
@@ -32,10 +33,27 @@ impl Session {
         }
         self.commander.abandon();
         let cmd = match cfg.mission.finish {
+            Finish::Home if self.over_takeoff_point(tel, cfg) => MavCmd::MAV_CMD_NAV_LAND,
+            Finish::Home => {
+                log::warn!(
+                    "not over the takeoff point (no route back): the autopilot's RTL from here, which may climb above the safe box"
+                );
+                MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH
+            }
             Finish::Rtl => MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH,
             Finish::Land => MavCmd::MAV_CMD_NAV_LAND,
         };
         self.start_finish(cmd, now, out);
+    }
+
+    /// Whether the vehicle is over the takeoff point (within the settle tolerance of it),
+    /// where a landing comes down where it went up.
+    fn over_takeoff_point(&self, tel: &Telemetry, cfg: &Config) -> bool {
+        let home = self.takeoff_point(cfg);
+        tel.position.is_some_and(|p| {
+            let off = p.enu - home;
+            (off.x * off.x + off.y * off.y).sqrt() <= cfg.settle.position_m
+        })
     }
 
     fn start_finish(&mut self, cmd: MavCmd, now: Duration, out: &mut Vec<Output>) {
@@ -124,7 +142,14 @@ impl Session {
             return;
         }
         self.hold_here(tel);
-        self.finish_mission(false, "aborted by ground station".into(), now, cfg, out);
+        self.finish_mission(
+            false,
+            "aborted by ground station".into(),
+            now,
+            tel,
+            cfg,
+            out,
+        );
     }
 
     /// SIGINT / SIGTERM: finish the command in flight, then leave the vehicle holding.

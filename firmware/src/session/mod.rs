@@ -351,7 +351,7 @@ impl Session {
                 "position stale for over {:.0} s",
                 cfg.timeouts.stale_abort_s
             );
-            self.finish_mission(false, why, now, cfg, out);
+            self.finish_mission(false, why, now, tel, cfg, out);
         }
     }
 
@@ -385,7 +385,7 @@ impl Session {
                     };
                 } else if now.saturating_sub(since).as_secs_f64() > cfg.timeouts.takeoff_s {
                     let why = "takeoff height not reached in time".into();
-                    self.finish_mission(false, why, now, cfg, out);
+                    self.finish_mission(false, why, now, tel, cfg, out);
                 }
             }
             State::Landing { since, still_since } => {

@@ -122,10 +122,10 @@ impl Session {
                 self.start_setup_step(step + 1, now, tel, cfg, out);
             }
             (CommandOutcome::Failed(_, why), SetupStep::Takeoff) => {
-                self.finish_mission(false, format!("takeoff failed: {why}"), now, cfg, out);
+                self.finish_mission(false, format!("takeoff failed: {why}"), now, tel, cfg, out);
             }
             (CommandOutcome::Failed(_, why), SetupStep::Arm) if self.airborne => {
-                self.finish_mission(false, format!("arming failed: {why}"), now, cfg, out);
+                self.finish_mission(false, format!("arming failed: {why}"), now, tel, cfg, out);
             }
             (CommandOutcome::Failed(_, why), _) => {
                 self.streaming = false;

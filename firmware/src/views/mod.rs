@@ -81,8 +81,8 @@ pub(crate) enum ViewState {
         seq: u32,
     },
     /// The mission is over and the finish is a return: flying the route back over the
-    /// takeoff point before the autopilot's RTL takes over (its straight line home may
-    /// cross the object).
+    /// takeoff point before the landing there, or the autopilot's RTL (its straight line
+    /// home may cross the object).
     Return {
         since: Duration,
     },
@@ -245,10 +245,24 @@ impl ViewCycle {
         }
     }
 
-    /// The mission is over. A return (`mission.finish = "rtl"`) first flies the route
-    /// back over the takeoff point, then hands over to the autopilot's RTL, which only
-    /// descends from there; with no route back (or no position, or the straight test
-    /// switch) the RTL is handed over from where the vehicle is.
+    /// The mission is cut short (a ground station's abort): it ends as the last view
+    /// would, failed, with whatever the cycle was doing dropped.
+    pub fn end_early<C: Clock>(
+        &mut self,
+        reason: String,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
+        self.pending.clear();
+        self.transit = None;
+        self.state = ViewState::Idle;
+        self.end(false, reason, at, out);
+    }
+
+    /// The mission is over. A return (`mission.finish = "home"` or `"rtl"`) first flies
+    /// the route back over the takeoff point; then the session lands there (`home`) or
+    /// hands over to the autopilot's RTL (`rtl`). With no route back (or no position, or
+    /// the straight test switch) the session's finish starts from where the vehicle is.
     fn end<C: Clock>(
         &mut self,
         ok: bool,
@@ -256,7 +270,7 @@ impl ViewCycle {
         at: &Now<'_, C>,
         out: &mut Vec<ViewStep>,
     ) {
-        let homing = at.cfg.mission.finish == Finish::Rtl
+        let homing = matches!(at.cfg.mission.finish, Finish::Home | Finish::Rtl)
             && at.cfg.planner.transit == Transit::Route
             && self.ending.is_none();
         let (Some(launch), Some(here), true) =

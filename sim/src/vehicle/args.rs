@@ -191,7 +191,12 @@ impl Boxes {
             gimbal_rate: a.gimbal_rate_deg.to_radians(),
             safe_box: self.safe,
             fence: self.fence,
-            rtl_height: 5.0,
+            // ArduCopter's RTL_ALT default is 15 m; the mock's own is lower.
+            rtl_height: if a.profile == Profile::Ardupilot40Stock {
+                15.0
+            } else {
+                5.0
+            },
             land_speed: 1.0,
             profile: a.profile,
         }

@@ -63,8 +63,9 @@ pub enum Profile {
     /// 0, so only HEARTBEAT (and HOME_POSITION, SYS_STATUS) arrive until the companion
     /// asks for LOCAL_POSITION_NED and ATTITUDE (`SET_MESSAGE_INTERVAL` or
     /// `REQUEST_DATA_STREAM`); `SET_MESSAGE_INTERVAL` for GIMBAL_DEVICE_ATTITUDE_STATUS
-    /// (285) fails ("No ap_message for mavlink id (285)"). Observed on ArduCopter 4.0.7
-    /// SITL (issue 30); the gimbal device on the bus still streams its own status.
+    /// (285) fails ("No ap_message for mavlink id (285)"); RTL climbs to `RTL_ALT`'s
+    /// default, 15 m, before it flies home. Observed on ArduCopter 4.0.7 SITL (issue 30);
+    /// the gimbal device on the bus still streams its own status.
     #[value(name = "ardupilot-4.0-stock")]
     Ardupilot40Stock,
 }
@@ -502,6 +503,10 @@ impl Autopilot {
         self.gimbal.step(dt);
         if self.armed && self.body.height() > 0.2 {
             self.flying = true;
+        }
+        if self.flying {
+            let z = self.cfg.frame.ned_to_enu(&self.body.pos).z;
+            self.audit.highest_m = Some(self.audit.highest_m.map_or(z, |h| h.max(z)));
         }
         if self.armed
             && matches!(self.mode, Mode::Land | Mode::Rtl)

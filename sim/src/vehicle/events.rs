@@ -291,6 +291,9 @@ pub struct Audit {
     /// end (m): what it did once the companion fell silent.
     #[serde(default)]
     pub drift_after_last_setpoint_m: Option<f32>,
+    /// The highest the body flew (ENU z, m): compare it with the safe box's top.
+    #[serde(default)]
+    pub highest_m: Option<f32>,
 }
 
 #[cfg(test)]

@@ -26,7 +26,9 @@ fn ardupilot_mission_completes_and_lands() {
     assert!(pos(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL) < pos(MavCmd::MAV_CMD_DO_SET_MODE));
     assert!(pos(MavCmd::MAV_CMD_DO_SET_MODE) < pos(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM));
     assert!(pos(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM) < pos(MavCmd::MAV_CMD_NAV_TAKEOFF));
-    assert!(pos(MavCmd::MAV_CMD_NAV_TAKEOFF) < pos(MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH));
+    // The default finish: the route back, then a landing over the takeoff point.
+    assert!(pos(MavCmd::MAV_CMD_NAV_TAKEOFF) < pos(MavCmd::MAV_CMD_NAV_LAND));
+    assert!(!cmds.contains(&MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH));
     let mode = &rig.vehicle.commands[pos(MavCmd::MAV_CMD_DO_SET_MODE)].1;
     assert_eq!((mode.param1, mode.param2), (1.0, 4.0));
     let takeoff = &rig.vehicle.commands[pos(MavCmd::MAV_CMD_NAV_TAKEOFF)].1;
@@ -65,8 +67,13 @@ fn ardupilot_mission_completes_and_lands() {
 /// The autopilot's RTL flies a straight line home, whatever is in the way: the mission
 /// flies its own route back over the takeoff point first, and hands RTL over there.
 #[test]
-fn a_return_flies_the_route_back_over_the_takeoff_point_before_rtl() {
-    for (finish, back) in [("rtl", true), ("land", false)] {
+fn a_return_flies_the_route_back_over_the_takeoff_point_before_landing_or_rtl() {
+    use MavCmd::{MAV_CMD_NAV_LAND as LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH as RTL};
+    for (finish, end, back) in [
+        ("home", LAND, true),
+        ("rtl", RTL, true),
+        ("land", LAND, false),
+    ] {
         let cfg = config(&format!(
             "[mission]\nviews = 4\nfinish = \"{finish}\"\n[scene]\norigin_ned = [1.0, -2.0, 0.0]"
         ));
@@ -75,11 +82,6 @@ fn a_return_flies_the_route_back_over_the_takeoff_point_before_rtl() {
         rig.run(120.0);
         let (ok, reason) = rig.subject.outcome().cloned().expect("mission ended");
         assert!(ok, "{finish}: {reason}");
-        let end = if back {
-            MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH
-        } else {
-            MavCmd::MAV_CMD_NAV_LAND
-        };
         let (t_end, _) = rig
             .vehicle
             .commands

@@ -97,10 +97,7 @@ fn every_planner_failing_looks_around_then_holds_then_returns() {
     assert!((1..=most).contains(&r.look_arounds), "{r:?}");
     assert_eq!(r.views_taken as u64, 1 + r.look_arounds, "{r:?}");
     assert_setpoints_safe(&rig);
-    assert!(
-        rig.commands()
-            .contains(&MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH)
-    );
+    assert!(rig.commands().contains(&MavCmd::MAV_CMD_NAV_LAND));
 }
 
 /// A planner that never answers (it waits on a channel nobody sends on).

@@ -74,7 +74,7 @@ safe_max = [9.5, 9.5, 12.0]
 
 [mission]
 views = {views}
-finish = "rtl"
+finish = "home"
 
 [camera]
 source = "sitl"
@@ -160,7 +160,7 @@ mod tests {
             Some("udpout:127.0.0.1:1")
         );
         assert_eq!(v["mission"]["views"].as_integer(), Some(5));
-        assert_eq!(v["mission"]["finish"].as_str(), Some("rtl"));
+        assert_eq!(v["mission"]["finish"].as_str(), Some("home"));
         assert_eq!(
             v["mission"]["initial_views"].as_array().map(Vec::len),
             Some(1)

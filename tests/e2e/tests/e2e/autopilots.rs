@@ -31,3 +31,48 @@ fn a_stock_ardupilot_4_0_streams_nothing_until_asked_and_the_mission_completes()
     assert!(report.landed, "{report:#?}");
     run.keep_if_asked();
 }
+
+/// The finish, against ArduCopter's stock RTL (it climbs to RTL_ALT, 15 m, above the
+/// 12 m safe box's top): the default `home` flies the companion's route back over the
+/// takeoff point and lands there, never above the box; `rtl`, still an option, hands the
+/// vehicle to that climb (measured here so the docs can say what it does).
+#[test]
+fn the_default_finish_flies_home_inside_the_box_and_rtl_climbs_out_of_it() {
+    let _one = serial();
+    const BOX_TOP: f32 = 12.0;
+    let fly = |finish: &str| {
+        let mut o = RunOpts::new(Flavour::ArduPilot, 3);
+        o.vehicle_args = vec!["--profile=ardupilot-4.0-stock".into()];
+        o.firmware_toml = vec!["[mission]".into(), format!("finish = \"{finish}\"")];
+        Run::fly(&o, Duration::from_secs(150))
+    };
+    let home = fly("home");
+    let highest = home.report.audit.highest_m.unwrap_or(f32::NAN);
+    note(&format!(
+        "finish home: highest {highest:.2} m, landed {}, {}",
+        home.report.landed, home.fw.reason
+    ));
+    assert!(home.fw.ok, "{}\n{}", home.fw.reason, home.log);
+    assert!(home.report.landed, "{:#?}", home.report);
+    assert!(
+        home.log.contains("returning over the takeoff point"),
+        "{}",
+        home.log
+    );
+    assert!(home.log.contains("MAV_CMD_NAV_LAND"), "{}", home.log);
+    assert!(highest <= BOX_TOP + 0.1, "flew to {highest:.2} m");
+    assert_eq!(home.report.setpoint_violations, 0);
+    home.run.keep_if_asked();
+
+    let rtl = fly("rtl");
+    let highest = rtl.report.audit.highest_m.unwrap_or(f32::NAN);
+    note(&format!(
+        "finish rtl: highest {highest:.2} m, landed {}",
+        rtl.report.landed
+    ));
+    assert!(rtl.report.landed, "{:#?}", rtl.report);
+    assert!(
+        highest > BOX_TOP + 2.0,
+        "the autopilot's RTL climbed to {highest:.2} m"
+    );
+}

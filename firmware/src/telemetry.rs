@@ -348,13 +348,15 @@ impl Telemetry {
     }
 
     /// Camera pose at a frame's timestamp: position and yaw interpolated from telemetry,
-    /// pitch from the gimbal's reports (`commanded_pitch` when it never reports).
-    pub fn pose_at(&self, t_us: u64, commanded_pitch: f32) -> Option<CameraPose> {
+    /// pitch from the gimbal's reports, or a fixed mount's `fixed_pitch` when no gimbal
+    /// reports. `None` without a measured pitch: a commanded one is not a pose.
+    pub fn pose_at(&self, t_us: u64, fixed_pitch: Option<f32>) -> Option<CameraPose> {
         let position = self.positions.at(t_us)?;
         let yaw = self.yaws.at(t_us)?.0;
-        let pitch = match self.pitches.latest() {
-            Some(_) => self.pitches.at(t_us)?.0,
-            None => commanded_pitch,
+        let pitch = match (self.pitches.latest(), fixed_pitch) {
+            (Some(_), _) => self.pitches.at(t_us)?.0,
+            (None, Some(fixed)) => fixed,
+            (None, None) => return None,
         };
         CameraPose::new(position, yaw, pitch).ok()
     }

@@ -203,6 +203,11 @@ pub struct CameraFile {
     /// `[camera.intrinsics]`: every field, or none for the paper's camera.
     #[serde(default)]
     pub intrinsics: Intrinsics,
+    /// A camera on a fixed mount: its pitch (degrees, positive down), used when no gimbal
+    /// reports its attitude. Absent: the camera is on a gimbal whose reports are required
+    /// (a frame is never fused at a pitch nobody measured).
+    #[serde(default)]
+    pub fixed_pitch_deg: Option<f32>,
 }
 
 /// `[planner]`.

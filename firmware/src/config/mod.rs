@@ -186,6 +186,9 @@ pub struct Camera {
     pub record_directory: Option<PathBuf>,
     /// The intrinsics (valid, at most 2048 x 2048).
     pub intrinsics: Intrinsics,
+    /// A fixed mount's pitch (radians, positive down; within the camera's pitch range);
+    /// `None`: a gimbal, whose reports give the pitch.
+    pub fixed_pitch: Option<f32>,
 }
 
 /// `[planner]`, checked.

@@ -259,10 +259,14 @@ fn camera(c: CameraFile) -> Result<Camera, ConfigError> {
         .map_err(|e| invalid("camera.intrinsics", e.to_string()))?;
     in_range("camera.intrinsics.width", c.intrinsics.width, 1, 2048)?;
     in_range("camera.intrinsics.height", c.intrinsics.height, 1, 2048)?;
+    if let Some(p) = c.fixed_pitch_deg {
+        in_range("camera.fixed_pitch_deg", p, -60.0, 90.0)?;
+    }
     Ok(Camera {
         source,
         record_directory: c.record_directory,
         intrinsics: c.intrinsics,
+        fixed_pitch: c.fixed_pitch_deg.map(f32::to_radians),
     })
 }
 

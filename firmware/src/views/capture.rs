@@ -96,8 +96,19 @@ impl ViewCycle {
         out: &mut Vec<ViewStep>,
     ) {
         let seq = f.seq;
-        let commanded_pitch = self.goal.map_or(0.0, |g| g.pitch);
-        let Some(pose) = at.tel.pose_at(f.timestamp_us, commanded_pitch) else {
+        let fixed_pitch = at.cfg.camera.fixed_pitch;
+        if at.tel.gimbal.is_none() && fixed_pitch.is_none() {
+            // Nobody measured the camera's pitch: fusing at the commanded one would
+            // corrupt the grid (a level camera fused as if pitched). Refused, and said.
+            self.counts.refused_frames += 1;
+            return self.end(
+                false,
+                "no gimbal attitude (GIMBAL_DEVICE_ATTITUDE_STATUS) and no camera.fixed_pitch_deg: frames are not fused at a pitch nobody measured".into(),
+                at,
+                out,
+            );
+        }
+        let Some(pose) = at.tel.pose_at(f.timestamp_us, fixed_pitch) else {
             let waited = at.now.saturating_sub(since).as_secs_f64();
             if at.tel.behind(f.timestamp_us) && waited <= at.cfg.timeouts.position_s {
                 self.awaiting_pose = Some((f, since));

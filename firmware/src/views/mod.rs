@@ -536,10 +536,20 @@ impl ViewCycle {
                 angle_error(pitch, goal.pitch) <= s.gimbal_pitch_deg.to_radians()
             }
             Some(_) => false,
+            // No gimbal reports: a fixed mount's pitch is what it is; without one, the
+            // capture is refused (`pose_and_fuse`), so waiting for a pitch gains nothing.
             None => {
                 if !self.warned_no_gimbal {
                     self.warned_no_gimbal = true;
-                    log::warn!("no GIMBAL_DEVICE_ATTITUDE_STATUS: assuming the commanded pitch");
+                    match at.cfg.camera.fixed_pitch {
+                        Some(p) => log::info!(
+                            "no GIMBAL_DEVICE_ATTITUDE_STATUS: the camera's fixed mount, {:.1} degrees",
+                            p.to_degrees()
+                        ),
+                        None => log::warn!(
+                            "no GIMBAL_DEVICE_ATTITUDE_STATUS and no camera.fixed_pitch_deg: captures will be refused"
+                        ),
+                    }
                 }
                 true
             }

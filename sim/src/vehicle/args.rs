@@ -68,6 +68,10 @@ pub struct VehicleArgs {
     /// Behaviours of a particular autopilot build to reproduce (`default`: none).
     #[arg(long, value_enum, default_value_t = Profile::Default)]
     pub profile: Profile,
+    /// The camera on a fixed mount at this pitch (degrees, positive down) instead of a
+    /// gimbal: pitch commands do nothing, and no GIMBAL_DEVICE_ATTITUDE_STATUS is sent.
+    #[arg(long)]
+    pub fixed_mount_pitch_deg: Option<f32>,
     /// MAVLink system id.
     #[arg(long, default_value_t = 1)]
     pub system_id: u8,
@@ -199,6 +203,7 @@ impl Boxes {
             },
             land_speed: 1.0,
             profile: a.profile,
+            fixed_mount: a.fixed_mount_pitch_deg.map(f32::to_radians),
         }
     }
 }

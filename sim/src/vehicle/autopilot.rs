@@ -51,6 +51,9 @@ pub struct AutopilotConfig {
     pub land_speed: f32,
     /// What this autopilot's build does beyond its flavour ([`Profile`]).
     pub profile: Profile,
+    /// A camera on a fixed mount at this pitch (rad, positive down) instead of a gimbal:
+    /// pitch commands do nothing and no gimbal reports its attitude.
+    pub fixed_mount: Option<f32>,
 }
 
 /// Behaviours of particular autopilot builds, reproduced (`hestia-vehicle --profile`).
@@ -127,10 +130,15 @@ impl Autopilot {
     pub fn new(cfg: AutopilotConfig) -> Self {
         let home_ned = cfg.frame.enu_to_ned(&cfg.home_enu);
         let body = Body::at_rest(home_ned, 0.0);
+        let mut gimbal = Gimbal::new(cfg.gimbal_rate);
+        if let Some(p) = cfg.fixed_mount {
+            gimbal.pitch = p;
+            gimbal.target = p;
+        }
         Self {
             cfg,
             body,
-            gimbal: Gimbal::new(cfg.gimbal_rate),
+            gimbal,
             armed: false,
             mode: Mode::Manual,
             flying: false,
@@ -336,7 +344,14 @@ impl Autopilot {
 
     /// A gimbal pitch request in MAVLink's convention (radians, positive up).
     pub fn on_gimbal_pitch(&mut self, mav_pitch: f32) {
-        self.gimbal.command(-mav_pitch);
+        if self.cfg.fixed_mount.is_none() {
+            self.gimbal.command(-mav_pitch);
+        }
+    }
+
+    /// Whether a gimbal reports its attitude (none on a fixed mount).
+    pub fn has_gimbal(&self) -> bool {
+        self.cfg.fixed_mount.is_none()
     }
 
     /// A mode change request (`SET_MODE` or `DO_SET_MODE`).
@@ -620,6 +635,7 @@ pub(crate) mod tests {
             rtl_height: 5.0,
             land_speed: 1.0,
             profile: Profile::Default,
+            fixed_mount: None,
         }
     }
 

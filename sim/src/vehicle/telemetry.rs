@@ -77,7 +77,7 @@ impl Telemetry {
                 mav.send(AUTOPILOT_COMPONENT, &link::attitude(ap, boot_t));
             }
         }
-        if self.gimbal.take(t) && !in_dropout {
+        if self.gimbal.take(t) && !in_dropout && ap.has_gimbal() {
             mav.send(GIMBAL_COMPONENT, &link::gimbal_status(ap, boot_t));
         }
         if self.status.take(t) {

@@ -34,7 +34,7 @@ fn frame_pose_is_interpolated_at_its_timestamp() {
             m.handle(Input::Mavlink(&r));
         }
     }
-    let pose = m.telemetry.pose_at(1_050_000, 0.0).unwrap();
+    let pose = m.telemetry.pose_at(1_050_000, Some(0.0)).unwrap();
     // Half-way north (ENU y), yaw half-way (NED 0.1 -> ENU pi/2 - 0.1), pitch 0.4 down.
     assert!(
         (pose.position - Vec3::new(0.0, 0.5, 5.0)).norm() < 1e-5,
@@ -44,9 +44,39 @@ fn frame_pose_is_interpolated_at_its_timestamp() {
     assert!((pose.yaw - (core::f32::consts::FRAC_PI_2 - 0.1)).abs() < 1e-5);
     assert!((pose.pitch - 0.4).abs() < 1e-5);
     assert!(
-        m.telemetry.pose_at(2_000_000, 0.0).is_none(),
+        m.telemetry.pose_at(2_000_000, Some(0.0)).is_none(),
         "outside the history"
     );
+}
+
+/// Without gimbal reports the pitch is a fixed mount's, or there is no pose at all: a
+/// commanded pitch is never taken for a measured one.
+#[test]
+fn without_gimbal_reports_a_frame_is_posed_at_the_fixed_mount_or_not_at_all() {
+    let cfg = config("");
+    let clock = ManualClock::new();
+    let frontier = Box::new(crate::planners::frontier(1));
+    let planning = PlannerWithFallback::new(PlannerName::Frontier, frontier, 0);
+    let mut m = Mission::new(cfg, clock.clone(), planning);
+    let hb = Vehicle::new(Autopilot::Ardupilot).telemetry().remove(0);
+    m.handle(Input::Mavlink(&hb));
+    for ms in [1000u32, 1100] {
+        let p = rx(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: ms,
+            z: -5.0,
+            ..Default::default()
+        }));
+        let a = rx(MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: ms,
+            ..Default::default()
+        }));
+        for r in [p, a] {
+            m.handle(Input::Mavlink(&r));
+        }
+    }
+    let fixed = m.telemetry.pose_at(1_050_000, Some(0.35)).unwrap();
+    assert!((fixed.pitch - 0.35).abs() < 1e-6);
+    assert!(m.telemetry.pose_at(1_050_000, None).is_none());
 }
 
 #[test]

@@ -76,3 +76,55 @@ fn the_default_finish_flies_home_inside_the_box_and_rtl_climbs_out_of_it() {
         "the autopilot's RTL climbed to {highest:.2} m"
     );
 }
+
+/// A camera on a fixed mount, no gimbal feedback (as the issue flew ArduPilot and PX4):
+/// with the mount's pitch configured the frames are fused at it; without, the capture is
+/// refused and the mission ends saying why, and returns. It used to fuse the frames as if
+/// pitched as commanded: a corrupt grid, reported `ok`.
+#[test]
+fn without_gimbal_feedback_frames_are_fused_at_the_fixed_mount_or_refused() {
+    let _one = serial();
+    let opts = |toml: Vec<String>| {
+        let mut o = RunOpts::new(Flavour::Px4, 3);
+        o.vehicle_args = vec!["--fixed-mount-pitch-deg=20".into()];
+        o.firmware_toml = toml;
+        o
+    };
+    let fixed = Run::fly(
+        &opts(vec!["[camera]".into(), "fixed_pitch_deg = 20.0".into()]),
+        Duration::from_secs(150),
+    );
+    note(&format!(
+        "fixed mount configured: {} after {} views",
+        fixed.fw.reason, fixed.fw.views_taken
+    ));
+    assert!(fixed.fw.ok, "{}\n{}", fixed.fw.reason, fixed.log);
+    assert_eq!(fixed.fw.views_taken, 3);
+    assert!(
+        fixed.log.contains("the camera's fixed mount, 20.0 degrees"),
+        "{}",
+        fixed.log
+    );
+    fixed.run.keep_if_asked();
+
+    let mut run = Run::start(&opts(Vec::new()));
+    let status = run.wait_firmware(Duration::from_secs(150));
+    let log = run.log("firmware.log");
+    let fw = run
+        .firmware_result()
+        .unwrap_or_else(|| panic!("no HESTIA_RESULT:\n{log}"));
+    let report = run.vehicle_report();
+    note(&format!(
+        "no fixed mount configured: {} after {} views",
+        fw.reason, fw.views_taken
+    ));
+    assert!(status.is_some_and(|s| !s.success()), "{status:?}\n{log}");
+    assert!(
+        !fw.ok && fw.reason.contains("not fused at a pitch nobody measured"),
+        "{}",
+        fw.reason
+    );
+    assert_eq!(fw.views_taken, 0);
+    assert!(report.landed, "returned and landed: {report:#?}");
+    assert_eq!(report.setpoint_violations, 0);
+}

@@ -22,7 +22,10 @@ phase() { echo "== $1 (at $SECONDS s)"; }
 jobs_to_stop=()
 trap 'kill "${jobs_to_stop[@]}" 2>/dev/null || true' EXIT
 
-# Style first (seconds): the tree is formatted.
+# Style first (seconds): the tree is formatted. rustfmt and clippy come with rustup's
+# default profile; a minimal toolchain gets them here.
+cargo fmt --version >/dev/null 2>&1 || rustup component add rustfmt || true
+cargo clippy --version >/dev/null 2>&1 || rustup component add clippy || true
 phase "cargo fmt --check"
 cargo fmt --all --check || failed+=("cargo fmt --check")
 

@@ -257,71 +257,52 @@ pub fn run_episode(
         let planned = planner.plan(&ctx);
         let plan_ms = t.elapsed().as_secs_f64() * 1e3;
         let flags = (planner.fallbacks() > fallbacks, planner.guarded() > guarded);
-        match planned.and_then(|vp| vp.pose().map_err(|_| PlanError::NotFinite)) {
-            Ok(next) => match reach.route(&next.position) {
-                Ok(route) => {
-                    let points = route.points();
-                    error = env
-                        .check_transit(points)
-                        .and_then(|check| {
-                            let transit = Transit {
-                                route: points.iter().map(|p| [p.x, p.y, p.z]).collect(),
-                                check,
-                                max_height: Some(limits.max_height),
-                                look_around: false,
-                            };
-                            look_arounds = 0;
-                            pose = next;
-                            record(env, &pose, plan_ms, flags, transit)
-                        })
-                        .err()
-                        .map(EpisodeError::from);
-                }
-                Err(e) => {
+        // The view flown to, its route, and whether it is a turn in place: with no view
+        // from the planner, the vehicle turns toward the unseen space nearby, as it does
+        // onboard, before giving up.
+        let flight = match planned.and_then(|vp| vp.pose().map_err(|_| PlanError::NotFinite)) {
+            Ok(next) => reach
+                .route(&next.position)
+                .map(|r| (next, r.points().to_vec(), false))
+                .map_err(|e| {
                     let p = next.position;
-                    error = Some(EpisodeError::Route {
+                    EpisodeError::Route {
                         planner: planner.name(),
                         view: env.views() + 1,
                         position: [p.x, p.y, p.z],
                         error: e,
+                    }
+                }),
+            Err(e) => (look_arounds < LOOK_AROUNDS_IN_ROW)
+                .then(|| look_around(env.grid(), &pose.position, &env.config().camera))
+                .flatten()
+                .and_then(|vp| vp.pose().ok())
+                .map(|turned| (turned, vec![turned.position; 2], true))
+                .ok_or(EpisodeError::Planner {
+                    planner: planner.name(),
+                    view: env.views() + 1,
+                    error: e,
+                }),
+        };
+        match flight {
+            Ok((next, points, turn)) => {
+                look_arounds = if turn { look_arounds + 1 } else { 0 };
+                error = env
+                    .check_transit(&points)
+                    .and_then(|check| {
+                        let transit = Transit {
+                            route: points.iter().map(|p| [p.x, p.y, p.z]).collect(),
+                            check,
+                            max_height: Some(limits.max_height),
+                            look_around: turn,
+                        };
+                        pose = next;
+                        record(env, &pose, plan_ms, flags, transit)
                     })
-                }
-            },
-            Err(e) => {
-                // No view: turn in place toward the unseen space nearby, as the vehicle
-                // does, before giving up.
-                let turned = (look_arounds < LOOK_AROUNDS_IN_ROW)
-                    .then(|| look_around(env.grid(), &pose.position, &env.config().camera))
-                    .flatten()
-                    .and_then(|vp| vp.pose().ok());
-                match turned {
-                    Some(turned) => {
-                        look_arounds += 1;
-                        let here = [turned.position; 2];
-                        error = env
-                            .check_transit(&here)
-                            .and_then(|check| {
-                                let transit = Transit {
-                                    route: here.iter().map(|p| [p.x, p.y, p.z]).collect(),
-                                    check,
-                                    max_height: Some(limits.max_height),
-                                    look_around: true,
-                                };
-                                pose = turned;
-                                record(env, &pose, plan_ms, flags, transit)
-                            })
-                            .err()
-                            .map(EpisodeError::from);
-                    }
-                    None => {
-                        error = Some(EpisodeError::Planner {
-                            planner: planner.name(),
-                            view: env.views() + 1,
-                            error: e,
-                        })
-                    }
-                }
+                    .err()
+                    .map(EpisodeError::from);
             }
+            Err(e) => error = Some(e),
         }
     }
     let last = env.views();

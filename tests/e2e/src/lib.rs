@@ -155,26 +155,37 @@ impl Run {
     /// exit successfully, and checks what every completed mission must show: at least
     /// `o.views` views, landed, no setpoint outside the safe box.
     pub fn fly(o: &RunOpts, timeout: Duration) -> Flown {
-        let mut run = Run::start(o);
-        let status = run.wait_firmware(timeout);
-        let log = run.log("firmware.log");
+        let (status, flown) = Run::run_to_end(o, timeout);
+        let (report, log) = (&flown.report, &flown.log);
         assert!(
             status.is_some_and(|s| s.success()),
             "firmware failed ({status:?}):\n{log}"
         );
-        let report = run.vehicle_report();
         assert!(report.views_captured as usize >= o.views, "{report:#?}");
         assert!(report.landed, "{report:#?}");
         assert_eq!(report.setpoint_violations, 0, "{report:#?}");
+        flown
+    }
+
+    /// Runs a mission to its end, whatever it is: starts the pair, waits up to `timeout`
+    /// for the firmware to exit, and returns its exit status with what both sides said.
+    pub fn run_to_end(o: &RunOpts, timeout: Duration) -> (Option<ExitStatus>, Flown) {
+        let mut run = Run::start(o);
+        let status = run.wait_firmware(timeout);
+        let log = run.log("firmware.log");
         let fw = run
             .firmware_result()
             .unwrap_or_else(|| panic!("no HESTIA_RESULT line:\n{log}"));
-        Flown {
-            run,
-            report,
-            log,
-            fw,
-        }
+        let report = run.vehicle_report();
+        (
+            status,
+            Flown {
+                run,
+                report,
+                log,
+                fw,
+            },
+        )
     }
 
     /// Waits for an event matching `pred`.

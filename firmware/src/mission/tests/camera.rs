@@ -2,15 +2,19 @@
 
 use super::*;
 
-#[test]
-fn frame_pose_is_interpolated_at_its_timestamp() {
-    let cfg = config("");
-    let clock = ManualClock::new();
+/// A frontier mission that has heard the autopilot's heartbeat, and nothing else.
+fn heard_mission() -> Mission<ManualClock> {
     let frontier = Box::new(crate::planners::frontier(1));
     let planning = PlannerWithFallback::new(PlannerName::Frontier, frontier, 0);
-    let mut m = Mission::new(cfg, clock.clone(), planning);
+    let mut m = Mission::new(config(""), ManualClock::new(), planning);
     let hb = Vehicle::new(Autopilot::Ardupilot).telemetry().remove(0);
     m.handle(Input::Mavlink(&hb));
+    m
+}
+
+#[test]
+fn frame_pose_is_interpolated_at_its_timestamp() {
+    let mut m = heard_mission();
     for (ms, north, yaw) in [(1000u32, 0.0f32, 0.0f32), (1100, 1.0, 0.2)] {
         let p = rx(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
             time_boot_ms: ms,
@@ -53,13 +57,7 @@ fn frame_pose_is_interpolated_at_its_timestamp() {
 /// commanded pitch is never taken for a measured one.
 #[test]
 fn without_gimbal_reports_a_frame_is_posed_at_the_fixed_mount_or_not_at_all() {
-    let cfg = config("");
-    let clock = ManualClock::new();
-    let frontier = Box::new(crate::planners::frontier(1));
-    let planning = PlannerWithFallback::new(PlannerName::Frontier, frontier, 0);
-    let mut m = Mission::new(cfg, clock.clone(), planning);
-    let hb = Vehicle::new(Autopilot::Ardupilot).telemetry().remove(0);
-    m.handle(Input::Mavlink(&hb));
+    let mut m = heard_mission();
     for ms in [1000u32, 1100] {
         let p = rx(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
             time_boot_ms: ms,

@@ -107,13 +107,12 @@ fn without_gimbal_feedback_frames_are_fused_at_the_fixed_mount_or_refused() {
     );
     fixed.run.keep_if_asked();
 
-    let mut run = Run::start(&opts(Vec::new()));
-    let status = run.wait_firmware(Duration::from_secs(150));
-    let log = run.log("firmware.log");
-    let fw = run
-        .firmware_result()
-        .unwrap_or_else(|| panic!("no HESTIA_RESULT:\n{log}"));
-    let report = run.vehicle_report();
+    let (
+        status,
+        Flown {
+            log, fw, report, ..
+        },
+    ) = Run::run_to_end(&opts(Vec::new()), Duration::from_secs(150));
     note(&format!(
         "no fixed mount configured: {} after {} views",
         fw.reason, fw.views_taken

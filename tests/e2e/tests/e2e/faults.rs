@@ -293,13 +293,15 @@ fn a_camera_that_stalls_blacks_out_or_streams_junk_holds_then_returns_with_the_r
         ];
         o.firmware_toml = vec!["[timeouts]".into(), "capture_s = 2.0".into()];
         o.link = Some((Impairment::default(), Impairment::default()));
-        let mut run = Run::start(&o);
-        let status = run.wait_firmware(MISSION);
-        let log = run.log("firmware.log");
-        let fw = run
-            .firmware_result()
-            .unwrap_or_else(|| panic!("no HESTIA_RESULT:\n{log}"));
-        let report = run.vehicle_report();
+        let (
+            status,
+            Flown {
+                run,
+                report,
+                log,
+                fw,
+            },
+        ) = Run::run_to_end(&o, MISSION);
         note(&format!(
             "camera {fault}: {} after {} views; camera faults counted {}, buffer peak {} bytes; vehicle {:?}",
             fw.reason, fw.views_taken, fw.malformed_camera, fw.camera_buffer_peak, report.camera

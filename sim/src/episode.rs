@@ -51,6 +51,9 @@ pub struct ViewRecord {
     /// The planner's repeated-view guard refused its first choice for this view.
     #[serde(default)]
     pub guarded: bool,
+    /// The scan had stalled, so the planner's fallback chose this view (not a failure).
+    #[serde(default)]
+    pub stalled: bool,
     /// Where the view's time went.
     pub cost: ViewCost,
     /// The route flown to this view (scene frame, metres): the previous view's position
@@ -174,7 +177,7 @@ pub fn run_episode(
     let mut record = |env: &mut EvalEnv<DEFAULT_G>,
                       pose: &CameraPose,
                       plan_ms: f64,
-                      (fallback, guarded): (bool, bool),
+                      (fallback, guarded, stalled): (bool, bool, bool),
                       transit: Transit|
      -> Result<(), EnvError> {
         let stats = env.capture(pose)?;
@@ -191,6 +194,7 @@ pub fn run_episode(
             repeat: repeats(pose, &poses),
             fallback,
             guarded,
+            stalled,
             cost: stats.cost,
             route: transit.route,
             route_m: transit.check.length_m,
@@ -225,7 +229,7 @@ pub fn run_episode(
     let mut pose = first;
     let mut look_arounds = 0;
     let mut reach = Box::new(Reach::<DEFAULT_G>::new(*env.grid().scene()));
-    let mut error = record(env, &pose, 0.0, (false, false), Transit::default())
+    let mut error = record(env, &pose, 0.0, (false, false, false), Transit::default())
         .err()
         .map(EpisodeError::from);
     while error.is_none() && !env.done() {
@@ -252,11 +256,16 @@ pub fn run_episode(
             }),
             reach: &reach,
         };
-        let (fallbacks, guarded) = (planner.fallbacks(), planner.guarded());
+        let (fallbacks, guarded, stalls) =
+            (planner.fallbacks(), planner.guarded(), planner.stalls());
         let t = Instant::now();
         let planned = planner.plan(&ctx);
         let plan_ms = t.elapsed().as_secs_f64() * 1e3;
-        let flags = (planner.fallbacks() > fallbacks, planner.guarded() > guarded);
+        let flags = (
+            planner.fallbacks() > fallbacks,
+            planner.guarded() > guarded,
+            planner.stalls() > stalls,
+        );
         // The view flown to, its route, and whether it is a turn in place: with no view
         // from the planner, the vehicle turns toward the unseen space nearby, as it does
         // onboard, before giving up.

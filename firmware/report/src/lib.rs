@@ -49,6 +49,8 @@ pub struct Report {
     pub view_budget: usize,
     /// Times a plan fell back (planner error or over budget).
     pub fallbacks: u64,
+    /// Views a stalled scan handed from the learned planner to `frontier` (not failures).
+    pub stall_views: u64,
     /// Views on which the planner's repeated-view guard refused its first choice.
     pub guarded: u64,
     /// Rounds in which every planner failed and the vehicle held.

@@ -1,7 +1,10 @@
 //! The one fallback path. Whatever planner flies, a plan that errors, overruns its time
 //! budget or returns a viewpoint without a camera pose is replaced by `frontier`'s plan
 //! of the same view; a planner that could not be built at start-up leaves `frontier`
-//! flying alone. On the vehicle the primary is built on its own thread while the mission
+//! flying alone. A learned primary whose scan has stalled (`Progress::stalled`: its last
+//! views each made little newly known) hands the next view to `frontier` too, which
+//! scores what each view would newly see; it is counted apart ([`Planner::stalls`]), as
+//! the primary did not fail. On the vehicle the primary is built on its own thread while the mission
 //! takes off ([`PlannerWithFallback::build_on_worker`]); benchmarks, replays and most
 //! tests build it here ([`PlannerWithFallback::build`]). The firmware's mission, `hestia
 //! bench`, `hestia scan` and the tests all plan through [`PlannerWithFallback`], so what
@@ -12,7 +15,9 @@ mod worker;
 
 use std::time::Duration;
 
-use hestia_core::planner::{PlanContext, PlanError, Planner, Viewpoint};
+use hestia_core::planner::{
+    PlanContext, PlanError, Planner, Progress, STALL_MIN_OBSERVED, STALLED_VIEWS, Viewpoint,
+};
 
 use crate::clock::Clock;
 use crate::planners::{self, BoxedPlanner, G, PlannerBuildError, PlannerName};
@@ -34,6 +39,10 @@ pub const PRIMARY_BUSY: &str = "still busy with an abandoned plan";
 /// How a round is described whose primary was still being built on its thread when the
 /// round's budget ran out (its reason starts so).
 pub const BUILDING: &str = "still being built";
+
+/// How a round is described that a stalled scan handed to the fallback (its reason
+/// starts so).
+pub const STALLED: &str = "stalled";
 
 /// Why a primary that could not be built plans no round.
 const DID_NOT_START: &str = "did not start";
@@ -64,6 +73,10 @@ pub struct PlannerWithFallback {
     last_error: Option<String>,
     /// The last plan came from the fallback (whose candidates [`Planner::considered`] shows).
     last_was_fallback: bool,
+    /// What the last views added, for the stall rule (learned primaries only).
+    progress: Option<Progress>,
+    /// Views the stall rule handed to the fallback.
+    stalls: usize,
 }
 
 impl std::fmt::Debug for PlannerWithFallback {
@@ -103,6 +116,9 @@ impl PlannerWithFallback {
             guarded: 0,
             last_error,
             last_was_fallback: false,
+            // The classical planners are the benchmark's baselines, flown as they are.
+            progress: (name == PlannerName::Policy).then(Progress::default),
+            stalls: 0,
         };
         s.reset(seed);
         s
@@ -170,6 +186,9 @@ impl PlannerWithFallback {
         budget: Option<Duration>,
     ) -> Result<Planned, String> {
         self.last_was_fallback = false;
+        if let Some(why) = self.stalled(ctx) {
+            return self.fall_back(why, ctx, clock, budget);
+        }
         let why = match &mut self.primary {
             Slot::Ready(p) => {
                 let before = p.guarded();
@@ -218,9 +237,32 @@ impl PlannerWithFallback {
         })
     }
 
+    /// Why this round goes to the fallback because the scan has stalled, if it does:
+    /// the primary is there to ask, and its last views each observed little.
+    fn stalled(&mut self, ctx: &PlanContext<'_, G>) -> Option<String> {
+        let progress = self.progress.as_mut()?;
+        progress.record(ctx.views_taken, ctx.grid);
+        let asked = !matches!(self.primary, Slot::Lost(_)) && self.fallback.is_some();
+        (asked && progress.stalled()).then(|| {
+            format!(
+                "{STALLED}: the last {STALLED_VIEWS} views each newly observed fewer than \
+                 {STALL_MIN_OBSERVED} voxels"
+            )
+        })
+    }
+
     /// The fallback takes over a round: counted, logged, kept.
     fn note_fallback(&mut self, why: &str) {
         self.last_was_fallback = false;
+        if why.starts_with(STALLED) && self.fallback.is_some() {
+            log::info!(
+                "planner {}: {why}; frontier plans this view",
+                self.primary_name
+            );
+            self.stalls += 1;
+            self.last_was_fallback = true;
+            return;
+        }
         if self.fallback.is_none() {
             log::warn!("planner {} failed: {why}", self.primary_name);
             return;
@@ -302,6 +344,10 @@ impl Planner<G> for PlannerWithFallback {
         self.guarded
     }
 
+    fn stalls(&self) -> usize {
+        self.stalls
+    }
+
     fn considered(&self) -> &[Viewpoint] {
         match (&self.primary, &self.fallback) {
             (Slot::Ready(p), _) if !self.last_was_fallback => p.considered(),
@@ -335,6 +381,9 @@ impl Planner<G> for PlannerWithFallback {
         };
         if let Some(Slot::Ready(f)) = self.fallback.as_mut() {
             f.reset(fallback_seed);
+        }
+        if let Some(p) = self.progress.as_mut() {
+            *p = Progress::default();
         }
     }
 }

@@ -215,10 +215,15 @@ impl PlannerWithFallback {
     ) -> Begun {
         self.collect_late();
         self.last_was_fallback = false;
+        // Asked again by `plan_within` without threads: the same answer (once per view).
+        let stalled = self.stalled(ctx);
         let Some(workers) = &self.workers else {
             return Begun::Done(self.plan_within(ctx, clock, budget));
         };
         let snapshot = Snapshot::of(ctx, image);
+        if let Some(why) = stalled {
+            return self.begin_fallback(why, snapshot, budget, clock);
+        }
         let begun_at = clock.now();
         let why = match self.primary.take() {
             Slot::Ready(p) => match workers.primary.send(p, snapshot.clone()) {

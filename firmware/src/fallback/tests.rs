@@ -392,3 +392,70 @@ fn a_planner_that_fails_to_build_on_its_thread_leaves_frontier_flying() {
         assert_eq!(Planner::fallbacks(&p), Planner::fallbacks(&here));
     });
 }
+
+/// A planner that plans like `frontier` and counts how often it was asked.
+struct Counted {
+    inner: Frontier<G>,
+    asked: Arc<std::sync::atomic::AtomicUsize>,
+}
+
+impl Planner<G> for Counted {
+    fn name(&self) -> &'static str {
+        "counted"
+    }
+
+    fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
+        self.asked
+            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        self.inner.plan(ctx)
+    }
+}
+
+/// The same grid after views 1, 2 and 3 (nothing newly observed): the policy is not
+/// asked for the fourth view, `frontier` plans it, and no failure is counted; on the
+/// loop and on the threads alike. A baseline (`orbit` here) is flown as it is.
+#[test]
+fn a_stalled_scan_hands_the_policys_next_view_to_frontier() {
+    use std::sync::atomic::{AtomicUsize, Ordering::SeqCst};
+    with_context(|ctx| {
+        for (name, threads) in [
+            (PlannerName::Policy, false),
+            (PlannerName::Policy, true),
+            (PlannerName::Orbit, false),
+        ] {
+            let asked = Arc::new(AtomicUsize::new(0));
+            let primary = Counted {
+                inner: planners::frontier(3),
+                asked: asked.clone(),
+            };
+            let mut p = PlannerWithFallback::new(name, Box::new(primary), 3);
+            if threads {
+                p = p.on_worker();
+            }
+            let clock = ManualClock::new();
+            let plan = |p: &mut PlannerWithFallback, views_taken| {
+                let c = PlanContext { views_taken, ..*ctx };
+                match p.begin(&c, None, &clock, BUDGET) {
+                    Begun::Done(r) => r.unwrap(),
+                    Begun::Waiting => wait(p, &clock),
+                }
+            };
+            for views in 1..=2 {
+                assert_eq!(plan(&mut p, views).fell_back, None, "{name:?} view {views}");
+            }
+            let stalled = plan(&mut p, 3);
+            assert_eq!(Planner::fallbacks(&p), 0, "{name:?}: not a failure");
+            if name == PlannerName::Orbit {
+                assert_eq!(stalled.fell_back, None);
+                assert_eq!((Planner::stalls(&p), asked.load(SeqCst)), (0, 3));
+                continue;
+            }
+            let why = stalled.fell_back.as_deref().unwrap();
+            assert!(why.starts_with(STALLED), "{why}");
+            assert_eq!((Planner::stalls(&p), asked.load(SeqCst)), (1, 2), "{name:?}");
+            // The same view planned again is the same round's answer, counted once.
+            assert!(plan(&mut p, 3).fell_back.is_some());
+            assert_eq!(Planner::stalls(&p), 2);
+        }
+    });
+}

@@ -185,6 +185,7 @@ impl<C: Clock> Mission<C> {
             views_taken: self.views.views_taken(),
             view_budget: self.cfg.mission.views,
             fallbacks: hestia_core::planner::Planner::fallbacks(self.views.planner()) as u64,
+            stall_views: hestia_core::planner::Planner::stalls(self.views.planner()) as u64,
             guarded: v.guarded,
             holds: v.holds,
             coverage_estimate: self.coverage_estimate(),

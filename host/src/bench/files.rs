@@ -265,13 +265,13 @@ fn write_other_metrics(s: &mut String, results: &Results, f: usize) -> std::fmt:
     writeln!(s, "\n## Other metrics\n")?;
     writeln!(
         s,
-        "| planner | CR 1 m at {f} | face CR at {f} | point CR at {f} | CD acc / comp (cm) | repeat views (%) | fallback views (%) | guarded views (%) | look-around views (%) | plan ms median / p99 | episodes | failures |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
+        "| planner | CR 1 m at {f} | face CR at {f} | point CR at {f} | CD acc / comp (cm) | repeat views (%) | fallback views (%) | guarded views (%) | stall views (%) | look-around views (%) | plan ms median / p99 | episodes | failures |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
     )?;
     for (planner, m) in &results.summary {
         let g = |k: &str| fmt(m.values.get(k));
         writeln!(
             s,
-            "| {planner} | {} | {} | {} | {} / {} | {} | {} | {} | {} | {} / {} | {} | {} |",
+            "| {planner} | {} | {} | {} | {} / {} | {} | {} | {} | {} | {} | {} / {} | {} | {} |",
             g(&format!("cr_1m@{f}")),
             g(&format!("face_cr@{f}")),
             g(&format!("point_cr@{f}")),
@@ -280,6 +280,7 @@ fn write_other_metrics(s: &mut String, results: &Results, f: usize) -> std::fmt:
             g("repeat_views"),
             g("fallback_views"),
             g("guarded_views"),
+            g("stall_views"),
             g("look_around_views"),
             g("plan_ms_median"),
             g("plan_ms_p99"),

@@ -3,7 +3,8 @@
 //! A learned policy is deterministic: a view that adds nothing leaves its observation
 //! almost unchanged, so it would plan the same view again. The history lets the policy
 //! see how close each candidate is to an earlier capture (a contract feature) and lets
-//! the onboard guard refuse repeats.
+//! the onboard guard refuse repeats. [`Progress`] is the other half: what each capture
+//! added to the grid, and when a scan has stalled.
 
 use core::f32::consts::PI;
 
@@ -17,6 +18,13 @@ pub const MAX_VIEWS: usize = 64;
 pub const REPEAT_DISTANCE_M: f32 = 0.5;
 /// ... and turned less than this (rad, 10 degrees) are the same view.
 pub const REPEAT_ANGLE_RAD: f32 = 10.0 * PI / 180.0;
+
+/// Captures in a row that must each have added little for a scan to have stalled.
+pub const STALLED_VIEWS: usize = 2;
+/// A capture that newly observes fewer voxels than this (0.5 % of the 20^3 grid) added
+/// little: the views of the stuck missions this rule was written from added 0 to 50,
+/// those of missions going well 150 and more.
+pub const STALL_MIN_OBSERVED: usize = 40;
 
 /// What the grid held after a capture: two counts that only grow when a view adds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -34,12 +42,57 @@ impl Seen {
     }
 }
 
+/// What the grid held after each of the last captures, recorded once per view.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Progress {
+    /// Oldest first; the last `len` entries are recorded.
+    seen: [Seen; STALLED_VIEWS + 1],
+    len: usize,
+    views: usize,
+}
+
+impl Progress {
+    /// Records the grid after the capture that made `views_taken` views, once per view:
+    /// `false` when this view was recorded already (a planning call repeated for it).
+    pub fn record<const G: usize>(&mut self, views_taken: usize, grid: &VoxelGrid<G>) -> bool {
+        if views_taken <= self.views {
+            return false;
+        }
+        self.views = views_taken;
+        self.seen.rotate_left(1);
+        self.seen[STALLED_VIEWS] = Seen::of(grid);
+        self.len = (self.len + 1).min(STALLED_VIEWS + 1);
+        true
+    }
+
+    /// Whether the last capture added neither a seen face nor an observed voxel.
+    pub fn last_added_nothing(&self) -> bool {
+        self.len >= 2 && self.seen[STALLED_VIEWS - 1] == self.seen[STALLED_VIEWS]
+    }
+
+    /// Whether the scan has stalled: each of the last [`STALLED_VIEWS`] captures newly
+    /// observed fewer than [`STALL_MIN_OBSERVED`] voxels. A learned planner can settle
+    /// into views that look again at what is seen (from a small pocket of reachable
+    /// known-free space, say); this notices it from the grid alone.
+    pub fn stalled(&self) -> bool {
+        self.len > STALLED_VIEWS
+            && self
+                .seen
+                .windows(2)
+                .all(|w| w[1].observed.saturating_sub(w[0].observed) < STALL_MIN_OBSERVED)
+    }
+
+    /// Views recorded (the last `views_taken` given to [`Self::record`]).
+    pub fn views(&self) -> usize {
+        self.views
+    }
+}
+
 /// The capture poses of one mission, oldest first.
 #[derive(Debug, Clone, Default)]
 pub struct ViewHistory {
     poses: heapless::Vec<CameraPose, MAX_VIEWS>,
-    seen: [Seen; 2],
-    views: usize,
+    progress: Progress,
 }
 
 impl ViewHistory {
@@ -56,16 +109,14 @@ impl ViewHistory {
         views_taken: usize,
         grid: &VoxelGrid<G>,
     ) {
-        if views_taken <= self.views {
+        if !self.progress.record(views_taken, grid) {
             return;
         }
-        self.views = views_taken;
         if self.poses.is_full() {
             self.poses.remove(0);
         }
         // Not full after the removal: cannot fail.
         let _ = self.poses.push(*pose);
-        self.seen = [self.seen[1], Seen::of(grid)];
     }
 
     /// Captures remembered.
@@ -80,7 +131,7 @@ impl ViewHistory {
 
     /// Whether the last capture added neither a seen face nor an observed voxel.
     pub fn last_added_nothing(&self) -> bool {
-        self.poses.len() >= 2 && self.seen[0] == self.seen[1]
+        self.progress.last_added_nothing()
     }
 
     /// The last capture's pose.
@@ -165,5 +216,33 @@ mod tests {
         assert_eq!(h.len(), MAX_VIEWS);
         h.clear();
         assert!(h.is_empty());
+    }
+
+    #[test]
+    fn a_scan_stalls_when_the_last_views_each_observe_little() {
+        let mut g = VoxelGrid::<20>::new(SceneBox::default());
+        let mut p = Progress::default();
+        let observe = |g: &mut VoxelGrid<20>, n: usize| {
+            let known = g.count(|s| s != crate::grid::VoxelState::Unknown);
+            for i in known..known + n {
+                g.set([i % 20, (i / 20) % 20, i / 400], -crate::grid::LOGODDS_HIT, 0);
+            }
+        };
+        assert!(p.record(1, &g));
+        assert!(!p.record(1, &g), "once per view");
+        observe(&mut g, STALL_MIN_OBSERVED - 1);
+        p.record(2, &g);
+        assert!(!p.stalled(), "one view of little is not a stall");
+        observe(&mut g, STALL_MIN_OBSERVED - 1);
+        p.record(3, &g);
+        assert!(p.stalled());
+        observe(&mut g, STALL_MIN_OBSERVED);
+        p.record(4, &g);
+        assert!(!p.stalled(), "a view that observes enough ends it");
+        p.record(5, &g);
+        assert!(!p.stalled());
+        assert!(p.last_added_nothing());
+        p.record(6, &g);
+        assert!(p.stalled());
     }
 }

@@ -28,7 +28,7 @@ use crate::snap::FlightLimits;
 pub use crate::camera::ImageView;
 pub use candidates::{CandidateSampler, CandidateSet, Choice};
 pub use frontier::{Candidates, Frontier, FrontierConfig};
-pub use history::{ViewHistory, same_view};
+pub use history::{Progress, STALL_MIN_OBSERVED, STALLED_VIEWS, ViewHistory, same_view};
 pub use look_around::{LOOK_AROUNDS_IN_ROW, look_around};
 pub use orbit::Orbit;
 pub use random::RandomViews;
@@ -136,6 +136,12 @@ pub trait Planner<const G: usize> {
     /// Views on which a repeated-view guard refused this planner's first choice, since
     /// construction (0 for a planner without one). Read like [`Planner::fallbacks`].
     fn guarded(&self) -> usize {
+        0
+    }
+
+    /// Views a stalled scan handed from this planner to its fallback, since construction
+    /// (0 for a planner without the stall rule). Read like [`Planner::fallbacks`].
+    fn stalls(&self) -> usize {
         0
     }
 

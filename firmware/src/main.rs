@@ -495,6 +495,8 @@ fn start(cfg: Config, policy: StartPolicy, config_text: String) -> anyhow::Resul
 /// `true` for a clean stop while idle).
 fn run(cli: &Cli, config: &Path) -> anyhow::Result<bool> {
     let cfg = load_config(cli, config)?;
+    // Before any thread starts: they inherit it.
+    hestia_firmware::priority::raise_loop();
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, Arc::clone(&stop))

@@ -405,8 +405,7 @@ impl Planner<G> for Counted {
     }
 
     fn plan(&mut self, ctx: &PlanContext<'_, G>) -> Result<Viewpoint, PlanError> {
-        self.asked
-            .fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        self.asked.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         self.inner.plan(ctx)
     }
 }
@@ -434,7 +433,10 @@ fn a_stalled_scan_hands_the_policys_next_view_to_frontier() {
             }
             let clock = ManualClock::new();
             let plan = |p: &mut PlannerWithFallback, views_taken| {
-                let c = PlanContext { views_taken, ..*ctx };
+                let c = PlanContext {
+                    views_taken,
+                    ..*ctx
+                };
                 match p.begin(&c, None, &clock, BUDGET) {
                     Begun::Done(r) => r.unwrap(),
                     Begun::Waiting => wait(p, &clock),
@@ -452,7 +454,11 @@ fn a_stalled_scan_hands_the_policys_next_view_to_frontier() {
             }
             let why = stalled.fell_back.as_deref().unwrap();
             assert!(why.starts_with(STALLED), "{why}");
-            assert_eq!((Planner::stalls(&p), asked.load(SeqCst)), (1, 2), "{name:?}");
+            assert_eq!(
+                (Planner::stalls(&p), asked.load(SeqCst)),
+                (1, 2),
+                "{name:?}"
+            );
             // The same view planned again is the same round's answer, counted once.
             assert!(plan(&mut p, 3).fell_back.is_some());
             assert_eq!(Planner::stalls(&p), 2);

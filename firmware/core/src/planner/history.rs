@@ -225,7 +225,11 @@ mod tests {
         let observe = |g: &mut VoxelGrid<20>, n: usize| {
             let known = g.count(|s| s != crate::grid::VoxelState::Unknown);
             for i in known..known + n {
-                g.set([i % 20, (i / 20) % 20, i / 400], -crate::grid::LOGODDS_HIT, 0);
+                g.set(
+                    [i % 20, (i / 20) % 20, i / 400],
+                    -crate::grid::LOGODDS_HIT,
+                    0,
+                );
             }
         };
         assert!(p.record(1, &g));

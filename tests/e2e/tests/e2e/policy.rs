@@ -14,6 +14,9 @@ use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, MavResult};
 
 use crate::faults::{SETPOINT_GAP_S, assert_streams_within};
 
+/// Longest silence allowed between setpoints while the model builds (see its use).
+const START_SETPOINT_GAP_S: f64 = 0.2;
+
 /// The companion.
 const COMPANION: (u8, u8) = (1, 191);
 
@@ -192,7 +195,14 @@ fn a_started_policy_mission_builds_its_model_off_the_loop() {
         "the loop was held {:.0} ms:\n{log}",
         fw.longest_stall_ms
     );
-    assert_streams_within("policy start", &run, SETPOINT_GAP_S);
+    // The stream, as the proxy saw it, within what PX4 tolerates at this speedup with
+    // a margin (it leaves OFFBOARD after 1 s simulated, 250 ms real here): the model's
+    // build keeps one of a CI machine's two cores busy for seconds, and the scheduling
+    // of the loop and of the proxy beside it is not the companion's (133 ms in CI; up
+    // to 164 ms on a machine loaded 3.5 times over, where one run's 104 ms at the proxy
+    // was 70 ms in the companion's own account). The hold this guards against was 230 to 622 ms; what the
+    // start's handling itself holds is asserted above at 100 ms.
+    assert_streams_within("policy start", &run, START_SETPOINT_GAP_S);
     assert!(
         log.contains("built on its thread"),
         "the model was built on the planner's thread:\n{log}"

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The one command that runs every test: style (cargo fmt --check, cargo clippy -D
 # warnings), Rust unit, integration and end-to-end tests, the dependency arrows
-# (scripts/deps.sh), the Python interoperability checks (pymavlink,
-# MAVSDK, onnx, onnxruntime) in a venv this script creates, and the Pi's build
+# (scripts/deps.sh), the import graph (scripts/imports.py), the Python
+# interoperability checks (pymavlink, MAVSDK, onnx, onnxruntime) in a venv this script
+# creates, and the Pi's build
 # (scripts/pi.sh: cross-built for aarch64, its tests and a SITL mission under qemu, the
 # Debian package). Exits non-zero when anything fails, after running everything else. It
 # ends with the time each part took: the host's tests, and what the Pi's build added
@@ -80,6 +81,10 @@ phase "rust build"
 # does not link the firmware or tract.
 phase "dependency arrows (scripts/deps.sh)"
 bash scripts/deps.sh || failed+=("dependency arrows")
+# Seconds, from the sources: no file-level import cycle and no cycle of modules, in any
+# crate.
+phase "import cycles (scripts/imports.py)"
+python3 scripts/imports.py || failed+=("import cycles")
 
 phase "rust tests"
 "${cargo_tests[@]}" || failed+=("rust tests")

@@ -101,7 +101,7 @@ impl Commander {
     }
 
     fn message(&self, spec: &CommandSpec, confirmation: u32) -> MavMessage {
-        crate::service::ground::command_long(
+        crate::ground::command_long(
             spec.command,
             spec.params,
             (self.target_system, self.target_component),

@@ -617,7 +617,7 @@ mod tests {
     }
 
     fn start_command() -> MavMessage {
-        crate::service::ground::command_long(
+        crate::ground::command_long(
             mavlink::dialects::ardupilotmega::MavCmd::MAV_CMD_MISSION_START,
             [0.0; 7],
             (1, 191),

@@ -24,7 +24,7 @@ pub enum Output {
     },
     /// Carry out a model action (a child process and disk writes, off the loop); the
     /// result comes back as `Input::Model`.
-    Model(crate::service::ground::ModelAction),
+    Model(crate::ground::ModelAction),
     /// Hand this to the flight recorder (never waited on).
     Record(crate::recorder::Record),
 }

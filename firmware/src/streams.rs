@@ -18,9 +18,9 @@ use std::time::Duration;
 
 use mavlink::dialects::ardupilotmega::{MavDataStream, MavMessage, REQUEST_DATA_STREAM_DATA};
 
+use crate::ground::command_long;
 use crate::messages;
 use crate::report::Autopilot;
-use crate::service::ground::command_long;
 
 /// A wanted message counts as silent when it has not come for this long.
 const SILENT_AFTER: Duration = Duration::from_secs(1);

@@ -105,6 +105,7 @@ fn keys(views: usize) -> Vec<String> {
         "repeat_views",
         "fallback_views",
         "guarded_views",
+        "stall_views",
         "look_around_views",
         "plan_ms_median",
         "plan_ms_p99",

@@ -9,9 +9,10 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use hestia_core::fusion::DepthImage;
+use hestia_core::limits::FlightLimits;
 use hestia_core::planner::{CandidateSampler, CandidateSet, Frontier, FrontierConfig, Planner};
 use hestia_core::route::Reach;
-use hestia_core::snap::{FlightLimits, nearest_collision_free};
+use hestia_core::snap::nearest_collision_free;
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
 fn scene() -> (Intrinsics, CameraPose, Vec<f32>) {

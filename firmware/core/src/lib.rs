@@ -20,6 +20,7 @@ pub mod coverage;
 pub mod dda;
 pub mod fusion;
 pub mod grid;
+pub mod limits;
 pub mod observation;
 pub mod planner;
 pub mod rng;

@@ -49,9 +49,8 @@ use core::f32::consts::{FRAC_PI_2, PI};
 
 use thiserror::Error;
 
-use crate::camera::CameraPose;
+use crate::camera::{CameraPose, ImageView};
 use crate::grid::VoxelGrid;
-use crate::planner::ImageView;
 use crate::scene::{SceneBox, Vec3, voxels};
 
 /// Version of the layout documented above.
@@ -60,8 +59,9 @@ pub const CONTRACT_VERSION: u32 = 2;
 pub const GRID_CHANNELS: usize = 10;
 /// Length of the pose vector.
 pub const POSE_LEN: usize = 6;
-/// Rows of the candidate tensor (real candidates first, then padding).
-pub const CANDIDATES: usize = crate::planner::frontier::MAX_CANDIDATES;
+/// Rows of the candidate tensor (real candidates first, then padding); the sampler
+/// asserts that it fits `frontier`'s bound.
+pub const CANDIDATES: usize = 96;
 /// Features per candidate row.
 pub const CANDIDATE_FEATURES: usize = 15;
 /// Gain of the log-odds in channel 0: one carve (-0.01) already reads -1.

@@ -6,9 +6,10 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use hestia_core::fusion::DepthImage;
+use hestia_core::limits::FlightLimits;
 use hestia_core::planner::{Frontier, FrontierConfig, Orbit, Planner, RandomViews};
 use hestia_core::route::Reach;
-use hestia_core::snap::{FlightLimits, nearest_collision_free};
+use hestia_core::snap::nearest_collision_free;
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
 struct Counting;

@@ -11,8 +11,9 @@ use hestia_core::camera::{PITCH_MAX, PITCH_MIN, yaw_pitch_towards};
 use hestia_core::dda::traverse;
 use hestia_core::fusion::DepthImage;
 use hestia_core::grid::{LOGODDS_FREE, LOGODDS_HIT};
+use hestia_core::limits::FlightLimits;
 use hestia_core::scene::voxels;
-use hestia_core::snap::{FlightLimits, nearest_collision_free, point_flyable};
+use hestia_core::snap::{nearest_collision_free, point_flyable};
 use hestia_core::{CameraPose, Face, Intrinsics, SceneBox, Vec3, VoxelGrid, VoxelState};
 use proptest::prelude::*;
 

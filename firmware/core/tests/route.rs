@@ -5,9 +5,9 @@
 use std::collections::VecDeque;
 
 use hestia_core::grid::{LOGODDS_FREE, LOGODDS_HIT};
+use hestia_core::limits::FlightLimits;
 use hestia_core::route::{Reach, RouteError, transit_box};
 use hestia_core::scene::voxels;
-use hestia_core::snap::FlightLimits;
 use hestia_core::{SceneBox, Vec3, VoxelGrid, VoxelState};
 use proptest::prelude::*;
 

@@ -11,10 +11,11 @@
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
+use hestia_core::limits::FlightLimits;
 use hestia_core::planner::Viewpoint;
 use hestia_core::schedule::HSchedule;
-use hestia_core::snap::FlightLimits;
 use hestia_core::{Intrinsics, SceneBox, Vec3};
 use thiserror::Error;
 
@@ -220,7 +221,18 @@ pub struct ServiceSettings {
     /// Concurrent FTP sessions, 1..=16.
     pub max_ftp_sessions: usize,
     /// The model check's limits (its latency budget is the planner's time budget).
-    pub check: crate::models::check::CheckLimits,
+    pub check: CheckLimits,
+}
+
+/// The limits a model check runs under (`models::check`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CheckLimits {
+    /// Address-space cap of the child, bytes.
+    pub memory_bytes: u64,
+    /// Wall time before the child is killed.
+    pub timeout: Duration,
+    /// The slowest inference must be under this (the view's planning budget).
+    pub latency_budget: Duration,
 }
 
 /// The validated configuration: only [`Config::try_from`] a [`ConfigFile`] makes one.

@@ -95,7 +95,7 @@ fn service(s: ServiceFile, time_budget_s: f64) -> Result<ServiceSettings, Config
         max_upload_bytes: s.max_upload_mb << 20,
         max_upload_total_bytes: s.max_upload_total_mb << 20,
         max_ftp_sessions: s.max_ftp_sessions,
-        check: crate::models::check::CheckLimits {
+        check: super::CheckLimits {
             memory_bytes: s.check_memory_mb << 20,
             timeout: std::time::Duration::from_secs_f64(s.check_timeout_s),
             latency_budget: std::time::Duration::from_secs_f64(time_budget_s),

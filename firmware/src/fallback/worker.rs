@@ -8,9 +8,9 @@
 use std::sync::{Arc, mpsc};
 
 use hestia_core::camera::Intrinsics;
+use hestia_core::limits::FlightLimits;
 use hestia_core::planner::{ImageView, PlanContext, PlanError, Viewpoint};
 use hestia_core::route::Reach;
-use hestia_core::snap::FlightLimits;
 use hestia_core::{CameraPose, VoxelGrid};
 
 use crate::planners::{BoxedPlanner, G, PlannerBuildError};

@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 use hestia_core::observation::{CANDIDATE_FEATURES, CANDIDATES, GRID_CHANNELS, POSE_LEN};
 use serde::{Deserialize, Serialize};
 
+use crate::config::CheckLimits;
 use crate::planners::G;
 use crate::policy::PolicyModel;
 
@@ -20,17 +21,6 @@ pub const CHECK_PREFIX: &str = "HESTIA_CHECK ";
 
 /// Inferences timed on the synthetic observation (the slowest counts).
 const TIMED_RUNS: usize = 3;
-
-/// The limits a check runs under.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CheckLimits {
-    /// Address-space cap of the child, bytes.
-    pub memory_bytes: u64,
-    /// Wall time before the child is killed.
-    pub timeout: Duration,
-    /// The slowest inference must be under this (the view's planning budget).
-    pub latency_budget: Duration,
-}
 
 /// A model that passed.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -24,7 +24,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::service::ground::ModelAction;
+use crate::ground::ModelAction;
 
 /// A model the store holds.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

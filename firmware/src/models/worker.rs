@@ -4,11 +4,12 @@
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::Duration;
 
-use super::check::{self, CheckLimits};
+use super::check;
 use super::store::{ModelStore, Step};
 use super::{ActiveModel, ModelDone};
+use crate::config::CheckLimits;
 use crate::config::Config;
-use crate::service::ground::ModelAction;
+use crate::ground::ModelAction;
 
 /// Model actions run here, on a worker thread, so the loop keeps its heartbeat and
 /// setpoint rates while a child process checks a model and the store writes it.

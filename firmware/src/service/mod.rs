@@ -2,7 +2,7 @@
 //! controller, reading telemetry (and asking for the streams it needs,
 //! [`crate::streams`]), commanding nothing. A mission starts only on a ground
 //! station's `MAV_CMD_MISSION_START` addressed to us (or at once with `--start`), after
-//! the start [`interlock`]; when the mission is over the service is idle again. A restart
+//! the start [`interlock`](crate::session::interlock); when the mission is over the service is idle again. A restart
 //! never resumes or starts a mission by itself.
 //!
 //! Like [`Mission`], the service is pure and clock-driven: inputs in, outputs out. Model
@@ -10,8 +10,6 @@
 //! [`Output::Model`] and its result comes back as [`Input::Model`], so the loop keeps
 //! heartbeating meanwhile.
 
-pub mod ground;
-pub mod interlock;
 pub mod refusals;
 
 use std::time::Duration;
@@ -22,15 +20,15 @@ use crate::clock::Clock;
 use crate::config::Config;
 use crate::fallback::PlannerWithFallback;
 use crate::frames::LocalFrame;
+use crate::ground::{self, Addressed, GroundCommand, ModelAction};
 use crate::mavparse::ReplyTo;
 use crate::messages;
 use crate::mission::{Input, Mission};
 use crate::models::{ActiveModel, ModelDone};
 use crate::output::Output;
 use crate::report::Report;
+use crate::session::interlock::{self, Refusal};
 use crate::telemetry::Telemetry;
-use ground::{Addressed, GroundCommand, ModelAction};
-use interlock::Refusal;
 use refusals::Refusals;
 
 /// A resent start within this long of the one that started the mission is the same

@@ -9,9 +9,9 @@ use hestia_core::planner::{Frontier, PlanContext, PlanError, Planner, Viewpoint}
 use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, MavResult};
 use mavlink::{MavHeader, MavlinkVersion};
 
-use super::ground::{ModelAction, command_long, model_command};
 use super::*;
 use crate::clock::ManualClock;
+use crate::ground::{ModelAction, command_long, model_command};
 use crate::mavparse::Received;
 use crate::mission::tests::{Rig, Subject, config};
 use crate::planners::{BoxedPlanner, G, PlannerName};
@@ -171,7 +171,7 @@ fn a_scripted_start_checks_the_interlock_too() {
 #[test]
 fn a_foreign_guided_mode_refuses_the_start() {
     let mut rig = service(StartPolicy::OnCommand, Autopilot::Ardupilot, 2);
-    rig.vehicle.mode = crate::session::ARDUPILOT_GUIDED;
+    rig.vehicle.mode = crate::modes::ARDUPILOT_GUIDED;
     rig.run(2.0);
     let (acks, texts) = command(&mut rig, start());
     assert_eq!(acks, [MavResult::MAV_RESULT_DENIED]);

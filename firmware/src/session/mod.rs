@@ -6,6 +6,7 @@
 //! view cycle sets, and sends our heartbeat.
 
 mod finish;
+pub mod interlock;
 mod setup;
 
 use std::time::Duration;
@@ -17,6 +18,7 @@ use crate::command::{CommandPoll, Commander};
 use crate::config::Config;
 use crate::frames::LocalFrame;
 use crate::messages;
+use crate::modes::{ARDUPILOT_GUIDED, PX4_AUTO_MAIN, PX4_LOITER_SUB, PX4_OFFBOARD_MAIN};
 use crate::output::Output;
 use crate::report::Autopilot;
 use crate::safety::{GuardStats, SetpointGuard};
@@ -24,13 +26,6 @@ use crate::telemetry::Telemetry;
 
 pub(crate) use setup::SetupStep;
 
-/// ArduCopter's GUIDED custom mode.
-pub const ARDUPILOT_GUIDED: u32 = 4;
-/// PX4's OFFBOARD main mode (custom mode = main << 16).
-pub const PX4_OFFBOARD_MAIN: u32 = 6;
-/// PX4's AUTO main mode and LOITER sub mode (hold).
-const PX4_AUTO_MAIN: u32 = 4;
-const PX4_LOITER_SUB: u32 = 3;
 /// How long PX4 gets setpoints before the OFFBOARD switch.
 const PX4_PRESTREAM: Duration = Duration::from_secs(1);
 /// Climb counts as done this close to the takeoff height.
@@ -402,7 +397,7 @@ impl Session {
         if let (Some(fc), true) = (tel.fc, fresh) {
             // The last look before the first command: the vehicle may have been armed
             // or switched since the start was accepted.
-            if let Err(refusal) = crate::service::interlock::check(tel) {
+            if let Err(refusal) = interlock::check(tel) {
                 self.end(false, format!("start refused: {refusal}"));
                 return;
             }
@@ -506,15 +501,9 @@ impl Session {
 
 /// The custom mode the companion flies in (the autopilot's offboard mode).
 pub(crate) fn control_mode(tel: &Telemetry) -> u32 {
-    match tel.autopilot() {
-        Some(Autopilot::Px4) => PX4_OFFBOARD_MAIN << 16,
-        _ => ARDUPILOT_GUIDED,
-    }
+    crate::modes::control_mode(tel.autopilot())
 }
 
 fn control_mode_name(tel: &Telemetry) -> &'static str {
-    match tel.autopilot() {
-        Some(Autopilot::Px4) => "OFFBOARD",
-        _ => "GUIDED",
-    }
+    crate::modes::control_mode_name(tel.autopilot())
 }

@@ -10,7 +10,7 @@
 //!    upload's worth of retries;
 //! 2. the upload as `/<file name>` ([`ftp_client`]: pipelined writes, then the server's
 //!    CRC32 compared with the local one);
-//! 3. the model command ([`hestia_firmware::service::ground::model_command`]), resent with
+//! 3. the model command ([`hestia_firmware::ground::model_command`]), resent with
 //!    a higher `confirmation` until the companion acknowledges it (IN_PROGRESS while it
 //!    checks the model in a child process), then its final answer;
 //! 4. the active model's SHA-256 from its two STATUSTEXT halves
@@ -24,10 +24,10 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hestia_firmware::ftp::ftp_crc32;
+use hestia_firmware::ground::{MODEL_COMMAND, ModelAction, model_command};
 use hestia_firmware::link::{Endpoint, Link, Via};
 use hestia_firmware::messages;
 use hestia_firmware::service::SHA_LINE;
-use hestia_firmware::service::ground::{MODEL_COMMAND, ModelAction, model_command};
 use hestia_firmware::signing::SigningKey;
 use mavlink::dialects::ardupilotmega::{MavMessage, MavResult, MavState};
 use sha2::{Digest, Sha256};

@@ -12,11 +12,11 @@ use std::time::Instant;
 use criterion::{Criterion, criterion_group, criterion_main};
 use hestia_core::camera::{CameraPose, Intrinsics};
 use hestia_core::fusion::DepthImage;
+use hestia_core::limits::FlightLimits;
 use hestia_core::planner::{
     CandidateSampler, CandidateSet, ImageView, PlanContext, Planner, reachable_limits,
 };
 use hestia_core::route::Reach;
-use hestia_core::snap::FlightLimits;
 use hestia_core::{Grid20, SceneBox, Vec3};
 use hestia_firmware::camera::Frame;
 use hestia_firmware::clock::SystemClock;

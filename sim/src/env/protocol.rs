@@ -23,9 +23,9 @@ use std::time::Instant;
 
 use hestia_core::coverage::Coverage;
 use hestia_core::fusion::FusionStats;
+use hestia_core::limits::FlightLimits;
 use hestia_core::observation::POSE_LEN;
 use hestia_core::schedule::HSchedule;
-use hestia_core::snap::FlightLimits;
 use hestia_core::{CameraPose, DEFAULT_G, Intrinsics, Vec3, VoxelGrid};
 
 use super::{EnvConfig, EnvError, PlacedScene, write_observation};

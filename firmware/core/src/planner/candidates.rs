@@ -188,9 +188,9 @@ mod tests {
     use super::*;
     use crate::camera::Intrinsics;
     use crate::grid::VoxelGrid;
+    use crate::limits::FlightLimits;
     use crate::route::Reach;
     use crate::scene::{SceneBox, Vec3};
-    use crate::snap::FlightLimits;
 
     fn carved() -> VoxelGrid<20> {
         let mut g = VoxelGrid::<20>::new(SceneBox::default());

@@ -20,9 +20,9 @@ use thiserror::Error;
 
 use crate::camera::{CameraPose, Intrinsics, PoseError};
 use crate::grid::{VoxelGrid, VoxelState};
+use crate::limits::FlightLimits;
 use crate::route::Reach;
 use crate::scene::{Vec3, voxels};
-use crate::snap::FlightLimits;
 
 // The planners' input image lives with the camera; re-exported where planners use it.
 pub use crate::camera::ImageView;

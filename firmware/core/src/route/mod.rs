@@ -30,8 +30,8 @@ use thiserror::Error;
 
 use crate::dda::{index_of, traverse, voxel_of};
 use crate::grid::{VoxelGrid, VoxelState};
+use crate::limits::FlightLimits;
 use crate::scene::{SceneBox, Vec3, Voxel, voxels};
-use crate::snap::FlightLimits;
 
 mod follow;
 pub use follow::{Follower, Route};

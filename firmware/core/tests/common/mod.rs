@@ -3,10 +3,10 @@
 
 #![allow(dead_code)]
 
+use hestia_core::limits::FlightLimits;
 use hestia_core::observation::{ObservationBuffers, POSE_LEN, grid_tensor_len, write_observation};
 use hestia_core::planner::{ImageView, PlanContext};
 use hestia_core::route::Reach;
-use hestia_core::snap::FlightLimits;
 use hestia_core::{CameraPose, Grid20, Intrinsics, SceneBox, Vec3};
 
 /// Ray / axis-aligned box intersection: entry distance along `dir`, if any.

@@ -4,9 +4,10 @@
 
 use burn::prelude::*;
 use hestia_core::camera::{CameraPose, Intrinsics};
+use hestia_core::limits::FlightLimits;
 use hestia_core::observation::{INPUT_IMAGE, KEY_CONTRACT_VERSION, KEY_IMAGE_SIZE};
 use hestia_core::planner::{PlanContext, Planner};
-use hestia_core::snap::{FlightLimits, point_flyable};
+use hestia_core::snap::point_flyable;
 use hestia_core::{Grid20, SceneBox, Vec3};
 use hestia_firmware::fallback::PlannerWithFallback;
 use hestia_firmware::planners::PlannerName;

@@ -4,8 +4,9 @@
 //! choice runs, and the exported model loads onboard and plans flyable views.
 
 use hestia_core::camera::{CameraPose, Intrinsics};
+use hestia_core::limits::FlightLimits;
 use hestia_core::planner::{PlanContext, Planner};
-use hestia_core::snap::{FlightLimits, point_flyable};
+use hestia_core::snap::point_flyable;
 use hestia_core::{Grid20, SceneBox, Vec3};
 use hestia_firmware::policy::{PolicyModel, PolicyPlanner};
 use hestia_sim::env::EnvConfig;

@@ -5,8 +5,8 @@
 use mavlink::dialects::ardupilotmega::MavLandedState;
 use thiserror::Error;
 
+use crate::modes::{ARDUPILOT_GUIDED, PX4_OFFBOARD_MAIN};
 use crate::report::Autopilot;
-use crate::session::{ARDUPILOT_GUIDED, PX4_OFFBOARD_MAIN};
 use crate::telemetry::Telemetry;
 
 /// ArduCopter's AUTO custom mode (flying its own mission).

@@ -8,7 +8,9 @@
 //! - [`link`] / [`mavparse`] / [`signing`]: the MAVLink socket, malformed input counted,
 //!   MAVLink 2 signing;
 //! - [`camera`]: depth cameras (SITL over TCP, replay, recorder);
-//! - [`telemetry`]: what the flight controller reports, as state;
+//! - [`telemetry`]: what the flight controller reports, as state, in the EKF origin's
+//!   frame ([`reference`]); [`streams`] and [`gimbal`], what it is asked for and how its
+//!   camera is pointed;
 //! - [`session`]: the vehicle session (discovery, handshake, failsafes, landing, stop);
 //! - [`views`]: the view cycle (fly, settle, capture, fuse, plan), and [`scan`], what it
 //!   fuses into and plans from (the grid, the last capture, the planner), which
@@ -34,6 +36,7 @@ pub mod config;
 pub mod fallback;
 pub mod frames;
 pub mod ftp;
+pub mod gimbal;
 pub mod history;
 pub mod link;
 pub mod mavparse;
@@ -45,6 +48,7 @@ pub mod planners;
 pub mod policy;
 pub mod priority;
 pub mod recorder;
+pub mod reference;
 pub mod report;
 pub mod safety;
 pub mod scan;

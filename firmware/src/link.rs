@@ -148,6 +148,10 @@ pub fn passes_unsigned(m: &MavMessage) -> bool {
             | MavMessage::COMMAND_ACK(_)
             | MavMessage::SYS_STATUS(_)
             | MavMessage::HOME_POSITION(_)
+            | MavMessage::GPS_GLOBAL_ORIGIN(_)
+            | MavMessage::AUTOPILOT_VERSION(_)
+            | MavMessage::GIMBAL_MANAGER_INFORMATION(_)
+            | MavMessage::GIMBAL_MANAGER_STATUS(_)
             | MavMessage::RADIO_STATUS(_)
     )
 }

@@ -1,12 +1,12 @@
 //! Message encoding: what the companion sends the flight controller, built from typed
-//! values (a [`SafeSetpoint`], a camera pitch, a command). No state, no decisions.
+//! values (a [`SafeSetpoint`], a command; the camera's pitch is [`crate::gimbal`]'s). No state, no decisions.
 
 use std::time::Duration;
 
 use mavlink::dialects::ardupilotmega::{
-    COMMAND_ACK_DATA, GIMBAL_MANAGER_SET_PITCHYAW_DATA, GimbalManagerFlags, HEARTBEAT_DATA,
-    MavAutopilot, MavCmd, MavFrame, MavMessage, MavModeFlag, MavResult, MavSeverity, MavState,
-    MavType, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
+    COMMAND_ACK_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavFrame, MavMessage, MavModeFlag,
+    MavResult, MavSeverity, MavState, MavType, PositionTargetTypemask,
+    SET_POSITION_TARGET_LOCAL_NED_DATA, STATUSTEXT_DATA,
 };
 
 use crate::command::CommandSpec;
@@ -53,21 +53,6 @@ pub fn setpoint(
         target_system: system,
         target_component: component,
         coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
-    })
-}
-
-/// Points the camera: `pitch` is the camera's (scene frame), yaw follows the vehicle.
-pub fn gimbal_pitch(pitch: f32, (system, component): (u8, u8)) -> MavMessage {
-    MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(GIMBAL_MANAGER_SET_PITCHYAW_DATA {
-        // Yaw follows the vehicle: the camera looks where the vehicle heads.
-        flags: GimbalManagerFlags::GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
-        pitch: frames::camera_pitch_to_gimbal(pitch),
-        yaw: 0.0,
-        pitch_rate: f32::NAN,
-        yaw_rate: f32::NAN,
-        target_system: system,
-        target_component: component,
-        gimbal_device_id: 0,
     })
 }
 

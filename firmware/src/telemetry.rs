@@ -19,8 +19,10 @@ use mavlink::dialects::ardupilotmega::{
 };
 
 use crate::frames::{self, LocalFrame};
+use crate::gimbal::Pointing;
 use crate::history::{Angle, History};
 use crate::mavparse::Received;
+use crate::reference::Reference;
 use crate::report::Autopilot;
 use crate::streams::{LastHeard, Streams};
 
@@ -85,6 +87,10 @@ pub(crate) struct Telemetry {
     /// The stream requests (carried between the idle service and the mission with the
     /// state they watch).
     streams: Streams,
+    /// The gimbal protocol, negotiated (carried likewise).
+    pub pointing: Pointing,
+    /// Home, the EKF origin and the build: what LOCAL_POSITION_NED is relative to.
+    reference: Reference,
     /// When the gimbal last reported, and its camera pitch.
     pub gimbal: Option<(Duration, f32)>,
     pub landed_state: Option<MavLandedState>,
@@ -116,6 +122,8 @@ impl Telemetry {
             yaw: None,
             attitude_at: None,
             streams: Streams::default(),
+            pointing: Pointing::default(),
+            reference: Reference::default(),
             gimbal: None,
             landed_state: None,
             autopilots: Vec::new(),
@@ -155,9 +163,10 @@ impl Telemetry {
         self.fc.map_or((1, 1), |f| (f.system, f.component))
     }
 
-    /// The stream requests due at `now` ([`crate::streams`]): none before a flight
-    /// controller is heard.
-    pub fn stream_requests(&mut self, now: Duration) -> Vec<MavMessage> {
+    /// The requests due at `now`: the telemetry streams ([`crate::streams`]), the gimbal
+    /// manager's information ([`crate::gimbal`]), home, the EKF origin and the build
+    /// ([`crate::reference`]); none before a flight controller is heard.
+    pub fn requests(&mut self, now: Duration) -> Vec<MavMessage> {
         let Some(fc) = self.fc else {
             return Vec::new();
         };
@@ -166,8 +175,23 @@ impl Telemetry {
             attitude: self.attitude_at,
             gimbal: self.gimbal.map(|(t, _)| t),
         };
-        self.streams
-            .due(now, (fc.system, fc.component), fc.autopilot, last)
+        let ids = (fc.system, fc.component);
+        let mut out = self.streams.due(now, ids, fc.autopilot, last);
+        out.extend(self.pointing.requests(now, ids));
+        out.extend(self.reference.requests(now, ids));
+        out
+    }
+
+    /// The messages that point the camera at `pitch` (scene convention) now, as `us`.
+    pub fn point_camera(
+        &mut self,
+        pitch: f32,
+        now: Duration,
+        us: (u8, u8),
+        fixed_pitch: Option<f32>,
+    ) -> Vec<MavMessage> {
+        let fc = self.fc_ids();
+        self.pointing.point(pitch, now, us, fc, fixed_pitch)
     }
 
     /// How old the latest position is (`Duration::MAX` when there is none).
@@ -192,15 +216,30 @@ impl Telemetry {
             return Heard::Nothing;
         }
         if let MavMessage::HEARTBEAT(hb) = &r.message {
+            if let Some(fc) = self.fc {
+                // A gimbal component's heartbeat: a gimbal is there.
+                self.pointing
+                    .observe(&r.message, (sys, comp), (fc.system, fc.component));
+            }
             return self.on_heartbeat(hb, sys, comp, now);
         }
         let Some(fc) = self.fc else {
             return Heard::Nothing;
         };
         let from_fc = (sys, comp) == (fc.system, fc.component);
-        // A gimbal device is another component of the autopilot's system.
-        let gimbal =
-            sys == fc.system && matches!(r.message, MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(_));
+        let ids = (fc.system, fc.component);
+        // A gimbal device (or its manager) is another component of the autopilot's system.
+        let gimbal = self.pointing.observe(&r.message, (sys, comp), ids);
+        if from_fc && self.reference.observe(&r.message, fc.autopilot) {
+            return Heard::Nothing;
+        }
+        // A gimbal manager's answers to our gimbal commands come from where it runs.
+        if let MavMessage::COMMAND_ACK(ack) = &r.message
+            && sys == fc.system
+            && crate::gimbal::is_gimbal_command(ack.command)
+        {
+            return Heard::Ack(ack);
+        }
         if !from_fc && !gimbal {
             if is_telemetry(&r.message) {
                 self.ignored.foreign += 1;
@@ -210,7 +249,8 @@ impl Telemetry {
         match &r.message {
             MavMessage::LOCAL_POSITION_NED(p) => {
                 let fc_us = u64::from(p.time_boot_ms) * 1000;
-                let ned = Vec3::new(p.x, p.y, p.z);
+                // In the EKF origin's frame, whatever the autopilot reports it from.
+                let ned = Vec3::new(p.x, p.y, p.z) + self.reference.offset();
                 let vel = Vec3::new(p.vx, p.vy, p.vz);
                 self.on_position(fc_us, ned, vel, now);
             }
@@ -325,6 +365,7 @@ impl Telemetry {
                 log::info!(
                     "flight controller found: {autopilot:?}, system {sys}, component {comp}"
                 );
+                self.reference.on_armed(armed);
                 self.fc = Some(FlightController {
                     autopilot,
                     system: sys,
@@ -336,6 +377,7 @@ impl Telemetry {
                 Heard::FlightControllerFound
             }
             Some(fc) if fc.system == sys && fc.component == comp => {
+                self.reference.on_armed(armed);
                 fc.custom_mode = hb.custom_mode;
                 fc.armed = armed;
                 fc.last_heartbeat = now;

@@ -27,7 +27,6 @@ use crate::clock::Clock;
 use crate::config::Config;
 use crate::fallback::PlannerWithFallback;
 use crate::mavparse::{MalformedCounts, Received};
-use crate::messages;
 pub use crate::output::Output;
 use crate::planners::G;
 use crate::recorder::{Level, Record};
@@ -292,6 +291,8 @@ impl<C: Clock> Mission<C> {
                     ack,
                     (self.cfg.mavlink.system_id, self.cfg.mavlink.component_id),
                 ) => {}
+            // The gimbal's answers are the negotiation's; the rest the session's.
+            Heard::Ack(ack) if self.telemetry.pointing.on_ack(ack, now) => {}
             Heard::Ack(ack) => self
                 .session
                 .on_ack(ack, now, &self.telemetry, &self.cfg, out),
@@ -327,12 +328,7 @@ impl<C: Clock> Mission<C> {
             return;
         }
         if self.cfg.mavlink.request_streams {
-            out.extend(
-                self.telemetry
-                    .stream_requests(now)
-                    .into_iter()
-                    .map(Output::Send),
-            );
+            out.extend(self.telemetry.requests(now).into_iter().map(Output::Send));
         }
         self.session.supervise(now, &self.telemetry, &self.cfg, out);
         if self.outcome().is_some() {
@@ -377,10 +373,12 @@ impl<C: Clock> Mission<C> {
                     level: Level::Info,
                     text: describe_route(&route),
                 })),
-                ViewStep::Gimbal { pitch } => out.push(Output::Send(messages::gimbal_pitch(
-                    pitch,
-                    self.telemetry.fc_ids(),
-                ))),
+                ViewStep::Gimbal { pitch } => {
+                    let us = (self.cfg.mavlink.system_id, self.cfg.mavlink.component_id);
+                    let fixed = self.cfg.camera.fixed_pitch;
+                    let sent = self.telemetry.point_camera(pitch, now, us, fixed);
+                    out.extend(sent.into_iter().map(Output::Send));
+                }
                 ViewStep::Capture { seq, fc_time_us } => {
                     out.push(Output::Capture { seq, fc_time_us })
                 }

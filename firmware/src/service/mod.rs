@@ -244,7 +244,7 @@ impl<C: Clock + Clone> Service<C> {
         if self.cfg.mavlink.request_streams
             && let Some(t) = &mut self.idle
         {
-            out.extend(t.stream_requests(now).into_iter().map(Output::Send));
+            out.extend(t.requests(now).into_iter().map(Output::Send));
         }
     }
 

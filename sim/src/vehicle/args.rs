@@ -195,12 +195,7 @@ impl Boxes {
             gimbal_rate: a.gimbal_rate_deg.to_radians(),
             safe_box: self.safe,
             fence: self.fence,
-            // ArduCopter's RTL_ALT default is 15 m; the mock's own is lower.
-            rtl_height: if a.profile == Profile::Ardupilot40Stock {
-                15.0
-            } else {
-                5.0
-            },
+            rtl_height: a.profile.rtl_height(),
             land_speed: 1.0,
             profile: a.profile,
             fixed_mount: a.fixed_mount_pitch_deg.map(f32::to_radians),

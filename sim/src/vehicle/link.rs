@@ -19,6 +19,7 @@ use mavlink::dialects::ardupilotmega::*;
 use mavlink::{MavHeader, MavlinkReader, Message};
 
 use super::autopilot::{Autopilot, Flavour};
+use super::info;
 
 /// Component id of the autopilot (`MAV_COMP_ID_AUTOPILOT1`).
 pub const AUTOPILOT_COMPONENT: u8 = 1;
@@ -201,14 +202,15 @@ pub fn heartbeat(ap: &Autopilot) -> MavMessage {
     })
 }
 
-/// LOCAL_POSITION_NED of the true state.
+/// LOCAL_POSITION_NED of the true state (from the EKF origin, or home: the profile's).
 pub fn local_position(ap: &Autopilot, t: f64) -> MavMessage {
     let b = &ap.body;
+    let p = ap.reported_position();
     MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
         time_boot_ms: ms(t),
-        x: b.pos.x,
-        y: b.pos.y,
-        z: b.pos.z,
+        x: p.x,
+        y: p.y,
+        z: p.z,
         vx: b.vel.x,
         vy: b.vel.y,
         vz: b.vel.z,
@@ -257,18 +259,6 @@ pub fn sys_status() -> MavMessage {
     })
 }
 
-/// HOME_POSITION in local NED.
-pub fn home_position(ap: &Autopilot) -> MavMessage {
-    let h = ap.home_ned();
-    MavMessage::HOME_POSITION(HOME_POSITION_DATA {
-        x: h.x,
-        y: h.y,
-        z: h.z,
-        q: [1.0, 0.0, 0.0, 0.0],
-        ..Default::default()
-    })
-}
-
 /// EXTENDED_SYS_STATE with the landed state.
 pub fn extended_state(ap: &Autopilot) -> MavMessage {
     MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
@@ -290,22 +280,30 @@ pub fn statustext(text: &str) -> MavMessage {
     })
 }
 
-/// Applies one received message to the autopilot; returns the messages that answer it.
-pub fn handle(ap: &mut Autopilot, msg: &MavMessage) -> Vec<MavMessage> {
+/// Applies one received message, from `h`'s sender, to the autopilot (at `t`, its
+/// clock's seconds); returns the messages that answer it.
+pub fn handle(ap: &mut Autopilot, h: &MavHeader, msg: &MavMessage, t: f64) -> Vec<MavMessage> {
+    let from = (h.system_id as u8, h.component_id);
     match msg {
         MavMessage::COMMAND_LONG(c) => {
             let p = [
                 c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
             ];
-            let result = ap.on_command(c.command, p);
+            let home = ap.home_ned();
+            let result = ap.on_command_from(c.command, p, from);
             // No target in the answer, as ArduPilot 4.0 answers (it names nobody).
             let mut out = vec![MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                 command: c.command,
                 result,
                 ..Default::default()
             })];
-            if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE && c.param1 as u32 == 242 {
-                out.push(home_position(ap));
+            let accepted = result == MavResult::MAV_RESULT_ACCEPTED;
+            if c.command == MavCmd::MAV_CMD_REQUEST_MESSAGE && accepted {
+                out.extend(info::requested(ap, c.param1 as u32, ms(t)));
+            }
+            if ap.home_ned() != home {
+                // A new home is sent at once, as ArduPilot does when it sets one.
+                out.push(info::home_position(ap));
             }
             out
         }
@@ -313,7 +311,7 @@ pub fn handle(ap: &mut Autopilot, msg: &MavMessage) -> Vec<MavMessage> {
             let p = [
                 c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
             ];
-            let result = ap.on_command(c.command, p);
+            let result = ap.on_command_from(c.command, p, from);
             vec![MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                 command: c.command,
                 result,
@@ -353,7 +351,7 @@ pub fn handle(ap: &mut Autopilot, msg: &MavMessage) -> Vec<MavMessage> {
             Vec::new()
         }
         MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(g) => {
-            ap.on_gimbal_pitch(g.pitch);
+            ap.on_gimbal_manager_message(g.pitch);
             Vec::new()
         }
         _ => Vec::new(),
@@ -364,6 +362,13 @@ pub fn handle(ap: &mut Autopilot, msg: &MavMessage) -> Vec<MavMessage> {
 mod tests {
     use super::*;
     use hestia_core::Vec3;
+
+    /// A ground station's header.
+    const H: MavHeader = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
 
     fn ap(f: Flavour) -> Autopilot {
         Autopilot::new(crate::vehicle::autopilot::tests::cfg(f))
@@ -387,7 +392,7 @@ mod tests {
     #[test]
     fn every_command_long_is_acknowledged() {
         let mut a = ap(Flavour::ArduPilot);
-        let out = handle(&mut a, &long(MavCmd::MAV_CMD_DO_SET_SERVO, 1.0));
+        let out = handle(&mut a, &H, &long(MavCmd::MAV_CMD_DO_SET_SERVO, 1.0), 0.0);
         assert_eq!(
             ack(&out),
             (
@@ -403,12 +408,20 @@ mod tests {
             ..Default::default()
         });
         assert_eq!(
-            ack(&handle(&mut a, &land)).1,
+            ack(&handle(&mut a, &H, &land, 0.0)).1,
             MavResult::MAV_RESULT_ACCEPTED
         );
         let arm = long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0);
-        assert_eq!(ack(&handle(&mut a, &arm)).1, MavResult::MAV_RESULT_DENIED);
-        let out = handle(&mut a, &long(MavCmd::MAV_CMD_REQUEST_MESSAGE, 242.0));
+        assert_eq!(
+            ack(&handle(&mut a, &H, &arm, 0.0)).1,
+            MavResult::MAV_RESULT_DENIED
+        );
+        let out = handle(
+            &mut a,
+            &H,
+            &long(MavCmd::MAV_CMD_REQUEST_MESSAGE, 242.0),
+            0.0,
+        );
         assert!(matches!(out.get(1), Some(MavMessage::HOME_POSITION(_))));
     }
 
@@ -429,16 +442,21 @@ mod tests {
         let pos_only = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
             | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
             | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
-        handle(&mut a, &sp(MavFrame::MAV_FRAME_LOCAL_NED, pos_only));
+        handle(
+            &mut a,
+            &H,
+            &sp(MavFrame::MAV_FRAME_LOCAL_NED, pos_only),
+            0.0,
+        );
         assert_eq!(a.last_setpoint, Some(Vec3::new(-8.0, 1.0, -4.0)));
         assert_eq!((a.audit.setpoints, a.audit.violations), (1, 0));
-        handle(&mut a, &sp(MavFrame::MAV_FRAME_BODY_FRD, pos_only));
+        handle(&mut a, &H, &sp(MavFrame::MAV_FRAME_BODY_FRD, pos_only), 0.0);
         assert_eq!(a.audit.unsupported_frames, 1);
         let ignored = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_X_IGNORE
             | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Y_IGNORE
             | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_Z_IGNORE;
         a.last_setpoint = None;
-        handle(&mut a, &sp(MavFrame::MAV_FRAME_LOCAL_NED, ignored));
+        handle(&mut a, &H, &sp(MavFrame::MAV_FRAME_LOCAL_NED, ignored), 0.0);
         assert_eq!(a.last_setpoint, None);
     }
 
@@ -469,8 +487,8 @@ mod tests {
         let mut got = Vec::new();
         let mut buf = [0u8; 65536];
         while start.elapsed() < std::time::Duration::from_millis(500) {
-            for (_, msg) in link.recv_all() {
-                for reply in handle(a, &msg) {
+            for (h, msg) in link.recv_all() {
+                for reply in handle(a, &h, &msg, 0.0) {
                     link.send(AUTOPILOT_COMPONENT, &reply);
                 }
             }

@@ -21,6 +21,7 @@ pub mod dynamics;
 pub mod events;
 pub mod faults;
 pub mod frames;
+pub mod info;
 pub mod link;
 pub mod modes;
 pub mod run;

@@ -277,8 +277,9 @@ impl<'a> Vehicle<'a> {
     /// Answers every MAVLink message received that is for the autopilot (the link routes
     /// the rest on).
     fn serve_link(&mut self) {
-        for (_, msg) in self.w.mav.recv_all() {
-            for reply in link::handle(&mut self.w.ap, &msg) {
+        let t = self.t - self.booted;
+        for (h, msg) in self.w.mav.recv_all() {
+            for reply in link::handle(&mut self.w.ap, &h, &msg, t) {
                 self.w.mav.send(AUTOPILOT_COMPONENT, &reply);
             }
         }

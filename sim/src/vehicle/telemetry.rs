@@ -1,6 +1,7 @@
 //! The vehicle's periodic MAVLink streams, scheduled on simulated time.
 
 use super::autopilot::Autopilot;
+use super::info;
 use super::link::{self, AUTOPILOT_COMPONENT, GIMBAL_COMPONENT, Link};
 
 /// One periodic stream: its period and next due time (simulated seconds).
@@ -37,7 +38,7 @@ pub struct Telemetry {
     gimbal: Schedule,
     /// SYS_STATUS, 1 Hz.
     status: Schedule,
-    /// HOME_POSITION, 0.5 Hz.
+    /// HOME_POSITION, 0.5 Hz (ArduPilot sends it with stream rates 0 too).
     home: Schedule,
 }
 
@@ -67,6 +68,9 @@ impl Telemetry {
         if self.heartbeat.take(t) {
             mav.send(AUTOPILOT_COMPONENT, &link::heartbeat(ap));
             mav.send(AUTOPILOT_COMPONENT, &link::extended_state(ap));
+            if ap.has_gimbal() {
+                mav.send(GIMBAL_COMPONENT, &info::gimbal_heartbeat());
+            }
         }
         if self.position.take(t) && !in_dropout {
             let on = ap.streams();
@@ -84,7 +88,7 @@ impl Telemetry {
             mav.send(AUTOPILOT_COMPONENT, &link::sys_status());
         }
         if self.home.take(t) {
-            mav.send(AUTOPILOT_COMPONENT, &link::home_position(ap));
+            mav.send(AUTOPILOT_COMPONENT, &info::home_position(ap));
         }
     }
 }

@@ -3,6 +3,7 @@
 use super::*;
 
 #[test]
+#[allow(deprecated)] // DO_MOUNT_CONTROL
 fn ardupilot_mission_completes_and_lands() {
     let cfg = config("[mission]\nviews = 4\n[scene]\norigin_ned = [1.0, -2.0, 0.0]");
     let mut rig = Rig::frontier(cfg, Autopilot::Ardupilot);
@@ -56,12 +57,10 @@ fn ardupilot_mission_completes_and_lands() {
         .map(|(t, _)| *t)
         .collect();
     assert!(hbs.windows(2).all(|w| (w[1] - w[0] - 1.0).abs() < 0.05));
-    // The camera pitch was commanded through the gimbal manager.
-    assert!(
-        rig.sent
-            .iter()
-            .any(|(_, m)| matches!(m, MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(_)))
-    );
+    // No gimbal manager answers the rig's autopilot: the camera was pointed with
+    // DO_MOUNT_CONTROL, after the manager's information was asked for.
+    assert!(pos(MavCmd::MAV_CMD_REQUEST_MESSAGE) < pos(MavCmd::MAV_CMD_DO_MOUNT_CONTROL));
+    assert!(!cmds.contains(&MavCmd::MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW));
 }
 
 /// The autopilot's RTL flies a straight line home, whatever is in the way: the mission

@@ -119,6 +119,8 @@ impl Vehicle {
         }
     }
 
+    // DO_MOUNT_CONTROL: deprecated in the spec, what this rig's autopilot takes.
+    #[allow(deprecated)]
     fn take(&mut self, outs: &[Output], t: f64) -> (Vec<Received>, Vec<u32>) {
         let mut replies = Vec::new();
         let mut captures = Vec::new();
@@ -144,6 +146,10 @@ impl Vehicle {
                                 }
                         }
                         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => self.armed = c.param1 == 1.0,
+                        // No gimbal manager answers here: DO_MOUNT_CONTROL points it.
+                        MavCmd::MAV_CMD_DO_MOUNT_CONTROL => {
+                            self.gimbal_pitch = c.param1.to_radians()
+                        }
                         MavCmd::MAV_CMD_NAV_TAKEOFF => self.ned.z = -c.param7,
                         MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH | MavCmd::MAV_CMD_NAV_LAND => {
                             self.ned.z = 0.0;
@@ -171,9 +177,6 @@ impl Vehicle {
                         self.ned = Vec3::new(s.x, s.y, s.z);
                         self.yaw = s.yaw;
                     }
-                }
-                Output::Send(MavMessage::GIMBAL_MANAGER_SET_PITCHYAW(g)) => {
-                    self.gimbal_pitch = g.pitch
                 }
                 Output::Send(_)
                 | Output::Reply(..)
@@ -409,11 +412,17 @@ impl<S: Subject> Rig<S> {
             .collect()
     }
 
-    /// The commands that fly or switch the vehicle: all but the telemetry stream requests.
+    /// The commands that fly or switch the vehicle: all but the requests for messages.
     pub fn flight_commands(&self) -> Vec<MavCmd> {
         self.commands()
             .into_iter()
-            .filter(|&c| c != MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
+            // Asking for messages (streams, home, the gimbal manager) commands no flight.
+            .filter(|&c| {
+                !matches!(
+                    c,
+                    MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL | MavCmd::MAV_CMD_REQUEST_MESSAGE
+                )
+            })
             .collect()
     }
 }

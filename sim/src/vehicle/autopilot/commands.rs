@@ -1,5 +1,6 @@
 //! What the autopilot does with what it is sent: position targets, commands (modes,
-//! arming, takeoff, returns), the gimbal's pitch and the telemetry streams asked for.
+//! arming, takeoff, returns; the gimbal's are `gimbal.rs`'s) and the telemetry streams
+//! asked for.
 
 use super::*;
 
@@ -87,18 +88,6 @@ impl Autopilot {
         }
     }
 
-    /// A gimbal pitch request in MAVLink's convention (radians, positive up).
-    pub fn on_gimbal_pitch(&mut self, mav_pitch: f32) {
-        if self.cfg.fixed_mount.is_none() {
-            self.gimbal.command(-mav_pitch);
-        }
-    }
-
-    /// Whether a gimbal reports its attitude (none on a fixed mount).
-    pub fn has_gimbal(&self) -> bool {
-        self.cfg.fixed_mount.is_none()
-    }
-
     /// A mode change request (`SET_MODE` or `DO_SET_MODE`).
     pub fn on_set_mode(&mut self, custom: u32, sub: u32) -> MavResult {
         let Some(mode) = Mode::from_request(self.cfg.flavour, custom, sub) else {
@@ -113,10 +102,19 @@ impl Autopilot {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
-    /// A `COMMAND_LONG` (or `COMMAND_INT`); the result goes into its `COMMAND_ACK`.
+    /// A `COMMAND_LONG` (or `COMMAND_INT`) from a sender whose ids do not matter; the
+    /// result goes into its `COMMAND_ACK`.
     pub fn on_command(&mut self, cmd: MavCmd, p: [f32; 7]) -> MavResult {
+        self.on_command_from(cmd, p, (0, 0))
+    }
+
+    /// A `COMMAND_LONG` (or `COMMAND_INT`) from `from` (system, component).
+    pub fn on_command_from(&mut self, cmd: MavCmd, p: [f32; 7], from: (u8, u8)) -> MavResult {
         self.audit.commands += 1;
-        let r = self.command(cmd, p);
+        let r = match self.gimbal_command(cmd, p, from) {
+            Some(r) => r,
+            None => self.command(cmd, p),
+        };
         if r != MavResult::MAV_RESULT_ACCEPTED {
             self.audit.commands_refused += 1;
         }
@@ -147,15 +145,8 @@ impl Autopilot {
                 MavResult::MAV_RESULT_ACCEPTED
             }
             MAV_CMD_DO_SET_MODE => self.on_set_mode(p[1] as u32, p[2] as u32),
-            MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW => {
-                if !p[0].is_finite() {
-                    return MavResult::MAV_RESULT_DENIED;
-                }
-                self.on_gimbal_pitch(p[0].to_radians());
-                MavResult::MAV_RESULT_ACCEPTED
-            }
             MAV_CMD_SET_MESSAGE_INTERVAL => self.on_message_interval(p[0], p[1]),
-            MAV_CMD_REQUEST_MESSAGE => MavResult::MAV_RESULT_ACCEPTED,
+            MAV_CMD_REQUEST_MESSAGE => self.on_request_message(p[0]),
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
         }
     }
@@ -184,6 +175,10 @@ impl Autopilot {
         }
         self.armed = true;
         self.hold = (self.body.pos, self.body.yaw);
+        if self.cfg.profile.positions_from_home() {
+            // ArduPilot sets home where it arms (its LOCAL_POSITION_NED is home's).
+            self.home_ned = self.body.pos;
+        }
         self.say("Arming motors");
         MavResult::MAV_RESULT_ACCEPTED
     }

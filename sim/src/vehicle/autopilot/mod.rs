@@ -29,6 +29,10 @@ use super::frames::{LocalFrame, yaw_enu_ned};
 pub use super::modes::{Flavour, Mode};
 
 mod commands;
+mod gimbal;
+mod profile;
+
+pub use profile::{GimbalControl, Profile};
 
 /// Static configuration.
 #[derive(Debug, Clone, Copy)]
@@ -56,23 +60,6 @@ pub struct AutopilotConfig {
     /// A camera on a fixed mount at this pitch (rad, positive down) instead of a gimbal:
     /// pitch commands do nothing and no gimbal reports its attitude.
     pub fixed_mount: Option<f32>,
-}
-
-/// Behaviours of particular autopilot builds, reproduced (`hestia-vehicle --profile`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum Profile {
-    /// Streams its telemetry unasked, takes every message interval (the mock as it was).
-    #[default]
-    Default,
-    /// ArduCopter 4.0 with stock parameters on a companion port (SERIAL2): stream rates
-    /// 0, so only HEARTBEAT (and HOME_POSITION, SYS_STATUS) arrive until the companion
-    /// asks for LOCAL_POSITION_NED and ATTITUDE (`SET_MESSAGE_INTERVAL` or
-    /// `REQUEST_DATA_STREAM`); `SET_MESSAGE_INTERVAL` for GIMBAL_DEVICE_ATTITUDE_STATUS
-    /// (285) fails ("No ap_message for mavlink id (285)"); RTL climbs to `RTL_ALT`'s
-    /// default, 15 m, before it flies home. Observed on ArduCopter 4.0.7 SITL (issue 30);
-    /// the gimbal device on the bus still streams its own status.
-    #[value(name = "ardupilot-4.0-stock")]
-    Ardupilot40Stock,
 }
 
 /// Which of the pose streams the autopilot sends.
@@ -122,6 +109,8 @@ pub struct Autopilot {
     crash: Option<Crash>,
     /// The pose streams being sent.
     streams: Streams,
+    /// The station in primary control of the gimbal manager.
+    gimbal_primary: Option<(u8, u8)>,
 }
 
 const MAX_EXAMPLES: usize = 10;
@@ -158,12 +147,13 @@ impl Autopilot {
             collider: None,
             crash: None,
             streams: {
-                let on = cfg.profile != Profile::Ardupilot40Stock;
+                let on = !cfg.profile.silent_until_asked();
                 Streams {
                     position: on,
                     attitude: on,
                 }
             },
+            gimbal_primary: None,
         }
     }
 
@@ -198,9 +188,19 @@ impl Autopilot {
         self.mode
     }
 
-    /// Home in local NED.
+    /// Home in local NED (the EKF origin's frame).
     pub fn home_ned(&self) -> Vec3 {
         self.home_ned
+    }
+
+    /// The position LOCAL_POSITION_NED reports: the EKF origin's (the local frame's), or
+    /// home's where the profile reports from home (ArduPilot 4.0).
+    pub fn reported_position(&self) -> Vec3 {
+        if self.cfg.profile.positions_from_home() {
+            self.body.pos - self.home_ned
+        } else {
+            self.body.pos
+        }
     }
 
     /// Landed state for EXTENDED_SYS_STATE.

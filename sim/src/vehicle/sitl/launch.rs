@@ -353,6 +353,12 @@ impl Sitl {
     }
 }
 
+/// Whether `args` give the flag of `flag` (`--name=value`).
+fn gives(args: &[String], flag: &str) -> bool {
+    let name = |a: &str| a.split('=').next().unwrap_or("").to_string();
+    args.iter().any(|a| name(a) == name(flag))
+}
+
 /// The crashes among the vehicle's events, kept by the thread that reads them.
 type Crashes = Arc<Mutex<Vec<Crash>>>;
 
@@ -369,7 +375,12 @@ fn spawn_vehicle(o: &SitlOptions) -> Result<(Proc, Receiver<VehicleEvent>, Crash
     .arg(format!("--speedup={}", o.speedup))
     .arg("--report")
     .arg(o.dir.join("vehicle-report.json"))
-    .args(vehicle_flags())
+    // A pairing flag the caller gives again is the caller's (clap refuses one twice).
+    .args(
+        vehicle_flags()
+            .into_iter()
+            .filter(|f| !gives(&o.vehicle_args, f)),
+    )
     .args(o.scene.to_flags());
     if let Some(port) = o.serve {
         cmd.arg(format!("--gcs=127.0.0.1:{port}"));

@@ -35,7 +35,7 @@ fn serve(views: usize) -> Run {
 }
 
 /// A ground station's link to the served pair (`--connect`).
-fn ground_station(run: &Run) -> Link {
+pub(crate) fn ground_station(run: &Run) -> Link {
     let url = run.connect().expect("serve mode has a ground-station port");
     Link::open(Endpoint::parse(&url).unwrap(), GCS_SYSTEM, GCS_COMPONENT).unwrap()
 }
@@ -50,6 +50,55 @@ fn gcs_heartbeat() -> MavMessage {
         h.mavtype = MavType::MAV_TYPE_GCS;
     }
     m
+}
+
+/// Sends MISSION_START from the ground station `gs` until the companion accepts it (the
+/// interlock refuses while the telemetry is not in yet), up to 30 s; the refusals heard
+/// and how long it took.
+pub(crate) fn start_mission(run: &Run, gs: &mut Link) -> (Vec<String>, Duration) {
+    let start = Instant::now();
+    let mut refusals = Vec::new();
+    let mut accepted = false;
+    let mut confirmation = 0u8;
+    while !accepted && start.elapsed() < Duration::from_secs(30) {
+        let start_cmd = command_long(
+            MavCmd::MAV_CMD_MISSION_START,
+            [0.0; 7],
+            COMPANION,
+            confirmation,
+        );
+        gs.send(&start_cmd);
+        confirmation = confirmation.saturating_add(1);
+        let sent = Instant::now();
+        while sent.elapsed() < Duration::from_secs(1) && !accepted {
+            for r in gs.recv(Duration::from_millis(50)) {
+                if from(&r) != COMPANION {
+                    continue;
+                }
+                match &r.message {
+                    MavMessage::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_MISSION_START => {
+                        if a.result == MavResult::MAV_RESULT_ACCEPTED {
+                            accepted = true;
+                        } else {
+                            // Refused (the interlock: telemetry not in yet): a new try.
+                            refusals.push(format!("{:?}", a.result));
+                            confirmation = 0;
+                        }
+                    }
+                    MavMessage::STATUSTEXT(t) => {
+                        refusals.push(t.text.to_str().unwrap_or("").to_string());
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    assert!(
+        accepted,
+        "MISSION_START not accepted: {refusals:?}\n{}",
+        run.log("firmware.log")
+    );
+    (refusals, start.elapsed())
 }
 
 /// The shipped model.
@@ -116,51 +165,10 @@ fn the_companion_idles_until_started_flies_and_idles_again() {
     assert!(run.firmware_results().is_empty());
 
     // (c) A start from the ground station, through the router, is accepted.
-    let start = Instant::now();
-    let mut refusals = Vec::new();
-    let mut accepted = false;
-    let mut confirmation = 0u8;
-    while !accepted && start.elapsed() < Duration::from_secs(30) {
-        let start_cmd = command_long(
-            MavCmd::MAV_CMD_MISSION_START,
-            [0.0; 7],
-            COMPANION,
-            confirmation,
-        );
-        gs.send(&start_cmd);
-        confirmation = confirmation.saturating_add(1);
-        let sent = Instant::now();
-        while sent.elapsed() < Duration::from_secs(1) && !accepted {
-            for r in gs.recv(Duration::from_millis(50)) {
-                if from(&r) != COMPANION {
-                    continue;
-                }
-                match &r.message {
-                    MavMessage::COMMAND_ACK(a) if a.command == MavCmd::MAV_CMD_MISSION_START => {
-                        if a.result == MavResult::MAV_RESULT_ACCEPTED {
-                            accepted = true;
-                        } else {
-                            // Refused (the interlock: telemetry not in yet): a new try.
-                            refusals.push(format!("{:?}", a.result));
-                            confirmation = 0;
-                        }
-                    }
-                    MavMessage::STATUSTEXT(t) => {
-                        refusals.push(t.text.to_str().unwrap_or("").to_string());
-                    }
-                    _ => {}
-                }
-            }
-        }
-    }
-    assert!(
-        accepted,
-        "MISSION_START not accepted: {refusals:?}\n{}",
-        run.log("firmware.log")
-    );
+    let (refusals, took) = start_mission(&run, &mut gs);
     note(&format!(
         "MISSION_START accepted after {:.1} s ({refusals:?})",
-        start.elapsed().as_secs_f64()
+        took.as_secs_f64()
     ));
 
     // The two-view mission flies and ends well; the firmware stays, idle.

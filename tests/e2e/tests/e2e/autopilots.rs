@@ -201,6 +201,13 @@ fn three_missions_in_one_boot_of_a_home_resetting_ardupilot_are_as_exact_as_the_
         });
     }
     let log = run.log("firmware.log");
+    // Each later mission armed away from the boot point: a new home, off the origin.
+    let moved: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("LOCAL_POSITION_NED is relative to home"))
+        .collect();
+    note(&format!("home moved: {moved:#?}"));
+    assert!(moved.len() >= 2, "{log}");
     let views = fused_views(&log);
     let truth = true_captures(&run.seen);
     assert_eq!(views.len(), truth.len(), "{views:?}\n{truth:?}");

@@ -160,6 +160,7 @@ class MiniVehicle:
         self.commands = []
         self.setpoints = []
         self.gimbal = []
+        self.claims = []
         self.last_tx = 0.0
         self.last_hb = 0.0
 
@@ -196,15 +197,21 @@ class MiniVehicle:
                 self.armed = m.param1 == 1.0
             elif m.command == mav.MAV_CMD_NAV_TAKEOFF:
                 self.ned[2] = -m.param7
+            elif m.command == mav.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE:
+                self.claims.append(m)
+            elif m.command == mav.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW:
+                self.gimbal.append(m)
+                self.gimbal_pitch = math.radians(m.param1)
             self.conn.mav.command_ack_send(m.command, mav.MAV_RESULT_ACCEPTED)
+            if m.command == mav.MAV_CMD_REQUEST_MESSAGE and int(m.param1) == 280:
+                # A gimbal manager v2 here, driving the gimbal device 154.
+                lim = math.radians(90)
+                self.conn.mav.gimbal_manager_information_send(self.ms(), 0, 154, 0, 0, -lim, lim, -lim, lim)
         elif t == "SET_POSITION_TARGET_LOCAL_NED":
             self.setpoints.append((time.time(), m))
             if self.in_control():
                 self.ned = [m.x, m.y, m.z]
                 self.yaw = m.yaw
-        elif t == "GIMBAL_MANAGER_SET_PITCHYAW":
-            self.gimbal.append(m)
-            self.gimbal_pitch = m.pitch
 
     def run(self, seconds, until=None):
         deadline = time.time() + seconds
@@ -270,11 +277,17 @@ def check_setpoints(v):
     t_end = v.setpoints[-1][0]
     recent = [t for t, _ in v.setpoints if t >= t_end - 2.0]
     assert len(recent) >= 18, f"{len(recent)} setpoints in 2 s"
-    # Camera pitch through the gimbal manager, positive up: looking down at the target.
-    assert v.gimbal, "no GIMBAL_MANAGER_SET_PITCHYAW"
+    # Camera pitch through the gimbal manager, control claimed first (primary: the
+    # companion, 1/191), then MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW in degrees, positive up:
+    # looking down at the target.
+    assert v.claims, "no MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE"
+    c = v.claims[0]
+    assert (c.param1, c.param2, c.param3, c.param4, c.param7) == (1, 191, -1, -1, 154)
+    assert v.gimbal, "no MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW"
+    assert v.claims[0].get_srcComponent() == 191 and c.target_component == 1
     dz = LOOK_AT[2] - here[2]
     horiz = math.hypot(LOOK_AT[0] - here[0], LOOK_AT[1] - here[1])
-    assert abs(v.gimbal[-1].pitch - math.atan2(dz, horiz)) < 1e-3
+    assert abs(math.radians(v.gimbal[-1].param1) - math.atan2(dz, horiz)) < 1e-3
 
 
 @pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])

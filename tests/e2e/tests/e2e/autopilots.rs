@@ -122,15 +122,26 @@ fn a_stock_ardupilot_4_0_streams_nothing_until_asked_and_the_mission_completes()
 /// "not settled within 20 s").
 #[test]
 fn without_a_gimbal_manager_the_camera_is_pointed_with_mount_control() {
-    let _one = serial();
-    let mut o = RunOpts::new(Flavour::ArduPilot, 3);
-    o.vehicle_args = vec!["--profile=ardupilot-4.0-stock".into()];
-    let f = Run::fly(&o, Duration::from_secs(150));
-    assert!(f.fw.ok, "{}\n{}", f.fw.reason, f.log);
-    assert!(f.log.contains("pointed with DO_MOUNT_CONTROL"), "{}", f.log);
-    assert_captures_at_commanded_pitch(&f);
+    let f = fly_pointed(
+        Flavour::ArduPilot,
+        "ardupilot-4.0-stock",
+        "pointed with DO_MOUNT_CONTROL",
+    );
     assert_eq!(f.fw.commands_failed, 0, "{}", f.log);
     f.run.keep_if_asked();
+}
+
+/// Three views on the mock's `profile`: the mission ends well, the log says `chosen`
+/// (the protocol found out), and every capture is at the commanded pitch.
+fn fly_pointed(autopilot: Flavour, profile: &str, chosen: &str) -> Flown {
+    let _one = serial();
+    let mut o = RunOpts::new(autopilot, 3);
+    o.vehicle_args = vec![format!("--profile={profile}")];
+    let f = Run::fly(&o, Duration::from_secs(150));
+    assert!(f.fw.ok, "{}\n{}", f.fw.reason, f.log);
+    assert!(f.log.contains(chosen), "{}", f.log);
+    assert_captures_at_commanded_pitch(&f);
+    f
 }
 
 /// PX4 1.15's gimbal manager ignores GIMBAL_MANAGER_SET_PITCHYAW and denies
@@ -139,14 +150,8 @@ fn without_a_gimbal_manager_the_camera_is_pointed_with_mount_control() {
 /// commanded pitch (it used to send the message only: captured level, unsettled).
 #[test]
 fn a_gimbal_manager_needing_control_is_claimed_and_every_capture_is_at_the_commanded_pitch() {
-    let _one = serial();
-    let mut o = RunOpts::new(Flavour::Px4, 3);
-    o.vehicle_args = vec!["--profile=px4-1.15".into()];
-    let f = Run::fly(&o, Duration::from_secs(150));
-    assert!(f.fw.ok, "{}\n{}", f.fw.reason, f.log);
-    assert!(f.log.contains("gimbal control claimed"), "{}", f.log);
+    let f = fly_pointed(Flavour::Px4, "px4-1.15", "gimbal control claimed");
     assert!(!f.log.contains("denied, not in control"), "{}", f.log);
-    assert_captures_at_commanded_pitch(&f);
     f.run.keep_if_asked();
 }
 
@@ -201,13 +206,14 @@ fn three_missions_in_one_boot_of_a_home_resetting_ardupilot_are_as_exact_as_the_
         });
     }
     let log = run.log("firmware.log");
-    // Each later mission armed away from the boot point: a new home, off the origin.
+    // The later missions armed away from the boot point: a new home, off the origin
+    // (logged when it moves: a mission may land where it armed).
     let moved: Vec<&str> = log
         .lines()
         .filter(|l| l.contains("LOCAL_POSITION_NED is relative to home"))
         .collect();
     note(&format!("home moved: {moved:#?}"));
-    assert!(moved.len() >= 2, "{log}");
+    assert!(!moved.is_empty(), "{log}");
     let views = fused_views(&log);
     let truth = true_captures(&run.seen);
     assert_eq!(views.len(), truth.len(), "{views:?}\n{truth:?}");

@@ -312,9 +312,10 @@ impl Pointing {
             }
             MavCmd::MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW | MavCmd::MAV_CMD_DO_MOUNT_CONTROL => {
                 if ack.result == MavResult::MAV_RESULT_DENIED && self.claim == Claim::Held {
-                    // Denied though we held control: it was lost. Claim it again.
+                    // Denied though we held control: it was lost (another station, a
+                    // reboot). Claimed again with the next pitch; said once.
                     self.claim = Claim::None;
-                    log::warn!("gimbal pitch denied: control lost, claiming it again");
+                    self.note(ack, "gimbal control lost: claiming it again");
                 } else if !accepted && ack.result != MavResult::MAV_RESULT_IN_PROGRESS {
                     self.note(ack, "the camera is not pointed");
                 }

@@ -276,6 +276,51 @@ mod tests {
         assert_eq!(p.offset(), Vec3::zeros());
     }
 
+    /// Through the telemetry: an ArduPilot 4.0 position from a home 5 m north of the
+    /// origin is the origin's position 5 m further north, in the scene too.
+    #[test]
+    fn telemetry_takes_positions_in_the_origin_s_frame() {
+        use crate::frames::LocalFrame;
+        use crate::mavparse::{Received, Via};
+        use crate::telemetry::Telemetry;
+        use mavlink::dialects::ardupilotmega::{
+            HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, MavAutopilot,
+        };
+        let rx = |message| Received {
+            header: mavlink::MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 0,
+            },
+            message,
+            version: mavlink::MavlinkVersion::V2,
+            via: Via::FlightController,
+            from: None,
+        };
+        let mut tel = Telemetry::new(LocalFrame::new(Vec3::zeros()), 0, 0);
+        let now = Duration::from_secs(1);
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            ..Default::default()
+        });
+        let north = Geo {
+            lat_e7: ORIGIN.lat_e7 + 450,
+            ..ORIGIN
+        };
+        for m in [hb, version(4, 0), origin(), home_at(north)] {
+            tel.on_mavlink(&rx(m), now);
+        }
+        let p = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: 1000,
+            x: 1.0,
+            ..Default::default()
+        });
+        tel.on_mavlink(&rx(p), now);
+        // NED north is ENU y.
+        let enu = tel.position.expect("a position").enu;
+        assert!((enu.y - 6.0).abs() < 0.01 && enu.x.abs() < 1e-3, "{enu:?}");
+    }
+
     #[test]
     fn home_is_asked_for_until_heard_and_again_after_each_arming() {
         let mut r = Reference::default();

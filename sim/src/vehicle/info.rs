@@ -132,4 +132,36 @@ mod tests {
         assert!((north - 9.0).abs() < 0.02 && (east + 4.0).abs() < 0.02);
         assert_eq!(alt, 586_000);
     }
+
+    /// ArduPilot 4.0: home where it arms, positions from home, HOME_POSITION's local
+    /// position zeros; the mock as it was: positions and home from the EKF origin.
+    #[test]
+    fn ardupilot_4_0_resets_home_at_arming_and_reports_positions_from_it() {
+        use crate::vehicle::autopilot::tests::cfg;
+        use crate::vehicle::autopilot::{Flavour, Profile};
+        let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let mut c = cfg(Flavour::ArduPilot);
+        c.profile = Profile::Ardupilot40Stock;
+        let mut ap = Autopilot::new(c);
+        // Moved 3 m north of where it booted (as after a landing elsewhere), then armed.
+        ap.body.pos.x += 3.0;
+        assert_eq!(
+            ap.on_command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(ap.home_ned(), ap.body.pos);
+        assert_eq!(ap.reported_position(), Vec3::zeros());
+        let MavMessage::HOME_POSITION(h) = home_position(&ap) else {
+            unreachable!()
+        };
+        assert_eq!((h.x, h.y, h.z), (0.0, 0.0, 0.0));
+        assert_eq!(h.latitude, geodetic(&ap.body.pos).0);
+
+        let mut now = Autopilot::new(cfg(Flavour::ArduPilot));
+        let boot = now.home_ned();
+        now.body.pos.x += 3.0;
+        now.on_command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+        assert_eq!(now.home_ned(), boot);
+        assert_eq!(now.reported_position(), now.body.pos);
+    }
 }

@@ -60,7 +60,9 @@ pub struct SitlArgs {
     /// vehicle's ground truth beside it (`<name>.truth.json`), for `hestia replay`.
     #[arg(long, conflicts_with = "serve")]
     pub record: Option<PathBuf>,
-    /// Extra flag for `hestia-vehicle` (repeatable), e.g. `--vehicle-arg=--corrupt-every=3`.
+    /// Extra flag for `hestia-vehicle` (repeatable), e.g. `--vehicle-arg=--corrupt-every=3`,
+    /// or an autopilot build's behaviours: `--vehicle-arg=--profile=ardupilot-4.0-stock`,
+    /// `--autopilot px4 --vehicle-arg=--profile=px4-1.15` (`hestia-vehicle --help`).
     #[arg(long, allow_hyphen_values = true)]
     pub vehicle_arg: Vec<String>,
     /// Extra line for the firmware's TOML config (repeatable), merged into the written

@@ -1,7 +1,7 @@
 //! `hestia`: the host command line.
 
 use clap::{Parser, Subcommand};
-use hestia_host::{flash, replay};
+use hestia_host::{flash, reconstruct, replay};
 
 mod bench;
 mod planners;
@@ -35,6 +35,9 @@ enum Command {
     /// Re-run a recorded mission (MCAP) and check every plan is bit-identical (or, with
     /// --planner, show what another planner would have chosen); --png draws each view.
     Replay(replay::ReplayArgs),
+    /// Reconstruct the scanned object from flight recordings (a file, or a folder merged):
+    /// point cloud, TSDF mesh, COLMAP and nerfstudio datasets.
+    Reconstruct(reconstruct::ReconstructArgs),
     /// Train the hierarchical policy in the simulator (the candidate ranker, or PPO).
     Train(train::TrainArgs),
     /// Export a training run (or a random network) as an ONNX policy.
@@ -70,6 +73,7 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Reconstruct(a) => reconstruct::run(&a).map(|_| ()),
         Command::Train(a) => train::train(a),
         Command::Export(a) => train::export(a),
     }

@@ -60,6 +60,10 @@ pub struct SitlArgs {
     /// vehicle's ground truth beside it (`<name>.truth.json`), for `hestia replay`.
     #[arg(long, conflicts_with = "serve")]
     pub record: Option<PathBuf>,
+    /// Reconstruct the object from the mission's recording into this folder (as
+    /// `hestia reconstruct` does: cloud, mesh, COLMAP and nerfstudio datasets).
+    #[arg(long, conflicts_with = "serve", value_name = "DIR")]
+    pub reconstruct: Option<PathBuf>,
     /// Extra flag for `hestia-vehicle` (repeatable), e.g. `--vehicle-arg=--corrupt-every=3`.
     #[arg(long, allow_hyphen_values = true)]
     pub vehicle_arg: Vec<String>,
@@ -445,6 +449,12 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
     let finished = sitl.finish(REPORT_GRACE)?;
     if let Some(out) = &a.record {
         keep_recordings(&dir, out, &truth, &finished.vehicle)?;
+    }
+    if let Some(out) = &a.reconstruct {
+        hestia_host::reconstruct::run(&hestia_host::reconstruct::ReconstructArgs::defaults(
+            dir.join("state").join("recordings"),
+            out.clone(),
+        ))?;
     }
     print_metrics(&finished.vehicle, start.elapsed().as_secs_f64());
     if let Some(fw) = &finished.firmware {

@@ -8,6 +8,18 @@ use hestia_core::{SceneBox, Vec3};
 use crate::View;
 use crate::hash::{CellMap, cell_of};
 
+/// How far past the scene box a reconstruction keeps what it sees: the ground is the
+/// box's floor, and half its points would fall a rounding error below it.
+pub const BOX_MARGIN_M: f32 = 0.05;
+
+/// The scene box grown by [`BOX_MARGIN_M`]: what the cloud and the mesh are cut to.
+pub fn cut_box(scene: &SceneBox) -> SceneBox {
+    SceneBox {
+        min: scene.min - Vec3::repeat(BOX_MARGIN_M),
+        max: scene.max + Vec3::repeat(BOX_MARGIN_M),
+    }
+}
+
 /// How the cloud is built.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CloudParams {

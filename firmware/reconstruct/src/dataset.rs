@@ -22,6 +22,7 @@ use thiserror::Error;
 use crate::View;
 use crate::cloud::Point;
 use crate::frames::{colmap_pose, nerfstudio_transform};
+use crate::picture::{PngError, PngFormat, write_png};
 
 /// Depth maps' unit: millimetres.
 pub const DEPTH_UNIT_M: f64 = 0.001;
@@ -37,14 +38,9 @@ pub enum DatasetError {
         /// Why.
         source: io::Error,
     },
-    /// A PNG could not be encoded.
-    #[error("{path}: {source}")]
-    Png {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        source: png::EncodingError,
-    },
+    /// A PNG could not be written.
+    #[error(transparent)]
+    Png(#[from] PngError),
 }
 
 fn io_at(path: &Path) -> impl FnOnce(io::Error) -> DatasetError + '_ {
@@ -52,44 +48,6 @@ fn io_at(path: &Path) -> impl FnOnce(io::Error) -> DatasetError + '_ {
         path: path.to_owned(),
         source,
     }
-}
-
-/// A PNG's pixel format.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PngFormat {
-    /// 8-bit gray.
-    Gray8,
-    /// 16-bit gray (big-endian in the file, as PNG stores it; pass native values).
-    Gray16,
-    /// 8-bit RGB.
-    Rgb8,
-}
-
-/// Writes a PNG of `width x height` pixels of `format` from row-major `data` (bytes; two
-/// per pixel for [`PngFormat::Gray16`], big-endian).
-pub fn write_png(
-    path: &Path,
-    width: u32,
-    height: u32,
-    format: PngFormat,
-    data: &[u8],
-) -> Result<(), DatasetError> {
-    let file = File::create(path).map_err(io_at(path))?;
-    let mut enc = png::Encoder::new(BufWriter::new(file), width, height);
-    let (colour, depth) = match format {
-        PngFormat::Gray8 => (png::ColorType::Grayscale, png::BitDepth::Eight),
-        PngFormat::Gray16 => (png::ColorType::Grayscale, png::BitDepth::Sixteen),
-        PngFormat::Rgb8 => (png::ColorType::Rgb, png::BitDepth::Eight),
-    };
-    enc.set_color(colour);
-    enc.set_depth(depth);
-    let png_at = |source| DatasetError::Png {
-        path: path.to_owned(),
-        source,
-    };
-    let mut w = enc.write_header().map_err(png_at)?;
-    w.write_image_data(data).map_err(png_at)?;
-    w.finish().map_err(png_at)
 }
 
 /// One image of the dataset.

@@ -37,7 +37,11 @@ pub mod dataset;
 pub mod frames;
 mod hash;
 pub mod mesh;
+#[cfg(feature = "dataset")]
+pub mod picture;
 pub mod ply;
+#[doc(hidden)]
+pub mod synthetic;
 pub mod tsdf;
 
 use hestia_core::{CameraPose, Intrinsics, Vec3};

@@ -360,6 +360,11 @@ pub struct RecorderFile {
     pub max_mb: u64,
     /// Recording stops when the disk has less free than this, MiB.
     pub min_free_mb: u64,
+    /// Write the fused point cloud beside each recording at mission end
+    /// (`<recording>.cloud.ply`), built on the recorder's thread.
+    pub cloud: bool,
+    /// The cloud's voxel, metres.
+    pub cloud_voxel_m: f32,
 }
 
 impl Default for RecorderFile {
@@ -369,6 +374,8 @@ impl Default for RecorderFile {
             directory: None,
             max_mb: defaults::max_mb(),
             min_free_mb: defaults::min_free_mb(),
+            cloud: false,
+            cloud_voxel_m: defaults::cloud_voxel_m(),
         }
     }
 }
@@ -482,6 +489,9 @@ mod defaults {
     }
     pub fn min_free_mb() -> u64 {
         256
+    }
+    pub fn cloud_voxel_m() -> f32 {
+        0.01
     }
 
     pub fn system_id() -> u8 {

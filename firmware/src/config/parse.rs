@@ -48,7 +48,7 @@ impl TryFrom<ConfigFile> for Config {
         let camera = camera(f.camera)?;
         let planner = planner(f.planner)?;
         let service = service(f.service, planner.time_budget_s)?;
-        let recorder = recorder(f.recorder, &service.state_directory)?;
+        let recorder = recorder(f.recorder, &service.state_directory, &camera, &scene)?;
         timeouts(&f.timeouts)?;
         settle(&f.settle)?;
         Ok(Self {
@@ -69,13 +69,23 @@ impl TryFrom<ConfigFile> for Config {
 fn recorder(
     r: RecorderFile,
     state: &Path,
+    camera: &Camera,
+    scene: &Scene,
 ) -> Result<Option<crate::recorder::RecorderSettings>, ConfigError> {
     in_range("recorder.max_mb", r.max_mb, 1, 1 << 20)?;
     in_range("recorder.min_free_mb", r.min_free_mb, 0, 1 << 20)?;
+    in_range("recorder.cloud_voxel_m", r.cloud_voxel_m, 0.001, 1.0)?;
     Ok(r.enabled.then(|| crate::recorder::RecorderSettings {
         directory: r.directory.unwrap_or_else(|| state.join("recordings")),
         max_bytes: r.max_mb << 20,
         min_free_bytes: r.min_free_mb << 20,
+        cloud: r.cloud.then(|| {
+            crate::recorder::cloud::CloudSettings::new(
+                r.cloud_voxel_m,
+                camera.intrinsics,
+                scene.bounds,
+            )
+        }),
     }))
 }
 

@@ -6,6 +6,7 @@
 //! it. Past the size cap or under the free-disk floor the recorder stops, says so (log and
 //! the file's last event) and the vehicle flies on.
 
+pub mod cloud;
 pub mod read;
 pub mod record;
 pub mod schema;
@@ -25,7 +26,7 @@ pub use record::{CaptureRecord, ExactPose, ExactView, Level, PlanRecord, Record}
 const QUEUE: usize = 256;
 
 /// Where and how much to record.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RecorderSettings {
     /// One `mission-<unix s>-<n>.mcap` per mission here.
     pub directory: PathBuf,
@@ -33,6 +34,8 @@ pub struct RecorderSettings {
     pub max_bytes: u64,
     /// Recording stops when the disk has less free than this.
     pub min_free_bytes: u64,
+    /// The end-of-mission cloud (`None`: none).
+    pub cloud: Option<cloud::CloudSettings>,
 }
 
 /// What the recorder is doing.

@@ -71,11 +71,25 @@ pub struct Recording {
     pub result: Option<String>,
     /// Why reading stopped before the file's end (`None`: the file is whole).
     pub truncated: Option<String>,
+    /// The captures left out by [`Recording::parse_skipping`], each with why.
+    pub skipped: Vec<String>,
 }
 
 impl Recording {
-    /// Reads `bytes` (a whole or cut-off recording).
+    /// Reads `bytes` (a whole or cut-off recording); a message that does not decode is an
+    /// error.
     pub fn parse(bytes: &[u8]) -> Result<Self, ReadError> {
+        Self::read(bytes, false)
+    }
+
+    /// Reads `bytes` as [`Recording::parse`] does, except that a capture with a message
+    /// that does not decode is left out and said in [`Recording::skipped`] (a
+    /// reconstruction uses every frame it can; a replay must not).
+    pub fn parse_skipping(bytes: &[u8]) -> Result<Self, ReadError> {
+        Self::read(bytes, true)
+    }
+
+    fn read(bytes: &[u8], skipping: bool) -> Result<Self, ReadError> {
         if !bytes.starts_with(mcap::MAGIC) {
             return Err(ReadError::NotMcap(
                 "it does not start with MCAP's magic".into(),
@@ -110,7 +124,26 @@ impl Recording {
         let mut pending = Pending::default();
         for m in messages {
             match m {
-                Ok(m) => pending.take(&m.channel.topic, &m.data, &mut out)?,
+                Ok(m) => {
+                    let topic = m.channel.topic.as_str();
+                    let capture = Pending::is_capture(topic);
+                    // The rest of a capture already skipped, up to its last message.
+                    if skipping && pending.broken && capture {
+                        if topic == schema::GRID_TOPIC {
+                            pending.broken = false;
+                            pending.drop_capture();
+                        }
+                        continue;
+                    }
+                    match pending.take(topic, &m.data, &mut out) {
+                        Err(e) if skipping && capture => {
+                            out.skipped.push(e.to_string());
+                            pending.drop_capture();
+                            pending.broken = topic != schema::GRID_TOPIC;
+                        }
+                        r => r?,
+                    }
+                }
                 Err(e) => {
                     out.truncated.get_or_insert(e.to_string());
                     break;
@@ -148,6 +181,8 @@ struct Pending {
     depth: Option<RawImage>,
     gray: Option<RawImage>,
     capture: Option<CaptureRecord>,
+    /// A message of the capture being assembled did not decode (when skipping).
+    broken: bool,
     /// Messages seen per topic (for error messages).
     seen: HashMap<&'static str, usize>,
 }
@@ -165,6 +200,24 @@ fn decoded<T>(
 }
 
 impl Pending {
+    /// `topic` is one of a capture's.
+    fn is_capture(topic: &str) -> bool {
+        [
+            schema::DEPTH_TOPIC,
+            schema::GRAY_TOPIC,
+            schema::CAPTURE_TOPIC,
+            schema::GRID_TOPIC,
+        ]
+        .contains(&topic)
+    }
+
+    /// Forgets the capture being assembled.
+    fn drop_capture(&mut self) {
+        self.depth = None;
+        self.gray = None;
+        self.capture = None;
+    }
+
     fn take(&mut self, topic: &str, data: &[u8], out: &mut Recording) -> Result<(), ReadError> {
         let topics = [
             schema::DEPTH_TOPIC,

@@ -29,6 +29,7 @@ fn settings(dir: &std::path::Path) -> RecorderSettings {
         directory: dir.to_path_buf(),
         max_bytes: 1 << 30,
         min_free_bytes: 0,
+        cloud: None,
     }
 }
 

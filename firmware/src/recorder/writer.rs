@@ -17,6 +17,7 @@ use foxglove::{
 };
 use hestia_core::Vec3;
 
+use super::cloud::MissionCloud;
 use super::record::{CaptureRecord, ExactPose, Level, Record};
 use super::schema::{self, timestamp};
 use super::{RecorderSettings, Stamped, Status, shared};
@@ -222,6 +223,9 @@ fn free_bytes(dir: &Path) -> Option<u64> {
 /// The thread's body: until the sender goes away.
 pub(super) fn run(rx: Receiver<Stamped>, settings: RecorderSettings, status: shared::Status) {
     let mut file: Option<MissionFile> = None;
+    // The mission's cloud and the recording it goes beside (kept when the recording
+    // stops at its limits: the cloud goes on).
+    let mut cloud: Option<(MissionCloud, PathBuf)> = None;
     let mut missions = 0u32;
     for Stamped { t_ns, record } in rx {
         match record {
@@ -238,6 +242,10 @@ pub(super) fn run(rx: Receiver<Stamped>, settings: RecorderSettings, status: sha
                     model.as_deref(),
                     &status,
                 );
+                cloud = settings
+                    .cloud
+                    .zip(file.as_ref())
+                    .map(|(c, f)| (MissionCloud::new(c), f.file.clone()));
             }
             Record::MissionEnd { report } => {
                 if let Some(mut f) = file.take() {
@@ -245,8 +253,16 @@ pub(super) fn run(rx: Receiver<Stamped>, settings: RecorderSettings, status: sha
                     f.event(t_ns, Level::Info, &line);
                     f.close();
                 }
+                if let Some((c, path)) = cloud.take()
+                    && let Err(e) = c.write(&path)
+                {
+                    log::warn!("cloud: {e}");
+                }
             }
             other => {
+                if let (Some((c, _)), Record::Capture { pose, frame, .. }) = (&mut cloud, &other) {
+                    c.add(pose, frame);
+                }
                 let Some(f) = &mut file else { continue };
                 f.write(t_ns, &other);
                 status.set_bytes(f.bytes);

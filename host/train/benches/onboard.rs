@@ -390,6 +390,7 @@ fn recorder_cost(poses: &[CameraPose], frames: &[Vec<f32>]) {
             directory: dir.path().to_path_buf(),
             max_bytes: u64::MAX,
             min_free_bytes: 0,
+            cloud: None,
         });
         rec.record(Record::MissionStart {
             metadata: vec![("config".into(), std::fs::read_to_string(config).unwrap())],

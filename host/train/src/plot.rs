@@ -1,8 +1,7 @@
 //! The training-curve picture, and the embedded font every `hestia` picture uses (no
 //! system fonts on a Pi or a CI runner).
 
-use std::io::BufWriter;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Once;
 
 use plotters::coord::Shift;
@@ -33,18 +32,9 @@ pub enum PlotError {
     /// plotters refused to draw (a bad range, a font it cannot lay out).
     #[error("drawing: {0}")]
     Draw(String),
-    /// The file could not be created.
-    #[error("{path}: {source}")]
-    Create {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    /// The PNG could not be encoded or written.
-    #[error("{path}: {source}")]
-    Encode {
-        path: PathBuf,
-        source: png::EncodingError,
-    },
+    /// The PNG could not be created, encoded or written.
+    #[error(transparent)]
+    Write(#[from] hestia_reconstruct::picture::PngError),
 }
 
 /// The bitmap backend's own error (plotters does not re-export its name).
@@ -60,8 +50,9 @@ impl From<DrawingAreaErrorKind<BitMapError>> for PlotError {
 pub type Drawn = Result<(), PlotError>;
 
 /// Draws a `width x height` picture on white with `draw`, then writes it to `path` as an
-/// 8-bit RGB PNG. The pixels are encoded here, not by plotters' encoder, which brings the
-/// `image` crate (and its decoders) into every build for one PNG writer.
+/// 8-bit RGB PNG. The pixels are encoded by `hestia_reconstruct::picture` (the one PNG
+/// writer), not by plotters' encoder, which brings the `image` crate (and its decoders)
+/// into every build for one PNG writer.
 pub fn write_png(
     path: &Path,
     (width, height): (u32, u32),
@@ -74,22 +65,14 @@ pub fn write_png(
         draw(&root)?;
         root.present()?;
     }
-    let file = std::fs::File::create(path).map_err(|source| PlotError::Create {
-        path: path.to_owned(),
-        source,
-    })?;
-    let mut png = png::Encoder::new(BufWriter::new(file), width, height);
-    png.set_color(png::ColorType::Rgb);
-    png.set_depth(png::BitDepth::Eight);
-    png.write_header()
-        .and_then(|mut w| {
-            w.write_image_data(&rgb)?;
-            w.finish()
-        })
-        .map_err(|source| PlotError::Encode {
-            path: path.to_owned(),
-            source,
-        })
+    hestia_reconstruct::picture::write_png(
+        path,
+        width,
+        height,
+        hestia_reconstruct::picture::PngFormat::Rgb8,
+        &rgb,
+    )?;
+    Ok(())
 }
 
 fn panel(area: &Picture<'_>, title: &str, xs: &[f64], ys: &[f64], colour: RGBColor) -> Drawn {

@@ -373,6 +373,14 @@ fn keep_recordings(dir: &Path, out: &Path, truth: &[TruthAtView], report: &Repor
         }
         let to = out.join(name);
         std::fs::copy(&path, &to).with_context(|| format!("copying {}", path.display()))?;
+        // The companion's end-of-mission cloud (`recorder.cloud`), when it wrote one.
+        let cloud = path.with_extension("cloud.ply");
+        if cloud.is_file() {
+            let dest = to.with_extension("cloud.ply");
+            std::fs::copy(&cloud, &dest)
+                .with_context(|| format!("copying {}", cloud.display()))?;
+            println!("sitl: the companion's cloud {}", dest.display());
+        }
         let json = serde_json::json!({ "views": truth, "report": report });
         std::fs::write(
             hestia_host::replay::png::truth_path(&to),

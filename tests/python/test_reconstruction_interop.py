@@ -20,7 +20,7 @@ import pytest
 from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
 from hestia_procs import HOST
 
@@ -72,7 +72,11 @@ def captures(flight):
     assert len(poses) == len(depths) == VIEWS
     import tomllib
 
-    cam = tomllib.loads(config)["camera"]["intrinsics"]
+    # The recorded config's camera, else the firmware's documented default (sitl.toml).
+    default = {"width": 300, "height": 300, "fx": 172.5, "fy": 172.5, "cx": 150.0, "cy": 150.0,
+               "min_range": 0.1, "max_range": 60.0}
+    cam = {**default, **tomllib.loads(config)["camera"].get("intrinsics", {})}
+    assert depths[0].shape == (cam["height"], cam["width"])
     return {"poses": poses, "depths": depths, "k": cam}
 
 
@@ -219,44 +223,57 @@ def world_to_camera(position, yaw, pitch):
 
 
 def test_open3d_tsdf_of_the_same_frames_gives_the_same_mesh(result, captures):
+    """Open3D's own TSDF (the tensor `VoxelBlockGrid`, with our voxel and truncation)
+    fused from the recorded frames at poses built here gives our mesh, within 1 cm."""
     import open3d as o3d
-    import trimesh
-
     k = captures["k"]
     s = result["summary"]
-    # Open3D projects to pixel indices; our principal point is in pixel-centre coordinates.
-    intrinsic = o3d.camera.PinholeCameraIntrinsic(k["width"], k["height"], k["fx"], k["fy"],
-                                                  k["cx"] - 0.5, k["cy"] - 0.5)
-    volume = o3d.pipelines.integration.ScalableTSDFVolume(
-        voxel_length=s["tsdf_voxel_m"], sdf_trunc=s["trunc_m"],
-        color_type=o3d.pipelines.integration.TSDFVolumeColorType.NoColor)
+    cpu = o3d.core.Device("CPU:0")
+    f32 = o3d.core.float32
+    # A colour attribute too: Open3D 0.20 fails to extract a mesh from a grid without one.
+    grid = o3d.t.geometry.VoxelBlockGrid(
+        attr_names=("tsdf", "weight", "color"), attr_dtypes=(f32, f32, f32), attr_channels=((1), (1), (3)),
+        voxel_size=s["tsdf_voxel_m"], block_resolution=8, block_count=40000, device=cpu)
+    # Open3D's integration looks voxels up in pixel floor(fx x / z + cx), as ours: cx as is.
+    intrinsic = o3d.core.Tensor([[k["fx"], 0, k["cx"]], [0, k["fy"], k["cy"]], [0, 0, 1]],
+                                o3d.core.float64)
+    trunc_voxels = s["trunc_m"] / s["tsdf_voxel_m"]
     for (position, yaw, pitch), depth in zip(captures["poses"], captures["depths"]):
         d = np.where(np.isfinite(depth) & (depth >= k["min_range"]) & (depth <= k["max_range"]), depth, 0.0)
-        color = o3d.geometry.Image(np.zeros((*d.shape, 3), dtype=np.uint8))
-        rgbd = o3d.geometry.RGBDImage.create_from_color_and_depth(
-            color, o3d.geometry.Image(d.astype(np.float32)), depth_scale=1.0,
-            depth_trunc=k["max_range"], convert_rgb_to_intensity=False)
-        volume.integrate(rgbd, intrinsic, world_to_camera(position, yaw, pitch))
-    theirs = np.asarray(volume.extract_triangle_mesh().vertices)
-    ours = np.asarray(trimesh.load(str(result["dir"] / "mesh.ply"), process=False).vertices)
+        d = o3d.t.geometry.Image(o3d.core.Tensor(np.ascontiguousarray(d, dtype=np.float32)))
+        colour = o3d.t.geometry.Image(o3d.core.Tensor(np.full((*depth.shape, 3), 0.5, dtype=np.float32)))
+        extrinsic = o3d.core.Tensor(world_to_camera(position, yaw, pitch))
+        blocks = grid.compute_unique_block_coordinates(d, intrinsic, extrinsic, 1.0, k["max_range"], trunc_voxels)
+        grid.integrate(blocks, d, colour, intrinsic, intrinsic, extrinsic, 1.0, k["max_range"], trunc_voxels)
+    # Every voxel seen once or more, as ours (Open3D's default asks for three frames).
+    theirs = grid.extract_triangle_mesh(weight_threshold=0.5).to_legacy()
+    ours = o3d.io.read_triangle_mesh(str(result["dir"] / "mesh.ply"))
+    assert len(ours.triangles) == s["mesh_triangles"]
 
-    def region(v):
-        # The object (above the ground) inside the scene box.
-        keep = (v[:, 2] > 0.15) & (v >= SCENE_MIN).all(axis=1) & (v <= SCENE_MAX).all(axis=1)
-        return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(v[keep]))
+    def samples(mesh):
+        # Surface samples (a few per voxel) of the object: above the ground, in the box.
+        p = np.asarray(mesh.sample_points_uniformly(number_of_points=400_000).points)
+        keep = (p[:, 2] > 0.15) & (p >= SCENE_MIN).all(axis=1) & (p <= SCENE_MAX).all(axis=1)
+        return p[keep]
 
-    a, b = region(ours), region(theirs)
-    assert len(a.points) > 1000 and len(b.points) > 1000
-    ab = np.asarray(a.compute_point_cloud_distance(b))
-    ba = np.asarray(b.compute_point_cloud_distance(a))
+    def distance(points, mesh):
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
+        return scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+
+    a, b = samples(ours), samples(theirs)
+    assert len(a) > 1000 and len(b) > 1000
+    ab, ba = distance(a, theirs), distance(b, ours)
     chamfer = (ab.mean() + ba.mean()) / 2
-    print(f"Open3D vs ours: {len(a.points)} / {len(b.points)} vertices, mean symmetric Chamfer {chamfer * 100:.2f} cm")
+    print(f"Open3D vs ours: {len(ours.triangles)} / {len(theirs.triangles)} triangles; surface distance "
+          f"ours->theirs median {np.median(ab) * 100:.2f} cm, theirs->ours {np.median(ba) * 100:.2f} cm; "
+          f"mean symmetric Chamfer {chamfer * 100:.2f} cm")
     assert chamfer < 0.01, f"mean symmetric Chamfer {chamfer:.4f} m"
 
 
 def readable_grids(path):
     """The captures a reader gets from `path` (their last message, the grid, read whole)."""
-    n = 0
+    n, grid = 0, None
     with open(path, "rb") as f:
         try:
             for record in StreamReader(f, skip_magic=False).records:
@@ -291,7 +308,8 @@ def corrupt_copy(src, dst, view):
     with open(src, "rb") as f, open(dst, "wb") as g:
         reader = make_reader(f)
         summary = reader.get_summary()
-        w = Writer(g)
+        # Uncompressed: the companion's reader takes LZ4 or none, not the writer's default zstd.
+        w = Writer(g, compression=CompressionType.NONE)
         w.start(profile="", library="hestia test")
         schemas = {sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in summary.schemas.items()}
         channels = {cid: w.register_channel(c.topic, c.message_encoding, schemas.get(c.schema_id, 0), c.metadata)

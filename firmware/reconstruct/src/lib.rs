@@ -25,9 +25,10 @@
 //!   `cy` are ours. Depth maps are 16-bit PNG z-depth in millimetres
 //!   (`depth_unit_scale_factor` 0.001; 0 is no return), which is how nerfstudio's depth
 //!   losses read them.
-//! - **Open3D** (for comparison): the optical axes are ours, but it projects to pixel
-//!   indices, not centres: use `cx - 0.5`, `cy - 0.5` there, and the world-to-camera
-//!   matrix as the extrinsic.
+//! - **Open3D**: our optical axes; the extrinsic is world-to-camera. Its TSDF integration
+//!   (`VoxelBlockGrid`) looks a voxel up in pixel `floor(fx x / z + cx)` as ours does, so
+//!   `cx`, `cy` are ours there; its depth-to-point-cloud puts pixel centres on integers,
+//!   so use `cx - 0.5`, `cy - 0.5` there.
 
 #![warn(missing_docs)]
 

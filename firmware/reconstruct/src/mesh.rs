@@ -1,5 +1,5 @@
 //! The TSDF's zero level set as a triangle mesh, by surface nets: one vertex per cell (2^3
-//! neighbouring voxel centres, all observed) whose corners change sign, at the mean of
+//! neighbouring voxels' samples, all observed) whose corners change sign, at the mean of
 //! its edges' zero crossings; one quad (two triangles) per voxel edge that changes sign,
 //! joining the four cells around it. Wound counter-clockwise seen from outside (positive
 //! distance). Then cut to a box: triangles with a vertex outside are dropped.
@@ -139,9 +139,8 @@ fn cell_vertices(
                     n += 1.0;
                 }
                 let cell = [key[0] * BLOCK + x, key[1] * BLOCK + y, key[2] * BLOCK + z];
-                // Cell corners are voxel centres: (i + 0.5) * voxel.
-                let p: [f32; 3] =
-                    std::array::from_fn(|i| (cell[i] as f32 + 0.5 + sum[i] / n) * voxel);
+                // Cell corners are the voxels' sample points, `i * voxel`.
+                let p: [f32; 3] = std::array::from_fn(|i| (cell[i] as f32 + sum[i] / n) * voxel);
                 index.insert(cell, mesh.vertices.len() as u32);
                 mesh.vertices.push(p);
             }

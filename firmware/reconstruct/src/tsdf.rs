@@ -6,8 +6,8 @@
 //! those blocks that projects into the image: `sdf = depth - z` (z-depth along the optical
 //! axis, positive in front of the surface), skipped below `-trunc` (behind the surface,
 //! unseen), clipped to `trunc`, and averaged into the voxel with weight 1 per frame, as
-//! KinectFusion and Open3D's `ScalableTSDFVolume` do. Voxel `i` has its centre at
-//! `(i + 0.5) * voxel`.
+//! KinectFusion and Open3D's TSDFs do. Voxel `i` samples the field at `i * voxel` (as
+//! Open3D's `VoxelBlockGrid` does, so the two sample the same places).
 
 use hestia_core::Vec3;
 

@@ -377,8 +377,7 @@ fn keep_recordings(dir: &Path, out: &Path, truth: &[TruthAtView], report: &Repor
         let cloud = path.with_extension("cloud.ply");
         if cloud.is_file() {
             let dest = to.with_extension("cloud.ply");
-            std::fs::copy(&cloud, &dest)
-                .with_context(|| format!("copying {}", cloud.display()))?;
+            std::fs::copy(&cloud, &dest).with_context(|| format!("copying {}", cloud.display()))?;
             println!("sitl: the companion's cloud {}", dest.display());
         }
         let json = serde_json::json!({ "views": truth, "report": report });

@@ -84,16 +84,17 @@ fn a_plane_is_flat_and_cut_to_the_box() {
             "vertex {v:?} outside the cut"
         );
     }
-    // Faces point up, toward the cameras.
-    let up = m
+    // Faces point up, toward the cameras (the plane lies on a layer of samples, so some
+    // triangles are degenerate: none points down).
+    let down = m
         .triangles
         .iter()
         .filter(|t| {
             let [a, b, c] = t.map(|i| Vec3::from(m.vertices[i as usize]));
-            (b - a).cross(&(c - a)).z > 0.0
+            (b - a).cross(&(c - a)).z < -1e-9
         })
         .count();
-    assert_eq!(up, m.triangles.len());
+    assert_eq!(down, 0);
 }
 
 #[test]

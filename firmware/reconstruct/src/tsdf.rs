@@ -224,10 +224,9 @@ impl<'v, 'a> Projector<'v, 'a> {
             for y in 0..BLOCK {
                 for x in 0..BLOCK {
                     let voxel = [x, y, z];
-                    let centre =
-                        Vec3::from([0, 1, 2].map(|i| (key[i] * BLOCK + voxel[i]) as f32 + 0.5))
-                            * self.voxel
-                            - c;
+                    let centre = Vec3::from([0, 1, 2].map(|i| (key[i] * BLOCK + voxel[i]) as f32))
+                        * self.voxel
+                        - c;
                     let zc = self.rows[2].dot(&centre);
                     if zc <= 0.0 {
                         continue;

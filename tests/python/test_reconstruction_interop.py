@@ -183,7 +183,7 @@ def test_transforms_json_reprojects_the_ground_where_the_depth_sees_it(result, c
     assert (meta["w"], meta["h"]) == (captures["k"]["width"], captures["k"]["height"])
     frames = meta["frames"]
     assert len(frames) == VIEWS
-    checked, worst = 0, 0.0
+    checked, tried, worst = 0, 0, 0.0
     grid = [(x, y) for x in np.arange(-9, 9.5, 1.5) for y in np.arange(-9, 9.5, 1.5) if max(abs(x), abs(y)) > 4]
     for frame, depth in zip(frames, captures["depths"]):
         h, w = depth.shape
@@ -199,9 +199,10 @@ def test_transforms_json_reprojects_the_ground_where_the_depth_sees_it(result, c
             near = {(a, b): depth[b, a] for a in (u, u + 1) for b in (v, v + 1)}
             if not all(np.isfinite(d) and 0.1 < d < 60 for d in near.values()):
                 continue
+            tried += 1
             q = {ab: nerfstudio_point(frame, meta, *ab, d) for ab, d in near.items()}
             if any(abs(x[2]) > 0.01 for x in q.values()):
-                continue  # the object, not the ground, at this pixel
+                continue  # the object, not the ground, at this pixel (or a wrong convention)
             # Where the depth sees p: q(u, v) + J (du, dv) = p on the ground plane.
             jac = np.column_stack([q[(u + 1, v)][:2] - q[(u, v)][:2], q[(u, v + 1)][:2] - q[(u, v)][:2]])
             duv = np.linalg.solve(jac, p[:2] - q[(u, v)][:2])
@@ -210,7 +211,8 @@ def test_transforms_json_reprojects_the_ground_where_the_depth_sees_it(result, c
             worst = max(worst, err)
             assert err < 0.5, f"{frame['file_path']}: {p} projects to {px}, the depth sees it at {seen}"
             checked += 1
-    assert checked >= 10, f"only {checked} ground points visible"
+    assert checked >= 10 and checked >= tried / 2, \
+        f"{checked} of {tried} ground points in view are on the ground where transforms.json puts them"
     print(f"transforms.json: {checked} ground points, worst {worst:.3f} px")
 
 

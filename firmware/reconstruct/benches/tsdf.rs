@@ -37,6 +37,11 @@ fn bench(c: &mut Criterion) {
         full.integrate(v);
     }
     let m = mesh::extract(&full, None);
+    let one = full.clone().integrate(&views[0]);
+    eprintln!(
+        "one frame into it: {} blocks touched, {} voxels updated",
+        one.blocks_touched, one.voxels_updated
+    );
     eprintln!(
         "tsdf after {VIEWS} views: {} blocks, {:.1} MiB; mesh {} vertices, {} triangles; peak RSS {:.1} MiB",
         full.block_count(),

@@ -218,29 +218,39 @@ impl<'v, 'a> Projector<'v, 'a> {
     /// Updates every voxel of `block` (at `key`) the frame sees; how many.
     fn integrate(&self, block: &mut Block, key: &[i32; 3]) -> u64 {
         let k = &self.view.k;
-        let c = self.view.pose.position;
+        // The block's first voxel in camera coordinates, and one voxel's step along each
+        // world axis: stepping replaces a rotation per voxel.
+        let origin =
+            Vec3::from(key.map(|b| (b * BLOCK) as f32)) * self.voxel - self.view.pose.position;
+        let cam = |v: &Vec3| {
+            Vec3::new(
+                self.rows[0].dot(v),
+                self.rows[1].dot(v),
+                self.rows[2].dot(v),
+            )
+        };
+        let base = cam(&origin);
+        let step = [Vec3::x(), Vec3::y(), Vec3::z()].map(|a| cam(&(a * self.voxel)));
         let mut updated = 0;
         for z in 0..BLOCK {
             for y in 0..BLOCK {
+                let row = base + step[1] * y as f32 + step[2] * z as f32;
                 for x in 0..BLOCK {
-                    let voxel = [x, y, z];
-                    let centre = Vec3::from([0, 1, 2].map(|i| (key[i] * BLOCK + voxel[i]) as f32))
-                        * self.voxel
-                        - c;
-                    let zc = self.rows[2].dot(&centre);
-                    if zc <= 0.0 {
+                    let p = row + step[0] * x as f32;
+                    if p.z <= 0.0 {
                         continue;
                     }
                     // Pixel u covers [u, u + 1) of the image coordinate fx x / z + cx.
-                    let uf = k.fx * self.rows[0].dot(&centre) / zc + k.cx;
-                    let vf = k.fy * self.rows[1].dot(&centre) / zc + k.cy;
+                    let inv = 1.0 / p.z;
+                    let uf = k.fx * p.x * inv + k.cx;
+                    let vf = k.fy * p.y * inv + k.cy;
                     if !(uf >= 0.0 && vf >= 0.0) {
                         continue;
                     }
                     let Some(d) = self.view.depth_at(uf as u32, vf as u32) else {
                         continue;
                     };
-                    let sdf = d - zc;
+                    let sdf = d - p.z;
                     if sdf < -self.trunc {
                         continue;
                     }

@@ -346,9 +346,14 @@ def test_a_corrupt_frame_is_skipped_and_said(flight, result, tmp_path):
     both.mkdir()
     (both / "a.mcap").write_bytes(flight["recording"].read_bytes())
     (both / "b.mcap").write_bytes(bad.read_bytes())
+    (both / "c.mcap").write_bytes(b"not a recording")
     out = run("reconstruct", both, "--out", tmp_path / "merged")
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     m = json.loads((tmp_path / "merged" / "summary.json").read_text())
     assert m["frames_used"] == 2 * VIEWS - 1 and len(m["recordings"]) == 2
+    assert len(m["recordings_skipped"]) == 1 and "not an MCAP recording" in m["recordings_skipped"][0]
+    # Alone, a file that is no recording is an error, said in one line, not a panic.
+    out = run("reconstruct", both / "c.mcap", "--out", tmp_path / "none")
+    assert out.returncode == 1 and "not an MCAP recording" in out.stderr and "panicked" not in out.stderr
     # The same surfaces seen again: the cloud barely grows.
     assert m["points"] < 1.2 * result["summary"]["points"]

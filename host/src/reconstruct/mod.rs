@@ -14,6 +14,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hestia_core::SceneBox;
+use hestia_firmware::config::Config;
 use hestia_firmware::planners::PlannerName;
 use hestia_firmware::recorder::Recording;
 use hestia_reconstruct::cloud::cut_box;
@@ -64,6 +65,8 @@ impl ReconstructArgs {
 pub struct Summary {
     /// The recordings read.
     pub recordings: Vec<String>,
+    /// Recordings of the folder that could not be read at all, and why.
+    pub recordings_skipped: Vec<String>,
     /// Frames fused.
     pub frames_used: usize,
     /// Frames left out.
@@ -123,6 +126,16 @@ fn recordings(input: &Path) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
+/// A recording and its configuration, read (an error: nothing in it can be used).
+fn load(file: &Path) -> Result<(Recording, Config)> {
+    let name = file.display().to_string();
+    let bytes = std::fs::read(file).with_context(|| format!("reading {name}"))?;
+    let rec = Recording::parse_skipping(&bytes).with_context(|| name.clone())?;
+    let cfg = recorded_config(&rec, PlannerName::Frontier, None)
+        .with_context(|| format!("{name}: the recorded config"))?;
+    Ok((rec, cfg))
+}
+
 /// The reconstruction being built from one recording after another.
 struct Build {
     cloud: Cloud,
@@ -136,12 +149,8 @@ struct Build {
 }
 
 impl Build {
-    fn add_recording(&mut self, file: &Path) -> Result<()> {
+    fn add_recording(&mut self, file: &Path, (rec, cfg): (Recording, Config)) -> Result<()> {
         let name = file.display().to_string();
-        let bytes = std::fs::read(file).with_context(|| format!("reading {name}"))?;
-        let rec = Recording::parse_skipping(&bytes).with_context(|| name.clone())?;
-        let cfg = recorded_config(&rec, PlannerName::Frontier, None)
-            .with_context(|| format!("{name}: the recorded config"))?;
         let k = cfg.camera.intrinsics;
         let b = cfg.scene.bounds;
         self.scene = Some(match self.scene {
@@ -222,7 +231,17 @@ pub fn run(a: &ReconstructArgs) -> Result<Summary> {
         cloud_ms: 0.0,
     };
     for f in &files {
-        b.add_recording(f)?;
+        match load(f) {
+            Ok(r) => b.add_recording(f, r)?,
+            // In a folder, one unreadable file does not stop the others.
+            Err(e) if files.len() > 1 => {
+                println!("reconstruct: skipped the recording {}: {e:#}", f.display());
+                b.summary
+                    .recordings_skipped
+                    .push(format!("{}: {e:#}", f.display()));
+            }
+            Err(e) => return Err(e),
+        }
     }
     if b.summary.frames_used == 0 {
         bail!(

@@ -316,3 +316,39 @@ fn a_file_cut_anywhere_reads_as_a_prefix_and_says_it_was_cut() {
     }
     assert!(seen_partial, "no cut kept some views but not all");
 }
+
+#[test]
+fn the_end_of_mission_cloud_is_written_beside_the_recording() {
+    let d = tempfile::tempdir().unwrap();
+    let k = hestia_core::Intrinsics {
+        width: 64,
+        height: 48,
+        fx: 40.0,
+        fy: 40.0,
+        cx: 32.0,
+        cy: 24.0,
+        min_range: 0.1,
+        max_range: 2000.0,
+    };
+    let scene =
+        hestia_core::SceneBox::new(Vec3::new(-1e3, -1e3, -1e3), Vec3::new(1e3, 1e3, 1e3)).unwrap();
+    let r = Recorder::start(RecorderSettings {
+        cloud: Some(cloud::CloudSettings::new(0.05, k, scene)),
+        ..settings(d.path())
+    });
+    mission(&r, 3, None);
+    drop(r);
+    let mut files: Vec<_> = std::fs::read_dir(d.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().into_string().unwrap())
+        .collect();
+    files.sort();
+    assert_eq!(files.len(), 2, "{files:?}");
+    assert!(files[0].ends_with(".cloud.ply") && files[1].ends_with(".mcap"));
+    assert_eq!(files[0].trim_end_matches(".cloud.ply"), files[1].trim_end_matches(".mcap"));
+    let ply = std::fs::read(d.path().join(&files[0])).unwrap();
+    let elements = hestia_reconstruct::ply::read(ply.as_slice()).unwrap();
+    // Every return of three frames (depth i / 4 m at pixel i: all but pixel 0 in range).
+    assert!(elements[0].count > 1000, "{} points", elements[0].count);
+}

@@ -29,7 +29,7 @@ use mavlink::dialects::ardupilotmega::{
 };
 
 use crate::frames;
-use crate::service::ground::command_long;
+use crate::ground::command_long;
 
 /// How often GIMBAL_MANAGER_INFORMATION is asked for while it has not come.
 const ASK_EVERY: Duration = Duration::from_secs(1);

@@ -60,6 +60,10 @@ pub struct SitlArgs {
     /// vehicle's ground truth beside it (`<name>.truth.json`), for `hestia replay`.
     #[arg(long, conflicts_with = "serve")]
     pub record: Option<PathBuf>,
+    /// Reconstruct the object from the mission's recording into this folder (as
+    /// `hestia reconstruct` does: cloud, mesh, COLMAP and nerfstudio datasets).
+    #[arg(long, conflicts_with = "serve", value_name = "DIR")]
+    pub reconstruct: Option<PathBuf>,
     /// Extra flag for `hestia-vehicle` (repeatable), e.g. `--vehicle-arg=--corrupt-every=3`,
     /// or an autopilot build's behaviours: `--vehicle-arg=--profile=ardupilot-4.0-stock`,
     /// `--autopilot px4 --vehicle-arg=--profile=px4-1.15` (`hestia-vehicle --help`).
@@ -371,6 +375,13 @@ fn keep_recordings(dir: &Path, out: &Path, truth: &[TruthAtView], report: &Repor
         }
         let to = out.join(name);
         std::fs::copy(&path, &to).with_context(|| format!("copying {}", path.display()))?;
+        // The companion's end-of-mission cloud (`recorder.cloud`), when it wrote one.
+        let cloud = path.with_extension("cloud.ply");
+        if cloud.is_file() {
+            let dest = to.with_extension("cloud.ply");
+            std::fs::copy(&cloud, &dest).with_context(|| format!("copying {}", cloud.display()))?;
+            println!("sitl: the companion's cloud {}", dest.display());
+        }
         let json = serde_json::json!({ "views": truth, "report": report });
         std::fs::write(
             hestia_host::replay::png::truth_path(&to),
@@ -447,6 +458,12 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
     let finished = sitl.finish(REPORT_GRACE)?;
     if let Some(out) = &a.record {
         keep_recordings(&dir, out, &truth, &finished.vehicle)?;
+    }
+    if let Some(out) = &a.reconstruct {
+        hestia_host::reconstruct::run(&hestia_host::reconstruct::ReconstructArgs::defaults(
+            dir.join("state").join("recordings"),
+            out.clone(),
+        ))?;
     }
     print_metrics(&finished.vehicle, start.elapsed().as_secs_f64());
     if let Some(fw) = &finished.firmware {

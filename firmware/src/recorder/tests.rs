@@ -346,7 +346,10 @@ fn the_end_of_mission_cloud_is_written_beside_the_recording() {
     files.sort();
     assert_eq!(files.len(), 2, "{files:?}");
     assert!(files[0].ends_with(".cloud.ply") && files[1].ends_with(".mcap"));
-    assert_eq!(files[0].trim_end_matches(".cloud.ply"), files[1].trim_end_matches(".mcap"));
+    assert_eq!(
+        files[0].trim_end_matches(".cloud.ply"),
+        files[1].trim_end_matches(".mcap")
+    );
     let ply = std::fs::read(d.path().join(&files[0])).unwrap();
     let elements = hestia_reconstruct::ply::read(ply.as_slice()).unwrap();
     // Every return of three frames (depth i / 4 m at pixel i: all but pixel 0 in range).

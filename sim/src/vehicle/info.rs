@@ -10,7 +10,12 @@ use hestia_core::Vec3;
 use mavlink::dialects::ardupilotmega::*;
 
 use super::autopilot::Autopilot;
-use super::link::GIMBAL_COMPONENT;
+
+/// Component id of the autopilot (`MAV_COMP_ID_AUTOPILOT1`).
+pub const AUTOPILOT_COMPONENT: u8 = 1;
+
+/// Component id of the gimbal device (`MAV_COMP_ID_GIMBAL`).
+pub const GIMBAL_COMPONENT: u8 = 154;
 
 /// The EKF origin: latitude and longitude (degrees), altitude (m above MSL).
 pub const EKF_ORIGIN: (f64, f64, f64) = (-35.363_262, 149.165_237, 584.0);

@@ -20,12 +20,7 @@ use mavlink::{MavHeader, MavlinkReader, Message};
 
 use super::autopilot::{Autopilot, Flavour};
 use super::info;
-
-/// Component id of the autopilot (`MAV_COMP_ID_AUTOPILOT1`).
-pub const AUTOPILOT_COMPONENT: u8 = 1;
-
-/// Component id of the gimbal device (`MAV_COMP_ID_GIMBAL`).
-pub const GIMBAL_COMPONENT: u8 = 154;
+pub use super::info::{AUTOPILOT_COMPONENT, GIMBAL_COMPONENT};
 
 /// One UDP socket and the last address that sent to it.
 #[derive(Debug)]

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # The dependency arrows that must point one way (issue 33): the simulator (the mock flight
 # controller, the SITL camera and launcher) does not link the system it tests, nor its
-# inference engine, and the report crate both sides read links neither. Reads the lock
+# inference engine; the report crate both sides read links neither; and the MAVLink edge
+# (`hestia-mavlink`: link, signing, FTP server and client, the ground contract, which the
+# companion, `hestia flash` and the tests share) links neither, nor the onboard core. Reads the lock
 # file only (`cargo tree --locked --offline`): seconds, no build. Exits non-zero, naming
 # each package and what it must not depend on, when one does.
 #
@@ -19,6 +21,9 @@ if [ ${#rules[@]} -eq 0 ]; then
         hestia-sim:tract
         hestia-report:hestia-firmware
         hestia-report:tract
+        hestia-mavlink:hestia-firmware
+        hestia-mavlink:tract
+        hestia-mavlink:hestia-core
     )
 fi
 

@@ -28,6 +28,7 @@ CRATES = [
     "firmware/core/src",
     "firmware/wire/src",
     "firmware/report/src",
+    "firmware/mavlink/src",
     "firmware/src",
     "sim/src",
     "host/src",

@@ -85,12 +85,12 @@ toolchain() {
 }
 
 build() {
-    say "cross-building hestia-firmware and the core's and firmware's tests (release, --locked)"
+    say "cross-building hestia-firmware and the core's, the MAVLink edge's and firmware's tests (release, --locked)"
     # One invocation builds the binary the package ships and the test binaries: a
     # separate `cargo build` resolves the dev-dependencies' features apart and builds
     # tract (most of the time) twice.
     deb_cargo test --release --locked --target $TRIPLE \
-        -p hestia-core -p hestia-report -p hestia-firmware --tests --no-run
+        -p hestia-core -p hestia-report -p hestia-mavlink -p hestia-firmware --tests --no-run
     file "$OUT/hestia-firmware" 2>/dev/null || true
     took build
 }
@@ -98,13 +98,13 @@ build() {
 test_under_qemu() {
     local cpu
     for cpu in "${CPUS[@]}"; do
-        say "core and firmware tests under $(qemu_runner "$cpu")"
+        say "core, MAVLink edge and firmware tests under $(qemu_runner "$cpu")"
         # The runner is not part of the build's fingerprint: nothing is rebuilt. One run;
         # the golden test's figure is read back from its log.
         local log=$CARGO_TARGET_DIR/tests-$cpu.log
         if ! CARGO_TARGET_AARCH64_UNKNOWN_LINUX_GNU_RUNNER=$(qemu_runner "$cpu") \
             deb_cargo test --release --locked --target $TRIPLE \
-            -p hestia-core -p hestia-report -p hestia-firmware \
+            -p hestia-core -p hestia-report -p hestia-mavlink -p hestia-firmware \
             --tests --no-fail-fast -- --show-output 2>&1 | tee "$log" |
             grep -E '^test result|FAILED|largest difference'; then
             die "tests failed under $cpu (log: $log)"

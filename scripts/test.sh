@@ -78,7 +78,7 @@ phase "rust build"
 "${cargo_tests[@]}" --no-run
 
 # Seconds, from the lock file (offline: the build fetched every crate): the simulator
-# does not link the firmware or tract.
+# and the MAVLink edge do not link the firmware or tract.
 phase "dependency arrows (scripts/deps.sh)"
 bash scripts/deps.sh || failed+=("dependency arrows")
 # Seconds, from the sources: no file-level import cycle and no cycle of modules, in any

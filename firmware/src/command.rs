@@ -101,7 +101,7 @@ impl Commander {
     }
 
     fn message(&self, spec: &CommandSpec, confirmation: u32) -> MavMessage {
-        crate::ground::command_long(
+        hestia_mavlink::ground::command_long(
             spec.command,
             spec.params,
             (self.target_system, self.target_component),

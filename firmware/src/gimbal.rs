@@ -24,12 +24,12 @@
 
 use std::time::Duration;
 
+use hestia_mavlink::ground::command_long;
 use mavlink::dialects::ardupilotmega::{
     COMMAND_ACK_DATA, GimbalManagerFlags, MavCmd, MavMessage, MavMountMode, MavResult, MavType,
 };
 
 use crate::frames;
-use crate::ground::command_long;
 
 /// How often GIMBAL_MANAGER_INFORMATION is asked for while it has not come.
 const ASK_EVERY: Duration = Duration::from_secs(1);

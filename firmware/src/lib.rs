@@ -5,8 +5,8 @@
 //! -> guard -> link):
 //!
 //! - [`config`]: the one TOML file, parsed into validated types at start-up;
-//! - [`link`] / [`mavparse`] / [`signing`]: the MAVLink socket, malformed input counted,
-//!   MAVLink 2 signing;
+//! - the MAVLink link, parser, signing, FTP server core and the ground-command contract
+//!   are the `hestia_mavlink` crate's (shared with `hestia flash` and the tests);
 //! - [`camera`]: depth cameras (SITL over TCP, replay, recorder);
 //! - [`telemetry`]: what the flight controller reports, as state, in the EKF origin's
 //!   frame ([`reference`]); [`streams`] and [`gimbal`], what it is asked for and how its
@@ -20,7 +20,8 @@
 //! - [`safety`]: the guard every setpoint passes;
 //! - [`messages`] / [`command`]: what is sent, and acknowledged, retried commands;
 //! - [`frames`]: the only ENU <-> NED conversion;
-//! - [`ftp`]: the MAVLink FTP server (files under one root) and its shared wire format;
+//! - [`ftp`]: the MAVLink FTP endpoint (addressing, refused while flying) over
+//!   `hestia_mavlink`'s server;
 //! - [`mission`]: the pure, clock-driven router between session and view cycle, and
 //!   [`output`], what it asks the program to do;
 //! - [`report`]: the `HESTIA_RESULT` summary, a typed contract;
@@ -37,10 +38,7 @@ pub mod fallback;
 pub mod frames;
 pub mod ftp;
 pub mod gimbal;
-pub mod ground;
 pub mod history;
-pub mod link;
-pub mod mavparse;
 pub mod messages;
 pub mod mission;
 pub mod models;
@@ -56,7 +54,6 @@ pub mod safety;
 pub mod scan;
 pub mod service;
 pub mod session;
-pub mod signing;
 pub mod streams;
 pub mod telemetry;
 pub mod views;

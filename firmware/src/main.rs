@@ -24,8 +24,7 @@ use hestia_firmware::camera::{
 use hestia_firmware::clock::{Clock, SystemClock};
 use hestia_firmware::config::{CameraSource, Config, ConfigError, ConfigFile};
 use hestia_firmware::fallback::PlannerWithFallback;
-use hestia_firmware::ftp::{FtpEndpoint, FtpLimits, FtpServer};
-use hestia_firmware::link::{Link, Links};
+use hestia_firmware::ftp::FtpEndpoint;
 use hestia_firmware::mission::{Input, Output};
 use hestia_firmware::models::check;
 use hestia_firmware::models::worker::ModelWorker;
@@ -33,8 +32,10 @@ use hestia_firmware::planners::PlannerName;
 use hestia_firmware::recorder::{Record, Recorder as FlightRecorder};
 use hestia_firmware::report::Report;
 use hestia_firmware::service::{Service, StartPolicy};
-use hestia_firmware::signing::persist::{TimestampFile, TimestampSaver};
-use hestia_firmware::signing::wall_now;
+use hestia_mavlink::ftp::{FtpLimits, FtpServer};
+use hestia_mavlink::link::{Link, Links};
+use hestia_mavlink::signing::persist::{TimestampFile, TimestampSaver};
+use hestia_mavlink::signing::wall_now;
 
 /// Camera reads per loop turn, so a flood of corrupt camera bytes cannot starve the link.
 const CAMERA_POLLS_PER_TURN: usize = 64;

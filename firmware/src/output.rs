@@ -12,7 +12,7 @@ pub enum Output {
     Send(MavMessage),
     /// Answer a request: on the link it came in on (the flight controller's link when
     /// there is no such link), to its sender.
-    Reply(crate::mavparse::ReplyTo, MavMessage),
+    Reply(hestia_mavlink::mavparse::ReplyTo, MavMessage),
     /// Send on every link: heartbeats and status for whoever watches.
     Announce(MavMessage),
     /// Ask the camera for a frame.
@@ -24,7 +24,7 @@ pub enum Output {
     },
     /// Carry out a model action (a child process and disk writes, off the loop); the
     /// result comes back as `Input::Model`.
-    Model(crate::ground::ModelAction),
+    Model(hestia_mavlink::ground::ModelAction),
     /// Hand this to the flight recorder (never waited on).
     Record(crate::recorder::Record),
 }

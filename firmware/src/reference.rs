@@ -281,8 +281,8 @@ mod tests {
     #[test]
     fn telemetry_takes_positions_in_the_origin_s_frame() {
         use crate::frames::LocalFrame;
-        use crate::mavparse::{Received, Via};
         use crate::telemetry::Telemetry;
+        use hestia_mavlink::mavparse::{Received, Via};
         use mavlink::dialects::ardupilotmega::{
             HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, MavAutopilot,
         };

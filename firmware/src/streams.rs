@@ -16,9 +16,9 @@
 
 use std::time::Duration;
 
+use hestia_mavlink::ground::command_long;
 use mavlink::dialects::ardupilotmega::{MavDataStream, MavMessage, REQUEST_DATA_STREAM_DATA};
 
-use crate::ground::command_long;
 use crate::messages;
 use crate::report::Autopilot;
 

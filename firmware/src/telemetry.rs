@@ -3,7 +3,7 @@
 //! depth frame at its timestamp. It decides nothing; the session and the view cycle read
 //! it.
 //!
-//! Only the flight controller's link carries telemetry ([`crate::mavparse::Via::carries_telemetry`]):
+//! Only the flight controller's link carries telemetry ([`hestia_mavlink::mavparse::Via::carries_telemetry`]):
 //! frames off the ground link are never believed, whatever ids they claim. From that link
 //! only the pinned autopilot (its system and component) reports position, attitude,
 //! state and acknowledgements; the gimbal may be another component of its system.
@@ -13,6 +13,7 @@
 use std::time::Duration;
 
 use hestia_core::{CameraPose, Vec3};
+use hestia_mavlink::mavparse::Received;
 use mavlink::dialects::ardupilotmega::{
     COMMAND_ACK_DATA, HEARTBEAT_DATA, MavAutopilot, MavLandedState, MavMessage, MavModeFlag,
     MavSeverity,
@@ -21,7 +22,6 @@ use mavlink::dialects::ardupilotmega::{
 use crate::frames::{self, LocalFrame};
 use crate::gimbal::Pointing;
 use crate::history::{Angle, History};
-use crate::mavparse::Received;
 use crate::reference::Reference;
 use crate::report::Autopilot;
 use crate::streams::{LastHeard, Streams};

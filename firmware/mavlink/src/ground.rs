@@ -8,9 +8,20 @@
 //!   ([`ModelAction`]), params 2 and 3 the uploaded file's CRC32 as its high and low 16
 //!   bits (a float carries 24 bits exactly, not 32). A `COMMAND_LONG` cannot carry a file
 //!   name, so activation names the upload by its CRC32: exactly one file in the models
-//!   directory must have it.
+//!   directory must have it. The answer to a model command ends with the active model's
+//!   SHA-256 as two STATUSTEXT lines ([`SHA_LINE`]), which `hestia flash` joins.
+//!
+//! A ground station speaks as [`GCS_SYSTEM`], [`GCS_COMPONENT`].
 
 use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd, MavMessage};
+
+/// A ground station's MAVLink system id.
+pub const GCS_SYSTEM: u8 = 255;
+/// A ground station's component id (`MAV_COMP_ID_MISSIONPLANNER`).
+pub const GCS_COMPONENT: u8 = 190;
+
+/// How the two SHA-256 status lines start.
+pub const SHA_LINE: [&str; 2] = ["sha256 1/2 ", "sha256 2/2 "];
 
 /// Hestia's model command.
 pub const MODEL_COMMAND: MavCmd = MavCmd::MAV_CMD_USER_1;

@@ -17,9 +17,9 @@ use hestia_core::limits::FlightLimits;
 use hestia_core::planner::Viewpoint;
 use hestia_core::schedule::HSchedule;
 use hestia_core::{Intrinsics, SceneBox, Vec3};
+use hestia_mavlink::link::Endpoint;
 use thiserror::Error;
 
-use crate::link::Endpoint;
 use crate::planners::PlannerName;
 use crate::safety::GuardLimits;
 
@@ -88,16 +88,16 @@ pub struct Mavlink {
     /// Ask the autopilot for the telemetry streams.
     pub request_streams: bool,
     /// The signing key (read and checked at start-up) and our link id; `None`: unsigned.
-    pub signing: Option<(crate::signing::SigningKey, u8)>,
+    pub signing: Option<(hestia_mavlink::signing::SigningKey, u8)>,
 }
 
 impl Mavlink {
     /// What the flight controller's link carries: only the flight controller's traffic
     /// when the ground has its own link, else both.
-    pub fn flight_controller_via(&self) -> crate::mavparse::Via {
+    pub fn flight_controller_via(&self) -> hestia_mavlink::mavparse::Via {
         match self.ground {
-            Some(_) => crate::mavparse::Via::FlightController,
-            None => crate::mavparse::Via::Shared,
+            Some(_) => hestia_mavlink::mavparse::Via::FlightController,
+            None => hestia_mavlink::mavparse::Via::Shared,
         }
     }
 }
@@ -426,7 +426,7 @@ source = "none"
 
     #[test]
     fn a_ground_endpoint_separates_the_links() {
-        use crate::mavparse::Via;
+        use hestia_mavlink::mavparse::Via;
         let shared = with("").unwrap();
         assert!(shared.mavlink.ground.is_none());
         assert_eq!(shared.mavlink.flight_controller_via(), Via::Shared);

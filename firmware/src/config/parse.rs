@@ -139,7 +139,7 @@ fn mavlink(m: MavlinkFile) -> Result<Mavlink, ConfigError> {
     in_range("mavlink.setpoint_rate_hz", m.setpoint_rate_hz, 10.0, 50.0)?;
     let signing = match &m.signing_key_file {
         Some(path) => {
-            let key = crate::signing::SigningKey::load(path)
+            let key = hestia_mavlink::signing::SigningKey::load(path)
                 .map_err(|e| invalid("mavlink.signing_key_file", e.to_string()))?;
             Some((key, m.signing_link_id))
         }

@@ -7,11 +7,9 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
+use hestia_mavlink::ftp::{FtpServer, Nak, NakError, PAYLOAD_LEN, Payload, Sender};
+use hestia_mavlink::mavparse::Received;
 use mavlink::dialects::ardupilotmega::{FILE_TRANSFER_PROTOCOL_DATA, MavMessage};
-
-use super::server::Sender;
-use super::{FtpServer, Nak, NakError, PAYLOAD_LEN, Payload};
-use crate::mavparse::Received;
 
 /// A sender's sessions are closed after this long without a request from it (ArduPilot:
 /// about 20 s).
@@ -111,10 +109,10 @@ fn message(payload: [u8; PAYLOAD_LEN], (system, component): (u8, u8)) -> MavMess
 
 #[cfg(test)]
 mod tests {
+    use hestia_mavlink::ftp::{FtpLimits, Opcode};
     use mavlink::{MavHeader, MavlinkVersion};
 
     use super::*;
-    use crate::ftp::{FtpLimits, Opcode};
 
     fn request(opcode: Opcode, target: (u8, u8)) -> Received {
         request_from((255, 190), opcode, b"/", target)
@@ -135,7 +133,7 @@ mod tests {
                 payload: p.encode(),
             }),
             version: MavlinkVersion::V2,
-            via: crate::mavparse::Via::Ground,
+            via: hestia_mavlink::mavparse::Via::Ground,
             from: None,
         }
     }

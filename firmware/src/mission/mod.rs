@@ -21,12 +21,12 @@
 use std::time::Duration;
 
 use hestia_core::VoxelGrid;
+use hestia_mavlink::mavparse::{MalformedCounts, Received};
 
 use crate::camera::{CameraError, Frame};
 use crate::clock::Clock;
 use crate::config::Config;
 use crate::fallback::PlannerWithFallback;
-use crate::mavparse::{MalformedCounts, Received};
 pub use crate::output::Output;
 use crate::planners::G;
 use crate::recorder::{Level, Record};

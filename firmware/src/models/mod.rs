@@ -7,7 +7,7 @@
 //! models/            the MAVLink FTP root: uploads land here, nothing here is flown
 //! active/state.json  which model is active and which was before (written atomically)
 //! active/<sha256>.onnx  the active and previous models, copied in whole and fsynced
-//! signing-timestamp.json  the MAVLink signing timestamp across restarts (crate::signing::persist)
+//! signing-timestamp.json  the MAVLink signing timestamp across restarts (hestia_mavlink::signing::persist)
 //! ```
 //!
 //! Activation ([`store::ModelStore::activate`]) finds the upload by its CRC32, checks it
@@ -22,9 +22,8 @@ pub mod worker;
 
 use std::path::PathBuf;
 
+use hestia_mavlink::ground::ModelAction;
 use serde::{Deserialize, Serialize};
-
-use crate::ground::ModelAction;
 
 /// A model the store holds.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

@@ -5,12 +5,12 @@ use std::fs::{self, File};
 use std::io::{Read as _, Write as _};
 use std::path::{Path, PathBuf};
 
+use hestia_mavlink::ftp::FtpCrc32;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use super::ActiveModel;
 use super::check::Checked;
-use crate::ftp::FtpCrc32;
 
 const STATE_FILE: &str = "state.json";
 const INCOMING: &str = ".incoming.tmp";
@@ -286,7 +286,7 @@ fn copy_synced(from: &Path, to: &Path) -> std::io::Result<(u32, String, u64)> {
     Ok((crc.finish(), hex(&sha.finalize()), bytes))
 }
 
-/// The CRC32 MAVLink FTP's CalcFileCRC32 answers with (see [`crate::ftp::crc`]) of a file.
+/// The CRC32 MAVLink FTP's CalcFileCRC32 answers with (see [`hestia_mavlink::ftp::crc`]) of a file.
 pub fn crc32_of(path: &Path) -> std::io::Result<u32> {
     let mut crc = FtpCrc32::new();
     each_chunk(path, |piece| {
@@ -318,7 +318,7 @@ fn sync_dir(dir: &Path) -> std::io::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ftp::ftp_crc32;
+    use hestia_mavlink::ftp::ftp_crc32;
 
     fn checked() -> Result<Checked, String> {
         Ok(Checked {

@@ -4,12 +4,13 @@
 use std::sync::{Arc, Mutex, mpsc};
 use std::time::Duration;
 
+use hestia_mavlink::ground::ModelAction;
+
 use super::check;
 use super::store::{ModelStore, Step};
 use super::{ActiveModel, ModelDone};
 use crate::config::CheckLimits;
 use crate::config::Config;
-use crate::ground::ModelAction;
 
 /// Model actions run here, on a worker thread, so the loop keeps its heartbeat and
 /// setpoint rates while a child process checks a model and the store writes it.

@@ -14,14 +14,14 @@ pub mod refusals;
 
 use std::time::Duration;
 
+use hestia_mavlink::ground::{self, Addressed, GroundCommand, ModelAction, SHA_LINE};
+use hestia_mavlink::mavparse::ReplyTo;
 use mavlink::dialects::ardupilotmega::{MavResult, MavSeverity, MavState};
 
 use crate::clock::Clock;
 use crate::config::Config;
 use crate::fallback::PlannerWithFallback;
 use crate::frames::LocalFrame;
-use crate::ground::{self, Addressed, GroundCommand, ModelAction};
-use crate::mavparse::ReplyTo;
 use crate::messages;
 use crate::mission::{Input, Mission};
 use crate::models::{ActiveModel, ModelDone};
@@ -438,9 +438,6 @@ pub fn model_status_lines(m: &ActiveModel) -> [String; 3] {
         format!("{}{}", SHA_LINE[1], &m.sha256[half..]),
     ]
 }
-
-/// How the two SHA-256 status lines start.
-pub const SHA_LINE: [&str; 2] = ["sha256 1/2 ", "sha256 2/2 "];
 
 /// A name short enough to leave room for the hash in a STATUSTEXT.
 fn short(name: &str) -> &str {

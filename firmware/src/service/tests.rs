@@ -6,13 +6,13 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use hestia_core::planner::{Frontier, PlanContext, PlanError, Planner, Viewpoint};
+use hestia_mavlink::ground::{ModelAction, command_long, model_command};
+use hestia_mavlink::mavparse::Received;
 use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, MavResult};
 use mavlink::{MavHeader, MavlinkVersion};
 
 use super::*;
 use crate::clock::ManualClock;
-use crate::ground::{ModelAction, command_long, model_command};
-use crate::mavparse::Received;
 use crate::mission::tests::{Rig, Subject, config};
 use crate::planners::{BoxedPlanner, G, PlannerName};
 use crate::report::Autopilot;
@@ -55,7 +55,7 @@ fn from_gcs(message: MavMessage) -> Received {
         },
         message,
         version: MavlinkVersion::V2,
-        via: crate::mavparse::Via::Shared,
+        via: hestia_mavlink::mavparse::Via::Shared,
         from: None,
     }
 }

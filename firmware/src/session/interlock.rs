@@ -88,7 +88,7 @@ mod tests {
 
     use super::*;
     use crate::frames::LocalFrame;
-    use crate::mavparse::{Received, Via};
+    use hestia_mavlink::mavparse::{Received, Via};
 
     fn heartbeat(sys: u8, autopilot: MavAutopilot, mode: u32, armed: bool) -> Received {
         let base_mode = if armed {

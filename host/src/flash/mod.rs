@@ -8,36 +8,28 @@
 //! 1. a heartbeat as a ground station (so the router learns where we are), then the
 //!    companion's heartbeat, so a wrong URL or target fails in seconds, not after an
 //!    upload's worth of retries;
-//! 2. the upload as `/<file name>` ([`ftp_client`]: pipelined writes, then the server's
-//!    CRC32 compared with the local one);
-//! 3. the model command ([`hestia_firmware::ground::model_command`]), resent with
+//! 2. the upload as `/<file name>` ([`hestia_mavlink::ftp::client`]: pipelined writes,
+//!    then the server's CRC32 compared with the local one);
+//! 3. the model command ([`hestia_mavlink::ground::model_command`]), resent with
 //!    a higher `confirmation` until the companion acknowledges it (IN_PROGRESS while it
 //!    checks the model in a child process), then its final answer;
 //! 4. the active model's SHA-256 from its two STATUSTEXT halves
-//!    ([`hestia_firmware::service::SHA_LINE`]), compared with the local file's.
-
-pub mod ftp_client;
+//!    ([`hestia_mavlink::ground::SHA_LINE`]), compared with the local file's.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use hestia_firmware::ftp::ftp_crc32;
-use hestia_firmware::ground::{MODEL_COMMAND, ModelAction, model_command};
-use hestia_firmware::link::{Endpoint, Link, Via};
 use hestia_firmware::messages;
-use hestia_firmware::service::SHA_LINE;
-use hestia_firmware::signing::SigningKey;
+use hestia_mavlink::ftp::{FtpClient, FtpOptions, Progress, ftp_crc32};
+use hestia_mavlink::ground::{
+    GCS_COMPONENT, GCS_SYSTEM, MODEL_COMMAND, ModelAction, SHA_LINE, model_command,
+};
+use hestia_mavlink::link::{Endpoint, Link, Via};
+use hestia_mavlink::signing::SigningKey;
 use mavlink::dialects::ardupilotmega::{MavMessage, MavResult, MavState};
 use sha2::{Digest, Sha256};
-
-use ftp_client::{FtpClient, FtpOptions, Progress};
-
-/// A ground station's MAVLink system id.
-pub const GCS_SYSTEM: u8 = 255;
-/// Our component id (`MAV_COMP_ID_MISSIONPLANNER`).
-pub const GCS_COMPONENT: u8 = 190;
 
 /// How long the companion's heartbeat may take to show.
 const HEARTBEAT_TIMEOUT: Duration = Duration::from_secs(15);
@@ -254,7 +246,7 @@ fn gcs_heartbeat() -> MavMessage {
 }
 
 /// The sender of a frame.
-fn from(r: &hestia_firmware::mavparse::Received) -> (u8, u8) {
+fn from(r: &hestia_mavlink::mavparse::Received) -> (u8, u8) {
     (
         u8::try_from(r.header.system_id).unwrap_or(0),
         r.header.component_id,

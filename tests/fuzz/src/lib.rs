@@ -9,10 +9,10 @@ use std::path::Path;
 
 use hestia_firmware::camera;
 use hestia_firmware::config::Config;
-use hestia_firmware::ftp::server::{FtpLimits, FtpServer};
-use hestia_firmware::ftp::wire::PAYLOAD_LEN;
-use hestia_firmware::mavparse::{self, MalformedCounts};
-use hestia_firmware::signing::{SigningCounts, SigningKey, Verifier};
+use hestia_mavlink::ftp::server::{FtpLimits, FtpServer};
+use hestia_mavlink::ftp::wire::PAYLOAD_LEN;
+use hestia_mavlink::mavparse::{self, MalformedCounts};
+use hestia_mavlink::signing::{SigningCounts, SigningKey, Verifier};
 use hestia_sim::mesh;
 
 pub mod seeds;

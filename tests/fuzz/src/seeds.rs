@@ -6,9 +6,9 @@
 use std::path::{Path, PathBuf};
 
 use hestia_firmware::camera::Frame;
-use hestia_firmware::ftp::wire::{Opcode, Payload};
-use hestia_firmware::mavparse::{encode_v2, encode_v2_signed};
-use hestia_firmware::signing::{Signer, SigningKey};
+use hestia_mavlink::ftp::wire::{Opcode, Payload};
+use hestia_mavlink::mavparse::{encode_v2, encode_v2_signed};
+use hestia_mavlink::signing::{Signer, SigningKey};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{self as apm, MavMessage};
 

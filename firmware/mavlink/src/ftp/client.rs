@@ -1,7 +1,7 @@
 //! A MAVLink FTP client over the companion's MAVLink link: what `hestia flash` uploads a
 //! model with, and what the end-to-end tests time uploads with.
 //!
-//! The wire format is the server's own ([`hestia_firmware::ftp::wire`]), and so is the
+//! The wire format is the server's own ([`super::wire`]), and so is the
 //! CRC the upload is checked with ([`ftp_crc32`], MAVLink FTP's convention, not zlib's).
 //!
 //! Why writes are pipelined: a ground link loses datagrams, and each WriteFile carries
@@ -21,13 +21,12 @@
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-use hestia_firmware::ftp::{
-    MAX_DATA, Nak, NakError, Opcode, PAYLOAD_LEN, Payload, WireError, ftp_crc32,
-};
-use hestia_firmware::link::Link;
-use hestia_firmware::mavparse::Received;
 use mavlink::dialects::ardupilotmega::{FILE_TRANSFER_PROTOCOL_DATA, MavMessage};
 use thiserror::Error;
+
+use super::{MAX_DATA, Nak, NakError, Opcode, PAYLOAD_LEN, Payload, WireError, ftp_crc32};
+use crate::link::Link;
+use crate::mavparse::Received;
 
 /// Why an FTP operation failed.
 #[derive(Debug, Error)]

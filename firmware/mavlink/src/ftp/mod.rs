@@ -1,5 +1,5 @@
 //! MAVLink FTP (the "File Transfer Protocol" service, carried in FILE_TRANSFER_PROTOCOL
-//! messages): the onboard server, and the wire format a ground client shares with it.
+//! messages): the server core, the client, and the wire format they share.
 //!
 //! The program hands each FILE_TRANSFER_PROTOCOL `payload` addressed to it to
 //! [`FtpServer::handle_from`], with its sender's (system, component), and sends back what
@@ -16,15 +16,20 @@
 //! - [`jail`]: request paths resolved under the root, escapes refused;
 //! - [`server`]: sessions and resends per sender, bursts, the quota, and the file
 //!   operations;
-//! - [`endpoint`]: the server on the MAVLink link (addressing, refused while flying).
+//! - [`client`]: the ground side over a [`Link`](crate::link::Link) (pipelined writes,
+//!   the CRC check), what `hestia flash` uploads with; its tests run it against
+//!   [`server`] on loopback.
+//!
+//! The companion puts the server on its MAVLink link behind its own endpoint
+//! (`hestia_firmware::ftp::FtpEndpoint`: addressing, refused while flying).
 //!
 //! The protocol is mavlink.io's; where it leaves room, [`server`] documents what was
 //! chosen to work with PX4's and ArduPilot's clients' expectations, pymavlink's mavftp
 //! and MAVSDK.
 
+pub mod client;
 pub mod crc;
 mod disk;
-pub mod endpoint;
 pub mod jail;
 pub mod listing;
 pub mod server;
@@ -33,8 +38,8 @@ pub mod wire;
 #[cfg(test)]
 mod tests;
 
+pub use client::{FtpClient, FtpClientError, FtpOptions, Progress, UploadReport};
 pub use crc::{FtpCrc32, ftp_crc32};
-pub use endpoint::FtpEndpoint;
 pub use jail::{Jail, JailError, Resolved};
 pub use listing::{DirEntry, ListingError};
 pub use server::{

@@ -234,14 +234,12 @@ fn the_saver_writes_at_once_then_every_interval_and_at_the_end() {
         Some(10),
         "the second tick was not due"
     );
-    let clock = crate::clock::ManualClock::new();
-    use crate::clock::Clock as _;
     let mut saver = TimestampSaver::new(file.clone());
-    saver.tick(clock.now(), 30);
-    clock.advance(persist::SAVE_EVERY);
+    saver.tick(Duration::ZERO, 30);
+    let now = persist::SAVE_EVERY;
     // The first write may still be running: the due write starts at a later turn.
     for _ in 0..2000 {
-        saver.tick(clock.now(), 40);
+        saver.tick(now, 40);
         if file.load().unwrap() == Some(40) {
             break;
         }

@@ -84,7 +84,7 @@ pub(crate) fn rx(message: MavMessage) -> Received {
         },
         message,
         version: MavlinkVersion::V2,
-        via: crate::mavparse::Via::FlightController,
+        via: hestia_mavlink::mavparse::Via::FlightController,
         from: None,
     }
 }

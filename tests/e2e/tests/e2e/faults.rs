@@ -200,8 +200,8 @@ fn a_flood_of_unsigned_commands_at_a_keyed_ground_link_keeps_setpoints_flowing()
 /// companion's one shared link (unkeyed) or at its own ground link (keyed: each frame
 /// refused unsigned). The mission completes, the streams keep their bounds.
 fn command_flood(keyed: bool) {
-    use hestia_firmware::ground::command_long;
-    use hestia_firmware::mavparse::encode_v2;
+    use hestia_mavlink::ground::command_long;
+    use hestia_mavlink::mavparse::encode_v2;
     use mavlink::MavHeader;
     use mavlink::dialects::ardupilotmega::MavCmd;
     let _one = serial();

@@ -7,9 +7,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use hestia_e2e::{Flavour, Flown, Impairment, Run, RunOpts, bin, note, serial};
-use hestia_firmware::ground::command_long;
-use hestia_firmware::link::{Endpoint, Link};
-use hestia_host::flash::{GCS_COMPONENT, GCS_SYSTEM};
+use hestia_mavlink::ground::{GCS_COMPONENT, GCS_SYSTEM, command_long};
+use hestia_mavlink::link::{Endpoint, Link};
 use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, MavResult};
 
 use crate::faults::{SETPOINT_GAP_S, assert_streams_within};

@@ -10,13 +10,12 @@ use std::time::{Duration, Instant};
 
 use hestia_e2e::proxy::LossyProxy;
 use hestia_e2e::{Flavour, Run, RunOpts, VehicleEvent, bin, note, serial};
-use hestia_firmware::ftp::ftp_crc32;
-use hestia_firmware::ground::command_long;
-use hestia_firmware::link::{Endpoint, Link};
-use hestia_firmware::mavparse::Received;
 use hestia_firmware::messages;
-use hestia_host::flash::ftp_client::{FtpClient, FtpOptions, UploadReport};
-use hestia_host::flash::{GCS_COMPONENT, GCS_SYSTEM};
+use hestia_mavlink::ftp::client::{FtpClient, FtpOptions, UploadReport};
+use hestia_mavlink::ftp::ftp_crc32;
+use hestia_mavlink::ground::{GCS_COMPONENT, GCS_SYSTEM, command_long};
+use hestia_mavlink::link::{Endpoint, Link};
+use hestia_mavlink::mavparse::Received;
 use mavlink::dialects::ardupilotmega::{
     MavCmd, MavMessage, MavModeFlag, MavResult, MavState, MavType,
 };

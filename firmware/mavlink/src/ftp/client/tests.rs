@@ -1,4 +1,4 @@
-//! The client against the firmware's own FTP server on loopback, with datagrams lost
+//! The client against the server core ([`crate::ftp::server`]) on loopback, with datagrams lost
 //! both ways: the pipelined upload must finish, resends and all, with the right bytes.
 
 use std::net::SocketAddr;
@@ -6,10 +6,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 
-use hestia_firmware::ftp::{FtpLimits, FtpServer};
-use hestia_firmware::link::Endpoint;
-
 use super::*;
+use crate::ftp::{FtpLimits, FtpServer};
+use crate::link::Endpoint;
 
 /// Deterministic "random" bits: SplitMix64.
 fn mix(mut z: u64) -> u64 {
@@ -24,7 +23,7 @@ fn lost(seed: u64, n: u64, loss: f64) -> bool {
     (mix(seed ^ mix(n)) >> 11) as f64 / (1u64 << 53) as f64 <= loss
 }
 
-/// The firmware's FTP server as component (1, 191) on a UDP port, losing `loss` of the
+/// The FTP server as component (1, 191) on a UDP port, losing `loss` of the
 /// requests it receives and of the answers it sends.
 struct Server {
     addr: SocketAddr,

@@ -1,8 +1,8 @@
 //! A MAVLink FTP client over the companion's MAVLink link: what `hestia flash` uploads a
 //! model with, and what the end-to-end tests time uploads with.
 //!
-//! The wire format is the server's own ([`super::wire`]), and so is the
-//! CRC the upload is checked with ([`ftp_crc32`], MAVLink FTP's convention, not zlib's).
+//! The wire format is the server's own ([`super::wire`]), and so is the CRC the upload
+//! is checked with ([`ftp_crc32`], MAVLink FTP's convention, not zlib's).
 //!
 //! Why writes are pipelined: a ground link loses datagrams, and each WriteFile carries
 //! 239 bytes, so a client that waits for every ACK before the next write spends a round

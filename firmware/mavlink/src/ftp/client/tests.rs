@@ -1,5 +1,6 @@
-//! The client against the server core ([`crate::ftp::server`]) on loopback, with datagrams lost
-//! both ways: the pipelined upload must finish, resends and all, with the right bytes.
+//! The client against the server core ([`crate::ftp::server`]) on loopback, with
+//! datagrams lost both ways: the pipelined upload must finish, resends and all, with the
+//! right bytes.
 
 use std::net::SocketAddr;
 use std::sync::Arc;
@@ -23,8 +24,8 @@ fn lost(seed: u64, n: u64, loss: f64) -> bool {
     (mix(seed ^ mix(n)) >> 11) as f64 / (1u64 << 53) as f64 <= loss
 }
 
-/// The FTP server as component (1, 191) on a UDP port, losing `loss` of the
-/// requests it receives and of the answers it sends.
+/// The FTP server as component (1, 191) on a UDP port, losing `loss` of the requests it
+/// receives and of the answers it sends.
 struct Server {
     addr: SocketAddr,
     stop: Arc<AtomicBool>,

@@ -1,45 +1,9 @@
-//! MAVLink FTP (the "File Transfer Protocol" service, carried in FILE_TRANSFER_PROTOCOL
-//! messages): the onboard server, and the wire format a ground client shares with it.
+//! MAVLink FTP on the companion's link: the server core ([`hestia_mavlink::ftp`], which
+//! the client `hestia flash` uploads with is tested against) behind a thin endpoint of
+//! the program's own: addressing, each sender's idle reset, refused while flying.
 //!
-//! The program hands each FILE_TRANSFER_PROTOCOL `payload` addressed to it to
-//! [`FtpServer::handle_from`], with its sender's (system, component), and sends back what
-//! it returns, in order, to that sender; the server keeps every file under one root
-//! directory, within a total quota, and never panics on what it is sent. Sessions and
-//! resends are each sender's own. Uploaded files are written in place (a refused upload
-//! is removed); whatever activates them checks their CRC/SHA first.
-//!
-//! One module per idea:
-//!
-//! - [`wire`]: the 251-byte payload, opcodes, NAK error codes (pure; the client uses it);
-//! - [`listing`]: ListDirectory's entry format (pure; both ends);
-//! - [`crc`]: the CRC32 CalcFileCRC32 answers with (PX4's and ArduPilot's, not zlib's);
-//! - [`jail`]: request paths resolved under the root, escapes refused;
-//! - [`server`]: sessions and resends per sender, bursts, the quota, and the file
-//!   operations;
-//! - [`endpoint`]: the server on the MAVLink link (addressing, refused while flying).
-//!
-//! The protocol is mavlink.io's; where it leaves room, [`server`] documents what was
-//! chosen to work with PX4's and ArduPilot's clients' expectations, pymavlink's mavftp
-//! and MAVSDK.
+//! - [`endpoint`]: the server on the MAVLink link.
 
-pub mod crc;
-mod disk;
 pub mod endpoint;
-pub mod jail;
-pub mod listing;
-pub mod server;
-pub mod wire;
 
-#[cfg(test)]
-mod tests;
-
-pub use crc::{FtpCrc32, ftp_crc32};
 pub use endpoint::FtpEndpoint;
-pub use jail::{Jail, JailError, Resolved};
-pub use listing::{DirEntry, ListingError};
-pub use server::{
-    BURST_PACKETS, FtpError, FtpLimits, FtpServer, ONLY_SENDER, RESEND_SENDERS, Sender,
-};
-pub use wire::{
-    Data, HEADER_LEN, MAX_DATA, Nak, NakError, Opcode, PAYLOAD_LEN, Payload, RawHeader, WireError,
-};

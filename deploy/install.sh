@@ -15,6 +15,9 @@
 #      config to /usr/share/hestia/hestia.toml.example, and /etc/hestia/hestia.toml ONLY
 #      IF ABSENT (an operator's config is never overwritten);
 #   4. checks the installed config as the `hestia` user (so it can read it);
+#      With them, the RealSense bridge (/usr/lib/hestia/hestia_realsense.py), its unit
+#      (hestia-realsense.service, installed but NOT enabled: enable it on a vehicle with
+#      a RealSense) and the camera's example config (/usr/share/hestia/d435i.toml.example);
 #   5. installs /etc/systemd/system/hestia-firmware.service, `systemctl daemon-reload`,
 #      enables and restarts the service. The service starts idle: it waits for a ground
 #      station's MAV_CMD_MISSION_START, so this never starts a mission. It refuses to
@@ -37,6 +40,8 @@ readonly DOC_DIR=/usr/share/doc/hestia
 readonly CONFIG_DIR=/etc/hestia
 readonly CONFIG_DEST=/etc/hestia/hestia.toml
 readonly UNIT_DEST=/etc/systemd/system/hestia-firmware.service
+readonly BRIDGE_DIR=/usr/lib/hestia
+readonly BRIDGE_UNIT=hestia-realsense.service
 
 SCRIPT_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 readonly SCRIPT_DIR
@@ -50,6 +55,14 @@ MODELS_DIR=""
 CONFIG_SRC="$SCRIPT_DIR/hestia.toml"
 UNIT_SRC="$SCRIPT_DIR/$UNIT_NAME"
 README_SRC="$SCRIPT_DIR/README.md"
+# The camera bridge: beside this script in a bundle, else the repository's.
+BRIDGE_SRC=""
+for b in "$SCRIPT_DIR/hestia_realsense.py" "$SCRIPT_DIR/../firmware/bridges/realsense/hestia_realsense.py"; do
+    if [ -f "$b" ]; then
+        BRIDGE_SRC=$b
+        break
+    fi
+done
 
 info() { printf '==> %s\n' "$*"; }
 note() { printf '    %s\n' "$*"; }
@@ -278,6 +291,22 @@ fi
 
 run install -m 0644 "$UNIT_SRC" "$ROOT$UNIT_DEST"
 note "$UNIT_DEST"
+
+# The RealSense bridge and its unit: installed, not enabled (pyrealsense2 is the
+# operator's to install, deploy/README.md "A real depth camera").
+if [ -n "$BRIDGE_SRC" ] && [ -f "$SCRIPT_DIR/$BRIDGE_UNIT" ]; then
+    run install -d -m 0755 "$ROOT$BRIDGE_DIR"
+    run install -m 0755 "$BRIDGE_SRC" "$ROOT$BRIDGE_DIR/hestia_realsense.py"
+    note "$BRIDGE_DIR/hestia_realsense.py"
+    run install -m 0644 "$SCRIPT_DIR/$BRIDGE_UNIT" "$ROOT/etc/systemd/system/$BRIDGE_UNIT"
+    note "/etc/systemd/system/$BRIDGE_UNIT (not enabled: systemctl enable --now $BRIDGE_UNIT on a vehicle with a RealSense)"
+    if [ -f "$SCRIPT_DIR/d435i.toml" ]; then
+        run install -m 0644 "$SCRIPT_DIR/d435i.toml" "$ROOT$SHARE_DIR/d435i.toml.example"
+        note "$SHARE_DIR/d435i.toml.example"
+    fi
+else
+    warn "no hestia_realsense.py or $BRIDGE_UNIT here: the RealSense bridge is not installed"
+fi
 
 # ---------------------------------------------------------------------------------------
 # 4. The installed config, as the service will read it.

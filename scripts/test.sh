@@ -57,6 +57,13 @@ fi
 phase "python venv ($venv), beside the build"
 venv_log=$(mktemp)
 (
+    # pyrealsense2's and Open3D's wheels load the system's libusb-1.0 even without a
+    # device; Debian's libusb-1.0-0 where it is missing and we may install it.
+    if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1\.0\.so\.0' && [ "$(id -u)" = 0 ] &&
+        command -v apt-get >/dev/null; then
+        apt-get install -y -q libusb-1.0-0 || { apt-get update -q && apt-get install -y -q libusb-1.0-0; } ||
+            echo "libusb-1.0-0 could not be installed: the RealSense and Open3D tests will fail"
+    fi
     [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
     "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
         -r tests/requirements.txt

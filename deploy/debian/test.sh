@@ -51,6 +51,8 @@ check "the config: root:hestia 0640" [ "$(mode_owner /etc/hestia/hestia.toml)" =
 check "the state directory: hestia:hestia 0750" [ "$(mode_owner /var/lib/hestia)" = "750 $uid:$gid" ]
 unit=/usr/lib/systemd/system/hestia-firmware.service
 check "the unit is where packages put theirs" [ -f "$R$unit" ]
+check "the RealSense bridge and its unit" test -x "$R/usr/lib/hestia/hestia_realsense.py" -a -f "$R/usr/lib/systemd/system/hestia-realsense.service"
+check "the D435i example config" [ -f "$R/usr/share/hestia/d435i.toml.example" ]
 check "dpkg knows the package" sh -c "dpkg --root='$R' -s hestia-companion | grep -q '^Status: install ok installed'"
 check "the config is a conffile" sh -c "dpkg --root='$R' -s hestia-companion | grep -q '/etc/hestia/hestia.toml'"
 

@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, TryRecvError};
 use std::time::Duration;
 
+pub use hestia_wire::FrameClock;
 use hestia_wire::{self as wire, CaptureRequest, FrameHeader, FrameView, WireError};
 use thiserror::Error;
 
@@ -21,8 +22,12 @@ use thiserror::Error;
 pub struct Frame {
     /// Sequence number of the request it answers.
     pub seq: u32,
-    /// Capture time, microseconds of the flight controller's clock (`time_boot_ms` base).
+    /// Capture time, microseconds of `clock`: the flight controller's (`time_boot_ms`
+    /// base) once posed; a camera bridge's frames come in the companion's
+    /// `CLOCK_MONOTONIC` and are mapped by TIMESYNC (`crate::timesync`) on arrival.
     pub timestamp_us: u64,
+    /// Which clock `timestamp_us` is in.
+    pub clock: FrameClock,
     /// Width in pixels.
     pub width: u32,
     /// Height in pixels.
@@ -39,6 +44,7 @@ impl Frame {
         Self {
             seq: v.header.seq,
             timestamp_us: v.header.timestamp_us,
+            clock: v.header.clock,
             width: v.header.width.into(),
             height: v.header.height.into(),
             depth: v.depths().collect(),
@@ -61,6 +67,7 @@ impl Frame {
         let header = FrameHeader {
             seq: self.seq,
             timestamp_us: self.timestamp_us,
+            clock: self.clock,
             width: u16::try_from(self.width).map_err(|_| WireError::Encode)?,
             height: u16::try_from(self.height).map_err(|_| WireError::Encode)?,
         };
@@ -370,6 +377,7 @@ impl DepthCamera for ReplayCamera {
                 let mut f = Frame::from_view(&view);
                 f.seq = seq;
                 f.timestamp_us = fc_time_us;
+                f.clock = FrameClock::Vehicle;
                 self.ready = Some(f);
                 Ok(())
             }
@@ -459,6 +467,7 @@ mod tests {
         Frame {
             seq,
             timestamp_us: 5_000_000,
+            clock: FrameClock::Vehicle,
             width: 4,
             height: 3,
             depth: (0..12).map(|i| i as f32).collect(),

@@ -9,19 +9,41 @@ use std::time::{Duration, Instant};
 pub trait Clock {
     /// Time since an arbitrary fixed start; never goes backwards.
     fn now(&self) -> Duration;
+
+    /// What the machine's `CLOCK_MONOTONIC` read when [`Clock::now`] read zero, so a
+    /// time another process took from it (a camera bridge's frame stamps) is
+    /// `stamp - monotonic_origin()` in this clock. Zero unless the clock is the system's
+    /// (a test's clock is its own monotonic clock).
+    fn monotonic_origin(&self) -> Duration {
+        Duration::ZERO
+    }
 }
 
 /// The operating system's monotonic clock, counted from construction.
 #[derive(Debug, Clone, Copy)]
 pub struct SystemClock {
     start: Instant,
+    /// `CLOCK_MONOTONIC` at `start` (Rust's `Instant` reads the same clock on Linux).
+    origin: Duration,
+}
+
+/// The machine's `CLOCK_MONOTONIC` now, the clock Python's `time.monotonic_ns()` and a
+/// camera bridge stamp frames in.
+pub fn monotonic_now() -> Duration {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
+    Duration::new(
+        u64::try_from(t.tv_sec).unwrap_or(0),
+        u32::try_from(t.tv_nsec).unwrap_or(0),
+    )
 }
 
 impl SystemClock {
     /// A clock that reads zero now.
     pub fn new() -> Self {
+        let start = Instant::now();
         Self {
-            start: Instant::now(),
+            start,
+            origin: monotonic_now(),
         }
     }
 }
@@ -35,6 +57,10 @@ impl Default for SystemClock {
 impl Clock for SystemClock {
     fn now(&self) -> Duration {
         self.start.elapsed()
+    }
+
+    fn monotonic_origin(&self) -> Duration {
+        self.origin
     }
 }
 
@@ -72,11 +98,19 @@ impl<C: Clock + ?Sized> Clock for &C {
     fn now(&self) -> Duration {
         (**self).now()
     }
+
+    fn monotonic_origin(&self) -> Duration {
+        (**self).monotonic_origin()
+    }
 }
 
 impl<C: Clock + ?Sized> Clock for Box<C> {
     fn now(&self) -> Duration {
         (**self).now()
+    }
+
+    fn monotonic_origin(&self) -> Duration {
+        (**self).monotonic_origin()
     }
 }
 
@@ -99,5 +133,17 @@ mod tests {
         let a = c.now();
         let b = c.now();
         assert!(b >= a);
+    }
+
+    #[test]
+    fn system_clock_is_clock_monotonic_less_its_origin() {
+        let c = SystemClock::new();
+        std::thread::sleep(Duration::from_millis(3));
+        let (before, mono, after) = (c.now(), monotonic_now(), c.now());
+        let here = mono - c.monotonic_origin();
+        assert!(
+            here + Duration::from_micros(50) >= before && here <= after + Duration::from_micros(50),
+            "{before:?} {here:?} {after:?}"
+        );
     }
 }

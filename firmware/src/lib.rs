@@ -59,4 +59,5 @@ pub mod session;
 pub mod signing;
 pub mod streams;
 pub mod telemetry;
+pub mod timesync;
 pub mod views;

@@ -153,6 +153,7 @@ pub fn passes_unsigned(m: &MavMessage) -> bool {
             | MavMessage::GIMBAL_MANAGER_INFORMATION(_)
             | MavMessage::GIMBAL_MANAGER_STATUS(_)
             | MavMessage::RADIO_STATUS(_)
+            | MavMessage::TIMESYNC(_)
     )
 }
 

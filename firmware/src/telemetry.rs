@@ -15,7 +15,7 @@ use std::time::Duration;
 use hestia_core::{CameraPose, Vec3};
 use mavlink::dialects::ardupilotmega::{
     COMMAND_ACK_DATA, HEARTBEAT_DATA, MavAutopilot, MavLandedState, MavMessage, MavModeFlag,
-    MavSeverity,
+    MavSeverity, TIMESYNC_DATA,
 };
 
 use crate::frames::{self, LocalFrame};
@@ -25,6 +25,7 @@ use crate::mavparse::Received;
 use crate::reference::Reference;
 use crate::report::Autopilot;
 use crate::streams::{LastHeard, Streams};
+use crate::timesync::TimeSync;
 
 /// Frames may be stamped this far outside the pose history and still be posed.
 const POSE_TOLERANCE_US: u64 = 200_000;
@@ -109,6 +110,9 @@ pub(crate) struct Telemetry {
     reboots: u32,
     /// Positions dropped as stale (stamped far before the last, and not a restart).
     pub stale_positions: u64,
+    /// The flight controller's clock against ours (TIMESYNC), for frames stamped in the
+    /// companion's monotonic clock; reset with each reboot.
+    pub timesync: TimeSync,
 }
 
 impl Telemetry {
@@ -134,6 +138,7 @@ impl Telemetry {
             restart_candidate: None,
             reboots: 0,
             stale_positions: 0,
+            timesync: TimeSync::default(),
         }
     }
 
@@ -179,7 +184,34 @@ impl Telemetry {
         let mut out = self.streams.due(now, ids, fc.autopilot, last);
         out.extend(self.pointing.requests(now, ids));
         out.extend(self.reference.requests(now, ids));
+        if let Some(ts1) = self.timesync.request(now) {
+            out.push(MavMessage::TIMESYNC(TIMESYNC_DATA {
+                tc1: 0,
+                ts1,
+                target_system: fc.system,
+                target_component: fc.component,
+            }));
+        }
         out
+    }
+
+    /// The flight controller's clock (µs) at a frame's timestamp: as it is for a frame
+    /// stamped in it, through TIMESYNC for one stamped in the companion's monotonic clock
+    /// (`monotonic_origin`: that clock's reading when ours read zero). `None` before
+    /// TIMESYNC has an estimate.
+    pub fn frame_time_us(
+        &self,
+        timestamp_us: u64,
+        clock: crate::camera::FrameClock,
+        monotonic_origin: Duration,
+    ) -> Option<u64> {
+        match clock {
+            crate::camera::FrameClock::Vehicle => Some(timestamp_us),
+            crate::camera::FrameClock::Monotonic => {
+                let local = Duration::from_micros(timestamp_us).checked_sub(monotonic_origin)?;
+                self.timesync.remote_us(local)
+            }
+        }
     }
 
     /// The messages that point the camera at `pitch` (scene convention) now, as `us`.
@@ -283,6 +315,11 @@ impl Telemetry {
                 }
             }
             MavMessage::EXTENDED_SYS_STATE(s) => self.landed_state = Some(s.landed_state),
+            // An answer to our TIMESYNC (a request has tc1 = 0: the flight controller
+            // syncing itself, which we do not answer).
+            MavMessage::TIMESYNC(t) if t.tc1 != 0 => {
+                self.timesync.on_answer(t.tc1, t.ts1, now);
+            }
             _ => {}
         }
         Heard::Nothing
@@ -301,6 +338,7 @@ impl Telemetry {
                     );
                     self.restart_candidate = None;
                     self.reboots += 1;
+                    self.timesync.reset();
                     self.positions.clear();
                     self.yaws.clear();
                     self.pitches.clear();

@@ -95,6 +95,7 @@ pub fn frame_of(depth: &RawImage, gray: &RawImage, seq: u32, timestamp_us: u64) 
     ok.then(|| Frame {
         seq,
         timestamp_us,
+        clock: crate::camera::FrameClock::Vehicle,
         width: depth.width,
         height: depth.height,
         depth: depth

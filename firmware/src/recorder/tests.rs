@@ -17,6 +17,7 @@ fn frame(seq: u32) -> Frame {
     Frame {
         seq,
         timestamp_us: 1_000 * u64::from(seq),
+        clock: crate::camera::FrameClock::Vehicle,
         width: w,
         height: h,
         depth: (0..n).map(|i| i as f32 * 0.25).collect(),

@@ -1,7 +1,7 @@
 //! Capturing: requesting a frame, taking it in (posed, fused) or asking again.
 
 use super::*;
-use crate::camera::{CameraError, Frame};
+use crate::camera::{CameraError, Frame, FrameClock};
 use crate::recorder::Record;
 use crate::scan::Fused;
 
@@ -107,6 +107,35 @@ impl ViewCycle {
                 at,
                 out,
             );
+        }
+        let mut f = f;
+        if f.clock != FrameClock::Vehicle {
+            // A camera bridge's stamp: into the flight controller's clock, by TIMESYNC.
+            let origin = at.clock.monotonic_origin();
+            let Some(fc_us) = at.tel.frame_time_us(f.timestamp_us, f.clock, origin) else {
+                let waited = at.now.saturating_sub(since).as_secs_f64();
+                if waited <= at.cfg.timeouts.position_s {
+                    self.awaiting_pose = Some((f, since));
+                    return;
+                }
+                self.counts.unposed_frames += 1;
+                log::warn!(
+                    "frame {seq} is stamped in the companion's monotonic clock and TIMESYNC has no estimate of the flight controller's clock: captured again"
+                );
+                self.retry_capture(attempts, at, out);
+                return;
+            };
+            if let Some(e) = at.tel.timesync.estimate() {
+                log::info!(
+                    "frame {seq}: companion monotonic {} us is flight controller {fc_us} us (TIMESYNC offset {:.6} s, drift {:.1} ppm, best round trip {:.2} ms)",
+                    f.timestamp_us,
+                    e.offset_ns * 1e-9,
+                    e.drift * 1e6,
+                    e.best_rtt_ns as f64 * 1e-6
+                );
+            }
+            f.timestamp_us = fc_us;
+            f.clock = FrameClock::Vehicle;
         }
         let Some(pose) = at.tel.pose_at(f.timestamp_us, fixed_pitch) else {
             let waited = at.now.saturating_sub(since).as_secs_f64();

@@ -46,6 +46,17 @@ pub enum WireError {
         /// Bytes to drop (the whole frame).
         skip: usize,
     },
+    /// A frame whose header checks but names a clock this code does not know (header
+    /// bytes 6..8); the frame is skipped whole.
+    #[error("frame {seq} is stamped in an unknown clock ({code})")]
+    Clock {
+        /// The clock's code found.
+        code: u16,
+        /// The frame's sequence number.
+        seq: u32,
+        /// Bytes to drop (the whole frame).
+        skip: usize,
+    },
     /// An output buffer too small or inputs of inconsistent sizes (encoding only).
     #[error("encoding buffer or inputs have the wrong size")]
     Encode,
@@ -60,7 +71,8 @@ impl WireError {
             | WireError::HeaderCrc { skip }
             | WireError::Version { skip, .. }
             | WireError::Size { skip, .. }
-            | WireError::PayloadCrc { skip, .. } => skip,
+            | WireError::PayloadCrc { skip, .. }
+            | WireError::Clock { skip, .. } => skip,
             WireError::Encode => 0,
         }
     }

@@ -4,13 +4,47 @@ use crate::crc::{Crc32, crc32};
 use crate::header::{check_header, rd_u16, rd_u32, rd_u64, seal_header};
 use crate::{BYTES_PER_PIXEL, FRAME_HEADER_LEN, FRAME_MAGIC, MAX_DIM, MAX_PAYLOAD, WireError};
 
+/// Which clock a frame's timestamp is in (header bytes 6..8, reserved and 0 before this
+/// field existed: every earlier frame is [`FrameClock::Vehicle`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FrameClock {
+    /// The flight controller's boot clock, the timebase of MAVLink `time_boot_ms`
+    /// (the SITL camera, which runs inside the mock flight controller).
+    #[default]
+    Vehicle,
+    /// The companion computer's `CLOCK_MONOTONIC` (a camera bridge on the companion:
+    /// the firmware maps it to the flight controller's clock by TIMESYNC).
+    Monotonic,
+}
+
+impl FrameClock {
+    /// The value on the wire.
+    pub const fn code(self) -> u16 {
+        match self {
+            FrameClock::Vehicle => 0,
+            FrameClock::Monotonic => 1,
+        }
+    }
+
+    /// The clock a wire value names, `None` for one this code does not know.
+    pub const fn from_code(code: u16) -> Option<Self> {
+        match code {
+            0 => Some(FrameClock::Vehicle),
+            1 => Some(FrameClock::Monotonic),
+            _ => None,
+        }
+    }
+}
+
 /// A depth frame's header fields (the CRCs are computed, not stored here).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FrameHeader {
     /// Sequence number of the request it answers.
     pub seq: u32,
-    /// Capture time, microseconds of the vehicle's clock.
+    /// Capture time, microseconds of `clock`.
     pub timestamp_us: u64,
+    /// Which clock `timestamp_us` is in.
+    pub clock: FrameClock,
     /// Width in pixels.
     pub width: u16,
     /// Height in pixels.
@@ -46,6 +80,7 @@ impl FrameHeader {
             return Err(WireError::Encode);
         }
         let mut h = [0u8; FRAME_HEADER_LEN];
+        h[6..8].copy_from_slice(&self.clock.code().to_le_bytes());
         h[8..12].copy_from_slice(&self.seq.to_le_bytes());
         h[12..20].copy_from_slice(&self.timestamp_us.to_le_bytes());
         h[20..22].copy_from_slice(&self.width.to_le_bytes());
@@ -137,9 +172,11 @@ pub fn decode_frame(buf: &[u8]) -> Result<Option<(FrameView<'_>, usize)>, WireEr
     if !check_header(buf, &FRAME_MAGIC, FRAME_HEADER_LEN, 1)? {
         return Ok(None);
     }
-    let header = FrameHeader {
+    let code = rd_u16(buf, 6);
+    let mut header = FrameHeader {
         seq: rd_u32(buf, 8),
         timestamp_us: rd_u64(buf, 12),
+        clock: FrameClock::Vehicle,
         width: rd_u16(buf, 20),
         height: rd_u16(buf, 22),
     };
@@ -156,6 +193,13 @@ pub fn decode_frame(buf: &[u8]) -> Result<Option<(FrameView<'_>, usize)>, WireEr
     if buf.len() < total {
         return Ok(None);
     }
+    // The header checked: its length can be trusted, so a clock this code does not know
+    // costs the frame, not the stream.
+    header.clock = FrameClock::from_code(code).ok_or(WireError::Clock {
+        code,
+        seq: header.seq,
+        skip: total,
+    })?;
     let payload = &buf[FRAME_HEADER_LEN..total];
     if rd_u32(buf, 28) != crc32(payload) {
         return Err(WireError::PayloadCrc {
@@ -187,6 +231,7 @@ mod tests {
         let header = FrameHeader {
             seq,
             timestamp_us: 1_234_567_890_123,
+            clock: FrameClock::Vehicle,
             width: w,
             height: h,
         };
@@ -276,6 +321,7 @@ mod tests {
         let header = FrameHeader {
             seq: 0,
             timestamp_us: 0,
+            clock: FrameClock::Vehicle,
             width: 0,
             height: 4,
         };
@@ -283,6 +329,7 @@ mod tests {
         let big = FrameHeader {
             seq: 0,
             timestamp_us: 0,
+            clock: FrameClock::Vehicle,
             width: MAX_DIM,
             height: MAX_DIM,
         };
@@ -292,6 +339,7 @@ mod tests {
             let mut h = FrameHeader {
                 seq: 0,
                 timestamp_us: 0,
+                clock: FrameClock::Vehicle,
                 width: 2,
                 height: 2,
             }
@@ -319,6 +367,7 @@ mod tests {
         let header = FrameHeader {
             seq: 0,
             timestamp_us: 0,
+            clock: FrameClock::Vehicle,
             width: 2,
             height: 2,
         };
@@ -330,6 +379,45 @@ mod tests {
         assert_eq!(
             encode_frame(&header, &[0.0; 4], &[0; 4], &mut out[..40]),
             Err(WireError::Encode)
+        );
+    }
+
+    #[test]
+    fn the_clock_rides_in_the_reserved_field_and_old_frames_are_the_vehicles() {
+        // A version-1 frame from before the field: bytes 6..8 are 0.
+        let old = sample(8, 3, 2);
+        assert_eq!(&old[6..8], &[0, 0]);
+        let (f, _) = decode_frame(&old).unwrap().unwrap();
+        assert_eq!(f.header.clock, FrameClock::Vehicle);
+        // The companion's monotonic clock.
+        let header = FrameHeader {
+            clock: FrameClock::Monotonic,
+            ..f.header
+        };
+        let mut frame = vec![0u8; header.encoded_len()];
+        encode_frame(&header, &[0.5; 6], &[3; 6], &mut frame).unwrap();
+        assert_eq!(rd_u16(&frame, 6), 1);
+        let (g, n) = decode_frame(&frame).unwrap().unwrap();
+        assert_eq!(
+            (g.header.clock, g.header.seq, n),
+            (FrameClock::Monotonic, 8, frame.len())
+        );
+        // An unknown clock: the whole frame is dropped, the next one still decodes.
+        let mut unknown = frame.clone();
+        unknown[6] = 7;
+        let c = crc32(&unknown[0..32]);
+        unknown[32..36].copy_from_slice(&c.to_le_bytes());
+        let mut stream = unknown.clone();
+        stream.extend(sample(9, 3, 2));
+        let (seqs, errs) = drain(&stream);
+        assert_eq!(seqs, vec![9]);
+        assert_eq!(
+            errs,
+            vec![WireError::Clock {
+                code: 7,
+                seq: 8,
+                skip: unknown.len()
+            }]
         );
     }
 

@@ -26,15 +26,24 @@
 //! |-------:|-----:|------------------------------------------------------------|
 //! | 0      | 4    | magic `b"HDPF"` ([`FRAME_MAGIC`])                           |
 //! | 4      | 2    | version (u16) = 1                                           |
-//! | 6      | 2    | reserved, 0                                                 |
+//! | 6      | 2    | clock (u16) of the timestamp, [`FrameClock`]: see below     |
 //! | 8      | 4    | sequence number (u32): the request's                        |
-//! | 12     | 8    | capture timestamp (u64, microseconds of the vehicle's clock, the timebase of MAVLink `time_boot_ms` / `time_usec`) |
+//! | 12     | 8    | capture timestamp (u64, microseconds of that clock)        |
 //! | 20     | 2    | width (u16), 1..=[`MAX_DIM`]                                |
 //! | 22     | 2    | height (u16), 1..=[`MAX_DIM`]                               |
 //! | 24     | 4    | payload length (u32) = `width * height * 5`                 |
 //! | 28     | 4    | CRC-32 of the payload                                       |
 //! | 32     | 4    | CRC-32 of header bytes 0..32                                |
 //! | 36     | len  | payload                                                     |
+//!
+//! The clock field was reserved (0) when it was added, so the version stays 1 and every
+//! earlier frame decodes as the vehicle's clock:
+//!
+//! | clock | the timestamp is                                                             |
+//! |------:|------------------------------------------------------------------------------|
+//! | 0     | the flight controller's boot clock, the timebase of MAVLink `time_boot_ms` / `time_usec` (the SITL camera inside the mock flight controller) |
+//! | 1     | the companion computer's `CLOCK_MONOTONIC` (a camera bridge beside the firmware, e.g. Python's `time.monotonic_ns() // 1000`); the firmware maps it into the flight controller's clock by TIMESYNC |
+//! | other | refused: [`WireError::Clock`], the frame skipped whole                       |
 //!
 //! The payload is `width * height` z-depths (f32, metres, row-major, the
 //! `hestia_core::fusion::DepthImage` convention; 0 or non-finite = no return) followed by
@@ -63,7 +72,7 @@ mod request;
 
 pub use crc::{Crc32, crc32};
 pub use error::WireError;
-pub use frame::{FrameHeader, FrameView, decode_frame, encode_frame, payload_crc};
+pub use frame::{FrameClock, FrameHeader, FrameView, decode_frame, encode_frame, payload_crc};
 pub use gray::{gray_to_unit, quantise_gray};
 pub use request::{CaptureRequest, decode_request};
 

@@ -361,6 +361,7 @@ mod tests {
         let frame = Frame {
             seq: view as u32,
             timestamp_us: 0,
+            clock: hestia_firmware::camera::FrameClock::Vehicle,
             width: k.width,
             height: k.height,
             depth: vec![8.0; k.pixels()],

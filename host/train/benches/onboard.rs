@@ -368,6 +368,7 @@ fn recorder_cost(poses: &[CameraPose], frames: &[Vec<f32>]) {
     let frame = |i: usize| Frame {
         seq: i as u32,
         timestamp_us: i as u64,
+        clock: hestia_firmware::camera::FrameClock::Vehicle,
         width: 300,
         height: 300,
         depth: frames[i % frames.len()].clone(),

@@ -148,6 +148,20 @@ pub struct VehicleArgs {
     /// How long a camera blackout lasts (simulated seconds).
     #[arg(long, default_value_t = 40.0)]
     pub camera_fault_s: f64,
+    /// The flight controller's boot clock this far ahead (s): telemetry's `time_boot_ms`,
+    /// TIMESYNC's answers and the SITL camera's vehicle-clock stamps all read it.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub clock_offset_s: f64,
+    /// The flight controller's boot clock running this much fast (parts per million;
+    /// negative: slow), against simulated time.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub clock_drift_ppm: f64,
+    /// The clock the SITL camera stamps its frames in: `vehicle` (the flight
+    /// controller's boot clock, as a camera inside it would) or `monotonic` (this
+    /// machine's CLOCK_MONOTONIC, as a camera bridge on the companion does; the firmware
+    /// maps it by TIMESYNC).
+    #[arg(long, value_enum, default_value_t = CameraClock::Vehicle)]
+    pub camera_clock: CameraClock,
     /// Write the final JSON report here.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -157,6 +171,15 @@ pub struct VehicleArgs {
     /// Exit after this many simulated seconds.
     #[arg(long, default_value_t = 3600.0)]
     pub max_time: f64,
+}
+
+/// Which clock the SITL camera stamps frames in (`--camera-clock`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CameraClock {
+    /// The flight controller's boot clock.
+    Vehicle,
+    /// The machine's CLOCK_MONOTONIC (the companion's, in SITL on one machine).
+    Monotonic,
 }
 
 /// The scene box, the safe box and the geofence the flags describe.

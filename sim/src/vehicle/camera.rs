@@ -158,11 +158,17 @@ impl CameraServer {
 }
 
 /// Encodes a rendered frame: depth as rendered, grayscale quantised to u8
-/// ([`wire::quantise_gray`]).
-pub fn encode(frame: &Frame, seq: u32, timestamp_us: u64) -> Result<Vec<u8>, wire::WireError> {
+/// ([`wire::quantise_gray`]), stamped `timestamp_us` of `clock`.
+pub fn encode(
+    frame: &Frame,
+    seq: u32,
+    timestamp_us: u64,
+    clock: wire::FrameClock,
+) -> Result<Vec<u8>, wire::WireError> {
     let header = FrameHeader {
         seq,
         timestamp_us,
+        clock,
         width: u16::try_from(frame.width).map_err(|_| wire::WireError::Encode)?,
         height: u16::try_from(frame.height).map_err(|_| wire::WireError::Encode)?,
     };
@@ -272,7 +278,7 @@ mod tests {
         let mut f = Frame::new(4, 2);
         f.depth[1] = 2.5;
         f.gray[1] = 0.5;
-        let mut bytes = encode(&f, 3, 99).unwrap();
+        let mut bytes = encode(&f, 3, 99, wire::FrameClock::Vehicle).unwrap();
         server.send(&bytes).unwrap();
         let mut back = vec![0u8; bytes.len()];
         c.read_exact(&mut back).unwrap();

@@ -43,6 +43,10 @@ pub enum VehicleEvent {
         seq: u32,
         /// Simulated time (s).
         t: f64,
+        /// The flight controller's clock at the frame (µs): what its telemetry stamps
+        /// that instant with (`--clock-offset-s` and `--clock-drift-ppm` applied).
+        #[serde(default)]
+        fc_us: u64,
         /// The true camera pose: x, y, z (scene ENU, m), yaw, pitch (rad).
         pose: [f64; 5],
         /// Face coverage ratio in [0, 1] after this view.
@@ -324,6 +328,7 @@ mod tests {
                 view: 3,
                 seq: 7,
                 t: 2.5,
+                fc_us: 0,
                 pose: [1.0, 2.0, 3.0, 0.5, -0.25],
                 face_coverage: 0.5,
                 voxel_coverage: 0.25,

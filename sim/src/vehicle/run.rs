@@ -20,6 +20,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use hestia_core::{Intrinsics, Vec3};
+use mavlink::MavHeader;
+use mavlink::dialects::ardupilotmega::{MavMessage, TIMESYNC_DATA};
 
 use super::args::{Boxes, VehicleArgs};
 use super::autopilot::Autopilot;
@@ -171,6 +173,12 @@ impl SimClock {
         (real - self.paused) * self.speedup
     }
 
+    /// Real seconds since the start at simulated time `t` (the inverse of
+    /// [`SimClock::sim_time`] with the pauses so far).
+    fn real_time(&self, t: f64) -> f64 {
+        t / self.speedup + self.paused
+    }
+
     /// The simulated time to step to from `t` at `real` seconds since the start,
     /// pausing the clock where `t` is more than [`MAX_LAG_S`] behind.
     fn target(&mut self, real: f64, t: f64) -> f64 {
@@ -224,6 +232,18 @@ struct Vehicle<'a> {
     dt: f64,
     /// When the camera fault began (simulated s).
     camera_fault_since: Option<f64>,
+    /// CLOCK_MONOTONIC at `start`.
+    start_monotonic: Duration,
+}
+
+/// This machine's CLOCK_MONOTONIC (the clock a camera bridge on the companion stamps
+/// frames in; the SITL camera's `--camera-clock monotonic`).
+fn monotonic_now() -> Duration {
+    let t = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);
+    Duration::new(
+        u64::try_from(t.tv_sec).unwrap_or(0),
+        u32::try_from(t.tv_nsec).unwrap_or(0),
+    )
 }
 
 impl<'a> Vehicle<'a> {
@@ -252,7 +272,42 @@ impl<'a> Vehicle<'a> {
             rebooted: false,
             dt: 1.0 / a.physics_hz,
             camera_fault_since: None,
+            start_monotonic: monotonic_now(),
         }
+    }
+
+    /// The flight controller's clock (s) `since_boot` simulated seconds after its boot:
+    /// `--clock-offset-s` ahead, `--clock-drift-ppm` fast.
+    fn fc_clock(&self, since_boot: f64) -> f64 {
+        self.a.clock_offset_s + since_boot * (1.0 + self.a.clock_drift_ppm * 1e-6)
+    }
+
+    /// The flight controller's clock (s) at simulated time `t`.
+    fn fc_clock_at(&self, t: f64) -> f64 {
+        self.fc_clock(t - self.booted)
+    }
+
+    /// CLOCK_MONOTONIC (µs) at simulated time `t`.
+    fn monotonic_us_at(&self, t: f64) -> u64 {
+        let real = Duration::from_secs_f64(self.clock.real_time(t).max(0.0));
+        (self.start_monotonic + real).as_micros() as u64
+    }
+
+    /// Answers a TIMESYNC request (`tc1 = 0`) as ArduPilot does: its boot clock (ns)
+    /// in `tc1`, `ts1` echoed, addressed to the asker. The clock is read at the real
+    /// instant of the answer, not at the last physics step.
+    fn timesync_answer(&self, h: &MavHeader, t: &TIMESYNC_DATA) -> Option<MavMessage> {
+        if t.tc1 != 0 {
+            return None;
+        }
+        let now = self.clock.sim_time(self.start.elapsed().as_secs_f64());
+        let tc1 = (self.fc_clock_at(now).max(0.0) * 1e9) as i64;
+        Some(MavMessage::TIMESYNC(TIMESYNC_DATA {
+            tc1,
+            ts1: t.ts1,
+            target_system: h.system_id,
+            target_component: h.component_id,
+        }))
     }
 
     /// One round: serve the link and the camera, step the physics up to real time, report
@@ -265,20 +320,23 @@ impl<'a> Vehicle<'a> {
         self.watch_arming();
         let in_dropout = self.dropout.track(self.t, &self.w.ap);
         self.relay_status();
-        self.telemetry.send_due(
-            &mut self.w.mav,
-            &self.w.ap,
-            (self.t, self.t - self.booted),
-            in_dropout,
-        );
+        let fc_t = self.fc_clock_at(self.t);
+        self.telemetry
+            .send_due(&mut self.w.mav, &self.w.ap, (self.t, fc_t), in_dropout);
         self.pace();
     }
 
     /// Answers every MAVLink message received that is for the autopilot (the link routes
     /// the rest on).
     fn serve_link(&mut self) {
-        let t = self.t - self.booted;
+        let t = self.fc_clock_at(self.t);
         for (h, msg) in self.w.mav.recv_all() {
+            if let MavMessage::TIMESYNC(ts) = &msg {
+                if let Some(answer) = self.timesync_answer(&h, ts) {
+                    self.w.mav.send(AUTOPILOT_COMPONENT, &answer);
+                }
+                continue;
+            }
             for reply in link::handle(&mut self.w.ap, &h, &msg, t) {
                 self.w.mav.send(AUTOPILOT_COMPONENT, &reply);
             }

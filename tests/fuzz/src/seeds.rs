@@ -107,6 +107,7 @@ fn camera_seeds() -> Vec<Seed> {
     let frame = |seq: u32, w: u32, h: u32| Frame {
         seq,
         timestamp_us: 1_000_000 + u64::from(seq),
+        clock: hestia_firmware::camera::FrameClock::Vehicle,
         width: w,
         height: h,
         depth: (0..w * h).map(|i| 1.0 + i as f32 * 0.25).collect(),

@@ -170,3 +170,48 @@ fn a_frame_is_fused_on_the_loops_ticks_not_on_every_input() {
         "the tick fuses"
     );
 }
+
+/// A camera bridge's frame (stamped in the companion's monotonic clock, which a
+/// `ManualClock` is to itself) is moved into the flight controller's clock by the
+/// TIMESYNC answers the telemetry took in: here 37 s ahead, 1 ms each way.
+#[test]
+fn a_frame_in_the_companions_clock_is_moved_into_the_flight_controllers_by_timesync() {
+    use crate::camera::FrameClock;
+    use mavlink::dialects::ardupilotmega::TIMESYNC_DATA;
+    let mut m = heard_mission();
+    let ms = Duration::from_millis;
+    assert_eq!(
+        m.telemetry
+            .frame_time_us(12_000_000, FrameClock::Monotonic, Duration::ZERO),
+        None,
+        "no estimate before TIMESYNC answers"
+    );
+    for i in 0..8 {
+        let now = ms(10_000 + 250 * i);
+        let ts1 = m.telemetry.timesync.request(now).unwrap();
+        let tc1 = (now + ms(1)).as_nanos() as i64 + 37_000_000_000;
+        let answer = rx(MavMessage::TIMESYNC(TIMESYNC_DATA {
+            tc1,
+            ts1,
+            target_system: 1,
+            target_component: 191,
+        }));
+        m.telemetry.on_mavlink(&answer, now + ms(2));
+    }
+    let fc = m
+        .telemetry
+        .frame_time_us(12_000_000, FrameClock::Monotonic, Duration::ZERO)
+        .unwrap();
+    assert!((fc as i64 - 49_000_000).abs() <= 1, "{fc}");
+    // The system clock's origin is taken off first: a stamp 5 s past it is our 5 s.
+    let fc = m
+        .telemetry
+        .frame_time_us(105_000_000, FrameClock::Monotonic, Duration::from_secs(100))
+        .unwrap();
+    assert!((fc as i64 - 42_000_000).abs() <= 1, "{fc}");
+    assert_eq!(
+        m.telemetry
+            .frame_time_us(5, FrameClock::Vehicle, Duration::ZERO),
+        Some(5)
+    );
+}

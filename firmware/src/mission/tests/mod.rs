@@ -272,6 +272,7 @@ impl Vehicle {
         Frame {
             seq,
             timestamp_us: self.time_us,
+            clock: crate::camera::FrameClock::Vehicle,
             width: k.width,
             height: k.height,
             depth,

@@ -3,7 +3,10 @@
 
 use hestia_core::CameraPose;
 
+use hestia_wire::FrameClock;
+
 use super::{Vehicle, emit};
+use crate::vehicle::args::CameraClock;
 use crate::vehicle::camera;
 use crate::vehicle::events::VehicleEvent;
 use crate::vehicle::faults::{self, CameraFault};
@@ -74,8 +77,12 @@ impl Vehicle<'_> {
             });
             return false;
         }
-        let ts = ((self.t - self.booted) * 1e6) as u64;
-        let Ok(mut bytes) = camera::encode(&self.frame, seq, ts) else {
+        let fc_us = (self.fc_clock_at(self.t).max(0.0) * 1e6) as u64;
+        let (ts, clock) = match self.a.camera_clock {
+            CameraClock::Vehicle => (fc_us, FrameClock::Vehicle),
+            CameraClock::Monotonic => (self.monotonic_us_at(self.t), FrameClock::Monotonic),
+        };
+        let Ok(mut bytes) = camera::encode(&self.frame, seq, ts, clock) else {
             return false;
         };
         let cam = &mut self.w.cam;
@@ -99,6 +106,7 @@ impl Vehicle<'_> {
             view: self.w.scorer.views,
             seq,
             t: self.t,
+            fc_us,
             pose: [pos.x, pos.y, pos.z, yaw, pitch].map(f64::from),
             face_coverage: f64::from(c.face_ratio()),
             voxel_coverage: f64::from(c.voxel_ratio()),

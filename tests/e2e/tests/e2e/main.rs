@@ -3,6 +3,7 @@
 //! the runs take the `serial()` lock, one at a time.
 
 mod autopilots;
+mod clock;
 mod failsafe;
 mod faults;
 mod mission;

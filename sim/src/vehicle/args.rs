@@ -231,6 +231,25 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_clock_flags_default_to_a_true_clock_and_take_negative_values() {
+        let a = VehicleArgs::try_parse_from(["hestia-vehicle"]).unwrap();
+        assert_eq!((a.clock_offset_s, a.clock_drift_ppm), (0.0, 0.0));
+        assert_eq!(a.camera_clock, CameraClock::Vehicle);
+        let a = VehicleArgs::try_parse_from([
+            "hestia-vehicle",
+            "--clock-offset-s",
+            "-37",
+            "--clock-drift-ppm",
+            "50",
+            "--camera-clock",
+            "monotonic",
+        ])
+        .unwrap();
+        assert_eq!((a.clock_offset_s, a.clock_drift_ppm), (-37.0, 50.0));
+        assert_eq!(a.camera_clock, CameraClock::Monotonic);
+    }
+
+    #[test]
     fn the_body_radius_defaults_and_refuses_what_is_no_radius() {
         let a = VehicleArgs::try_parse_from(["hestia-vehicle"]).unwrap();
         assert_eq!(a.body_radius, DEFAULT_BODY_RADIUS_M);

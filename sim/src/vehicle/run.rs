@@ -305,7 +305,7 @@ impl<'a> Vehicle<'a> {
         Some(MavMessage::TIMESYNC(TIMESYNC_DATA {
             tc1,
             ts1: t.ts1,
-            target_system: h.system_id,
+            target_system: h.system_id as u8,
             target_component: h.component_id,
         }))
     }

@@ -17,7 +17,7 @@
 #   4. checks the installed config as the `hestia` user (so it can read it);
 #      With them, the RealSense bridge (/usr/lib/hestia/hestia_realsense.py), its unit
 #      (hestia-realsense.service, installed but NOT enabled: enable it on a vehicle with
-#      a RealSense) and the camera's example config (/usr/share/hestia/d435i.toml.example);
+#      a RealSense) and the cameras' example configs (/usr/share/hestia/d435i.toml.example, d455);
 #   5. installs /etc/systemd/system/hestia-firmware.service, `systemctl daemon-reload`,
 #      enables and restarts the service. The service starts idle: it waits for a ground
 #      station's MAV_CMD_MISSION_START, so this never starts a mission. It refuses to
@@ -300,10 +300,12 @@ if [ -n "$BRIDGE_SRC" ] && [ -f "$SCRIPT_DIR/$BRIDGE_UNIT" ]; then
     note "$BRIDGE_DIR/hestia_realsense.py"
     run install -m 0644 "$SCRIPT_DIR/$BRIDGE_UNIT" "$ROOT/etc/systemd/system/$BRIDGE_UNIT"
     note "/etc/systemd/system/$BRIDGE_UNIT (not enabled: systemctl enable --now $BRIDGE_UNIT on a vehicle with a RealSense)"
-    if [ -f "$SCRIPT_DIR/d435i.toml" ]; then
-        run install -m 0644 "$SCRIPT_DIR/d435i.toml" "$ROOT$SHARE_DIR/d435i.toml.example"
-        note "$SHARE_DIR/d435i.toml.example"
-    fi
+    for example in d435i d455; do
+        if [ -f "$SCRIPT_DIR/$example.toml" ]; then
+            run install -m 0644 "$SCRIPT_DIR/$example.toml" "$ROOT$SHARE_DIR/$example.toml.example"
+            note "$SHARE_DIR/$example.toml.example"
+        fi
+    done
 else
     warn "no hestia_realsense.py or $BRIDGE_UNIT here: the RealSense bridge is not installed"
 fi

@@ -291,3 +291,15 @@ address = "127.0.0.1:{served.port}"
     assert all(int(h) > 1000 for h in fused), fused
     assert report["views_taken"] >= 2 and report["unposed_frames"] == 0, report
     assert rc == 0, err
+
+
+def test_the_example_camera_configs_are_accepted_and_d435i_has_the_d435s_intrinsics():
+    assert FIRMWARE.exists(), f"{FIRMWARE} not built (HESTIA_BIN_DIR)"
+    for name in ("d435i.toml", "d455.toml", "hestia.toml"):
+        path = ROOT / "deploy" / name
+        out = subprocess.run([str(FIRMWARE), "--check-config", str(path)], capture_output=True,
+                             text=True, timeout=30)
+        assert out.returncode == 0, (name, out.stdout, out.stderr)
+    k = tomllib.loads((ROOT / "deploy" / "d435i.toml").read_text())["camera"]["intrinsics"]
+    assert (k["width"], k["height"], k["min_range"], k["max_range"]) == (W, H, 0.3, 4.0)
+    assert (k["fx"], k["cx"], k["cy"]) == pytest.approx((FX, PPX + 0.5, PPY + 0.5), abs=1e-3)

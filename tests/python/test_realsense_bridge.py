@@ -220,7 +220,9 @@ def test_frames_are_metres_infrared_and_monotonic_stamps_newer_than_their_reques
             seen.append((f["ts_us"], n))
         stamps = [t for t, _ in seen]
         assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
-        assert len({n for _, n in seen}) == FRAMES, seen
+        # Played in order, none skipped, none twice: each request the next frame.
+        order = [n for _, n in seen]
+        assert all((b - a) % FRAMES == 1 for a, b in zip(order, order[1:])), seen
         # Garbage before a request is skipped: the stream resynchronises.
         conn.sendall(b"junk" + request(99))
         f, buf = read_frame(conn, buf)
@@ -232,11 +234,13 @@ def test_frames_are_metres_infrared_and_monotonic_stamps_newer_than_their_reques
     assert "'frames_sent': 10" in err and "'bad_bytes': 4" in err, err
 
 
-def test_the_firmware_flies_on_the_bridges_frames_posed_by_timesync(recording, tmp_path):
-    """A real mission: hestia-vehicle's clock 37 s ahead and 50 ppm fast, the firmware's
-    camera the bridge (frames in CLOCK_MONOTONIC): every frame is mapped into the flight
-    controller's clock, posed at the vehicle's telemetry and fused (the wall 2 m ahead of
-    a 848 x 480, 90 degree camera gives thousands of hits)."""
+def fly_on_bridge(recording, tmp_path, views, during=None):
+    """hestia-vehicle (its clock 37 s ahead and 50 ppm fast) and `hestia-firmware
+    --start` whose camera is the bridge playing `recording`; `during(served, log_path)`
+    runs while the mission flies. The firmware's exit code, log, report, and the
+    bridge's exit code and stderr."""
+    import json
+
     for b in (FIRMWARE, VEHICLE):
         assert b.exists(), f"{b} not built (HESTIA_BIN_DIR)"
     served = Served(recording)
@@ -245,8 +249,7 @@ def test_the_firmware_flies_on_the_bridges_frames_posed_by_timesync(recording, t
     vehicle = subprocess.Popen(
         [str(VEHICLE), "--mavlink", f"127.0.0.1:{mav}",
          "--camera", f"127.0.0.1:{free_port(socket.SOCK_STREAM)}",
-         "--clock-offset-s", "37", "--clock-drift-ppm", "50",
-         "--stdin-lifeline"],
+         "--clock-offset-s", "37", "--clock-drift-ppm", "50", "--stdin-lifeline"],
         stdin=subprocess.PIPE, stdout=vehicle_log, stderr=subprocess.STDOUT)
     probe = bridge("--probe", "--file", recording)
     config = tmp_path / "firmware.toml"
@@ -257,7 +260,7 @@ endpoint = "udpout:127.0.0.1:{mav}"
 safe_min = [-9.5, -9.5, 1.0]
 safe_max = [9.5, 9.5, 12.0]
 [mission]
-views = 2
+views = {views}
 [planner]
 name = "frontier"
 [service]
@@ -268,29 +271,58 @@ enabled = false
 source = "sitl"
 address = "127.0.0.1:{served.port}"
 {probe.stdout}""")
+    log_path = tmp_path / "firmware.log"
     try:
-        fw = subprocess.run([str(FIRMWARE), "--config", str(config), "--start"],
-                            capture_output=True, text=True, timeout=240)
+        with open(log_path, "w") as log_file:
+            fw = subprocess.Popen([str(FIRMWARE), "--config", str(config), "--start"],
+                                  stdout=subprocess.PIPE, stderr=log_file, text=True)
+            if during is not None:
+                during(served, log_path)
+            out, _ = fw.communicate(timeout=240)
     finally:
         vehicle.stdin.close()
         vehicle.wait(timeout=30)
-        rc, err = served.stop()
-    log = fw.stderr
-    result = next((l for l in fw.stdout.splitlines() if l.startswith("HESTIA_RESULT ")), None)
+        rc, err = (served.stop() if served.proc.poll() is None
+                   else (served.proc.returncode, served.proc.communicate()[1]))
+    log = log_path.read_text()
+    result = next((l for l in out.splitlines() if l.startswith("HESTIA_RESULT ")), None)
     assert result is not None, log[-4000:]
-    import json
+    return fw.returncode, log, json.loads(result[len("HESTIA_RESULT "):]), rc, err
 
-    report = json.loads(result[len("HESTIA_RESULT "):])
+
+def test_the_firmware_flies_on_the_bridges_frames_posed_by_timesync(recording, tmp_path):
+    """A real mission on the bridge's frames (CLOCK_MONOTONIC): every frame is mapped
+    into the flight controller's clock, posed at the vehicle's telemetry and fused (the
+    wall 2 m ahead of a 848 x 480, 90 degree camera: a hit for every pixel but the hole)."""
+    code, log, report, rc, err = fly_on_bridge(recording, tmp_path, views=2)
     mapped = re.findall(r"companion monotonic (\d+) us is flight controller (\d+) us", log)
     fused = re.findall(r"view \d+/\d+ fused at .*?: (\d+) hits", log)
-    assert len(mapped) >= 2 and len(fused) >= 2, log[-4000:]
-    for mono, fc in mapped:
-        # The vehicle's clock: 37 s ahead of its boot, which came after our monotonic
-        # clock's zero; the estimate maps the companion's clock onto it.
-        assert int(fc) > 37_000_000
-    assert all(int(h) > 1000 for h in fused), fused
+    assert code == 0 and len(mapped) >= 2 and len(fused) >= 2, log[-4000:]
+    # The vehicle's clock is 37 s ahead of its boot: the estimate maps onto it.
+    assert all(int(fc) > 37_000_000 for _, fc in mapped), mapped
+    assert all(int(h) == W * H - 1 for h in fused), fused
     assert report["views_taken"] >= 2 and report["unposed_frames"] == 0, report
+    assert report["landed"], report
     assert rc == 0, err
+
+
+def test_a_bridge_killed_mid_mission_the_firmware_holds_then_returns(recording, tmp_path):
+    """The bridge's process dies (SIGKILL) after the first view: the firmware's captures
+    time out, it says why, flies home and lands, as for any camera stall."""
+
+    def kill_after_first_view(served, log_path):
+        deadline = time.time() + 120
+        while "view 1/" not in log_path.read_text():
+            assert time.time() < deadline, log_path.read_text()[-3000:]
+            time.sleep(0.2)
+        served.proc.kill()
+
+    code, log, report, rc, _ = fly_on_bridge(recording, tmp_path, views=10,
+                                             during=kill_after_first_view)
+    assert rc == -signal.SIGKILL
+    assert code == 1 and not report["ok"], report
+    assert "camera" in report["reason"], report
+    assert 1 <= report["views_taken"] < 10 and report["landed"], report
 
 
 def test_the_example_camera_configs_are_accepted_and_d435i_has_the_d435s_intrinsics():

@@ -206,14 +206,26 @@ class RealSense:
         import numpy as np
 
         rs = self.rs
-        frames = self.pipe.wait_for_frames(timeout_ms)
-        arrival = time.monotonic_ns()
-        depth = frames.get_depth_frame()
-        if not depth:
-            return None
+        # A frame set may hold a new depth frame with the previous infrared one (or the
+        # other way round: a recording's playback delivers them apart): depth and gray
+        # are paired by frame number, from the same exposure.
+        depth = ir = None
+        for _ in range(8):
+            frames = self.pipe.wait_for_frames(timeout_ms)
+            arrival = time.monotonic_ns()
+            d = frames.get_depth_frame()
+            i = frames.get_infrared_frame(1) if self.has_infrared else None
+            depth = d if d else depth
+            ir = i if i else ir
+            if depth and (not self.has_infrared or (
+                    ir and ir.get_frame_number() == depth.get_frame_number())):
+                break
+        else:
+            if not depth:
+                return None
+            ir = None  # no infrared frame of this exposure: gray 0
         z = np.asanyarray(depth.get_data())
         depth_m = z.astype(np.float32) * np.float32(self.depth_scale)
-        ir = frames.get_infrared_frame(1) if self.has_infrared else None
         if ir:
             gray = np.asanyarray(ir.get_data()).astype(np.uint8, copy=False)
             if gray.shape != depth_m.shape:
@@ -268,8 +280,12 @@ class Bridge:
         wanted (a recording read as fast as it is asked for, never skipped through)."""
         try:
             while not self.stop.is_set():
-                if self.on_demand and not self.wanted.wait(0.2):
-                    continue
+                if self.on_demand:
+                    if not self.wanted.wait(0.2):
+                        continue
+                    # One frame per frame wanted: a recording is never read ahead (a
+                    # frame read ahead would be replaced, unserved, by the next).
+                    self.wanted.clear()
                 try:
                     f = self.camera.next()
                 except RuntimeError as e:
@@ -289,10 +305,11 @@ class Bridge:
     def frame_after(self, t_ns):
         """The first frame stamped after `t_ns` (None when stopping or failed)."""
         with self.lock:
+            if self.latest is None or self.latest.stamp_ns <= t_ns:
+                self.wanted.set()
             while not self.stop.is_set() and self.failed is None:
                 if self.latest is not None and self.latest.stamp_ns > t_ns:
                     return self.latest
-                self.wanted.set()
                 self.lock.wait(0.2)
             return None
 
@@ -320,7 +337,6 @@ class Bridge:
                 f = self.frame_after(arrived)
                 if f is None:
                     return
-                self.wanted.clear()
                 msg = encode_frame(seq, f.stamp_ns // 1000, f.depth_m, f.gray)
                 try:
                     conn.sendall(msg)

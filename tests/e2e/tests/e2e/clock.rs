@@ -35,7 +35,13 @@ fn posed_frames(log: &str) -> HashMap<u32, u64> {
 #[test]
 fn frames_in_the_companion_clock_are_posed_within_5_ms_against_a_skewed_drifting_clock() {
     let _one = serial();
-    let mut o = RunOpts::new(Flavour::ArduPilot, 3);
+    for autopilot in [Flavour::ArduPilot, Flavour::Px4] {
+        posed_within_5_ms(autopilot);
+    }
+}
+
+fn posed_within_5_ms(autopilot: Flavour) {
+    let mut o = RunOpts::new(autopilot, 3);
     // Real time: the simulated clock is the flight controller's, and at a speed-up it
     // would run that many times faster than the companion's.
     o.speedup = 1.0;
@@ -70,7 +76,7 @@ fn frames_in_the_companion_clock_are_posed_within_5_ms_against_a_skewed_drifting
         );
     }
     note(&format!(
-        "{compared} frames stamped in CLOCK_MONOTONIC posed within {worst} us of their flight-controller time"
+        "{autopilot:?}: {compared} frames stamped in CLOCK_MONOTONIC posed within {worst} us of their flight-controller time"
     ));
     assert!(
         compared >= 3 && rendered.keys().all(|s| posed.contains_key(s)),

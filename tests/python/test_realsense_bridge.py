@@ -15,8 +15,6 @@ pyrealsense2's wheel needs the system's libusb-1.0-0 even without a camera
 (scripts/test.sh installs it where it can).
 """
 
-import math
-import os
 import re
 import signal
 import socket

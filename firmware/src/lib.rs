@@ -56,4 +56,5 @@ pub mod service;
 pub mod session;
 pub mod streams;
 pub mod telemetry;
+pub mod timesync;
 pub mod views;

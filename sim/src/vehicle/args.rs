@@ -148,6 +148,20 @@ pub struct VehicleArgs {
     /// How long a camera blackout lasts (simulated seconds).
     #[arg(long, default_value_t = 40.0)]
     pub camera_fault_s: f64,
+    /// The flight controller's boot clock this far ahead (s): telemetry's `time_boot_ms`,
+    /// TIMESYNC's answers and the SITL camera's vehicle-clock stamps all read it.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub clock_offset_s: f64,
+    /// The flight controller's boot clock running this much fast (parts per million;
+    /// negative: slow), against simulated time.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub clock_drift_ppm: f64,
+    /// The clock the SITL camera stamps its frames in: `vehicle` (the flight
+    /// controller's boot clock, as a camera inside it would) or `monotonic` (this
+    /// machine's CLOCK_MONOTONIC, as a camera bridge on the companion does; the firmware
+    /// maps it by TIMESYNC).
+    #[arg(long, value_enum, default_value_t = CameraClock::Vehicle)]
+    pub camera_clock: CameraClock,
     /// Write the final JSON report here.
     #[arg(long)]
     pub report: Option<PathBuf>,
@@ -157,6 +171,15 @@ pub struct VehicleArgs {
     /// Exit after this many simulated seconds.
     #[arg(long, default_value_t = 3600.0)]
     pub max_time: f64,
+}
+
+/// Which clock the SITL camera stamps frames in (`--camera-clock`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum CameraClock {
+    /// The flight controller's boot clock.
+    Vehicle,
+    /// The machine's CLOCK_MONOTONIC (the companion's, in SITL on one machine).
+    Monotonic,
 }
 
 /// The scene box, the safe box and the geofence the flags describe.
@@ -206,6 +229,25 @@ impl Boxes {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_clock_flags_default_to_a_true_clock_and_take_negative_values() {
+        let a = VehicleArgs::try_parse_from(["hestia-vehicle"]).unwrap();
+        assert_eq!((a.clock_offset_s, a.clock_drift_ppm), (0.0, 0.0));
+        assert_eq!(a.camera_clock, CameraClock::Vehicle);
+        let a = VehicleArgs::try_parse_from([
+            "hestia-vehicle",
+            "--clock-offset-s",
+            "-37",
+            "--clock-drift-ppm",
+            "50",
+            "--camera-clock",
+            "monotonic",
+        ])
+        .unwrap();
+        assert_eq!((a.clock_offset_s, a.clock_drift_ppm), (-37.0, 50.0));
+        assert_eq!(a.camera_clock, CameraClock::Monotonic);
+    }
 
     #[test]
     fn the_body_radius_defaults_and_refuses_what_is_no_radius() {

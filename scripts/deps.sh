@@ -24,6 +24,8 @@ if [ ${#rules[@]} -eq 0 ]; then
         hestia-mavlink:hestia-firmware
         hestia-mavlink:tract
         hestia-mavlink:hestia-core
+        hestia-sitl:hestia-firmware
+        hestia-sitl:tract
     )
 fi
 

@@ -32,6 +32,7 @@ CRATES = [
     "firmware/src",
     "sim/src",
     "host/src",
+    "host/sitl/src",
     "host/train/src",
     "tests/e2e/src",
     "tests/fuzz/src",

@@ -1,7 +1,7 @@
 //! `hestia sitl`: a software-in-the-loop mission with real processes on loopback.
 //!
 //! Starts `hestia-vehicle` (mock flight controller + SITL camera) and `hestia-firmware`
-//! with the launcher of [`hestia_sim::vehicle::sitl`], follows the vehicle's events to
+//! with the launcher of [`hestia_sitl`], follows the vehicle's events to
 //! show progress, and scores the run from the vehicle's final report (ground-truth
 //! coverage, landing, safe-box audit, crashes into the scene) and the firmware's. A crash
 //! fails the run, whatever the firmware reports; the firmware is then stopped at once.
@@ -22,8 +22,8 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hestia_sim::dataset::SceneArgs;
-use hestia_sim::vehicle::sitl::{DEFAULT_BODY_RADIUS_M, FirmwareReport, Sitl, SitlOptions};
 use hestia_sim::vehicle::{Crash, Flavour, Report, VehicleEvent};
+use hestia_sitl::{DEFAULT_BODY_RADIUS_M, FirmwareReport, Sitl, SitlOptions};
 
 /// How long the vehicle gets to write its report once asked to stop.
 const REPORT_GRACE: Duration = Duration::from_secs(10);

@@ -10,7 +10,7 @@
 //! The logic ([`autopilot`], [`dynamics`], [`collision`], [`frames`], [`dropout`]) is pure and stepped by
 //! the caller; [`link`], [`telemetry`], [`camera`] and [`run`](mod@run) add the sockets
 //! and the clock; [`args`] holds the process's flags. What the vehicle process tells its supervisor is typed in [`events`];
-//! [`sitl`] pairs it with the onboard program and launches both.
+//! the `hestia-sitl` crate pairs it with the onboard program and launches both.
 
 pub mod args;
 pub mod autopilot;
@@ -25,7 +25,6 @@ pub mod info;
 pub mod link;
 pub mod modes;
 pub mod run;
-pub mod sitl;
 pub mod telemetry;
 
 pub use args::VehicleArgs;

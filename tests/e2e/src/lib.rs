@@ -1,6 +1,6 @@
 //! Harness for the end-to-end tests: real `hestia-vehicle` and `hestia-firmware`
 //! processes on loopback, started by the SITL launcher
-//! ([`hestia_sim::vehicle::sitl::Sitl`]) and followed through the vehicle's typed events.
+//! ([`hestia_sitl::Sitl`]) and followed through the vehicle's typed events.
 //!
 //! The binaries are taken from the cargo target folder this test runs from; `cargo test
 //! --workspace` builds them (with `cargo test -p hestia-e2e` alone, build them first:
@@ -16,9 +16,9 @@ pub mod proxy;
 pub mod tap;
 
 use hestia_firmware::report::Report as FirmwareReport;
-use hestia_sim::vehicle::sitl::{Sitl, SitlOptions};
-pub use hestia_sim::vehicle::sitl::{firmware_toml, vehicle_flags};
 pub use hestia_sim::vehicle::{Flavour, Report, VehicleEvent};
+use hestia_sitl::{Sitl, SitlOptions};
+pub use hestia_sitl::{firmware_toml, vehicle_flags};
 pub use proxy::{Impairment, LossyProxy};
 
 /// The path of a workspace binary, or a panic saying how to build it.
@@ -129,7 +129,7 @@ impl Run {
             autopilot: o.autopilot,
             speedup: o.speedup,
             vehicle_args: o.vehicle_args.clone(),
-            body_radius_m: hestia_sim::vehicle::sitl::DEFAULT_BODY_RADIUS_M,
+            body_radius_m: hestia_sitl::DEFAULT_BODY_RADIUS_M,
             planner: o.planner.clone(),
             model: o.model.clone(),
             views: o.views,

@@ -28,9 +28,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 pub use hestia_report::Report as FirmwareReport;
 
-use super::{firmware_toml, vehicle_flags, with_lines};
-use crate::dataset::SceneArgs;
-use crate::vehicle::{Crash, Flavour, Report, VehicleEvent};
+use crate::{firmware_toml, vehicle_flags, with_lines};
+use hestia_sim::dataset::SceneArgs;
+use hestia_sim::vehicle::{Crash, Flavour, Report, VehicleEvent};
 
 /// How long the vehicle may take to load its scene and bind its ports.
 pub const READY_TIMEOUT: Duration = Duration::from_secs(60);
@@ -53,7 +53,7 @@ pub struct SitlOptions {
     /// More vehicle flags, after the pairing's ([`vehicle_flags`]) and the scene's.
     pub vehicle_args: Vec<String>,
     /// The vehicle's body radius (m) for its crash check (`hestia-vehicle
-    /// --body-radius`); [`DEFAULT_BODY_RADIUS_M`](crate::vehicle::collision::DEFAULT_BODY_RADIUS_M)
+    /// --body-radius`); [`DEFAULT_BODY_RADIUS_M`](hestia_sim::vehicle::collision::DEFAULT_BODY_RADIUS_M)
     /// by default. The firmware config's `safety.vehicle_radius_m` is the value meant for
     /// it. A `--body-radius` in [`Self::vehicle_args`] wins.
     pub body_radius_m: f32,

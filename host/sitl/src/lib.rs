@@ -4,12 +4,15 @@
 //! home shared by the vehicle's flags and the onboard program's config. The launcher
 //! ([`Sitl`]) starts both from that one definition, for `hestia sitl` and the end-to-end
 //! tests alike, so they cannot drift apart.
+//!
+//! Its own crate, beside the command line and the end-to-end tests that use it: the mock
+//! flight controller (`hestia-sim`) is a peer of the companion, not its launcher.
 
 use std::path::Path;
 
 mod launch;
 
-pub use super::collision::DEFAULT_BODY_RADIUS_M;
+pub use hestia_sim::vehicle::collision::DEFAULT_BODY_RADIUS_M;
 pub use launch::{Finished, FirmwareReport, READY_TIMEOUT, Sitl, SitlOptions};
 
 /// The vehicle's flags that agree with [`firmware_toml`].

@@ -22,6 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::env::{EnvError, EvalEnv, ViewCost};
 use crate::metrics::Chamfer;
+use crate::recon::ReconScore;
 use crate::transit::TransitCheck;
 
 /// One view of an episode.
@@ -86,7 +87,16 @@ pub struct ViewRecord {
     /// where the most unknown space near it could be seen (`planner::look_around`).
     #[serde(default)]
     pub look_around: bool,
+    /// The reconstruction's score after this view ([`crate::recon`]), at the
+    /// [`CHECKPOINTS`] and at an episode's last view; `None` elsewhere and without a
+    /// reconstruction.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recon: Option<ReconScore>,
 }
+
+/// The views at which the benchmark reports every metric, and the reconstruction is
+/// scored.
+pub const CHECKPOINTS: [usize; 3] = [5, 15, 30];
 
 /// The view at which Chamfer distance is measured (the reference's last view).
 pub const CHAMFER_VIEW: usize = 30;
@@ -182,7 +192,7 @@ pub fn run_episode(
      -> Result<(), EnvError> {
         let stats = env.capture(pose)?;
         let f = stats.figures;
-        let v = ViewRecord {
+        let mut v = ViewRecord {
             view: stats.view,
             cr: f.cr,
             cr_1m: f.cr_1m,
@@ -204,7 +214,13 @@ pub fn run_episode(
             straight_crosses: transit.check.straight_crosses,
             max_height: transit.max_height,
             look_around: transit.look_around,
+            recon: None,
         };
+        if CHECKPOINTS.contains(&v.view) {
+            let t = Instant::now();
+            v.recon = env.recon_score();
+            v.cost.recon_ms += t.elapsed().as_secs_f64() * 1e3;
+        }
         poses.push(*pose);
         if v.view == CHAMFER_VIEW {
             let t = Instant::now();
@@ -315,6 +331,13 @@ pub fn run_episode(
         }
     }
     let last = env.views();
+    // An episode that stopped early, or a budget off the checkpoints: its last view is
+    // scored too, so every checkpoint has a value to hold.
+    if let Some(v) = views.last_mut().filter(|v| v.recon.is_none()) {
+        let t = Instant::now();
+        v.recon = env.recon_score();
+        v.cost.recon_ms += t.elapsed().as_secs_f64() * 1e3;
+    }
     if chamfer.is_none() && last < CHAMFER_VIEW {
         let t = Instant::now();
         chamfer = env.chamfer().map(|c| (last, c));

@@ -22,8 +22,6 @@
 use hestia_core::coverage::SurfaceTruth;
 use hestia_core::grid::Face;
 use hestia_core::{DEFAULT_G, SceneBox, Vec3, Voxel};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
 use crate::evalgrid::{CUT_HEIGHT_M, EvalGrid};
@@ -494,33 +492,10 @@ fn visible_points(
     opts: &TruthOptions,
     reached: &Volume,
 ) -> Vec<Vec3> {
-    if opts.points == 0 {
-        return Vec::new();
-    }
     let n = reached.dims[0];
-    let mut cdf = Vec::with_capacity(mesh.len());
-    let mut total = 0.0f64;
-    for t in 0..mesh.len() {
-        let [a, b, c] = mesh.triangle(t);
-        total += f64::from((b - a).cross(&(c - a)).norm() * 0.5);
-        cdf.push(total);
-    }
-    if total <= 0.0 {
-        return Vec::new();
-    }
     let ext = scene.extent();
-    let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
     let mut out = Vec::with_capacity(opts.points);
-    for _ in 0..opts.points {
-        let r = rng.random::<f64>() * total;
-        let t = cdf.partition_point(|&c| c <= r).min(mesh.len() - 1);
-        let [a, b, c] = mesh.triangle(t);
-        let (mut u, mut v) = (rng.random::<f32>(), rng.random::<f32>());
-        if u + v > 1.0 {
-            u = 1.0 - u;
-            v = 1.0 - v;
-        }
-        let p = a + (b - a) * u + (c - a) * v;
+    for p in mesh.sample_area(opts.points, opts.seed) {
         if !scene.contains(&p) {
             continue;
         }

@@ -155,3 +155,34 @@ fn a_view_of_the_wrong_size_or_pose_is_refused() {
     };
     assert!(View::new(bad, k, &depth, &[]).is_err());
 }
+
+#[test]
+fn a_region_leaves_the_ground_out_and_keeps_the_object() {
+    // A sphere standing on the ground, fused twice: everywhere, and with blocks only
+    // around returns above 0.8 m (the benchmark's cut of the ground).
+    let (c, r) = (Vec3::new(0.0, 0.0, 1.5), 1.0);
+    let k = camera();
+    let region = SceneBox::new(Vec3::new(-3.0, -3.0, 0.8), Vec3::new(3.0, 3.0, 3.0)).unwrap();
+    let mut all = Tsdf::new(TsdfParams::default());
+    let mut cut = Tsdf::new(TsdfParams::default());
+    for pose in ring(8, 4.0, 3.0, c) {
+        let depth = render(&pose, &k, c, r, true);
+        let view = View::new(pose, k, &depth, &[]).unwrap();
+        all.integrate(&view);
+        let done = cut.integrate_in(&view, Some(&region));
+        assert!(done.blocks_touched > 0);
+    }
+    assert!(
+        cut.block_count() * 2 < all.block_count(),
+        "{} of {} blocks",
+        cut.block_count(),
+        all.block_count()
+    );
+    // The sphere above the region's floor is meshed as well as without the region.
+    let m = mesh::extract(&cut, Some(&region));
+    assert!(m.triangles.len() > 1000, "{} triangles", m.triangles.len());
+    for v in &m.vertices {
+        let v = Vec3::from(*v);
+        assert!(v.z >= 0.8 && ((v - c).norm() - r).abs() < 0.02, "{v:?}");
+    }
+}

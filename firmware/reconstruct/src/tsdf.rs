@@ -9,7 +9,7 @@
 //! KinectFusion and Open3D's TSDFs do. Voxel `i` samples the field at `i * voxel` (as
 //! Open3D's `VoxelBlockGrid` does, so the two sample the same places).
 
-use hestia_core::Vec3;
+use hestia_core::{SceneBox, Vec3};
 
 use crate::View;
 use crate::hash::{CellMap, CellSet, cell_of};
@@ -150,6 +150,15 @@ impl Tsdf {
 
     /// Fuses one frame.
     pub fn integrate(&mut self, view: &View<'_>) -> Integrated {
+        self.integrate_in(view, None)
+    }
+
+    /// Fuses one frame, allocating blocks only around the returns inside `region` (when
+    /// given): the voxels of those blocks are updated from every pixel, so free space
+    /// seen past the region (the ground behind an object) still carves them, but no
+    /// block is spent on returns outside it. The benchmark scores only the object above
+    /// 1 m; the ground, most of every frame, is left out of the field this way.
+    pub fn integrate_in(&mut self, view: &View<'_>, region: Option<&SceneBox>) -> Integrated {
         let trunc = self.params.trunc_m();
         let block_m = self.params.voxel_m * BLOCK as f32;
         let mut touched = std::mem::take(&mut self.touched);
@@ -157,6 +166,9 @@ impl Tsdf {
         for v in 0..view.k.height {
             for u in 0..view.k.width {
                 let Some(p) = view.point(u, v) else { continue };
+                if region.is_some_and(|r| !r.contains(&p)) {
+                    continue;
+                }
                 let lo = cell_of((p - Vec3::repeat(trunc)).into(), block_m);
                 let hi = cell_of((p + Vec3::repeat(trunc)).into(), block_m);
                 for z in lo[2]..=hi[2] {

@@ -8,9 +8,10 @@ use std::path::Path;
 use anyhow::{Context, Result};
 
 use super::report::{
-    CHECKPOINTS, EpisodeRecord, FINAL_VIEW, FLOWN_BUDGETS_M, Metric, PlannerSummary, Results,
-    SummaryContext, summarise,
+    CHECKPOINTS, EpisodeRecord, FINAL_VIEW, FLOWN_BUDGETS_M, Metric, PlannerSummary, ReconMetric,
+    Results, SummaryContext, summarise,
 };
+use hestia_sim::recon::F_DISTANCES_M;
 use super::stats::Paired;
 
 /// Writes `results.json`.
@@ -115,6 +116,7 @@ pub fn write_markdown(results: &Results, dir: &Path) -> Result<()> {
     write_table1(&mut s, results, f)?;
     write_table2(&mut s, results, &checkpoints, f)?;
     write_paired(&mut s, results, &checkpoints)?;
+    write_recon(&mut s, results, &checkpoints)?;
     write_other_metrics(&mut s, results, f)?;
     write_transits(&mut s, results)?;
     write_categories(&mut s, results, &checkpoints)?;
@@ -260,6 +262,83 @@ fn write_paired(s: &mut String, results: &Results, checkpoints: &[usize]) -> std
     Ok(())
 }
 
+/// The reconstruction's F-score (and precision / recall) at each distance and
+/// checkpoint, then the F-scores' paired differences against the baseline; nothing
+/// without a reconstruction.
+fn write_recon(s: &mut String, results: &Results, checkpoints: &[usize]) -> std::fmt::Result {
+    let Some(voxel) = results.recon_voxel_m else {
+        return Ok(());
+    };
+    writeln!(
+        s,
+        "\n## Reconstruction: F-score (%) of the TSDF mesh of the captures against the truth above 1 m\n\n\
+         TSDF of the planner's frames, {:.1} cm voxels, surface nets; precision P (share of the \
+         mesh within d of the truth) / recall R (share of the truth within d of the mesh), F = 2PR/(P+R).\n",
+        voxel * 100.0
+    )?;
+    write!(s, "| planner |")?;
+    for d in F_DISTANCES_M {
+        for n in checkpoints {
+            write!(s, " F {:.0} cm, {n} views |", d * 100.0)?;
+        }
+    }
+    if let Some(&n) = checkpoints.last() {
+        for d in F_DISTANCES_M {
+            write!(s, " P / R {:.0} cm, {n} views |", d * 100.0)?;
+        }
+    }
+    let cols = F_DISTANCES_M.len() * (checkpoints.len() + usize::from(!checkpoints.is_empty()));
+    writeln!(s, "\n|---|{}", "---|".repeat(cols))?;
+    for (planner, m) in &results.summary {
+        write!(s, "| {planner} |")?;
+        for d in F_DISTANCES_M {
+            for n in checkpoints {
+                let k = format!("{}@{n}", ReconMetric::F.key(d));
+                write!(s, " {} |", fmt(m.values.get(&k)))?;
+            }
+        }
+        if let Some(&n) = checkpoints.last() {
+            for d in F_DISTANCES_M {
+                let g = |r: ReconMetric| fmt(m.values.get(&format!("{}@{n}", r.key(d))));
+                write!(
+                    s,
+                    " {} / {} |",
+                    g(ReconMetric::Precision),
+                    g(ReconMetric::Recall)
+                )?;
+            }
+        }
+        writeln!(s)?;
+    }
+    writeln!(
+        s,
+        "\n## Reconstruction F-score: paired difference against `{}` (points; 95% bootstrap interval over meshes; * = excludes 0)\n",
+        results.baseline
+    )?;
+    write!(s, "| planner |")?;
+    for d in F_DISTANCES_M {
+        for n in checkpoints {
+            write!(s, " F {:.0} cm, {n} views |", d * 100.0)?;
+        }
+    }
+    writeln!(
+        s,
+        "\n|---|{}",
+        "---|".repeat(F_DISTANCES_M.len() * checkpoints.len())
+    )?;
+    for (planner, pairs) in &results.paired {
+        write!(s, "| {planner} |")?;
+        for d in F_DISTANCES_M {
+            for n in checkpoints {
+                let k = format!("{}@{n}", ReconMetric::F.key(d));
+                write!(s, " {} |", fmt_pair(pairs.get(&k)))?;
+            }
+        }
+        writeln!(s)?;
+    }
+    Ok(())
+}
+
 /// The secondary metrics at `f` views, view flags, planning time and failures.
 fn write_other_metrics(s: &mut String, results: &Results, f: usize) -> std::fmt::Result {
     writeln!(s, "\n## Other metrics\n")?;
@@ -388,12 +467,13 @@ fn write_cost(s: &mut String, results: &Results) -> std::fmt::Result {
     writeln!(
         s,
         "\n## Cost\n\nPer episode, mean (s): render {:.2}, fusion {:.2}, metrics {:.2}, \
-         Chamfer {:.2}, planning {:.2}, whole episode {:.2}. One placement's ceiling: {:.1} s \
-         ({} of {} computed, the rest cached).",
+         Chamfer {:.2}, reconstruction {:.2}, planning {:.2}, whole episode {:.2}. One \
+         placement's ceiling: {:.1} s ({} of {} computed, the rest cached).",
         c.render_s,
         c.fusion_s,
         c.metrics_s,
         c.chamfer_s,
+        c.recon_s,
         c.plan_s,
         c.episode_s,
         c.ceiling_s,

@@ -25,6 +25,7 @@ use hestia_sim::episode::run_episode;
 use hestia_sim::evalgrid::EXACT_VIEWS;
 use hestia_sim::mesh::TriMesh;
 use hestia_sim::placement::{EVAL_POSITIONS, Placement};
+use hestia_sim::recon::ReconConfig;
 use hestia_sim::truth::TruthOptions;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -91,6 +92,13 @@ pub struct BenchArgs {
     /// Fusion pixel stride (1 = every pixel, as in the paper).
     #[arg(long, default_value_t = 1)]
     pub stride: u32,
+    /// Voxel of each episode's reconstruction (a TSDF of its captures, scored against the
+    /// truth mesh at 5 and 2 cm), metres; truncation 4 voxels.
+    #[arg(long, default_value_t = 0.02)]
+    pub recon_voxel: f32,
+    /// Skip the reconstruction and its F-scores.
+    #[arg(long)]
+    pub no_recon: bool,
 }
 
 /// Parses `--positions`.
@@ -251,15 +259,23 @@ fn create_dirs(args: &BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// The environment: the default one with `--stride` and a square `--eval-size` metric
-/// camera.
+/// The environment: the default one with `--stride`, a square `--eval-size` metric
+/// camera and the reconstruction of `--recon-voxel` (none with `--no-recon`).
 fn env_config(args: &BenchArgs) -> Result<EnvConfig> {
     if !(16..=4096).contains(&args.eval_size) {
         bail!("--eval-size must be in 16..=4096 pixels");
     }
     let d = EnvConfig::default();
+    let recon = (!args.no_recon).then_some(ReconConfig {
+        voxel_m: args.recon_voxel,
+        ..ReconConfig::default()
+    });
+    if recon.is_some_and(|r| !r.is_valid()) {
+        bail!("--recon-voxel must be at least 0.005 m");
+    }
     Ok(EnvConfig {
         fusion_stride: args.stride,
+        recon,
         eval_camera: Intrinsics {
             min_range: d.eval_camera.min_range,
             ..d.camera.scaled(args.eval_size, args.eval_size)
@@ -353,6 +369,7 @@ fn assemble(
         views: args.views,
         seeds: args.seeds,
         eval_resolution: args.eval_resolution,
+        recon_voxel_m: (!args.no_recon).then_some(args.recon_voxel),
         baseline: args.baseline.clone(),
         wall_s: started.elapsed().as_secs_f64(),
         cost: report::cost(&episodes, &ceilings),

@@ -16,13 +16,14 @@
 
 use hestia_sim::ceiling::Ceiling;
 use hestia_sim::episode::ViewRecord;
+use hestia_sim::recon::{F_DISTANCES_M, FScore, ReconScore};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 use super::stats::{self, Paired};
 
-/// The views at which every coverage metric is reported.
-pub const CHECKPOINTS: [usize; 3] = [5, 15, 30];
+/// The views at which every coverage metric is reported (and the reconstruction scored).
+pub const CHECKPOINTS: [usize; 3] = hestia_sim::episode::CHECKPOINTS;
 
 /// The view of Chamfer distance and AUC.
 pub const FINAL_VIEW: usize = 30;
@@ -107,6 +108,40 @@ impl Metric {
     }
 }
 
+/// A figure of the reconstruction's score ([`hestia_sim::recon`]), percent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReconMetric {
+    /// F-score.
+    F,
+    /// Precision (accuracy): reconstruction within d of the truth.
+    Precision,
+    /// Recall (completeness): truth within d of the reconstruction.
+    Recall,
+}
+
+impl ReconMetric {
+    /// Every figure.
+    pub const ALL: [ReconMetric; 3] = [ReconMetric::F, ReconMetric::Precision, ReconMetric::Recall];
+
+    /// The summary key's stem at distance `d_m` (`f_5cm`, `precision_2cm`, ...).
+    pub fn key(self, d_m: f32) -> String {
+        let stem = match self {
+            ReconMetric::F => "f",
+            ReconMetric::Precision => "precision",
+            ReconMetric::Recall => "recall",
+        };
+        format!("{stem}_{}cm", (d_m * 100.0).round() as u32)
+    }
+
+    fn of(self, s: &FScore) -> f32 {
+        match self {
+            ReconMetric::F => s.f,
+            ReconMetric::Precision => s.precision,
+            ReconMetric::Recall => s.recall,
+        }
+    }
+}
+
 impl EpisodeRecord {
     /// A failed episode with no views.
     pub fn failed(
@@ -139,6 +174,17 @@ impl EpisodeRecord {
         }
         let v = self.views.get(n.min(self.views.len()).checked_sub(1)?)?;
         metric.of(v)
+    }
+
+    /// The reconstruction's score after `n` views of a `budget`-view run: the score of
+    /// view `n`, or of the last view if the episode stopped sooner (the episode scores
+    /// its checkpoints and its last view); `None` beyond the budget, without any view or
+    /// without a reconstruction.
+    pub fn recon_at(&self, n: usize, budget: usize) -> Option<&ReconScore> {
+        if n > budget || n == 0 {
+            return None;
+        }
+        self.views.get(n.min(self.views.len()).checked_sub(1)?)?.recon.as_ref()
     }
 
     /// AUC over views 1..n: mean headline CR, percent, missing views at the last value.
@@ -205,6 +251,10 @@ pub struct Cost {
     pub metrics_s: f64,
     /// The Chamfer pass.
     pub chamfer_s: f64,
+    /// The reconstruction: fusing the planner's frames into its TSDF, meshing and
+    /// scoring it at the checkpoints.
+    #[serde(default)]
+    pub recon_s: f64,
     /// Planning.
     pub plan_s: f64,
     /// The whole episode.
@@ -227,7 +277,9 @@ pub struct PlannerSummary {
     /// transits), `crossing_episodes`, `crash_episodes` (counts), `straight_crossings`
     /// (transits whose straight line from view to view would cross the object, a
     /// count: what the routes avoided), `closest_m_min`,
-    /// `closest_m_median` (closest approach of a transit to the surface, m).
+    /// `closest_m_median` (closest approach of a transit to the surface, m); with the
+    /// reconstruction, `f_5cm@N`, `precision_5cm@N`, `recall_5cm@N` and the same at
+    /// `2cm` (percent, [`hestia_sim::recon`]) at each checkpoint.
     #[serde(flatten)]
     pub values: BTreeMap<String, f64>,
     /// Episodes run.
@@ -249,6 +301,9 @@ pub struct Results {
     pub seeds: usize,
     /// Edge of the evaluation grid's cells, m.
     pub eval_resolution: f32,
+    /// Voxel of the reconstruction's TSDF, m (`None`: no reconstruction, `--no-recon`).
+    #[serde(default)]
+    pub recon_voxel_m: Option<f32>,
     /// The planner every other is paired against.
     pub baseline: String,
     /// Wall time of the whole run, s.
@@ -320,6 +375,14 @@ fn keyed_values<'e>(
                 format!("{}@{n}", m.key()),
                 mesh_values(eps, |e| e.at(m, n, v)),
             );
+        }
+        for d in F_DISTANCES_M {
+            for m in ReconMetric::ALL {
+                out.insert(
+                    format!("{}@{n}", m.key(d)),
+                    mesh_values(eps, |e| e.recon_at(n, v)?.at(d).map(|s| m.of(s))),
+                );
+            }
         }
     }
     if FINAL_VIEW <= v {
@@ -525,6 +588,7 @@ pub fn cost(episodes: &[EpisodeRecord], ceilings: &[CeilingRecord]) -> Cost {
         fusion_s: per(&views(|v| v.cost.fusion_ms)),
         metrics_s: per(&views(|v| v.cost.metrics_ms)),
         chamfer_s: per(&|e| e.chamfer_ms / 1e3),
+        recon_s: per(&views(|v| v.cost.recon_ms)),
         plan_s: per(&views(|v| v.plan_ms)),
         episode_s: per(&|e| e.wall_s),
         ceiling_s: stats::mean(ceilings.iter().filter(|c| !c.cached).map(|c| c.wall_s))
@@ -569,6 +633,7 @@ mod tests {
                     straight_crosses: false,
                     max_height: None,
                     look_around: false,
+                    recon: None,
                 })
                 .collect(),
             chamfer: failure.is_none().then_some(ChamferRecord {

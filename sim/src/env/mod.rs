@@ -154,6 +154,9 @@ pub struct EnvConfig {
     /// The vehicle's body radius (m): the evaluation counts a transit whose route comes
     /// closer than this to the object's surface as a crash.
     pub vehicle_radius_m: f32,
+    /// The evaluation's reconstruction (a TSDF of the planner's frames, scored against
+    /// the truth mesh, [`crate::recon`]); `None`: none (training, the default).
+    pub recon: Option<crate::recon::ReconConfig>,
 }
 
 impl Default for EnvConfig {
@@ -176,6 +179,7 @@ impl Default for EnvConfig {
             clearance_m: hestia_core::route::DEFAULT_VEHICLE_RADIUS_M
                 + hestia_core::route::DEFAULT_CLEARANCE_MARGIN_M,
             vehicle_radius_m: hestia_core::route::DEFAULT_VEHICLE_RADIUS_M,
+            recon: None,
         }
     }
 }
@@ -229,6 +233,11 @@ impl EnvConfig {
         if !(self.vehicle_radius_m.is_finite() && self.vehicle_radius_m >= 0.0) {
             return Err(EnvError::Config(
                 "vehicle radius must be finite and at least 0 m",
+            ));
+        }
+        if self.recon.is_some_and(|r| !r.is_valid()) {
+            return Err(EnvError::Config(
+                "reconstruction voxel must be at least 5 mm and its truncation at least one voxel",
             ));
         }
         Ok(())

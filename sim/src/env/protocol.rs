@@ -16,7 +16,9 @@
 //!
 //! An episode runner drives [`EvalEnv`]: `reset_eval`, `capture(start)`, then for each
 //! view: ask the planner (with `grid()`, `limits()`), check the route flown to its choice
-//! (`check_transit`), `capture(pose)`; finally `chamfer()`.
+//! (`check_transit`), `capture(pose)`; finally `chamfer()`. With
+//! [`EnvConfig::recon`], each capture's planner frame is fused into a TSDF too, and
+//! `recon_score()` meshes and scores it ([`crate::recon`]).
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -31,6 +33,7 @@ use hestia_core::{CameraPose, DEFAULT_G, Intrinsics, Vec3, VoxelGrid};
 use super::{EnvConfig, EnvError, PlacedScene, write_observation};
 use crate::evalgrid::EXACT_VIEWS;
 use crate::metrics::{Chamfer, CoverageFigures, EpisodeMetrics};
+use crate::recon::{EpisodeRecon, ReconScore};
 use crate::render::{DepthRenderer as _, Frame, subsample_factor};
 use crate::transit::TransitCheck;
 use crate::truth::GroundTruth;
@@ -58,6 +61,10 @@ pub struct ViewCost {
     pub fusion_ms: f64,
     /// Updating the metrics (evaluation grid, captured cloud, point coverage).
     pub metrics_ms: f64,
+    /// The reconstruction ([`crate::recon`]; 0 without one): fusing the planner's frame
+    /// into its TSDF, and at a checkpoint meshing and scoring it.
+    #[serde(default)]
+    pub recon_ms: f64,
 }
 
 /// What one captured view did.
@@ -86,6 +93,7 @@ pub struct EvalEnv<const G: usize = DEFAULT_G> {
     placed: Option<Arc<PlacedScene<G>>>,
     grid: Box<VoxelGrid<G>>,
     metrics: Option<EpisodeMetrics>,
+    recon: Option<EpisodeRecon>,
     history: Vec<CoverageFigures>,
     pose: Option<CameraPose>,
     frame: Frame,
@@ -115,6 +123,7 @@ impl<const G: usize> EvalEnv<G> {
             placed: None,
             grid: Box::new(VoxelGrid::new(hestia_core::SceneBox::default())),
             metrics: None,
+            recon: None,
             history: Vec::new(),
             pose: None,
             frame: Frame::default(),
@@ -134,6 +143,10 @@ impl<const G: usize> EvalEnv<G> {
         self.schedule = schedule;
         *self.grid = VoxelGrid::new(*placed.scene());
         self.metrics = Some(EpisodeMetrics::new(placed.truth()));
+        self.recon = self
+            .cfg
+            .recon
+            .map(|r| EpisodeRecon::new(&r, placed.truth()));
         self.placed = Some(placed);
         self.history.clear();
         self.pose = None;
@@ -179,6 +192,11 @@ impl<const G: usize> EvalEnv<G> {
         metrics.add_frame(truth, &self.metric_frame, &self.cfg.eval_camera, pose);
         let figures = metrics.figures(truth, &self.grid);
         let metrics_ms = ms(t);
+        let t = Instant::now();
+        if let Some(r) = self.recon.as_mut() {
+            r.add_frame(&self.frame, &self.cfg.camera, pose);
+        }
+        let recon_ms = ms(t);
         self.history.push(figures);
         self.pose = Some(*pose);
         Ok(FrameStats {
@@ -191,6 +209,7 @@ impl<const G: usize> EvalEnv<G> {
                 render_ms,
                 fusion_ms,
                 metrics_ms,
+                recon_ms,
             },
         })
     }
@@ -265,6 +284,13 @@ impl<const G: usize> EvalEnv<G> {
     pub fn chamfer(&self) -> Option<Chamfer> {
         let placed = self.placed.as_ref()?;
         self.metrics.as_ref()?.chamfer(placed.truth())
+    }
+
+    /// The reconstruction's score now (meshing and a nearest-point pass each way: call
+    /// it at the checkpoints). `None` without a reconstruction ([`EnvConfig::recon`]).
+    pub fn recon_score(&self) -> Option<ReconScore> {
+        let placed = self.placed.as_ref()?;
+        Some(self.recon.as_ref()?.score(placed.truth(), placed.surface()))
     }
 
     /// Writes the policy observation (same contract as training) for the current pose.

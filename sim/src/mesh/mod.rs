@@ -373,6 +373,41 @@ impl TriMesh {
             .sum()
     }
 
+    /// `n` points drawn uniformly by area over the triangles (a triangle by its share of
+    /// the area, then a uniform point in it), from a ChaCha8 stream seeded with `seed`:
+    /// the same mesh and seed give the same points. Empty when `n` is 0 or the mesh has
+    /// no area.
+    pub fn sample_area(&self, n: usize, seed: u64) -> Vec<Vec3> {
+        use rand::{Rng, SeedableRng};
+        if n == 0 || self.is_empty() {
+            return Vec::new();
+        }
+        let mut cdf = Vec::with_capacity(self.len());
+        let mut total = 0.0f64;
+        for t in 0..self.len() {
+            let [a, b, c] = self.triangle(t);
+            total += f64::from((b - a).cross(&(c - a)).norm() * 0.5);
+            cdf.push(total);
+        }
+        if !(total > 0.0) {
+            return Vec::new();
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        (0..n)
+            .map(|_| {
+                let r = rng.random::<f64>() * total;
+                let t = cdf.partition_point(|&c| c <= r).min(self.len() - 1);
+                let [a, b, c] = self.triangle(t);
+                let (mut u, mut v) = (rng.random::<f32>(), rng.random::<f32>());
+                if u + v > 1.0 {
+                    u = 1.0 - u;
+                    v = 1.0 - v;
+                }
+                a + (b - a) * u + (c - a) * v
+            })
+            .collect()
+    }
+
     /// An axis-aligned box `[min, max]` as 12 outward-facing triangles (tests, procedural scenes).
     pub fn cuboid(min: Vec3, max: Vec3) -> TriMesh {
         let v = |x: bool, y: bool, z: bool| {

@@ -3,7 +3,8 @@
 //! beyond `--views`), the broken mesh is counted as failures without stopping the run,
 //! the flat one is left out of the means, ceilings are computed then read from the
 //! cache, and the results do not depend on `--jobs` or on the order of `--planners` or
-//! of the manifest.
+//! of the manifest. Each episode's reconstruction is scored at the checkpoints (and
+//! `--no-recon` leaves it out).
 
 use std::path::Path;
 use std::process::Command;
@@ -129,6 +130,12 @@ fn keys(views: usize) -> Vec<String> {
     for n in [5, 15, 30].into_iter().filter(|&n| n <= views) {
         for m in ["cr", "cr_1m", "face_cr", "point_cr"] {
             k.push(format!("{m}@{n}"));
+        }
+        // The reconstruction's (the TSDF mesh of the captures against the truth).
+        for m in ["f", "precision", "recall"] {
+            for d in ["5cm", "2cm"] {
+                k.push(format!("{m}_{d}@{n}"));
+            }
         }
     }
     if views >= 30 {
@@ -344,6 +351,26 @@ fn a_30_view_bench_reports_every_key(meshes: &Path, out: &Path, cache: &Path) {
     );
     let of = s["cr_of_ceiling@30"].as_f64().unwrap();
     assert!(of > 50.0 && of <= 101.0, "{s}");
+    // The reconstruction of 30 views of the arch: most of it within 5 cm, less within
+    // 2 cm; more views never lose much of it (a TSDF's average can move a little).
+    assert_eq!(r["recon_voxel_m"], 0.02);
+    let g = |k: &str| s[k].as_f64().unwrap();
+    assert!(g("f_5cm@30") > 80.0 && g("f_5cm@30") <= 100.0, "{s}");
+    assert!(g("f_2cm@30") <= g("f_5cm@30") && g("f_2cm@30") > 30.0, "{s}");
+    assert!(g("precision_5cm@30") > 90.0, "{s}");
+    assert!(g("recall_5cm@30") + 5.0 > g("recall_5cm@5"), "{s}");
+    let f = 2.0 * g("precision_5cm@30") * g("recall_5cm@30")
+        / (g("precision_5cm@30") + g("recall_5cm@30"));
+    // The mean of per-episode F-scores, not the F of the mean shares: close, not equal.
+    assert!((f - g("f_5cm@30")).abs() < 5.0, "{f} {s}");
+    // Scored at the checkpoints only.
+    let views = r["episodes"][0]["views"].as_array().unwrap();
+    let scored: Vec<u64> = views
+        .iter()
+        .filter(|v| v.get("recon").is_some())
+        .map(|v| v["view"].as_u64().unwrap())
+        .collect();
+    assert_eq!(scored, [5, 15, 30]);
     assert!(
         r["ceilings"]
             .as_array()
@@ -382,6 +409,7 @@ fn bench_flies_an_exported_policy_and_refuses_a_truncated_one() {
                 "--no-ceiling",
                 "--eval-size",
                 "60",
+                "--no-recon",
                 "--model",
             ])
             .arg(model)
@@ -406,6 +434,8 @@ fn bench_flies_an_exported_policy_and_refuses_a_truncated_one() {
     assert!(s["cr@5"].as_f64().unwrap() > 0.0, "{s}");
     assert!(s["cr@15"].is_null() && s["ceiling_cr"].is_null(), "{s}");
     assert_eq!(s["fallback_views"], 0.0, "{s}");
+    // `--no-recon`: no reconstruction, no F-score keys.
+    assert!(r["recon_voxel_m"].is_null() && s["f_5cm@5"].is_null(), "{s}");
 
     let bytes = std::fs::read(&model).unwrap();
     let cut = dir.path().join("cut.onnx");

@@ -681,6 +681,53 @@ mod tests {
         assert!(!a.values.contains_key("ceiling_cr"));
     }
 
+    fn scored(f5: f32) -> Option<ReconScore> {
+        Some(ReconScore {
+            scores: F_DISTANCES_M
+                .iter()
+                .map(|&d| FScore::from_shares(d, f5 / 100.0, f5 / 100.0))
+                .collect(),
+            triangles: 1,
+            blocks: 1,
+        })
+    }
+
+    #[test]
+    fn reconstruction_scores_are_held_at_the_last_view_and_paired() {
+        let crs: Vec<f32> = (1..=30).map(|i| i as f32).collect();
+        let mut eps = Vec::new();
+        for (i, m) in ["m", "n", "o"].iter().enumerate() {
+            // a: 50 / 60 / 70 at the checkpoints; b: 40 at each, and on mesh o it stopped
+            // after 12 views, scored there at 45 (held for 15 and 30).
+            let mut a = episode(m, "a", &crs, None);
+            for (v, f) in [(5, 50.0), (15, 60.0), (30, 70.0)] {
+                a.views[v - 1].recon = scored(f + i as f32);
+            }
+            let mut b = episode(m, "b", &crs[..if i == 2 { 12 } else { 30 }], None);
+            for v in [5, 15, 30] {
+                if let Some(view) = b.views.get_mut(v - 1) {
+                    view.recon = scored(40.0);
+                }
+            }
+            if i == 2 {
+                b.views[11].recon = scored(45.0);
+            }
+            eps.push(a);
+            eps.push(b);
+        }
+        let s = summarise_all(&eps, &ctx(30));
+        let (a, b) = (&s["a"].values, &s["b"].values);
+        assert!((a["f_5cm@5"] - 51.0).abs() < 1e-4 && (a["f_2cm@30"] - 71.0).abs() < 1e-4);
+        assert!((a["precision_5cm@15"] - 61.0).abs() < 1e-4);
+        assert!((b["f_5cm@30"] - (40.0 + 40.0 + 45.0) / 3.0).abs() < 1e-4);
+        let p = pair_all(&eps, &ctx(30), "b");
+        assert!((p["a"]["f_5cm@5"].mean_diff - (10.0 + 11.0 + 12.0) / 3.0).abs() < 1e-4);
+        assert_eq!(p["a"]["recall_2cm@30"].meshes, 3);
+        // Without a reconstruction, no key.
+        let plain = summarise_all(&[episode("m", "a", &crs, None)], &ctx(30));
+        assert!(!plain["a"].values.keys().any(|k| k.starts_with("f_")));
+    }
+
     #[test]
     fn keys_beyond_the_budget_are_absent() {
         let eps = vec![episode("m", "a", &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], None)];

@@ -2,7 +2,7 @@
 //! flight recordings (a folder of them, from flights of one object, merges into one):
 //! `cloud.ply`, `mesh.ply`, the COLMAP and nerfstudio dataset (`hestia_reconstruct`'s
 //! documentation has the conventions), `summary.json`, and with `--png` the mesh from
-//! three sides. A frame that does not decode, or does not fit the recorded camera, is
+//! three sides (`--truth-mesh`: beside the ground truth's). A frame that does not decode, or does not fit the recorded camera, is
 //! skipped and said; a recording cut off (a power loss, `kill -9`) gives the views it
 //! holds.
 
@@ -20,6 +20,9 @@ use hestia_firmware::recorder::Recording;
 use hestia_reconstruct::cloud::cut_box;
 use hestia_reconstruct::dataset::Dataset;
 use hestia_reconstruct::{Cloud, CloudParams, Tsdf, TsdfParams, View, mesh, ply};
+use hestia_sim::dataset::{DatasetEntry, MeshSource};
+use hestia_sim::mesh::UpAxis;
+use hestia_sim::placement::Placement;
 use serde::Serialize;
 
 use crate::replay::recorded_config;
@@ -44,6 +47,33 @@ pub struct ReconstructArgs {
     /// Also draw the mesh from three sides (`mesh-*.png`).
     #[arg(long)]
     pub png: bool,
+    /// With `--png`: the object's mesh file (as `hestia sitl --mesh` flew it, placed at
+    /// the scene's centre), drawn beside the reconstruction (`compare-*.png`).
+    #[arg(long, requires = "png")]
+    pub truth_mesh: Option<PathBuf>,
+    /// Up axis of `--truth-mesh`: y or z (default: the format's; glTF is always y).
+    #[arg(long, requires = "truth_mesh", value_parser = parse_up)]
+    pub truth_up: Option<UpAxis>,
+}
+
+fn parse_up(s: &str) -> Result<UpAxis, String> {
+    UpAxis::parse(s).ok_or_else(|| format!("{s:?}: expected y or z"))
+}
+
+/// The ground truth of `--truth-mesh`, placed as `hestia sitl` places it (base centre at
+/// the scene's centre), as a reconstruction mesh.
+fn truth_mesh(path: &Path, up: Option<UpAxis>) -> Result<mesh::Mesh> {
+    let mut entry = DatasetEntry::from_file(path);
+    if let Some(up) = up {
+        entry.up = up;
+    }
+    let m = MeshSource::File(entry)
+        .load_placed(&Placement::at(0.0, 0.0))
+        .with_context(|| format!("loading {}", path.display()))?;
+    Ok(mesh::Mesh {
+        vertices: m.vertices.iter().map(|v| [v.x, v.y, v.z]).collect(),
+        triangles: m.triangles,
+    })
 }
 
 impl ReconstructArgs {
@@ -56,6 +86,8 @@ impl ReconstructArgs {
             tsdf_voxel_m: 0.02,
             trunc_voxels: 4.0,
             png: false,
+            truth_mesh: None,
+            truth_up: None,
         }
     }
 }
@@ -263,6 +295,9 @@ pub fn run(a: &ReconstructArgs) -> Result<Summary> {
     b.dataset.finish(&points)?;
     if a.png {
         render::write_views(&m, &a.out)?;
+        if let Some(path) = &a.truth_mesh {
+            render::write_comparison(&m, &truth_mesh(path, a.truth_up)?, &a.out)?;
+        }
     }
     let n = b.summary.frames_used as f64;
     let s = Summary {

@@ -1,7 +1,8 @@
 //! `hestia reconstruct --png`: the mesh from three sides (south, east, above) by a small
 //! orthographic z-buffer rasteriser, framed on the object (what stands above the ground),
 //! lit from over the viewer's shoulder; faces seen from behind are tinted red, so a hole
-//! or an inside-out patch shows.
+//! or an inside-out patch shows. With `--truth-mesh`, the same pictures of the ground
+//! truth beside them (`compare-*.png`).
 
 use std::path::Path;
 
@@ -192,6 +193,27 @@ pub fn write_views(mesh: &Mesh, dir: &Path) -> Result<()> {
         let rgb = draw(mesh, side, f);
         let path = dir.join(format!("mesh-{}.png", side.name));
         write_png(&path, SIZE as u32, SIZE as u32, PngFormat::Rgb8, &rgb)?;
+    }
+    Ok(())
+}
+
+/// Writes `compare-south.png`, `compare-east.png` and `compare-top.png` into `dir`: the
+/// reconstruction (left) beside the ground truth (right), each side framed alike on the
+/// truth, so the two are at one scale.
+pub fn write_comparison(mesh: &Mesh, truth: &Mesh, dir: &Path) -> Result<()> {
+    if truth.triangles.is_empty() {
+        return Ok(());
+    }
+    let f = frame(truth);
+    for side in &SIDES {
+        let (left, right) = (draw(mesh, side, f), draw(truth, side, f));
+        let mut rgb = Vec::with_capacity(left.len() * 2);
+        for (l, r) in left.chunks(SIZE * 3).zip(right.chunks(SIZE * 3)) {
+            rgb.extend_from_slice(l);
+            rgb.extend_from_slice(r);
+        }
+        let path = dir.join(format!("compare-{}.png", side.name));
+        write_png(&path, 2 * SIZE as u32, SIZE as u32, PngFormat::Rgb8, &rgb)?;
     }
     Ok(())
 }

@@ -356,7 +356,10 @@ fn a_30_view_bench_reports_every_key(meshes: &Path, out: &Path, cache: &Path) {
     assert_eq!(r["recon_voxel_m"], 0.02);
     let g = |k: &str| s[k].as_f64().unwrap();
     assert!(g("f_5cm@30") > 80.0 && g("f_5cm@30") <= 100.0, "{s}");
-    assert!(g("f_2cm@30") <= g("f_5cm@30") && g("f_2cm@30") > 30.0, "{s}");
+    assert!(
+        g("f_2cm@30") <= g("f_5cm@30") && g("f_2cm@30") > 30.0,
+        "{s}"
+    );
     assert!(g("precision_5cm@30") > 90.0, "{s}");
     assert!(g("recall_5cm@30") + 5.0 > g("recall_5cm@5"), "{s}");
     let f = 2.0 * g("precision_5cm@30") * g("recall_5cm@30")
@@ -435,7 +438,10 @@ fn bench_flies_an_exported_policy_and_refuses_a_truncated_one() {
     assert!(s["cr@15"].is_null() && s["ceiling_cr"].is_null(), "{s}");
     assert_eq!(s["fallback_views"], 0.0, "{s}");
     // `--no-recon`: no reconstruction, no F-score keys.
-    assert!(r["recon_voxel_m"].is_null() && s["f_5cm@5"].is_null(), "{s}");
+    assert!(
+        r["recon_voxel_m"].is_null() && s["f_5cm@5"].is_null(),
+        "{s}"
+    );
 
     let bytes = std::fs::read(&model).unwrap();
     let cut = dir.path().join("cut.onnx");

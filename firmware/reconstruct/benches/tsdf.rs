@@ -64,8 +64,8 @@ fn bench(c: &mut Criterion) {
     });
     // The benchmark's way (`hestia bench`'s F-scores): blocks only around the returns in
     // the object's box above the ground (here from 0.5 m), the ground's left out.
-    let region = SceneBox::new(Vec3::new(-1.3, -1.3, 0.5), Vec3::new(1.3, 1.3, 2.3))
-        .expect("a valid box");
+    let region =
+        SceneBox::new(Vec3::new(-1.3, -1.3, 0.5), Vec3::new(1.3, 1.3, 2.3)).expect("a valid box");
     let mut object = Tsdf::new(TsdfParams::default());
     for v in &views {
         object.integrate_in(v, Some(&region));

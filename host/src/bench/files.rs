@@ -6,13 +6,14 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use hestia_sim::recon::F_DISTANCES_M;
 
 use super::report::{
     CHECKPOINTS, EpisodeRecord, FINAL_VIEW, FLOWN_BUDGETS_M, Metric, PlannerSummary, ReconMetric,
     Results, SummaryContext, summarise,
 };
-use hestia_sim::recon::F_DISTANCES_M;
 use super::stats::Paired;
+use hestia_sim::recon::F_DISTANCES_M;
 
 /// Writes `results.json`.
 pub fn write_json(results: &Results, dir: &Path) -> Result<()> {

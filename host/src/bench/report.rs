@@ -184,7 +184,10 @@ impl EpisodeRecord {
         if n > budget || n == 0 {
             return None;
         }
-        self.views.get(n.min(self.views.len()).checked_sub(1)?)?.recon.as_ref()
+        self.views
+            .get(n.min(self.views.len()).checked_sub(1)?)?
+            .recon
+            .as_ref()
     }
 
     /// AUC over views 1..n: mean headline CR, percent, missing views at the last value.

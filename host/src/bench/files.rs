@@ -27,10 +27,10 @@ fn opt(x: Option<f32>, digits: usize) -> String {
 }
 
 /// Writes `results.csv`: one row per episode and view (an episode without views gets
-/// one row).
+/// one row); `f_5cm`, `f_2cm` only on the views the reconstruction was scored after.
 pub fn write_csv(results: &Results, dir: &Path) -> Result<()> {
     let mut s = String::from(
-        "mesh,category,tx,ty,planner,repetition,view,cr,cr_1m,face_cr,point_cr,plan_ms,x,y,z,yaw,pitch,repeat,fallback,guarded,route_m,crossings,closest_m,crash,cd_cm,failure\n",
+        "mesh,category,tx,ty,planner,repetition,view,cr,cr_1m,face_cr,point_cr,plan_ms,x,y,z,yaw,pitch,repeat,fallback,guarded,route_m,crossings,closest_m,crash,f_5cm,f_2cm,cd_cm,failure\n",
     );
     for e in &results.episodes {
         let head = format!(
@@ -45,13 +45,13 @@ pub fn write_csv(results: &Results, dir: &Path) -> Result<()> {
         let cd = opt(e.chamfer.map(|c| c.cd_cm), 3);
         let fail = csv_field(e.failure.as_deref().unwrap_or(""));
         if e.views.is_empty() {
-            writeln!(s, "{head},,,,,,,,,,,,,,,,,,,{cd},{fail}")?;
+            writeln!(s, "{head},,,,,,,,,,,,,,,,,,,,,{cd},{fail}")?;
         }
         for v in &e.views {
             let p = v.pose;
             writeln!(
                 s,
-                "{head},{},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{},{},{},{:.3},{},{},{},{cd},{fail}",
+                "{head},{},{},{:.4},{:.4},{:.4},{:.3},{:.3},{:.3},{:.3},{:.4},{:.4},{},{},{},{:.3},{},{},{},{},{},{cd},{fail}",
                 v.view,
                 opt(v.cr, 4),
                 v.cr_1m,
@@ -69,12 +69,19 @@ pub fn write_csv(results: &Results, dir: &Path) -> Result<()> {
                 v.route_m,
                 v.crossings,
                 opt(v.closest_m, 3),
-                u8::from(v.crash)
+                u8::from(v.crash),
+                opt(f_at(v, F_DISTANCES_M[0]), 3),
+                opt(f_at(v, F_DISTANCES_M[1]), 3)
             )?;
         }
     }
     let path = dir.join("results.csv");
     std::fs::write(&path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+/// The reconstruction's F-score at `d_m` after view `v`, where it was scored.
+fn f_at(v: &hestia_sim::episode::ViewRecord, d_m: f32) -> Option<f32> {
+    v.recon.as_ref()?.at(d_m).map(|s| s.f)
 }
 
 fn csv_field(s: &str) -> String {

@@ -217,3 +217,52 @@ pub fn write_comparison(mesh: &Mesh, truth: &Mesh, dir: &Path) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A box 2 m across and `h` tall on the ground, as a reconstruction mesh.
+    fn cuboid(h: f32) -> Mesh {
+        let m = hestia_sim::mesh::TriMesh::cuboid(
+            hestia_core::Vec3::new(-1.0, -1.0, 0.0),
+            hestia_core::Vec3::new(1.0, 1.0, h),
+        );
+        Mesh {
+            vertices: m.vertices.iter().map(|v| [v.x, v.y, v.z]).collect(),
+            triangles: m.triangles,
+        }
+    }
+
+    #[test]
+    fn the_comparison_puts_both_at_the_truth_s_scale() {
+        let dir = tempfile::tempdir().unwrap();
+        let (recon, truth) = (cuboid(1.0), cuboid(2.0));
+        write_comparison(&recon, &truth, dir.path()).unwrap();
+        for side in ["south", "east", "top"] {
+            let bytes = std::fs::read(dir.path().join(format!("compare-{side}.png"))).unwrap();
+            // The IHDR chunk's width and height, big-endian, after the 8-byte signature
+            // and the chunk's length and type.
+            let be = |i: usize| u32::from_be_bytes(bytes[i..i + 4].try_into().unwrap());
+            assert_eq!((be(16), be(20)), (2 * SIZE as u32, SIZE as u32));
+        }
+        // From the south, framed on the 2 m truth: the half-height box covers half the
+        // truth's drawn height, at one scale.
+        let f = frame(&truth);
+        let (left, right) = (draw(&recon, &SIDES[0], f), draw(&truth, &SIDES[0], f));
+        let drawn = |rgb: &[u8]| {
+            (0..SIZE)
+                .filter(|y| {
+                    let row = &rgb[y * SIZE * 3..(y + 1) * SIZE * 3];
+                    row.chunks(3).any(|p| p != [255, 255, 255])
+                })
+                .count() as f32
+        };
+        let ratio = drawn(&left) / drawn(&right);
+        assert!((ratio - 0.5).abs() < 0.02, "{ratio}");
+        // Nothing to compare with: nothing written.
+        let empty = tempfile::tempdir().unwrap();
+        write_comparison(&recon, &Mesh::default(), empty.path()).unwrap();
+        assert!(std::fs::read_dir(empty.path()).unwrap().next().is_none());
+    }
+}

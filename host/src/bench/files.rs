@@ -13,7 +13,6 @@ use super::report::{
     Results, SummaryContext, summarise,
 };
 use super::stats::Paired;
-use hestia_sim::recon::F_DISTANCES_M;
 
 /// Writes `results.json`.
 pub fn write_json(results: &Results, dir: &Path) -> Result<()> {

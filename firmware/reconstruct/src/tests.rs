@@ -178,11 +178,17 @@ fn a_region_leaves_the_ground_out_and_keeps_the_object() {
         cut.block_count(),
         all.block_count()
     );
-    // The sphere above the region's floor is meshed as well as without the region.
+    // The sphere above the region's floor is meshed on the sphere (8 views from one
+    // ring: a few grazing ones put a vertex 2 cm off).
     let m = mesh::extract(&cut, Some(&region));
     assert!(m.triangles.len() > 1000, "{} triangles", m.triangles.len());
+    let mut sum = 0.0;
     for v in &m.vertices {
         let v = Vec3::from(*v);
-        assert!(v.z >= 0.8 && ((v - c).norm() - r).abs() < 0.02, "{v:?}");
+        let e = ((v - c).norm() - r).abs();
+        assert!(v.z >= 0.8 && e < 0.03, "{v:?}");
+        sum += e;
     }
+    let mean = sum / m.vertices.len() as f32;
+    assert!(mean < 0.005, "mean error {mean} m");
 }

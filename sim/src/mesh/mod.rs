@@ -389,7 +389,7 @@ impl TriMesh {
             total += f64::from((b - a).cross(&(c - a)).norm() * 0.5);
             cdf.push(total);
         }
-        if !(total > 0.0) {
+        if total <= 0.0 || !total.is_finite() {
             return Vec::new();
         }
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// A monotonic clock.
 pub trait Clock {
@@ -22,8 +22,9 @@ pub trait Clock {
 /// The operating system's monotonic clock, counted from construction.
 #[derive(Debug, Clone, Copy)]
 pub struct SystemClock {
-    start: Instant,
-    /// `CLOCK_MONOTONIC` at `start` (Rust's `Instant` reads the same clock on Linux).
+    /// `CLOCK_MONOTONIC` at construction. `now` reads the same clock, so a bridge's
+    /// stamp maps exactly (two clocks read one after the other would differ by however
+    /// long the thread was preempted between the reads).
     origin: Duration,
 }
 
@@ -40,9 +41,7 @@ pub fn monotonic_now() -> Duration {
 impl SystemClock {
     /// A clock that reads zero now.
     pub fn new() -> Self {
-        let start = Instant::now();
         Self {
-            start,
             origin: monotonic_now(),
         }
     }
@@ -56,7 +55,7 @@ impl Default for SystemClock {
 
 impl Clock for SystemClock {
     fn now(&self) -> Duration {
-        self.start.elapsed()
+        monotonic_now().saturating_sub(self.origin)
     }
 
     fn monotonic_origin(&self) -> Duration {

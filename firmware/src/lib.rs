@@ -7,7 +7,7 @@
 //! - [`config`]: the one TOML file, parsed into validated types at start-up;
 //! - the MAVLink link, parser, signing, FTP server core and the ground-command contract
 //!   are the `hestia_mavlink` crate's (shared with `hestia flash` and the tests);
-//! - [`camera`]: depth cameras (SITL over TCP, replay, recorder);
+//! - [`camera_source`]: depth cameras (SITL over TCP, replay, recorder);
 //! - [`telemetry`]: what the flight controller reports, as state, in the EKF origin's
 //!   frame ([`reference`]); [`streams`] and [`gimbal`], what it is asked for and how its
 //!   camera is pointed;
@@ -19,7 +19,7 @@
 //! - [`policy`]: the learned planner (an ONNX model run by tract);
 //! - [`safety`]: the guard every setpoint passes;
 //! - [`messages`] / [`command`]: what is sent, and acknowledged, retried commands;
-//! - [`frames`]: the only ENU <-> NED conversion;
+//! - [`enu_ned`]: the only ENU <-> NED conversion;
 //! - [`ftp`]: the MAVLink FTP endpoint (addressing, refused while flying) over
 //!   `hestia_mavlink`'s server;
 //! - [`mission`]: the pure, clock-driven router between session and view cycle, and
@@ -30,15 +30,14 @@
 //! - [`service`]: the long-lived service around missions (idle, start command, start
 //!   interlock, abort), and [`models`], the model store (activation, rollback).
 
-pub mod camera;
+pub mod camera_source;
 pub mod clock;
 pub mod command;
 pub mod config;
+pub mod enu_ned;
 pub mod fallback;
-pub mod frames;
 pub mod ftp;
 pub mod gimbal;
-pub mod history;
 pub mod messages;
 pub mod mission;
 pub mod models;
@@ -56,5 +55,6 @@ pub mod service;
 pub mod session;
 pub mod streams;
 pub mod telemetry;
+pub mod timeline;
 pub mod timesync;
 pub mod views;

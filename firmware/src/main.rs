@@ -18,7 +18,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::Parser;
-use hestia_firmware::camera::{
+use hestia_firmware::camera_source::{
     CameraError, DepthCamera, NoCamera, Recorder, RecordingCamera, ReplayCamera, SitlCamera,
 };
 use hestia_firmware::clock::{Clock, SystemClock};

@@ -10,7 +10,7 @@ use mavlink::dialects::ardupilotmega::{
 };
 
 use crate::command::CommandSpec;
-use crate::frames::{self, LocalFrame};
+use crate::enu_ned::{self, LocalFrame};
 use crate::safety::SafeSetpoint;
 
 /// Position and yaw used; velocity, acceleration and yaw rate ignored.
@@ -47,7 +47,7 @@ pub fn setpoint(
         afx: 0.0,
         afy: 0.0,
         afz: 0.0,
-        yaw: frames::yaw_enu_to_ned(sp.yaw()),
+        yaw: enu_ned::yaw_enu_to_ned(sp.yaw()),
         yaw_rate: 0.0,
         type_mask: PositionTargetTypemask::from_bits_truncate(SETPOINT_TYPE_MASK),
         target_system: system,

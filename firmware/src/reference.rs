@@ -280,7 +280,7 @@ mod tests {
     /// origin is the origin's position 5 m further north, in the scene too.
     #[test]
     fn telemetry_takes_positions_in_the_origin_s_frame() {
-        use crate::frames::LocalFrame;
+        use crate::enu_ned::LocalFrame;
         use crate::telemetry::Telemetry;
         use hestia_mavlink::mavparse::{Received, Via};
         use mavlink::dialects::ardupilotmega::{

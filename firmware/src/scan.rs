@@ -13,7 +13,7 @@ use hestia_core::planner::{ImageView, PlanContext};
 use hestia_core::route::{Reach, Route, RouteError};
 use hestia_core::{CameraPose, Vec3, VoxelGrid, VoxelState};
 
-use crate::camera::Frame;
+use crate::camera_source::Frame;
 use crate::clock::Clock;
 use crate::config::{Config, Transit};
 use crate::fallback::{Begun, Planned, PlannerWithFallback};

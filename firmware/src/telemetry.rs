@@ -19,12 +19,12 @@ use mavlink::dialects::ardupilotmega::{
     MavSeverity, TIMESYNC_DATA,
 };
 
-use crate::frames::{self, LocalFrame};
+use crate::enu_ned::{self, LocalFrame};
 use crate::gimbal::Pointing;
-use crate::history::{Angle, History};
 use crate::reference::Reference;
 use crate::report::Autopilot;
 use crate::streams::{LastHeard, Streams};
+use crate::timeline::{Angle, Timeline};
 use crate::timesync::TimeSync;
 
 /// Frames may be stamped this far outside the pose history and still be posed.
@@ -100,9 +100,9 @@ pub(crate) struct Telemetry {
     /// Telemetry that came over the ground link or from another sender than the pinned
     /// autopilot, and was not believed.
     pub ignored: IgnoredTelemetry,
-    positions: History<Vec3>,
-    yaws: History<Angle>,
-    pitches: History<Angle>,
+    positions: Timeline<Vec3>,
+    yaws: Timeline<Angle>,
+    pitches: Timeline<Angle>,
     /// A position stamped far before the last one, held until the next says whether the
     /// clock restarted (it continues from this one) or this one was stale (it does not).
     restart_candidate: Option<u64>,
@@ -132,9 +132,9 @@ impl Telemetry {
             landed_state: None,
             autopilots: Vec::new(),
             ignored: IgnoredTelemetry::default(),
-            positions: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
-            yaws: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
-            pitches: History::new(HISTORY_LEN, POSE_TOLERANCE_US),
+            positions: Timeline::new(HISTORY_LEN, POSE_TOLERANCE_US),
+            yaws: Timeline::new(HISTORY_LEN, POSE_TOLERANCE_US),
+            pitches: Timeline::new(HISTORY_LEN, POSE_TOLERANCE_US),
             restart_candidate: None,
             reboots: 0,
             stale_positions: 0,
@@ -202,12 +202,12 @@ impl Telemetry {
     pub fn frame_time_us(
         &self,
         timestamp_us: u64,
-        clock: crate::camera::FrameClock,
+        clock: crate::camera_source::FrameClock,
         monotonic_origin: Duration,
     ) -> Option<u64> {
         match clock {
-            crate::camera::FrameClock::Vehicle => Some(timestamp_us),
-            crate::camera::FrameClock::Monotonic => {
+            crate::camera_source::FrameClock::Vehicle => Some(timestamp_us),
+            crate::camera_source::FrameClock::Monotonic => {
                 let local = Duration::from_micros(timestamp_us).checked_sub(monotonic_origin)?;
                 self.timesync.remote_us(local)
             }
@@ -287,14 +287,14 @@ impl Telemetry {
                 self.on_position(fc_us, ned, vel, now);
             }
             MavMessage::ATTITUDE(a) if a.yaw.is_finite() => {
-                let yaw = frames::yaw_ned_to_enu(a.yaw);
+                let yaw = enu_ned::yaw_ned_to_enu(a.yaw);
                 self.yaws.push(u64::from(a.time_boot_ms) * 1000, Angle(yaw));
                 self.yaw = Some(yaw);
                 self.attitude_at = Some(now);
             }
             MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(g) => {
-                if let Some(p) = frames::quaternion_pitch(g.q) {
-                    let pitch = frames::gimbal_pitch_to_camera(p);
+                if let Some(p) = enu_ned::quaternion_pitch(g.q) {
+                    let pitch = enu_ned::gimbal_pitch_to_camera(p);
                     self.pitches
                         .push(u64::from(g.time_boot_ms) * 1000, Angle(pitch));
                     self.gimbal = Some((now, pitch));

@@ -4,7 +4,7 @@ use clap::{Parser, Subcommand};
 use hestia_host::{flash, reconstruct, replay};
 
 mod bench;
-mod planners;
+mod planner_arg;
 mod scan;
 mod sitl;
 mod train;

@@ -12,7 +12,7 @@ use hestia_sim::placement::Placement;
 use hestia_sim::truth::TruthOptions;
 
 use crate::bench::parse_positions;
-use crate::planners::{self, PlannerOptions};
+use crate::planner_arg::{self, PlannerOptions};
 
 /// Arguments of `hestia scan`.
 #[derive(Debug, Args)]
@@ -55,7 +55,7 @@ pub fn run(args: &ScanArgs) -> Result<()> {
         PlacedScene::new(&mesh, &hestia_core::SceneBox::default(), &topts)
             .context("building ground truth")?,
     );
-    let mut planner = planners::build(
+    let mut planner = planner_arg::build(
         &args.planner,
         &placed,
         args.seed,

@@ -118,7 +118,7 @@ fn choose_planner(a: &SitlArgs) -> Result<(String, Option<PathBuf>)> {
     let model = a
         .model
         .clone()
-        .or_else(crate::planners::default_model)
+        .or_else(crate::planner_arg::default_model)
         .map(|m| std::path::absolute(&m).unwrap_or(m));
     let planner = match (&a.planner, &model) {
         (Some(p), _) => p.clone(),
@@ -129,7 +129,7 @@ fn choose_planner(a: &SitlArgs) -> Result<(String, Option<PathBuf>)> {
     if planner == "policy" && model.is_none() {
         bail!(
             "--planner policy needs --model FILE ({} was not found)",
-            crate::planners::DEFAULT_MODEL
+            crate::planner_arg::DEFAULT_MODEL
         );
     }
     Ok((planner, model))

@@ -21,7 +21,7 @@ use thiserror::Error;
 
 use crate::View;
 use crate::cloud::Point;
-use crate::frames::{colmap_pose, nerfstudio_transform};
+use crate::conventions::{colmap_pose, nerfstudio_transform};
 use crate::picture::{PngError, PngFormat, write_png};
 
 /// Depth maps' unit: millimetres.

@@ -12,7 +12,7 @@
 //!   pixel `(u, v)` (column, row from the top-left) has its centre at `(u + 0.5, v + 0.5)`,
 //!   so the ray through it is `((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)`. Depth is
 //!   z-depth (along the optical axis, not along the ray), metres; 0 or non-finite is no
-//!   return. [`frames::world_from_camera`] is the rotation with columns right, down,
+//!   return. [`conventions::world_from_camera`] is the rotation with columns right, down,
 //!   forward (`CameraPose::rotation`) and the camera's position.
 //! - **COLMAP** (`cameras.txt`, `images.txt`): the same optical axes and the same pixel
 //!   centres (COLMAP puts the top-left pixel's centre at (0.5, 0.5)), so a PINHOLE camera's
@@ -33,9 +33,9 @@
 #![warn(missing_docs)]
 
 pub mod cloud;
+pub mod conventions;
 #[cfg(feature = "dataset")]
 pub mod dataset;
-pub mod frames;
 mod hash;
 pub mod mesh;
 #[cfg(feature = "dataset")]

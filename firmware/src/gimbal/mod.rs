@@ -29,7 +29,7 @@ use mavlink::dialects::ardupilotmega::{
     COMMAND_ACK_DATA, GimbalManagerFlags, MavCmd, MavMessage, MavMountMode, MavResult, MavType,
 };
 
-use crate::frames;
+use crate::enu_ned;
 
 /// How often GIMBAL_MANAGER_INFORMATION is asked for while it has not come.
 const ASK_EVERY: Duration = Duration::from_secs(1);
@@ -234,7 +234,7 @@ impl Pointing {
         fc: (u8, u8),
         fixed_pitch: Option<f32>,
     ) -> Vec<MavMessage> {
-        let up_deg = frames::camera_pitch_to_gimbal(pitch).to_degrees();
+        let up_deg = enu_ned::camera_pitch_to_gimbal(pitch).to_degrees();
         match self.protocol(now, fixed_pitch) {
             Protocol::Unknown | Protocol::Fixed => Vec::new(),
             Protocol::MountControl => {

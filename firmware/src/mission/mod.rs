@@ -23,7 +23,7 @@ use std::time::Duration;
 use hestia_core::VoxelGrid;
 use hestia_mavlink::mavparse::{MalformedCounts, Received};
 
-use crate::camera::{CameraError, Frame};
+use crate::camera_source::{CameraError, Frame};
 use crate::clock::Clock;
 use crate::config::Config;
 use crate::fallback::PlannerWithFallback;
@@ -101,7 +101,7 @@ impl<C: Clock> Mission<C> {
     pub fn new(cfg: Config, clock: C, planner: PlannerWithFallback) -> Self {
         let m = &cfg.mavlink;
         let telemetry = Telemetry::new(
-            crate::frames::LocalFrame::new(cfg.scene.origin_ned),
+            crate::enu_ned::LocalFrame::new(cfg.scene.origin_ned),
             m.target_system,
             m.target_component,
         );

@@ -12,7 +12,7 @@ use hestia_core::{CameraPose, Intrinsics, SceneBox};
 use hestia_reconstruct::cloud::cut_box;
 use hestia_reconstruct::{Cloud, CloudParams, View, ply};
 
-use crate::camera::Frame;
+use crate::camera_source::Frame;
 
 /// Most points kept (about 40 MiB of table).
 pub const MAX_POINTS: usize = 1_000_000;

@@ -13,7 +13,7 @@ use thiserror::Error;
 
 use super::record::{CaptureRecord, PlanRecord};
 use super::schema;
-use crate::camera::Frame;
+use crate::camera_source::Frame;
 
 /// A recording that cannot be read at all.
 #[derive(Debug, Error)]

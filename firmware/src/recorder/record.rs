@@ -7,7 +7,7 @@ use hestia_core::planner::{Planner, Viewpoint};
 use hestia_core::{CameraPose, Vec3, VoxelGrid};
 use serde::{Deserialize, Serialize};
 
-use crate::camera::Frame;
+use crate::camera_source::Frame;
 use crate::fallback::{Planned, PlannerWithFallback};
 use crate::planners::G;
 

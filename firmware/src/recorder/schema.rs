@@ -11,7 +11,7 @@ use hestia_core::scene::voxels;
 use hestia_core::{CameraPose, Vec3, VoxelGrid, VoxelState};
 
 use super::record::{Level, PlanRecord};
-use crate::camera::Frame;
+use crate::camera_source::Frame;
 use crate::planners::G;
 
 /// Each capture's depth frame (`foxglove.RawImage`, 32FC1, metres).
@@ -95,7 +95,7 @@ pub fn frame_of(depth: &RawImage, gray: &RawImage, seq: u32, timestamp_us: u64) 
     ok.then(|| Frame {
         seq,
         timestamp_us,
-        clock: crate::camera::FrameClock::Vehicle,
+        clock: crate::camera_source::FrameClock::Vehicle,
         width: depth.width,
         height: depth.height,
         depth: depth

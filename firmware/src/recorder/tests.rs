@@ -6,7 +6,7 @@ use std::time::Duration;
 use hestia_core::{CameraPose, Vec3};
 
 use super::*;
-use crate::camera::Frame;
+use crate::camera_source::Frame;
 use crate::fallback::{Planned, PlannerWithFallback};
 use crate::planners::{G, PlannerName};
 
@@ -17,7 +17,7 @@ fn frame(seq: u32) -> Frame {
     Frame {
         seq,
         timestamp_us: 1_000 * u64::from(seq),
-        clock: crate::camera::FrameClock::Vehicle,
+        clock: crate::camera_source::FrameClock::Vehicle,
         width: w,
         height: h,
         depth: (0..n).map(|i| i as f32 * 0.25).collect(),

@@ -20,8 +20,8 @@ use mavlink::dialects::ardupilotmega::{MavResult, MavSeverity, MavState};
 
 use crate::clock::Clock;
 use crate::config::Config;
+use crate::enu_ned::LocalFrame;
 use crate::fallback::PlannerWithFallback;
-use crate::frames::LocalFrame;
 use crate::messages;
 use crate::mission::{Input, Mission};
 use crate::models::{ActiveModel, ModelDone};

@@ -87,7 +87,7 @@ mod tests {
     use mavlink::{MavHeader, MavlinkVersion};
 
     use super::*;
-    use crate::frames::LocalFrame;
+    use crate::enu_ned::LocalFrame;
     use hestia_mavlink::mavparse::{Received, Via};
 
     fn heartbeat(sys: u8, autopilot: MavAutopilot, mode: u32, armed: bool) -> Received {

@@ -16,7 +16,7 @@ use mavlink::dialects::ardupilotmega::{MavCmd, MavState};
 
 use crate::command::{CommandPoll, Commander};
 use crate::config::Config;
-use crate::frames::LocalFrame;
+use crate::enu_ned::LocalFrame;
 use crate::messages;
 use crate::modes::{ARDUPILOT_GUIDED, PX4_AUTO_MAIN, PX4_LOITER_SUB, PX4_OFFBOARD_MAIN};
 use crate::output::Output;

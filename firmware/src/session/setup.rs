@@ -121,6 +121,17 @@ impl Session {
                 );
                 self.start_setup_step(step + 1, now, tel, cfg, out);
             }
+            (CommandOutcome::Failed(_, why), SetupStep::SetMode)
+                if tel.fc.is_some_and(|f| f.custom_mode == control_mode(tel)) =>
+            {
+                // Every ACK was lost, but a try took: the autopilot's heartbeat shows
+                // the mode. A lossy link is no reason to give up a mode we hold.
+                log::warn!(
+                    "mode change unacknowledged ({why}), but the heartbeat shows the mode: continuing"
+                );
+                self.mode_accepted = true;
+                self.start_setup_step(step + 1, now, tel, cfg, out);
+            }
             (CommandOutcome::Failed(_, why), SetupStep::Takeoff) => {
                 self.finish_mission(false, format!("takeoff failed: {why}"), now, tel, cfg, out);
             }

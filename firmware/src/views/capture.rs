@@ -1,7 +1,7 @@
 //! Capturing: requesting a frame, taking it in (posed, fused) or asking again.
 
 use super::*;
-use crate::camera::{CameraError, Frame, FrameClock};
+use crate::camera_source::{CameraError, Frame, FrameClock};
 use crate::recorder::Record;
 use crate::scan::Fused;
 

@@ -64,15 +64,15 @@
 #![forbid(unsafe_code)]
 
 mod crc;
+mod depth;
 mod error;
-mod frame;
 mod gray;
 mod header;
 mod request;
 
 pub use crc::{Crc32, crc32};
+pub use depth::{FrameClock, FrameHeader, FrameView, decode_frame, encode_frame, payload_crc};
 pub use error::WireError;
-pub use frame::{FrameClock, FrameHeader, FrameView, decode_frame, encode_frame, payload_crc};
 pub use gray::{gray_to_unit, quantise_gray};
 pub use request::{CaptureRequest, decode_request};
 

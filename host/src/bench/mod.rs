@@ -30,7 +30,7 @@ use hestia_sim::truth::TruthOptions;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
-use crate::planners::{self, PlannerOptions};
+use crate::planner_arg::{self, PlannerOptions};
 use report::{CeilingRecord, ChamferRecord, EpisodeRecord, Results, SummaryContext};
 
 /// Arguments of `hestia bench`.
@@ -217,7 +217,7 @@ pub fn run(args: &BenchArgs, command: String) -> Result<Results> {
 
 /// Checks the numeric arguments; returns the planners' names.
 fn check_args(args: &BenchArgs) -> Result<Vec<String>> {
-    let planner_names = planners::parse_list(&args.planners)?;
+    let planner_names = planner_arg::parse_list(&args.planners)?;
     if args.views == 0 {
         bail!("--views must be at least 1");
     }
@@ -520,11 +520,12 @@ fn run_one(
     let mut rec = EpisodeRecord::failed(mesh, category, pos, planner_name, String::new());
     rec.repetition = repetition;
     rec.seed = seed;
-    let outcome = planners::build(planner_name, placed, seed, ctx.opts).and_then(|mut planner| {
-        let mut env = EvalEnv::new(*ctx.cfg, ctx.args.views)?;
-        env.reset_eval(placed.clone());
-        Ok(run_episode(&mut env, planner.as_mut(), seed, |_| {}))
-    });
+    let outcome =
+        planner_arg::build(planner_name, placed, seed, ctx.opts).and_then(|mut planner| {
+            let mut env = EvalEnv::new(*ctx.cfg, ctx.args.views)?;
+            env.reset_eval(placed.clone());
+            Ok(run_episode(&mut env, planner.as_mut(), seed, |_| {}))
+        });
     match outcome {
         Ok(o) => {
             rec.views = o.views;

@@ -341,7 +341,7 @@ pub fn separation(a: &Viewpoint, b: &Viewpoint) -> (f32, f32) {
 #[cfg(test)]
 mod tests {
     use hestia_core::{CameraPose, Vec3};
-    use hestia_firmware::camera::Frame;
+    use hestia_firmware::camera_source::Frame;
     use hestia_firmware::fallback::OVER_BUDGET;
     use hestia_firmware::planners::PlannerName;
     use hestia_firmware::recorder::CaptureRecord;
@@ -361,7 +361,7 @@ mod tests {
         let frame = Frame {
             seq: view as u32,
             timestamp_us: 0,
-            clock: hestia_firmware::camera::FrameClock::Vehicle,
+            clock: hestia_firmware::camera_source::FrameClock::Vehicle,
             width: k.width,
             height: k.height,
             depth: vec![8.0; k.pixels()],

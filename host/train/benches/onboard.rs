@@ -18,7 +18,7 @@ use hestia_core::planner::{
 };
 use hestia_core::route::Reach;
 use hestia_core::{Grid20, SceneBox, Vec3};
-use hestia_firmware::camera::Frame;
+use hestia_firmware::camera_source::Frame;
 use hestia_firmware::clock::SystemClock;
 use hestia_firmware::config::Config;
 use hestia_firmware::fallback::PlannerWithFallback;
@@ -368,7 +368,7 @@ fn recorder_cost(poses: &[CameraPose], frames: &[Vec<f32>]) {
     let frame = |i: usize| Frame {
         seq: i as u32,
         timestamp_us: i as u64,
-        clock: hestia_firmware::camera::FrameClock::Vehicle,
+        clock: hestia_firmware::camera_source::FrameClock::Vehicle,
         width: 300,
         height: 300,
         depth: frames[i % frames.len()].clone(),

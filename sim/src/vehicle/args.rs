@@ -10,8 +10,8 @@ use hestia_core::{SceneBox, Vec3};
 use super::autopilot::{AutopilotConfig, Flavour, Profile};
 use super::collision::DEFAULT_BODY_RADIUS_M;
 use super::dynamics::Limits;
+use super::enu_ned::LocalFrame;
 use super::faults::CameraFault;
-use super::frames::LocalFrame;
 use crate::dataset::SceneArgs;
 
 /// `N` comma-separated finite numbers.

@@ -4,7 +4,7 @@
 //!
 //! Everything here is in scene ENU (metres), the frame the placed mesh is in (see
 //! [`crate::mesh::TriMesh`]); the autopilot converts its local-NED body position with its
-//! [`LocalFrame`](super::frames::LocalFrame) before asking. The ground plane is not part
+//! [`LocalFrame`](super::enu_ned::LocalFrame) before asking. The ground plane is not part
 //! of the [`Surface`] and is never a contact: the body rests on it.
 //!
 //! The test is continuous, not sampled: a sphere moving in a straight line from `from` to

@@ -9,7 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::camera::CameraStats;
+use super::camera_server::CameraStats;
 use super::modes::Flavour;
 
 /// One stdout line of the vehicle.

@@ -7,20 +7,20 @@
 //! renders depth at the true pose with [`crate::render`] and scores what it handed out
 //! against [`crate::truth`], so a SITL run can be graded.
 //!
-//! The logic ([`autopilot`], [`dynamics`], [`collision`], [`frames`], [`dropout`]) is pure and stepped by
-//! the caller; [`link`], [`telemetry`], [`camera`] and [`run`](mod@run) add the sockets
+//! The logic ([`autopilot`], [`dynamics`], [`collision`], [`enu_ned`], [`dropout`]) is pure and stepped by
+//! the caller; [`link`], [`telemetry`], [`camera_server`] and [`run`](mod@run) add the sockets
 //! and the clock; [`args`] holds the process's flags. What the vehicle process tells its supervisor is typed in [`events`];
 //! the `hestia-sitl` crate pairs it with the onboard program and launches both.
 
 pub mod args;
 pub mod autopilot;
-pub mod camera;
+pub mod camera_server;
 pub mod collision;
 pub mod dropout;
 pub mod dynamics;
+pub mod enu_ned;
 pub mod events;
 pub mod faults;
-pub mod frames;
 pub mod info;
 pub mod link;
 pub mod modes;

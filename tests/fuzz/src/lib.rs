@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use hestia_firmware::camera;
+use hestia_firmware::camera_source;
 use hestia_firmware::config::Config;
 use hestia_mavlink::ftp::server::{FtpLimits, FtpServer};
 use hestia_mavlink::ftp::wire::PAYLOAD_LEN;
@@ -90,7 +90,7 @@ pub fn mavlink(data: &[u8]) {
 pub fn camera_wire(data: &[u8]) {
     let mut start = 0;
     while start < data.len() {
-        let (used, r) = camera::decode_next(&data[start..]);
+        let (used, r) = camera_source::decode_next(&data[start..]);
         match r {
             Ok(None) => break,
             Ok(Some(f)) => assert_eq!(f.depth.len(), (f.width * f.height) as usize),

@@ -30,7 +30,7 @@ fn frame_pose_is_interpolated_at_its_timestamp() {
         let g = rx(MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(
             GIMBAL_DEVICE_ATTITUDE_STATUS_DATA {
                 time_boot_ms: ms,
-                q: frames::pitch_quaternion(-0.4),
+                q: enu_ned::pitch_quaternion(-0.4),
                 ..Default::default()
             },
         ));
@@ -176,7 +176,7 @@ fn a_frame_is_fused_on_the_loops_ticks_not_on_every_input() {
 /// TIMESYNC answers the telemetry took in: here 37 s ahead, 1 ms each way.
 #[test]
 fn a_frame_in_the_companions_clock_is_moved_into_the_flight_controllers_by_timesync() {
-    use crate::camera::FrameClock;
+    use crate::camera_source::FrameClock;
     use mavlink::dialects::ardupilotmega::TIMESYNC_DATA;
     let mut m = heard_mission();
     let ms = Duration::from_millis;

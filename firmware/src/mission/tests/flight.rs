@@ -234,6 +234,26 @@ fn a_takeoff_whose_ack_was_lost_is_not_taken_for_a_refusal() {
 }
 
 #[test]
+fn a_mode_change_whose_acks_were_all_lost_flies_on_the_heartbeats_word() {
+    let cfg = config("[mission]\nviews = 2");
+    let mut rig = Rig::frontier(cfg, Autopilot::Ardupilot);
+    rig.vehicle.lose_mode_acks = true;
+    rig.run(120.0);
+    let (ok, reason) = rig.subject.outcome().cloned().expect("mission ended");
+    assert!(ok, "{reason}");
+    let modes = rig
+        .commands()
+        .iter()
+        .filter(|&&c| c == MavCmd::MAV_CMD_DO_SET_MODE)
+        .count();
+    assert_eq!(
+        modes, 4,
+        "sent once, resent three times, then the heartbeat's mode taken"
+    );
+    assert_eq!(rig.subject.report().views_taken, 2);
+}
+
+#[test]
 fn the_report_carries_the_longest_interval_between_setpoints_sent() {
     let cfg = config("[mission]\nviews = 3\nfinish = \"land\"");
     let mut rig = Rig::frontier(cfg, Autopilot::Px4);

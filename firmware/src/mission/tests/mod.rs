@@ -5,7 +5,7 @@
 use super::*;
 use crate::clock::ManualClock;
 use crate::config::Config;
-use crate::frames::{self, LocalFrame};
+use crate::enu_ned::{self, LocalFrame};
 use crate::messages::SETPOINT_TYPE_MASK;
 use crate::modes::{ARDUPILOT_GUIDED, PX4_OFFBOARD_MAIN};
 use crate::planners::PlannerName;
@@ -68,6 +68,8 @@ pub(crate) struct Vehicle {
     held_acks: Vec<COMMAND_ACK_DATA>,
     /// Lose the first takeoff's ACK (the takeoff itself happens).
     lose_takeoff_ack: bool,
+    /// Every DO_SET_MODE's ACK is lost (the mode is still set).
+    lose_mode_acks: bool,
     hold_acks: bool,
     pub commands: Vec<(f64, COMMAND_LONG_DATA)>,
     pub setpoints: Vec<(f64, SET_POSITION_TARGET_LOCAL_NED_DATA, Vec3)>,
@@ -103,6 +105,7 @@ impl Vehicle {
             held_acks: Vec::new(),
             hold_acks: false,
             lose_takeoff_ack: false,
+            lose_mode_acks: false,
             commands: Vec::new(),
             setpoints: Vec::new(),
             heartbeat: true,
@@ -165,6 +168,8 @@ impl Vehicle {
                     };
                     if c.command == MavCmd::MAV_CMD_NAV_TAKEOFF && self.lose_takeoff_ack {
                         self.lose_takeoff_ack = false;
+                    } else if c.command == MavCmd::MAV_CMD_DO_SET_MODE && self.lose_mode_acks {
+                        // lost on the way back
                     } else if self.hold_acks {
                         self.held_acks.push(ack);
                     } else {
@@ -229,7 +234,7 @@ impl Vehicle {
         v.push(rx(MavMessage::GIMBAL_DEVICE_ATTITUDE_STATUS(
             GIMBAL_DEVICE_ATTITUDE_STATUS_DATA {
                 time_boot_ms: ms,
-                q: frames::pitch_quaternion(self.gimbal_pitch),
+                q: enu_ned::pitch_quaternion(self.gimbal_pitch),
                 ..Default::default()
             },
         )));
@@ -241,8 +246,8 @@ impl Vehicle {
         let frame = LocalFrame::new(cfg.scene.origin_ned);
         let pose = CameraPose::new(
             frame.ned_to_enu(&self.ned),
-            frames::yaw_ned_to_enu(self.yaw),
-            frames::gimbal_pitch_to_camera(self.gimbal_pitch),
+            enu_ned::yaw_ned_to_enu(self.yaw),
+            enu_ned::gimbal_pitch_to_camera(self.gimbal_pitch),
         )
         .unwrap();
         let k = cfg.camera.intrinsics;
@@ -272,7 +277,7 @@ impl Vehicle {
         Frame {
             seq,
             timestamp_us: self.time_us,
-            clock: crate::camera::FrameClock::Vehicle,
+            clock: crate::camera_source::FrameClock::Vehicle,
             width: k.width,
             height: k.height,
             depth,

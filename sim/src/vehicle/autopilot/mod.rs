@@ -24,8 +24,8 @@ use mavlink::dialects::ardupilotmega::{MavCmd, MavLandedState, MavResult};
 
 use super::collision::Collider;
 use super::dynamics::{Body, Control, Gimbal, Limits};
+use super::enu_ned::{LocalFrame, yaw_enu_ned};
 use super::events::{Audit, Crash, Violation};
-use super::frames::{LocalFrame, yaw_enu_ned};
 pub use super::modes::{Flavour, Mode};
 
 mod commands;

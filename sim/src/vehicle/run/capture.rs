@@ -7,7 +7,7 @@ use hestia_wire::FrameClock;
 
 use super::{Vehicle, emit};
 use crate::vehicle::args::CameraClock;
-use crate::vehicle::camera;
+use crate::vehicle::camera_server;
 use crate::vehicle::events::VehicleEvent;
 use crate::vehicle::faults::{self, CameraFault};
 
@@ -82,14 +82,14 @@ impl Vehicle<'_> {
             CameraClock::Vehicle => (fc_us, FrameClock::Vehicle),
             CameraClock::Monotonic => (self.monotonic_us_at(self.t), FrameClock::Monotonic),
         };
-        let Ok(mut bytes) = camera::encode(&self.frame, seq, ts, clock) else {
+        let Ok(mut bytes) = camera_server::encode(&self.frame, seq, ts, clock) else {
             return false;
         };
         let cam = &mut self.w.cam;
         let n = cam.stats.frames_sent + 1;
         let corrupted = self.a.corrupt_every > 0 && n.is_multiple_of(self.a.corrupt_every);
         if corrupted {
-            camera::corrupt(&mut bytes);
+            camera_server::corrupt(&mut bytes);
             cam.stats.frames_corrupted += 1;
         }
         if cam.send(&bytes).is_err() || corrupted {

@@ -25,7 +25,7 @@ use mavlink::dialects::ardupilotmega::{MavMessage, TIMESYNC_DATA};
 
 use super::args::{Boxes, VehicleArgs};
 use super::autopilot::Autopilot;
-use super::camera::{CameraServer, Scorer};
+use super::camera_server::{CameraServer, Scorer};
 use super::collision::Collider;
 use super::dropout::DropoutWatch;
 pub use super::events::{CoverageCounts, DropoutReport, Report, VehicleEvent};

@@ -313,7 +313,7 @@ fn a_camera_that_stalls_blacks_out_or_streams_junk_holds_then_returns_with_the_r
         assert!(!fw.ok && fw.reason.contains("camera"), "{fault}: {fw:#?}");
         assert_eq!(fw.views_taken, 2, "{fault}");
         assert!(
-            fw.camera_buffer_peak as usize <= hestia_firmware::camera::MAX_BUFFER,
+            fw.camera_buffer_peak as usize <= hestia_firmware::camera_source::MAX_BUFFER,
             "{fault}: {}",
             fw.camera_buffer_peak
         );

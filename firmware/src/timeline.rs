@@ -1,4 +1,4 @@
-//! A short history of timestamped samples, interpolated at a past instant: the pose a
+//! A timeline of timestamped samples, interpolated at a past instant: the pose a
 //! depth frame is fused with is the vehicle's pose at the frame's capture time, not at
 //! its arrival.
 
@@ -31,14 +31,14 @@ impl Lerp for Angle {
 
 /// A ring buffer of `(time in microseconds, value)`, times non-decreasing.
 #[derive(Debug, Clone)]
-pub struct History<T> {
+pub struct Timeline<T> {
     samples: VecDeque<(u64, T)>,
     capacity: usize,
     /// How far outside the sampled span a query may fall and still get the end value.
     tolerance_us: u64,
 }
 
-impl<T: Lerp> History<T> {
+impl<T: Lerp> Timeline<T> {
     /// A history keeping `capacity` samples.
     pub fn new(capacity: usize, tolerance_us: u64) -> Self {
         Self {
@@ -113,7 +113,7 @@ mod tests {
 
     #[test]
     fn interpolates_between_samples() {
-        let mut h = History::new(8, 1000);
+        let mut h = Timeline::new(8, 1000);
         h.push(1_000_000, Vec3::new(0.0, 0.0, 0.0));
         h.push(1_100_000, Vec3::new(1.0, 2.0, 0.0));
         let p = h.at(1_025_000).unwrap();
@@ -125,7 +125,7 @@ mod tests {
 
     #[test]
     fn keeps_capacity_and_ignores_old_samples() {
-        let mut h = History::new(3, 0);
+        let mut h = Timeline::new(3, 0);
         for i in 0..10u64 {
             h.push(i * 10, Vec3::repeat(i as f32));
         }
@@ -137,7 +137,7 @@ mod tests {
 
     #[test]
     fn angles_take_the_short_way() {
-        let mut h = History::new(4, 0);
+        let mut h = Timeline::new(4, 0);
         h.push(0, Angle(3.0));
         h.push(100, Angle(-3.0));
         let mid = h.at(50).unwrap().0;

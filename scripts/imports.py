@@ -29,6 +29,7 @@ CRATES = [
     "firmware/wire/src",
     "firmware/report/src",
     "firmware/mavlink/src",
+    "firmware/reconstruct/src",
     "firmware/src",
     "sim/src",
     "host/src",

@@ -10,9 +10,10 @@ use hestia_sim::recon::F_DISTANCES_M;
 
 use super::report::{
     CHECKPOINTS, EpisodeRecord, FINAL_VIEW, FLOWN_BUDGETS_M, Metric, PlannerSummary, ReconMetric,
-    Results, SummaryContext, summarise,
+    Results,
 };
 use super::stats::Paired;
+use super::summary::{SummaryContext, summarise};
 
 /// Writes `results.json`.
 pub fn write_json(results: &Results, dir: &Path) -> Result<()> {

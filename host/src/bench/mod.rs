@@ -10,6 +10,7 @@ pub mod files;
 pub mod plot;
 pub mod report;
 pub mod stats;
+pub mod summary;
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -31,7 +32,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use crate::planner_arg::{self, PlannerOptions};
-use report::{CeilingRecord, ChamferRecord, EpisodeRecord, Results, SummaryContext};
+use report::{CeilingRecord, ChamferRecord, EpisodeRecord, Results};
+use summary::SummaryContext;
 
 /// Arguments of `hestia bench`.
 #[derive(Debug, Args)]
@@ -372,10 +374,10 @@ fn assemble(
         recon_voxel_m: (!args.no_recon).then_some(args.recon_voxel),
         baseline: args.baseline.clone(),
         wall_s: started.elapsed().as_secs_f64(),
-        cost: report::cost(&episodes, &ceilings),
-        summary: report::summarise_all(&episodes, &sctx),
-        categories: report::summarise_categories(&episodes, &sctx),
-        paired: report::pair_all(&episodes, &sctx, &args.baseline),
+        cost: summary::cost(&episodes, &ceilings),
+        summary: summary::summarise_all(&episodes, &sctx),
+        categories: summary::summarise_categories(&episodes, &sctx),
+        paired: summary::pair_all(&episodes, &sctx, &args.baseline),
         excluded,
         ceilings,
         episodes,

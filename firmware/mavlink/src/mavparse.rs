@@ -341,27 +341,9 @@ mod tests {
         assert_eq!(c.bad_header, 1);
     }
 
-    /// SplitMix64, as `hestia_core::rng`'s (the same sequence for a seed), without
-    /// depending on the core for a test.
-    struct SplitMix64(u64);
-
-    impl SplitMix64 {
-        fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-
-        fn below(&mut self, n: u64) -> u64 {
-            ((self.next_u64() >> 32) * n) >> 32
-        }
-    }
-
     #[test]
     fn random_bytes_never_panic() {
-        let mut rng = SplitMix64(3);
+        let mut rng = hestia_core::rng::SplitMix64::new(3);
         let mut c = MalformedCounts::default();
         for _ in 0..2000 {
             let len = rng.below(300) as usize;

@@ -40,6 +40,10 @@ def free_udp_port():
     return free_port(socket.SOCK_DGRAM)
 
 
+# What the firmware logs once it has heard the autopilot.
+FOUND = "flight controller found"
+
+
 class ServedPair:
     """hestia-vehicle with a ground-station port, and hestia-firmware idle behind it
     (no --start). A ground station reaches the companion through the vehicle's routing
@@ -85,14 +89,22 @@ state_directory = "{self.state}"
         self.firmware_log = open(self.firmware_log_path, "w")
         self.start_firmware()
 
-    def start_firmware(self, env=None):
-        """(Re)starts the firmware, idle; its log is appended to."""
+    def start_firmware(self, env=None, timeout=30.0):
+        """(Re)starts the firmware, idle, and returns once it has found the flight
+        controller: from then on the vehicle routes ground traffic to it (before the
+        companion's first datagram the vehicle has nowhere to send it, and on a loaded
+        machine a fixed sleep was not always enough). Its log is appended to."""
+        found = self.log().count(FOUND) if self.firmware_log_path.exists() else 0
         self.firmware = subprocess.Popen(
             [str(FIRMWARE), "--config", str(self.config)],
             stdout=self.firmware_log, stderr=subprocess.STDOUT,
             env={**os.environ, **(env or {})},
         )
-        time.sleep(0.3)
+        deadline = time.time() + timeout
+        while self.log().count(FOUND) <= found:
+            if self.firmware.poll() is not None or time.time() > deadline:
+                raise RuntimeError(f"the firmware did not find the vehicle:\n{self.log()[-2000:]}")
+            time.sleep(0.05)
 
     def kill_firmware(self):
         """kill -9: no chance to clean up."""

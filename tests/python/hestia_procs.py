@@ -18,6 +18,21 @@ MODEL = ROOT / "models" / "hestia-default.onnx"
 COMPANION = (1, 191)
 
 
+def ground_station(url):
+    """A pymavlink ground station at `url`, once the companion's heartbeat answers it (the
+    router learns the station's address from its first datagram)."""
+    from pymavlink import mavutil
+
+    gcs = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+    deadline = time.time() + 15
+    while time.time() < deadline:
+        gcs.mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+        m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        if m is not None and m.get_srcComponent() == COMPANION[1]:
+            return gcs
+    raise AssertionError("no companion heartbeat through the router")
+
+
 def ack_for(conn, command, timeout=3.0):
     """The result of the companion's COMMAND_ACK for `command` on `conn`, or None."""
     deadline = time.time() + timeout

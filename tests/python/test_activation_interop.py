@@ -18,15 +18,14 @@ import time
 import zlib
 
 os.environ["MAVLINK20"] = "1"
-from pymavlink import mavftp, mavutil  # noqa: E402
+from pymavlink import mavftp  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
 import onnx  # noqa: E402
 import pytest  # noqa: E402
 
-from hestia_procs import MODEL, ServedPair  # noqa: E402
+from hestia_procs import COMPANION, MODEL, ServedPair, ground_station  # noqa: E402
 
-COMPANION = (1, 191)
 MODEL_COMMAND = mav.MAV_CMD_USER_1
 ACTIVATE, STATUS = 1, 3
 
@@ -37,22 +36,15 @@ def ftp_crc32(data):
     return zlib.crc32(data, 0xFFFFFFFF) ^ 0xFFFFFFFF
 
 
-def ground_station(pair):
-    gcs = mavutil.mavlink_connection(pair.url, source_system=255, source_component=190)
-    deadline = time.time() + 15
-    while time.time() < deadline:
-        gcs.mav.heartbeat_send(6, 8, 0, 0, 0)
-        m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-        if m is not None and m.get_srcComponent() == COMPANION[1]:
-            return gcs
-    raise AssertionError("no companion heartbeat through the router")
-
-
-def upload(gcs, local, remote):
+def upload(gcs, local, remote, quick=False):
     ftp = mavftp.MAVFTP(gcs, *COMPANION)
     # Whole payloads, more in flight: loopback takes it (mavftp's defaults suit radios).
     ftp.ftp_settings.write_size = 239
     ftp.ftp_settings.write_qsize = 20
+    if quick:
+        # mavftp waits 3.7 s of silence before it calls a transfer over; 0.3 s on loopback.
+        ftp.ftp_settings.read_retry_time = 0.2
+        ftp.ftp_settings.idle_detection_time = 0.3
     ftp.cmd_put([str(local), remote])
     return ftp.process_ftp_reply("CreateFile", timeout=60).error_code
 
@@ -117,7 +109,7 @@ def pair(tmp_path):
 
 
 def test_flash_activate_and_refusals(pair, tmp_path):
-    gcs = ground_station(pair)
+    gcs = ground_station(pair.url)
     assert active_sha(gcs) is None, "nothing activated yet"
     t0 = time.time()
     result, texts = flash(gcs, MODEL, "good.onnx")
@@ -157,6 +149,7 @@ def test_flash_activate_and_refusals(pair, tmp_path):
     big = tmp_path / "big.bin"
     big.write_bytes(os.urandom(5 << 20))
     assert upload(gcs, big, "/big.bin") != 0, "over max_upload_mb"
+    assert not (pair.state / "models" / "big.bin").exists(), "a refused upload leaves nothing"
     outside = tmp_path / "outside"
     outside.mkdir()
     os.symlink(outside, pair.state / "models" / "link")
@@ -199,12 +192,12 @@ def test_kill_9_during_activation_leaves_old_or_new(tmp_path, step):
 
     pair = ServedPair(tmp_path)
     try:
-        gcs = ground_station(pair)
+        gcs = ground_station(pair.url)
         assert flash(gcs, MODEL, "good.onnx")[0] == mav.MAV_RESULT_ACCEPTED
         # Restarted with the test hook: the next activation stops at `step`.
         pair.kill_firmware()
         pair.start_firmware(env={"HESTIA_PAUSE_ACTIVATION_AT": step})
-        gcs = ground_station(pair)
+        gcs = ground_station(pair.url)
         assert upload(gcs, second, "/second.onnx") == 0
         crc = ftp_crc32(second.read_bytes())
         gcs.mav.command_long_send(*COMPANION, MODEL_COMMAND, 0, ACTIVATE, crc >> 16, crc & 0xFFFF, 0, 0, 0, 0)
@@ -215,10 +208,32 @@ def test_kill_9_during_activation_leaves_old_or_new(tmp_path, step):
         pair.kill_firmware()
         assert store_state(pair.state) == good, "killed before the commit: the old model"
         pair.start_firmware()
-        gcs = ground_station(pair)
+        gcs = ground_station(pair.url)
         assert active_sha(gcs) == good
         # And the activation, done again, completes.
         assert model_command(gcs, ACTIVATE, crc)[0] == mav.MAV_RESULT_ACCEPTED
         assert active_sha(gcs) == new == store_state(pair.state)
+    finally:
+        pair.close()
+
+
+def test_a_flood_of_uploads_stops_at_the_quota_and_leaves_nothing(tmp_path):
+    """200 uploads at the per-file cap (1 MiB) against a 4 MiB quota: 4 fit, every later
+    one is refused and leaves no file, and the models directory never holds more."""
+    pair = ServedPair(tmp_path, extra_config="max_upload_mb = 1\nmax_upload_total_mb = 4")
+    try:
+        gcs = ground_station(pair.url)
+        local = tmp_path / "capped.bin"
+        local.write_bytes(os.urandom(1 << 20))
+        models = pair.state / "models"
+        results = []
+        for i in range(200):
+            results.append(upload(gcs, local, f"/flood-{i:03}.bin", quick=True))
+            held = sum(f.stat().st_size for f in models.rglob("*") if f.is_file())
+            assert held <= 4 << 20, f"{held} bytes held after upload {i}"
+        accepted = [i for i, r in enumerate(results) if r == 0]
+        assert accepted == [0, 1, 2, 3], accepted
+        on_disk = sorted(f.name for f in models.iterdir())
+        assert on_disk == [f"flood-{i:03}.bin" for i in range(4)], on_disk
     finally:
         pair.close()

@@ -21,9 +21,8 @@ from pymavlink import mavftp, mavutil  # noqa: E402
 
 import pytest  # noqa: E402
 
-from hestia_procs import ServedPair  # noqa: E402
+from hestia_procs import COMPANION, ServedPair, ground_station  # noqa: E402
 
-COMPANION = (1, 191)
 
 
 @pytest.fixture
@@ -31,18 +30,6 @@ def pair(tmp_path):
     p = ServedPair(tmp_path)
     yield p
     p.close()
-
-
-def ground_station(url):
-    gcs = mavutil.mavlink_connection(url, source_system=255, source_component=190)
-    # The router learns the ground station's address from its first datagram.
-    deadline = time.time() + 15
-    while time.time() < deadline:
-        gcs.mav.heartbeat_send(6, 8, 0, 0, 0)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
-        m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
-        if m is not None and m.get_srcComponent() == COMPANION[1]:
-            return gcs
-    raise AssertionError("no companion heartbeat through the router")
 
 
 def test_pymavlink_mavftp_round_trip(pair, tmp_path):

@@ -123,6 +123,22 @@ def test_a_fake_second_autopilot_does_not_block_later_starts(tmp_path):
         pair.close()
 
 
+def test_a_fake_second_autopilot_on_the_ground_link_has_no_effect(pair):
+    # The companion's own ground link: an autopilot's heartbeat there is never telemetry,
+    # so it is not a second autopilot at all.
+    gcs = connect(pair.url, 255, 190)
+    fake = connect(pair.url, 7, 1)
+    for _ in range(3):
+        fake.mav.heartbeat_send(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, mav.MAV_STATE_STANDBY)
+        time.sleep(0.1)
+    gcs.mav.command_long_send(*COMPANION, mav.MAV_CMD_MISSION_START, 0, *[0] * 7)
+    assert ack_for(gcs, mav.MAV_CMD_MISSION_START) == mav.MAV_RESULT_ACCEPTED, pair.log()[-2000:]
+    assert "autopilots heard" not in pair.log()
+    ground, _ = final_counts(pair)
+    assert ground >= 3, f"{ground} ignored of 3 fake heartbeats"
+
+
 class FakeCompanion:
     """Answers every model command at once, unsigned, as ACCEPTED with a forged model."""
 

@@ -24,7 +24,8 @@
 //!
 //! A turn reads at most [`RECV_DATAGRAMS`] datagrams, [`RECV_BYTES`] bytes and (past the
 //! datagram that reaches it) [`RECV_FRAMES`] frames, so no flood holds the loop.
-//! [`Link::sign_resuming`] starts from a persisted timestamp (see [`crate::signing::persist`]).
+//! [`Link::sign_resuming`] starts from a persisted timestamp (see [`crate::signing::persist`]);
+//! [`Link::sign_from_now`] (a short-lived client) believes only frames signed after it opened.
 
 use std::io::ErrorKind;
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
@@ -217,6 +218,19 @@ impl Link {
     /// (no floor: a short-lived client with nothing persisted).
     pub fn sign_with(&mut self, key: SigningKey, link_id: u8) {
         self.signing = Some((Signer::new(key.clone(), link_id), Verifier::new(key)));
+    }
+
+    /// Keys a short-lived client (`hestia flash`): it believes only frames signed after it
+    /// opened. Every answer to it is: the companion signs at or above the newest timestamp
+    /// it accepted, and the client's first frame carries the client's clock. So answers
+    /// recorded in an earlier session (however recent) are replays, where
+    /// [`sign_with`](Self::sign_with) would believe them.
+    pub fn sign_from_now(&mut self, key: SigningKey, link_id: u8) {
+        let now = timestamp_now();
+        self.signing = Some((
+            Signer::resume(key.clone(), link_id, now),
+            Verifier::resume(key, now),
+        ));
     }
 
     /// Keys the link as [`sign_with`](Self::sign_with) does, resuming from `persisted`
@@ -729,6 +743,42 @@ mod tests {
         assert_eq!(server.recv(Duration::from_millis(500)).len(), 1);
         assert!(server.send(&hb()));
         assert!(server.signing_timestamp().unwrap() > saved);
+    }
+
+    #[test]
+    fn a_client_keyed_from_now_refuses_answers_signed_before_it_opened() {
+        let key = SigningKey::from_passphrase("hestia");
+        // The companion's answer from an earlier session, recorded 10 s ago (within the
+        // minute a wall-clock floor allows).
+        let answer = |ts| {
+            crate::mavparse::encode_v2_signed(
+                MavHeader {
+                    system_id: 1,
+                    component_id: 191,
+                    sequence: 0,
+                },
+                &hb(),
+                &mut Signer::new(key.clone(), 0),
+                ts,
+            )
+        };
+        let recorded = answer(timestamp_now() - 1_000_000);
+        let (_, mut client) = pair();
+        client.sign_from_now(key.clone(), 4);
+        let raw = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let at = client.local_addr().unwrap();
+        assert!(client.send(&start_command()));
+        raw.send_to(&recorded, at).unwrap();
+        assert!(client.recv(Duration::from_millis(300)).is_empty());
+        assert_eq!(client.refused().replayed, 1);
+        // A fresh answer, signed after the client's first frame, is believed; the same
+        // recording passes a client keyed with no floor.
+        raw.send_to(&answer(timestamp_now() + 1), at).unwrap();
+        assert_eq!(client.recv(Duration::from_millis(300)).len(), 1);
+        let (_, mut floorless) = pair();
+        floorless.sign_with(key, 4);
+        raw.send_to(&recorded, floorless.local_addr().unwrap()).unwrap();
+        assert_eq!(floorless.recv(Duration::from_millis(300)).len(), 1);
     }
 
     #[test]

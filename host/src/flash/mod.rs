@@ -106,7 +106,7 @@ pub fn run(a: &FlashArgs) -> Result<()> {
         .with_context(|| format!("opening {}", a.connect))?
         .facing(Via::Ground);
     if let Some(path) = &a.key {
-        link.sign_with(SigningKey::load(path)?, a.link_id);
+        link.sign_from_now(SigningKey::load(path)?, a.link_id);
     }
     wait_heartbeat(&mut link, target).with_context(|| {
         format!(

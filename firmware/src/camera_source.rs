@@ -13,13 +13,13 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, TryRecvError};
 use std::time::Duration;
 
-pub use hestia_wire::FrameClock;
-use hestia_wire::{self as wire, CaptureRequest, FrameHeader, FrameView, WireError};
+pub use hestia_wire::StampClock;
+use hestia_wire::{self as wire, CaptureRequest, DepthHeader, DepthView, WireError};
 use thiserror::Error;
 
 /// One depth frame.
 #[derive(Debug, Clone, PartialEq)]
-pub struct Frame {
+pub struct DepthFrame {
     /// Sequence number of the request it answers.
     pub seq: u32,
     /// Capture time, microseconds of `clock`: the flight controller's (`time_boot_ms`
@@ -27,7 +27,7 @@ pub struct Frame {
     /// `CLOCK_MONOTONIC` and are mapped by TIMESYNC (`crate::timesync`) on arrival.
     pub timestamp_us: u64,
     /// Which clock `timestamp_us` is in.
-    pub clock: FrameClock,
+    pub clock: StampClock,
     /// Width in pixels.
     pub width: u32,
     /// Height in pixels.
@@ -38,9 +38,9 @@ pub struct Frame {
     pub gray: Vec<u8>,
 }
 
-impl Frame {
+impl DepthFrame {
     /// Copies a decoded wire frame.
-    pub fn from_view(v: &FrameView<'_>) -> Self {
+    pub fn from_view(v: &DepthView<'_>) -> Self {
         Self {
             seq: v.header.seq,
             timestamp_us: v.header.timestamp_us,
@@ -64,7 +64,7 @@ impl Frame {
 
     /// The frame in the wire format.
     pub fn encode(&self) -> Result<Vec<u8>, WireError> {
-        let header = FrameHeader {
+        let header = DepthHeader {
             seq: self.seq,
             timestamp_us: self.timestamp_us,
             clock: self.clock,
@@ -110,7 +110,7 @@ pub trait DepthCamera {
     fn request(&mut self, seq: u32, fc_time_us: u64) -> Result<(), CameraError>;
 
     /// A frame, when one has arrived.
-    fn poll(&mut self) -> Result<Option<Frame>, CameraError>;
+    fn poll(&mut self) -> Result<Option<DepthFrame>, CameraError>;
 
     /// Most bytes the camera ever held in its receive buffer (0: it has none).
     fn buffer_peak(&self) -> usize {
@@ -123,7 +123,7 @@ impl<C: DepthCamera + ?Sized> DepthCamera for Box<C> {
         (**self).request(seq, fc_time_us)
     }
 
-    fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+    fn poll(&mut self) -> Result<Option<DepthFrame>, CameraError> {
         (**self).poll()
     }
 
@@ -141,7 +141,7 @@ impl DepthCamera for NoCamera {
         Ok(())
     }
 
-    fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+    fn poll(&mut self) -> Result<Option<DepthFrame>, CameraError> {
         Ok(None)
     }
 }
@@ -278,7 +278,7 @@ impl DepthCamera for SitlCamera {
         self.peak
     }
 
-    fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+    fn poll(&mut self) -> Result<Option<DepthFrame>, CameraError> {
         self.finish_connecting()?;
         self.flush()?;
         // Compact once the consumed part is most of the buffer: amortised O(1) a byte.
@@ -316,9 +316,9 @@ impl DepthCamera for SitlCamera {
 /// The next frame of a received stream, and the bytes it consumed: a frame and its
 /// length, nothing (0: wait for more bytes), or corrupt data and at least one byte to
 /// skip, so the stream resynchronises and every call makes progress.
-pub fn decode_next(pending: &[u8]) -> (usize, Result<Option<Frame>, CameraError>) {
+pub fn decode_next(pending: &[u8]) -> (usize, Result<Option<DepthFrame>, CameraError>) {
     match wire::decode_frame(pending) {
-        Ok(Some((view, used))) => (used, Ok(Some(Frame::from_view(&view)))),
+        Ok(Some((view, used))) => (used, Ok(Some(DepthFrame::from_view(&view)))),
         Ok(None) => (0, Ok(None)),
         Err(e) => (
             e.discard().clamp(1, pending.len().max(1)),
@@ -331,7 +331,7 @@ pub fn decode_next(pending: &[u8]) -> (usize, Result<Option<Frame>, CameraError>
 #[derive(Debug)]
 pub struct ReplayCamera {
     files: VecDeque<PathBuf>,
-    ready: Option<Frame>,
+    ready: Option<DepthFrame>,
 }
 
 /// File extension of recorded frames.
@@ -374,10 +374,10 @@ impl DepthCamera for ReplayCamera {
             .map_err(|e| CameraError::Replay(format!("{}: {e}", path.display())))?;
         match wire::decode_frame(&bytes) {
             Ok(Some((view, _))) => {
-                let mut f = Frame::from_view(&view);
+                let mut f = DepthFrame::from_view(&view);
                 f.seq = seq;
                 f.timestamp_us = fc_time_us;
-                f.clock = FrameClock::Vehicle;
+                f.clock = StampClock::Vehicle;
                 self.ready = Some(f);
                 Ok(())
             }
@@ -388,7 +388,7 @@ impl DepthCamera for ReplayCamera {
         }
     }
 
-    fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+    fn poll(&mut self) -> Result<Option<DepthFrame>, CameraError> {
         Ok(self.ready.take())
     }
 }
@@ -411,7 +411,7 @@ impl Recorder {
     }
 
     /// Writes one frame; returns its path.
-    pub fn record(&mut self, frame: &Frame) -> std::io::Result<PathBuf> {
+    pub fn record(&mut self, frame: &DepthFrame) -> std::io::Result<PathBuf> {
         let bytes = frame
             .encode()
             .map_err(|e| std::io::Error::new(ErrorKind::InvalidData, e.to_string()))?;
@@ -447,7 +447,7 @@ impl<C: DepthCamera> DepthCamera for RecordingCamera<C> {
         self.inner.buffer_peak()
     }
 
-    fn poll(&mut self) -> Result<Option<Frame>, CameraError> {
+    fn poll(&mut self) -> Result<Option<DepthFrame>, CameraError> {
         let f = self.inner.poll()?;
         if let Some(frame) = &f
             && let Err(e) = self.recorder.record(frame)
@@ -463,11 +463,11 @@ mod tests {
     use super::*;
     use std::net::TcpListener;
 
-    fn frame(seq: u32) -> Frame {
-        Frame {
+    fn frame(seq: u32) -> DepthFrame {
+        DepthFrame {
             seq,
             timestamp_us: 5_000_000,
-            clock: FrameClock::Vehicle,
+            clock: StampClock::Vehicle,
             width: 4,
             height: 3,
             depth: (0..12).map(|i| i as f32).collect(),
@@ -514,7 +514,7 @@ mod tests {
         let f = frame(3);
         let bytes = f.encode().unwrap();
         let (v, _) = wire::decode_frame(&bytes).unwrap().unwrap();
-        assert_eq!(Frame::from_view(&v), f);
+        assert_eq!(DepthFrame::from_view(&v), f);
     }
 
     /// Accepts the camera's connection and reads one request, polling the camera (which

@@ -276,7 +276,7 @@ impl Program {
         for _ in 0..CAMERA_POLLS_PER_TURN {
             match self.camera.poll() {
                 Ok(None) => break,
-                Ok(Some(frame)) => self.feed(Input::Frame(frame)),
+                Ok(Some(frame)) => self.feed(Input::DepthFrame(frame)),
                 Err(e) => {
                     let disconnected = matches!(e, CameraError::Disconnected(_));
                     self.feed(Input::CameraFault(&e));

@@ -8,12 +8,12 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use hestia_core::fusion::{DepthImage, FrameFusion, FusionError, FusionStats};
+use hestia_core::fusion::{DepthFusion, DepthImage, FusionError, FusionStats};
 use hestia_core::planner::{ImageView, PlanContext};
 use hestia_core::route::{Reach, Route, RouteError};
 use hestia_core::{CameraPose, Vec3, VoxelGrid, VoxelState};
 
-use crate::camera_source::Frame;
+use crate::camera_source::DepthFrame;
 use crate::clock::Clock;
 use crate::config::{Config, Transit};
 use crate::fallback::{Begun, Planned, PlannerWithFallback};
@@ -47,23 +47,23 @@ pub struct Scan {
 
 /// A frame whose fusion is under way.
 struct Fusing {
-    fusion: FrameFusion,
+    fusion: DepthFusion,
     pose: CameraPose,
-    frame: Frame,
+    frame: DepthFrame,
 }
 
 /// A frame fused: view number [`Scan::views`].
 #[derive(Debug)]
 pub struct Fused {
     pub pose: CameraPose,
-    pub frame: Frame,
+    pub frame: DepthFrame,
     pub stats: FusionStats,
 }
 
 /// Image rows walked between two looks at the clock while fusing in slices.
 const ROWS_PER_LOOK: u32 = 4;
 
-fn depth_of(frame: &Frame) -> DepthImage<'_> {
+fn depth_of(frame: &DepthFrame) -> DepthImage<'_> {
     DepthImage {
         width: frame.width,
         height: frame.height,
@@ -102,7 +102,7 @@ impl Scan {
         &mut self,
         cfg: &Config,
         pose: &CameraPose,
-        frame: &Frame,
+        frame: &DepthFrame,
     ) -> Result<FusionStats, FusionError> {
         let stats = self.grid.fuse_depth(
             &cfg.camera.intrinsics,
@@ -121,7 +121,7 @@ impl Scan {
         &mut self,
         cfg: &Config,
         pose: CameraPose,
-        frame: Frame,
+        frame: DepthFrame,
     ) -> Result<(), FusionError> {
         if let Some(old) = self.fusing.take() {
             self.grid.cancel_fusion(old.fusion);
@@ -171,7 +171,7 @@ impl Scan {
     }
 
     /// A frame is in the grid: it is the last capture.
-    fn took(&mut self, pose: &CameraPose, frame: &Frame) {
+    fn took(&mut self, pose: &CameraPose, frame: &DepthFrame) {
         self.views += 1;
         self.reach_fresh = false;
         self.last_pose = Some(*pose);

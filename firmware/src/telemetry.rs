@@ -202,12 +202,12 @@ impl Telemetry {
     pub fn frame_time_us(
         &self,
         timestamp_us: u64,
-        clock: crate::camera_source::FrameClock,
+        clock: crate::camera_source::StampClock,
         monotonic_origin: Duration,
     ) -> Option<u64> {
         match clock {
-            crate::camera_source::FrameClock::Vehicle => Some(timestamp_us),
-            crate::camera_source::FrameClock::Monotonic => {
+            crate::camera_source::StampClock::Vehicle => Some(timestamp_us),
+            crate::camera_source::StampClock::Monotonic => {
                 let local = Duration::from_micros(timestamp_us).checked_sub(monotonic_origin)?;
                 self.timesync.remote_us(local)
             }

@@ -1,6 +1,6 @@
 //! The flight controller's clock, estimated from the companion's by MAVLink TIMESYNC, so
 //! a depth frame stamped in the companion's monotonic clock (a camera bridge beside the
-//! firmware: `hestia_wire::FrameClock::Monotonic`) is posed at the instant telemetry's
+//! firmware: `hestia_wire::StampClock::Monotonic`) is posed at the instant telemetry's
 //! time base (`time_boot_ms`) gives it.
 //!
 //! The exchange, as ArduPilot and PX4 answer it: the companion sends `TIMESYNC` with

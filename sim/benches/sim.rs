@@ -15,7 +15,7 @@ use hestia_core::{CameraPose, Intrinsics, SceneBox, Vec3};
 use hestia_sim::env::{Action, EnvConfig, PlacedScene, SceneSource, VecEnv};
 use hestia_sim::mesh::TriMesh;
 use hestia_sim::metrics::EpisodeMetrics;
-use hestia_sim::render::{DepthRenderer, Frame, Rasteriser, RayCaster};
+use hestia_sim::render::{DepthRenderer, Image, Rasteriser, RayCaster};
 use hestia_sim::truth::{GroundTruth, TruthOptions};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -73,7 +73,7 @@ fn render(c: &mut Criterion) {
     g.sample_size(20)
         .measurement_time(Duration::from_secs(4))
         .throughput(Throughput::Elements(1));
-    let mut frame = Frame::default();
+    let mut frame = Image::default();
     for (name, pose) in poses() {
         g.bench_function(format!("raster/{name}"), |b| {
             b.iter(|| raster.render_into(&k, &pose, &mut frame).unwrap())
@@ -122,8 +122,8 @@ fn evaluation(c: &mut Criterion) {
     g.sample_size(10)
         .measurement_time(Duration::from_secs(4))
         .throughput(Throughput::Elements(1));
-    let mut frame = Frame::default();
-    let mut small = Frame::default();
+    let mut frame = Image::default();
+    let mut small = Image::default();
     for (name, pose) in poses() {
         g.bench_function(format!("render_metric_frame/{name}"), |b| {
             b.iter(|| {

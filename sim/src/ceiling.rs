@@ -17,7 +17,7 @@ use hestia_core::{CameraPose, Intrinsics};
 use crate::env::PlacedScene;
 use crate::evalgrid::EvalCoverage;
 use crate::metrics::frame_hits;
-use crate::render::{DepthRenderer as _, Frame, RenderError};
+use crate::render::{DepthRenderer as _, Image, RenderError};
 
 /// Voxel layers the capture flies in (inclusive).
 pub const LAYERS: (usize, usize) = (2, 10);
@@ -41,7 +41,7 @@ pub fn ceiling<const G: usize>(
     let (lo, hi) = truth.bounds();
     let target = (lo + hi) * 0.5;
     let mut cov = EvalCoverage::new(truth.eval_grid());
-    let mut frame = Frame::default();
+    let mut frame = Image::default();
     let mut views = 0;
     for v in hestia_core::scene::voxels::<G>() {
         if !(LAYERS.0..=LAYERS.1).contains(&v[2]) || truth.collides_voxel(v) {

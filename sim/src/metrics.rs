@@ -23,7 +23,7 @@ use hestia_core::coverage::Coverage;
 use hestia_core::{CameraPose, Intrinsics, Vec3, VoxelGrid};
 
 use crate::evalgrid::{CUT_HEIGHT_M, EvalCoverage};
-use crate::render::{Frame, Surface};
+use crate::render::{Image, Surface};
 use crate::spatial::{Downsampler, KdTree};
 use crate::truth::GroundTruth;
 
@@ -91,7 +91,7 @@ fn mean_nearest(from: &KdTree, to: &KdTree) -> f64 {
 /// The depth samples of `frame` (taken with `k` from `pose`) whose depth lies in the
 /// camera's range, as world points with the surface each one hit.
 pub fn frame_hits<'a>(
-    frame: &'a Frame,
+    frame: &'a Image,
     k: &'a Intrinsics,
     pose: &CameraPose,
 ) -> impl Iterator<Item = (Vec3, Surface)> + 'a {
@@ -143,7 +143,7 @@ impl EpisodeMetrics {
     pub fn new_cells<const G: usize>(
         &self,
         truth: &GroundTruth<G>,
-        frame: &Frame,
+        frame: &Image,
         k: &Intrinsics,
         pose: &CameraPose,
     ) -> usize {
@@ -159,7 +159,7 @@ impl EpisodeMetrics {
     pub fn add_frame<const G: usize>(
         &mut self,
         truth: &GroundTruth<G>,
-        frame: &Frame,
+        frame: &Image,
         k: &Intrinsics,
         pose: &CameraPose,
     ) {

@@ -17,7 +17,7 @@ use hestia_core::planner::{
 use hestia_core::{CameraPose, DEFAULT_G, Intrinsics, VoxelGrid};
 
 use crate::env::PlacedScene;
-use crate::render::{DepthRenderer as _, Frame};
+use crate::render::{DepthRenderer as _, Image};
 
 const G: usize = DEFAULT_G;
 
@@ -54,7 +54,7 @@ pub struct Oracle {
     config: OracleConfig,
     sampler: Box<Frontier<G>>,
     placed: Arc<PlacedScene<G>>,
-    frame: Frame,
+    frame: Image,
     scratch: Box<VoxelGrid<G>>,
 }
 
@@ -74,7 +74,7 @@ impl Oracle {
             config,
             sampler: Box::new(Frontier::new(config.candidates, seed)),
             placed,
-            frame: Frame::default(),
+            frame: Image::default(),
             scratch: Box::new(VoxelGrid::new(scene)),
         }
     }

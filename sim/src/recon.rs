@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::evalgrid::CUT_HEIGHT_M;
 use crate::mesh::TriMesh;
-use crate::render::Frame;
+use crate::render::Image;
 use crate::surface::Surface;
 use crate::truth::GroundTruth;
 
@@ -211,7 +211,7 @@ impl EpisodeRecon {
     }
 
     /// Fuses a frame of `k` taken from `pose` (a frame of another size is skipped).
-    pub fn add_frame(&mut self, frame: &Frame, k: &Intrinsics, pose: &CameraPose) {
+    pub fn add_frame(&mut self, frame: &Image, k: &Intrinsics, pose: &CameraPose) {
         if let Ok(view) = View::new(*pose, *k, &frame.depth, &[]) {
             self.tsdf.integrate_in(&view, Some(&self.region));
         }

@@ -109,7 +109,7 @@ impl FusionStats {
 /// frame fused in slices gives the grid bit for bit a whole fusion gives: a flight loop
 /// can fuse between its setpoints, and a replay in one call.
 #[derive(Debug, Clone)]
-pub struct FrameFusion {
+pub struct DepthFusion {
     cam: Vec3,
     origin: Origin,
     to_grid: nalgebra::Matrix3<f32>,
@@ -123,7 +123,7 @@ pub struct FrameFusion {
     stats: FusionStats,
 }
 
-impl FrameFusion {
+impl DepthFusion {
     /// Whether every row was walked.
     pub fn rows_done(&self) -> bool {
         self.next_row >= self.height
@@ -153,7 +153,7 @@ impl<const G: usize> VoxelGrid<G> {
         pose: &CameraPose,
         depth: &DepthImage<'_>,
         stride: u32,
-    ) -> Result<FrameFusion, FusionError> {
+    ) -> Result<DepthFusion, FusionError> {
         k.validate()?;
         if depth.width != k.width || depth.height != k.height || depth.data.len() != k.pixels() {
             return Err(FusionError::SizeMismatch {
@@ -175,7 +175,7 @@ impl<const G: usize> VoxelGrid<G> {
         let scene = *self.scene();
         // Per frame, not per pixel: camera-frame offsets straight to grid units, and the
         // focal lengths inverted (divisions were a third of a ray's setup).
-        Ok(FrameFusion {
+        Ok(DepthFusion {
             cam,
             origin: Origin::new::<G>(&scene.to_grid::<G>(&cam)),
             to_grid: nalgebra::Matrix3::from_diagonal(&scene.voxel_size::<G>().map(|s| 1.0 / s))
@@ -195,7 +195,7 @@ impl<const G: usize> VoxelGrid<G> {
     /// (a different size walks nothing more).
     pub fn fuse_rows(
         &mut self,
-        f: &mut FrameFusion,
+        f: &mut DepthFusion,
         k: &Intrinsics,
         depth: &DepthImage<'_>,
         max_rows: u32,
@@ -257,7 +257,7 @@ impl<const G: usize> VoxelGrid<G> {
 
     /// Applies the rays walked so far (all of them, once [`Self::fuse_rows`] said so):
     /// one log-odds update per touched voxel, face bits for hit voxels.
-    pub fn finish_fusion(&mut self, f: FrameFusion) -> FusionStats {
+    pub fn finish_fusion(&mut self, f: DepthFusion) -> FusionStats {
         let mut stats = f.stats;
         self.apply_frame(&f.cam, &mut stats);
         stats
@@ -265,7 +265,7 @@ impl<const G: usize> VoxelGrid<G> {
 
     /// Drops a fusion begun and not finished: its marks are cleared, the grid is as
     /// before it began.
-    pub fn cancel_fusion(&mut self, _f: FrameFusion) {
+    pub fn cancel_fusion(&mut self, _f: DepthFusion) {
         for f in self.flags.as_flattened_mut().as_flattened_mut() {
             *f &= !(FLAG_FRAME_CARVED | FLAG_FRAME_HIT);
         }

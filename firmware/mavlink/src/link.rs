@@ -777,7 +777,8 @@ mod tests {
         assert_eq!(client.recv(Duration::from_millis(300)).len(), 1);
         let (_, mut floorless) = pair();
         floorless.sign_with(key, 4);
-        raw.send_to(&recorded, floorless.local_addr().unwrap()).unwrap();
+        raw.send_to(&recorded, floorless.local_addr().unwrap())
+            .unwrap();
         assert_eq!(floorless.recv(Duration::from_millis(300)).len(), 1);
     }
 

@@ -113,8 +113,8 @@ pub fn parse_authenticated(
     let mut i = 0usize;
     while i < datagram.len() {
         match parse_at(&datagram[i..], counts) {
-            Scan::Skip(n) => i += n,
-            Scan::Frame(n, received) => {
+            AtOffset::Skip(n) => i += n,
+            AtOffset::Frame(n, received) => {
                 if let Some(r) = received {
                     let signed = datagram[i] == STX_V2 && datagram[i + 2] & IFLAG_SIGNED != 0;
                     let auth = match (&mut verifier, signed) {
@@ -143,7 +143,7 @@ pub fn parse_authenticated(
                 }
                 i += n;
             }
-            Scan::End => break,
+            AtOffset::End => break,
         }
     }
     out
@@ -152,7 +152,7 @@ pub fn parse_authenticated(
 /// What the bytes at one offset held.
 // Returned once per frame and consumed at once: boxing the frame would only allocate.
 #[allow(clippy::large_enum_variant)]
-enum Scan {
+enum AtOffset {
     /// Not a frame here: move on by this many bytes.
     Skip(usize),
     /// A whole frame of this length (decoded, or counted and dropped).
@@ -175,20 +175,20 @@ fn header_fields(version: MavlinkVersion, rest: &[u8]) -> (u8, u8, u8, u32) {
     }
 }
 
-fn parse_at(rest: &[u8], counts: &mut MalformedCounts) -> Scan {
+fn parse_at(rest: &[u8], counts: &mut MalformedCounts) -> AtOffset {
     let version = match rest[0] {
         STX_V2 => MavlinkVersion::V2,
         STX_V1 => MavlinkVersion::V1,
         _ => {
             counts.junk_bytes += 1;
-            return Scan::Skip(1);
+            return AtOffset::Skip(1);
         }
     };
     // Header length including the start byte.
     let header_len = if version == MavlinkVersion::V2 { 10 } else { 6 };
     if rest.len() < header_len {
         counts.truncated += 1;
-        return Scan::End;
+        return AtOffset::End;
     }
     let payload_len = rest[1] as usize;
     let mut signature = 0;
@@ -196,7 +196,7 @@ fn parse_at(rest: &[u8], counts: &mut MalformedCounts) -> Scan {
         let incompat = rest[2];
         if incompat & !IFLAG_SIGNED != 0 {
             counts.bad_header += 1;
-            return Scan::Skip(1);
+            return AtOffset::Skip(1);
         }
         if incompat & IFLAG_SIGNED != 0 {
             signature = SIGNATURE_LEN;
@@ -206,22 +206,22 @@ fn parse_at(rest: &[u8], counts: &mut MalformedCounts) -> Scan {
     let frame_len = crc_at + 2 + signature;
     if rest.len() < frame_len {
         counts.truncated += 1;
-        return Scan::End;
+        return AtOffset::End;
     }
     let (seq, sys, comp, msg_id) = header_fields(version, rest);
     if MavMessage::default_message_from_id(msg_id).is_none() {
         // Routers forward unknown messages whole; we drop them whole.
         counts.unknown_message += 1;
-        return Scan::Frame(frame_len, None);
+        return AtOffset::Frame(frame_len, None);
     }
     let crc = mavlink::calculate_crc(&rest[1..crc_at], MavMessage::extra_crc(msg_id));
     if crc != u16::from_le_bytes([rest[crc_at], rest[crc_at + 1]]) {
         // Resynchronise from the next byte: a real frame may start inside this one.
         counts.bad_crc += 1;
-        return Scan::Skip(1);
+        return AtOffset::Skip(1);
     }
     match MavMessage::parse(version, msg_id, &rest[header_len..crc_at]) {
-        Ok(message) => Scan::Frame(
+        Ok(message) => AtOffset::Frame(
             frame_len,
             Some(Received {
                 header: MavHeader {
@@ -238,7 +238,7 @@ fn parse_at(rest: &[u8], counts: &mut MalformedCounts) -> Scan {
         Err(e) => {
             log::debug!("MAVLink payload of message {msg_id} refused: {e}");
             counts.parse_errors += 1;
-            Scan::Frame(frame_len, None)
+            AtOffset::Frame(frame_len, None)
         }
     }
 }

@@ -23,7 +23,7 @@ use std::time::Duration;
 use hestia_core::VoxelGrid;
 use hestia_mavlink::mavparse::{MalformedCounts, Received};
 
-use crate::camera_source::{CameraError, Frame};
+use crate::camera_source::{CameraError, DepthFrame};
 use crate::clock::Clock;
 use crate::config::Config;
 use crate::fallback::PlannerWithFallback;
@@ -41,7 +41,7 @@ pub enum Input<'a> {
     /// A well-formed MAVLink frame.
     Mavlink(&'a Received),
     /// A depth frame from the camera.
-    Frame(Frame),
+    DepthFrame(DepthFrame),
     /// The camera reported a fault (corrupt data, a dropped connection).
     CameraFault(&'a CameraError),
     /// Time passed.
@@ -57,7 +57,7 @@ impl Input<'_> {
     pub fn kind(&self) -> &'static str {
         match self {
             Input::Mavlink(_) => "a MAVLink message",
-            Input::Frame(_) => "a depth frame",
+            Input::DepthFrame(_) => "a depth frame",
             Input::CameraFault(_) => "a camera fault",
             Input::Tick => "a tick",
             Input::Shutdown => "the shutdown",
@@ -269,7 +269,7 @@ impl<C: Clock> Mission<C> {
         let tick = matches!(input, Input::Tick);
         match input {
             Input::Mavlink(r) => self.on_mavlink(r, now, &mut out),
-            Input::Frame(f) => self.on_frame(f, now, &mut out),
+            Input::DepthFrame(f) => self.on_frame(f, now, &mut out),
             Input::CameraFault(e) => self.on_camera_fault(e, now, &mut out),
             Input::Shutdown => self.session.on_shutdown(&self.telemetry),
             Input::Tick | Input::Model(_) => {}
@@ -300,7 +300,7 @@ impl<C: Clock> Mission<C> {
         }
     }
 
-    fn on_frame(&mut self, f: Frame, now: Duration, out: &mut Vec<Output>) {
+    fn on_frame(&mut self, f: DepthFrame, now: Duration, out: &mut Vec<Output>) {
         if self.session.state() != State::Views {
             self.views.on_late_frame();
             return;

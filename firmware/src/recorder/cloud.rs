@@ -12,7 +12,7 @@ use hestia_core::{CameraPose, Intrinsics, SceneBox};
 use hestia_reconstruct::cloud::cut_box;
 use hestia_reconstruct::{Cloud, CloudParams, View, ply};
 
-use crate::camera_source::Frame;
+use crate::camera_source::DepthFrame;
 
 /// Most points kept (about 40 MiB of table).
 pub const MAX_POINTS: usize = 1_000_000;
@@ -68,7 +68,7 @@ impl MissionCloud {
     }
 
     /// Adds one capture (left out past the budget, or when it does not fit the camera).
-    pub fn add(&mut self, pose: &CameraPose, frame: &Frame) {
+    pub fn add(&mut self, pose: &CameraPose, frame: &DepthFrame) {
         if self.spent >= self.settings.budget {
             self.left_out += 1;
             return;

@@ -13,7 +13,7 @@ use thiserror::Error;
 
 use super::record::{CaptureRecord, PlanRecord};
 use super::schema;
-use crate::camera_source::Frame;
+use crate::camera_source::DepthFrame;
 
 /// A recording that cannot be read at all.
 #[derive(Debug, Error)]
@@ -42,7 +42,7 @@ pub struct RecordedCapture {
     /// The exact pose and the frame's identity.
     pub capture: CaptureRecord,
     /// The frame as fused.
-    pub frame: Frame,
+    pub frame: DepthFrame,
     /// The grid's cells after fusing it ([`schema::grid_cells`]'s layout).
     pub grid: Vec<u8>,
 }

@@ -7,7 +7,7 @@ use hestia_core::planner::{Planner, Viewpoint};
 use hestia_core::{CameraPose, Vec3, VoxelGrid};
 use serde::{Deserialize, Serialize};
 
-use crate::camera_source::Frame;
+use crate::camera_source::DepthFrame;
 use crate::fallback::{Planned, PlannerWithFallback};
 use crate::planners::G;
 
@@ -185,7 +185,7 @@ pub enum Record {
         /// The pose the frame was fused at (interpolated at its timestamp).
         pose: CameraPose,
         /// The frame.
-        frame: Frame,
+        frame: DepthFrame,
         /// The grid with this frame fused.
         grid: Box<VoxelGrid<G>>,
     },

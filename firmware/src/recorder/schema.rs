@@ -11,7 +11,7 @@ use hestia_core::scene::voxels;
 use hestia_core::{CameraPose, Vec3, VoxelGrid, VoxelState};
 
 use super::record::{Level, PlanRecord};
-use crate::camera_source::Frame;
+use crate::camera_source::DepthFrame;
 use crate::planners::G;
 
 /// Each capture's depth frame (`foxglove.RawImage`, 32FC1, metres).
@@ -66,7 +66,7 @@ pub fn timestamp(t_ns: u64) -> Timestamp {
 }
 
 /// The frame's depth (32FC1) and gray (mono8) images.
-pub fn images(frame: &Frame, stamp: Timestamp) -> (RawImage, RawImage) {
+pub fn images(frame: &DepthFrame, stamp: Timestamp) -> (RawImage, RawImage) {
     let depth: Vec<u8> = frame.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
     let image = |encoding: &str, step: u32, data: Vec<u8>| RawImage {
         timestamp: Some(stamp),
@@ -85,17 +85,22 @@ pub fn images(frame: &Frame, stamp: Timestamp) -> (RawImage, RawImage) {
 
 /// The frame back from its two images, with `seq` and `timestamp_us` (`None`: they do
 /// not describe one frame).
-pub fn frame_of(depth: &RawImage, gray: &RawImage, seq: u32, timestamp_us: u64) -> Option<Frame> {
+pub fn frame_of(
+    depth: &RawImage,
+    gray: &RawImage,
+    seq: u32,
+    timestamp_us: u64,
+) -> Option<DepthFrame> {
     let n = depth.width as usize * depth.height as usize;
     let ok = depth.encoding == "32FC1"
         && gray.encoding == "mono8"
         && (depth.width, depth.height) == (gray.width, gray.height)
         && depth.data.len() == 4 * n
         && gray.data.len() == n;
-    ok.then(|| Frame {
+    ok.then(|| DepthFrame {
         seq,
         timestamp_us,
-        clock: crate::camera_source::FrameClock::Vehicle,
+        clock: crate::camera_source::StampClock::Vehicle,
         width: depth.width,
         height: depth.height,
         depth: depth

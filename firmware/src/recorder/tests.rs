@@ -6,18 +6,18 @@ use std::time::Duration;
 use hestia_core::{CameraPose, Vec3};
 
 use super::*;
-use crate::camera_source::Frame;
+use crate::camera_source::DepthFrame;
 use crate::fallback::{Planned, PlannerWithFallback};
 use crate::planners::{G, PlannerName};
 
-fn frame(seq: u32) -> Frame {
+fn frame(seq: u32) -> DepthFrame {
     // Big enough that the views, not the file's summary, make most of the file.
     let (w, h) = (64u32, 48u32);
     let n = (w * h) as usize;
-    Frame {
+    DepthFrame {
         seq,
         timestamp_us: 1_000 * u64::from(seq),
-        clock: crate::camera_source::FrameClock::Vehicle,
+        clock: crate::camera_source::StampClock::Vehicle,
         width: w,
         height: h,
         depth: (0..n).map(|i| i as f32 * 0.25).collect(),

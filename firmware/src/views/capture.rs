@@ -1,7 +1,7 @@
 //! Capturing: requesting a frame, taking it in (posed, fused) or asking again.
 
 use super::*;
-use crate::camera_source::{CameraError, Frame, FrameClock};
+use crate::camera_source::{CameraError, DepthFrame, StampClock};
 use crate::recorder::Record;
 use crate::scan::Fused;
 
@@ -73,7 +73,7 @@ impl ViewCycle {
     }
 
     /// A depth frame: fused when it answers the request we wait for and can be posed.
-    pub fn on_frame<C: Clock>(&mut self, f: Frame, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+    pub fn on_frame<C: Clock>(&mut self, f: DepthFrame, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
         let ViewState::Capture { seq, attempts, .. } = self.state else {
             self.counts.stale_frames += 1;
             return;
@@ -89,7 +89,7 @@ impl ViewCycle {
     /// telemetry waits for it (since `since`, up to the position timeout).
     fn pose_and_fuse<C: Clock>(
         &mut self,
-        f: Frame,
+        f: DepthFrame,
         since: Duration,
         attempts: u32,
         at: &Now<'_, C>,
@@ -109,7 +109,7 @@ impl ViewCycle {
             );
         }
         let mut f = f;
-        if f.clock != FrameClock::Vehicle {
+        if f.clock != StampClock::Vehicle {
             // A camera bridge's stamp: into the flight controller's clock, by TIMESYNC.
             let origin = at.clock.monotonic_origin();
             let Some(fc_us) = at.tel.frame_time_us(f.timestamp_us, f.clock, origin) else {
@@ -135,7 +135,7 @@ impl ViewCycle {
                 );
             }
             f.timestamp_us = fc_us;
-            f.clock = FrameClock::Vehicle;
+            f.clock = StampClock::Vehicle;
         }
         let Some(pose) = at.tel.pose_at(f.timestamp_us, fixed_pitch) else {
             let waited = at.now.saturating_sub(since).as_secs_f64();

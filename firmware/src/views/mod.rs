@@ -143,7 +143,7 @@ pub(crate) struct ViewCycle {
     warned_no_gimbal: bool,
     counts: ViewCounts,
     /// A frame that arrived before the telemetry of its moment (and since when).
-    awaiting_pose: Option<(crate::camera_source::Frame, Duration)>,
+    awaiting_pose: Option<(crate::camera_source::DepthFrame, Duration)>,
     /// Where the vehicle was launched (the return flies back over it).
     launch: Option<Vec3>,
     /// The mission's end, held while the vehicle flies its route back.

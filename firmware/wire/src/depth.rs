@@ -5,9 +5,9 @@ use crate::header::{check_header, rd_u16, rd_u32, rd_u64, seal_header};
 use crate::{BYTES_PER_PIXEL, FRAME_HEADER_LEN, FRAME_MAGIC, MAX_DIM, MAX_PAYLOAD, WireError};
 
 /// Which clock a frame's timestamp is in (header bytes 6..8, reserved and 0 before this
-/// field existed: every earlier frame is [`FrameClock::Vehicle`]).
+/// field existed: every earlier frame is [`StampClock::Vehicle`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum FrameClock {
+pub enum StampClock {
     /// The flight controller's boot clock, the timebase of MAVLink `time_boot_ms`
     /// (the SITL camera, which runs inside the mock flight controller).
     #[default]
@@ -17,20 +17,20 @@ pub enum FrameClock {
     Monotonic,
 }
 
-impl FrameClock {
+impl StampClock {
     /// The value on the wire.
     pub const fn code(self) -> u16 {
         match self {
-            FrameClock::Vehicle => 0,
-            FrameClock::Monotonic => 1,
+            StampClock::Vehicle => 0,
+            StampClock::Monotonic => 1,
         }
     }
 
     /// The clock a wire value names, `None` for one this code does not know.
     pub const fn from_code(code: u16) -> Option<Self> {
         match code {
-            0 => Some(FrameClock::Vehicle),
-            1 => Some(FrameClock::Monotonic),
+            0 => Some(StampClock::Vehicle),
+            1 => Some(StampClock::Monotonic),
             _ => None,
         }
     }
@@ -38,20 +38,20 @@ impl FrameClock {
 
 /// A depth frame's header fields (the CRCs are computed, not stored here).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct FrameHeader {
+pub struct DepthHeader {
     /// Sequence number of the request it answers.
     pub seq: u32,
     /// Capture time, microseconds of `clock`.
     pub timestamp_us: u64,
     /// Which clock `timestamp_us` is in.
-    pub clock: FrameClock,
+    pub clock: StampClock,
     /// Width in pixels.
     pub width: u16,
     /// Height in pixels.
     pub height: u16,
 }
 
-impl FrameHeader {
+impl DepthHeader {
     /// Pixels in the frame.
     pub fn pixels(&self) -> usize {
         self.width as usize * self.height as usize
@@ -105,7 +105,7 @@ pub fn payload_crc(depth: &[f32], gray: &[u8]) -> u32 {
 /// Encodes a whole frame into `out`; returns the bytes written.
 /// `depth` and `gray` must each hold `width * height` values.
 pub fn encode_frame(
-    header: &FrameHeader,
+    header: &DepthHeader,
     depth: &[f32],
     gray: &[u8],
     out: &mut [u8],
@@ -127,14 +127,14 @@ pub fn encode_frame(
 
 /// A decoded frame borrowing the receive buffer.
 #[derive(Debug, Clone, Copy)]
-pub struct FrameView<'a> {
+pub struct DepthView<'a> {
     /// Header fields.
-    pub header: FrameHeader,
+    pub header: DepthHeader,
     depth: &'a [u8],
     gray: &'a [u8],
 }
 
-impl<'a> FrameView<'a> {
+impl<'a> DepthView<'a> {
     /// Depth of pixel `i` (row-major), `None` past the end.
     pub fn depth(&self, i: usize) -> Option<f32> {
         let b = self.depth.get(i * 4..i * 4 + 4)?;
@@ -167,16 +167,16 @@ impl<'a> FrameView<'a> {
 
 /// Decodes the depth frame at the front of `buf`: `Ok(Some((frame, consumed)))`,
 /// `Ok(None)` when more bytes are needed, or an error telling how many bytes to drop.
-pub fn decode_frame(buf: &[u8]) -> Result<Option<(FrameView<'_>, usize)>, WireError> {
+pub fn decode_frame(buf: &[u8]) -> Result<Option<(DepthView<'_>, usize)>, WireError> {
     // Another version's payload length cannot be trusted: resynchronise byte by byte.
     if !check_header(buf, &FRAME_MAGIC, FRAME_HEADER_LEN, 1)? {
         return Ok(None);
     }
     let code = rd_u16(buf, 6);
-    let mut header = FrameHeader {
+    let mut header = DepthHeader {
         seq: rd_u32(buf, 8),
         timestamp_us: rd_u64(buf, 12),
-        clock: FrameClock::Vehicle,
+        clock: StampClock::Vehicle,
         width: rd_u16(buf, 20),
         height: rd_u16(buf, 22),
     };
@@ -195,7 +195,7 @@ pub fn decode_frame(buf: &[u8]) -> Result<Option<(FrameView<'_>, usize)>, WireEr
     }
     // The header checked: its length can be trusted, so a clock this code does not know
     // costs the frame, not the stream.
-    header.clock = FrameClock::from_code(code).ok_or(WireError::Clock {
+    header.clock = StampClock::from_code(code).ok_or(WireError::Clock {
         code,
         seq: header.seq,
         skip: total,
@@ -209,7 +209,7 @@ pub fn decode_frame(buf: &[u8]) -> Result<Option<(FrameView<'_>, usize)>, WireEr
     }
     let (depth, gray) = payload.split_at(header.pixels() * 4);
     Ok(Some((
-        FrameView {
+        DepthView {
             header,
             depth,
             gray,
@@ -228,10 +228,10 @@ mod tests {
     use std::vec::Vec;
 
     fn sample(seq: u32, w: u16, h: u16) -> Vec<u8> {
-        let header = FrameHeader {
+        let header = DepthHeader {
             seq,
             timestamp_us: 1_234_567_890_123,
-            clock: FrameClock::Vehicle,
+            clock: StampClock::Vehicle,
             width: w,
             height: h,
         };
@@ -318,28 +318,28 @@ mod tests {
 
     #[test]
     fn rejects_absurd_sizes_and_versions() {
-        let header = FrameHeader {
+        let header = DepthHeader {
             seq: 0,
             timestamp_us: 0,
-            clock: FrameClock::Vehicle,
+            clock: StampClock::Vehicle,
             width: 0,
             height: 4,
         };
         assert_eq!(header.encode(0), Err(WireError::Encode));
-        let big = FrameHeader {
+        let big = DepthHeader {
             seq: 0,
             timestamp_us: 0,
-            clock: FrameClock::Vehicle,
+            clock: StampClock::Vehicle,
             width: MAX_DIM,
             height: MAX_DIM,
         };
         assert_eq!(big.encode(0), Err(WireError::Encode));
         // Hand-built headers whose CRC checks but whose size or version is wrong.
         let edited = |edit: &dyn Fn(&mut [u8])| {
-            let mut h = FrameHeader {
+            let mut h = DepthHeader {
                 seq: 0,
                 timestamp_us: 0,
-                clock: FrameClock::Vehicle,
+                clock: StampClock::Vehicle,
                 width: 2,
                 height: 2,
             }
@@ -364,10 +364,10 @@ mod tests {
 
     #[test]
     fn encode_checks_sizes() {
-        let header = FrameHeader {
+        let header = DepthHeader {
             seq: 0,
             timestamp_us: 0,
-            clock: FrameClock::Vehicle,
+            clock: StampClock::Vehicle,
             width: 2,
             height: 2,
         };
@@ -388,10 +388,10 @@ mod tests {
         let old = sample(8, 3, 2);
         assert_eq!(&old[6..8], &[0, 0]);
         let (f, _) = decode_frame(&old).unwrap().unwrap();
-        assert_eq!(f.header.clock, FrameClock::Vehicle);
+        assert_eq!(f.header.clock, StampClock::Vehicle);
         // The companion's monotonic clock.
-        let header = FrameHeader {
-            clock: FrameClock::Monotonic,
+        let header = DepthHeader {
+            clock: StampClock::Monotonic,
             ..f.header
         };
         let mut frame = vec![0u8; header.encoded_len()];
@@ -400,7 +400,7 @@ mod tests {
         let (g, n) = decode_frame(&frame).unwrap().unwrap();
         assert_eq!(
             (g.header.clock, g.header.seq, n),
-            (FrameClock::Monotonic, 8, frame.len())
+            (StampClock::Monotonic, 8, frame.len())
         );
         // An unknown clock: the whole frame is dropped, the next one still decodes.
         let mut unknown = frame.clone();

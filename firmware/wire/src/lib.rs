@@ -26,7 +26,7 @@
 //! |-------:|-----:|------------------------------------------------------------|
 //! | 0      | 4    | magic `b"HDPF"` ([`FRAME_MAGIC`])                           |
 //! | 4      | 2    | version (u16) = 1                                           |
-//! | 6      | 2    | clock (u16) of the timestamp, [`FrameClock`]: see below     |
+//! | 6      | 2    | clock (u16) of the timestamp, [`StampClock`]: see below     |
 //! | 8      | 4    | sequence number (u32): the request's                        |
 //! | 12     | 8    | capture timestamp (u64, microseconds of that clock)        |
 //! | 20     | 2    | width (u16), 1..=[`MAX_DIM`]                                |
@@ -71,7 +71,7 @@ mod header;
 mod request;
 
 pub use crc::{Crc32, crc32};
-pub use depth::{FrameClock, FrameHeader, FrameView, decode_frame, encode_frame, payload_crc};
+pub use depth::{DepthHeader, DepthView, StampClock, decode_frame, encode_frame, payload_crc};
 pub use error::WireError;
 pub use gray::{gray_to_unit, quantise_gray};
 pub use request::{CaptureRequest, decode_request};

@@ -341,7 +341,7 @@ pub fn separation(a: &Viewpoint, b: &Viewpoint) -> (f32, f32) {
 #[cfg(test)]
 mod tests {
     use hestia_core::{CameraPose, Vec3};
-    use hestia_firmware::camera_source::Frame;
+    use hestia_firmware::camera_source::DepthFrame;
     use hestia_firmware::fallback::OVER_BUDGET;
     use hestia_firmware::planners::PlannerName;
     use hestia_firmware::recorder::CaptureRecord;
@@ -358,10 +358,10 @@ mod tests {
         let k = cfg.camera.intrinsics;
         let pose =
             CameraPose::look_at(Vec3::new(-9.0, 0.5 * view as f32, 4.0), Vec3::zeros()).unwrap();
-        let frame = Frame {
+        let frame = DepthFrame {
             seq: view as u32,
             timestamp_us: 0,
-            clock: hestia_firmware::camera_source::FrameClock::Vehicle,
+            clock: hestia_firmware::camera_source::StampClock::Vehicle,
             width: k.width,
             height: k.height,
             depth: vec![8.0; k.pixels()],

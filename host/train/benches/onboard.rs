@@ -18,7 +18,7 @@ use hestia_core::planner::{
 };
 use hestia_core::route::Reach;
 use hestia_core::{Grid20, SceneBox, Vec3};
-use hestia_firmware::camera_source::Frame;
+use hestia_firmware::camera_source::DepthFrame;
 use hestia_firmware::clock::SystemClock;
 use hestia_firmware::config::Config;
 use hestia_firmware::fallback::PlannerWithFallback;
@@ -311,7 +311,7 @@ fn recorded_view(
     s: &mut Scan,
     cfg: &Config,
     pose: &CameraPose,
-    f: Frame,
+    f: DepthFrame,
     rec: &Recorder,
     kept: &mut Vec<Record>,
 ) -> f64 {
@@ -365,10 +365,10 @@ fn recorder_cost(poses: &[CameraPose], frames: &[Vec<f32>]) {
         assert!(p.has_primary(), "the shipped model loads");
         Scan::new(&cfg, p)
     };
-    let frame = |i: usize| Frame {
+    let frame = |i: usize| DepthFrame {
         seq: i as u32,
         timestamp_us: i as u64,
-        clock: hestia_firmware::camera_source::FrameClock::Vehicle,
+        clock: hestia_firmware::camera_source::StampClock::Vehicle,
         width: 300,
         height: 300,
         depth: frames[i % frames.len()].clone(),

@@ -12,7 +12,7 @@ use hestia_sim::dataset::Dataset;
 use hestia_sim::env::{EnvConfig, EvalEnv, PlacedScene};
 use hestia_sim::mesh::UpAxis;
 use hestia_sim::placement::{Placement, place};
-use hestia_sim::render::{DepthRenderer as _, Frame};
+use hestia_sim::render::{DepthRenderer as _, Image};
 use hestia_sim::truth::TruthOptions;
 
 fn main() -> anyhow::Result<()> {
@@ -40,7 +40,7 @@ fn main() -> anyhow::Result<()> {
         let mut fr = Frontier::<DEFAULT_G>::new(Default::default(), 1);
         let mut sampler = CandidateSampler::<DEFAULT_G>::new(2);
         let mut set = CandidateSet::default();
-        let mut frame = Frame::default();
+        let mut frame = Image::default();
         for _ in 0..5 {
             let (pose, limits) = (env.pose().unwrap(), env.limits()?);
             let reach = Box::new(hestia_core::route::Reach::from_grid(

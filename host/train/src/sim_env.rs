@@ -22,7 +22,7 @@ use hestia_sim::env::{EnvConfig, EvalEnv, PlacedScene, training_start};
 use hestia_sim::mesh::{TriMesh, UpAxis};
 use hestia_sim::placement::{Placement, place};
 use hestia_sim::procedural::Kind;
-use hestia_sim::render::{DepthRenderer as _, Frame};
+use hestia_sim::render::{DepthRenderer as _, Image};
 use hestia_sim::truth::TruthOptions;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -81,7 +81,7 @@ struct Slot {
     /// Where the vehicle can fly from its pose (its candidates are the reachable ones).
     reach: Box<Reach<G>>,
     rng: ChaCha8Rng,
-    frame: Frame,
+    frame: Image,
 }
 
 /// The simulator's environments behind the trainers' interface.
@@ -271,7 +271,7 @@ impl VecEnv for SimTrainEnv {
                     rng: ChaCha8Rng::seed_from_u64(
                         seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
                     ),
-                    frame: Frame::default(),
+                    frame: Image::default(),
                 })
             })
             .collect::<Result<_, String>>()?;

@@ -38,12 +38,12 @@ use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
 use crate::mesh::TriMesh;
-use crate::render::{DepthRenderer as _, Frame, RenderError, Renderer};
+use crate::render::{DepthRenderer as _, Image, RenderError, Renderer};
 use crate::surface::Surface;
 use crate::truth::{GroundTruth, TruthError, TruthOptions};
 
 pub use cache::{SceneCache, SceneKey};
-pub use protocol::{EvalEnv, FrameStats, ViewCost, eval_start_pose};
+pub use protocol::{EvalEnv, ViewCost, ViewStats, eval_start_pose};
 pub use vec::{SceneSource, VecEnv};
 
 /// Why the environment refused a call.
@@ -307,7 +307,7 @@ pub(crate) fn write_observation<const G: usize>(
     grid: &VoxelGrid<G>,
     pose: &CameraPose,
     h: f32,
-    frame: &Frame,
+    frame: &Image,
     grid_out: &mut [f32],
     pose_out: &mut [f32; POSE_LEN],
     image_out: &mut [f32],
@@ -338,7 +338,7 @@ pub struct HestiaEnv<const G: usize = DEFAULT_G> {
     schedule: HSchedule,
     images: usize,
     coverage: Coverage,
-    frame: Frame,
+    frame: Image,
     rng: ChaCha8Rng,
     done: bool,
 }
@@ -357,7 +357,7 @@ impl<const G: usize> HestiaEnv<G> {
             schedule: HSchedule::constant(cfg.train_max_height),
             images: 0,
             coverage: Coverage::default(),
-            frame: Frame::default(),
+            frame: Image::default(),
             rng: ChaCha8Rng::seed_from_u64(seed),
             done: false,
         };

@@ -4,14 +4,14 @@
 //! (tx, ty, 0). The planner then picks each next view under the H schedule of
 //! [`HSchedule::evaluation`] (10 / 5 / 2 m for 30 views, scaled for other budgets). No
 //! collision check stops the camera at evaluation (as in the reference);
-//! [`FrameStats::collided`] reports it.
+//! [`ViewStats::collided`] reports it.
 //!
 //! Two cameras, as in the reference: the planner's (300 x 300, fused into its 1 m grid
 //! and shown to the policy) and the metric camera (900 x 900, fx = 517.5, the same 82°
 //! field of view), whose frames feed the evaluation grid, point coverage and Chamfer
 //! distance. Each view is rendered once, with the metric camera; when the planner's
 //! camera is the metric camera with every pixel split 3 x 3 (the default), the
-//! planner's frame is the metric frame's centre samples ([`Frame::subsample_from`]):
+//! planner's frame is the metric frame's centre samples ([`Image::subsample_from`]):
 //! the same rays, so the same depths up to float rounding. Otherwise both are rendered.
 //!
 //! An episode runner drives [`EvalEnv`]: `reset_eval`, `capture(start)`, then for each
@@ -34,7 +34,7 @@ use super::{EnvConfig, EnvError, PlacedScene, write_observation};
 use crate::evalgrid::EXACT_VIEWS;
 use crate::metrics::{Chamfer, CoverageFigures, EpisodeMetrics};
 use crate::recon::{EpisodeRecon, ReconScore};
-use crate::render::{DepthRenderer as _, Frame, subsample_factor};
+use crate::render::{DepthRenderer as _, Image, subsample_factor};
 use crate::transit::TransitCheck;
 use crate::truth::GroundTruth;
 
@@ -69,7 +69,7 @@ pub struct ViewCost {
 
 /// What one captured view did.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FrameStats {
+pub struct ViewStats {
     /// 1-based number of this view.
     pub view: usize,
     /// The core's fusion statistics.
@@ -96,8 +96,8 @@ pub struct EvalEnv<const G: usize = DEFAULT_G> {
     recon: Option<EpisodeRecon>,
     history: Vec<CoverageFigures>,
     pose: Option<CameraPose>,
-    frame: Frame,
-    metric_frame: Frame,
+    frame: Image,
+    metric_frame: Image,
     /// `Some(f)`: the planner's frame is the metric frame subsampled by `f`.
     derive: Option<u32>,
 }
@@ -126,8 +126,8 @@ impl<const G: usize> EvalEnv<G> {
             recon: None,
             history: Vec::new(),
             pose: None,
-            frame: Frame::default(),
-            metric_frame: Frame::default(),
+            frame: Image::default(),
+            metric_frame: Image::default(),
             derive: subsample_factor(&cfg.eval_camera, &cfg.camera),
         })
     }
@@ -165,7 +165,7 @@ impl<const G: usize> EvalEnv<G> {
 
     /// Renders from `pose`, fuses the planner's frame and updates the metrics from the
     /// metric frame.
-    pub fn capture(&mut self, pose: &CameraPose) -> Result<FrameStats, EnvError> {
+    pub fn capture(&mut self, pose: &CameraPose) -> Result<ViewStats, EnvError> {
         let placed = self.placed()?.clone();
         let t = Instant::now();
         let renderer = placed.renderer();
@@ -199,7 +199,7 @@ impl<const G: usize> EvalEnv<G> {
         let recon_ms = ms(t);
         self.history.push(figures);
         self.pose = Some(*pose);
-        Ok(FrameStats {
+        Ok(ViewStats {
             view: self.history.len(),
             fusion,
             coverage: truth.surface().coverage(&self.grid),
@@ -216,7 +216,7 @@ impl<const G: usize> EvalEnv<G> {
 
     /// Evaluation cells a frame taken with `k` from `pose` would newly hit (a candidate's
     /// true gain; nothing is recorded). 0 before `reset_eval`.
-    pub fn new_cells(&self, frame: &Frame, k: &Intrinsics, pose: &CameraPose) -> usize {
+    pub fn new_cells(&self, frame: &Image, k: &Intrinsics, pose: &CameraPose) -> usize {
         match (&self.metrics, &self.placed) {
             (Some(m), Some(p)) => m.new_cells(p.truth(), frame, k, pose),
             _ => 0,
@@ -336,7 +336,7 @@ impl<const G: usize> EvalEnv<G> {
     }
 
     /// The last frame the planner sees.
-    pub fn frame(&self) -> &Frame {
+    pub fn frame(&self) -> &Image {
         &self.frame
     }
 

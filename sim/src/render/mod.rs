@@ -6,7 +6,7 @@
 //! default because it is the faster of the two on the project's meshes (`benches/sim.rs`
 //! compares them).
 //!
-//! Contract of a [`Frame`]:
+//! Contract of a [`Image`]:
 //! - `depth`: z-depth in metres (distance along the optical axis, what the core fuses);
 //!   [`NO_HIT`] (`f32::MAX`, finite and beyond any max range) where the ray hits nothing,
 //!   so the core treats it as a no-return and carves free space up to its max range.
@@ -68,7 +68,7 @@ pub enum RenderError {
 
 /// One rendered image; buffers are row-major, `width * height` long.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct Frame {
+pub struct Image {
     /// Width in pixels.
     pub width: u32,
     /// Height in pixels.
@@ -81,7 +81,7 @@ pub struct Frame {
     pub surface: Vec<Surface>,
 }
 
-impl Frame {
+impl Image {
     /// An empty (all no-hit) frame of the given size.
     pub fn new(width: u32, height: u32) -> Self {
         let mut f = Self::default();
@@ -117,7 +117,7 @@ impl Frame {
     /// exactly this camera's pixel-centre ray. Equal to a direct render up to float
     /// rounding (the z-buffer's plane evaluation and edge tests run in the finer
     /// camera's pixel units).
-    pub fn subsample_from(&mut self, src: &Frame, factor: u32) {
+    pub fn subsample_from(&mut self, src: &Image, factor: u32) {
         let f = factor.max(1);
         let (w, h) = (src.width / f, src.height / f);
         self.resize(w, h);
@@ -140,7 +140,7 @@ impl Frame {
 }
 
 /// The odd factor `f` such that `fine` is `coarse` with every pixel split `f x f` (same
-/// field of view and optical centre), so [`Frame::subsample_from`] derives the coarse
+/// field of view and optical centre), so [`Image::subsample_from`] derives the coarse
 /// frame exactly; `None` when there is no such factor.
 pub fn subsample_factor(fine: &Intrinsics, coarse: &Intrinsics) -> Option<u32> {
     if coarse.width == 0 || coarse.height == 0 {
@@ -166,7 +166,7 @@ pub trait DepthRenderer: Send + Sync {
         &self,
         k: &Intrinsics,
         pose: &CameraPose,
-        frame: &mut Frame,
+        frame: &mut Image,
     ) -> Result<(), RenderError>;
 
     /// Like [`DepthRenderer::render_into`], parallel across rows with rayon.
@@ -174,19 +174,19 @@ pub trait DepthRenderer: Send + Sync {
         &self,
         k: &Intrinsics,
         pose: &CameraPose,
-        frame: &mut Frame,
+        frame: &mut Image,
     ) -> Result<(), RenderError>;
 
     /// Renders a new frame on the calling thread.
-    fn render(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Frame, RenderError> {
-        let mut f = Frame::default();
+    fn render(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Image, RenderError> {
+        let mut f = Image::default();
         self.render_into(k, pose, &mut f)?;
         Ok(f)
     }
 
     /// Renders a new frame in parallel.
-    fn render_par(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Frame, RenderError> {
-        let mut f = Frame::default();
+    fn render_par(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Image, RenderError> {
+        let mut f = Image::default();
         self.render_par_into(k, pose, &mut f)?;
         Ok(f)
     }
@@ -194,7 +194,7 @@ pub trait DepthRenderer: Send + Sync {
 
 /// What every render starts with: checks the inputs, sizes `frame`, and gives the
 /// camera frame of `pose`.
-fn begin(k: &Intrinsics, pose: &CameraPose, frame: &mut Frame) -> Result<CamFrame, RenderError> {
+fn begin(k: &Intrinsics, pose: &CameraPose, frame: &mut Image) -> Result<CameraAxes, RenderError> {
     k.validate()?;
     if !(pose.position.iter().all(|v| v.is_finite())
         && pose.yaw.is_finite()
@@ -203,7 +203,7 @@ fn begin(k: &Intrinsics, pose: &CameraPose, frame: &mut Frame) -> Result<CamFram
         return Err(RenderError::Pose(PoseError::NotFinite));
     }
     frame.resize(k.width, k.height);
-    Ok(CamFrame::new(pose))
+    Ok(CameraAxes::new(pose))
 }
 
 /// Shading of a surface with unit normal `n` seen along `view` (camera to point): the
@@ -240,14 +240,14 @@ impl Ground {
 
 /// A camera's frame, precomputed once per image: optical axes in the world frame.
 #[derive(Debug, Clone, Copy)]
-struct CamFrame {
+struct CameraAxes {
     pos: Vec3,
     right: Vec3,
     down: Vec3,
     forward: Vec3,
 }
 
-impl CamFrame {
+impl CameraAxes {
     fn new(pose: &CameraPose) -> Self {
         let r = pose.rotation();
         Self {

@@ -6,7 +6,7 @@ use hestia_core::{CameraPose, Intrinsics, SceneBox, Vec3};
 use rayon::prelude::*;
 
 use super::{
-    CamFrame, DepthRenderer, Frame, GROUND_ALBEDO, Ground, NO_HIT, OBJECT_ALBEDO, RenderError,
+    CameraAxes, DepthRenderer, GROUND_ALBEDO, Ground, Image, NO_HIT, OBJECT_ALBEDO, RenderError,
     Surface, begin, shade,
 };
 use crate::mesh::TriMesh;
@@ -136,7 +136,7 @@ impl Rasteriser {
     }
 
     /// Every vertex in the camera frame, projected (across threads when `parallel`).
-    fn project_vertices(&self, k: &Intrinsics, cam: &CamFrame, parallel: bool) -> Vec<ProjVert> {
+    fn project_vertices(&self, k: &Intrinsics, cam: &CameraAxes, parallel: bool) -> Vec<ProjVert> {
         let one = |v| project(k, cam.world_to_cam(v));
         if parallel {
             self.vertices.par_iter().map(one).collect()
@@ -151,7 +151,7 @@ impl Rasteriser {
     fn band(
         &self,
         k: &Intrinsics,
-        cam: &CamFrame,
+        cam: &CameraAxes,
         verts: &[ProjVert],
         row0: u32,
         depth: &mut [f32],
@@ -175,7 +175,7 @@ impl Rasteriser {
     fn finish(
         &self,
         k: &Intrinsics,
-        cam: &CamFrame,
+        cam: &CameraAxes,
         row0: u32,
         tri: &[u32],
         depth: &mut [f32],
@@ -281,7 +281,7 @@ impl DepthRenderer for Rasteriser {
         &self,
         k: &Intrinsics,
         pose: &CameraPose,
-        frame: &mut Frame,
+        frame: &mut Image,
     ) -> Result<(), RenderError> {
         let cam = begin(k, pose, frame)?;
         let verts = self.project_vertices(k, &cam, false);
@@ -303,7 +303,7 @@ impl DepthRenderer for Rasteriser {
         &self,
         k: &Intrinsics,
         pose: &CameraPose,
-        frame: &mut Frame,
+        frame: &mut Image,
     ) -> Result<(), RenderError> {
         let cam = begin(k, pose, frame)?;
         let verts = self.project_vertices(k, &cam, true);

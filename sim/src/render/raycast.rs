@@ -7,7 +7,7 @@ use parry3d::query::{Ray, RayCast};
 use rayon::prelude::*;
 
 use super::{
-    CamFrame, DepthRenderer, Frame, GROUND_ALBEDO, Ground, NO_HIT, OBJECT_ALBEDO, RenderError,
+    CameraAxes, DepthRenderer, GROUND_ALBEDO, Ground, Image, NO_HIT, OBJECT_ALBEDO, RenderError,
     Surface, begin, shade,
 };
 use crate::mesh::TriMesh;
@@ -54,7 +54,7 @@ impl RayCaster {
         }
     }
 
-    fn pixel(&self, k: &Intrinsics, cam: &CamFrame, u: u32, v: u32) -> (f32, f32, Surface) {
+    fn pixel(&self, k: &Intrinsics, cam: &CameraAxes, u: u32, v: u32) -> (f32, f32, Surface) {
         let dir = cam.ray(k, u, v);
         let obj = self.mesh.as_ref().and_then(|m| {
             let ray = Ray::new(
@@ -81,7 +81,7 @@ impl RayCaster {
     fn row(
         &self,
         k: &Intrinsics,
-        cam: &CamFrame,
+        cam: &CameraAxes,
         v: u32,
         depth: &mut [f32],
         gray: &mut [f32],
@@ -101,7 +101,7 @@ impl DepthRenderer for RayCaster {
         &self,
         k: &Intrinsics,
         pose: &CameraPose,
-        frame: &mut Frame,
+        frame: &mut Image,
     ) -> Result<(), RenderError> {
         let cam = begin(k, pose, frame)?;
         let w = k.width as usize;
@@ -121,7 +121,7 @@ impl DepthRenderer for RayCaster {
         &self,
         k: &Intrinsics,
         pose: &CameraPose,
-        frame: &mut Frame,
+        frame: &mut Image,
     ) -> Result<(), RenderError> {
         let cam = begin(k, pose, frame)?;
         let w = k.width as usize;

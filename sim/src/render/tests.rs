@@ -241,7 +241,7 @@ fn planner_frame_derived_from_the_metric_frame_matches_a_direct_render() {
     assert_eq!(super::subsample_factor(&coarse, &coarse), Some(1));
     let pose = CameraPose::look_at(v3(-6.0, -8.0, 6.0), v3(0.0, 0.0, 1.5)).unwrap();
     let direct = r.render(&coarse, &pose).unwrap();
-    let mut derived = Frame::default();
+    let mut derived = Image::default();
     derived.subsample_from(&r.render(&fine, &pose).unwrap(), 3);
     assert_eq!((derived.width, derived.height), (100, 100));
     // Same rays: the same surface everywhere but at a few silhouette pixels, and the

@@ -13,11 +13,11 @@ use std::time::Duration;
 use hestia_core::coverage::Coverage;
 use hestia_core::fusion::{FusionError, FusionStats};
 use hestia_core::{CameraPose, Grid20, Intrinsics};
-use hestia_wire::{self as wire, CaptureRequest, FrameHeader};
+use hestia_wire::{self as wire, CaptureRequest, DepthHeader};
 use serde::Serialize;
 
 use crate::metrics::{self, EpisodeMetrics, Metrics};
-use crate::render::Frame;
+use crate::render::Image;
 use crate::truth::GroundTruth;
 
 /// Largest request backlog kept from one client before it is dropped (a client that
@@ -160,12 +160,12 @@ impl CameraServer {
 /// Encodes a rendered frame: depth as rendered, grayscale quantised to u8
 /// ([`wire::quantise_gray`]), stamped `timestamp_us` of `clock`.
 pub fn encode(
-    frame: &Frame,
+    frame: &Image,
     seq: u32,
     timestamp_us: u64,
-    clock: wire::FrameClock,
+    clock: wire::StampClock,
 ) -> Result<Vec<u8>, wire::WireError> {
-    let header = FrameHeader {
+    let header = DepthHeader {
         seq,
         timestamp_us,
         clock,
@@ -222,7 +222,7 @@ impl Scorer {
     }
 
     /// Fuses a frame taken from `pose`.
-    pub fn add(&mut self, pose: &CameraPose, frame: &Frame) -> Result<FusionStats, FusionError> {
+    pub fn add(&mut self, pose: &CameraPose, frame: &Image) -> Result<FusionStats, FusionError> {
         let s = self
             .grid
             .fuse_depth(&self.k, pose, &frame.depth_image(), 1)?;
@@ -275,10 +275,10 @@ mod tests {
         }
         assert_eq!(got, vec![CaptureRequest { seq: 3 }]);
         assert_eq!(server.stats.bad_requests, 1);
-        let mut f = Frame::new(4, 2);
+        let mut f = Image::new(4, 2);
         f.depth[1] = 2.5;
         f.gray[1] = 0.5;
-        let mut bytes = encode(&f, 3, 99, wire::FrameClock::Vehicle).unwrap();
+        let mut bytes = encode(&f, 3, 99, wire::StampClock::Vehicle).unwrap();
         server.send(&bytes).unwrap();
         let mut back = vec![0u8; bytes.len()];
         c.read_exact(&mut back).unwrap();

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use hestia_firmware::camera_source::Frame;
+use hestia_firmware::camera_source::DepthFrame;
 use hestia_mavlink::ftp::wire::{Opcode, Payload};
 use hestia_mavlink::mavparse::{encode_v2, encode_v2_signed};
 use hestia_mavlink::signing::{Signer, SigningKey};
@@ -104,10 +104,10 @@ fn mavlink_seeds() -> Vec<Seed> {
 }
 
 fn camera_seeds() -> Vec<Seed> {
-    let frame = |seq: u32, w: u32, h: u32| Frame {
+    let frame = |seq: u32, w: u32, h: u32| DepthFrame {
         seq,
         timestamp_us: 1_000_000 + u64::from(seq),
-        clock: hestia_firmware::camera_source::FrameClock::Vehicle,
+        clock: hestia_firmware::camera_source::StampClock::Vehicle,
         width: w,
         height: h,
         depth: (0..w * h).map(|i| 1.0 + i as f32 * 0.25).collect(),

@@ -85,7 +85,7 @@ fn camera_faults_and_stale_frames_are_counted_not_fatal() {
         rig.feed(Input::CameraFault(&e));
     }
     let f = rig.vehicle.render(&rig.cfg, 9999);
-    rig.feed(Input::Frame(f));
+    rig.feed(Input::DepthFrame(f));
     rig.run(120.0);
     let r = rig.subject.report();
     assert!(r.ok, "{}", r.reason);
@@ -138,7 +138,7 @@ fn a_frame_newer_than_the_telemetry_waits_for_it_then_is_fused() {
     // Telemetry delayed by the link: the frame is stamped 300 ms past the newest sample.
     let mut f = rig.vehicle.render(&rig.cfg, seq);
     f.timestamp_us += 300_000;
-    rig.feed(Input::Frame(f));
+    rig.feed(Input::DepthFrame(f));
     assert_eq!(rig.subject.report().views_taken, before, "not posed yet");
     for _ in 0..25 {
         rig.step();
@@ -152,7 +152,7 @@ fn a_frame_newer_than_the_telemetry_waits_for_it_then_is_fused() {
 fn a_frame_is_fused_on_the_loops_ticks_not_on_every_input() {
     let (mut rig, seq, before) = awaiting_a_frame();
     let f = rig.vehicle.render(&rig.cfg, seq);
-    rig.feed(Input::Frame(f));
+    rig.feed(Input::DepthFrame(f));
     // The manual clock stands still, so one slice would fuse the whole frame: any input
     // that fused would count the view.
     for r in rig.vehicle.telemetry() {
@@ -176,13 +176,13 @@ fn a_frame_is_fused_on_the_loops_ticks_not_on_every_input() {
 /// TIMESYNC answers the telemetry took in: here 37 s ahead, 1 ms each way.
 #[test]
 fn a_frame_in_the_companions_clock_is_moved_into_the_flight_controllers_by_timesync() {
-    use crate::camera_source::FrameClock;
+    use crate::camera_source::StampClock;
     use mavlink::dialects::ardupilotmega::TIMESYNC_DATA;
     let mut m = heard_mission();
     let ms = Duration::from_millis;
     assert_eq!(
         m.telemetry
-            .frame_time_us(12_000_000, FrameClock::Monotonic, Duration::ZERO),
+            .frame_time_us(12_000_000, StampClock::Monotonic, Duration::ZERO),
         None,
         "no estimate before TIMESYNC answers"
     );
@@ -200,18 +200,18 @@ fn a_frame_in_the_companions_clock_is_moved_into_the_flight_controllers_by_times
     }
     let fc = m
         .telemetry
-        .frame_time_us(12_000_000, FrameClock::Monotonic, Duration::ZERO)
+        .frame_time_us(12_000_000, StampClock::Monotonic, Duration::ZERO)
         .unwrap();
     assert!((fc as i64 - 49_000_000).abs() <= 1, "{fc}");
     // The system clock's origin is taken off first: a stamp 5 s past it is our 5 s.
     let fc = m
         .telemetry
-        .frame_time_us(105_000_000, FrameClock::Monotonic, Duration::from_secs(100))
+        .frame_time_us(105_000_000, StampClock::Monotonic, Duration::from_secs(100))
         .unwrap();
     assert!((fc as i64 - 42_000_000).abs() <= 1, "{fc}");
     assert_eq!(
         m.telemetry
-            .frame_time_us(5, FrameClock::Vehicle, Duration::ZERO),
+            .frame_time_us(5, StampClock::Vehicle, Duration::ZERO),
         Some(5)
     );
 }

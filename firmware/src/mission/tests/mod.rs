@@ -242,7 +242,7 @@ impl Vehicle {
     }
 
     /// Depth of a flat ground and a 2 x 2 x 3 m block at the scene centre, from the true pose.
-    fn render(&self, cfg: &Config, seq: u32) -> Frame {
+    fn render(&self, cfg: &Config, seq: u32) -> DepthFrame {
         let frame = LocalFrame::new(cfg.scene.origin_ned);
         let pose = CameraPose::new(
             frame.ned_to_enu(&self.ned),
@@ -274,10 +274,10 @@ impl Vehicle {
             }
         }
         let n = depth.len();
-        Frame {
+        DepthFrame {
             seq,
             timestamp_us: self.time_us,
-            clock: crate::camera_source::FrameClock::Vehicle,
+            clock: crate::camera_source::StampClock::Vehicle,
             width: k.width,
             height: k.height,
             depth,
@@ -373,7 +373,7 @@ impl<S: Subject> Rig<S> {
         if self.camera {
             for seq in captures {
                 let f = self.vehicle.render(&self.cfg, seq);
-                let o = self.subject.handle(Input::Frame(f));
+                let o = self.subject.handle(Input::DepthFrame(f));
                 self.deliver(o);
             }
         }

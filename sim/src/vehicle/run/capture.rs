@@ -3,7 +3,7 @@
 
 use hestia_core::CameraPose;
 
-use hestia_wire::FrameClock;
+use hestia_wire::StampClock;
 
 use super::{Vehicle, emit};
 use crate::vehicle::args::CameraClock;
@@ -79,8 +79,8 @@ impl Vehicle<'_> {
         }
         let fc_us = (self.fc_clock_at(self.t).max(0.0) * 1e6) as u64;
         let (ts, clock) = match self.a.camera_clock {
-            CameraClock::Vehicle => (fc_us, FrameClock::Vehicle),
-            CameraClock::Monotonic => (self.monotonic_us_at(self.t), FrameClock::Monotonic),
+            CameraClock::Vehicle => (fc_us, StampClock::Vehicle),
+            CameraClock::Monotonic => (self.monotonic_us_at(self.t), StampClock::Monotonic),
         };
         let Ok(mut bytes) = camera_server::encode(&self.frame, seq, ts, clock) else {
             return false;

@@ -32,7 +32,7 @@ pub use super::events::{CoverageCounts, DropoutReport, Report, VehicleEvent};
 use super::link::{self, AUTOPILOT_COMPONENT, Link};
 use super::telemetry::Telemetry;
 use crate::placement::Placement;
-use crate::render::{DepthRenderer, Frame, Renderer};
+use crate::render::{DepthRenderer, Image, Renderer};
 use crate::truth::{GroundTruth, TruthOptions};
 
 /// Writes one event line to stdout.
@@ -215,7 +215,7 @@ fn crash_news(told: &mut bool, ap: &Autopilot) -> Option<VehicleEvent> {
 struct Vehicle<'a> {
     a: &'a VehicleArgs,
     w: World,
-    frame: Frame,
+    frame: Image,
     telemetry: Telemetry,
     dropout: DropoutWatch,
     flight: Flight,
@@ -250,7 +250,7 @@ impl<'a> Vehicle<'a> {
     /// Starts the simulated clock at zero.
     fn new(a: &'a VehicleArgs, w: World) -> Self {
         let start = Instant::now();
-        let frame = Frame::new(w.k.width, w.k.height);
+        let frame = Image::new(w.k.width, w.k.height);
         let flight = Flight {
             last_pos: w.ap.body.pos,
             distance: 0.0,

@@ -196,9 +196,11 @@ fn a_flood_of_unsigned_commands_at_a_keyed_ground_link_keeps_setpoints_flowing()
     command_flood(true);
 }
 
-/// 200 datagrams a second of 87 valid MISSION_STARTs each, mid-mission, at the
-/// companion's one shared link (unkeyed) or at its own ground link (keyed: each frame
-/// refused unsigned). The mission completes, the streams keep their bounds.
+/// 200 datagrams a second of 87 valid MISSION_STARTs each, mid-mission, through the
+/// vehicle's ground-station port onto the companion's one shared link (unkeyed: the
+/// vehicle routes each datagram on, as an autopilot routes between its links) or at the
+/// companion's own ground link (keyed: each frame refused unsigned). The mission
+/// completes, the streams keep their bounds.
 fn command_flood(keyed: bool) {
     use hestia_mavlink::ground::command_long;
     use hestia_mavlink::mavparse::encode_v2;
@@ -213,6 +215,13 @@ fn command_flood(keyed: bool) {
     let keys = tempfile::tempdir().unwrap();
     let mut o = RunOpts::new(Flavour::Px4, 6);
     o.link = Some((Impairment::default(), Impairment::default()));
+    // The vehicle's ground-station port (a free one, taken and let go).
+    let gcs: std::net::SocketAddr = std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .unwrap();
+    if !keyed {
+        o.vehicle_args = vec![format!("--gcs={gcs}")];
+    }
     if keyed {
         let key = keys.path().join("signing.key");
         std::fs::write(&key, format!("{}\n", "c3".repeat(32))).unwrap();
@@ -228,10 +237,7 @@ fn command_flood(keyed: bool) {
         let url = run.connect().expect("a keyed pair has its ground link");
         url.trim_start_matches("udpout:").parse().unwrap()
     } else {
-        run.proxy
-            .as_ref()
-            .and_then(|p| p.client())
-            .expect("the companion's address")
+        gcs
     };
     // Valid MISSION_START frames to the companion, each refused (a mission is flying):
     // 87 to a datagram, 200 datagrams a second for 5 s, as the attack that held the loop

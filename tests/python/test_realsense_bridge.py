@@ -17,13 +17,9 @@ pyrealsense2's wheel needs the system's libusb-1.0-0 even without a camera
 
 import re
 import signal
-import socket
-import struct
 import subprocess
-import sys
 import time
 import tomllib
-import zlib
 
 import numpy as np
 import pytest
@@ -33,7 +29,9 @@ try:
 except ImportError as e:  # the wheel is in tests/requirements.txt: a missing library fails
     raise ImportError(f"pyrealsense2 (libusb-1.0-0 installed?): {e}") from e
 
-from hestia_procs import FIRMWARE, ROOT, VEHICLE, free_port, free_udp_port
+from camera_bridges import (Served, fly_on_bridge, kill_after_first_view, read_frame, request,
+                            run_bridge)
+from hestia_procs import FIRMWARE, ROOT
 
 BRIDGE = ROOT / "firmware" / "bridges" / "realsense" / "hestia_realsense.py"
 W, H = 848, 480
@@ -110,58 +108,8 @@ def recording(tmp_path_factory):
     return path
 
 
-def bridge(*args, **kw):
-    return subprocess.run([sys.executable, str(BRIDGE), *map(str, args)], capture_output=True,
-                          text=True, timeout=60, **kw)
-
-
-class Served:
-    """The bridge playing `recording` on a free port."""
-
-    def __init__(self, recording):
-        self.port = free_port(socket.SOCK_STREAM)
-        self.proc = subprocess.Popen(
-            [sys.executable, str(BRIDGE), "--file", str(recording), "--listen",
-             f"127.0.0.1:{self.port}"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-    def connect(self):
-        deadline = time.time() + 20
-        while True:
-            try:
-                return socket.create_connection(("127.0.0.1", self.port), timeout=10)
-            except OSError:
-                assert self.proc.poll() is None, self.proc.communicate()
-                assert time.time() < deadline, "the bridge never listened"
-                time.sleep(0.1)
-
-    def stop(self):
-        self.proc.send_signal(signal.SIGTERM)
-        out, err = self.proc.communicate(timeout=20)
-        return self.proc.returncode, err
-
-
-def request(seq):
-    head = b"HCRQ" + struct.pack("<HHI", 1, 0, seq)
-    return head + struct.pack("<I", zlib.crc32(head))
-
-
-def read_frame(conn, buf):
-    """One frame off `conn` as the wire's table lays it out, checked; and the rest."""
-    while len(buf) < 36:
-        buf += conn.recv(1 << 20)
-    magic, version, clock, seq, ts, w, h, length, pcrc, hcrc = struct.unpack_from(
-        "<4sHHIQHHIII", buf)
-    assert (magic, version) == (b"HDPF", 1)
-    assert hcrc == zlib.crc32(buf[:32])
-    assert length == w * h * 5
-    while len(buf) < 36 + length:
-        buf += conn.recv(1 << 20)
-    payload = buf[36:36 + length]
-    assert pcrc == zlib.crc32(payload)
-    depth = np.frombuffer(payload[:w * h * 4], "<f4").reshape(h, w)
-    gray = np.frombuffer(payload[w * h * 4:], np.uint8).reshape(h, w)
-    return {"clock": clock, "seq": seq, "ts_us": ts, "depth": depth, "gray": gray}, buf[36 + length:]
+def bridge(*args):
+    return run_bridge(BRIDGE, *args)
 
 
 def test_probe_prints_the_recordings_intrinsics_for_the_config(recording):
@@ -192,7 +140,7 @@ def test_librealsense_deprojection_is_our_pinhole_with_cx_ppx_plus_half():
 
 
 def test_frames_are_metres_infrared_and_monotonic_stamps_newer_than_their_request(recording):
-    served = Served(recording)
+    served = Served(BRIDGE, "--file", recording)
     try:
         conn = served.connect()
         buf, seen = b"", []
@@ -232,67 +180,11 @@ def test_frames_are_metres_infrared_and_monotonic_stamps_newer_than_their_reques
     assert "'frames_sent': 10" in err and "'bad_bytes': 4" in err, err
 
 
-def fly_on_bridge(recording, tmp_path, views, during=None):
-    """hestia-vehicle (its clock 37 s ahead and 50 ppm fast) and `hestia-firmware
-    --start` whose camera is the bridge playing `recording`; `during(served, log_path)`
-    runs while the mission flies. The firmware's exit code, log, report, and the
-    bridge's exit code and stderr."""
-    import json
-
-    for b in (FIRMWARE, VEHICLE):
-        assert b.exists(), f"{b} not built (HESTIA_BIN_DIR)"
-    served = Served(recording)
-    mav = free_udp_port()
-    vehicle_log = open(tmp_path / "vehicle.log", "w")
-    vehicle = subprocess.Popen(
-        [str(VEHICLE), "--mavlink", f"127.0.0.1:{mav}",
-         "--camera", f"127.0.0.1:{free_port(socket.SOCK_STREAM)}",
-         "--clock-offset-s", "37", "--clock-drift-ppm", "50", "--stdin-lifeline"],
-        stdin=subprocess.PIPE, stdout=vehicle_log, stderr=subprocess.STDOUT)
-    probe = bridge("--probe", "--file", recording)
-    config = tmp_path / "firmware.toml"
-    config.write_text(f"""
-[mavlink]
-endpoint = "udpout:127.0.0.1:{mav}"
-[safety]
-safe_min = [-9.5, -9.5, 1.0]
-safe_max = [9.5, 9.5, 12.0]
-[mission]
-views = {views}
-[planner]
-name = "frontier"
-[service]
-state_directory = "{tmp_path / 'state'}"
-[recorder]
-enabled = false
-[camera]
-source = "sitl"
-address = "127.0.0.1:{served.port}"
-{probe.stdout}""")
-    log_path = tmp_path / "firmware.log"
-    try:
-        with open(log_path, "w") as log_file:
-            fw = subprocess.Popen([str(FIRMWARE), "--config", str(config), "--start"],
-                                  stdout=subprocess.PIPE, stderr=log_file, text=True)
-            if during is not None:
-                during(served, log_path)
-            out, _ = fw.communicate(timeout=240)
-    finally:
-        vehicle.stdin.close()
-        vehicle.wait(timeout=30)
-        rc, err = (served.stop() if served.proc.poll() is None
-                   else (served.proc.returncode, served.proc.communicate()[1]))
-    log = log_path.read_text()
-    result = next((l for l in out.splitlines() if l.startswith("HESTIA_RESULT ")), None)
-    assert result is not None, log[-4000:]
-    return fw.returncode, log, json.loads(result[len("HESTIA_RESULT "):]), rc, err
-
-
 def test_the_firmware_flies_on_the_bridges_frames_posed_by_timesync(recording, tmp_path):
     """A real mission on the bridge's frames (CLOCK_MONOTONIC): every frame is mapped
     into the flight controller's clock, posed at the vehicle's telemetry and fused (the
     wall 2 m ahead of a 848 x 480, 90 degree camera: a hit for every pixel but the hole)."""
-    code, log, report, rc, err = fly_on_bridge(recording, tmp_path, views=2)
+    code, log, report, rc, err = fly_on_bridge(BRIDGE, ["--file", recording], tmp_path, views=2)
     mapped = re.findall(r"companion monotonic (\d+) us is flight controller (\d+) us", log)
     fused = re.findall(r"view \d+/\d+ fused at .*?: (\d+) hits", log)
     assert code == 0 and len(mapped) >= 2 and len(fused) >= 2, log[-4000:]
@@ -308,14 +200,7 @@ def test_a_bridge_killed_mid_mission_the_firmware_holds_then_returns(recording, 
     """The bridge's process dies (SIGKILL) after the first view: the firmware's captures
     time out, it says why, flies home and lands, as for any camera stall."""
 
-    def kill_after_first_view(served, log_path):
-        deadline = time.time() + 120
-        while "view 1/" not in log_path.read_text():
-            assert time.time() < deadline, log_path.read_text()[-3000:]
-            time.sleep(0.2)
-        served.proc.kill()
-
-    code, log, report, rc, _ = fly_on_bridge(recording, tmp_path, views=10,
+    code, log, report, rc, _ = fly_on_bridge(BRIDGE, ["--file", recording], tmp_path, views=10,
                                              during=kill_after_first_view)
     assert rc == -signal.SIGKILL
     assert code == 1 and not report["ok"], report

@@ -15,9 +15,11 @@
 #      config to /usr/share/hestia/hestia.toml.example, and /etc/hestia/hestia.toml ONLY
 #      IF ABSENT (an operator's config is never overwritten);
 #   4. checks the installed config as the `hestia` user (so it can read it);
-#      With them, the RealSense bridge (/usr/lib/hestia/hestia_realsense.py), its unit
-#      (hestia-realsense.service, installed but NOT enabled: enable it on a vehicle with
-#      a RealSense) and the cameras' example configs (/usr/share/hestia/d435i.toml.example, d455);
+#      With them, the camera bridges (/usr/lib/hestia/hestia_realsense.py and
+#      hestia_oakd.py, and hestia_bridge.py, which both import), their units
+#      (hestia-realsense.service, hestia-oakd.service, installed but NOT enabled: enable
+#      the one of the vehicle's camera) and the cameras' example configs
+#      (/usr/share/hestia/d435i.toml.example, d455, oak-d);
 #   5. installs /etc/systemd/system/hestia-firmware.service, `systemctl daemon-reload`,
 #      enables and restarts the service. The service starts idle: it waits for a ground
 #      station's MAV_CMD_MISSION_START, so this never starts a mission. It refuses to
@@ -41,7 +43,6 @@ readonly CONFIG_DIR=/etc/hestia
 readonly CONFIG_DEST=/etc/hestia/hestia.toml
 readonly UNIT_DEST=/etc/systemd/system/hestia-firmware.service
 readonly BRIDGE_DIR=/usr/lib/hestia
-readonly BRIDGE_UNIT=hestia-realsense.service
 
 SCRIPT_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 readonly SCRIPT_DIR
@@ -55,14 +56,18 @@ MODELS_DIR=""
 CONFIG_SRC="$SCRIPT_DIR/hestia.toml"
 UNIT_SRC="$SCRIPT_DIR/$UNIT_NAME"
 README_SRC="$SCRIPT_DIR/README.md"
-# The camera bridge: beside this script in a bundle, else the repository's.
-BRIDGE_SRC=""
-for b in "$SCRIPT_DIR/hestia_realsense.py" "$SCRIPT_DIR/../firmware/bridges/realsense/hestia_realsense.py"; do
-    if [ -f "$b" ]; then
-        BRIDGE_SRC=$b
-        break
-    fi
-done
+# A camera bridge's file: beside this script in a bundle, else where the repository has it
+# (firmware/bridges/...); empty when neither has it.
+bridge_src() {
+    local name=$1 sub=$2
+    for b in "$SCRIPT_DIR/$name" "$SCRIPT_DIR/../firmware/bridges/$sub$name"; do
+        if [ -f "$b" ]; then
+            printf '%s\n' "$b"
+            return
+        fi
+    done
+}
+BRIDGE_LIB_SRC=$(bridge_src hestia_bridge.py "")
 
 info() { printf '==> %s\n' "$*"; }
 note() { printf '    %s\n' "$*"; }
@@ -292,23 +297,34 @@ fi
 run install -m 0644 "$UNIT_SRC" "$ROOT$UNIT_DEST"
 note "$UNIT_DEST"
 
-# The RealSense bridge and its unit: installed, not enabled (pyrealsense2 is the
-# operator's to install, deploy/README.md "A real depth camera").
-if [ -n "$BRIDGE_SRC" ] && [ -f "$SCRIPT_DIR/$BRIDGE_UNIT" ]; then
+# The camera bridges and their units: installed, not enabled (their SDKs are the
+# operator's to install, deploy/README.md "A real depth camera"). Each imports
+# hestia_bridge.py (the wire and the server), installed beside them.
+if [ -n "$BRIDGE_LIB_SRC" ]; then
     run install -d -m 0755 "$ROOT$BRIDGE_DIR"
-    run install -m 0755 "$BRIDGE_SRC" "$ROOT$BRIDGE_DIR/hestia_realsense.py"
-    note "$BRIDGE_DIR/hestia_realsense.py"
-    run install -m 0644 "$SCRIPT_DIR/$BRIDGE_UNIT" "$ROOT/etc/systemd/system/$BRIDGE_UNIT"
-    note "/etc/systemd/system/$BRIDGE_UNIT (not enabled: systemctl enable --now $BRIDGE_UNIT on a vehicle with a RealSense)"
-    for example in d435i d455; do
+    run install -m 0644 "$BRIDGE_LIB_SRC" "$ROOT$BRIDGE_DIR/hestia_bridge.py"
+    note "$BRIDGE_DIR/hestia_bridge.py"
+fi
+# script, its folder in the repository, its unit, its camera's example configs
+for bridge in "hestia_realsense.py realsense/ hestia-realsense.service d435i d455" \
+    "hestia_oakd.py oakd/ hestia-oakd.service oak-d"; do
+    read -r script sub unit examples <<<"$bridge"
+    src=$(bridge_src "$script" "$sub")
+    if [ -z "$src" ] || [ -z "$BRIDGE_LIB_SRC" ] || [ ! -f "$SCRIPT_DIR/$unit" ]; then
+        warn "no $script, hestia_bridge.py or $unit here: ${unit%.service} is not installed"
+        continue
+    fi
+    run install -m 0755 "$src" "$ROOT$BRIDGE_DIR/$script"
+    note "$BRIDGE_DIR/$script"
+    run install -m 0644 "$SCRIPT_DIR/$unit" "$ROOT/etc/systemd/system/$unit"
+    note "/etc/systemd/system/$unit (not enabled: systemctl enable --now $unit on a vehicle with its camera)"
+    for example in $examples; do
         if [ -f "$SCRIPT_DIR/$example.toml" ]; then
             run install -m 0644 "$SCRIPT_DIR/$example.toml" "$ROOT$SHARE_DIR/$example.toml.example"
             note "$SHARE_DIR/$example.toml.example"
         fi
     done
-else
-    warn "no hestia_realsense.py or $BRIDGE_UNIT here: the RealSense bridge is not installed"
-fi
+done
 
 # ---------------------------------------------------------------------------------------
 # 4. The installed config, as the service will read it.

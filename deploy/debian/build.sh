@@ -27,8 +27,9 @@ bash "$repo/deploy/install.sh" --root "$pkg" --binary "$bin" --models "$repo/mod
     { cat "$stage/install.log" >&2; exit 1; }
 install -d -m 0755 "$pkg/usr/lib/systemd/system"
 mv "$pkg/etc/systemd/system/hestia-firmware.service" "$pkg/usr/lib/systemd/system/"
-# The camera bridge's unit (installed, not enabled: the postinst leaves it alone).
-mv "$pkg/etc/systemd/system/hestia-realsense.service" "$pkg/usr/lib/systemd/system/"
+# The camera bridges' units (installed, not enabled: the postinst leaves them alone).
+mv "$pkg/etc/systemd/system/hestia-realsense.service" "$pkg/etc/systemd/system/hestia-oakd.service" \
+    "$pkg/usr/lib/systemd/system/"
 rmdir "$pkg/etc/systemd/system" "$pkg/etc/systemd"
 # scripts/pi.sh builds without debug info already; a binary built with the release
 # profile's line tables (for a host's backtraces) gets them stripped here.

@@ -52,7 +52,9 @@ check "the state directory: hestia:hestia 0750" [ "$(mode_owner /var/lib/hestia)
 unit=/usr/lib/systemd/system/hestia-firmware.service
 check "the unit is where packages put theirs" [ -f "$R$unit" ]
 check "the RealSense bridge and its unit" test -x "$R/usr/lib/hestia/hestia_realsense.py" -a -f "$R/usr/lib/systemd/system/hestia-realsense.service"
-check "the D435i example config" [ -f "$R/usr/share/hestia/d435i.toml.example" ]
+check "the OAK-D bridge and its unit" test -x "$R/usr/lib/hestia/hestia_oakd.py" -a -f "$R/usr/lib/systemd/system/hestia-oakd.service"
+check "the bridges' shared wire and server" [ -f "$R/usr/lib/hestia/hestia_bridge.py" ]
+check "the D435i and OAK-D example configs" test -f "$R/usr/share/hestia/d435i.toml.example" -a -f "$R/usr/share/hestia/oak-d.toml.example"
 check "dpkg knows the package" sh -c "dpkg --root='$R' -s hestia-companion | grep -q '^Status: install ok installed'"
 check "the config is a conffile" sh -c "dpkg --root='$R' -s hestia-companion | grep -q '/etc/hestia/hestia.toml'"
 
@@ -70,6 +72,21 @@ else
     check "systemd-analyze verify accepts the unit" false
 fi
 [ -z "$out" ] || echo "$out"
+# The bridges' units run a venv's interpreter the operator makes (deploy/README.md): a
+# stand-in for it, so that verify checks the rest of each unit.
+for b in realsense oakd; do
+    mkdir -p "$R/opt/hestia-$b/bin"
+    printf '#!/bin/sh\n' >"$R/opt/hestia-$b/bin/python3"
+    chmod 0755 "$R/opt/hestia-$b/bin/python3"
+    if out=$(systemd-analyze verify --root="$R" "/usr/lib/systemd/system/hestia-$b.service" 2>&1); then
+        check "systemd-analyze verify accepts hestia-$b.service" true
+    else
+        echo "$out" >&2
+        check "systemd-analyze verify accepts hestia-$b.service" false
+    fi
+    [ -z "$out" ] || echo "$out"
+    rm -r "$R/opt/hestia-$b"
+done
 
 echo "== an edited config survives a reinstall"
 echo "# edited by the operator" >>"$R/etc/hestia/hestia.toml"
@@ -80,6 +97,7 @@ echo "== remove"
 dpkg_r --remove hestia-companion >/dev/null
 check "the binary is gone" [ ! -e "$R/usr/bin/hestia-firmware" ]
 check "the unit is gone" [ ! -e "$R$unit" ]
+check "the bridges are gone" [ ! -e "$R/usr/lib/hestia/hestia_oakd.py" -a ! -e "$R/usr/lib/hestia/hestia_bridge.py" ]
 check "the config stays until a purge" [ -f "$R/etc/hestia/hestia.toml" ]
 check "the state stays until a purge" [ -d "$R/var/lib/hestia" ]
 

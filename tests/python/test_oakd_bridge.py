@@ -61,7 +61,7 @@ def gray(n):
     return np.tile(((u + 7 * n) % 256).astype(np.uint8), (H, 1))
 
 
-def img_frame(n, kind, pixels):
+def img_frame(n, kind, pixels, intrinsics=True):
     """An ImgFrame as StereoDepth's depth (RAW16) or rectified output (GRAY8) carries it."""
     f = dai.ImgFrame()
     f.setType(kind)
@@ -74,7 +74,8 @@ def img_frame(n, kind, pixels):
     t = datetime.timedelta(seconds=1 + n / 30)
     f.setTimestamp(t)
     f.setTimestampDevice(t)
-    f.setTransformation(dai.ImgTransformation(W, H, [[FX, 0, PPX], [0, FY, PPY], [0, 0, 1]]))
+    if intrinsics:
+        f.setTransformation(dai.ImgTransformation(W, H, [[FX, 0, PPX], [0, FY, PPY], [0, 0, 1]]))
     return f
 
 
@@ -186,8 +187,11 @@ def test_bad_input_is_refused_in_one_line_without_a_traceback(recording, tmp_pat
     not_mcap.write_text("# not a recording\n")
     gray_only = record(tmp_path / "gray_only.mcap",
                        [img_frame(n, dai.ImgFrame.Type.GRAY8, gray(n)) for n in range(3)])
+    no_intrinsics = record(tmp_path / "no_intrinsics.mcap",
+                           [img_frame(0, dai.ImgFrame.Type.RAW16, scene_mm(), intrinsics=False)])
     cases = [
         (tmp_path / "missing.mcap", "no recording at"),
+        (no_intrinsics, "carry no intrinsics"),
         (not_mcap, "the pipeline stopped"),
         (gray_only, "no depth frame in"),
     ]
@@ -197,6 +201,10 @@ def test_bad_input_is_refused_in_one_line_without_a_traceback(recording, tmp_pat
         assert "Traceback" not in out.stderr, out.stderr
     out = bridge("--replay", recording, "--listen", "nonsense")
     assert out.returncode == 2 and "is not HOST:PORT" in out.stderr, out.stderr
+    assert "Traceback" not in out.stderr, out.stderr
+    # No OAK here: depthai looks for one (seconds) and says so.
+    out = bridge("--probe")
+    assert out.returncode == 1 and "no OAK camera: " in out.stderr, out.stderr
     assert "Traceback" not in out.stderr, out.stderr
     out = bridge("--width", "0", "--probe")
     assert out.returncode == 2 and "outside 1..2048" in out.stderr, out.stderr

@@ -142,7 +142,15 @@ class OakD:
             self._open_replay(args.replay)
         else:
             self._open_camera(args)
+        try:
+            self._first_frame()
+        except RuntimeError:
+            self.stop()
+            raise
+
+    def _first_frame(self):
         # The first depth frame gives the intrinsics; it is kept, to be served first.
+        args = self.args
         first = self._read_depth(timeout_s=10)
         if first is None:
             raise RuntimeError("no depth frame" + (f" in {args.replay}" if self.playback else ""))
@@ -176,10 +184,13 @@ class OakD:
 
     def _open_camera(self, args):
         dai = self.dai
-        if args.device:
-            self.pipeline = dai.Pipeline(dai.Device(dai.DeviceInfo(args.device)))
-        else:
-            self.pipeline = dai.Pipeline()  # the first OAK found
+        try:
+            if args.device:
+                self.pipeline = dai.Pipeline(dai.Device(dai.DeviceInfo(args.device)))
+            else:
+                self.pipeline = dai.Pipeline()  # the first OAK found
+        except RuntimeError as e:
+            raise RuntimeError(f"no OAK camera{' ' + args.device if args.device else ''}: {e}") from e
         p = self.pipeline
         self.socket = dai.CameraBoardSocket.CAM_B if args.align == "left" else dai.CameraBoardSocket.CAM_C
         left = p.create(dai.node.Camera).build(dai.CameraBoardSocket.CAM_B)
@@ -286,7 +297,7 @@ class OakD:
     def stop(self):
         try:
             self.pipeline.stop()
-        except RuntimeError:
+        except (AttributeError, RuntimeError):
             pass
 
 

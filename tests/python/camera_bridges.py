@@ -3,6 +3,8 @@ bridge served on a free port, the wire read independently of the bridges' own co
 (firmware/wire/src/lib.rs's table), and a real mission flown on a bridge's frames."""
 
 import json
+import os
+import shlex
 import signal
 import socket
 import struct
@@ -15,10 +17,14 @@ import numpy as np
 
 from hestia_procs import FIRMWARE, VEHICLE, free_port, free_udp_port
 
+# The bridges' interpreter: this one, or HESTIA_BRIDGE_PYTHON (a command line: e.g. an
+# aarch64 Python under qemu-user, to run a bridge as a Pi would).
+PYTHON = shlex.split(os.environ.get("HESTIA_BRIDGE_PYTHON", "")) or [sys.executable]
+
 
 def run_bridge(script, *args, **kw):
     """`script` run to its end with `args`: the CompletedProcess (text)."""
-    return subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True,
+    return subprocess.run([*PYTHON, str(script), *map(str, args)], capture_output=True,
                           text=True, timeout=60, **kw)
 
 
@@ -28,7 +34,7 @@ class Served:
     def __init__(self, script, *args):
         self.port = free_port(socket.SOCK_STREAM)
         self.proc = subprocess.Popen(
-            [sys.executable, str(script), *map(str, args), "--listen", f"127.0.0.1:{self.port}"],
+            [*PYTHON, str(script), *map(str, args), "--listen", f"127.0.0.1:{self.port}"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def connect(self):

@@ -1,8 +1,8 @@
 //! Never through the object: missions around the default scene (procedural:house:0) with
 //! the mock flight controller checking the vehicle's body against the house on every
 //! physics step. Each planner, on both autopilot flavours, flies its views without a
-//! crash, and somewhere on the way the straight line between two consecutive views goes
-//! through the house (so the route, not luck, kept it clear). With the route switched off
+//! crash, and somewhere on the way (view to view, or from the last view home) the straight
+//! line goes through the house (so the route, not luck, kept it clear). With the route switched off
 //! (`planner.transit = "straight"`, a test switch) the same kind of mission crashes, the
 //! mock says where and when, and `hestia sitl` fails.
 
@@ -64,9 +64,18 @@ fn fly(autopilot: Flavour, planner: &str) -> (Flown, usize) {
     );
     let views = captures(&flown.run.seen);
     assert!(views.len() >= VIEWS, "{planner}: {} views", views.len());
-    let crossings = straight_crossings(&house(), &views);
+    assert!(
+        flown.fw.landed,
+        "{planner}: not landed home:\n{}",
+        flown.log
+    );
+    // The way home counts too: the mission ends with a route back over the takeoff
+    // point, where the first view was captured (a hover after the takeoff).
+    let mut path = views.clone();
+    path.push(views[0]);
+    let crossings = straight_crossings(&house(), &path);
     note(&format!(
-        "{autopilot:?} {planner}: {} views, {:.1} m of routes, {} route replans, {} straight lines between views through the house, 0 crashes",
+        "{autopilot:?} {planner}: {} views, {:.1} m of routes, {} route replans, {} straight lines between views (and home) through the house, 0 crashes",
         views.len(),
         flown.fw.route_m,
         flown.fw.route_replans,
@@ -90,7 +99,7 @@ fn every_planner_flies_round_the_house_without_a_crash() {
     }
     assert!(
         crossings > 0,
-        "no straight line between two views went through the house: the test shows nothing"
+        "no straight line between two views, or home, went through the house: the test shows nothing"
     );
 }
 

@@ -236,3 +236,29 @@ fn fusing_a_box_marks_exactly_the_visible_voxels_and_faces() {
     assert!((g.logodds([11, 10, 2]) - 2.0 * LOGODDS_HIT).abs() < 1e-6);
     assert!((g.logodds([5, 10, 3]) - 2.0 * LOGODDS_FREE).abs() < 1e-6);
 }
+
+/// The planners know the camera's range: the candidate scoring (`frontier`'s, and the
+/// policy's candidate rows, which call the same estimate) reaches no surface beyond
+/// `max_range`.
+#[test]
+fn a_surface_beyond_the_cameras_range_is_not_reached() {
+    use hestia_core::planner::frontier::{Frontier, FrontierConfig};
+    let k = Intrinsics::default();
+    let target = SceneBox::new(Vec3::new(1.3, -0.7, 2.2), Vec3::new(3.3, 1.2, 3.6)).unwrap();
+    let seen_from = CameraPose::new(Vec3::new(-6.0, 0.3, 3.2), 0.0, 0.0).unwrap();
+    let depth = common::box_depth(&k, &seen_from, &[target]);
+    let mut g = VoxelGrid::<20>::new(SceneBox::default());
+    g.fuse_depth(&k, &seen_from, &DepthImage::new(&k, &depth), 1)
+        .unwrap();
+    // Closer in, in the space the first view carved: the box is 2.3 m away and more.
+    let pose = CameraPose::new(Vec3::new(-1.0, 0.3, 3.2), 0.0, 0.0).unwrap();
+    let mut frontier = Frontier::<20>::new(FrontierConfig::default(), 1);
+    let far = frontier.estimate_gain(&g, &k, &pose, None);
+    assert!(far.occupied > 0 && far.range_sum > 0.0, "in range: {far:?}");
+    let short = Intrinsics {
+        max_range: 2.0,
+        ..k
+    };
+    let near = frontier.estimate_gain(&g, &short, &pose, None);
+    assert_eq!((near.occupied, near.faces), (0, 0), "beyond 2 m: {near:?}");
+}

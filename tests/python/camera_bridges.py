@@ -4,6 +4,7 @@ bridge served on a free port, the wire read independently of the bridges' own co
 
 import json
 import os
+import re
 import shlex
 import signal
 import socket
@@ -138,3 +139,27 @@ def kill_after_first_view(served, log_path):
         assert time.time() < deadline, log_path.read_text()[-3000:]
         time.sleep(0.2)
     served.proc.kill()
+
+
+def check_a_mission_posed_by_timesync(script, source_args, tmp_path, hits):
+    """A real mission on a bridge's frames (CLOCK_MONOTONIC): every frame mapped into the
+    flight controller's clock (37 s ahead of its boot), posed and fused with `hits` hits."""
+    code, log, report, rc, err = fly_on_bridge(script, source_args, tmp_path, views=2)
+    mapped = re.findall(r"companion monotonic (\d+) us is flight controller (\d+) us", log)
+    fused = re.findall(r"view \d+/\d+ fused at .*?: (\d+) hits", log)
+    assert code == 0 and len(mapped) >= 2 and len(fused) >= 2, log[-4000:]
+    assert all(int(fc) > 37_000_000 for _, fc in mapped), mapped
+    assert all(int(h) == hits for h in fused), fused
+    assert report["views_taken"] >= 2 and report["unposed_frames"] == 0, report
+    assert report["landed"], report
+    assert rc == 0, err
+
+
+def check_a_bridge_killed_mid_mission_returns(script, source_args, tmp_path):
+    """The bridge SIGKILLed after the first view: the mission ends for the camera, home."""
+    code, _, report, rc, _ = fly_on_bridge(script, source_args, tmp_path, views=10,
+                                           during=kill_after_first_view)
+    assert rc == -signal.SIGKILL
+    assert code == 1 and not report["ok"], report
+    assert "camera" in report["reason"], report
+    assert 1 <= report["views_taken"] < 10 and report["landed"], report

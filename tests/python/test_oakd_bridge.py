@@ -18,8 +18,6 @@ sync) is not run here.
 
 import datetime
 import math
-import re
-import signal
 import subprocess
 import time
 import tomllib
@@ -32,8 +30,8 @@ try:
 except ImportError as e:  # the wheel is in tests/requirements.txt: a missing one fails
     raise ImportError(f"depthai: {e}") from e
 
-from camera_bridges import (Served, fly_on_bridge, kill_after_first_view, read_frame, request,
-                            run_bridge)
+from camera_bridges import (Served, check_a_bridge_killed_mid_mission_returns,
+                            check_a_mission_posed_by_timesync, read_frame, request, run_bridge)
 from hestia_procs import FIRMWARE, ROOT
 
 BRIDGE = ROOT / "firmware" / "bridges" / "oakd" / "hestia_oakd.py"
@@ -214,26 +212,13 @@ def test_the_firmware_flies_on_the_bridges_frames_posed_by_timesync(recording, t
     """A real mission on the bridge's frames (CLOCK_MONOTONIC): every frame is mapped
     into the flight controller's clock, posed at the vehicle's telemetry and fused (the
     wall 2 m ahead of a 640 x 400, 72 degree camera: a hit for every pixel but the hole)."""
-    code, log, report, rc, err = fly_on_bridge(BRIDGE, ["--replay", recording], tmp_path, views=2)
-    mapped = re.findall(r"companion monotonic (\d+) us is flight controller (\d+) us", log)
-    fused = re.findall(r"view \d+/\d+ fused at .*?: (\d+) hits", log)
-    assert code == 0 and len(mapped) >= 2 and len(fused) >= 2, log[-4000:]
-    assert all(int(fc) > 37_000_000 for _, fc in mapped), mapped
-    assert all(int(h) == W * H - 1 for h in fused), fused
-    assert report["views_taken"] >= 2 and report["unposed_frames"] == 0, report
-    assert report["landed"], report
-    assert rc == 0, err
+    check_a_mission_posed_by_timesync(BRIDGE, ["--replay", recording], tmp_path, W * H - 1)
 
 
 def test_a_bridge_killed_mid_mission_the_firmware_holds_then_returns(recording, tmp_path):
     """The bridge's process dies (SIGKILL) after the first view: the firmware's captures
     time out, it says why, flies home and lands, as for any camera stall."""
-    code, log, report, rc, _ = fly_on_bridge(BRIDGE, ["--replay", recording], tmp_path,
-                                             views=10, during=kill_after_first_view)
-    assert rc == -signal.SIGKILL
-    assert code == 1 and not report["ok"], report
-    assert "camera" in report["reason"], report
-    assert 1 <= report["views_taken"] < 10 and report["landed"], report
+    check_a_bridge_killed_mid_mission_returns(BRIDGE, ["--replay", recording], tmp_path)
 
 
 def test_the_oak_d_example_config_is_accepted_and_has_the_recordings_intrinsics():

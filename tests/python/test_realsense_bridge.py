@@ -15,8 +15,6 @@ pyrealsense2's wheel needs the system's libusb-1.0-0 even without a camera
 (scripts/test.sh installs it where it can).
 """
 
-import re
-import signal
 import subprocess
 import time
 import tomllib
@@ -29,8 +27,8 @@ try:
 except ImportError as e:  # the wheel is in tests/requirements.txt: a missing library fails
     raise ImportError(f"pyrealsense2 (libusb-1.0-0 installed?): {e}") from e
 
-from camera_bridges import (Served, fly_on_bridge, kill_after_first_view, read_frame, request,
-                            run_bridge)
+from camera_bridges import (Served, check_a_bridge_killed_mid_mission_returns,
+                            check_a_mission_posed_by_timesync, read_frame, request, run_bridge)
 from hestia_procs import FIRMWARE, ROOT
 
 BRIDGE = ROOT / "firmware" / "bridges" / "realsense" / "hestia_realsense.py"
@@ -184,28 +182,13 @@ def test_the_firmware_flies_on_the_bridges_frames_posed_by_timesync(recording, t
     """A real mission on the bridge's frames (CLOCK_MONOTONIC): every frame is mapped
     into the flight controller's clock, posed at the vehicle's telemetry and fused (the
     wall 2 m ahead of a 848 x 480, 90 degree camera: a hit for every pixel but the hole)."""
-    code, log, report, rc, err = fly_on_bridge(BRIDGE, ["--file", recording], tmp_path, views=2)
-    mapped = re.findall(r"companion monotonic (\d+) us is flight controller (\d+) us", log)
-    fused = re.findall(r"view \d+/\d+ fused at .*?: (\d+) hits", log)
-    assert code == 0 and len(mapped) >= 2 and len(fused) >= 2, log[-4000:]
-    # The vehicle's clock is 37 s ahead of its boot: the estimate maps onto it.
-    assert all(int(fc) > 37_000_000 for _, fc in mapped), mapped
-    assert all(int(h) == W * H - 1 for h in fused), fused
-    assert report["views_taken"] >= 2 and report["unposed_frames"] == 0, report
-    assert report["landed"], report
-    assert rc == 0, err
+    check_a_mission_posed_by_timesync(BRIDGE, ["--file", recording], tmp_path, W * H - 1)
 
 
 def test_a_bridge_killed_mid_mission_the_firmware_holds_then_returns(recording, tmp_path):
     """The bridge's process dies (SIGKILL) after the first view: the firmware's captures
     time out, it says why, flies home and lands, as for any camera stall."""
-
-    code, log, report, rc, _ = fly_on_bridge(BRIDGE, ["--file", recording], tmp_path, views=10,
-                                             during=kill_after_first_view)
-    assert rc == -signal.SIGKILL
-    assert code == 1 and not report["ok"], report
-    assert "camera" in report["reason"], report
-    assert 1 <= report["views_taken"] < 10 and report["landed"], report
+    check_a_bridge_killed_mid_mission_returns(BRIDGE, ["--file", recording], tmp_path)
 
 
 def test_the_example_camera_configs_are_accepted_and_d435i_has_the_d435s_intrinsics():

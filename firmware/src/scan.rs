@@ -300,6 +300,17 @@ impl Scan {
         })
     }
 
+    /// The look-around to take from `here` instead of planning, when the vehicle is boxed
+    /// in there (`planner::boxed_in`, the simulator's rule too).
+    pub fn boxed_in(
+        &mut self,
+        cfg: &Config,
+        here: &Vec3,
+    ) -> Option<hestia_core::planner::Viewpoint> {
+        self.search_from(cfg, here);
+        hestia_core::planner::boxed_in(&self.grid, &self.reach, here, &cfg.camera.intrinsics)
+    }
+
     /// The route search from `from`, reused when it is fresh.
     fn search_from(&mut self, cfg: &Config, from: &Vec3) {
         if !self.reach_fresh || self.reach.from() != *from {

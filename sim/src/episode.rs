@@ -14,7 +14,7 @@
 use std::time::Instant;
 
 use hestia_core::planner::{
-    ImageView, LOOK_AROUNDS_IN_ROW, PlanContext, PlanError, Planner, look_around,
+    ImageView, LOOK_AROUNDS_IN_ROW, PlanContext, PlanError, Planner, boxed_in, look_around,
 };
 use hestia_core::route::{Reach, RouteError};
 use hestia_core::{CameraPose, DEFAULT_G};
@@ -274,18 +274,24 @@ pub fn run_episode(
         };
         let (fallbacks, guarded, stalls) =
             (planner.fallbacks(), planner.guarded(), planner.stalls());
+        // Boxed in, the vehicle turns in place instead of asking the planner, as onboard.
+        let boxed = (look_arounds < LOOK_AROUNDS_IN_ROW)
+            .then(|| boxed_in(env.grid(), &reach, &pose.position, &env.config().camera))
+            .flatten();
         let t = Instant::now();
-        let planned = planner.plan(&ctx);
+        let planned = boxed.map_or_else(|| planner.plan(&ctx), Ok);
         let plan_ms = t.elapsed().as_secs_f64() * 1e3;
         let flags = (
             planner.fallbacks() > fallbacks,
             planner.guarded() > guarded,
             planner.stalls() > stalls,
         );
+        let turn = |t: CameraPose| (t, vec![t.position; 2], true);
         // The view flown to, its route, and whether it is a turn in place: with no view
         // from the planner, the vehicle turns toward the unseen space nearby, as it does
         // onboard, before giving up.
         let flight = match planned.and_then(|vp| vp.pose().map_err(|_| PlanError::NotFinite)) {
+            Ok(turned) if boxed.is_some() => Ok(turn(turned)),
             Ok(next) => reach
                 .route(&next.position)
                 .map(|r| (next, r.points().to_vec(), false))
@@ -302,7 +308,7 @@ pub fn run_episode(
                 .then(|| look_around(env.grid(), &pose.position, &env.config().camera))
                 .flatten()
                 .and_then(|vp| vp.pose().ok())
-                .map(|turned| (turned, vec![turned.position; 2], true))
+                .map(turn)
                 .ok_or(EpisodeError::Planner {
                     planner: planner.name(),
                     view: env.views() + 1,

@@ -245,8 +245,8 @@ impl PlannerWithFallback {
         let asked = !matches!(self.primary, Slot::Lost(_)) && self.fallback.is_some();
         (asked && progress.stalled()).then(|| {
             format!(
-                "{STALLED}: the last {STALLED_VIEWS} views each newly observed fewer than \
-                 {STALL_MIN_OBSERVED} voxels"
+                "{STALLED}: the last {STALLED_VIEWS} views newly observed fewer than \
+                 {STALL_MIN_OBSERVED} voxels each on average"
             )
         })
     }

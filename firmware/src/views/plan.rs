@@ -1,6 +1,6 @@
 //! Planning the next view through the one fallback path, and holding when none comes.
 
-use hestia_core::planner::{LOOK_AROUNDS_IN_ROW, look_around};
+use hestia_core::planner::{LOOK_AROUNDS_IN_ROW, MIN_ROOM_VOXELS, Viewpoint, look_around};
 
 use super::*;
 use crate::recorder::{Level, PlanRecord, Record};
@@ -10,6 +10,15 @@ impl ViewCycle {
     /// Begins planning the next view; on a planner thread the answer comes to
     /// [`Self::poll_plan`] while the loop goes on.
     pub(super) fn plan_next<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+        let boxed_in = at
+            .tel
+            .position
+            .filter(|_| self.look_arounds_in_row < LOOK_AROUNDS_IN_ROW)
+            .and_then(|h| self.scan.boxed_in(at.cfg, &h.enu));
+        if let Some(vp) = boxed_in {
+            let why = format!("fewer than {MIN_ROOM_VOXELS} voxels reachable from here");
+            return self.turn_in_place(vp, why, at, out);
+        }
         let started = at.clock.now();
         match self
             .scan
@@ -81,10 +90,21 @@ impl ViewCycle {
         let Some(vp) = turn else {
             return self.hold_for_replan(why, at, out);
         };
+        self.turn_in_place(vp, format!("no viewpoint ({why})"), at, out);
+    }
+
+    /// Captures from where the vehicle is, turned to `vp`, because of `why`.
+    fn turn_in_place<C: Clock>(
+        &mut self,
+        vp: Viewpoint,
+        why: String,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
         self.look_arounds_in_row += 1;
         self.counts.look_arounds += 1;
         let text = format!(
-            "no viewpoint ({why}): looking around from here first ({} of {LOOK_AROUNDS_IN_ROW})",
+            "{why}: looking around from here first ({} of {LOOK_AROUNDS_IN_ROW})",
             self.look_arounds_in_row
         );
         log::warn!("{text}");

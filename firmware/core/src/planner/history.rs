@@ -19,12 +19,14 @@ pub const REPEAT_DISTANCE_M: f32 = 0.5;
 /// ... and turned less than this (rad, 10 degrees) are the same view.
 pub const REPEAT_ANGLE_RAD: f32 = 10.0 * PI / 180.0;
 
-/// Captures in a row that must each have added little for a scan to have stalled.
+/// Captures in a row whose new observations together decide whether a scan has stalled.
 pub const STALLED_VIEWS: usize = 2;
-/// A capture that newly observes fewer voxels than this (0.5 % of the 20^3 grid) added
-/// little: the views of the stuck missions this rule was written from added 0 to 50,
-/// those of missions going well 150 and more.
-pub const STALL_MIN_OBSERVED: usize = 40;
+/// Voxels a capture must newly observe on average (0.75 % of the 20^3 grid) over the last
+/// [`STALLED_VIEWS`] for the scan not to have stalled: the views of the stuck missions
+/// this rule was written from added 0 to 80, those of missions going well 150 and more.
+/// An average, not a per-view floor: a policy stuck in a pocket of known-free space was
+/// seen alternating (72, 0, 112, 0, ...), which a floor of 40 on each view never caught.
+pub const STALL_MIN_OBSERVED: usize = 60;
 
 /// What the grid held after a capture: two counts that only grow when a view adds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -70,16 +72,14 @@ impl Progress {
         self.len >= 2 && self.seen[STALLED_VIEWS - 1] == self.seen[STALLED_VIEWS]
     }
 
-    /// Whether the scan has stalled: each of the last [`STALLED_VIEWS`] captures newly
-    /// observed fewer than [`STALL_MIN_OBSERVED`] voxels. A learned planner can settle
-    /// into views that look again at what is seen (from a small pocket of reachable
-    /// known-free space, say); this notices it from the grid alone.
+    /// Whether the scan has stalled: the last [`STALLED_VIEWS`] captures together newly
+    /// observed fewer than [`STALL_MIN_OBSERVED`] voxels each on average. A learned
+    /// planner can settle into views that look again at what is seen (from a small pocket
+    /// of reachable known-free space, say); this notices it from the grid alone.
     pub fn stalled(&self) -> bool {
+        let [first, .., last] = self.seen;
         self.len > STALLED_VIEWS
-            && self
-                .seen
-                .windows(2)
-                .all(|w| w[1].observed.saturating_sub(w[0].observed) < STALL_MIN_OBSERVED)
+            && last.observed.saturating_sub(first.observed) < STALLED_VIEWS * STALL_MIN_OBSERVED
     }
 
     /// Views recorded (the last `views_taken` given to [`Self::record`]).
@@ -218,20 +218,22 @@ mod tests {
         assert!(h.is_empty());
     }
 
+    /// Newly observes `n` more voxels of `g`.
+    fn observe(g: &mut VoxelGrid<20>, n: usize) {
+        let known = g.count(|s| s != crate::grid::VoxelState::Unknown);
+        for i in known..known + n {
+            g.set(
+                [i % 20, (i / 20) % 20, i / 400],
+                -crate::grid::LOGODDS_HIT,
+                0,
+            );
+        }
+    }
+
     #[test]
-    fn a_scan_stalls_when_the_last_views_each_observe_little() {
+    fn a_scan_stalls_when_the_last_views_observe_little() {
         let mut g = VoxelGrid::<20>::new(SceneBox::default());
         let mut p = Progress::default();
-        let observe = |g: &mut VoxelGrid<20>, n: usize| {
-            let known = g.count(|s| s != crate::grid::VoxelState::Unknown);
-            for i in known..known + n {
-                g.set(
-                    [i % 20, (i / 20) % 20, i / 400],
-                    -crate::grid::LOGODDS_HIT,
-                    0,
-                );
-            }
-        };
         assert!(p.record(1, &g));
         assert!(!p.record(1, &g), "once per view");
         observe(&mut g, STALL_MIN_OBSERVED - 1);
@@ -240,13 +242,33 @@ mod tests {
         observe(&mut g, STALL_MIN_OBSERVED - 1);
         p.record(3, &g);
         assert!(p.stalled());
-        observe(&mut g, STALL_MIN_OBSERVED);
+        observe(&mut g, 2 * STALL_MIN_OBSERVED);
         p.record(4, &g);
         assert!(!p.stalled(), "a view that observes enough ends it");
         p.record(5, &g);
-        assert!(!p.stalled());
+        assert!(
+            !p.stalled(),
+            "on average, the last two still observed enough"
+        );
         assert!(p.last_added_nothing());
         p.record(6, &g);
         assert!(p.stalled());
+    }
+
+    /// The pattern of the stuck PX4 missions (issue 28's CI failure): a view that observes
+    /// something, then one that observes nothing, over and over. No single view is below
+    /// a floor twice in a row, but the scan is going nowhere.
+    #[test]
+    fn a_scan_that_alternates_a_little_and_nothing_has_stalled() {
+        let mut g = VoxelGrid::<20>::new(SceneBox::default());
+        let mut p = Progress::default();
+        p.record(1, &g);
+        observe(&mut g, 200);
+        p.record(2, &g);
+        observe(&mut g, 80);
+        p.record(3, &g);
+        assert!(!p.stalled(), "200 then 80 is progress");
+        p.record(4, &g);
+        assert!(p.stalled(), "80 then nothing is a stall");
     }
 }

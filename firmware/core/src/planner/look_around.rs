@@ -4,15 +4,17 @@
 //! observed empty with clearance, and a first view that looks past the vehicle (down at
 //! the object, or up at a roof) leaves the voxels beside it unknown. Turning in place is
 //! always safe (no translation), so before holding the vehicle captures from where it is,
-//! looking where the most unknown space near it can be seen. Every platform (the
-//! simulator's episode and the companion's view cycle) calls the same rule, at most
-//! [`LOOK_AROUNDS_IN_ROW`] times before a view is flown.
+//! looking where the most unknown space near it can be seen. It does so too when it is
+//! *boxed in* ([`boxed_in`]): planners would give views, but only from about where it is.
+//! Every platform (the simulator's episode and the companion's view cycle) calls the same
+//! rules, at most [`LOOK_AROUNDS_IN_ROW`] times before a view is flown.
 
 use crate::camera::{CameraPose, Intrinsics};
 use crate::dda::{index_of, traverse};
 use crate::grid::{VoxelGrid, VoxelState};
 use crate::planner::Viewpoint;
-use crate::scene::Vec3;
+use crate::route::Reach;
+use crate::scene::{Vec3, voxels};
 
 /// Look-arounds in a row before the platform holds instead (each is a capture).
 pub const LOOK_AROUNDS_IN_ROW: usize = 4;
@@ -20,6 +22,13 @@ pub const LOOK_AROUNDS_IN_ROW: usize = 4;
 /// Chebyshev radius, in voxels, of the neighbourhood whose unknown voxels a look-around
 /// tries to see: the route search's escape reaches this far.
 pub const RADIUS: usize = crate::route::ESCAPE_RADIUS;
+
+/// Fewest voxels the vehicle must be able to reach for a planner to be asked: with fewer
+/// (a 4 x 4 x 4 block), every view a planner can give is taken from about where the
+/// vehicle already is. Seen on PX4 missions round the default house: views near the edge
+/// of the carved space left 4 (or 24) voxels reachable, and the policy, then `frontier`,
+/// took every later view from them (28 to 35 % face coverage against 98 % and more).
+pub const MIN_ROOM_VOXELS: usize = 64;
 
 /// Yaw steps (45 degrees) and pitches (degrees, positive down) tried.
 const YAWS: usize = 8;
@@ -66,6 +75,27 @@ pub fn look_around<const G: usize>(
         position: *position,
         look_at: position + dir * LOOK_DISTANCE,
     })
+}
+
+/// The look-around to take instead of asking a planner, when the vehicle is boxed in: in
+/// passable space, but with fewer than [`MIN_ROOM_VOXELS`] voxels reachable from
+/// `position` (the vehicle, where `reach` was searched from), and a look-around from there
+/// would see something. `None`: ask the planner. A vehicle outside passable space (over
+/// the takeoff point, before much is seen) is not boxed in: its routes leave by an escape
+/// leg, and the first planned view is what takes it out.
+pub fn boxed_in<const G: usize>(
+    grid: &VoxelGrid<G>,
+    reach: &Reach<G>,
+    position: &Vec3,
+    camera: &Intrinsics,
+) -> Option<Viewpoint> {
+    let room = voxels::<G>()
+        .filter(|v| reach.reaches_voxel(*v))
+        .take(MIN_ROOM_VOXELS)
+        .count();
+    (!reach.escaped() && room < MIN_ROOM_VOXELS)
+        .then(|| look_around(grid, position, camera))
+        .flatten()
 }
 
 /// Vertical field of view, radians.
@@ -121,6 +151,45 @@ mod tests {
 
     fn camera() -> Intrinsics {
         Intrinsics::default()
+    }
+
+    /// A vehicle in a free box of 3 x 3 x 3 voxels: one passable voxel (its own) with
+    /// an inflation of one, unknown all round.
+    #[test]
+    fn a_vehicle_with_room_is_not_boxed_in_and_one_without_is() {
+        let limits = crate::limits::FlightLimits::new(SceneBox::default(), 20.0, 0.0).unwrap();
+        let mut g = VoxelGrid::<20>::new(SceneBox::default());
+        let home = [10usize, 10, 5];
+        let within = |v: [usize; 3], r: usize| (0..3).all(|i| v[i].abs_diff(home[i]) <= r);
+        for v in voxels::<20>() {
+            if within(v, 1) {
+                g.set(v, LOGODDS_FREE, 0);
+            }
+        }
+        let at = g.scene().voxel_centre::<20>(home);
+        let reach = Reach::from_grid(&g, &limits, 1, &at);
+        let vp = boxed_in(&g, &reach, &at, &camera()).expect("boxed in");
+        assert_eq!(vp.position, at, "a turn in place");
+        // A free box of 9 x 9 x 9: 343 passable voxels, room to plan in.
+        for v in voxels::<20>() {
+            if within(v, 4) {
+                g.set(v, LOGODDS_FREE, 0);
+            }
+        }
+        let reach = Reach::from_grid(&g, &limits, 1, &at);
+        assert_eq!(boxed_in(&g, &reach, &at, &camera()), None);
+        // Boxed in, but nothing unknown near to look at: planning goes on as usual.
+        let mut seen = VoxelGrid::<20>::new(SceneBox::default());
+        for v in voxels::<20>() {
+            let l = if within(v, 1) {
+                LOGODDS_FREE
+            } else {
+                LOGODDS_HIT
+            };
+            seen.set(v, l, 0);
+        }
+        let reach = Reach::from_grid(&seen, &limits, 1, &at);
+        assert_eq!(boxed_in(&seen, &reach, &at, &camera()), None);
     }
 
     #[test]

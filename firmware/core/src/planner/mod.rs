@@ -29,7 +29,7 @@ pub use crate::camera::ImageView;
 pub use candidates::{CandidateSampler, CandidateSet, Choice};
 pub use frontier::{Candidates, Frontier, FrontierConfig};
 pub use history::{Progress, STALL_MIN_OBSERVED, STALLED_VIEWS, ViewHistory, same_view};
-pub use look_around::{LOOK_AROUNDS_IN_ROW, look_around};
+pub use look_around::{LOOK_AROUNDS_IN_ROW, MIN_ROOM_VOXELS, boxed_in, look_around};
 pub use orbit::Orbit;
 pub use random::RandomViews;
 

@@ -11,13 +11,14 @@ use hestia_e2e::{Report, SPEEDUP, alter_depth, bin, note, recording_in, replay, 
 
 const VIEWS: usize = 10;
 
-/// Face coverage a 10-view frontier mission must reach on the default scene
-/// (procedural:house:0). Measured with `hestia sitl --views 10 --speedup 4`: 95.6 %
-/// (ArduPilot) and 96.1 % (PX4), 98.3 % voxel coverage for both; coverage saturates by
-/// view 6. The threshold leaves 15 points for timing-dependent differences in where the
-/// views are taken (captures are taken where the vehicle settled, not where planned) while
-/// still failing a mission that loses the gimbal pitch, the pose timestamps or half its
-/// views, which each cost far more.
+/// Face coverage a 10-view mission of the default planner (the shipped policy) must reach
+/// on the default scene (procedural:house:0). Measured on c3034c4 with `hestia sitl
+/// --views 10 --speedup 4 --autopilot px4`: 97.9 to 100 % over 8 runs (ArduPilot 98.5 to
+/// 100 % over 4); before the boxed-in look-around, 3 PX4 runs in 8 were trapped in front of
+/// the house at 28 to 35 %. The threshold leaves room for timing-dependent differences in
+/// where the views are taken (captures are taken where the vehicle settled, not where
+/// planned) while still failing a trapped mission, or one that loses the gimbal pitch, the
+/// pose timestamps or half its views, which each cost far more.
 const MIN_FACE_COVERAGE: f64 = 0.80;
 
 /// The one recording `hestia sitl --record` left in `dir`.

@@ -119,7 +119,11 @@ fn failing_planner_falls_back_and_logs_it() {
     let mut o = RunOpts::new(Flavour::ArduPilot, 10);
     o.planner = "fail".into();
     let Flown { run, log, fw, .. } = Run::fly(&o, Duration::from_secs(150));
-    assert!(fw.fallbacks >= 9, "every plan fell back: {fw:#?}");
+    // Every view after the first fell back, but for a boxed-in turn in place (no plan).
+    assert!(
+        fw.fallbacks + fw.look_arounds >= 9,
+        "every plan fell back: {fw:#?}"
+    );
     assert!(
         log.to_lowercase().contains("fall"),
         "the fallback is logged:\n{log}"

@@ -356,7 +356,11 @@ fn a_planner_that_takes_2_s_is_abandoned_at_the_deadline_and_px4_keeps_offboard(
         "slow planner: {} fallbacks over {} views, OFFBOARD losses {}",
         fw.fallbacks, fw.views_taken, report.audit.offboard_losses
     ));
-    assert!(fw.ok && fw.fallbacks >= 3, "every plan fell back: {fw:#?}");
+    // Every view after the first fell back, but for a boxed-in turn in place (no plan).
+    assert!(
+        fw.ok && fw.fallbacks + fw.look_arounds >= 3,
+        "every plan fell back: {fw:#?}"
+    );
     assert_eq!(fw.planner, "slow");
     assert!(
         log.contains(hestia_firmware::fallback::OVER_BUDGET),

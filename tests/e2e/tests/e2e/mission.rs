@@ -81,10 +81,14 @@ fn mission(autopilot: &str) -> (tempfile::TempDir, PathBuf) {
     let size = std::fs::metadata(&rec).unwrap().len();
     let (ok, shown) = replay(&rec, &[]);
     assert!(ok, "replay diverged:\n{shown}");
+    // Every view after the first was planned, but for the turns in place of a boxed-in
+    // vehicle, which no planner gave.
+    let fw = hestia_e2e::firmware_result(&firmware_log).expect("the firmware's result");
+    assert!(fw.look_arounds <= 2, "{fw:#?}");
     assert!(
         shown.contains(&format!(
             "bit-identical: {VIEWS} grids and {} plans",
-            VIEWS - 1
+            VIEWS - 1 - fw.look_arounds as usize
         )),
         "{shown}"
     );

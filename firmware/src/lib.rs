@@ -49,6 +49,7 @@ pub mod priority;
 pub mod recorder;
 pub mod reference;
 pub mod report;
+pub mod retry;
 pub mod safety;
 pub mod scan;
 pub mod service;

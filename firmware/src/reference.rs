@@ -19,13 +19,14 @@ use mavlink::dialects::ardupilotmega::MavMessage;
 
 use crate::gimbal::request_message;
 use crate::report::Autopilot;
+use crate::retry::{Backoff, Retry};
 
-/// How often a message not heard yet is asked for.
-const ASK_EVERY: Duration = Duration::from_secs(2);
-/// Requests per message before it is asked for less often.
-const ASK_FAST: u32 = 5;
-/// How often from then on.
-const ASK_SLOW: Duration = Duration::from_secs(10);
+/// A message not heard yet is asked for every 2 s, after 5 requests every 10 s.
+const ASK: Backoff = Backoff {
+    fast: Duration::from_secs(2),
+    fast_tries: 5,
+    slow: Duration::from_secs(10),
+};
 /// Mean Earth radius (m): a flat-earth offset over a scene's tens of metres is exact to
 /// well under a millimetre.
 const EARTH_RADIUS_M: f64 = 6_371_000.0;
@@ -55,29 +56,6 @@ impl Geo {
     }
 }
 
-/// One message asked for until it comes.
-#[derive(Debug, Clone, Copy, Default)]
-struct Ask {
-    asked: u32,
-    last: Option<Duration>,
-}
-
-impl Ask {
-    fn due(&mut self, now: Duration) -> bool {
-        let every = if self.asked < ASK_FAST {
-            ASK_EVERY
-        } else {
-            ASK_SLOW
-        };
-        if self.last.is_some_and(|t| now.saturating_sub(t) < every) {
-            return false;
-        }
-        self.asked += 1;
-        self.last = Some(now);
-        true
-    }
-}
-
 /// Home, the EKF origin and the build, as the autopilot reported them.
 #[derive(Debug, Clone, Default)]
 pub struct Reference {
@@ -88,7 +66,7 @@ pub struct Reference {
     version_heard: bool,
     /// Home is to be asked for (none yet, or the vehicle armed since: a new one).
     home_wanted: bool,
-    asks: [Ask; 3],
+    asks: [Retry; 3],
     armed: bool,
     /// The offset in use, logged when it changes.
     offset: Vec3,
@@ -134,7 +112,7 @@ impl Reference {
         if armed && !self.armed {
             self.home_wanted = true;
             // Asked for at once, not at the next round's turn.
-            self.asks[0].last = None;
+            self.asks[0].now();
         }
         self.armed = armed;
     }
@@ -149,7 +127,7 @@ impl Reference {
         ];
         let mut out = Vec::new();
         for ((want, id), ask) in wanted.into_iter().zip(&mut self.asks) {
-            if want && ask.due(now) {
+            if want && ask.due(now, &ASK) {
                 out.push(request_message(id, fc));
             }
         }

@@ -21,16 +21,19 @@ use mavlink::dialects::ardupilotmega::{MavDataStream, MavMessage, REQUEST_DATA_S
 
 use crate::messages;
 use crate::report::Autopilot;
+use crate::retry::{Backoff, Retry};
 
 /// A wanted message counts as silent when it has not come for this long.
 const SILENT_AFTER: Duration = Duration::from_secs(1);
-/// How often a silent message is asked for again.
-const ASK_EVERY: Duration = Duration::from_secs(1);
 /// Requests after which a message still silent is noted in the log.
 pub const NOTE_AFTER: u32 = 5;
-/// How often a noted message is asked for from then on (an autopilot's parameters may
-/// change, a gimbal may be powered later).
-const ASK_NOTED_EVERY: Duration = Duration::from_secs(10);
+/// A silent message is asked for every second; once noted, every 10 s (an autopilot's
+/// parameters may change, a gimbal may be powered later).
+const ASK: Backoff = Backoff {
+    fast: Duration::from_secs(1),
+    fast_tries: NOTE_AFTER + 1,
+    slow: Duration::from_secs(10),
+};
 
 /// One message the companion needs streamed.
 #[derive(Debug, Clone, Copy)]
@@ -40,8 +43,7 @@ struct Wanted {
     interval_us: f32,
     /// ArduPilot's stream group that carries it, if any.
     group: Option<MavDataStream>,
-    asked: u32,
-    last_asked: Option<Duration>,
+    retry: Retry,
     noted: bool,
 }
 
@@ -52,8 +54,7 @@ impl Wanted {
             name,
             interval_us: 1e6 / hz,
             group,
-            asked: 0,
-            last_asked: None,
+            retry: Retry::new(),
             noted: false,
         }
     }
@@ -115,26 +116,22 @@ impl Streams {
             };
             if heard.is_some_and(|t| now.saturating_sub(t) < SILENT_AFTER) {
                 // Flowing: a later silence starts the count afresh.
-                w.asked = 0;
+                w.retry.answered();
                 w.noted = false;
                 continue;
             }
-            let every = if w.noted { ASK_NOTED_EVERY } else { ASK_EVERY };
-            if w.last_asked.is_some_and(|t| now.saturating_sub(t) < every) {
+            if !w.retry.due(now, &ASK) {
                 continue;
             }
-            if w.asked >= NOTE_AFTER && !w.noted {
+            if w.retry.asked() > NOTE_AFTER && !w.noted {
                 w.noted = true;
                 log::warn!(
-                    "the autopilot does not stream {} (id {}) after {} requests: asking every {} s from now on",
+                    "the autopilot does not stream {} (id {}) after {NOTE_AFTER} requests: asking every {} s from now on",
                     w.name,
                     w.id,
-                    w.asked,
-                    ASK_NOTED_EVERY.as_secs()
+                    ASK.slow.as_secs()
                 );
             }
-            w.asked += 1;
-            w.last_asked = Some(now);
             let spec = messages::message_interval(w.id, w.interval_us);
             out.push(command_long(spec.command, spec.params, fc, 0));
             if let (Autopilot::Ardupilot, Some(group)) = (autopilot, w.group) {

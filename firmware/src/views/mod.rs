@@ -10,6 +10,7 @@
 //! vehicle farther than [`OFF_ROUTE_M`] from its leg gets a new route from where it is.
 
 mod capture;
+mod home;
 mod plan;
 
 use std::collections::VecDeque;
@@ -26,6 +27,16 @@ use crate::planners::G;
 use crate::recorder::{Level, Record};
 use crate::scan::Scan;
 use crate::telemetry::Telemetry;
+
+/// Where a view to fly came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Queued {
+    /// The configured views (or the first planned one, after the first capture): one no
+    /// route reaches waits.
+    Yes,
+    /// A planner's, or a turn in place: one no route reaches is planned again.
+    No,
+}
 
 /// Gimbal pitch commands are repeated at this interval while flying to a view.
 const GIMBAL_INTERVAL: Duration = Duration::from_millis(500);
@@ -128,7 +139,11 @@ pub(crate) struct Now<'a, C: Clock> {
 /// The view cycle.
 pub(crate) struct ViewCycle {
     scan: Scan,
+    /// The configured views not flown yet (and a first planned view, after the capture
+    /// from the takeoff point), in order.
     pending: VecDeque<Viewpoint>,
+    /// Configured views no route reached when their turn came: flown once one does.
+    deferred: Vec<Viewpoint>,
     state: ViewState,
     goal: Option<Goal>,
     /// The route to the goal and how far along it the vehicle is.
@@ -165,6 +180,7 @@ impl ViewCycle {
         Self {
             scan: Scan::new(cfg, planner),
             pending: VecDeque::new(),
+            deferred: Vec::new(),
             state: ViewState::Idle,
             goal: None,
             transit: None,
@@ -215,6 +231,7 @@ impl ViewCycle {
     pub fn begin<C: Clock>(&mut self, launch: Vec3, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
         self.launch = Some(launch);
         self.pending = initial_views(at.cfg, launch).into();
+        self.deferred.clear();
         self.next_view(at, out);
     }
 
@@ -254,89 +271,10 @@ impl ViewCycle {
         out: &mut Vec<ViewStep>,
     ) {
         self.pending.clear();
+        self.deferred.clear();
         self.transit = None;
         self.state = ViewState::Idle;
         self.end(false, reason, at, out);
-    }
-
-    /// The mission is over. A return (`mission.finish = "home"` or `"rtl"`) first flies
-    /// the route back over the takeoff point; then the session lands there (`home`) or
-    /// hands over to the autopilot's RTL (`rtl`). With no route back (or no position, or
-    /// the straight test switch) the session's finish starts from where the vehicle is.
-    fn end<C: Clock>(
-        &mut self,
-        ok: bool,
-        reason: String,
-        at: &Now<'_, C>,
-        out: &mut Vec<ViewStep>,
-    ) {
-        let homing = matches!(at.cfg.mission.finish, Finish::Home | Finish::Rtl)
-            && at.cfg.planner.transit == Transit::Route
-            && self.ending.is_none();
-        let (Some(launch), Some(here), true) =
-            (self.launch, at.tel.position.map(|p| p.enu), homing)
-        else {
-            out.push(ViewStep::Finish { ok, reason });
-            return;
-        };
-        let home = at.cfg.safety.takeoff_point(launch);
-        if (here - home).norm() <= at.cfg.settle.position_m {
-            out.push(ViewStep::Finish { ok, reason });
-            return;
-        }
-        match self.plan_route(&here, &home, at) {
-            Ok(route) => {
-                log::info!(
-                    "returning over the takeoff point ({:.2}, {:.2}, {:.2}) first: route {:.1} m in {} legs",
-                    home.x,
-                    home.y,
-                    home.z,
-                    route.length(),
-                    route.legs()
-                );
-                self.counts.route_m += f64::from(route.length());
-                self.goal = Some(Goal {
-                    position: home,
-                    yaw: at.tel.yaw.unwrap_or(0.0),
-                    pitch: 0.0,
-                });
-                self.ending = Some((ok, reason));
-                self.start_route(route, &here, at, out);
-                self.state = ViewState::Return { since: at.now };
-            }
-            Err(e) => {
-                log::warn!("no route back over the takeoff point ({e}): RTL from here");
-                out.push(ViewStep::Record(Record::Event {
-                    level: Level::Warning,
-                    text: format!("no route back over the takeoff point ({e}): RTL from here"),
-                }));
-                out.push(ViewStep::Finish { ok, reason });
-            }
-        }
-    }
-
-    /// Flying the route back: replanned when the vehicle strays, finished over the
-    /// takeoff point or when the flight timeout runs out.
-    fn fly_home<C: Clock>(&mut self, since: Duration, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
-        let Some(goal) = self.goal else { return };
-        let arrived = at
-            .tel
-            .position
-            .is_some_and(|p| (p.enu - goal.position).norm() <= at.cfg.settle.position_m);
-        let late = at.now.saturating_sub(since).as_secs_f64() > at.cfg.timeouts.fly_s;
-        if !(arrived || late) && self.keep_on_route(&goal, at, out) {
-            return;
-        }
-        if late && !arrived {
-            log::warn!(
-                "not over the takeoff point within {:.0} s: RTL from here",
-                at.cfg.timeouts.fly_s
-            );
-        }
-        self.transit = None;
-        self.state = ViewState::Idle;
-        let (ok, reason) = self.ending.take().unwrap_or((false, String::new()));
-        out.push(ViewStep::Finish { ok, reason });
     }
 
     /// Follows the current route toward `goal`, routing again from where the vehicle is
@@ -373,15 +311,36 @@ impl ViewCycle {
         }
     }
 
+    /// The next configured view, else a deferred one a route now reaches, else a plan.
     fn next_view<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
         if let Some(vp) = self.pending.pop_front() {
-            self.go_to(vp, at, out);
-        } else {
-            self.plan_next(at, out);
+            return self.go_to(vp, Queued::Yes, at, out);
         }
+        if let Some(here) = at.tel.position.map(|p| p.enu) {
+            let reached = (0..self.deferred.len()).find(|&i| {
+                let p = self.deferred[i].position;
+                at.cfg
+                    .safety
+                    .limits
+                    .confine(&p)
+                    .is_some_and(|p| self.plan_route(&here, &p, at).is_ok())
+            });
+            if let Some(i) = reached {
+                let vp = self.deferred.remove(i);
+                log::info!("a route now reaches a configured view deferred earlier");
+                return self.go_to(vp, Queued::Yes, at, out);
+            }
+        }
+        self.plan_next(at, out);
     }
 
-    fn go_to<C: Clock>(&mut self, vp: Viewpoint, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
+    fn go_to<C: Clock>(
+        &mut self,
+        vp: Viewpoint,
+        queued: Queued,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) {
         let Some(position) = at.cfg.safety.limits.confine(&vp.position) else {
             log::warn!("viewpoint is not finite: holding");
             self.hold_for_replan("viewpoint not finite".into(), at, out);
@@ -407,20 +366,24 @@ impl ViewCycle {
                     position: here,
                     look_at: vp.look_at,
                 };
-                return self.go_to(here_view, at, out);
+                return self.go_to(here_view, Queued::No, at, out);
+            }
+            Err(why) if queued == Queued::Yes => {
+                // A configured view no route reaches yet (behind the object, say) waits
+                // until what the next views see opens one; the planners fly meanwhile.
+                log::warn!(
+                    "view {}: {why}; the configured view waits until a route reaches it",
+                    self.scan.views() + 1
+                );
+                self.deferred.push(vp);
+                return self.next_view(at, out);
             }
             Err(why) => {
                 self.counts.unreachable_views += 1;
                 log::warn!("view {}: {why}", self.scan.views() + 1);
-                // A configured view nobody can reach is skipped; a planned one is planned
-                // again (the planners choose only reachable views: the grid or the
-                // vehicle moved since).
-                if self.pending.is_empty() {
-                    self.hold_for_replan(why, at, out);
-                } else {
-                    self.next_view(at, out);
-                }
-                return;
+                // A planned view is planned again (the planners choose only reachable
+                // views: the grid or the vehicle moved since).
+                return self.hold_for_replan(why, at, out);
             }
         };
         log::info!(

@@ -70,7 +70,7 @@ impl ViewCycle {
                 views + 1
             );
         }
-        self.go_to(planned.viewpoint, at, out);
+        self.go_to(planned.viewpoint, Queued::No, at, out);
     }
 
     /// No planner gave a view: before holding, turn in place toward the unseen space
@@ -112,7 +112,7 @@ impl ViewCycle {
             level: Level::Warning,
             text,
         }));
-        self.go_to(vp, at, out);
+        self.go_to(vp, Queued::No, at, out);
     }
 
     pub(super) fn hold_for_replan<C: Clock>(

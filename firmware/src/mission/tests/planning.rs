@@ -174,3 +174,53 @@ fn a_vehicle_pushed_off_its_route_is_routed_again_from_where_it_is() {
     assert!(r.route_m > 0.0, "{r:?}");
     assert_setpoints_safe(&rig);
 }
+
+/// `[[mission.initial_views]]` at `near`, then at `far`, both looking at the block.
+fn two_configured_views(views: usize, near: [f32; 3], far: [f32; 3]) -> Config {
+    let view = |p: [f32; 3]| {
+        format!(
+            "[[mission.initial_views]]\nposition = [{}, {}, {}]\nlook_at = [0.0, 0.0, 1.5]\n",
+            p[0], p[1], p[2]
+        )
+    };
+    config(&format!(
+        "[mission]\nviews = {views}\n{}{}",
+        view(near),
+        view(far)
+    ))
+}
+
+/// Behind the block from the first view, the second configured view has no route when its
+/// turn comes: it waits while the planner flies, and is flown once a route reaches it.
+#[test]
+fn a_configured_view_no_route_reaches_yet_waits_and_is_flown_later() {
+    let (near, far) = ([0.0, -5.0, 2.0], [0.0, 8.0, 2.0]);
+    let views = 12;
+    let mut rig = Rig::frontier(two_configured_views(views, near, far), Autopilot::Ardupilot);
+    rig.run(240.0);
+    let r = rig.subject.report();
+    assert!(r.ok && r.views_taken == views, "{r:?}");
+    assert_eq!(r.unreachable_views, 0, "{r:?}");
+    let nearest = |p: Vec3| {
+        rig.vehicle
+            .setpoints
+            .iter()
+            .map(|(_, s, _)| (setpoint_enu(&rig.cfg, s) - p).norm())
+            .fold(f32::INFINITY, f32::min)
+    };
+    assert!(nearest(Vec3::from(far)) < 0.05, "the far view was flown");
+    assert_setpoints_safe(&rig);
+}
+
+/// A configured view inside the block is never reached: the mission flies its budget with
+/// the planner and reports the view unreachable.
+#[test]
+fn a_configured_view_no_route_ever_reaches_is_reported_not_flown() {
+    let (near, inside) = ([0.0, -5.0, 2.0], [0.0, 0.0, 1.5]);
+    let mut rig = Rig::frontier(two_configured_views(4, near, inside), Autopilot::Ardupilot);
+    rig.run(240.0);
+    let r = rig.subject.report();
+    assert!(r.ok && r.views_taken == 4, "{r:?}");
+    assert_eq!(r.unreachable_views, 1, "{r:?}");
+    assert_setpoints_safe(&rig);
+}

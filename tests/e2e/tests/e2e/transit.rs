@@ -1,8 +1,9 @@
 //! Never through the object: missions around the default scene (procedural:house:0) with
 //! the mock flight controller checking the vehicle's body against the house on every
-//! physics step. Each planner, on both autopilot flavours, flies its views without a
-//! crash (how often a straight line between its views would have gone through the house is
-//! noted). With the route switched off
+//! physics step. Each planner, on both autopilot flavours, is given two configured views on
+//! opposite sides of the house, low, whose straight line goes through it: the second waits
+//! until what the views see opens a route round the house, and is flown by it, without a
+//! crash. With the route switched off
 //! (`planner.transit = "straight"`, a test switch) the same kind of mission crashes, the
 //! mock says where and when, and `hestia sitl` fails.
 
@@ -15,7 +16,32 @@ use hestia_sim::dataset::default_scene;
 use hestia_sim::placement::Placement;
 use hestia_sim::surface::Surface;
 
-const VIEWS: usize = 6;
+/// Views per mission: enough for `random`, the slowest to see round the house, to open a
+/// route to the far view (8 were not, on both flavours; 12 were).
+const VIEWS: usize = 12;
+
+/// The two configured views, on opposite sides of the house, low: the straight line
+/// between them goes through it.
+const NEAR: [f32; 3] = [0.0, -8.0, 2.0];
+const FAR: [f32; 3] = [0.0, 8.0, 2.0];
+
+/// The two configured views' straight line goes through the house (checked, so a test
+/// cannot pass by missing it).
+fn assert_across_the_house() {
+    assert!(
+        house().segment_meets(NEAR.into(), FAR.into()),
+        "the configured views' straight line misses the house"
+    );
+}
+
+/// `[[mission.initial_views]]` lines for a view at `p` looking at the house.
+fn configured_view(p: [f32; 3]) -> Vec<String> {
+    vec![
+        "[[mission.initial_views]]".into(),
+        format!("position = [{}, {}, {}]", p[0], p[1], p[2]),
+        "look_at = [0.0, 0.0, 2.0]".into(),
+    ]
+}
 
 /// The capture positions of a run, in order (scene ENU).
 fn captures(seen: &[VehicleEvent]) -> Vec<Vec3> {
@@ -48,6 +74,7 @@ fn straight_crossings(house: &Surface, views: &[Vec3]) -> usize {
 fn fly(autopilot: Flavour, planner: &str) -> (Flown, usize) {
     let mut o = RunOpts::new(autopilot, VIEWS);
     o.planner = planner.into();
+    o.firmware_toml = [configured_view(NEAR), configured_view(FAR)].concat();
     if planner == "policy" {
         o.model = Some(
             std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -64,6 +91,19 @@ fn fly(autopilot: Flavour, planner: &str) -> (Flown, usize) {
     );
     let views = captures(&flown.run.seen);
     assert!(views.len() >= VIEWS, "{planner}: {} views", views.len());
+    // Both configured views captured where they were configured (the capture is where the
+    // vehicle settled), the far one by a route round the house.
+    for p in [NEAR, FAR].map(Vec3::from) {
+        let d = views
+            .iter()
+            .map(|v| (v - p).norm())
+            .fold(f32::INFINITY, f32::min);
+        assert!(
+            d <= 0.5,
+            "{autopilot:?} {planner}: no capture at {p:?} (nearest {d:.2} m):\n{}",
+            flown.log
+        );
+    }
     assert!(
         flown.fw.landed,
         "{planner}: not landed home:\n{}",
@@ -84,14 +124,14 @@ fn fly(autopilot: Flavour, planner: &str) -> (Flown, usize) {
     (flown, crossings)
 }
 
-/// Every planner, both flavours: no crash, every view, landed home. Whether a straight
-/// line between two of its views (or home) would have gone through the house varies from
-/// run to run (0 of 48 in two runs here, a few in others), so it is noted, not required:
-/// that straight transits through this house crash is shown by the test below, with two
-/// views on opposite sides of it.
+/// Every planner, both flavours: no crash, every view (the two configured ones across the
+/// house included), landed home. How often a straight line between two of its other views
+/// (or home) would have gone through the house is noted; that straight transits through
+/// this house crash is shown by the test below, with the same two views.
 #[test]
 fn every_planner_flies_round_the_house_without_a_crash() {
     let _one = serial();
+    assert_across_the_house();
     let mut crossings = 0;
     for autopilot in [Flavour::ArduPilot, Flavour::Px4] {
         for planner in ["frontier", "policy", "random", "orbit"] {
@@ -110,19 +150,7 @@ fn every_planner_flies_round_the_house_without_a_crash() {
 #[test]
 fn flying_straight_through_the_house_crashes_and_sitl_fails() {
     let _one = serial();
-    // The first two views on opposite sides of the house, low: the straight line between
-    // them goes through it (checked here, so the test cannot pass by missing the house).
-    let (a, b) = (Vec3::new(0.0, -8.0, 2.0), Vec3::new(0.0, 8.0, 2.0));
-    assert!(
-        house().segment_meets(a, b),
-        "the views' straight line misses the house"
-    );
-    let view = |p: Vec3| {
-        format!(
-            "[[mission.initial_views]]\nposition = [{}, {}, {}]\nlook_at = [0.0, 0.0, 2.0]",
-            p.x, p.y, p.z
-        )
-    };
+    assert_across_the_house();
     let dir = tempfile::tempdir().unwrap();
     let out = Command::new(bin("hestia"))
         .args([
@@ -136,7 +164,12 @@ fn flying_straight_through_the_house_crashes_and_sitl_fails() {
         ])
         .arg(format!("--speedup={SPEEDUP}"))
         .args(["--firmware-toml", "transit = \"straight\""])
-        .args(["--firmware-toml", &view(a), "--firmware-toml", &view(b)])
+        .args(
+            [configured_view(NEAR), configured_view(FAR)]
+                .concat()
+                .iter()
+                .flat_map(|line| ["--firmware-toml", line]),
+        )
         .arg("--keep")
         .arg(dir.path())
         .output()

@@ -31,8 +31,7 @@ use crate::telemetry::Telemetry;
 /// Where a view to fly came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Queued {
-    /// The configured views (or the first planned one, after the first capture): one no
-    /// route reaches waits.
+    /// A configured view: one no route reaches waits.
     Yes,
     /// A planner's, or a turn in place: one no route reaches is planned again.
     No,
@@ -140,8 +139,8 @@ pub(crate) struct Now<'a, C: Clock> {
 pub(crate) struct ViewCycle {
     scan: Scan,
     /// The configured views not flown yet (and a first planned view, after the capture
-    /// from the takeoff point), in order.
-    pending: VecDeque<Viewpoint>,
+    /// from the takeoff point), in order, each with where it came from.
+    pending: VecDeque<(Viewpoint, Queued)>,
     /// Configured views no route reached when their turn came: flown once one does.
     deferred: Vec<Viewpoint>,
     state: ViewState,
@@ -313,8 +312,8 @@ impl ViewCycle {
 
     /// The next configured view, else a deferred one a route now reaches, else a plan.
     fn next_view<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
-        if let Some(vp) = self.pending.pop_front() {
-            return self.go_to(vp, Queued::Yes, at, out);
+        if let Some((vp, queued)) = self.pending.pop_front() {
+            return self.go_to(vp, queued, at, out);
         }
         if let Some(here) = at.tel.position.map(|p| p.enu) {
             let reached = (0..self.deferred.len()).find(|&i| {
@@ -361,7 +360,7 @@ impl ViewCycle {
                 // from where the vehicle is (the takeoff's own climb), looking where the
                 // view looks; the view is flown after it, if a route then reaches it.
                 log::info!("view 1: {why}; nothing seen yet, capturing from here first");
-                self.pending.push_front(vp);
+                self.pending.push_front((vp, queued));
                 let here_view = Viewpoint {
                     position: here,
                     look_at: vp.look_at,
@@ -530,14 +529,23 @@ fn angle_error(a: f32, b: f32) -> f32 {
 
 /// The configured initial views, or one from the takeoff point looking at the scene
 /// centre 2 m above the scene floor.
-fn initial_views(cfg: &Config, launch: Vec3) -> Vec<Viewpoint> {
+/// The views flown first: the configured ones (each waits for a route), else one over the
+/// takeoff point looking at the scene (captured from where the takeoff left the vehicle,
+/// and not flown again later).
+fn initial_views(cfg: &Config, launch: Vec3) -> Vec<(Viewpoint, Queued)> {
     if !cfg.mission.initial_views.is_empty() {
-        return cfg.mission.initial_views.clone();
+        return cfg
+            .mission
+            .initial_views
+            .iter()
+            .map(|&vp| (vp, Queued::Yes))
+            .collect();
     }
     let s = cfg.scene.bounds;
     let c = s.centre();
-    vec![Viewpoint {
+    let over_takeoff = Viewpoint {
         position: cfg.safety.takeoff_point(launch),
         look_at: Vec3::new(c.x, c.y, s.min.z + 2.0),
-    }]
+    };
+    vec![(over_takeoff, Queued::No)]
 }

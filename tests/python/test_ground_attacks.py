@@ -116,9 +116,16 @@ def test_a_fake_second_autopilot_does_not_block_later_starts(tmp_path):
         assert ack_for(gcs, mav.MAV_CMD_MISSION_START) == mav.MAV_RESULT_DENIED, \
             "two autopilots heard: refused while both are"
         time.sleep(6.0)
-        gcs.mav.command_long_send(*COMPANION, mav.MAV_CMD_MISSION_START, 0, *[0] * 7)
-        assert ack_for(gcs, mav.MAV_CMD_MISSION_START) == mav.MAV_RESULT_ACCEPTED, \
-            "the stray autopilot is forgotten once it falls silent"
+        # Sent again while unanswered, as a ground station retransmits a command (seen once
+        # under load here: no answer within 3 s to the first).
+        result = None
+        for attempt in range(3):
+            gcs.mav.command_long_send(*COMPANION, mav.MAV_CMD_MISSION_START, attempt, *[0] * 7)
+            result = ack_for(gcs, mav.MAV_CMD_MISSION_START)
+            if result is not None:
+                break
+        assert result == mav.MAV_RESULT_ACCEPTED, \
+            f"the stray autopilot is forgotten once it falls silent:\n{pair.log()[-3000:]}"
     finally:
         pair.close()
 

@@ -256,7 +256,7 @@ impl Scan {
         // The planner looks from the last capture, but the route starts where the
         // vehicle is now (wind, a hold, a push may have moved it since).
         let from = current.map_or(pose.position, |c| c.position);
-        self.reach_fresh = false;
+        // Reused when fresh: the boxed-in check searched from here on this grid already.
         self.search_from(cfg, &from);
         let limits = hestia_core::planner::reachable_limits(
             &self.grid,

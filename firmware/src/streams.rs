@@ -44,7 +44,6 @@ struct Wanted {
     /// ArduPilot's stream group that carries it, if any.
     group: Option<MavDataStream>,
     retry: Retry,
-    noted: bool,
 }
 
 impl Wanted {
@@ -55,8 +54,12 @@ impl Wanted {
             interval_us: 1e6 / hz,
             group,
             retry: Retry::new(),
-            noted: false,
         }
+    }
+
+    /// Still silent after [`NOTE_AFTER`] requests: asked for seldom, noted in the log.
+    fn noted(&self) -> bool {
+        self.retry.asked() > NOTE_AFTER
     }
 }
 
@@ -117,14 +120,12 @@ impl Streams {
             if heard.is_some_and(|t| now.saturating_sub(t) < SILENT_AFTER) {
                 // Flowing: a later silence starts the count afresh.
                 w.retry.answered();
-                w.noted = false;
                 continue;
             }
             if !w.retry.due(now, &ASK) {
                 continue;
             }
-            if w.retry.asked() > NOTE_AFTER && !w.noted {
-                w.noted = true;
+            if w.retry.asked() == NOTE_AFTER + 1 {
                 log::warn!(
                     "the autopilot does not stream {} (id {}) after {NOTE_AFTER} requests: asking every {} s from now on",
                     w.name,
@@ -149,7 +150,7 @@ impl Streams {
 
     /// Messages noted as not streamed (by MAVLink id).
     pub fn noted(&self) -> impl Iterator<Item = u32> + '_ {
-        self.wanted.iter().filter(|w| w.noted).map(|w| w.id)
+        self.wanted.iter().filter(|w| w.noted()).map(|w| w.id)
     }
 }
 

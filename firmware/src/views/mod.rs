@@ -527,10 +527,8 @@ fn angle_error(a: f32, b: f32) -> f32 {
     hestia_core::camera::wrap_angle(a - b).abs()
 }
 
-/// The configured initial views, or one from the takeoff point looking at the scene
-/// centre 2 m above the scene floor.
 /// The views flown first: the configured ones (each waits for a route), else one over the
-/// takeoff point looking at the scene (captured from where the takeoff left the vehicle,
+/// takeoff point looking at the scene centre 2 m above its floor (captured from where the takeoff left the vehicle,
 /// and not flown again later).
 fn initial_views(cfg: &Config, launch: Vec3) -> Vec<(Viewpoint, Queued)> {
     if !cfg.mission.initial_views.is_empty() {

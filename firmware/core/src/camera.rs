@@ -197,6 +197,51 @@ impl CameraPose {
     }
 }
 
+/// A full camera pose: the optical centre and the rotation from the optical frame to the
+/// world. What depth is fused at: a camera fixed to a banking vehicle rolls, which the
+/// planners' 5-DoF [`CameraPose`] (the viewpoint they choose) cannot say.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraFrame {
+    /// Optical centre in the world frame.
+    pub position: Vec3,
+    /// Optical frame to world: columns image right, image down, forward.
+    pub rotation: Matrix3<f32>,
+}
+
+impl CameraFrame {
+    /// Whether every value is finite.
+    pub fn is_finite(&self) -> bool {
+        self.position
+            .iter()
+            .chain(self.rotation.iter())
+            .all(|v| v.is_finite())
+    }
+
+    /// The 5-DoF pose closest to it: the same centre, looking the same way (roll dropped;
+    /// pitch clamped as [`CameraPose::new`] does).
+    pub fn view(&self) -> Result<CameraPose, PoseError> {
+        let f = self.rotation.column(2);
+        let yaw = libm::atan2f(f.y, f.x);
+        let pitch = -libm::atan2f(f.z, libm::hypotf(f.x, f.y));
+        CameraPose::new(self.position, yaw, pitch)
+    }
+}
+
+impl From<&CameraPose> for CameraFrame {
+    fn from(p: &CameraPose) -> Self {
+        Self {
+            position: p.position,
+            rotation: p.rotation(),
+        }
+    }
+}
+
+impl From<&CameraFrame> for CameraFrame {
+    fn from(f: &CameraFrame) -> Self {
+        *f
+    }
+}
+
 /// Yaw and (clamped) pitch that look from `from` toward `to`, as the reference computes
 /// them: `yaw = atan2(dy, dx)`, `pitch = -atan2(dz, hypot(dx, dy))`.
 pub fn yaw_pitch_towards(from: &Vec3, to: &Vec3) -> (f32, f32) {
@@ -244,6 +289,16 @@ mod tests {
         assert!((p0.forward() - Vec3::x()).norm() < 1e-6);
         assert!((p0.rotation().column(0) - (-Vec3::y())).norm() < 1e-6);
         assert!((p0.rotation().column(1) - (-Vec3::z())).norm() < 1e-6);
+    }
+
+    #[test]
+    fn a_frame_from_a_pose_views_as_that_pose() {
+        for (yaw, pitch) in [(0.0, 0.0), (0.7, 0.4), (-2.9, -0.8), (1.0, 1.3)] {
+            let p = CameraPose::new(Vec3::new(1.0, -2.0, 3.0), yaw, pitch).unwrap();
+            let v = CameraFrame::from(&p).view().unwrap();
+            assert_eq!(v.position, p.position);
+            assert!((v.yaw - p.yaw).abs() < 1e-5 && (v.pitch - p.pitch).abs() < 1e-5);
+        }
     }
 
     #[test]

@@ -5,16 +5,22 @@
 //! is marked occupied and its faces seen from the camera are set (F_t = F_{t-1} OR f_t).
 //! Each voxel changes at most once per frame: a voxel hit in this frame takes the hit
 //! update only, one only crossed takes the free update once, however many rays cross it.
+//! A voxel carved whose whole box the frame saw in front of its depth is also marked *seen
+//! clear* ([`footprint`]): routes fly only there, since rays passing beside an object
+//! carve the voxels it only partly fills.
+
+mod footprint;
 
 use thiserror::Error;
 
-use crate::camera::{CameraPose, Intrinsics, IntrinsicsError};
+use crate::camera::{CameraFrame, Intrinsics, IntrinsicsError};
 use crate::dda::{Origin, index_of};
 use crate::grid::{
-    FLAG_FRAME_CARVED, FLAG_FRAME_HIT, FLAG_OBSERVED, LOGODDS_CLAMP, LOGODDS_FREE, LOGODDS_HIT,
-    LOGODDS_OCCUPIED, VoxelGrid, faces_seen_from,
+    FLAG_FRAME_CARVED, FLAG_FRAME_HIT, FLAG_OBSERVED, FLAG_SEEN_CLEAR, LOGODDS_CLAMP, LOGODDS_FREE,
+    LOGODDS_HIT, LOGODDS_OCCUPIED, VoxelGrid, faces_seen_from,
 };
 use crate::scene::{Vec3, grid_voxel};
+use footprint::Footprint;
 
 /// A borrowed row-major z-depth image (metres).
 #[derive(Debug, Clone, Copy)]
@@ -94,6 +100,9 @@ pub struct FusionStats {
     /// Voxels the rays walked through (DDA steps, the hit voxels included): the work of
     /// a frame's ray walks, what a slower CPU's fusion time scales with.
     pub voxel_steps: u32,
+    /// Voxels seen clear for the first time since they were last hit (routes may now
+    /// cross them).
+    pub voxels_newly_clear: u32,
 }
 
 impl FusionStats {
@@ -120,6 +129,7 @@ pub struct DepthFusion {
     next_row: u32,
     width: u32,
     height: u32,
+    footprint: Footprint,
     stats: FusionStats,
 }
 
@@ -131,13 +141,14 @@ impl DepthFusion {
 }
 
 impl<const G: usize> VoxelGrid<G> {
-    /// Fuses a depth image taken from `pose` with camera `k`, visiting every `stride`-th
-    /// pixel in both directions. Bad pixels are counted, never fatal; a bad frame (size
-    /// mismatch, bad pose) is refused whole.
+    /// Fuses a depth image taken from `pose` (a 5-DoF [`crate::CameraPose`] or a full
+    /// [`CameraFrame`]) with camera `k`, visiting every `stride`-th pixel in both
+    /// directions. Bad pixels are counted, never fatal; a bad frame (size mismatch, bad
+    /// pose) is refused whole.
     pub fn fuse_depth(
         &mut self,
         k: &Intrinsics,
-        pose: &CameraPose,
+        pose: impl Into<CameraFrame>,
         depth: &DepthImage<'_>,
         stride: u32,
     ) -> Result<FusionStats, FusionError> {
@@ -150,7 +161,7 @@ impl<const G: usize> VoxelGrid<G> {
     pub fn begin_fusion(
         &self,
         k: &Intrinsics,
-        pose: &CameraPose,
+        pose: impl Into<CameraFrame>,
         depth: &DepthImage<'_>,
         stride: u32,
     ) -> Result<DepthFusion, FusionError> {
@@ -167,11 +178,11 @@ impl<const G: usize> VoxelGrid<G> {
         if stride == 0 {
             return Err(FusionError::ZeroStride);
         }
-        let cam = pose.position;
-        if !(cam.iter().all(|v| v.is_finite()) && pose.yaw.is_finite() && pose.pitch.is_finite()) {
+        let pose: CameraFrame = pose.into();
+        if !pose.is_finite() {
             return Err(FusionError::BadPose);
         }
-        let rot = pose.rotation();
+        let (cam, rot) = (pose.position, pose.rotation);
         let scene = *self.scene();
         // Per frame, not per pixel: camera-frame offsets straight to grid units, and the
         // focal lengths inverted (divisions were a third of a ray's setup).
@@ -186,6 +197,7 @@ impl<const G: usize> VoxelGrid<G> {
             next_row: 0,
             width: k.width,
             height: k.height,
+            footprint: Footprint::new(k, cam, &rot),
             stats: FusionStats::default(),
         })
     }
@@ -212,6 +224,12 @@ impl<const G: usize> VoxelGrid<G> {
             let v = f.next_row;
             f.next_row = f.next_row.saturating_add(f.stride);
             rows += 1;
+            // Every row's depths bound the footprints, the rows the stride skips too.
+            for r in v..f.next_row.min(k.height) {
+                let start = (r * k.width) as usize;
+                f.footprint
+                    .fold_row(r, &depth.data[start..start + k.width as usize], k);
+            }
             // `Intrinsics::pixel_ray`, by multiplication.
             let ray_y = (v as f32 + 0.5 - k.cy) * f.inv_fy;
             for u in (0..k.width).step_by(f.stride as usize) {
@@ -259,7 +277,7 @@ impl<const G: usize> VoxelGrid<G> {
     /// one log-odds update per touched voxel, face bits for hit voxels.
     pub fn finish_fusion(&mut self, f: DepthFusion) -> FusionStats {
         let mut stats = f.stats;
-        self.apply_frame(&f.cam, &mut stats);
+        self.apply_frame(&f.cam, &f.footprint, &mut stats);
         stats
     }
 
@@ -273,7 +291,7 @@ impl<const G: usize> VoxelGrid<G> {
 
     /// Applies the per-frame marks: one log-odds update per touched voxel, face bits for
     /// hit voxels. Clears the marks.
-    fn apply_frame(&mut self, cam: &Vec3, stats: &mut FusionStats) {
+    fn apply_frame(&mut self, cam: &Vec3, footprint: &Footprint, stats: &mut FusionStats) {
         let scene = *self.scene();
         for v in crate::scene::voxels::<G>() {
             let [x, y, z] = v;
@@ -285,13 +303,19 @@ impl<const G: usize> VoxelGrid<G> {
             if flags & FLAG_OBSERVED == 0 {
                 stats.voxels_newly_observed += 1;
             }
+            let mut clear = flags & FLAG_SEEN_CLEAR;
             let delta = if flags & FLAG_FRAME_HIT != 0 {
                 let seen = faces_seen_from(cam, &scene.voxel_centre::<G>(v));
                 let old = self.faces[x][y][z];
                 stats.faces_newly_seen += (seen & !old).count_ones();
                 self.faces[x][y][z] = old | seen;
+                clear = 0;
                 LOGODDS_HIT
             } else {
+                if clear == 0 && footprint.sees_clear(&scene.voxel_bounds::<G>(v)) {
+                    clear = FLAG_SEEN_CLEAR;
+                    stats.voxels_newly_clear += 1;
+                }
                 LOGODDS_FREE
             };
             let l = (self.logodds[x][y][z] + delta).clamp(-LOGODDS_CLAMP, LOGODDS_CLAMP);
@@ -299,7 +323,9 @@ impl<const G: usize> VoxelGrid<G> {
             if !was_occupied && l >= LOGODDS_OCCUPIED {
                 stats.voxels_newly_occupied += 1;
             }
-            self.flags[x][y][z] = (flags & !(FLAG_FRAME_CARVED | FLAG_FRAME_HIT)) | FLAG_OBSERVED;
+            self.flags[x][y][z] = (flags & !(FLAG_FRAME_CARVED | FLAG_FRAME_HIT | FLAG_SEEN_CLEAR))
+                | FLAG_OBSERVED
+                | clear;
         }
     }
 }
@@ -307,8 +333,8 @@ impl<const G: usize> VoxelGrid<G> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::VoxelState;
     use crate::scene::SceneBox;
+    use crate::{CameraPose, VoxelState};
 
     fn flat(d: f32) -> [f32; 16] {
         [d; 16]
@@ -354,6 +380,53 @@ mod tests {
             g.faces([5, 10, 5]) & crate::Face::NegX.bit(),
             crate::Face::NegX.bit()
         );
+    }
+
+    #[test]
+    fn a_rolled_frame_fuses_the_wall_where_it_is() {
+        // A 16 x 16 camera at (-9.5, 0.5, 5.5) looking east; a wall 3 m away fills the
+        // image's left half, the right half sees 8 m.
+        let k = Intrinsics {
+            width: 16,
+            height: 16,
+            fx: 16.0,
+            fy: 16.0,
+            cx: 8.0,
+            cy: 8.0,
+            ..Intrinsics::default()
+        };
+        let data: [f32; 256] = core::array::from_fn(|i| if i % 16 < 8 { 3.0 } else { 8.0 });
+        let image = DepthImage::new(&k, &data);
+        let at = Vec3::new(-9.5, 0.5, 5.5);
+        let occupied_z = |g: &VoxelGrid<20>, x: usize| {
+            (0..20)
+                .filter(|&z| (0..20).any(|y| g.state([x, y, z]) == VoxelState::Occupied))
+                .collect::<heapless::Vec<usize, 20>>()
+        };
+        // Unrolled, image left is north: the near wall spans the image's height, 1.5 m
+        // either side of the camera's.
+        let mut level = VoxelGrid::<20>::new(SceneBox::default());
+        let pose = CameraPose::new(at, 0.0, 0.0).unwrap();
+        level.fuse_depth(&k, &pose, &image, 1).unwrap();
+        assert_eq!(occupied_z(&level, 3), [4, 5, 6]);
+        // Rolled 90 degrees (image right points down, image down points north): image
+        // left is up, so the near wall lies wholly above the camera.
+        let rolled = CameraFrame {
+            position: at,
+            rotation: nalgebra::Matrix3::from_columns(&[-Vec3::z(), Vec3::y(), Vec3::x()]),
+        };
+        let mut g = VoxelGrid::<20>::new(SceneBox::default());
+        g.fuse_depth(&k, rolled, &image, 1).unwrap();
+        assert_eq!(occupied_z(&g, 3), [5, 6]);
+        // And north-south it spans the image's height about y = 0.5.
+        assert!((0..20).all(|y| {
+            (0..20).all(|z| g.state([3, y, z]) != VoxelState::Occupied) || (9..=11).contains(&y)
+        }));
+        // A 5-DoF pose fuses bit for bit as the frame made from it.
+        let mut same = VoxelGrid::<20>::new(SceneBox::default());
+        same.fuse_depth(&k, CameraFrame::from(&pose), &image, 1)
+            .unwrap();
+        assert!(same == level);
     }
 
     #[test]

@@ -119,6 +119,8 @@ pub enum VoxelState {
 pub(crate) const FLAG_OBSERVED: u8 = 1;
 pub(crate) const FLAG_FRAME_CARVED: u8 = 2;
 pub(crate) const FLAG_FRAME_HIT: u8 = 4;
+/// Seen clear (`fusion`'s footprint test) in some frame since the voxel was last hit.
+pub(crate) const FLAG_SEEN_CLEAR: u8 = 8;
 
 /// A fixed `G x G x G` voxel-face grid over a scene box. Storage is inline arrays
 /// (about `6 * G^3` bytes: 48 kB for G = 20), so it lives on the stack or in a static.
@@ -199,6 +201,21 @@ impl<const G: usize> VoxelGrid<G> {
         }
     }
 
+    /// Whether voxel `v` is free and was, in one frame since it was last hit, seen
+    /// *clear*: wholly in the image and in front of every depth of its footprint. Routes
+    /// fly only through such voxels: a voxel that is only [`VoxelState::Free`] may have
+    /// been carved by rays passing beside an object that fills part of it.
+    pub fn seen_clear(&self, v: Voxel) -> bool {
+        self.seen_clear_at(crate::dda::index_of::<G>(v))
+    }
+
+    /// [`Self::seen_clear`] of the voxel of flat index `i`.
+    #[inline]
+    pub fn seen_clear_at(&self, i: usize) -> bool {
+        self.flags.as_flattened().as_flattened()[i] & FLAG_SEEN_CLEAR != 0
+            && self.state_at(i) == VoxelState::Free
+    }
+
     /// Face mask (see [`Face::bit`]) seen so far on voxel `v`.
     pub fn faces(&self, v: Voxel) -> u8 {
         self.faces[v[0]][v[1]][v[2]]
@@ -247,11 +264,14 @@ impl<const G: usize> VoxelGrid<G> {
             .sum()
     }
 
-    /// Sets a voxel directly: tests and simulators use it to build known grids.
+    /// Sets a voxel directly: tests and simulators use it to build known grids. A voxel
+    /// set free is known free, so it is seen clear too.
     pub fn set(&mut self, v: Voxel, logodds: f32, faces: u8) {
         self.logodds[v[0]][v[1]][v[2]] = logodds.clamp(-LOGODDS_CLAMP, LOGODDS_CLAMP);
         self.faces[v[0]][v[1]][v[2]] = faces & ALL_FACES;
-        self.flags[v[0]][v[1]][v[2]] |= FLAG_OBSERVED;
+        let clear = if logodds < 0.0 { FLAG_SEEN_CLEAR } else { 0 };
+        let f = &mut self.flags[v[0]][v[1]][v[2]];
+        *f = (*f & !FLAG_SEEN_CLEAR) | FLAG_OBSERVED | clear;
     }
 }
 

@@ -29,7 +29,7 @@ pub mod scene;
 pub mod schedule;
 pub mod snap;
 
-pub use camera::{CameraPose, Intrinsics};
+pub use camera::{CameraFrame, CameraPose, Intrinsics};
 pub use grid::{Face, VoxelGrid, VoxelState};
 pub use scene::{SceneBox, Vec3, Voxel};
 

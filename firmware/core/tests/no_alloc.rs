@@ -55,7 +55,12 @@ fn core_hot_paths_do_not_allocate() {
         SceneBox::new(Vec3::new(-2.0, -2.0, 0.0), Vec3::new(2.0, 2.0, 4.0)).unwrap(),
         SceneBox::new(Vec3::new(-10.0, -10.0, -1.0), Vec3::new(10.0, 10.0, 0.0)).unwrap(),
     ];
-    let depth = common::box_depth(&k, &pose, &boxes);
+    // No hit as the simulator renders it (beyond the range: carved to it), so that the
+    // first frame leaves room to plan in.
+    let depth: Vec<f32> = common::box_depth(&k, &pose, &boxes)
+        .into_iter()
+        .map(|d| if d.is_finite() { d } else { f32::MAX })
+        .collect();
     let gray = vec![0.5f32; k.pixels()];
     let mut obs = common::Observation::new();
     let mut grid = Box::new(Grid20::new(SceneBox::default()));

@@ -45,7 +45,7 @@ fn limits(h: f32) -> FlightLimits {
 }
 
 /// The rule written out plainly: centre in the transit box, and every voxel within `k` (inside
-/// the grid) observed free.
+/// the grid) seen clear.
 fn naive_passable(g: &VoxelGrid<G>, lim: &FlightLimits, k: usize, v: [usize; 3]) -> bool {
     let band = transit_box(lim, g.scene());
     let centre = g.scene().voxel_centre::<G>(v);
@@ -53,7 +53,7 @@ fn naive_passable(g: &VoxelGrid<G>, lim: &FlightLimits, k: usize, v: [usize; 3])
         return false;
     }
     let r = |c: usize| c.saturating_sub(k)..=(c + k).min(G - 1);
-    r(v[0]).all(|x| r(v[1]).all(|y| r(v[2]).all(|z| g.state([x, y, z]) == VoxelState::Free)))
+    r(v[0]).all(|x| r(v[1]).all(|y| r(v[2]).all(|z| g.seen_clear([x, y, z]))))
 }
 
 /// Face-connected flood fill over naive-passable voxels from `from`.

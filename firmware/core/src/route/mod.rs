@@ -2,9 +2,11 @@
 //! and the straight legs it flies on the way.
 //!
 //! A voxel is *passable* when it and every voxel within `inflation` voxels of it
-//! (Chebyshev distance, the clearance rounded up to whole voxels) are observed free:
-//! occupied, uncertain and unknown voxels all block, so a vehicle whose centre stays in
-//! passable voxels keeps at least `inflation` voxel widths from anything not seen free.
+//! (Chebyshev distance, the clearance rounded up to whole voxels) are seen clear
+//! ([`VoxelGrid::seen_clear`]: free, and in one frame wholly in front of the depth):
+//! occupied, uncertain and unknown voxels all block, and so do free voxels only carved by
+//! rays passing beside something that fills part of them, so a vehicle whose centre stays
+//! in passable voxels keeps at least `inflation` voxel widths from anything not seen clear.
 //! Its centre must also lie in the transit box ([`transit_box`]: the safe box above the
 //! floor margin). H bounds where views are taken, not the flight between them: H falls
 //! during the evaluation's schedule, and a vehicle above the new H must still get down.
@@ -282,7 +284,7 @@ impl<const G: usize> Reach<G> {
             .iter_mut()
             .enumerate()
         {
-            *b = grid.state_at(i) != VoxelState::Free;
+            *b = !grid.seen_clear_at(i);
         }
         dilate_axis::<G>(&mut blocked, k, 0);
         dilate_axis::<G>(&mut blocked, k, 1);

@@ -270,7 +270,7 @@ impl Vehicle {
                     t = t.min(t0);
                 }
                 // z-depth: the ray has z = 1 in the optical frame.
-                depth.push(if t.is_finite() { t } else { 0.0 });
+                depth.push(if t.is_finite() { t } else { f32::MAX });
             }
         }
         let n = depth.len();

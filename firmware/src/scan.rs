@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use hestia_core::fusion::{DepthFusion, DepthImage, FusionError, FusionStats};
-use hestia_core::planner::{ImageView, PlanContext};
+use hestia_core::planner::{ApproachScratch, ImageView, PlanContext};
 use hestia_core::route::{Reach, Route, RouteError};
 use hestia_core::{CameraPose, Vec3, VoxelGrid, VoxelState};
 
@@ -35,6 +35,8 @@ pub struct Scan {
     reach: Box<Reach<G>>,
     /// `reach` was searched on the grid as it is now (no frame fused since).
     reach_fresh: bool,
+    /// The optimistic search's storage for approaches (`planner::approach`).
+    approach: Box<ApproachScratch<G>>,
     planner: PlannerWithFallback,
     last_pose: Option<CameraPose>,
     /// The last frame's gray image in [0, 1], and its size (shared with a planner thread).
@@ -83,8 +85,10 @@ impl std::fmt::Debug for Scan {
 impl Scan {
     /// Nothing seen yet, over the configured scene.
     pub fn new(cfg: &Config, planner: PlannerWithFallback) -> Self {
+        let grid = Box::new(VoxelGrid::new(cfg.scene.bounds));
         Self {
-            grid: Box::new(VoxelGrid::new(cfg.scene.bounds)),
+            approach: Box::new(ApproachScratch::new(&grid)),
+            grid,
             reach: Box::new(Reach::new(cfg.scene.bounds)),
             reach_fresh: false,
             planner,
@@ -309,6 +313,26 @@ impl Scan {
     ) -> Option<hestia_core::planner::Viewpoint> {
         self.search_from(cfg, here);
         hestia_core::planner::boxed_in(&self.grid, &self.reach, here, &cfg.camera.intrinsics)
+    }
+
+    /// The view toward `goal` from `here` when no route reaches `goal`
+    /// (`planner::approach`).
+    pub fn approach(
+        &mut self,
+        cfg: &Config,
+        here: &Vec3,
+        goal: &Vec3,
+    ) -> Option<hestia_core::planner::Viewpoint> {
+        self.search_from(cfg, here);
+        hestia_core::planner::approach(
+            &self.grid,
+            &self.reach,
+            &mut self.approach,
+            &cfg.limits_for(self.views),
+            cfg.safety.route_inflation,
+            here,
+            goal,
+        )
     }
 
     /// The route search from `from`, reused when it is fresh.

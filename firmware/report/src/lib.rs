@@ -97,6 +97,10 @@ pub struct Report {
     /// view (the neighbourhood was unseen: nothing was reachable).
     #[serde(default)]
     pub look_arounds: u64,
+    /// Views flown toward a configured view no route reached yet
+    /// (`hestia_core::planner::approach`), in place of a planned view.
+    #[serde(default)]
+    pub approaches: u64,
     /// Setpoints sent.
     pub setpoints_sent: u64,
     /// The longest time between two setpoints sent (ms, the companion's clock): the

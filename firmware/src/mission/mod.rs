@@ -203,6 +203,7 @@ impl<C: Clock> Mission<C> {
             route_replans: v.route_replans,
             unreachable_views: v.unreachable_views,
             look_arounds: v.look_arounds,
+            approaches: v.approaches,
             setpoints_sent: self.session.setpoints_sent(),
             longest_setpoint_interval_ms: self.session.longest_setpoint_interval().as_secs_f64()
                 * 1e3,

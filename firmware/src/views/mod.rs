@@ -122,6 +122,8 @@ pub(crate) struct ViewCounts {
     pub unreachable_views: u64,
     /// Captures turned in place because no planner gave a view.
     pub look_arounds: u64,
+    /// Views flown toward a configured view that waits for a route.
+    pub approaches: u64,
     /// Length of the routes planned to views, metres.
     pub route_m: f64,
 }
@@ -154,6 +156,10 @@ pub(crate) struct ViewCycle {
     plan_failures_in_row: u32,
     /// Look-arounds since a planner last gave a view.
     look_arounds_in_row: usize,
+    /// Approaches flown toward the configured view that waits longest, since it began to.
+    approaches_to_first: usize,
+    /// Planned views flown since that view began to wait.
+    planned_while_waiting: usize,
     warned_no_gimbal: bool,
     counts: ViewCounts,
     /// A frame that arrived before the telemetry of its moment (and since when).
@@ -188,6 +194,8 @@ impl ViewCycle {
             last_gimbal_sent: None,
             plan_failures_in_row: 0,
             look_arounds_in_row: 0,
+            approaches_to_first: 0,
+            planned_while_waiting: 0,
             warned_no_gimbal: false,
             counts: ViewCounts::default(),
             awaiting_pose: None,
@@ -231,6 +239,8 @@ impl ViewCycle {
         self.launch = Some(launch);
         self.pending = initial_views(at.cfg, launch).into();
         self.deferred.clear();
+        self.approaches_to_first = 0;
+        self.planned_while_waiting = 0;
         self.next_view(at, out);
     }
 
@@ -326,8 +336,15 @@ impl ViewCycle {
             });
             if let Some(i) = reached {
                 let vp = self.deferred.remove(i);
+                if i == 0 {
+                    self.approaches_to_first = 0;
+                    self.planned_while_waiting = 0;
+                }
                 log::info!("a route now reaches a configured view deferred earlier");
                 return self.go_to(vp, Queued::Yes, at, out);
+            }
+            if self.approach(&here, at, out) {
+                return;
             }
         }
         self.plan_next(at, out);

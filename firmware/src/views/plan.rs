@@ -2,6 +2,14 @@
 
 use hestia_core::planner::{LOOK_AROUNDS_IN_ROW, MIN_ROOM_VOXELS, Viewpoint, look_around};
 
+/// Most views flown toward one configured view that waits for a route: each gets the
+/// vehicle a voxel nearer it at least, and the rest of the scan is the planners'.
+pub(super) const APPROACHES_PER_VIEW: usize = 4;
+/// Planned views flown while a configured view waits before the first approach: what
+/// the planners see for coverage often opens the route anyway (measured on the unit
+/// rig's block: approaching at once took the view that would have reached it).
+pub(super) const PLANNED_BEFORE_APPROACH: usize = 2;
+
 use super::*;
 use crate::recorder::{Level, PlanRecord, Record};
 use crate::scan::PlanRound;
@@ -27,6 +35,52 @@ impl ViewCycle {
             Some(round) => self.planned(round, started, at, out),
             None => self.state = ViewState::Plan { started },
         }
+    }
+
+    /// Flies toward the configured view that has waited longest, when no route reaches it
+    /// yet, the planners have flown [`PLANNED_BEFORE_APPROACH`] views since it began to
+    /// wait, and a reachable view is along the way to it (`planner::approach`): the
+    /// planners choose for coverage, and would leave the operator's view waiting the whole
+    /// scan. Whether
+    /// a view was flown (or the round held) instead of a plan.
+    pub(super) fn approach<C: Clock>(
+        &mut self,
+        here: &Vec3,
+        at: &Now<'_, C>,
+        out: &mut Vec<ViewStep>,
+    ) -> bool {
+        if self.approaches_to_first >= APPROACHES_PER_VIEW
+            || self.planned_while_waiting < PLANNED_BEFORE_APPROACH
+        {
+            return false;
+        }
+        let Some(goal) = self
+            .deferred
+            .first()
+            .and_then(|v| at.cfg.safety.limits.confine(&v.position))
+        else {
+            return false;
+        };
+        let Some(vp) = self.scan.approach(at.cfg, here, &goal) else {
+            return false;
+        };
+        self.approaches_to_first += 1;
+        self.counts.approaches += 1;
+        let text = format!(
+            "view {}: no route reaches the configured view at ({:.1}, {:.1}, {:.1}) yet: flying toward it ({} of {APPROACHES_PER_VIEW})",
+            self.scan.views() + 1,
+            goal.x,
+            goal.y,
+            goal.z,
+            self.approaches_to_first
+        );
+        log::info!("{text}");
+        out.push(ViewStep::Record(Record::Event {
+            level: Level::Info,
+            text,
+        }));
+        self.go_to(vp, Queued::No, at, out);
+        true
     }
 
     /// The plan begun at `started`, once it has come.
@@ -69,6 +123,9 @@ impl ViewCycle {
                 "view {}: the planner's first choice repeated an earlier view; took its next best",
                 views + 1
             );
+        }
+        if !self.deferred.is_empty() {
+            self.planned_while_waiting += 1;
         }
         self.go_to(planned.viewpoint, Queued::No, at, out);
     }

@@ -7,6 +7,7 @@
 //! Planners that need ground truth (`oracle`) live in the simulator; the learned policy
 //! lives with the onboard program (it needs tract).
 
+pub mod approach;
 pub mod candidates;
 pub mod frontier;
 pub mod history;
@@ -26,6 +27,7 @@ use crate::scene::{Vec3, voxels};
 
 // The planners' input image lives with the camera; re-exported where planners use it.
 pub use crate::camera::ImageView;
+pub use approach::{ApproachScratch, approach};
 pub use candidates::{CandidateSampler, CandidateSet, Choice};
 pub use frontier::{Candidates, Frontier, FrontierConfig};
 pub use history::{Progress, STALL_MIN_OBSERVED, STALLED_VIEWS, ViewHistory, same_view};

@@ -208,7 +208,10 @@ fn a_configured_view_no_route_reaches_yet_waits_and_is_flown_later() {
             .map(|(_, s, _)| (setpoint_enu(&rig.cfg, s) - p).norm())
             .fold(f32::INFINITY, f32::min)
     };
-    assert!(nearest(Vec3::from(far)) < 0.05, "the far view was flown");
+    assert!(
+        nearest(Vec3::from(far)) < 0.05,
+        "the far view was flown: {r:?}"
+    );
     assert_setpoints_safe(&rig);
 }
 

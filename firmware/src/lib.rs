@@ -42,6 +42,7 @@ pub mod messages;
 pub mod mission;
 pub mod models;
 pub mod modes;
+pub mod mount;
 pub mod output;
 pub mod planners;
 pub mod policy;

@@ -13,6 +13,8 @@ use hestia_core::planner::{ApproachScratch, ImageView, PlanContext};
 use hestia_core::route::{Reach, Route, RouteError};
 use hestia_core::{CameraPose, Vec3, VoxelGrid, VoxelState};
 
+use crate::mount::Posed;
+
 use crate::camera_source::DepthFrame;
 use crate::clock::Clock;
 use crate::config::{Config, Transit};
@@ -50,14 +52,14 @@ pub struct Scan {
 /// A frame whose fusion is under way.
 struct Fusing {
     fusion: DepthFusion,
-    pose: CameraPose,
+    pose: Posed,
     frame: DepthFrame,
 }
 
 /// A frame fused: view number [`Scan::views`].
 #[derive(Debug)]
 pub struct Fused {
-    pub pose: CameraPose,
+    pub pose: Posed,
     pub frame: DepthFrame,
     pub stats: FusionStats,
 }
@@ -100,21 +102,21 @@ impl Scan {
         }
     }
 
-    /// Fuses `frame` taken at `pose`; on success it is view number [`Self::views`].
-    /// A refused frame changes nothing.
+    /// Fuses `frame` taken at `pose` (its full frame; the planners read its view); on
+    /// success it is view number [`Self::views`]. A refused frame changes nothing.
     pub fn fuse(
         &mut self,
         cfg: &Config,
-        pose: &CameraPose,
+        pose: &Posed,
         frame: &DepthFrame,
     ) -> Result<FusionStats, FusionError> {
         let stats = self.grid.fuse_depth(
             &cfg.camera.intrinsics,
-            pose,
+            pose.frame,
             &depth_of(frame),
             cfg.mission.fusion_stride,
         )?;
-        self.took(pose, frame);
+        self.took(&pose.view, frame);
         Ok(stats)
     }
 
@@ -124,7 +126,7 @@ impl Scan {
     pub fn begin_fuse(
         &mut self,
         cfg: &Config,
-        pose: CameraPose,
+        pose: Posed,
         frame: DepthFrame,
     ) -> Result<(), FusionError> {
         if let Some(old) = self.fusing.take() {
@@ -132,7 +134,7 @@ impl Scan {
         }
         let fusion = self.grid.begin_fusion(
             &cfg.camera.intrinsics,
-            &pose,
+            pose.frame,
             &depth_of(&frame),
             cfg.mission.fusion_stride,
         )?;
@@ -170,7 +172,7 @@ impl Scan {
             frame,
         } = self.fusing.take()?;
         let stats = self.grid.finish_fusion(fusion);
-        self.took(&pose, &frame);
+        self.took(&pose.view, &frame);
         Some(Fused { pose, frame, stats })
     }
 

@@ -13,6 +13,8 @@
 use std::time::Duration;
 
 use hestia_core::{CameraPose, Vec3};
+
+use crate::mount::{BodyAttitude, MountAttitude, Posed};
 use hestia_mavlink::mavparse::Received;
 use mavlink::dialects::ardupilotmega::{
     COMMAND_ACK_DATA, HEARTBEAT_DATA, MavAutopilot, MavLandedState, MavMessage, MavModeFlag,
@@ -102,6 +104,9 @@ pub(crate) struct Telemetry {
     pub ignored: IgnoredTelemetry,
     positions: Timeline<Vec3>,
     yaws: Timeline<Angle>,
+    /// The body's roll and pitch (ATTITUDE), for a camera fixed to the body.
+    rolls: Timeline<Angle>,
+    body_pitches: Timeline<Angle>,
     pitches: Timeline<Angle>,
     /// A position stamped far before the last one, held until the next says whether the
     /// clock restarted (it continues from this one) or this one was stale (it does not).
@@ -134,6 +139,8 @@ impl Telemetry {
             ignored: IgnoredTelemetry::default(),
             positions: Timeline::new(HISTORY_LEN, POSE_TOLERANCE_US),
             yaws: Timeline::new(HISTORY_LEN, POSE_TOLERANCE_US),
+            rolls: Timeline::new(HISTORY_LEN, POSE_TOLERANCE_US),
+            body_pitches: Timeline::new(HISTORY_LEN, POSE_TOLERANCE_US),
             pitches: Timeline::new(HISTORY_LEN, POSE_TOLERANCE_US),
             restart_candidate: None,
             reboots: 0,
@@ -288,7 +295,12 @@ impl Telemetry {
             }
             MavMessage::ATTITUDE(a) if a.yaw.is_finite() => {
                 let yaw = enu_ned::yaw_ned_to_enu(a.yaw);
-                self.yaws.push(u64::from(a.time_boot_ms) * 1000, Angle(yaw));
+                let t = u64::from(a.time_boot_ms) * 1000;
+                self.yaws.push(t, Angle(yaw));
+                // Kept as reported: a frame posed from a roll or pitch that is not finite
+                // is refused (`Mount::pose`), where the mount needs them.
+                self.rolls.push(t, Angle(a.roll));
+                self.body_pitches.push(t, Angle(a.pitch));
                 self.yaw = Some(yaw);
                 self.attitude_at = Some(now);
             }
@@ -427,18 +439,25 @@ impl Telemetry {
         }
     }
 
-    /// Camera pose at a frame's timestamp: position and yaw interpolated from telemetry,
-    /// pitch from the gimbal's reports, or a fixed mount's `fixed_pitch` when no gimbal
-    /// reports. `None` without a measured pitch: a commanded one is not a pose.
-    pub fn pose_at(&self, t_us: u64, fixed_pitch: Option<f32>) -> Option<CameraPose> {
+    /// The camera's pose at a frame's timestamp on `camera`'s mount: position and attitude
+    /// interpolated from telemetry, the camera's pitch from the gimbal's reports, or a
+    /// fixed mount's `fixed_pitch` when no gimbal reports. `None` without a measured pitch
+    /// (a commanded one is not a pose) or with an attitude that is not finite.
+    pub fn pose_at(&self, t_us: u64, camera: &crate::config::Camera) -> Option<Posed> {
         let position = self.positions.at(t_us)?;
-        let yaw = self.yaws.at(t_us)?.0;
-        let pitch = match (self.pitches.latest(), fixed_pitch) {
-            (Some(_), _) => self.pitches.at(t_us)?.0,
-            (None, Some(fixed)) => fixed,
-            (None, None) => return None,
+        let att = BodyAttitude {
+            roll: self.rolls.at(t_us)?.0,
+            pitch: self.body_pitches.at(t_us)?.0,
+            yaw_enu: self.yaws.at(t_us)?.0,
         };
-        CameraPose::new(position, yaw, pitch).ok()
+        let pitch = match (self.pitches.latest(), camera.fixed_pitch) {
+            (Some(_), _) if camera.mount.attitude == MountAttitude::Gimbal => {
+                self.pitches.at(t_us)?.0
+            }
+            (_, Some(fixed)) => fixed,
+            (_, None) => return None,
+        };
+        camera.mount.pose(position, &att, pitch)
     }
 
     /// Whether telemetry has not reached `t_us` yet (a frame newer than the newest

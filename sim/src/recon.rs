@@ -212,7 +212,7 @@ impl EpisodeRecon {
 
     /// Fuses a frame of `k` taken from `pose` (a frame of another size is skipped).
     pub fn add_frame(&mut self, frame: &Image, k: &Intrinsics, pose: &CameraPose) {
-        if let Ok(view) = View::new(*pose, *k, &frame.depth, &[]) {
+        if let Ok(view) = View::new(pose, *k, &frame.depth, &[]) {
             self.tsdf.integrate_in(&view, Some(&self.region));
         }
     }

@@ -32,7 +32,7 @@ fn bench(c: &mut Criterion) {
     let (k, frames) = frames();
     let views: Vec<View<'_>> = frames
         .iter()
-        .map(|(p, d)| View::new(*p, k, d, &[]).expect("a valid view"))
+        .map(|(p, d)| View::new(p, k, d, &[]).expect("a valid view"))
         .collect();
     let mut full = Tsdf::new(TsdfParams::default());
     for v in &views {

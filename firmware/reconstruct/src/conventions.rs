@@ -3,7 +3,7 @@
 //! translation) and nerfstudio's (camera-to-world, OpenGL axes). Computed in f64 from the
 //! pose's own rotation, so every export agrees with what fusion used.
 
-use hestia_core::CameraPose;
+use hestia_core::CameraFrame;
 
 /// A rigid transform `x -> r x + t` (row-major `r`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -32,8 +32,8 @@ impl Rigid {
 
 /// Camera (optical: x right, y down, z forward) to world: columns right, down, forward;
 /// the translation is the camera's position.
-pub fn world_from_camera(pose: &CameraPose) -> Rigid {
-    let m = pose.rotation();
+pub fn world_from_camera(pose: &CameraFrame) -> Rigid {
+    let m = pose.rotation;
     Rigid {
         r: [0, 1, 2].map(|i| [0, 1, 2].map(|j| f64::from(m[(i, j)]))),
         t: [pose.position.x, pose.position.y, pose.position.z].map(f64::from),
@@ -42,14 +42,14 @@ pub fn world_from_camera(pose: &CameraPose) -> Rigid {
 
 /// World to camera, as COLMAP's `images.txt` holds it: the unit quaternion
 /// `[qw, qx, qy, qz]` (`qw >= 0`) of `R_cw` and `t_cw = -R_cw C`.
-pub fn colmap_pose(pose: &CameraPose) -> ([f64; 4], [f64; 3]) {
+pub fn colmap_pose(pose: &CameraFrame) -> ([f64; 4], [f64; 3]) {
     let cw = world_from_camera(pose).inverse();
     (quaternion(&cw.r), cw.t)
 }
 
 /// nerfstudio's `transform_matrix`: camera-to-world with OpenGL camera axes (x right,
 /// y up, z back), row-major 4x4.
-pub fn nerfstudio_transform(pose: &CameraPose) -> [[f64; 4]; 4] {
+pub fn nerfstudio_transform(pose: &CameraFrame) -> [[f64; 4]; 4] {
     let wc = world_from_camera(pose);
     // OpenGL's y and z are the optical frame's negated: negate those columns.
     let sign = [1.0, -1.0, -1.0];
@@ -130,7 +130,7 @@ pub fn rotation_of(q: [f64; 4]) -> [[f64; 3]; 3] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hestia_core::Vec3;
+    use hestia_core::{CameraPose, Vec3};
 
     fn close(a: [f64; 3], b: [f64; 3], tol: f64) -> bool {
         a.iter().zip(b).all(|(x, y)| (x - y).abs() < tol)
@@ -141,7 +141,7 @@ mod tests {
     #[test]
     fn colmap_pose_of_a_known_pose() {
         let pose = CameraPose::new(Vec3::new(1.0, 2.0, 3.0), 0.0, 0.0).unwrap();
-        let (q, t) = colmap_pose(&pose);
+        let (q, t) = colmap_pose(&CameraFrame::from(&pose));
         let r = rotation_of(q);
         // R_cw's rows are the camera axes in the world: right, down, forward.
         assert!(close(r[0], [0.0, -1.0, 0.0], 1e-6));
@@ -157,7 +157,7 @@ mod tests {
     #[test]
     fn colmap_centre_and_direction_round_trip() {
         let pose = CameraPose::new(Vec3::new(-4.0, 7.5, 5.0), 2.3, 0.6).unwrap();
-        let (q, t) = colmap_pose(&pose);
+        let (q, t) = colmap_pose(&CameraFrame::from(&pose));
         let cw = Rigid {
             r: rotation_of(q),
             t,
@@ -175,7 +175,7 @@ mod tests {
         // camera's heading, east at yaw 0.
         let pose =
             CameraPose::new(Vec3::new(0.0, 0.0, 10.0), 0.0, core::f32::consts::FRAC_PI_2).unwrap();
-        let m = nerfstudio_transform(&pose);
+        let m = nerfstudio_transform(&CameraFrame::from(&pose));
         let col = |j: usize| [m[0][j], m[1][j], m[2][j]];
         // -z of the camera is forward: world down.
         assert!(close(col(2), [0.0, 0.0, 1.0], 1e-6));

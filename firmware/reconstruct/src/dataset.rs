@@ -15,7 +15,7 @@ use std::fs::{self, File};
 use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use hestia_core::{CameraPose, Intrinsics};
+use hestia_core::{CameraFrame, Intrinsics};
 use serde_json::json;
 use thiserror::Error;
 
@@ -54,7 +54,7 @@ fn io_at(path: &Path) -> impl FnOnce(io::Error) -> DatasetError + '_ {
 #[derive(Debug, Clone)]
 struct Entry {
     name: String,
-    pose: CameraPose,
+    pose: CameraFrame,
     camera: usize,
 }
 

@@ -13,7 +13,7 @@
 //!   so the ray through it is `((u + 0.5 - cx) / fx, (v + 0.5 - cy) / fy, 1)`. Depth is
 //!   z-depth (along the optical axis, not along the ray), metres; 0 or non-finite is no
 //!   return. [`conventions::world_from_camera`] is the rotation with columns right, down,
-//!   forward (`CameraPose::rotation`) and the camera's position.
+//!   forward (`CameraFrame::rotation`) and the camera's position.
 //! - **COLMAP** (`cameras.txt`, `images.txt`): the same optical axes and the same pixel
 //!   centres (COLMAP puts the top-left pixel's centre at (0.5, 0.5)), so a PINHOLE camera's
 //!   `fx fy cx cy` are ours unchanged. `images.txt` holds world-to-camera:
@@ -45,7 +45,7 @@ pub mod ply;
 pub mod synthetic;
 pub mod tsdf;
 
-use hestia_core::{CameraPose, Intrinsics, Vec3};
+use hestia_core::{CameraFrame, Intrinsics, Vec3};
 use thiserror::Error;
 
 pub use cloud::{Cloud, CloudParams, Point};
@@ -78,8 +78,8 @@ pub enum ViewError {
 /// One depth frame at its pose: what every part of the reconstruction reads.
 #[derive(Debug, Clone, Copy)]
 pub struct View<'a> {
-    /// Where the camera was.
-    pub pose: CameraPose,
+    /// Where the camera was, and how it was turned (roll included).
+    pub pose: CameraFrame,
     /// The camera.
     pub k: Intrinsics,
     /// Row-major z-depths, metres.
@@ -91,16 +91,14 @@ pub struct View<'a> {
 impl<'a> View<'a> {
     /// A view, checked: valid intrinsics, a finite pose, images of the camera's size.
     pub fn new(
-        pose: CameraPose,
+        pose: impl Into<CameraFrame>,
         k: Intrinsics,
         depth: &'a [f32],
         gray: &'a [u8],
     ) -> Result<Self, ViewError> {
         k.validate()?;
-        let finite = pose.position.iter().all(|v| v.is_finite())
-            && pose.yaw.is_finite()
-            && pose.pitch.is_finite();
-        if !finite {
+        let pose: CameraFrame = pose.into();
+        if !pose.is_finite() {
             return Err(ViewError::Pose);
         }
         if depth.len() != k.pixels() || !(gray.is_empty() || gray.len() == k.pixels()) {
@@ -139,7 +137,7 @@ impl<'a> View<'a> {
     /// The world point pixel `(u, v)` sees, when it sees one.
     pub fn point(&self, u: u32, v: u32) -> Option<Vec3> {
         let d = self.depth_at(u, v)?;
-        Some(self.pose.position + self.pose.rotation() * (self.k.pixel_ray(u, v) * d))
+        Some(self.pose.position + self.pose.rotation * (self.k.pixel_ray(u, v) * d))
     }
 }
 

@@ -29,7 +29,7 @@ fn a_sphere_meshes_within_a_fifth_of_a_voxel() {
     poses.extend(ring(4, 3.0, -1.5, c));
     for pose in &poses {
         let depth = render(pose, &k, c, r, false);
-        tsdf.integrate(&View::new(*pose, k, &depth, &[]).unwrap());
+        tsdf.integrate(&View::new(pose, k, &depth, &[]).unwrap());
     }
     let m = mesh::extract(&tsdf, None);
     assert!(m.triangles.len() > 5000, "{} triangles", m.triangles.len());
@@ -72,7 +72,7 @@ fn a_plane_is_flat_and_cut_to_the_box() {
     let far = Vec3::new(0.0, 0.0, -100.0);
     for pose in ring(6, 2.0, 3.0, Vec3::zeros()) {
         let depth = render(&pose, &k, far, 0.5, true);
-        tsdf.integrate(&View::new(pose, k, &depth, &[]).unwrap());
+        tsdf.integrate(&View::new(&pose, k, &depth, &[]).unwrap());
     }
     let b = SceneBox::new(Vec3::new(-1.0, -1.0, -0.5), Vec3::new(1.0, 1.0, 1.0)).unwrap();
     let m = mesh::extract(&tsdf, Some(&b));
@@ -105,7 +105,7 @@ fn the_cloud_is_on_the_surface_with_outward_normals_one_point_per_voxel() {
     let gray = vec![77; k.pixels()];
     for pose in ring(4, 4.0, 1.5, c) {
         let depth = render(&pose, &k, c, r, false);
-        cloud.add(&View::new(pose, k, &depth, &gray).unwrap());
+        cloud.add(&View::new(&pose, k, &depth, &gray).unwrap());
     }
     let points = cloud.points();
     assert!(points.len() > 5_000, "{} points", points.len());
@@ -130,14 +130,14 @@ fn the_cloud_is_on_the_surface_with_outward_normals_one_point_per_voxel() {
     });
     let pose = ring(1, 4.0, 1.5, c)[0];
     let depth = render(&pose, &k, c, r, false);
-    coarse.add(&View::new(pose, k, &depth, &gray).unwrap());
+    coarse.add(&View::new(&pose, k, &depth, &gray).unwrap());
     assert!(coarse.len() < 600, "{} points at 10 cm", coarse.len());
     // Bounded.
     let mut small = Cloud::new(CloudParams {
         max_points: 100,
         ..CloudParams::default()
     });
-    small.add(&View::new(pose, k, &depth, &gray).unwrap());
+    small.add(&View::new(&pose, k, &depth, &gray).unwrap());
     assert_eq!(small.len(), 100);
     assert!(small.dropped() > 0);
 }
@@ -146,14 +146,14 @@ fn the_cloud_is_on_the_surface_with_outward_normals_one_point_per_voxel() {
 fn a_view_of_the_wrong_size_or_pose_is_refused() {
     let k = camera();
     let pose = CameraPose::new(Vec3::zeros(), 0.0, 0.0).unwrap();
-    assert!(View::new(pose, k, &[1.0; 10], &[]).is_err());
+    assert!(View::new(&pose, k, &[1.0; 10], &[]).is_err());
     let depth = vec![1.0; k.pixels()];
-    assert!(View::new(pose, k, &depth, &[0; 3]).is_err());
+    assert!(View::new(&pose, k, &depth, &[0; 3]).is_err());
     let bad = CameraPose {
         position: Vec3::new(f32::NAN, 0.0, 0.0),
         ..pose
     };
-    assert!(View::new(bad, k, &depth, &[]).is_err());
+    assert!(View::new(&bad, k, &depth, &[]).is_err());
 }
 
 #[test]
@@ -167,7 +167,7 @@ fn a_region_leaves_the_ground_out_and_keeps_the_object() {
     let mut cut = Tsdf::new(TsdfParams::default());
     for pose in ring(8, 4.0, 3.0, c) {
         let depth = render(&pose, &k, c, r, true);
-        let view = View::new(pose, k, &depth, &[]).unwrap();
+        let view = View::new(&pose, k, &depth, &[]).unwrap();
         all.integrate(&view);
         let done = cut.integrate_in(&view, Some(&region));
         assert!(done.blocks_touched > 0);

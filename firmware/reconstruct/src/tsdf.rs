@@ -217,7 +217,7 @@ struct Projector<'v, 'a> {
 
 impl<'v, 'a> Projector<'v, 'a> {
     fn new(view: &'v View<'a>, voxel: f32, trunc: f32) -> Self {
-        let r = view.pose.rotation();
+        let r = view.pose.rotation;
         let rows = [0, 1, 2].map(|j| Vec3::new(r[(0, j)], r[(1, j)], r[(2, j)]));
         Self {
             view,

@@ -208,6 +208,27 @@ pub struct CameraFile {
     /// (a frame is never fused at a pitch nobody measured).
     #[serde(default)]
     pub fixed_pitch_deg: Option<f32>,
+    /// `[camera.mount]`: where the camera sits on the body and how it turns with it.
+    #[serde(default)]
+    pub mount: MountFile,
+}
+
+/// `[camera.mount]`, as written (see `crate::mount`).
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MountFile {
+    /// The optical centre from the point the autopilot reports: forward, right, down
+    /// (body frame), metres.
+    pub offset_m: [f32; 3],
+    /// The camera's roll about its optical axis on the body, degrees (`attitude = "body"`).
+    pub roll_deg: f32,
+    /// The camera's pitch on the body, degrees, positive down (`attitude = "body"`).
+    pub pitch_deg: f32,
+    /// The camera's yaw from the body's heading, degrees, positive to the right.
+    pub yaw_deg: f32,
+    /// `"gimbal"` (stabilised: no roll, the gimbal's pitch) or `"body"` (fixed to the
+    /// body: its whole attitude).
+    pub attitude: crate::mount::MountAttitude,
 }
 
 /// `[planner]`.

@@ -27,7 +27,7 @@ mod file;
 mod parse;
 
 pub use file::{
-    CameraFile, CameraKind, ConfigFile, Finish, MavlinkFile, MissionFile, PlannerFile,
+    CameraFile, CameraKind, ConfigFile, Finish, MavlinkFile, MissionFile, MountFile, PlannerFile,
     RecorderFile, SafetyFile, SceneFile, ServiceFile, SettleConfig, TimeoutsConfig, Transit,
     ViewFile,
 };
@@ -188,8 +188,10 @@ pub struct Camera {
     /// The intrinsics (valid, at most 2048 x 2048).
     pub intrinsics: Intrinsics,
     /// A fixed mount's pitch (radians, positive down; within the camera's pitch range);
-    /// `None`: a gimbal, whose reports give the pitch.
+    /// `None`: a gimbal, whose reports give the pitch. A body mount's pitch on the body.
     pub fixed_pitch: Option<f32>,
+    /// Where the camera sits and how it turns with the body.
+    pub mount: crate::mount::Mount,
 }
 
 /// `[planner]`, checked.
@@ -318,6 +320,55 @@ source = "none"
                 .unwrap()
                 .join("../../models/hestia-default.onnx")
         );
+    }
+
+    #[test]
+    fn a_camera_mount_is_checked_and_a_body_mount_stands_for_a_fixed_pitch() {
+        let c = with("[camera.mount]\nattitude = \"body\"\noffset_m = [0.1, 0.0, 0.05]\npitch_deg = 20.0\nroll_deg = 5.0").unwrap();
+        let m = c.camera.mount;
+        assert_eq!(m.attitude, crate::mount::MountAttitude::Body);
+        assert_eq!(m.offset_frd, Vec3::new(0.1, 0.0, 0.05));
+        assert!((m.roll - 5f32.to_radians()).abs() < 1e-6);
+        // Nothing to point: the gimbal logic sees a fixed mount at the mount's pitch.
+        assert_eq!(c.camera.fixed_pitch, Some(20f32.to_radians()));
+        assert_eq!(
+            with("").unwrap().camera.mount,
+            crate::mount::Mount::default()
+        );
+        for (bad, key) in [
+            (
+                "[camera.mount]\noffset_m = [3.0, 0.0, 0.0]",
+                "camera.mount.offset_m",
+            ),
+            (
+                "[camera.mount]\nattitude = \"body\"\npitch_deg = 95.0",
+                "camera.mount.pitch_deg",
+            ),
+            ("[camera.mount]\npitch_deg = 10.0", "camera.mount"),
+            ("[camera.mount]\nroll_deg = nan", "camera.mount.roll_deg"),
+        ] {
+            let e = with(bad).unwrap_err();
+            assert!(
+                matches!(e, ConfigError::Invalid { key: k, .. } if k == key),
+                "{bad}: {e}"
+            );
+        }
+        // A body mount's pitch is its own: a fixed pitch beside it is a mistake.
+        let both = Config::parse(&format!(
+            "{}\nfixed_pitch_deg = 20.0\n[camera.mount]\nattitude = \"body\"",
+            MINIMAL.trim_end()
+        ));
+        assert!(
+            matches!(
+                both,
+                Err(ConfigError::Invalid {
+                    key: "camera.fixed_pitch_deg",
+                    ..
+                })
+            ),
+            "{both:?}"
+        );
+        assert!(with("[camera.mount]\nattitude = \"stabilised\"").is_err());
     }
 
     #[test]

@@ -5,8 +5,11 @@ use hestia_core::planner::Viewpoint;
 use hestia_core::schedule::HSchedule;
 use hestia_core::{SceneBox, Vec3};
 
-use super::file::{CameraFile, CameraKind, MavlinkFile, MissionFile, PlannerFile, SafetyFile};
+use super::file::{
+    CameraFile, CameraKind, MavlinkFile, MissionFile, MountFile, PlannerFile, SafetyFile,
+};
 use super::*;
+use crate::mount::{Mount, MountAttitude};
 use crate::safety::GuardLimits;
 
 fn invalid(key: &'static str, reason: impl Into<String>) -> ConfigError {
@@ -272,11 +275,48 @@ fn camera(c: CameraFile) -> Result<Camera, ConfigError> {
     if let Some(p) = c.fixed_pitch_deg {
         in_range("camera.fixed_pitch_deg", p, -60.0, 90.0)?;
     }
+    let mount = mount(&c.mount)?;
+    let fixed_pitch = match mount.attitude {
+        MountAttitude::Gimbal => c.fixed_pitch_deg.map(f32::to_radians),
+        MountAttitude::Body if c.fixed_pitch_deg.is_some() => {
+            return Err(invalid(
+                "camera.fixed_pitch_deg",
+                "not with camera.mount.attitude = \"body\": the mount's pitch_deg is the camera's pitch on the body",
+            ));
+        }
+        // Nothing to point and no gimbal to hear: the mount's pitch stands for both.
+        MountAttitude::Body => Some(mount.pitch),
+    };
     Ok(Camera {
         source,
         record_directory: c.record_directory,
         intrinsics: c.intrinsics,
-        fixed_pitch: c.fixed_pitch_deg.map(f32::to_radians),
+        fixed_pitch,
+        mount,
+    })
+}
+
+/// `[camera.mount]`: a lever arm of at most 2 m on each axis, angles in range; a gimbal's
+/// mount has no roll or pitch of its own (the gimbal stabilises roll and reports pitch).
+fn mount(m: &MountFile) -> Result<Mount, ConfigError> {
+    for v in m.offset_m {
+        in_range("camera.mount.offset_m", v, -2.0, 2.0)?;
+    }
+    in_range("camera.mount.roll_deg", m.roll_deg, -180.0, 180.0)?;
+    in_range("camera.mount.pitch_deg", m.pitch_deg, -60.0, 90.0)?;
+    in_range("camera.mount.yaw_deg", m.yaw_deg, -180.0, 180.0)?;
+    if m.attitude == MountAttitude::Gimbal && (m.roll_deg != 0.0 || m.pitch_deg != 0.0) {
+        return Err(invalid(
+            "camera.mount",
+            "roll_deg and pitch_deg are for attitude = \"body\": a gimbal stabilises roll and reports its pitch (camera.fixed_pitch_deg where it reports none)",
+        ));
+    }
+    Ok(Mount {
+        offset_frd: Vec3::from(m.offset_m),
+        roll: m.roll_deg.to_radians(),
+        pitch: m.pitch_deg.to_radians(),
+        yaw: m.yaw_deg.to_radians(),
+        attitude: m.attitude,
     })
 }
 

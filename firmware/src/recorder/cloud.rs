@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use hestia_core::{CameraPose, Intrinsics, SceneBox};
+use hestia_core::{CameraFrame, Intrinsics, SceneBox};
 use hestia_reconstruct::cloud::cut_box;
 use hestia_reconstruct::{Cloud, CloudParams, View, ply};
 
@@ -68,7 +68,7 @@ impl MissionCloud {
     }
 
     /// Adds one capture (left out past the budget, or when it does not fit the camera).
-    pub fn add(&mut self, pose: &CameraPose, frame: &DepthFrame) {
+    pub fn add(&mut self, pose: &CameraFrame, frame: &DepthFrame) {
         if self.spent >= self.settings.budget {
             self.left_out += 1;
             return;

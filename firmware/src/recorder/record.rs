@@ -161,8 +161,45 @@ pub struct CaptureRecord {
     pub seq: u32,
     /// Capture time on the flight controller's clock, microseconds.
     pub timestamp_us: u64,
-    /// The pose it was fused at.
+    /// The pose it was fused at (its 5-DoF view).
     pub pose: ExactPose,
+    /// The rotation it was fused at (optical to world, column-major, as bits), when it is
+    /// not the view's: a camera on a body mount rolls. Absent: the view's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rotation_bits: Option<[u32; 9]>,
+}
+
+impl CaptureRecord {
+    /// The full frame it was fused at, rebuilt from the bits exactly.
+    pub fn frame(&self) -> hestia_core::CameraFrame {
+        let view = self.pose.pose();
+        let mut frame = hestia_core::CameraFrame::from(&view);
+        if let Some(bits) = self.rotation_bits {
+            frame.rotation = nalgebra::Matrix3::from_column_slice(&bits.map(f32::from_bits));
+        }
+        frame
+    }
+
+    /// The frame and the view, as the capture fused them.
+    pub fn posed(&self) -> crate::mount::Posed {
+        crate::mount::Posed {
+            frame: self.frame(),
+            view: self.pose.pose(),
+        }
+    }
+}
+
+/// `posed`'s rotation as bits when it is not its view's (see
+/// [`CaptureRecord::rotation_bits`]).
+pub fn rotation_bits(posed: &crate::mount::Posed) -> Option<[u32; 9]> {
+    let own = hestia_core::CameraFrame::from(&posed.view);
+    (posed.frame.rotation != own.rotation).then(|| {
+        let mut bits = [0u32; 9];
+        for (b, v) in bits.iter_mut().zip(posed.frame.rotation.iter()) {
+            *b = v.to_bits();
+        }
+        bits
+    })
 }
 
 /// One thing to record.
@@ -182,8 +219,8 @@ pub enum Record {
     Capture {
         /// Views taken, this one included.
         view: usize,
-        /// The pose the frame was fused at (interpolated at its timestamp).
-        pose: CameraPose,
+        /// The pose the frame was fused at (interpolated at its timestamp, on the mount).
+        pose: crate::mount::Posed,
         /// The frame.
         frame: DepthFrame,
         /// The grid with this frame fused.

@@ -56,6 +56,18 @@ fn plan(view: usize) -> PlanRecord {
     PlanRecord::new(view, &planner, &from, &Ok(planned), 0.01)
 }
 
+/// View `v`'s pose; view 2's frame is rolled (a body-mounted camera), the others are
+/// their 5-DoF views.
+fn posed(v: usize) -> crate::mount::Posed {
+    let pose = CameraPose::new(Vec3::new(1.0, 2.0, 3.0 + v as f32 / 3.0), 0.5, 0.3).unwrap();
+    let mut p = crate::mount::Posed::from(&pose);
+    if v == 2 {
+        let roll = nalgebra::Rotation3::from_axis_angle(&Vec3::z_axis(), 0.3);
+        p.frame.rotation *= roll.into_inner();
+    }
+    p
+}
+
 const MODEL: &[u8] = b"not really ONNX, but attached byte for byte";
 
 fn mission(r: &Recorder, views: usize, model: Option<&std::path::Path>) {
@@ -64,10 +76,9 @@ fn mission(r: &Recorder, views: usize, model: Option<&std::path::Path>) {
         model: model.map(std::path::Path::to_path_buf),
     });
     for v in 1..=views {
-        let pose = CameraPose::new(Vec3::new(1.0, 2.0, 3.0 + v as f32 / 3.0), 0.5, 0.3).unwrap();
         r.record(Record::Capture {
             view: v,
-            pose,
+            pose: posed(v),
             frame: frame(v as u32),
             grid: grid(v),
         });
@@ -193,7 +204,7 @@ fn a_full_queue_drops_and_counts_never_blocks() {
     for v in 0..5_000 {
         r.record(Record::Capture {
             view: v,
-            pose: CameraPose::new(Vec3::zeros(), 0.0, 0.0).unwrap(),
+            pose: crate::mount::Posed::from(&CameraPose::new(Vec3::zeros(), 0.0, 0.0).unwrap()),
             frame: frame(1),
             grid: grid(1),
         });
@@ -255,8 +266,9 @@ fn the_reader_gives_back_exactly_what_was_recorded() {
         let v = i + 1;
         assert_eq!(c.frame, frame(v as u32));
         assert_eq!(c.capture.view, v);
-        let pose = CameraPose::new(Vec3::new(1.0, 2.0, 3.0 + v as f32 / 3.0), 0.5, 0.3).unwrap();
-        assert_eq!(c.capture.pose.pose(), pose);
+        // Bit for bit, the rolled frame's rotation too.
+        assert_eq!(c.capture.posed(), posed(v));
+        assert_eq!(c.capture.rotation_bits.is_some(), v == 2);
         assert_eq!(c.grid, schema::grid_cells(&grid(v)));
         assert_eq!(
             schema::first_grid_difference(&c.grid, &schema::grid_cells(&grid(v))),

@@ -141,7 +141,8 @@ impl MissionFile {
                     view: *view,
                     seq: frame.seq,
                     timestamp_us: frame.timestamp_us,
-                    pose: ExactPose::of(pose),
+                    pose: ExactPose::of(&pose.view),
+                    rotation_bits: super::record::rotation_bits(pose),
                 };
                 let json = serde_json::to_vec(&exact).unwrap_or_default();
                 self.bytes +=
@@ -149,10 +150,10 @@ impl MissionFile {
                 self.depth.log_with_meta(&depth, meta);
                 self.gray.log_with_meta(&gray, meta);
                 self.pose
-                    .log_with_meta(&schema::camera_pose(pose, stamp), meta);
+                    .log_with_meta(&schema::camera_pose(&pose.view, stamp), meta);
                 self.capture.log_with_meta(&json, meta);
                 self.grid.log_with_meta(&cells, meta);
-                self.path.push(pose.position);
+                self.path.push(pose.view.position);
                 self.event(
                     t_ns,
                     Level::Info,
@@ -261,7 +262,7 @@ pub(super) fn run(rx: Receiver<Stamped>, settings: RecorderSettings, status: sha
             }
             other => {
                 if let (Some((c, _)), Record::Capture { pose, frame, .. }) = (&mut cloud, &other) {
-                    c.add(pose, frame);
+                    c.add(&pose.frame, frame);
                 }
                 let Some(f) = &mut file else { continue };
                 f.write(t_ns, &other);

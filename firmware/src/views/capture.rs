@@ -137,7 +137,7 @@ impl ViewCycle {
             f.timestamp_us = fc_us;
             f.clock = StampClock::Vehicle;
         }
-        let Some(pose) = at.tel.pose_at(f.timestamp_us, fixed_pitch) else {
+        let Some(pose) = at.tel.pose_at(f.timestamp_us, &at.cfg.camera) else {
             let waited = at.now.saturating_sub(since).as_secs_f64();
             if at.tel.behind(f.timestamp_us) && waited <= at.cfg.timeouts.position_s {
                 self.awaiting_pose = Some((f, since));
@@ -179,10 +179,15 @@ impl ViewCycle {
 
     /// Fuses another slice of the frame; once it is all in, records it and moves on.
     pub(super) fn fuse_more<C: Clock>(&mut self, at: &Now<'_, C>, out: &mut Vec<ViewStep>) {
-        let Some(Fused { pose, frame, stats }) = self.scan.fuse_for(at.cfg, at.clock, FUSION_SLICE)
+        let Some(Fused {
+            pose: posed,
+            frame,
+            stats,
+        }) = self.scan.fuse_for(at.cfg, at.clock, FUSION_SLICE)
         else {
             return;
         };
+        let pose = posed.view;
         log::info!(
             "view {}/{} fused at ({:.2}, {:.2}, {:.2}) yaw {:.1} pitch {:.1}: {} hits, {} new faces, coverage estimate {:.3}",
             self.scan.views(),
@@ -198,7 +203,7 @@ impl ViewCycle {
         );
         out.push(ViewStep::Record(Record::Capture {
             view: self.scan.views(),
-            pose,
+            pose: posed,
             frame,
             grid: Box::new(self.scan.grid().clone()),
         }));

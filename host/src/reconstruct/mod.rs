@@ -203,7 +203,7 @@ impl Build {
             self.skip(format!("{name}: a capture that does not decode: {why}"));
         }
         for c in rec.captures() {
-            let pose = c.capture.pose.pose();
+            let pose = c.capture.frame();
             let view = match View::new(pose, k, &c.frame.depth, &c.frame.gray) {
                 Ok(v) => v,
                 Err(e) => {

@@ -258,7 +258,7 @@ fn fuse(
             what: format!("capture of view {view} after {} views", scan.views()),
         });
     }
-    if let Err(e) = scan.fuse(cfg, &c.capture.pose.pose(), &c.frame) {
+    if let Err(e) = scan.fuse(cfg, &c.capture.posed(), &c.frame) {
         return Some(Divergence::Refused {
             view,
             why: e.to_string(),
@@ -373,6 +373,7 @@ mod tests {
                 seq: view as u32,
                 timestamp_us: 0,
                 pose: ExactPose::of(&pose),
+                rotation_bits: None,
             },
             frame,
             grid: Vec::new(),
@@ -392,7 +393,7 @@ mod tests {
         let mut rec = Recording::default();
         for view in 1..=3 {
             let mut c = capture(cfg, view);
-            scan.fuse(cfg, &c.capture.pose.pose(), &c.frame).unwrap();
+            scan.fuse(cfg, &c.capture.posed(), &c.frame).unwrap();
             c.grid = grid_cells(scan.grid());
             rec.steps.push(Step::Capture(Box::new(c)));
             // A planner that overran in flight: the budget checked against a slow clock.

@@ -22,6 +22,7 @@ use hestia_firmware::camera_source::DepthFrame;
 use hestia_firmware::clock::SystemClock;
 use hestia_firmware::config::Config;
 use hestia_firmware::fallback::PlannerWithFallback;
+use hestia_firmware::mount::Posed;
 use hestia_firmware::planners::PlannerName;
 use hestia_firmware::policy::{PolicyModel, PolicyPlanner};
 use hestia_firmware::recorder::{PlanRecord, Record, Recorder, RecorderSettings};
@@ -317,10 +318,11 @@ fn recorded_view(
 ) -> f64 {
     let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
     let t = Instant::now();
-    s.fuse(cfg, pose, &f).expect("fused");
+    let posed = Posed::from(pose);
+    s.fuse(cfg, &posed, &f).expect("fused");
     let capture = Record::Capture {
         view: s.views(),
-        pose: *pose,
+        pose: posed,
         frame: f,
         grid: Box::new(s.grid().clone()),
     };
@@ -381,7 +383,7 @@ fn recorder_cost(poses: &[CameraPose], frames: &[Vec<f32>]) {
     for i in 0..VIEWS {
         let (p, f) = (&poses[i % poses.len()], frame(i));
         let t = Instant::now();
-        s.fuse(&cfg, p, &f).expect("fused");
+        s.fuse(&cfg, &Posed::from(p), &f).expect("fused");
         std::hint::black_box(s.plan(&cfg, None, &clock));
         without.push(ms(t));
     }

@@ -38,7 +38,7 @@ fn frame_pose_is_interpolated_at_its_timestamp() {
             m.handle(Input::Mavlink(&r));
         }
     }
-    let pose = m.telemetry.pose_at(1_050_000, Some(0.0)).unwrap();
+    let pose = m.telemetry.pose_at(1_050_000, &m.cfg.camera).unwrap().view;
     // Half-way north (ENU y), yaw half-way (NED 0.1 -> ENU pi/2 - 0.1), pitch 0.4 down.
     assert!(
         (pose.position - Vec3::new(0.0, 0.5, 5.0)).norm() < 1e-5,
@@ -48,7 +48,7 @@ fn frame_pose_is_interpolated_at_its_timestamp() {
     assert!((pose.yaw - (core::f32::consts::FRAC_PI_2 - 0.1)).abs() < 1e-5);
     assert!((pose.pitch - 0.4).abs() < 1e-5);
     assert!(
-        m.telemetry.pose_at(2_000_000, Some(0.0)).is_none(),
+        m.telemetry.pose_at(2_000_000, &m.cfg.camera).is_none(),
         "outside the history"
     );
 }
@@ -72,9 +72,70 @@ fn without_gimbal_reports_a_frame_is_posed_at_the_fixed_mount_or_not_at_all() {
             m.handle(Input::Mavlink(&r));
         }
     }
-    let fixed = m.telemetry.pose_at(1_050_000, Some(0.35)).unwrap();
-    assert!((fixed.pitch - 0.35).abs() < 1e-6);
-    assert!(m.telemetry.pose_at(1_050_000, None).is_none());
+    let mut camera = m.cfg.camera.clone();
+    camera.fixed_pitch = Some(0.35);
+    let fixed = m.telemetry.pose_at(1_050_000, &camera).unwrap();
+    assert!((fixed.view.pitch - 0.35).abs() < 1e-6);
+    camera.fixed_pitch = None;
+    assert!(m.telemetry.pose_at(1_050_000, &camera).is_none());
+}
+
+/// A camera fixed to the body, 20 cm ahead of the reported point and pitched 10 degrees
+/// down on it, on a body rolled 0.3 rad right and heading east: posed at the interpolated
+/// attitude, lever arm and roll included, as `Mount::pose` composes them.
+#[test]
+fn a_body_mounted_camera_is_posed_with_the_bodys_roll_and_its_lever_arm() {
+    let cfg =
+        config("[camera.mount]\nattitude = \"body\"\noffset_m = [0.2, 0.0, 0.0]\npitch_deg = 10.0");
+    let frontier = Box::new(crate::planners::frontier(1));
+    let planning = PlannerWithFallback::new(PlannerName::Frontier, frontier, 0);
+    let mut m = Mission::new(cfg, ManualClock::new(), planning);
+    let hb = Vehicle::new(Autopilot::Ardupilot).telemetry().remove(0);
+    m.handle(Input::Mavlink(&hb));
+    for (ms, roll) in [(1000u32, 0.2f32), (1100, 0.4)] {
+        let p = rx(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: ms,
+            z: -5.0,
+            ..Default::default()
+        }));
+        let a = rx(MavMessage::ATTITUDE(ATTITUDE_DATA {
+            time_boot_ms: ms,
+            roll,
+            yaw: core::f32::consts::FRAC_PI_2,
+            ..Default::default()
+        }));
+        for r in [p, a] {
+            m.handle(Input::Mavlink(&r));
+        }
+    }
+    let posed = m.telemetry.pose_at(1_050_000, &m.cfg.camera).unwrap();
+    let at = posed.frame.position;
+    let expected = m.cfg.camera.mount.pose(
+        at - Vec3::new(0.2, 0.0, 0.0),
+        &crate::mount::BodyAttitude {
+            roll: 0.3,
+            pitch: 0.0,
+            yaw_enu: 0.0,
+        },
+        0.0,
+    );
+    // 20 cm east of the reported point (heading east), at its height (no pitch).
+    assert!((at - Vec3::new(0.2, 0.0, 5.0)).norm() < 1e-5, "{at:?}");
+    let expected = expected.unwrap();
+    let r = posed.frame.rotation;
+    assert!((r - expected.frame.rotation).norm() < 1e-5);
+    // Rolled: image right is no longer level (it is for any 5-DoF pose).
+    assert!(r.column(0).z.abs() > 0.25, "{r}");
+    // Its view looks about east and down: the roll is the frame's alone.
+    let v = posed.view;
+    assert!(
+        (v.yaw - expected.view.yaw).abs() < 1e-4 && v.yaw.abs() < 0.1,
+        "{v:?}"
+    );
+    assert!(
+        (v.pitch - expected.view.pitch).abs() < 1e-4 && v.pitch > 0.1,
+        "{v:?}"
+    );
 }
 
 #[test]

@@ -24,7 +24,7 @@ pub use raster::Rasteriser;
 pub use raycast::RayCaster;
 
 use hestia_core::camera::{IntrinsicsError, PoseError};
-use hestia_core::{CameraPose, Intrinsics, SceneBox, Vec3};
+use hestia_core::{CameraFrame, CameraPose, Intrinsics, SceneBox, Vec3};
 use thiserror::Error;
 
 /// The default renderer (the faster of the two on the project's meshes).
@@ -161,13 +161,33 @@ pub fn subsample_factor(fine: &Intrinsics, coarse: &Intrinsics) -> Option<u32> {
 
 /// A renderer of one placed mesh. Shared by parallel episodes, hence `Send + Sync`.
 pub trait DepthRenderer: Send + Sync {
-    /// Renders into `frame`, reusing its buffers, on the calling thread.
+    /// Renders into `frame` from a full camera frame (roll included), reusing its
+    /// buffers, on the calling thread.
+    fn render_frame_into(
+        &self,
+        k: &Intrinsics,
+        pose: &CameraFrame,
+        frame: &mut Image,
+    ) -> Result<(), RenderError>;
+
+    /// Like [`DepthRenderer::render_frame_into`], parallel across rows with rayon.
+    fn render_frame_par_into(
+        &self,
+        k: &Intrinsics,
+        pose: &CameraFrame,
+        frame: &mut Image,
+    ) -> Result<(), RenderError>;
+
+    /// Renders into `frame` from a 5-DoF pose, reusing its buffers, on the calling
+    /// thread.
     fn render_into(
         &self,
         k: &Intrinsics,
         pose: &CameraPose,
         frame: &mut Image,
-    ) -> Result<(), RenderError>;
+    ) -> Result<(), RenderError> {
+        self.render_frame_into(k, &CameraFrame::from(pose), frame)
+    }
 
     /// Like [`DepthRenderer::render_into`], parallel across rows with rayon.
     fn render_par_into(
@@ -175,7 +195,9 @@ pub trait DepthRenderer: Send + Sync {
         k: &Intrinsics,
         pose: &CameraPose,
         frame: &mut Image,
-    ) -> Result<(), RenderError>;
+    ) -> Result<(), RenderError> {
+        self.render_frame_par_into(k, &CameraFrame::from(pose), frame)
+    }
 
     /// Renders a new frame on the calling thread.
     fn render(&self, k: &Intrinsics, pose: &CameraPose) -> Result<Image, RenderError> {
@@ -194,12 +216,9 @@ pub trait DepthRenderer: Send + Sync {
 
 /// What every render starts with: checks the inputs, sizes `frame`, and gives the
 /// camera frame of `pose`.
-fn begin(k: &Intrinsics, pose: &CameraPose, frame: &mut Image) -> Result<CameraAxes, RenderError> {
+fn begin(k: &Intrinsics, pose: &CameraFrame, frame: &mut Image) -> Result<CameraAxes, RenderError> {
     k.validate()?;
-    if !(pose.position.iter().all(|v| v.is_finite())
-        && pose.yaw.is_finite()
-        && pose.pitch.is_finite())
-    {
+    if !pose.is_finite() {
         return Err(RenderError::Pose(PoseError::NotFinite));
     }
     frame.resize(k.width, k.height);
@@ -248,8 +267,8 @@ struct CameraAxes {
 }
 
 impl CameraAxes {
-    fn new(pose: &CameraPose) -> Self {
-        let r = pose.rotation();
+    fn new(pose: &CameraFrame) -> Self {
+        let r = pose.rotation;
         Self {
             pos: pose.position,
             right: r.column(0).into_owned(),

@@ -2,7 +2,7 @@
 //! the near plane, projected and filled by edge functions at pixel centres, with 1/z
 //! interpolated linearly in screen space (perspective-correct z-depth).
 
-use hestia_core::{CameraPose, Intrinsics, SceneBox, Vec3};
+use hestia_core::{CameraFrame, Intrinsics, SceneBox, Vec3};
 use rayon::prelude::*;
 
 use super::{
@@ -277,10 +277,10 @@ fn raster_triangle(
 }
 
 impl DepthRenderer for Rasteriser {
-    fn render_into(
+    fn render_frame_into(
         &self,
         k: &Intrinsics,
-        pose: &CameraPose,
+        pose: &CameraFrame,
         frame: &mut Image,
     ) -> Result<(), RenderError> {
         let cam = begin(k, pose, frame)?;
@@ -299,10 +299,10 @@ impl DepthRenderer for Rasteriser {
         Ok(())
     }
 
-    fn render_par_into(
+    fn render_frame_par_into(
         &self,
         k: &Intrinsics,
-        pose: &CameraPose,
+        pose: &CameraFrame,
         frame: &mut Image,
     ) -> Result<(), RenderError> {
         let cam = begin(k, pose, frame)?;

@@ -1,7 +1,7 @@
 //! parry3d BVH ray casting: one ray per pixel centre against the mesh's BVH, the
 //! ground plane intersected analytically.
 
-use hestia_core::{CameraPose, Intrinsics, SceneBox, Vec3};
+use hestia_core::{CameraFrame, Intrinsics, SceneBox, Vec3};
 use parry3d::math::Vector;
 use parry3d::query::{Ray, RayCast};
 use rayon::prelude::*;
@@ -97,10 +97,10 @@ impl RayCaster {
 }
 
 impl DepthRenderer for RayCaster {
-    fn render_into(
+    fn render_frame_into(
         &self,
         k: &Intrinsics,
-        pose: &CameraPose,
+        pose: &CameraFrame,
         frame: &mut Image,
     ) -> Result<(), RenderError> {
         let cam = begin(k, pose, frame)?;
@@ -117,10 +117,10 @@ impl DepthRenderer for RayCaster {
         Ok(())
     }
 
-    fn render_par_into(
+    fn render_frame_par_into(
         &self,
         k: &Intrinsics,
-        pose: &CameraPose,
+        pose: &CameraFrame,
         frame: &mut Image,
     ) -> Result<(), RenderError> {
         let cam = begin(k, pose, frame)?;

@@ -260,3 +260,40 @@ fn planner_frame_derived_from_the_metric_frame_matches_a_direct_render() {
     }
     assert!(differ <= 20, "{differ} pixels differ in surface");
 }
+
+#[test]
+fn a_rolled_frame_sees_the_ground_where_its_rotation_says() {
+    // Level and looking east from 5 m: unrolled, the ground is in the image's lower half
+    // (within the 20 m scene, its lowest rows); rolled 90 degrees (image right pointing
+    // down), in its right half.
+    let k = Intrinsics::default().scaled(64, 64);
+    let pose = CameraPose::new(v3(0.0, 0.0, 5.0), 0.0, 0.0).unwrap();
+    let rolled = CameraFrame {
+        position: pose.position,
+        rotation: nalgebra::Matrix3::from_columns(&[-Vec3::z(), Vec3::y(), Vec3::x()]),
+    };
+    for (name, r) in renderers(&TriMesh::default()) {
+        let level = r.render(&k, &pose).unwrap();
+        let mut f = Image::default();
+        r.render_frame_par_into(&k, &rolled, &mut f).unwrap();
+        for v in 0..k.height {
+            for u in 0..k.width {
+                let i = (v * k.width + u) as usize;
+                // Above the horizon never; 56 pixels in, 40 degrees down, always.
+                let (rolled, level) = (f.surface[i], level.surface[i]);
+                let is_ground = |s: Surface, c: u32| match c {
+                    0..31 => assert_ne!(s, Surface::Ground, "{name} ({u}, {v})"),
+                    56.. => assert_eq!(s, Surface::Ground, "{name} ({u}, {v})"),
+                    _ => {}
+                };
+                is_ground(rolled, u);
+                is_ground(level, v);
+            }
+        }
+        // A 5-DoF pose renders bit for bit as the frame made from it.
+        let mut same = Image::default();
+        r.render_frame_into(&k, &CameraFrame::from(&pose), &mut same)
+            .unwrap();
+        assert_eq!(same.depth, level.depth, "{name}");
+    }
+}

@@ -9,10 +9,7 @@
 //! not start at the flight controller's EKF origin). Nothing else in the program converts
 //! between the two: every conversion goes through [`LocalFrame`] or the functions here.
 
-use core::f32::consts::FRAC_PI_2;
-
 use hestia_core::Vec3;
-use hestia_core::camera::wrap_angle;
 
 /// The scene frame (ENU) placed in the flight controller's local NED frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,16 +48,10 @@ impl LocalFrame {
     }
 }
 
-/// ENU yaw (from east, counter-clockwise) -> NED yaw (from north, clockwise):
-/// `yaw_ned = pi/2 - yaw_enu`, wrapped to (-pi, pi].
-pub fn yaw_enu_to_ned(yaw_enu: f32) -> f32 {
-    wrap_angle(FRAC_PI_2 - yaw_enu)
-}
-
+/// ENU yaw (from east, counter-clockwise) -> NED yaw (from north, clockwise).
+pub use hestia_core::camera::yaw_enu_ned as yaw_enu_to_ned;
 /// NED yaw -> ENU yaw (the same reflection: it is its own inverse).
-pub fn yaw_ned_to_enu(yaw_ned: f32) -> f32 {
-    wrap_angle(FRAC_PI_2 - yaw_ned)
-}
+pub use hestia_core::camera::yaw_enu_ned as yaw_ned_to_enu;
 
 /// Camera pitch (positive down) -> gimbal pitch for MAVLink (positive up).
 pub fn camera_pitch_to_gimbal(pitch: f32) -> f32 {
@@ -95,7 +86,8 @@ pub fn pitch_quaternion(pitch: f32) -> [f32; 4] {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use core::f32::consts::PI;
+    use core::f32::consts::{FRAC_PI_2, PI};
+    use hestia_core::camera::wrap_angle;
 
     fn close(a: f32, b: f32) -> bool {
         (wrap_angle(a - b)).abs() < 1e-5

@@ -20,7 +20,7 @@
 //! number of frames; point CR is tracked on the same downsampled cloud.
 
 use hestia_core::coverage::Coverage;
-use hestia_core::{CameraPose, Intrinsics, Vec3, VoxelGrid};
+use hestia_core::{CameraFrame, CameraPose, Intrinsics, Vec3, VoxelGrid};
 
 use crate::evalgrid::{CUT_HEIGHT_M, EvalCoverage};
 use crate::render::{Image, Surface};
@@ -93,10 +93,10 @@ fn mean_nearest(from: &KdTree, to: &KdTree) -> f64 {
 pub fn frame_hits<'a>(
     frame: &'a Image,
     k: &'a Intrinsics,
-    pose: &CameraPose,
+    pose: impl Into<CameraFrame>,
 ) -> impl Iterator<Item = (Vec3, Surface)> + 'a {
-    let rot = pose.rotation();
-    let origin = pose.position;
+    let pose: CameraFrame = pose.into();
+    let (rot, origin) = (pose.rotation, pose.position);
     let w = k.width as usize;
     let n = if frame.width == k.width && frame.height == k.height {
         frame.depth.len()
@@ -161,7 +161,7 @@ impl EpisodeMetrics {
         truth: &GroundTruth<G>,
         frame: &Image,
         k: &Intrinsics,
-        pose: &CameraPose,
+        pose: impl Into<CameraFrame>,
     ) {
         let grid = truth.eval_grid();
         for (p, s) in frame_hits(frame, k, pose) {

@@ -252,6 +252,12 @@ pub fn yaw_pitch_towards(from: &Vec3, to: &Vec3) -> (f32, f32) {
     (yaw, pitch.clamp(PITCH_MIN, PITCH_MAX))
 }
 
+/// An ENU yaw (from east, counter-clockwise) as a NED yaw (from north, clockwise), or back:
+/// `pi/2 - yaw`, wrapped to `(-pi, pi]` (the reflection is its own inverse).
+pub fn yaw_enu_ned(yaw: f32) -> f32 {
+    wrap_angle(core::f32::consts::FRAC_PI_2 - yaw)
+}
+
 /// Wraps an angle to `(-pi, pi]`.
 pub fn wrap_angle(a: f32) -> f32 {
     let two_pi = 2.0 * core::f32::consts::PI;

@@ -21,6 +21,7 @@ pub mod dda;
 pub mod fusion;
 pub mod grid;
 pub mod limits;
+pub mod mount;
 pub mod observation;
 pub mod planner;
 pub mod rng;

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Parser;
+use hestia_core::mount::{Mount, MountAttitude};
 use hestia_core::{SceneBox, Vec3};
 
 use super::autopilot::{AutopilotConfig, Flavour, Profile};
@@ -70,8 +71,16 @@ pub struct VehicleArgs {
     pub profile: Profile,
     /// The camera on a fixed mount at this pitch (degrees, positive down) instead of a
     /// gimbal: pitch commands do nothing, and no GIMBAL_DEVICE_ATTITUDE_STATUS is sent.
+    /// The fixed mount takes the body's whole attitude: it leans with every speed change.
     #[arg(long)]
     pub fixed_mount_pitch_deg: Option<f32>,
+    /// The fixed camera's roll on the body (degrees, with `--fixed-mount-pitch-deg`).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub fixed_mount_roll_deg: f32,
+    /// The camera's optical centre from the body's reported point: forward, right, down
+    /// (metres); the firmware's `[camera.mount] offset_m` belongs here.
+    #[arg(long, value_parser = parse_vec3, default_value = "0,0,0", allow_hyphen_values = true)]
+    pub camera_offset: Vec3,
     /// MAVLink system id.
     #[arg(long, default_value_t = 1)]
     pub system_id: u8,
@@ -180,6 +189,29 @@ pub enum CameraClock {
     Vehicle,
     /// The machine's CLOCK_MONOTONIC (the companion's, in SITL on one machine).
     Monotonic,
+}
+
+impl VehicleArgs {
+    /// The camera's mount the flags describe: a gimbal (its pitch commanded and
+    /// reported), or with `--fixed-mount-pitch-deg` fixed to the body.
+    pub(crate) fn mount(&self) -> Mount {
+        let fixed = self.fixed_mount_pitch_deg.map(f32::to_radians);
+        Mount {
+            offset_frd: self.camera_offset,
+            roll: if fixed.is_some() {
+                self.fixed_mount_roll_deg.to_radians()
+            } else {
+                0.0
+            },
+            pitch: fixed.unwrap_or(0.0),
+            yaw: 0.0,
+            attitude: if fixed.is_some() {
+                MountAttitude::Body
+            } else {
+                MountAttitude::Gimbal
+            },
+        }
+    }
 }
 
 /// The scene box, the safe box and the geofence the flags describe.

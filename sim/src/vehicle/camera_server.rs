@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use hestia_core::coverage::Coverage;
 use hestia_core::fusion::{FusionError, FusionStats};
-use hestia_core::{CameraPose, Grid20, Intrinsics};
+use hestia_core::{CameraFrame, Grid20, Intrinsics};
 use hestia_wire::{self as wire, CaptureRequest, DepthHeader};
 use serde::Serialize;
 
@@ -222,7 +222,7 @@ impl Scorer {
     }
 
     /// Fuses a frame taken from `pose`.
-    pub fn add(&mut self, pose: &CameraPose, frame: &Image) -> Result<FusionStats, FusionError> {
+    pub fn add(&mut self, pose: &CameraFrame, frame: &Image) -> Result<FusionStats, FusionError> {
         let s = self
             .grid
             .fuse_depth(&self.k, pose, &frame.depth_image(), 1)?;

@@ -8,6 +8,9 @@
 use hestia_core::Vec3;
 use hestia_core::camera::wrap_angle;
 
+/// Standard gravity, m/s^2.
+const GRAVITY: f32 = 9.806_65;
+
 /// Motion limits.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Limits {
@@ -72,6 +75,8 @@ pub struct Body {
     pub yaw_rate: f32,
     /// Down coordinate of the ground plane.
     pub ground_down: f32,
+    /// Acceleration of the last step (NED, m/s^2): what the body tilts for.
+    pub accel: Vec3,
 }
 
 impl Body {
@@ -83,7 +88,28 @@ impl Body {
             yaw,
             yaw_rate: 0.0,
             ground_down: pos.z,
+            accel: Vec3::zeros(),
         }
+    }
+
+    /// Roll and pitch (radians, FRD body to NED: right side down, nose up positive) of a
+    /// multicopter whose thrust gives the last step's acceleration against gravity: it
+    /// leans into every speed change, as a real one does (level on the ground).
+    pub fn tilt(&self) -> (f32, f32) {
+        if self.on_ground() {
+            return (0.0, 0.0);
+        }
+        // The body's down axis points against the thrust, a - g.
+        let thrust = self.accel - Vec3::new(0.0, 0.0, GRAVITY);
+        let n = thrust.norm();
+        if !(n > 1e-3) {
+            return (0.0, 0.0);
+        }
+        let down = -thrust / n;
+        // In the heading's frame: down = (sin(pitch) cos(roll), -sin(roll), cos(pitch) cos(roll)).
+        let (s, c) = self.yaw.sin_cos();
+        let (fwd, right) = (c * down.x + s * down.y, -s * down.x + c * down.y);
+        ((-right).clamp(-1.0, 1.0).asin(), fwd.atan2(down.z))
     }
 
     /// Whether the body rests on the ground.
@@ -134,10 +160,16 @@ impl Body {
         let dv = desired - self.vel;
         let max_dv = lim.accel * dt;
         let n = dv.norm();
+        let before = self.vel;
         self.vel += if n > max_dv { dv * (max_dv / n) } else { dv };
         if matches!(control, Control::Off) && self.pos.z >= self.ground_down {
             self.vel = Vec3::zeros();
         }
+        self.accel = if dt > 0.0 {
+            (self.vel - before) / dt
+        } else {
+            Vec3::zeros()
+        };
         self.pos += self.vel * dt;
         if self.pos.z >= self.ground_down {
             self.pos.z = self.ground_down;
@@ -199,6 +231,53 @@ impl Gimbal {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_body_leans_into_its_acceleration_and_rests_level() {
+        let lim = Limits::default();
+        let mut b = Body::at_rest(Vec3::new(0.0, 0.0, 0.0), 0.0);
+        assert_eq!(b.tilt(), (0.0, 0.0));
+        b.step(
+            0.1,
+            &Control::Position {
+                target: Vec3::new(0.0, 0.0, -5.0),
+                yaw: 0.0,
+            },
+            &lim,
+        );
+        for _ in 0..50 {
+            b.step(
+                0.05,
+                &Control::Position {
+                    target: Vec3::new(0.0, 0.0, -5.0),
+                    yaw: 0.0,
+                },
+                &lim,
+            );
+        }
+        // Heading north, speeding up north: nose down, no roll.
+        b.step(
+            0.05,
+            &Control::Position {
+                target: Vec3::new(20.0, 0.0, -5.0),
+                yaw: 0.0,
+            },
+            &lim,
+        );
+        let (roll, pitch) = b.tilt();
+        let expected = -(lim.accel / GRAVITY).atan();
+        assert!(
+            roll.abs() < 0.02 && (pitch - expected).abs() < 0.05,
+            "{roll} {pitch}"
+        );
+        // Heading east (NED yaw 90 degrees), speeding up north: rolled left.
+        b.yaw = core::f32::consts::FRAC_PI_2;
+        let (roll, pitch) = b.tilt();
+        assert!(
+            pitch.abs() < 0.02 && (roll - expected).abs() < 0.05,
+            "{roll} {pitch}"
+        );
+    }
 
     fn fly(body: &mut Body, c: Control, secs: f32) -> (f32, f32) {
         let lim = Limits::default();

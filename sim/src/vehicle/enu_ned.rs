@@ -28,9 +28,7 @@ impl LocalFrame {
 
 /// ENU yaw (from east, counter-clockwise) to NED yaw (from north, clockwise); the map is
 /// its own inverse.
-pub fn yaw_enu_ned(yaw: f32) -> f32 {
-    hestia_core::camera::wrap_angle(core::f32::consts::FRAC_PI_2 - yaw)
-}
+pub use hestia_core::camera::yaw_enu_ned;
 
 #[cfg(test)]
 mod tests {

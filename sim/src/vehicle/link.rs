@@ -212,12 +212,13 @@ pub fn local_position(ap: &Autopilot, t: f64) -> MavMessage {
     })
 }
 
-/// ATTITUDE: a point mass flies level; the heading is the body's.
+/// ATTITUDE: the body leans into its acceleration (`Body::tilt`); the heading is its own.
 pub fn attitude(ap: &Autopilot, t: f64) -> MavMessage {
+    let (roll, pitch) = ap.body.tilt();
     MavMessage::ATTITUDE(ATTITUDE_DATA {
         time_boot_ms: ms(t),
-        roll: 0.0,
-        pitch: 0.0,
+        roll,
+        pitch,
         yaw: ap.body.yaw,
         rollspeed: 0.0,
         pitchspeed: 0.0,

@@ -1,7 +1,7 @@
 //! The SITL camera's side of the vehicle loop: capture requests answered with frames
 //! rendered at the true pose (or with the configured fault), each one scored.
 
-use hestia_core::CameraPose;
+use hestia_core::mount::BodyAttitude;
 
 use hestia_wire::StampClock;
 
@@ -58,19 +58,27 @@ impl Vehicle<'_> {
         }
     }
 
-    /// Renders at the true pose and sends the frame (corrupted every `--corrupt-every`);
-    /// scores it unless corrupted. Whether it was scored.
+    /// Renders at the true pose (the body's, on its mount) and sends the frame (corrupted
+    /// every `--corrupt-every`); scores it unless corrupted. Whether it was scored.
     fn capture(&mut self, seq: u32) -> bool {
         let (pos, yaw, pitch) = self.w.ap.camera_pose_enu();
-        let pose = CameraPose {
-            position: pos,
-            yaw,
-            pitch,
+        let (roll_body, pitch_body) = self.w.ap.body.tilt();
+        let body = BodyAttitude {
+            roll: roll_body,
+            pitch: pitch_body,
+            yaw_enu: yaw,
         };
-        if let Err(e) = self
-            .w
-            .renderer
-            .render_par_into(&self.w.k, &pose, &mut self.frame)
+        let Some(posed) = self.w.mount.pose(pos, &body, pitch) else {
+            emit(&VehicleEvent::Error {
+                what: "render: the camera's pose is not finite".into(),
+            });
+            return false;
+        };
+        let pose = posed.view;
+        if let Err(e) =
+            self.w
+                .renderer
+                .render_frame_par_into(&self.w.k, &posed.frame, &mut self.frame)
         {
             emit(&VehicleEvent::Error {
                 what: format!("render: {e}"),
@@ -95,7 +103,7 @@ impl Vehicle<'_> {
         if cam.send(&bytes).is_err() || corrupted {
             return false;
         }
-        if let Err(e) = self.w.scorer.add(&pose, &self.frame) {
+        if let Err(e) = self.w.scorer.add(&posed.frame, &self.frame) {
             emit(&VehicleEvent::Error {
                 what: format!("fusion: {e}"),
             });
@@ -107,7 +115,14 @@ impl Vehicle<'_> {
             seq,
             t: self.t,
             fc_us,
-            pose: [pos.x, pos.y, pos.z, yaw, pitch].map(f64::from),
+            pose: [
+                pose.position.x,
+                pose.position.y,
+                pose.position.z,
+                pose.yaw,
+                pose.pitch,
+            ]
+            .map(f64::from),
             face_coverage: f64::from(c.face_ratio()),
             voxel_coverage: f64::from(c.voxel_ratio()),
         });

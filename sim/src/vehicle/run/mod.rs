@@ -19,6 +19,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
+use hestia_core::mount::Mount;
 use hestia_core::{Intrinsics, Vec3};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{MavMessage, TIMESYNC_DATA};
@@ -60,6 +61,8 @@ struct World {
     scene_name: String,
     k: Intrinsics,
     renderer: Box<dyn DepthRenderer>,
+    /// Where the camera sits on the body.
+    mount: Mount,
     scorer: Scorer,
     ap: Autopilot,
     mav: Link,
@@ -105,6 +108,7 @@ impl World {
             scene_name,
             k,
             renderer,
+            mount: a.mount(),
             scorer,
             ap,
             mav,

@@ -7,6 +7,7 @@ mod clock;
 mod failsafe;
 mod faults;
 mod mission;
+mod mount;
 mod pi;
 mod policy;
 mod service;

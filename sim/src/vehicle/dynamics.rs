@@ -102,7 +102,7 @@ impl Body {
         // The body's down axis points against the thrust, a - g.
         let thrust = self.accel - Vec3::new(0.0, 0.0, GRAVITY);
         let n = thrust.norm();
-        if !(n > 1e-3) {
+        if n.is_nan() || n <= 1e-3 {
             return (0.0, 0.0);
         }
         let down = -thrust / n;

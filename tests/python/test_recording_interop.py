@@ -88,10 +88,11 @@ def test_every_message_decodes_in_foxgloves_schemas(recording):
         assert counts[topic] == VIEWS, (topic, counts)
     assert counts["/planner/scene"] == counts["/planner/plan"]
     assert counts["/setpoint"] == counts["/vehicle/pose"] > 10
-    # A plan per view after the first, but for a boxed-in vehicle's turns in place.
+    # A plan per view after the first, but for a boxed-in vehicle's turns in place and the
+    # approaches to a configured view that waits.
     log = (recording.parents[2] / "firmware.log").read_text()
     result = json.loads(next(l for l in log.splitlines() if l.startswith("HESTIA_RESULT "))[14:])
-    assert counts["/planner/plan"] >= VIEWS - 1 - result["look_arounds"], result
+    assert counts["/planner/plan"] >= VIEWS - 1 - result["look_arounds"] - result["approaches"], result
     assert counts["/mavlink"] > 100, "every datagram in and out"
     hestia = meta["hestia"]
     assert "[mavlink]" in hestia["config"]

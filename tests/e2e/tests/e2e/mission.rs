@@ -82,13 +82,13 @@ fn mission(autopilot: &str) -> (tempfile::TempDir, PathBuf) {
     let (ok, shown) = replay(&rec, &[]);
     assert!(ok, "replay diverged:\n{shown}");
     // Every view after the first was planned, but for the turns in place of a boxed-in
-    // vehicle, which no planner gave.
+    // vehicle and the approaches to a configured view that waits, which no planner gave.
     let fw = hestia_e2e::firmware_result(&firmware_log).expect("the firmware's result");
     assert!(fw.look_arounds <= 2, "{fw:#?}");
     assert!(
         shown.contains(&format!(
             "bit-identical: {VIEWS} grids and {} plans",
-            VIEWS - 1 - fw.look_arounds as usize
+            VIEWS - 1 - (fw.look_arounds + fw.approaches) as usize
         )),
         "{shown}"
     );

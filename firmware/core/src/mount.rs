@@ -153,16 +153,6 @@ impl Mount {
             }
         }
     }
-
-    /// [`Self::pose`]'s frame.
-    pub fn frame(
-        &self,
-        body_enu: Vec3,
-        att: &BodyAttitude,
-        gimbal_pitch: f32,
-    ) -> Option<CameraFrame> {
-        self.pose(body_enu, att, gimbal_pitch).map(|p| p.frame)
-    }
 }
 
 #[cfg(test)]
@@ -181,7 +171,7 @@ mod tests {
             yaw_enu: 0.7,
         };
         let at = Vec3::new(1.0, 2.0, 3.0);
-        let f = Mount::default().frame(at, &att, 0.3).unwrap();
+        let f = Mount::default().pose(at, &att, 0.3).unwrap().frame;
         let pose = CameraPose::new(at, 0.7, 0.3).unwrap();
         assert_eq!(f, CameraFrame::from(&pose));
     }
@@ -198,7 +188,7 @@ mod tests {
                 yaw_enu,
                 ..BodyAttitude::default()
             };
-            let f = mount.frame(Vec3::zeros(), &att, 0.0).unwrap();
+            let f = mount.pose(Vec3::zeros(), &att, 0.0).unwrap().frame;
             let pose = CameraPose::new(Vec3::zeros(), yaw_enu, 0.4).unwrap();
             assert!(close(&f.rotation, &pose.rotation()), "yaw {yaw_enu}");
         }
@@ -216,7 +206,7 @@ mod tests {
             yaw_enu: core::f32::consts::FRAC_PI_2,
             ..BodyAttitude::default()
         };
-        let r = mount.frame(Vec3::zeros(), &att, 0.0).unwrap().rotation;
+        let r = mount.pose(Vec3::zeros(), &att, 0.0).unwrap().frame.rotation;
         assert!((r.column(2) - Vec3::y()).norm() < 1e-5, "still looks north");
         assert!(
             (r.column(0) - (-Vec3::z())).norm() < 1e-5,
@@ -228,8 +218,9 @@ mod tests {
             ..BodyAttitude::default()
         };
         let view = mount
-            .frame(Vec3::zeros(), &att, 0.0)
+            .pose(Vec3::zeros(), &att, 0.0)
             .unwrap()
+            .frame
             .view()
             .unwrap();
         assert!(
@@ -247,8 +238,9 @@ mod tests {
         // Heading east (ENU yaw 0): 20 cm ahead is 20 cm east, 10 cm down is down.
         let att = BodyAttitude::default();
         let p = mount
-            .frame(Vec3::new(0.0, 0.0, 5.0), &att, 0.0)
+            .pose(Vec3::new(0.0, 0.0, 5.0), &att, 0.0)
             .unwrap()
+            .frame
             .position;
         assert!((p - Vec3::new(0.2, 0.0, 4.9)).norm() < 1e-5, "{p:?}");
     }

@@ -57,11 +57,10 @@ impl ViewCycle {
                 self.state = ViewState::Return { since: at.now };
             }
             Err(e) => {
-                log::warn!("no route back over the takeoff point ({e}): RTL from here");
-                out.push(ViewStep::Record(Record::Event {
-                    level: Level::Warning,
-                    text: format!("no route back over the takeoff point ({e}): RTL from here"),
-                }));
+                out.push(said(
+                    Level::Warning,
+                    format!("no route back over the takeoff point ({e}): RTL from here"),
+                ));
                 out.push(ViewStep::Finish { ok, reason });
             }
         }

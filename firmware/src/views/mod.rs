@@ -540,6 +540,17 @@ impl ViewCycle {
     }
 }
 
+/// `text` logged at `level` and recorded as an event: what is read live and what the
+/// recording keeps say the same.
+fn said(level: Level, text: String) -> ViewStep {
+    match level {
+        Level::Info => log::info!("{text}"),
+        Level::Warning => log::warn!("{text}"),
+        Level::Error => log::error!("{text}"),
+    }
+    ViewStep::Record(Record::Event { level, text })
+}
+
 fn angle_error(a: f32, b: f32) -> f32 {
     hestia_core::camera::wrap_angle(a - b).abs()
 }

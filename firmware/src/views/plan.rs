@@ -74,11 +74,7 @@ impl ViewCycle {
             goal.z,
             self.approaches_to_first
         );
-        log::info!("{text}");
-        out.push(ViewStep::Record(Record::Event {
-            level: Level::Info,
-            text,
-        }));
+        out.push(said(Level::Info, text));
         self.go_to(vp, Queued::No, at, out);
         true
     }
@@ -164,11 +160,7 @@ impl ViewCycle {
             "{why}: looking around from here first ({} of {LOOK_AROUNDS_IN_ROW})",
             self.look_arounds_in_row
         );
-        log::warn!("{text}");
-        out.push(ViewStep::Record(Record::Event {
-            level: Level::Warning,
-            text,
-        }));
+        out.push(said(Level::Warning, text));
         self.go_to(vp, Queued::No, at, out);
     }
 

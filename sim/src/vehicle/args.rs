@@ -195,20 +195,17 @@ impl VehicleArgs {
     /// The camera's mount the flags describe: a gimbal (its pitch commanded and
     /// reported), or with `--fixed-mount-pitch-deg` fixed to the body.
     pub(crate) fn mount(&self) -> Mount {
-        let fixed = self.fixed_mount_pitch_deg.map(f32::to_radians);
-        Mount {
-            offset_frd: self.camera_offset,
-            roll: if fixed.is_some() {
-                self.fixed_mount_roll_deg.to_radians()
-            } else {
-                0.0
+        match self.fixed_mount_pitch_deg {
+            Some(pitch) => Mount {
+                offset_frd: self.camera_offset,
+                roll: self.fixed_mount_roll_deg.to_radians(),
+                pitch: pitch.to_radians(),
+                yaw: 0.0,
+                attitude: MountAttitude::Body,
             },
-            pitch: fixed.unwrap_or(0.0),
-            yaw: 0.0,
-            attitude: if fixed.is_some() {
-                MountAttitude::Body
-            } else {
-                MountAttitude::Gimbal
+            None => Mount {
+                offset_frd: self.camera_offset,
+                ..Mount::default()
             },
         }
     }

@@ -4,12 +4,30 @@ use super::*;
 
 /// A frontier mission that has heard the autopilot's heartbeat, and nothing else.
 fn heard_mission() -> Mission<ManualClock> {
+    heard_mission_with("")
+}
+
+/// [`heard_mission`] with `extra` in its config.
+fn heard_mission_with(extra: &str) -> Mission<ManualClock> {
     let frontier = Box::new(crate::planners::frontier(1));
     let planning = PlannerWithFallback::new(PlannerName::Frontier, frontier, 0);
-    let mut m = Mission::new(config(""), ManualClock::new(), planning);
+    let mut m = Mission::new(config(extra), ManualClock::new(), planning);
     let hb = Vehicle::new(Autopilot::Ardupilot).telemetry().remove(0);
     m.handle(Input::Mavlink(&hb));
     m
+}
+
+/// The mission hears a position 5 m up and `attitude`, both at its `time_boot_ms`.
+fn hear_pose(m: &mut Mission<ManualClock>, attitude: ATTITUDE_DATA) {
+    let p = rx(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+        time_boot_ms: attitude.time_boot_ms,
+        z: -5.0,
+        ..Default::default()
+    }));
+    let a = rx(MavMessage::ATTITUDE(attitude));
+    for r in [p, a] {
+        m.handle(Input::Mavlink(&r));
+    }
 }
 
 #[test]
@@ -59,18 +77,11 @@ fn frame_pose_is_interpolated_at_its_timestamp() {
 fn without_gimbal_reports_a_frame_is_posed_at_the_fixed_mount_or_not_at_all() {
     let mut m = heard_mission();
     for ms in [1000u32, 1100] {
-        let p = rx(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
-            time_boot_ms: ms,
-            z: -5.0,
-            ..Default::default()
-        }));
-        let a = rx(MavMessage::ATTITUDE(ATTITUDE_DATA {
+        let attitude = ATTITUDE_DATA {
             time_boot_ms: ms,
             ..Default::default()
-        }));
-        for r in [p, a] {
-            m.handle(Input::Mavlink(&r));
-        }
+        };
+        hear_pose(&mut m, attitude);
     }
     let mut camera = m.cfg.camera.clone();
     camera.fixed_pitch = Some(0.35);
@@ -85,28 +96,17 @@ fn without_gimbal_reports_a_frame_is_posed_at_the_fixed_mount_or_not_at_all() {
 /// attitude, lever arm and roll included, as `Mount::pose` composes them.
 #[test]
 fn a_body_mounted_camera_is_posed_with_the_bodys_roll_and_its_lever_arm() {
-    let cfg =
-        config("[camera.mount]\nattitude = \"body\"\noffset_m = [0.2, 0.0, 0.0]\npitch_deg = 10.0");
-    let frontier = Box::new(crate::planners::frontier(1));
-    let planning = PlannerWithFallback::new(PlannerName::Frontier, frontier, 0);
-    let mut m = Mission::new(cfg, ManualClock::new(), planning);
-    let hb = Vehicle::new(Autopilot::Ardupilot).telemetry().remove(0);
-    m.handle(Input::Mavlink(&hb));
+    let mut m = heard_mission_with(
+        "[camera.mount]\nattitude = \"body\"\noffset_m = [0.2, 0.0, 0.0]\npitch_deg = 10.0",
+    );
     for (ms, roll) in [(1000u32, 0.2f32), (1100, 0.4)] {
-        let p = rx(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
-            time_boot_ms: ms,
-            z: -5.0,
-            ..Default::default()
-        }));
-        let a = rx(MavMessage::ATTITUDE(ATTITUDE_DATA {
+        let attitude = ATTITUDE_DATA {
             time_boot_ms: ms,
             roll,
             yaw: core::f32::consts::FRAC_PI_2,
             ..Default::default()
-        }));
-        for r in [p, a] {
-            m.handle(Input::Mavlink(&r));
-        }
+        };
+        hear_pose(&mut m, attitude);
     }
     let posed = m.telemetry.pose_at(1_050_000, &m.cfg.camera).unwrap();
     let at = posed.frame.position;

@@ -93,6 +93,11 @@ bash scripts/deps.sh || failed+=("dependency arrows")
 phase "import cycles (scripts/imports.py)"
 python3 scripts/imports.py || failed+=("import cycles")
 
+# The core alone, with nothing that links std in its graph (as on a bare-metal target):
+# inside the workspace another crate's std can hide a call into it (f32::acos did).
+phase "the no_std core on its own (cargo check -p hestia-core)"
+cargo check -p hestia-core --locked || failed+=("no_std core")
+
 phase "rust tests"
 "${cargo_tests[@]}" || failed+=("rust tests")
 

@@ -3,6 +3,10 @@
 //! Visits, in order, every voxel whose interior the segment passes through, clipped to
 //! the grid. Work is bounded by `3 * G + 1` steps, whatever the input.
 
+mod bundle;
+
+pub use bundle::{Bundle, LANES};
+
 use crate::scene::{SceneBox, Vec3, Voxel};
 
 /// Iterator over the voxels a segment crosses. Build it with [`traverse`].

@@ -14,7 +14,7 @@ mod footprint;
 use thiserror::Error;
 
 use crate::camera::{CameraFrame, Intrinsics, IntrinsicsError};
-use crate::dda::{Origin, index_of};
+use crate::dda::{Bundle, Origin, index_of};
 use crate::grid::{
     FLAG_FRAME_CARVED, FLAG_FRAME_HIT, FLAG_OBSERVED, FLAG_SEEN_CLEAR, LOGODDS_CLAMP, LOGODDS_FREE,
     LOGODDS_HIT, LOGODDS_OCCUPIED, VoxelGrid, faces_seen_from,
@@ -219,6 +219,8 @@ impl<const G: usize> VoxelGrid<G> {
         // Marks are ORed, so the order rays are walked in does not matter.
         let flags = self.flags.as_flattened_mut().as_flattened_mut();
         let stats = &mut f.stats;
+        // The rays are walked in bundles; the last, part-filled one before returning.
+        let mut walks = Bundle::<G>::default();
         let mut rows = 0;
         while f.next_row < k.height && rows < max_rows {
             let v = f.next_row;
@@ -262,14 +264,12 @@ impl<const G: usize> VoxelGrid<G> {
                 }
                 // The walk marks the hit voxel carved too: a hit mark wins over a carve
                 // in `apply_frame`, so the hit voxel is excluded without a test per step.
-                let mut steps = 0u32;
-                f.origin.to::<G>(&end).for_each_index(|i| {
-                    flags[i] |= FLAG_FRAME_CARVED;
-                    steps += 1;
-                });
+                let steps = walks.push(f.origin.to::<G>(&end), flags, FLAG_FRAME_CARVED);
                 stats.voxel_steps = stats.voxel_steps.saturating_add(steps);
             }
         }
+        let steps = walks.flush(flags, FLAG_FRAME_CARVED);
+        stats.voxel_steps = stats.voxel_steps.saturating_add(steps);
         f.rows_done()
     }
 

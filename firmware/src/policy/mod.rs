@@ -35,6 +35,8 @@ use tract_onnx::prelude::{
 };
 use tract_onnx::tract_core::model::IntoRunnable as _;
 
+mod upper_state;
+
 /// Largest model file accepted (the Pi budget is 10 MB; leave headroom).
 pub const MAX_MODEL_BYTES: usize = 64 << 20;
 /// Most elements one initializer may declare: a whole largest file of f32s.
@@ -331,6 +333,8 @@ fn build_plan(proto: &ModelProto) -> Result<Arc<TypedRunnableModel>, PolicyError
             model.into_optimized()?.into_runnable()
         },
     ));
+    // Optimising runs kernels too (constant folding).
+    upper_state::clear();
     match built {
         Ok(Ok(plan)) => Ok(plan),
         Ok(Err(e)) => Err(PolicyError::Tract(format!("{e:#}"))),
@@ -430,7 +434,9 @@ impl PolicyModel {
                     .map_err(inf)?
             ),
         ];
-        let out = catch_unwind(AssertUnwindSafe(|| self.plan.run(inputs)))
+        let out = catch_unwind(AssertUnwindSafe(|| self.plan.run(inputs)));
+        upper_state::clear();
+        let out = out
             .map_err(|p| PolicyError::Inference(panic_message(p)))?
             .map_err(inf)?;
         let output = |i: usize, len: usize| -> Result<Vec<f32>, PolicyError> {

@@ -169,7 +169,7 @@ pub fn same_view(earlier: &CameraPose, position: &Vec3, forward: &Vec3) -> bool 
 
 fn angle(a: &Vec3, b: &Vec3) -> f32 {
     let c = a.dot(b) / (a.norm() * b.norm()).max(f32::EPSILON);
-    c.clamp(-1.0, 1.0).acos()
+    libm::acosf(c.clamp(-1.0, 1.0))
 }
 
 #[cfg(test)]

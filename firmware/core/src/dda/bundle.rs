@@ -1,0 +1,277 @@
+//! Many walks stepped side by side: fusion's inner loop.
+//!
+//! One walk's step is a chain of compares and selects whose axis the branch predictor
+//! cannot guess (it missed about every other step, most of fusion's time). [`LANES`]
+//! walks in lanes step with no branch but "is any lane left", and the compiler
+//! vectorises the lanes. Each lane steps exactly as [`Traversal`] does (the same
+//! operations on the same values), so the voxels visited are the same (tested).
+
+use super::Traversal;
+
+/// Walks stepped side by side (two quads of lanes).
+pub const LANES: usize = 8;
+
+/// Walks queued until there are [`LANES`] of them, then stepped together, setting a bit
+/// in every voxel they visit. Fusion's rays, whose order does not matter: the bits are
+/// per frame, and a voxel marked twice is marked once.
+#[derive(Debug, Clone)]
+pub struct Bundle<const G: usize> {
+    queued: [Traversal<G>; LANES],
+    len: usize,
+}
+
+impl<const G: usize> Default for Bundle<G> {
+    fn default() -> Self {
+        Self {
+            queued: core::array::from_fn(|_| Traversal::empty()),
+            len: 0,
+        }
+    }
+}
+
+/// Four lanes, element by element. Plain arrays with one tiny function per operation:
+/// LLVM packs each into one SSE2 or NEON instruction, with no `unsafe` and no
+/// per-target code.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(16))]
+struct U4([u32; 4]);
+
+impl U4 {
+    const fn splat(v: u32) -> Self {
+        Self([v; 4])
+    }
+    #[inline(always)]
+    fn zip(self, o: Self, f: impl Fn(u32, u32) -> u32) -> Self {
+        Self(core::array::from_fn(|i| f(self.0[i], o.0[i])))
+    }
+    #[inline(always)]
+    fn and(self, o: Self) -> Self {
+        self.zip(o, |a, b| a & b)
+    }
+    #[inline(always)]
+    fn or(self, o: Self) -> Self {
+        self.zip(o, |a, b| a | b)
+    }
+    /// `self & !o`.
+    #[inline(always)]
+    fn and_not(self, o: Self) -> Self {
+        self.zip(o, |a, b| a & !b)
+    }
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        self.zip(o, u32::wrapping_add)
+    }
+    #[inline(always)]
+    fn sub(self, o: Self) -> Self {
+        self.zip(o, u32::wrapping_sub)
+    }
+    /// All ones where `self` is 0, else 0.
+    #[inline(always)]
+    fn is_zero(self) -> Self {
+        self.zip(self, |a, _| 0u32.wrapping_sub(u32::from(a == 0)))
+    }
+    /// `a` where the mask `self` is all ones, `b` where it is 0.
+    #[inline(always)]
+    fn select(self, a: Self, b: Self) -> Self {
+        a.and(self).or(b.and_not(self))
+    }
+    #[inline(always)]
+    fn any(self) -> bool {
+        (self.0[0] | self.0[1] | self.0[2] | self.0[3]) != 0
+    }
+}
+
+/// Four f32 lanes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(16))]
+struct F4([f32; 4]);
+
+impl F4 {
+    /// All ones where `self <= o`, else 0 (false for a NaN, as `<=` is).
+    #[inline(always)]
+    fn le(self, o: Self) -> U4 {
+        U4(core::array::from_fn(|i| {
+            0u32.wrapping_sub(u32::from(self.0[i] <= o.0[i]))
+        }))
+    }
+    #[inline(always)]
+    fn add(self, o: Self) -> Self {
+        Self(core::array::from_fn(|i| self.0[i] + o.0[i]))
+    }
+    #[inline(always)]
+    fn bits(self) -> U4 {
+        U4(self.0.map(f32::to_bits))
+    }
+    #[inline(always)]
+    fn from_bits(u: U4) -> Self {
+        Self(u.0.map(f32::from_bits))
+    }
+}
+
+/// Four walks' state ([`Traversal`]'s fields, lane by lane).
+#[derive(Debug, Clone, Copy)]
+struct Quad {
+    index: U4,
+    stride: [U4; 3],
+    room: U4,
+    t: [F4; 3],
+    dt: [F4; 3],
+    t_end: F4,
+    /// All ones while the lane's walk goes on.
+    live: U4,
+    /// 1 in lanes holding a walk of their own (the others repeat one, uncounted).
+    counted: U4,
+}
+
+impl Quad {
+    /// Moves every live lane to its next voxel: [`Traversal::advance`] with masks for
+    /// branches. `false` when no lane is left.
+    #[inline(always)]
+    fn step(&mut self) -> bool {
+        let [tx, ty, tz] = self.t;
+        let mx = tx.le(ty).and(tx.le(tz));
+        let my = ty.le(tz).and_not(mx);
+        let mz = U4::splat(!0).and_not(mx.or(my));
+        let pick = |v: [U4; 3]| v[0].and(mx).or(v[1].and(my)).or(v[2].and(mz));
+        let t = F4::from_bits(pick(self.t.map(F4::bits)));
+        let dt = F4::from_bits(pick(self.dt.map(F4::bits)));
+        let stride = pick(self.stride);
+        // `!(t >= t_end)`, as the scalar walk tests it.
+        let go = self.live.and_not(self.t_end.le(t));
+        let next = t.add(dt).bits();
+        let room = self.room.sub(
+            mx.and(U4::splat(1))
+                .or(my.and(U4::splat(1 << 8)))
+                .or(mz.and(U4::splat(1 << 16))),
+        );
+        let moved = go.and(room.and(U4::splat(0x0080_8080)).is_zero());
+        for (t, m) in self.t.iter_mut().zip([mx, my, mz]) {
+            *t = F4::from_bits(go.and(m).select(next, t.bits()));
+        }
+        self.room = go.select(room, self.room);
+        self.index = self.index.add(stride.and(moved));
+        self.live = moved;
+        moved.any()
+    }
+}
+
+impl<const G: usize> Bundle<G> {
+    /// Queues `walk`. When the bundle fills, walks everything queued, setting `bit` in
+    /// `flags[i]` for every flat index `i` visited; returns the voxels visited then (as
+    /// many as [`Traversal::for_each_index`] would visit), else 0.
+    ///
+    /// # Panics
+    ///
+    /// If `flags` is shorter than `G^3` (a bug: it is the grid's).
+    #[inline]
+    pub fn push(&mut self, walk: Traversal<G>, flags: &mut [u8], bit: u8) -> u32 {
+        self.queued[self.len] = walk;
+        self.len += 1;
+        if self.len == LANES {
+            self.flush(flags, bit)
+        } else {
+            0
+        }
+    }
+
+    /// Walks whatever is queued (see [`Bundle::push`]) and empties the queue.
+    pub fn flush(&mut self, flags: &mut [u8], bit: u8) -> u32 {
+        let n = core::mem::take(&mut self.len);
+        let queued = &self.queued[..n];
+        let Some(first) = queued.iter().position(|w| !w.done) else {
+            return 0;
+        };
+        let flags = &mut flags[..G * G * G];
+        let mut quads = [0, 1].map(|q| {
+            let lane = |l: usize| -> (&Traversal<G>, u32) {
+                // A lane with no walk of its own repeats one that has: its marks are
+                // marks already made.
+                match queued.get(4 * q + l) {
+                    Some(w) if !w.done => (w, 1),
+                    _ => (&queued[first], 0),
+                }
+            };
+            let w: [(&Traversal<G>, u32); 4] = core::array::from_fn(lane);
+            // Flat indices and strides of a grid of at most 128^3 fit 32 bits.
+            let u = |f: &dyn Fn(&Traversal<G>) -> u32| U4(w.map(|(w, _)| f(w)));
+            let f = |f: &dyn Fn(&Traversal<G>) -> f32| F4(w.map(|(w, _)| f(w)));
+            Quad {
+                index: u(&|w| w.index as u32),
+                stride: [0, 1, 2].map(|ax| u(&|w| w.stride[ax] as u32)),
+                room: u(&|w| w.room),
+                t: [0, 1, 2].map(|ax| f(&|w| w.t[ax])),
+                dt: [0, 1, 2].map(|ax| f(&|w| w.dt[ax])),
+                t_end: f(&|w| w.t_end),
+                live: U4::splat(!0),
+                counted: U4(w.map(|(_, c)| c)),
+            }
+        });
+        let mut visits = 0u32;
+        // Every walk is bounded by the same count of visits (`Traversal::remaining`).
+        for _ in 0..3 * G + 1 {
+            for q in &quads {
+                for l in 0..4 {
+                    // A lane that has finished still holds the last voxel it visited.
+                    flags[q.index.0[l] as usize] |= bit;
+                }
+                visits += q.counted.and(q.live).0.iter().sum::<u32>();
+            }
+            let [a, b] = &mut quads;
+            if !(a.step() | b.step()) {
+                break;
+            }
+        }
+        visits
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dda::Origin;
+    use crate::scene::Vec3;
+
+    /// The bundle marks exactly the voxels the walks visit one by one, and counts the
+    /// visits the same, whatever mix of walks it holds (empty ones, a part-filled last
+    /// bundle, walks from outside the grid and along boundaries).
+    #[test]
+    fn a_bundle_marks_what_its_walks_visit() {
+        const G: usize = 20;
+        let mut rng = crate::rng::SplitMix64::new(3);
+        for case in 0..400 {
+            let mut a = Vec3::new(
+                rng.range(-4.0, 24.0),
+                rng.range(-4.0, 24.0),
+                rng.range(-4.0, 24.0),
+            );
+            if case % 3 == 0 {
+                a.x = libm::floorf(a.x);
+            }
+            let origin = Origin::new::<G>(&a);
+            let (mut want, mut got) = ([0u8; G * G * G], [0u8; G * G * G]);
+            let (mut want_visits, mut got_visits) = (0, 0);
+            let mut bundle = Bundle::<G>::default();
+            for ray in 0..(case % 37) {
+                let mut b = Vec3::new(
+                    rng.range(-30.0, 50.0),
+                    rng.range(-30.0, 50.0),
+                    rng.range(-30.0, 50.0),
+                );
+                if ray % 5 == 0 {
+                    b.z = a.z;
+                }
+                if ray % 7 == 0 {
+                    b = a; // an empty walk
+                }
+                origin.to::<G>(&b).for_each_index(|i| {
+                    want[i] |= 4;
+                    want_visits += 1;
+                });
+                got_visits += bundle.push(origin.to::<G>(&b), &mut got, 4);
+            }
+            got_visits += bundle.flush(&mut got, 4);
+            assert_eq!(got_visits, want_visits, "case {case}");
+            assert!(got == want, "case {case}: different voxels marked");
+        }
+    }
+}

@@ -5,7 +5,7 @@
 
 mod bundle;
 
-pub use bundle::{Bundle, LANES};
+pub use bundle::{Bundle, LANES, find_each};
 
 use crate::scene::{SceneBox, Vec3, Voxel};
 

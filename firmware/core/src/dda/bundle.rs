@@ -16,15 +16,18 @@ pub const LANES: usize = 8;
 /// per frame, and a voxel marked twice is marked once.
 #[derive(Debug, Clone)]
 pub struct Bundle<const G: usize> {
-    queued: [Traversal<G>; LANES],
+    lanes: [Quad; 2],
+    /// Lanes filled; the first walk queued, to fill the rest of a part-full bundle.
     len: usize,
+    first: Traversal<G>,
 }
 
 impl<const G: usize> Default for Bundle<G> {
     fn default() -> Self {
         Self {
-            queued: core::array::from_fn(|_| Traversal::empty()),
+            lanes: [Quad::EMPTY; 2],
             len: 0,
+            first: Traversal::empty(),
         }
     }
 }
@@ -120,10 +123,38 @@ struct Quad {
     /// All ones while the lane's walk goes on.
     live: U4,
     /// 1 in lanes holding a walk of their own (the others repeat one, uncounted).
-    counted: U4,
+    own: U4,
 }
 
 impl Quad {
+    const EMPTY: Self = Self {
+        index: U4::splat(0),
+        stride: [U4::splat(0); 3],
+        room: U4::splat(0),
+        t: [F4([0.0; 4]); 3],
+        dt: [F4([0.0; 4]); 3],
+        t_end: F4([0.0; 4]),
+        live: U4::splat(!0),
+        own: U4::splat(0),
+    };
+
+    /// Puts walk `w` (one that visits something) in lane `l`; `own`: 1, or 0 for a lane
+    /// that repeats another's walk.
+    #[inline(always)]
+    fn set<const G: usize>(&mut self, l: usize, w: &Traversal<G>, own: u32) {
+        // Flat indices and strides of a grid of at most 128^3 fit 32 bits.
+        self.index.0[l] = w.index as u32;
+        for ax in 0..3 {
+            self.stride[ax].0[l] = w.stride[ax] as u32;
+            self.t[ax].0[l] = w.t[ax];
+            self.dt[ax].0[l] = w.dt[ax];
+        }
+        self.room.0[l] = w.room;
+        self.t_end.0[l] = w.t_end;
+        self.live.0[l] = !0;
+        self.own.0[l] = own;
+    }
+
     /// Moves every live lane to its next voxel: [`Traversal::advance`] with masks for
     /// branches. `false` when no lane is left.
     #[inline(always)]
@@ -165,7 +196,13 @@ impl<const G: usize> Bundle<G> {
     /// If `flags` is shorter than `G^3` (a bug: it is the grid's).
     #[inline]
     pub fn push(&mut self, walk: Traversal<G>, flags: &mut [u8], bit: u8) -> u32 {
-        self.queued[self.len] = walk;
+        if walk.done {
+            return 0;
+        }
+        if self.len == 0 {
+            self.first = walk.clone();
+        }
+        self.lanes[self.len / 4].set(self.len % 4, &walk, 1);
         self.len += 1;
         if self.len == LANES {
             self.flush(flags, bit)
@@ -177,52 +214,81 @@ impl<const G: usize> Bundle<G> {
     /// Walks whatever is queued (see [`Bundle::push`]) and empties the queue.
     pub fn flush(&mut self, flags: &mut [u8], bit: u8) -> u32 {
         let n = core::mem::take(&mut self.len);
-        let queued = &self.queued[..n];
-        let Some(first) = queued.iter().position(|w| !w.done) else {
+        if n == 0 {
             return 0;
-        };
+        }
+        // The empty lanes repeat the first walk: they mark voxels marked anyway.
+        for lane in n..LANES {
+            self.lanes[lane / 4].set(lane % 4, &self.first, 0);
+        }
+        let quads = &mut self.lanes;
         let flags = &mut flags[..G * G * G];
-        let mut quads = [0, 1].map(|q| {
-            let lane = |l: usize| -> (&Traversal<G>, u32) {
-                // A lane with no walk of its own repeats one that has: its marks are
-                // marks already made.
-                match queued.get(4 * q + l) {
-                    Some(w) if !w.done => (w, 1),
-                    _ => (&queued[first], 0),
-                }
-            };
-            let w: [(&Traversal<G>, u32); 4] = core::array::from_fn(lane);
-            // Flat indices and strides of a grid of at most 128^3 fit 32 bits.
-            let u = |f: &dyn Fn(&Traversal<G>) -> u32| U4(w.map(|(w, _)| f(w)));
-            let f = |f: &dyn Fn(&Traversal<G>) -> f32| F4(w.map(|(w, _)| f(w)));
-            Quad {
-                index: u(&|w| w.index as u32),
-                stride: [0, 1, 2].map(|ax| u(&|w| w.stride[ax] as u32)),
-                room: u(&|w| w.room),
-                t: [0, 1, 2].map(|ax| f(&|w| w.t[ax])),
-                dt: [0, 1, 2].map(|ax| f(&|w| w.dt[ax])),
-                t_end: f(&|w| w.t_end),
-                live: U4::splat(!0),
-                counted: U4(w.map(|(_, c)| c)),
-            }
-        });
         let mut visits = 0u32;
         // Every walk is bounded by the same count of visits (`Traversal::remaining`).
         for _ in 0..3 * G + 1 {
-            for q in &quads {
+            for q in quads.iter() {
                 for l in 0..4 {
-                    // A lane that has finished still holds the last voxel it visited.
+                    // A lane that has finished still holds the last voxel it visited:
+                    // marked again, without a branch.
                     flags[q.index.0[l] as usize] |= bit;
                 }
-                visits += q.counted.and(q.live).0.iter().sum::<u32>();
+                visits += q.own.and(q.live).0.iter().sum::<u32>();
             }
-            let [a, b] = &mut quads;
+            let [a, b] = quads;
             if !(a.step() | b.step()) {
                 break;
             }
         }
         visits
     }
+}
+
+/// For each of up to [`LANES`] walks, the first flat index at which `stop` holds
+/// (`None`: the walk ended first), as [`Traversal::find_index`] finds it; `stop` must be
+/// pure (it may be asked twice about a voxel). The planners' rays, which stop at the
+/// first voxel that blocks them.
+pub fn find_each<const G: usize>(
+    walks: &[Traversal<G>],
+    mut stop: impl FnMut(usize) -> bool,
+) -> [Option<usize>; LANES] {
+    let mut found = [None; LANES];
+    let Some(mut quads) = quads(walks) else {
+        return found;
+    };
+    for _ in 0..3 * G + 1 {
+        for (q, quad) in quads.iter_mut().enumerate() {
+            for l in 0..4 {
+                let i = quad.index.0[l] as usize;
+                if quad.live.0[l] != 0 && stop(i) {
+                    quad.live.0[l] = 0;
+                    if quad.own.0[l] != 0 {
+                        found[4 * q + l] = Some(i);
+                    }
+                }
+            }
+        }
+        let [a, b] = &mut quads;
+        if !(a.step() | b.step()) {
+            break;
+        }
+    }
+    found
+}
+
+/// The lanes of up to [`LANES`] walks, walk `l` in lane `l` (`None` when none visits
+/// anything). A lane with no walk of its own repeats one that has.
+fn quads<const G: usize>(walks: &[Traversal<G>]) -> Option<[Quad; 2]> {
+    let walks = &walks[..walks.len().min(LANES)];
+    let first = walks.iter().find(|w| !w.done)?;
+    let mut quads = [Quad::EMPTY; 2];
+    for lane in 0..LANES {
+        let (w, own) = match walks.get(lane) {
+            Some(w) if !w.done => (w, 1),
+            _ => (first, 0),
+        };
+        quads[lane / 4].set(lane % 4, w, own);
+    }
+    Some(quads)
 }
 
 #[cfg(test)]
@@ -272,6 +338,31 @@ mod tests {
             got_visits += bundle.flush(&mut got, 4);
             assert_eq!(got_visits, want_visits, "case {case}");
             assert!(got == want, "case {case}: different voxels marked");
+        }
+    }
+
+    /// Each walk of a bundle stops where it would stop alone.
+    #[test]
+    fn find_each_stops_each_walk_where_it_stops_alone() {
+        const G: usize = 20;
+        let mut rng = crate::rng::SplitMix64::new(9);
+        let mut blocked = [false; G * G * G];
+        for b in &mut blocked {
+            *b = rng.range(0.0, 1.0) < 0.04;
+        }
+        let mut point =
+            |lo: f32, hi: f32| Vec3::new(rng.range(lo, hi), rng.range(lo, hi), rng.range(lo, hi));
+        for case in 0..300 {
+            let origin = Origin::new::<G>(&point(-4.0, 24.0));
+            let walks: heapless::Vec<Traversal<G>, LANES> = (0..1 + case % LANES)
+                .map(|_| origin.to::<G>(&point(-30.0, 50.0)))
+                .collect();
+            let want: [Option<usize>; LANES] = core::array::from_fn(|l| {
+                walks
+                    .get(l)
+                    .and_then(|w| w.clone().find_index(|i| blocked[i]))
+            });
+            assert_eq!(find_each(&walks, |i| blocked[i]), want, "case {case}");
         }
     }
 }

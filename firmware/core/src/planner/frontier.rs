@@ -13,7 +13,7 @@ use heapless::Vec as HVec;
 
 use super::{PlanContext, PlanError, Planner, Viewpoint, check_viewpoint};
 use crate::camera::CameraPose;
-use crate::dda::{Origin, voxel_of};
+use crate::dda::{LANES, Origin, Traversal, find_each, voxel_of};
 use crate::grid::{Face, VoxelGrid, VoxelState, faces_seen_from};
 use crate::rng::SplitMix64;
 use crate::scene::{SceneBox, Vec3, Voxel, voxels};
@@ -126,18 +126,26 @@ impl<const G: usize> Frontier<G> {
         let reach = scene.extent().norm().min(k.max_range);
         let mut gain = Gain::default();
         let origin = Origin::new::<G>(&scene.to_grid::<G>(&pose.position));
-        for j in 0..n {
-            for i in 0..n {
-                let u = ((2 * i + 1) * k.width) / (2 * n);
-                let v = ((2 * j + 1) * k.height) / (2 * n);
-                let dir = (rot * k.pixel_ray(u, v)).normalize();
-                let end = scene.to_grid::<G>(&(pose.position + dir * reach));
-                // Each ray stops at its first occupied or unknown voxel.
-                let Some(i) = origin.to::<G>(&end).find_index(|i| {
-                    !matches!(grid.state_at(i), VoxelState::Free | VoxelState::Uncertain)
-                }) else {
-                    continue;
-                };
+        let blocks = |i| !matches!(grid.state_at(i), VoxelState::Free | VoxelState::Uncertain);
+        // The rays in bundles, each stopping at its first occupied or unknown voxel; what
+        // they stopped at is scored in the rays' order (the sum of ranges is a float's).
+        let mut rays = (0..n).flat_map(|j| (0..n).map(move |i| (i, j))).peekable();
+        while rays.peek().is_some() {
+            let walks: heapless::Vec<Traversal<G>, LANES> = rays
+                .by_ref()
+                .take(LANES)
+                .map(|(i, j)| {
+                    let u = ((2 * i + 1) * k.width) / (2 * n);
+                    let v = ((2 * j + 1) * k.height) / (2 * n);
+                    let dir = (rot * k.pixel_ray(u, v)).normalize();
+                    origin.to::<G>(&scene.to_grid::<G>(&(pose.position + dir * reach)))
+                })
+                .collect();
+            for i in find_each(&walks, blocks)
+                .into_iter()
+                .take(walks.len())
+                .flatten()
+            {
                 let stamp = &mut self.stamp.as_flattened_mut().as_flattened_mut()[i];
                 let fresh = *stamp != epoch;
                 *stamp = epoch;

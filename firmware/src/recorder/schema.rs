@@ -7,8 +7,10 @@ use foxglove::messages::{
     PoseInFrame, Quaternion, RawImage, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp,
     Vector3, VoxelGrid as FoxgloveGrid,
 };
+use hestia_core::camera::CameraFrame;
 use hestia_core::scene::voxels;
 use hestia_core::{CameraPose, Vec3, VoxelGrid, VoxelState};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion};
 
 use super::record::{Level, PlanRecord};
 use crate::camera_source::DepthFrame;
@@ -148,9 +150,26 @@ pub fn pose_in_frame(position: &Vec3, yaw: f32, pitch: f32, stamp: Timestamp) ->
     }
 }
 
-/// A camera pose in the scene frame.
-pub fn camera_pose(p: &CameraPose, stamp: Timestamp) -> PoseInFrame {
-    pose_in_frame(&p.position, p.yaw, p.pitch, stamp)
+/// The camera's pose in the scene frame: its full frame (a body-mounted camera's roll
+/// included), drawn as Foxglove draws a pose (x forward, y left, z up).
+pub fn camera_pose(f: &CameraFrame, stamp: Timestamp) -> PoseInFrame {
+    let r = f.rotation.cast::<f64>();
+    // The optical frame's columns are right, down, forward.
+    let drawn = Matrix3::from_columns(&[r.column(2).into_owned(), -r.column(0), -r.column(1)]);
+    let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(drawn));
+    PoseInFrame {
+        timestamp: Some(stamp),
+        frame_id: SCENE_FRAME.into(),
+        pose: Some(Pose {
+            position: Some(vector(&f.position)),
+            orientation: Some(Quaternion {
+                x: q.i,
+                y: q.j,
+                z: q.k,
+                w: q.w,
+            }),
+        }),
+    }
 }
 
 fn state_code(s: VoxelState) -> u8 {
@@ -319,5 +338,37 @@ pub fn log(t_ns: u64, level: Level, text: &str) -> Log {
         name: "hestia-firmware".into(),
         file: String::new(),
         line: 0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3 as V3;
+
+    fn drawn(q: &Quaternion) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q.w, q.x, q.y, q.z))
+    }
+
+    /// A level camera's pose is its yaw and pitch; a rolled one's is drawn rolled: its
+    /// x axis along the optical axis, its z axis against the image's down.
+    #[test]
+    fn the_camera_pose_is_drawn_with_the_frames_roll() {
+        let p = CameraPose::new(Vec3::new(1.0, 2.0, 3.0), 0.7, 0.4).unwrap();
+        let level = camera_pose(&CameraFrame::from(&p), Timestamp::default());
+        let q = drawn(&level.pose.unwrap().orientation.unwrap());
+        assert!(q.angle_to(&drawn(&orientation(0.7, 0.4))) < 1e-6);
+
+        let roll = nalgebra::Rotation3::from_axis_angle(&V3::z_axis(), 0.5);
+        let f = CameraFrame {
+            position: p.position,
+            rotation: p.rotation() * roll.matrix(),
+        };
+        let rolled = camera_pose(&f, Timestamp::default());
+        let q = drawn(&rolled.pose.unwrap().orientation.unwrap());
+        let r = f.rotation.cast::<f64>();
+        assert!((q * V3::x() - r.column(2)).norm() < 1e-6);
+        assert!((q * V3::z() + r.column(1)).norm() < 1e-6);
+        assert!((q * V3::z() - V3::z()).norm() > 0.1, "the roll is drawn");
     }
 }

@@ -150,7 +150,7 @@ impl MissionFile {
                 self.depth.log_with_meta(&depth, meta);
                 self.gray.log_with_meta(&gray, meta);
                 self.pose
-                    .log_with_meta(&schema::camera_pose(&pose.view, stamp), meta);
+                    .log_with_meta(&schema::camera_pose(&pose.frame, stamp), meta);
                 self.capture.log_with_meta(&json, meta);
                 self.grid.log_with_meta(&cells, meta);
                 self.path.push(pose.view.position);

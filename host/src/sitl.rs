@@ -74,6 +74,11 @@ pub struct SitlArgs {
     /// e.g. `--firmware-toml='[timeouts]' --firmware-toml='fly_s = 30'`.
     #[arg(long, allow_hyphen_values = true)]
     pub firmware_toml: Vec<String>,
+    /// The vehicle's camera: `paper` (the paper's ideal one), or a stereo camera's
+    /// resolution, field of view, range and depth errors (`d435`, `d455`, `oak-d`); the
+    /// firmware is configured with its intrinsics.
+    #[arg(long, default_value_t = hestia_sim::profile::CameraProfile::Paper)]
+    pub camera: hestia_sim::profile::CameraProfile,
     /// Fail unless the final face coverage reaches this.
     #[arg(long, default_value_t = 0.0)]
     pub min_coverage: f32,
@@ -422,6 +427,7 @@ pub fn run(a: &SitlArgs) -> Result<bool> {
         model,
         views: a.views,
         firmware_toml: a.firmware_toml.clone(),
+        camera: a.camera,
         serve: a.serve.then_some(a.gcs_port),
         key: a.key.clone(),
     })?;

@@ -166,9 +166,14 @@ pub struct TrainArgs {
     /// Side of the label renders, pixels.
     #[arg(long, default_value_t = hestia_train::sim_env::DEFAULT_LABEL_SIZE)]
     pub label_size: u32,
-    /// Side of the fused camera, pixels (the vehicle fuses 300).
+    /// Side of the fused camera, pixels (the vehicle fuses 300); the paper's camera only.
     #[arg(long, default_value_t = 300)]
     pub render_size: u32,
+    /// The camera the episodes are flown with: `paper`, or a stereo camera's resolution,
+    /// field of view, range and depth errors (`d435`, `d455`, `oak-d`); the reward is
+    /// measured with the exact camera either way.
+    #[arg(long, default_value_t = hestia_sim::profile::CameraProfile::Paper)]
+    pub camera: hestia_sim::profile::CameraProfile,
     /// The tiny test network.
     #[arg(long)]
     pub tiny: bool,
@@ -230,7 +235,9 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     }
     let data = data.join(" + ");
     eprintln!("loading {} training objects ...", sources.len());
-    let mut env_cfg = EnvConfig::with_sizes(args.render_size, cfg.policy.image_size);
+    let mut env_cfg =
+        EnvConfig::with_sizes(args.render_size, cfg.policy.image_size).with_camera(args.camera);
+    // `with_camera` leaves the exact camera the reward is measured with at the paper's.
     env_cfg.max_images = args.views;
     let mix = EpisodeMix {
         budget: args.views,

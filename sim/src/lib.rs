@@ -12,6 +12,7 @@ pub mod metrics;
 pub mod oracle;
 pub mod placement;
 pub mod procedural;
+pub mod profile;
 pub mod recon;
 pub mod render;
 pub mod spatial;

@@ -21,8 +21,10 @@
 //! `yaw / pi`, and `H` mapped like z. One normalisation everywhere: training,
 //! evaluation and flight.
 //!
-//! **Image** `[1, h, w]` f32 in [0, 1]: grayscale, resized from the camera image by
-//! bilinear sampling at pixel centres; non-finite source pixels read as 0.
+//! **Image** `[1, h, w]` f32 in [0, 1]: grayscale, as the contract's camera (the paper's,
+//! 82 degrees square, at `w x h`) would have seen it: each pixel's ray sampled bilinearly
+//! in the camera's image, 0 outside the camera's field of view; non-finite source pixels
+//! read as 0. The paper's camera's image is resized at pixel centres.
 //!
 //! **Candidates** `[CANDIDATES, CANDIDATE_FEATURES]` f32: the flyable viewpoints the
 //! policy's head scores (sampled by `planner::candidates`), one row each, padded with
@@ -49,7 +51,7 @@ use core::f32::consts::{FRAC_PI_2, PI};
 
 use thiserror::Error;
 
-use crate::camera::{CameraPose, ImageView};
+use crate::camera::{CameraPose, ImageView, Intrinsics};
 use crate::grid::VoxelGrid;
 use crate::scene::{SceneBox, Vec3, voxels};
 
@@ -138,27 +140,22 @@ pub struct ObservationBuffers<'a> {
 }
 
 /// Writes the whole observation of a planning state: the grid, the camera `pose` and
-/// the maximum flyable height `h`, and the camera's grayscale image (`None`: a platform
-/// without one; the policy sees black). The trainer, the simulator and the onboard
-/// program all call this, so the three cannot drift apart.
+/// the maximum flyable height `h`, and the grayscale image `camera` took (`None`: a
+/// platform without one; the policy sees black), as the contract's camera would have
+/// seen it ([`write_camera_image`]). The trainer, the simulator and the onboard program
+/// all call this, so the three cannot drift apart.
 pub fn write_observation<const G: usize>(
     grid: &VoxelGrid<G>,
     pose: &CameraPose,
     h: f32,
+    camera: &Intrinsics,
     gray: Option<ImageView<'_>>,
     out: ObservationBuffers<'_>,
 ) -> Result<(), ObservationError> {
     write_grid_tensor(grid, out.grid)?;
     write_pose_vector(grid.scene(), pose, h, out.pose);
     match gray {
-        Some(g) => write_image(
-            g.data,
-            g.width,
-            g.height,
-            out.image,
-            out.image_width,
-            out.image_height,
-        ),
+        Some(g) => write_camera_image(camera, &g, out.image, out.image_width, out.image_height),
         None => {
             check_len(out.image_width * out.image_height, out.image.len())?;
             out.image.fill(0.0);
@@ -261,6 +258,55 @@ pub fn write_candidate(scene: &SceneBox, c: &CandidateStats, out: &mut [f32; CAN
     ];
 }
 
+/// The contract's camera for a policy image of `width x height`: the paper's, 82 degrees
+/// square, whatever camera took the picture.
+pub fn contract_camera(width: usize, height: usize) -> Intrinsics {
+    Intrinsics::default().scaled(width as u32, height as u32)
+}
+
+/// Writes `gray`, taken by `camera`, into `dst` (`[1, dst_h, dst_w]`) as the contract's
+/// camera ([`contract_camera`]) would have seen it: each pixel's ray sampled bilinearly in
+/// the source, 0 (no return) where it falls outside the camera's field of view, values
+/// clamped to [0, 1]. A camera with the contract's field of view is resized by
+/// [`write_image`], bit for bit.
+pub fn write_camera_image(
+    camera: &Intrinsics,
+    gray: &ImageView<'_>,
+    dst: &mut [f32],
+    dst_w: usize,
+    dst_h: usize,
+) -> Result<(), ObservationError> {
+    let (src_w, src_h) = (gray.width, gray.height);
+    if src_w == 0 || src_h == 0 || dst_w == 0 || dst_h == 0 {
+        return Err(ObservationError::EmptyImage);
+    }
+    // The camera as it took this image (an image smaller than the intrinsics' is scaled).
+    let k = camera.scaled(src_w as u32, src_h as u32);
+    let pinhole = |k: &Intrinsics| (k.fx, k.fy, k.cx, k.cy);
+    if pinhole(&k) == pinhole(&contract_camera(src_w, src_h)) {
+        return write_image(gray.data, src_w, src_h, dst, dst_w, dst_h);
+    }
+    check_len(src_w * src_h, gray.data.len())?;
+    check_len(dst_w * dst_h, dst.len())?;
+    let c = contract_camera(dst_w, dst_h);
+    // Source pixel coordinates (pixel centres at whole numbers) of a contract pixel's ray.
+    let along =
+        |i: usize, cc: f32, cf: f32, kc: f32, kf: f32| kf * ((i as f32 + 0.5 - cc) / cf) + kc - 0.5;
+    let inside = |f: f32, n: usize| (-0.5..=n as f32 - 0.5).contains(&f);
+    for y in 0..dst_h {
+        let fy = along(y, c.cy, c.fy, k.cy, k.fy);
+        for x in 0..dst_w {
+            let fx = along(x, c.cx, c.fx, k.cx, k.fx);
+            dst[y * dst_w + x] = if inside(fx, src_w) && inside(fy, src_h) {
+                bilinear(gray.data, src_w, src_h, fx, fy)
+            } else {
+                0.0
+            };
+        }
+    }
+    Ok(())
+}
+
 /// Resizes a row-major grayscale image (`src_w x src_h`, values nominally in [0, 1])
 /// into `dst` (`[1, dst_h, dst_w]`) by bilinear sampling at pixel centres, clamping to
 /// [0, 1]. Equal sizes copy (clamped).
@@ -277,32 +323,38 @@ pub fn write_image(
     }
     check_len(src_w * src_h, src.len())?;
     check_len(dst_w * dst_h, dst.len())?;
+    let sx = src_w as f32 / dst_w as f32;
+    let sy = src_h as f32 / dst_h as f32;
+    for y in 0..dst_h {
+        let fy = (y as f32 + 0.5) * sy - 0.5;
+        for x in 0..dst_w {
+            let fx = (x as f32 + 0.5) * sx - 0.5;
+            dst[y * dst_w + x] = bilinear(src, src_w, src_h, fx, fy);
+        }
+    }
+    Ok(())
+}
+
+/// `src` (`w x h`, row-major) sampled bilinearly at pixel coordinates `(fx, fy)` (pixel
+/// centres at whole numbers; clamped to the image), its values clamped to [0, 1] and
+/// non-finite ones read as 0.
+fn bilinear(src: &[f32], w: usize, h: usize, fx: f32, fy: f32) -> f32 {
     let px = |x: usize, y: usize| {
-        let v = src[y * src_w + x];
+        let v = src[y * w + x];
         if v.is_finite() {
             v.clamp(0.0, 1.0)
         } else {
             0.0
         }
     };
-    let sx = src_w as f32 / dst_w as f32;
-    let sy = src_h as f32 / dst_h as f32;
-    for y in 0..dst_h {
-        let fy = ((y as f32 + 0.5) * sy - 0.5).clamp(0.0, (src_h - 1) as f32);
-        let y0 = fy as usize;
-        let y1 = (y0 + 1).min(src_h - 1);
-        let wy = fy - y0 as f32;
-        for x in 0..dst_w {
-            let fx = ((x as f32 + 0.5) * sx - 0.5).clamp(0.0, (src_w - 1) as f32);
-            let x0 = fx as usize;
-            let x1 = (x0 + 1).min(src_w - 1);
-            let wx = fx - x0 as f32;
-            let top = px(x0, y0) * (1.0 - wx) + px(x1, y0) * wx;
-            let bot = px(x0, y1) * (1.0 - wx) + px(x1, y1) * wx;
-            dst[y * dst_w + x] = top * (1.0 - wy) + bot * wy;
-        }
-    }
-    Ok(())
+    let fx = fx.clamp(0.0, (w - 1) as f32);
+    let fy = fy.clamp(0.0, (h - 1) as f32);
+    let (x0, y0) = (fx as usize, fy as usize);
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (wx, wy) = (fx - x0 as f32, fy - y0 as f32);
+    let top = px(x0, y0) * (1.0 - wx) + px(x1, y0) * wx;
+    let bot = px(x0, y1) * (1.0 - wx) + px(x1, y1) * wx;
+    top * (1.0 - wy) + bot * wy
 }
 
 #[cfg(test)]
@@ -351,5 +403,67 @@ mod tests {
         let mut one = [0.0f32; 1];
         write_image(&src, 2, 2, &mut one, 1, 1).unwrap();
         assert!((one[0] - 0.5).abs() < 1e-6);
+    }
+
+    /// The paper's camera, at any size, is resized as before, bit for bit.
+    #[test]
+    fn the_contract_camera_image_is_resized_as_before() {
+        let src: [f32; 36] = core::array::from_fn(|i| (i * 7 % 11) as f32 / 10.0);
+        let gray = ImageView {
+            width: 6,
+            height: 6,
+            data: &src,
+        };
+        let k = Intrinsics::default().scaled(6, 6);
+        for n in [6, 4, 9] {
+            let (mut a, mut b) = ([0.0f32; 81], [0.0f32; 81]);
+            write_image(&src, 6, 6, &mut a[..n * n], n, n).unwrap();
+            write_camera_image(&k, &gray, &mut b[..n * n], n, n).unwrap();
+            assert_eq!(a, b, "{n}");
+        }
+    }
+
+    /// A camera wider and flatter than the contract's (a D435's 90 x 59 degrees): what the
+    /// contract sees above and below its field of view is no return, the rest is the
+    /// camera's image where the rays point.
+    #[test]
+    fn another_camera_is_resampled_through_the_contracts_rays() {
+        let k = Intrinsics {
+            width: 212,
+            height: 120,
+            fx: 106.0,
+            fy: 106.0,
+            cx: 106.0,
+            cy: 60.0,
+            ..Intrinsics::default()
+        };
+        // Brightness is the ray's slope right: u = cx + fx * slope.
+        let src: heapless::Vec<f32, { 212 * 120 }> = (0..212 * 120)
+            .map(|i| ((i % 212) as f32 + 0.5 - 106.0) / 106.0 * 0.5 + 0.5)
+            .collect();
+        let gray = ImageView {
+            width: 212,
+            height: 120,
+            data: &src,
+        };
+        let mut dst = [0.0f32; 30 * 30];
+        write_camera_image(&k, &gray, &mut dst, 30, 30).unwrap();
+        let c = contract_camera(30, 30);
+        for y in 0..30 {
+            let slope_y = (y as f32 + 0.5 - c.cy) / c.fy;
+            for x in 0..30 {
+                let slope_x = (x as f32 + 0.5 - c.cx) / c.fx;
+                let v = dst[y * 30 + x];
+                if slope_y.abs() > 60.0 / 106.0 {
+                    assert_eq!(v, 0.0, "({x}, {y}) is outside the camera's view");
+                } else if slope_y.abs() < 58.0 / 106.0 {
+                    assert!((v - (slope_x * 0.5 + 0.5)).abs() < 2e-3, "({x}, {y}): {v}");
+                }
+            }
+        }
+        assert!(
+            dst.iter().filter(|&&v| v == 0.0).count() >= 2 * 30,
+            "rows cut"
+        );
     }
 }

@@ -537,8 +537,15 @@ impl<const G: usize> PolicyPlanner<G> {
             image_width: s,
             image_height: s,
         };
-        write_observation(ctx.grid, &ctx.pose, ctx.limits.max_height, ctx.image, out)
-            .map_err(PlanError::failed)?;
+        write_observation(
+            ctx.grid,
+            &ctx.pose,
+            ctx.limits.max_height,
+            &ctx.intrinsics,
+            ctx.image,
+            out,
+        )
+        .map_err(PlanError::failed)?;
         self.model
             .run(
                 &self.grid_buf,

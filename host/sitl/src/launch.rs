@@ -30,6 +30,7 @@ pub use hestia_report::Report as FirmwareReport;
 
 use crate::{firmware_toml, vehicle_flags, with_lines};
 use hestia_sim::dataset::SceneArgs;
+use hestia_sim::profile::CameraProfile;
 use hestia_sim::vehicle::{Crash, Flavour, Report, VehicleEvent};
 
 /// How long the vehicle may take to load its scene and bind its ports.
@@ -65,6 +66,9 @@ pub struct SitlOptions {
     pub views: usize,
     /// More lines for the firmware's config, after the `[planner]` keys.
     pub firmware_toml: Vec<String>,
+    /// The simulated camera: the vehicle renders and degrades its frames
+    /// (`--camera-profile`) and the firmware's `[camera.intrinsics]` are its.
+    pub camera: CameraProfile,
     /// Serve mode: the vehicle's ground-station UDP port on loopback (0: a free one), and
     /// the firmware started idle, without `--start`. `None`: a scripted run.
     pub serve: Option<u16>,
@@ -73,6 +77,26 @@ pub struct SitlOptions {
     /// autopilot's telemetry signed, and the mock's is not), which [`Sitl::connect`]
     /// then names.
     pub key: Option<PathBuf>,
+}
+
+/// The firmware's `[camera.intrinsics]` for a simulated camera (none for the paper's:
+/// the config's default).
+fn camera_lines(camera: CameraProfile) -> Vec<String> {
+    if camera == CameraProfile::Paper {
+        return Vec::new();
+    }
+    let k = camera.intrinsics();
+    vec![
+        "[camera.intrinsics]".into(),
+        format!("width = {}", k.width),
+        format!("height = {}", k.height),
+        format!("fx = {:?}", k.fx),
+        format!("fy = {:?}", k.fy),
+        format!("cx = {:?}", k.cx),
+        format!("cy = {:?}", k.cy),
+        format!("min_range = {:?}", k.min_range),
+        format!("max_range = {:?}", k.max_range),
+    ]
 }
 
 /// Simulated seconds a serving vehicle runs for at most: a served pair runs until it is
@@ -381,7 +405,8 @@ fn spawn_vehicle(o: &SitlOptions) -> Result<(Proc, Receiver<VehicleEvent>, Crash
             .into_iter()
             .filter(|f| !gives(&o.vehicle_args, f)),
     )
-    .args(o.scene.to_flags());
+    .args(o.scene.to_flags())
+    .arg(format!("--camera-profile={}", o.camera));
     if let Some(port) = o.serve {
         cmd.arg(format!("--gcs=127.0.0.1:{port}"));
         // The caller's own time limit stands (clap refuses a flag given twice).
@@ -465,6 +490,7 @@ fn spawn_firmware(
         &o.firmware_toml,
     )?;
     let toml = with_lines(&toml, &keyed)?;
+    let toml = with_lines(&toml, &camera_lines(o.camera))?;
     std::fs::write(&config, toml).with_context(|| format!("writing {}", config.display()))?;
     let log = std::fs::File::create(o.dir.join("firmware.log"))?;
     let mut cmd = Command::new(&o.firmware_bin);

@@ -3,6 +3,7 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use hestia_sim::placement::{EVAL_POSITIONS, Placement};
+use hestia_sim::profile::CameraProfile;
 use std::path::PathBuf;
 
 /// Arguments of `hestia bench`.
@@ -64,6 +65,11 @@ pub struct BenchArgs {
     /// Fusion pixel stride (1 = every pixel, as in the paper).
     #[arg(long, default_value_t = 1)]
     pub stride: u32,
+    /// The planner's camera: `paper` (the paper's ideal one), or a stereo camera's
+    /// resolution, field of view, range and depth errors: `d435`, `d455`, `oak-d`. The
+    /// coverage is always measured with the exact metric camera.
+    #[arg(long, default_value_t = CameraProfile::Paper)]
+    pub camera: CameraProfile,
     /// Voxel of each episode's reconstruction (a TSDF of its captures, scored against the
     /// truth mesh at 5 and 2 cm), metres; truncation 4 voxels.
     #[arg(long, default_value_t = 0.02)]

@@ -140,14 +140,15 @@ fn write_header(s: &mut String, results: &Results) -> std::fmt::Result {
     writeln!(s, "Command: `{}`  ", results.command)?;
     writeln!(
         s,
-        "Seed {}, {} views, {} repetitions, {} episodes, wall time {:.0} s. CR is the \
-         headline coverage on the {} m evaluation grid (z >= 1 m); `cr_1m` is the paper's \
-         1 m grid. Means are per mesh first, then over meshes.\n",
+        "Seed {}, {} views, {} repetitions, {} episodes, wall time {:.0} s, the planner's \
+         camera `{}`. CR is the headline coverage on the {} m evaluation grid (z >= 1 m); \
+         `cr_1m` is the paper's 1 m grid. Means are per mesh first, then over meshes.\n",
         results.seed,
         results.views,
         results.seeds,
         results.episodes.len(),
         results.wall_s,
+        results.camera,
         results.eval_resolution
     )?;
     if !results.excluded.is_empty() {

@@ -193,7 +193,8 @@ fn env_config(args: &BenchArgs) -> Result<EnvConfig> {
             ..d.camera.scaled(args.eval_size, args.eval_size)
         },
         ..d
-    })
+    }
+    .with_camera(args.camera))
 }
 
 /// Every (mesh, position) placement, mesh-major.
@@ -282,6 +283,7 @@ fn assemble(
         seeds: args.seeds,
         eval_resolution: args.eval_resolution,
         recon_voxel_m: (!args.no_recon).then_some(args.recon_voxel),
+        camera: args.camera.name().to_string(),
         baseline: args.baseline.clone(),
         wall_s: started.elapsed().as_secs_f64(),
         cost: summary::cost(&episodes, &ceilings),

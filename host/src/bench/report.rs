@@ -299,6 +299,9 @@ pub struct Results {
     /// Voxel of the reconstruction's TSDF, m (`None`: no reconstruction, `--no-recon`).
     #[serde(default)]
     pub recon_voxel_m: Option<f32>,
+    /// The planner's camera (`--camera`; files from before it: the paper's).
+    #[serde(default = "paper")]
+    pub camera: String,
     /// The planner every other is paired against.
     pub baseline: String,
     /// Wall time of the whole run, s.
@@ -317,4 +320,8 @@ pub struct Results {
     pub categories: BTreeMap<String, BTreeMap<String, PlannerSummary>>,
     /// `paired[planner]["cr@5"]`: the per-mesh difference against the baseline.
     pub paired: BTreeMap<String, BTreeMap<String, Paired>>,
+}
+
+fn paper() -> String {
+    "paper".into()
 }

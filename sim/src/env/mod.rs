@@ -38,6 +38,7 @@ use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
 use crate::mesh::TriMesh;
+use crate::profile::{CameraProfile, frame_seed};
 use crate::render::{DepthRenderer as _, Image, RenderError, Renderer};
 use crate::surface::Surface;
 use crate::truth::{GroundTruth, TruthError, TruthOptions};
@@ -157,6 +158,9 @@ pub struct EnvConfig {
     /// The evaluation's reconstruction (a TSDF of the planner's frames, scored against
     /// the truth mesh, [`crate::recon`]); `None`: none (training, the default).
     pub recon: Option<crate::recon::ReconConfig>,
+    /// The simulated camera whose errors the planner's frames carry (`camera` is its
+    /// intrinsics: [`EnvConfig::with_camera`]); the metric frames stay exact.
+    pub profile: CameraProfile,
 }
 
 impl Default for EnvConfig {
@@ -180,11 +184,21 @@ impl Default for EnvConfig {
                 + hestia_core::route::DEFAULT_CLEARANCE_MARGIN_M,
             vehicle_radius_m: hestia_core::route::DEFAULT_VEHICLE_RADIUS_M,
             recon: None,
+            profile: CameraProfile::Paper,
         }
     }
 }
 
 impl EnvConfig {
+    /// This config with the planner's frames taken by `profile`'s camera.
+    pub fn with_camera(self, profile: CameraProfile) -> Self {
+        Self {
+            camera: profile.intrinsics(),
+            profile,
+            ..self
+        }
+    }
+
     /// A config rendering at `render` pixels square and observing `image` pixels square;
     /// the metric camera is the planner's (cheap, for tests and training).
     pub fn with_sizes(render: u32, image: usize) -> Self {
@@ -324,7 +338,7 @@ pub(crate) fn write_observation<const G: usize>(
         image_width: cfg.image_width,
         image_height: cfg.image_height,
     };
-    hestia_core::observation::write_observation(grid, pose, h, Some(gray), out)?;
+    hestia_core::observation::write_observation(grid, pose, h, &cfg.camera, Some(gray), out)?;
     Ok(())
 }
 
@@ -405,6 +419,9 @@ impl<const G: usize> HestiaEnv<G> {
         self.placed
             .renderer()
             .render_into(&self.cfg.camera, &self.pose, &mut self.frame)?;
+        self.cfg
+            .profile
+            .degrade(&mut self.frame.depth, frame_seed(&self.pose));
         let depth = self.frame.depth_image();
         Ok(self
             .grid

@@ -174,6 +174,9 @@ impl<const G: usize> EvalEnv<G> {
             Some(f) => self.frame.subsample_from(&self.metric_frame, f),
             None => renderer.render_into(&self.cfg.camera, pose, &mut self.frame)?,
         }
+        self.cfg
+            .profile
+            .degrade(&mut self.frame.depth, crate::profile::frame_seed(pose));
         let render_ms = ms(t);
         let t = Instant::now();
         let fusion = self.grid.fuse_depth(

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Parser;
+use hestia_core::camera::Intrinsics;
 use hestia_core::mount::{Mount, MountAttitude};
 use hestia_core::{SceneBox, Vec3};
 
@@ -14,6 +15,7 @@ use super::dynamics::Limits;
 use super::enu_ned::LocalFrame;
 use super::faults::CameraFault;
 use crate::dataset::SceneArgs;
+use crate::profile::CameraProfile;
 
 /// `N` comma-separated finite numbers.
 fn parse_floats<const N: usize>(s: &str) -> Result<[f32; N], String> {
@@ -129,12 +131,18 @@ pub struct VehicleArgs {
     /// Gimbal pitch rate (deg/s).
     #[arg(long, default_value_t = 90.0)]
     pub gimbal_rate_deg: f32,
-    /// Camera width (the paper's 82 degree camera scaled).
-    #[arg(long, default_value_t = 300)]
-    pub width: u32,
-    /// Camera height.
-    #[arg(long, default_value_t = 300)]
-    pub height: u32,
+    /// The camera: `paper` (the paper's ideal one, at `--width` x `--height`), or a stereo
+    /// camera's resolution, field of view, range and depth errors (`d435`, `d455`,
+    /// `oak-d`). The companion's `[camera.intrinsics]` must be the same camera's; the
+    /// coverage this simulator reports is scored on the exact frame.
+    #[arg(long, default_value_t = CameraProfile::Paper)]
+    pub camera_profile: CameraProfile,
+    /// Camera width (the paper's 82 degree camera scaled; `--camera paper` only).
+    #[arg(long)]
+    pub width: Option<u32>,
+    /// Camera height (`--camera paper` only).
+    #[arg(long)]
+    pub height: Option<u32>,
     /// Corrupt every Nth frame sent (payload CRC fails); 0: never.
     #[arg(long, default_value_t = 0)]
     pub corrupt_every: u64,
@@ -192,6 +200,22 @@ pub enum CameraClock {
 }
 
 impl VehicleArgs {
+    /// The camera's intrinsics the flags describe.
+    pub(crate) fn intrinsics(&self) -> Result<Intrinsics> {
+        let k = match self.camera_profile {
+            CameraProfile::Paper => {
+                Intrinsics::default().scaled(self.width.unwrap_or(300), self.height.unwrap_or(300))
+            }
+            _ if self.width.is_some() || self.height.is_some() => anyhow::bail!(
+                "--width and --height scale the paper's camera; --camera-profile {} has its own",
+                self.camera_profile
+            ),
+            p => p.intrinsics(),
+        };
+        k.validate().map_err(|e| anyhow::anyhow!("camera: {e}"))?;
+        Ok(k)
+    }
+
     /// The camera's mount the flags describe: a gimbal (its pitch commanded and
     /// reported), or with `--fixed-mount-pitch-deg` fixed to the body.
     pub(crate) fn mount(&self) -> Mount {

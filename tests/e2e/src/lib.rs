@@ -72,6 +72,8 @@ pub struct RunOpts {
     pub firmware_toml: Vec<String>,
     /// Simulated seconds per real second ([`SPEEDUP`] unless a test needs another).
     pub speedup: f64,
+    /// The vehicle's simulated camera (the firmware configured for it).
+    pub camera: hestia_sim::profile::CameraProfile,
 }
 
 impl RunOpts {
@@ -88,6 +90,7 @@ impl RunOpts {
             link: None,
             firmware_toml: Vec::new(),
             speedup: SPEEDUP,
+            camera: hestia_sim::profile::CameraProfile::Paper,
         }
     }
 }
@@ -134,6 +137,7 @@ impl Run {
             model: o.model.clone(),
             views: o.views,
             firmware_toml: o.firmware_toml.clone(),
+            camera: o.camera,
             serve: o.serve,
             key: o.key.clone(),
         };

@@ -80,7 +80,7 @@ impl Observation {
             image_width: 64,
             image_height: 64,
         };
-        write_observation(grid, pose, 10.0, Some(gray), out).unwrap();
+        write_observation(grid, pose, 10.0, &Intrinsics::default(), Some(gray), out).unwrap();
     }
 }
 

@@ -6,6 +6,7 @@ use hestia_core::mount::BodyAttitude;
 use hestia_wire::StampClock;
 
 use super::{Vehicle, emit};
+use crate::profile::frame_seed;
 use crate::vehicle::args::CameraClock;
 use crate::vehicle::camera_server;
 use crate::vehicle::events::VehicleEvent;
@@ -90,7 +91,12 @@ impl Vehicle<'_> {
             CameraClock::Vehicle => (fc_us, StampClock::Vehicle),
             CameraClock::Monotonic => (self.monotonic_us_at(self.t), StampClock::Monotonic),
         };
-        let Ok(mut bytes) = camera_server::encode(&self.frame, seq, ts, clock) else {
+        // What the camera sends carries its errors; the score is of what was there.
+        self.measured.clone_from(&self.frame);
+        self.a
+            .camera_profile
+            .degrade(&mut self.measured.depth, frame_seed(&pose));
+        let Ok(mut bytes) = camera_server::encode(&self.measured, seq, ts, clock) else {
             return false;
         };
         let cam = &mut self.w.cam;

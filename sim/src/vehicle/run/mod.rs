@@ -80,8 +80,7 @@ impl World {
             bail!("--speedup must be > 0 and --physics-hz >= 20");
         }
         let boxes = Boxes::new(a)?;
-        let k = Intrinsics::default().scaled(a.width, a.height);
-        k.validate().map_err(|e| anyhow::anyhow!("camera: {e}"))?;
+        let k = a.intrinsics()?;
 
         let (scene_name, mesh) = load_scene(a)?;
         let truth = GroundTruth::build(
@@ -219,7 +218,9 @@ fn crash_news(told: &mut bool, ap: &Autopilot) -> Option<VehicleEvent> {
 struct Vehicle<'a> {
     a: &'a VehicleArgs,
     w: World,
+    /// The frame as rendered (scored), and as the camera measured it (sent).
     frame: Image,
+    measured: Image,
     telemetry: Telemetry,
     dropout: DropoutWatch,
     flight: Flight,
@@ -265,6 +266,7 @@ impl<'a> Vehicle<'a> {
         Self {
             a,
             w,
+            measured: frame.clone(),
             frame,
             telemetry: Telemetry::default(),
             dropout: DropoutWatch::default(),

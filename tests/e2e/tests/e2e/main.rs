@@ -11,4 +11,5 @@ mod mount;
 mod pi;
 mod policy;
 mod service;
+mod stereo;
 mod transit;

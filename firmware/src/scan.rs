@@ -41,6 +41,9 @@ pub struct Scan {
     approach: Box<ApproachScratch<G>>,
     planner: PlannerWithFallback,
     last_pose: Option<CameraPose>,
+    /// Every capture's pose, oldest first (a look-around does not look again where one
+    /// looked).
+    taken: Vec<CameraPose>,
     /// The last frame's gray image in [0, 1], and its size (shared with a planner thread).
     image: Arc<[f32]>,
     image_size: (usize, usize),
@@ -95,6 +98,7 @@ impl Scan {
             reach_fresh: false,
             planner,
             last_pose: None,
+            taken: Vec::new(),
             image: Arc::from([]),
             image_size: (0, 0),
             views: 0,
@@ -181,6 +185,7 @@ impl Scan {
         self.views += 1;
         self.reach_fresh = false;
         self.last_pose = Some(*pose);
+        self.taken.push(*pose);
         self.image = frame.image().into();
         self.image_size = (frame.width as usize, frame.height as usize);
     }
@@ -314,7 +319,13 @@ impl Scan {
         here: &Vec3,
     ) -> Option<hestia_core::planner::Viewpoint> {
         self.search_from(cfg, here);
-        hestia_core::planner::boxed_in(&self.grid, &self.reach, here, &cfg.camera.intrinsics)
+        hestia_core::planner::boxed_in(
+            &self.grid,
+            &self.reach,
+            here,
+            &cfg.camera.intrinsics,
+            &self.taken,
+        )
     }
 
     /// The view toward `goal` from `here` when no route reaches `goal`
@@ -360,6 +371,11 @@ impl Scan {
     /// The fused grid.
     pub fn grid(&self) -> &VoxelGrid<G> {
         &self.grid
+    }
+
+    /// Every capture's pose so far, oldest first.
+    pub fn taken(&self) -> &[CameraPose] {
+        &self.taken
     }
 
     /// The planner (with its fallback).

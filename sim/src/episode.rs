@@ -185,6 +185,7 @@ pub fn run_episode(
     let mut chamfer = None;
     let mut chamfer_ms = 0.0;
     let mut record = |env: &mut EvalEnv<DEFAULT_G>,
+                      poses: &mut Vec<CameraPose>,
                       pose: &CameraPose,
                       plan_ms: f64,
                       (fallback, guarded, stalled): (bool, bool, bool),
@@ -201,7 +202,7 @@ pub fn run_episode(
             plan_ms,
             pose: pose_array(pose),
             collided: stats.collided,
-            repeat: repeats(pose, &poses),
+            repeat: repeats(pose, poses),
             fallback,
             guarded,
             stalled,
@@ -245,9 +246,16 @@ pub fn run_episode(
     let mut pose = first;
     let mut look_arounds = 0;
     let mut reach = Box::new(Reach::<DEFAULT_G>::new(*env.grid().scene()));
-    let mut error = record(env, &pose, 0.0, (false, false, false), Transit::default())
-        .err()
-        .map(EpisodeError::from);
+    let mut error = record(
+        env,
+        &mut poses,
+        &pose,
+        0.0,
+        (false, false, false),
+        Transit::default(),
+    )
+    .err()
+    .map(EpisodeError::from);
     while error.is_none() && !env.done() {
         let limits = match env.limits() {
             Ok(l) => l,
@@ -276,7 +284,15 @@ pub fn run_episode(
             (planner.fallbacks(), planner.guarded(), planner.stalls());
         // Boxed in, the vehicle turns in place instead of asking the planner, as onboard.
         let boxed = (look_arounds < LOOK_AROUNDS_IN_ROW)
-            .then(|| boxed_in(env.grid(), &reach, &pose.position, &env.config().camera))
+            .then(|| {
+                boxed_in(
+                    env.grid(),
+                    &reach,
+                    &pose.position,
+                    &env.config().camera,
+                    &poses,
+                )
+            })
             .flatten();
         let t = Instant::now();
         let planned = boxed.map_or_else(|| planner.plan(&ctx), Ok);
@@ -305,7 +321,7 @@ pub fn run_episode(
                     }
                 }),
             Err(e) => (look_arounds < LOOK_AROUNDS_IN_ROW)
-                .then(|| look_around(env.grid(), &pose.position, &env.config().camera))
+                .then(|| look_around(env.grid(), &pose.position, &env.config().camera, &poses))
                 .flatten()
                 .and_then(|vp| vp.pose().ok())
                 .map(turn)
@@ -328,7 +344,7 @@ pub fn run_episode(
                             look_around: turn,
                         };
                         pose = next;
-                        record(env, &pose, plan_ms, flags, transit)
+                        record(env, &mut poses, &pose, plan_ms, flags, transit)
                     })
                     .err()
                     .map(EpisodeError::from);

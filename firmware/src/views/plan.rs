@@ -139,7 +139,14 @@ impl ViewCycle {
         let here = at.tel.position.map(|p| p.enu);
         let turn = here
             .filter(|_| self.look_arounds_in_row < LOOK_AROUNDS_IN_ROW)
-            .and_then(|h| look_around(self.scan.grid(), &h, &at.cfg.camera.intrinsics));
+            .and_then(|h| {
+                look_around(
+                    self.scan.grid(),
+                    &h,
+                    &at.cfg.camera.intrinsics,
+                    self.scan.taken(),
+                )
+            });
         let Some(vp) = turn else {
             return self.hold_for_replan(why, at, out);
         };

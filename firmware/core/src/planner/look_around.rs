@@ -12,7 +12,7 @@
 use crate::camera::{CameraPose, Intrinsics};
 use crate::dda::{index_of, traverse};
 use crate::grid::{VoxelGrid, VoxelState};
-use crate::planner::Viewpoint;
+use crate::planner::{Viewpoint, same_view};
 use crate::route::Reach;
 use crate::scene::{Vec3, voxels};
 
@@ -40,13 +40,16 @@ const LOOK_DISTANCE: f32 = 5.0;
 
 /// The look direction from `position` (the vehicle's camera) that sees the most unknown
 /// voxels within [`RADIUS`] of it, in the largest cone inside the camera's field of view,
-/// each by a line of sight that crosses nothing occupied or uncertain. `None` when no
-/// direction sees any (looking around would learn nothing), or `position` is outside
-/// the grid. Deterministic: ties go to the first direction tried (level first).
+/// each by a line of sight that crosses nothing occupied or uncertain, and that is none of
+/// the views `taken` already ([`same_view`]: a real camera's view of the sky returns
+/// nothing, so looking there again would learn nothing again). `None` when no direction
+/// sees any (looking around would learn nothing), or `position` is outside the grid.
+/// Deterministic: ties go to the first direction tried (level first).
 pub fn look_around<const G: usize>(
     grid: &VoxelGrid<G>,
     position: &Vec3,
     camera: &Intrinsics,
+    taken: &[CameraPose],
 ) -> Option<Viewpoint> {
     let scene = grid.scene();
     let home = scene.voxel_of::<G>(position)?;
@@ -60,6 +63,9 @@ pub fn look_around<const G: usize>(
                 continue;
             };
             let dir = pose.forward();
+            if taken.iter().any(|t| same_view(t, position, &dir)) {
+                continue;
+            }
             let seen = visible_unknown(grid, position, home, |to| {
                 let d = to - position;
                 let n = d.norm();
@@ -88,13 +94,14 @@ pub fn boxed_in<const G: usize>(
     reach: &Reach<G>,
     position: &Vec3,
     camera: &Intrinsics,
+    taken: &[CameraPose],
 ) -> Option<Viewpoint> {
     let room = voxels::<G>()
         .filter(|v| reach.reaches_voxel(*v))
         .take(MIN_ROOM_VOXELS)
         .count();
     (!reach.escaped() && room < MIN_ROOM_VOXELS)
-        .then(|| look_around(grid, position, camera))
+        .then(|| look_around(grid, position, camera, taken))
         .flatten()
 }
 
@@ -168,7 +175,7 @@ mod tests {
         }
         let at = g.scene().voxel_centre::<20>(home);
         let reach = Reach::from_grid(&g, &limits, 1, &at);
-        let vp = boxed_in(&g, &reach, &at, &camera()).expect("boxed in");
+        let vp = boxed_in(&g, &reach, &at, &camera(), &[]).expect("boxed in");
         assert_eq!(vp.position, at, "a turn in place");
         // A free box of 9 x 9 x 9: 343 passable voxels, room to plan in.
         for v in voxels::<20>() {
@@ -177,7 +184,7 @@ mod tests {
             }
         }
         let reach = Reach::from_grid(&g, &limits, 1, &at);
-        assert_eq!(boxed_in(&g, &reach, &at, &camera()), None);
+        assert_eq!(boxed_in(&g, &reach, &at, &camera(), &[]), None);
         // Boxed in, but nothing unknown near to look at: planning goes on as usual.
         let mut seen = VoxelGrid::<20>::new(SceneBox::default());
         for v in voxels::<20>() {
@@ -189,7 +196,7 @@ mod tests {
             seen.set(v, l, 0);
         }
         let reach = Reach::from_grid(&seen, &limits, 1, &at);
-        assert_eq!(boxed_in(&seen, &reach, &at, &camera()), None);
+        assert_eq!(boxed_in(&seen, &reach, &at, &camera(), &[]), None);
     }
 
     #[test]
@@ -202,10 +209,31 @@ mod tests {
             }
         }
         let from = Vec3::new(0.5, 0.5, 5.5);
-        let vp = look_around(&g, &from, &camera()).unwrap();
+        let vp = look_around(&g, &from, &camera(), &[]).unwrap();
         assert_eq!(vp.position, from);
         let dir = (vp.look_at - from).normalize();
         assert!(dir.x > 0.8, "{dir:?}");
+    }
+
+    /// A direction already looked in from here is not chosen again: the next best is.
+    #[test]
+    fn a_view_taken_is_not_taken_again() {
+        let mut g = VoxelGrid::<20>::new(SceneBox::default());
+        for v in voxels::<20>() {
+            if v[0] < 12 {
+                g.set(v, LOGODDS_FREE, 0);
+            }
+        }
+        let from = Vec3::new(0.5, 0.5, 5.5);
+        let first = look_around(&g, &from, &camera(), &[]).unwrap();
+        let taken = CameraPose::look_at(from, first.look_at).unwrap();
+        let second = look_around(&g, &from, &camera(), &[taken]).unwrap();
+        let (a, b) = (first.look_at - from, second.look_at - from);
+        assert!(a.normalize().dot(&b.normalize()) < 0.98, "{a:?} again");
+        assert!(
+            b.normalize().x > 0.3,
+            "still toward the unknown side: {b:?}"
+        );
     }
 
     #[test]
@@ -221,7 +249,7 @@ mod tests {
             }
         }
         let from = Vec3::new(0.5, 0.5, 5.5);
-        let dir = (look_around(&g, &from, &camera()).unwrap().look_at - from).normalize();
+        let dir = (look_around(&g, &from, &camera(), &[]).unwrap().look_at - from).normalize();
         assert!(dir.x > 0.5, "{dir:?}");
     }
 
@@ -231,8 +259,14 @@ mod tests {
         for v in voxels::<20>() {
             g.set(v, LOGODDS_FREE, 0);
         }
-        assert_eq!(look_around(&g, &Vec3::new(0.5, 0.5, 5.5), &camera()), None);
-        assert_eq!(look_around(&g, &Vec3::new(50.0, 0.5, 5.5), &camera()), None);
+        assert_eq!(
+            look_around(&g, &Vec3::new(0.5, 0.5, 5.5), &camera(), &[]),
+            None
+        );
+        assert_eq!(
+            look_around(&g, &Vec3::new(50.0, 0.5, 5.5), &camera(), &[]),
+            None
+        );
     }
 
     #[test]
@@ -245,8 +279,8 @@ mod tests {
         }
         let from = Vec3::new(-3.2, 1.7, 4.1);
         assert_eq!(
-            look_around(&g, &from, &camera()),
-            look_around(&g, &from, &camera())
+            look_around(&g, &from, &camera(), &[]),
+            look_around(&g, &from, &camera(), &[])
         );
     }
 }

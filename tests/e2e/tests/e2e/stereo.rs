@@ -43,13 +43,13 @@ fn fly(flavour: Flavour) {
 }
 
 #[test]
-#[ignore = "fails: with a D435 (0.3 to 4 m) the first view sees no 3 x 3 x 3 m block clear, so no route leaves it, and the look-around repeats an upward view the sky returns nothing for (issue 31's note)"]
+#[ignore = "fails: with a D435 (0.3 to 4 m) no 3 x 3 x 3 m block is ever seen clear, so no route leaves the first view, and the look-arounds point at a sky that returns nothing (docs/measured.md, the stereo camera profiles)"]
 fn a_d435_mission_flies_within_the_box_on_ardupilot() {
     fly(Flavour::ArduPilot);
 }
 
 #[test]
-#[ignore = "fails: with a D435 (0.3 to 4 m) the first view sees no 3 x 3 x 3 m block clear, so no route leaves it, and the look-around repeats an upward view the sky returns nothing for (issue 31's note)"]
+#[ignore = "fails: with a D435 (0.3 to 4 m) no 3 x 3 x 3 m block is ever seen clear, so no route leaves the first view, and the look-arounds point at a sky that returns nothing (docs/measured.md, the stereo camera profiles)"]
 fn a_d435_mission_flies_within_the_box_on_px4() {
     fly(Flavour::Px4);
 }

@@ -45,7 +45,7 @@ pub struct ViewRecord {
     pub pose: [f32; 5],
     /// The pose lies in the ground-truth collision set (reported, not enforced).
     pub collided: bool,
-    /// Within 0.5 m and 10 degrees of an earlier view ([`repeats`]).
+    /// Within 0.5 m and 10 degrees of an earlier view (`hestia_core::planner::repeats`).
     pub repeat: bool,
     /// The planner's fallback chose this view.
     pub fallback: bool,
@@ -100,15 +100,6 @@ pub const CHECKPOINTS: [usize; 3] = [5, 15, 30];
 
 /// The view at which Chamfer distance is measured (the reference's last view).
 pub const CHAMFER_VIEW: usize = 30;
-
-/// Whether `pose` repeats one of `earlier` (the core's rule, `planner::same_view`: within
-/// 0.5 m and 10 degrees).
-pub fn repeats(pose: &CameraPose, earlier: &[CameraPose]) -> bool {
-    let dir = pose.forward();
-    earlier
-        .iter()
-        .any(|e| hestia_core::planner::same_view(e, &pose.position, &dir))
-}
 
 /// Why an episode stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -202,7 +193,7 @@ pub fn run_episode(
             plan_ms,
             pose: pose_array(pose),
             collided: stats.collided,
-            repeat: repeats(pose, poses),
+            repeat: hestia_core::planner::repeats(poses, &pose.position, &pose.forward()),
             fallback,
             guarded,
             stalled,

@@ -81,22 +81,14 @@ pub struct SitlOptions {
 
 /// The firmware's `[camera.intrinsics]` for a simulated camera (none for the paper's:
 /// the config's default).
-fn camera_lines(camera: CameraProfile) -> Vec<String> {
+fn camera_lines(camera: CameraProfile) -> Result<Vec<String>> {
     if camera == CameraProfile::Paper {
-        return Vec::new();
+        return Ok(Vec::new());
     }
-    let k = camera.intrinsics();
-    vec![
-        "[camera.intrinsics]".into(),
-        format!("width = {}", k.width),
-        format!("height = {}", k.height),
-        format!("fx = {:?}", k.fx),
-        format!("fy = {:?}", k.fy),
-        format!("cx = {:?}", k.cx),
-        format!("cy = {:?}", k.cy),
-        format!("min_range = {:?}", k.min_range),
-        format!("max_range = {:?}", k.max_range),
-    ]
+    let keys = toml::to_string(&camera.intrinsics())?;
+    Ok(std::iter::once("[camera.intrinsics]".to_string())
+        .chain(keys.lines().map(String::from))
+        .collect())
 }
 
 /// Simulated seconds a serving vehicle runs for at most: a served pair runs until it is
@@ -490,7 +482,7 @@ fn spawn_firmware(
         &o.firmware_toml,
     )?;
     let toml = with_lines(&toml, &keyed)?;
-    let toml = with_lines(&toml, &camera_lines(o.camera))?;
+    let toml = with_lines(&toml, &camera_lines(o.camera)?)?;
     std::fs::write(&config, toml).with_context(|| format!("writing {}", config.display()))?;
     let log = std::fs::File::create(o.dir.join("firmware.log"))?;
     let mut cmd = Command::new(&o.firmware_bin);
@@ -506,4 +498,26 @@ fn spawn_firmware(
             .spawn()
             .with_context(|| format!("starting {}", o.firmware_bin.display()))?,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lines written for a simulated camera read back as its intrinsics, exactly.
+    #[test]
+    fn a_cameras_lines_are_its_intrinsics() {
+        assert!(camera_lines(CameraProfile::Paper).unwrap().is_empty());
+        for camera in [
+            CameraProfile::D435,
+            CameraProfile::D455,
+            CameraProfile::OakD,
+        ] {
+            let text = camera_lines(camera).unwrap().join("\n");
+            let table: toml::Table = toml::from_str(&text).unwrap();
+            let k: hestia_core::Intrinsics =
+                table["camera"]["intrinsics"].clone().try_into().unwrap();
+            assert_eq!(k, camera.intrinsics(), "{camera}");
+        }
+    }
 }

@@ -221,25 +221,33 @@ impl<const G: usize> Bundle<G> {
         for lane in n..LANES {
             self.lanes[lane / 4].set(lane % 4, &self.first, 0);
         }
-        let quads = &mut self.lanes;
         let flags = &mut flags[..G * G * G];
         let mut visits = 0u32;
-        // Every walk is bounded by the same count of visits (`Traversal::remaining`).
-        for _ in 0..3 * G + 1 {
-            for q in quads.iter() {
-                for l in 0..4 {
-                    // A lane that has finished still holds the last voxel it visited:
-                    // marked again, without a branch.
-                    flags[q.index.0[l] as usize] |= bit;
-                }
-                visits += q.own.and(q.live).0.iter().sum::<u32>();
+        walk::<G>(&mut self.lanes, |_, q| {
+            for l in 0..4 {
+                // A lane that has finished still holds the last voxel it visited: marked
+                // again, without a branch.
+                flags[q.index.0[l] as usize] |= bit;
             }
-            let [a, b] = quads;
-            if !(a.step() | b.step()) {
-                break;
-            }
-        }
+            visits += q.own.and(q.live).0.iter().sum::<u32>();
+        });
         visits
+    }
+}
+
+/// Steps both quads until no lane is left, calling `visit` with each quad (and its
+/// number) at every voxel, before each step. Every walk is bounded by the same count of
+/// visits (`Traversal::remaining`).
+#[inline(always)]
+fn walk<const G: usize>(quads: &mut [Quad; 2], mut visit: impl FnMut(usize, &mut Quad)) {
+    for _ in 0..3 * G + 1 {
+        for (q, quad) in quads.iter_mut().enumerate() {
+            visit(q, quad);
+        }
+        let [a, b] = quads;
+        if !(a.step() | b.step()) {
+            break;
+        }
     }
 }
 
@@ -255,23 +263,17 @@ pub fn find_each<const G: usize>(
     let Some(mut quads) = quads(walks) else {
         return found;
     };
-    for _ in 0..3 * G + 1 {
-        for (q, quad) in quads.iter_mut().enumerate() {
-            for l in 0..4 {
-                let i = quad.index.0[l] as usize;
-                if quad.live.0[l] != 0 && stop(i) {
-                    quad.live.0[l] = 0;
-                    if quad.own.0[l] != 0 {
-                        found[4 * q + l] = Some(i);
-                    }
+    walk::<G>(&mut quads, |q, quad| {
+        for l in 0..4 {
+            let i = quad.index.0[l] as usize;
+            if quad.live.0[l] != 0 && stop(i) {
+                quad.live.0[l] = 0;
+                if quad.own.0[l] != 0 {
+                    found[4 * q + l] = Some(i);
                 }
             }
         }
-        let [a, b] = &mut quads;
-        if !(a.step() | b.step()) {
-            break;
-        }
-    }
+    });
     found
 }
 

@@ -155,8 +155,14 @@ impl ViewHistory {
     /// Whether a view at `position` looking along `forward` repeats an earlier capture:
     /// within [`REPEAT_DISTANCE_M`] and [`REPEAT_ANGLE_RAD`] of one.
     pub fn is_repeat(&self, position: &Vec3, forward: &Vec3) -> bool {
-        self.poses.iter().any(|p| same_view(p, position, forward))
+        repeats(&self.poses, position, forward)
     }
+}
+
+/// Whether a view at `position` looking along `forward` is one of the captures
+/// `earlier` again ([`same_view`]).
+pub fn repeats(earlier: &[CameraPose], position: &Vec3, forward: &Vec3) -> bool {
+    earlier.iter().any(|p| same_view(p, position, forward))
 }
 
 /// Whether a view at `position` looking along `forward` is the capture `earlier` again:

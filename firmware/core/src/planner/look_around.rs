@@ -12,7 +12,7 @@
 use crate::camera::{CameraPose, Intrinsics};
 use crate::dda::{index_of, traverse};
 use crate::grid::{VoxelGrid, VoxelState};
-use crate::planner::{Viewpoint, same_view};
+use crate::planner::{Viewpoint, repeats};
 use crate::route::Reach;
 use crate::scene::{Vec3, voxels};
 
@@ -41,7 +41,7 @@ const LOOK_DISTANCE: f32 = 5.0;
 /// The look direction from `position` (the vehicle's camera) that sees the most unknown
 /// voxels within [`RADIUS`] of it, in the largest cone inside the camera's field of view,
 /// each by a line of sight that crosses nothing occupied or uncertain, and that is none of
-/// the views `taken` already ([`same_view`]: a real camera's view of the sky returns
+/// the views `taken` already ([`repeats`]: a real camera's view of the sky returns
 /// nothing, so looking there again would learn nothing again). `None` when no direction
 /// sees any (looking around would learn nothing), or `position` is outside the grid.
 /// Deterministic: ties go to the first direction tried (level first).
@@ -63,7 +63,7 @@ pub fn look_around<const G: usize>(
                 continue;
             };
             let dir = pose.forward();
-            if taken.iter().any(|t| same_view(t, position, &dir)) {
+            if repeats(taken, position, &dir) {
                 continue;
             }
             let seen = visible_unknown(grid, position, home, |to| {

@@ -30,7 +30,7 @@ pub use crate::camera::ImageView;
 pub use approach::{ApproachScratch, approach};
 pub use candidates::{CandidateSampler, CandidateSet, Choice};
 pub use frontier::{Candidates, Frontier, FrontierConfig};
-pub use history::{Progress, STALL_MIN_OBSERVED, STALLED_VIEWS, ViewHistory, same_view};
+pub use history::{Progress, STALL_MIN_OBSERVED, STALLED_VIEWS, ViewHistory, repeats, same_view};
 pub use look_around::{LOOK_AROUNDS_IN_ROW, MIN_ROOM_VOXELS, boxed_in, look_around};
 pub use orbit::Orbit;
 pub use random::RandomViews;

@@ -92,11 +92,16 @@ impl Vehicle<'_> {
             CameraClock::Monotonic => (self.monotonic_us_at(self.t), StampClock::Monotonic),
         };
         // What the camera sends carries its errors; the score is of what was there.
-        self.measured.clone_from(&self.frame);
-        self.a
-            .camera_profile
-            .degrade(&mut self.measured.depth, frame_seed(&pose));
-        let Ok(mut bytes) = camera_server::encode(&self.measured, seq, ts, clock) else {
+        let sent = if self.a.camera_profile.noise().is_some() {
+            self.measured.clone_from(&self.frame);
+            self.a
+                .camera_profile
+                .degrade(&mut self.measured.depth, frame_seed(&pose));
+            &self.measured
+        } else {
+            &self.frame
+        };
+        let Ok(mut bytes) = camera_server::encode(sent, seq, ts, clock) else {
             return false;
         };
         let cam = &mut self.w.cam;

@@ -266,7 +266,7 @@ impl<'a> Vehicle<'a> {
         Self {
             a,
             w,
-            measured: frame.clone(),
+            measured: Image::default(),
             frame,
             telemetry: Telemetry::default(),
             dropout: DropoutWatch::default(),
